@@ -1,0 +1,7 @@
+//! The bench harness: the offline experiment, reports and plots.
+#![deny(missing_docs)]
+
+pub mod cli;
+pub mod offline;
+pub mod plots;
+pub mod report;

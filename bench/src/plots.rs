@@ -1,0 +1,337 @@
+//! PNG plots with plotters and a bundled font (no system fontconfig).
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+
+/// Font family name under which the bundled font is registered.
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT)
+            .map_err(|_| ())
+            .expect("bundled font is a valid TrueType font");
+        plotters::style::register_font(FONT, FontStyle::Bold, epaint_default_fonts::UBUNTU_LIGHT)
+            .map_err(|_| ())
+            .expect("bundled font is a valid TrueType font");
+    });
+}
+
+/// A plotting failure (file or drawing).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    /// The PNG being written.
+    pub path: String,
+    /// What went wrong.
+    pub message: String,
+}
+
+/// One named polyline.
+pub struct Series<'a> {
+    /// Legend label.
+    pub label: &'a str,
+    /// Colour.
+    pub color: RGBColor,
+    /// Points (x, y).
+    pub points: &'a [(f64, f64)],
+    /// Dashed rather than solid.
+    pub dashed: bool,
+}
+
+/// Axis description of one panel.
+pub struct Panel<'a> {
+    /// Caption above the panel.
+    pub title: &'a str,
+    /// X axis label.
+    pub x_label: &'a str,
+    /// Y axis label.
+    pub y_label: &'a str,
+    /// Logarithmic y axis.
+    pub log_y: bool,
+    /// The lines.
+    pub series: Vec<Series<'a>>,
+}
+
+/// Distinguishable colours for up to six series.
+pub const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(90, 90, 90),
+];
+
+fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for s in series {
+        for &(x, y) in s.points {
+            if !x.is_finite() || !y.is_finite() || (log_y && y <= 0.0) {
+                continue;
+            }
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if !x0.is_finite() {
+        return (0.0, 1.0, if log_y { 1e-3 } else { 0.0 }, 1.0);
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    if log_y {
+        (x0, x1, y0 / 1.5, y1 * 1.5)
+    } else {
+        let pad = ((y1 - y0) * 0.08).max(1e-9);
+        (x0, x1, y0 - pad, y1 + pad)
+    }
+}
+
+fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> Result<(), String> {
+    let (x0, x1, y0, y1) = bounds(&p.series, p.log_y);
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .caption(p.title, (FONT, 20))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70);
+    macro_rules! body {
+        ($chart:expr) => {{
+            let mut chart = $chart;
+            chart
+                .configure_mesh()
+                .x_desc(p.x_label)
+                .y_desc(p.y_label)
+                .label_style((FONT, 14))
+                .axis_desc_style((FONT, 15))
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(|e| e.to_string())?;
+            for s in &p.series {
+                let color = s.color;
+                let pts = s
+                    .points
+                    .iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite() && (!p.log_y || *y > 0.0));
+                let style = ShapeStyle {
+                    color: color.to_rgba(),
+                    filled: false,
+                    stroke_width: 2,
+                };
+                let anno = if s.dashed {
+                    chart
+                        .draw_series(DashedLineSeries::new(pts, 6, 4, style))
+                        .map_err(|e| e.to_string())?
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(pts, style))
+                        .map_err(|e| e.to_string())?
+                };
+                anno.label(s.label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+            chart
+                .configure_series_labels()
+                .label_font((FONT, 14))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(|e| e.to_string())?;
+        }};
+    }
+    if p.log_y {
+        body!(builder
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(|e| e.to_string())?);
+    } else {
+        body!(builder
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| e.to_string())?);
+    }
+    Ok(())
+}
+
+/// Draws `panels` in a grid of `rows × cols` into a PNG of the given size.
+pub fn draw_grid(
+    path: &Path,
+    size: (u32, u32),
+    rows: usize,
+    cols: usize,
+    panels: &[Panel],
+) -> Result<(), PlotError> {
+    register_font();
+    let err = |message: String| PlotError {
+        path: path.display().to_string(),
+        message,
+    };
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let areas = root.split_evenly((rows, cols));
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel).map_err(err)?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+/// Writes the experiment's figures into `dir` and returns the files written:
+/// max |e| per trial (log scale), and the paper's figures for the first and
+/// the last trial (positions, velocities, position errors).
+pub fn write_experiment_figures(
+    dir: &Path,
+    cfg: &common::Config,
+    metrics: &[controller::TrialMetrics],
+    first: &controller::TrialTrace,
+    last: &controller::TrialTrace,
+) -> Result<Vec<std::path::PathBuf>, PlotError> {
+    let mut written = Vec::new();
+    let traj = common::Trajectory::new(&cfg.trajectory);
+    let period = cfg.period_s();
+
+    // 1. Learning curve.
+    let curves: Vec<Vec<(f64, f64)>> = (0..3)
+        .map(|j| {
+            metrics
+                .iter()
+                .map(|m| (m.trial as f64, m.max_abs_e[j]))
+                .collect()
+        })
+        .collect();
+    let labels = ["joint 1", "joint 2", "joint 3"];
+    let path = dir.join("max_error_per_trial.png");
+    draw_grid(
+        &path,
+        (1000, 650),
+        1,
+        1,
+        &[Panel {
+            title: "max |e| per trial (DO-ILC learning)",
+            x_label: "trial k",
+            y_label: "max |e| (rad)",
+            log_y: true,
+            series: (0..3)
+                .map(|j| Series {
+                    label: labels[j],
+                    color: PALETTE[j],
+                    points: &curves[j],
+                    dashed: false,
+                })
+                .collect(),
+        }],
+    )?;
+    written.push(path);
+
+    // 2. Paper's figures: desired vs actual, first and last trial.
+    let time = |n: usize| n as f64 * period;
+    let desired = |trace: &controller::TrialTrace, vel: bool, j: usize| -> Vec<(f64, f64)> {
+        (0..trace.q.len())
+            .map(|n| {
+                let d = traj.at_tick(n, period);
+                (time(n), if vel { d.qd[j] } else { d.q[j] })
+            })
+            .collect()
+    };
+    let actual = |trace: &controller::TrialTrace, vel: bool, j: usize| -> Vec<(f64, f64)> {
+        let src = if vel { &trace.qd } else { &trace.q };
+        src.iter()
+            .enumerate()
+            .map(|(n, v)| (time(n), v[j]))
+            .collect()
+    };
+    for (vel, name, unit) in [(false, "position", "rad"), (true, "velocity", "rad/s")] {
+        let mut data = Vec::new();
+        let mut titles = Vec::new();
+        for j in 0..3 {
+            for trace in [first, last] {
+                data.push((desired(trace, vel, j), actual(trace, vel, j)));
+                titles.push(format!("joint {} {name}, trial {}", j + 1, trace.trial));
+            }
+        }
+        let ylabel = format!("{name} ({unit})");
+        let panels: Vec<Panel> = data
+            .iter()
+            .zip(&titles)
+            .map(|((d, a), t)| Panel {
+                title: t,
+                x_label: "t (s)",
+                y_label: &ylabel,
+                log_y: false,
+                series: vec![
+                    Series {
+                        label: "desired",
+                        color: PALETTE[5],
+                        points: d,
+                        dashed: true,
+                    },
+                    Series {
+                        label: "actual",
+                        color: PALETTE[0],
+                        points: a,
+                        dashed: false,
+                    },
+                ],
+            })
+            .collect();
+        let path = dir.join(format!("{name}.png"));
+        draw_grid(&path, (1400, 1200), 3, 2, &panels)?;
+        written.push(path);
+    }
+
+    // 3. Position error, first against last trial.
+    let err = |trace: &controller::TrialTrace, j: usize| -> Vec<(f64, f64)> {
+        controller::lockstep::trace_errors(cfg, trace)
+            .iter()
+            .enumerate()
+            .map(|(n, (e, _))| (time(n), e[j]))
+            .collect()
+    };
+    let errs: Vec<(Vec<(f64, f64)>, Vec<(f64, f64)>)> =
+        (0..3).map(|j| (err(first, j), err(last, j))).collect();
+    let titles: Vec<String> = (0..3)
+        .map(|j| format!("joint {} position error", j + 1))
+        .collect();
+    let l1 = format!("trial {}", first.trial);
+    let l2 = format!("trial {}", last.trial);
+    let panels: Vec<Panel> = errs
+        .iter()
+        .zip(&titles)
+        .map(|((a, b), t)| Panel {
+            title: t,
+            x_label: "t (s)",
+            y_label: "e (rad)",
+            log_y: false,
+            series: vec![
+                Series {
+                    label: &l1,
+                    color: PALETTE[1],
+                    points: a,
+                    dashed: false,
+                },
+                Series {
+                    label: &l2,
+                    color: PALETTE[0],
+                    points: b,
+                    dashed: false,
+                },
+            ],
+        })
+        .collect();
+    let path = dir.join("position_error.png");
+    draw_grid(&path, (1000, 1200), 3, 1, &panels)?;
+    written.push(path);
+    Ok(written)
+}

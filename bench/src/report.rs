@@ -1,0 +1,191 @@
+//! Report files: `metrics.csv`, `report.json`, the output folder.
+
+use controller::conditions::ConditionsReport;
+use controller::TrialMetrics;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Header of `metrics.csv`.
+pub const METRICS_CSV_HEADER: &str = "trial,joint,max_abs_e,rms_e,max_abs_ed";
+
+/// `metrics.csv`: one row per trial and joint, full f64 precision
+/// (shortest text that reads back to the same bits).
+pub fn metrics_csv(metrics: &[TrialMetrics]) -> String {
+    let mut s = String::with_capacity(64 * metrics.len() * 3 + 64);
+    s.push_str(METRICS_CSV_HEADER);
+    s.push('\n');
+    for m in metrics {
+        for j in 0..3 {
+            s.push_str(&format!(
+                "{},{},{:?},{:?},{:?}\n",
+                m.trial,
+                j + 1,
+                m.max_abs_e[j],
+                m.rms_e[j],
+                m.max_abs_ed[j]
+            ));
+        }
+    }
+    s
+}
+
+/// Timing of an offline run.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct OfflineTimings {
+    /// Wall time of the simulation loop (s).
+    pub wall_s: f64,
+    /// Ticks simulated.
+    pub ticks: u64,
+    /// Mean time per tick (us): plant step + controller step.
+    pub mean_tick_us: f64,
+}
+
+/// `report.json` of `bench offline`.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct OfflineReport {
+    /// What produced it.
+    pub command: String,
+    /// Version of this program.
+    pub version: String,
+    /// The configuration used (every key).
+    pub config: common::Config,
+    /// The theorem's conditions.
+    pub conditions: ConditionsReport,
+    /// Per-trial metrics.
+    pub trials: Vec<TrialMetrics>,
+    /// Largest |tau| per joint (N m).
+    pub max_abs_tau: [f64; 3],
+    /// Timings.
+    pub timings: OfflineTimings,
+}
+
+/// Creates (if needed) and checks an output folder before any work starts,
+/// so an unusable folder is reported up front.
+pub fn prepare_out_dir(dir: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| anyhow::anyhow!("cannot create output folder {}: {e}", dir.display()))?;
+    let probe = dir.join(".write-test");
+    std::fs::write(&probe, b"ok")
+        .map_err(|e| anyhow::anyhow!("output folder {} is not writable: {e}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(dir.to_path_buf())
+}
+
+/// Writes a file atomically: a temporary beside it, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+/// Default output folder `out/<command>-<UTC timestamp>`, so runs never
+/// overwrite each other.
+pub fn default_out_dir(command: &str) -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("out").join(format!("{command}-{}", utc_stamp(secs)))
+}
+
+/// `YYYYMMDD-HHMMSS` in UTC for a Unix time.
+pub fn utc_stamp(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    // Civil-from-days (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// One line of the per-trial table.
+pub fn trial_row(m: &TrialMetrics) -> String {
+    format!(
+        "{:>5}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}",
+        m.trial,
+        m.max_abs_e[0],
+        m.max_abs_e[1],
+        m.max_abs_e[2],
+        m.rms_e[0],
+        m.rms_e[1],
+        m.rms_e[2],
+        m.max_abs_ed[0],
+        m.max_abs_ed[1],
+        m.max_abs_ed[2]
+    )
+}
+
+/// Header of the per-trial table.
+pub fn trial_header() -> String {
+    format!(
+        "{:>5}  {:>32}  {:>32}  {:>32}\n{:>5}  {:>10} {:>10} {:>10}  {:>10} {:>10} {:>10}  {:>10} {:>10} {:>10}",
+        "",
+        "max |e| (rad)",
+        "RMS e (rad)",
+        "max |e'| (rad/s)",
+        "trial",
+        "j1",
+        "j2",
+        "j3",
+        "j1",
+        "j2",
+        "j3",
+        "j1",
+        "j2",
+        "j3"
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamp_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+        assert_eq!(utc_stamp(1_797_113_045), "20261212-220405");
+    }
+
+    #[test]
+    fn csv_is_exact() {
+        let m = TrialMetrics {
+            trial: 1,
+            max_abs_e: [0.1, 1.0 / 3.0, 2.0],
+            rms_e: [0.0; 3],
+            max_abs_ed: [1e-300; 3],
+            samples: 1,
+        };
+        let csv = metrics_csv(&[m]);
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some(METRICS_CSV_HEADER));
+        let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(row[0], "1");
+        assert_eq!(row[3].parse::<f64>().unwrap(), 0.0);
+        let second: Vec<&str> = csv.lines().nth(2).unwrap().split(',').collect();
+        assert_eq!(
+            second[2].parse::<f64>().unwrap().to_bits(),
+            (1.0f64 / 3.0).to_bits()
+        );
+    }
+}

@@ -1,0 +1,774 @@
+//! The one configuration of a loop: parsed from TOML, overridden with
+//! `key=value` pairs, validated once, shared by plant, controller and bench.
+//!
+//! The default file (`common/default.toml`) is embedded in every binary, so a
+//! bare run needs no file. A user's file only needs the keys it changes.
+//! Every error names the key, the offending value and the rule it breaks.
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The embedded default configuration (reproduces the paper's experiment).
+pub const DEFAULT_TOML: &str = include_str!("../default.toml");
+
+/// Number of joints simulated and controlled.
+pub const JOINTS: usize = 3;
+
+/// A configuration problem. Every variant names what is wrong and where.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Io {
+        /// The file that was asked for.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The text is not valid TOML.
+    #[error("config {origin} is not valid TOML: {message}")]
+    Syntax {
+        /// Where the text came from (a path, or `--set ...`).
+        origin: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A `--set` argument is not of the form `section.key=value`.
+    #[error("override `{arg}` is malformed: {rule}")]
+    Override {
+        /// The argument as given.
+        arg: String,
+        /// What form is expected.
+        rule: String,
+    },
+    /// A key is unknown or has the wrong type.
+    #[error("config key `{key}`: {message}")]
+    Schema {
+        /// Dotted path of the key (`section.key`).
+        key: String,
+        /// What the deserializer said (unknown field, wrong type, ...).
+        message: String,
+    },
+    /// A value has the right type but breaks a rule.
+    #[error("config key `{key}` = {value}: {rule}")]
+    Invalid {
+        /// Dotted path of the key.
+        key: String,
+        /// The value as given.
+        value: String,
+        /// The rule it breaks.
+        rule: String,
+    },
+    /// Several rule violations, all reported at once.
+    #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
+    Many(Vec<ConfigError>),
+}
+
+impl ConfigError {
+    /// The process exit code for a configuration error (documented in the README).
+    pub const EXIT_CODE: i32 = 2;
+}
+
+/// A three-vector of per-joint values in the configuration.
+pub type JointVec = [f64; JOINTS];
+
+/// `[task]`: period, trial length, number of trials.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TaskConfig {
+    /// Control period T in microseconds.
+    pub period_us: u64,
+    /// Trial length in seconds (a whole number of periods).
+    pub trial_seconds: f64,
+    /// Number of trials.
+    pub trials: u32,
+}
+
+/// `[trajectory]`: q_d,i(t) = amplitude_i sin(2 pi f t) + offset_i.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TrajectoryConfig {
+    /// Sine amplitude per joint (rad).
+    pub amplitude: JointVec,
+    /// Offset per joint (rad).
+    pub offset: JointVec,
+    /// Frequency of the sine (Hz).
+    pub frequency_hz: f64,
+}
+
+/// `[model]`: plant physics (the controller never sees gravity or friction).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ModelConfig {
+    /// Whether the plant includes gravity G(q).
+    pub gravity: bool,
+    /// Coulomb friction c1 per joint (N m).
+    pub coulomb: JointVec,
+    /// Viscous friction c2 per joint (N m s/rad).
+    pub viscous: JointVec,
+    /// Stiction velocity width l (rad/s).
+    pub stiction_velocity: f64,
+    /// Sticking torque saturation K per joint (N m).
+    pub stiction_limit: JointVec,
+    /// RK4 sub-steps per control period.
+    pub substeps: u32,
+}
+
+/// How the controller waits for the next state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitStrategy {
+    /// Block on the iceoryx2 event listener (no core burnt).
+    Event,
+    /// Busy-poll the subscriber.
+    Spin,
+    /// Sleep until shortly before the expected tick, then poll.
+    Hybrid,
+}
+
+impl WaitStrategy {
+    /// All strategies, in documentation order.
+    pub const ALL: [WaitStrategy; 3] = [Self::Event, Self::Spin, Self::Hybrid];
+
+    /// The name used in configs and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Event => "event",
+            Self::Spin => "spin",
+            Self::Hybrid => "hybrid",
+        }
+    }
+}
+
+/// `[controller]`: gains and waiting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ControllerConfig {
+    /// Learning gain eta (diagonal).
+    pub eta: JointVec,
+    /// Velocity gain Kv (diagonal).
+    pub kv: JointVec,
+    /// Position gain Kp (diagonal).
+    pub kp: JointVec,
+    /// alpha in z = e' + alpha e.
+    pub alpha: f64,
+    /// Wait strategy.
+    pub wait: WaitStrategy,
+    /// Hybrid strategy: stop sleeping this long before the expected tick (us).
+    pub hybrid_early_us: u64,
+    /// Give up when no state arrives for this long (ms).
+    pub watchdog_ms: u64,
+}
+
+/// Torque applied by the plant when the command misses its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// Keep applying the last accepted torque.
+    HoldLast,
+    /// Apply zero torque.
+    Zero,
+    /// Apply a damping brake, -brake_gain * q'.
+    Brake,
+}
+
+/// What the plant does once the controller is considered lost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnControllerLoss {
+    /// End the run (non-zero exit code).
+    Stop,
+    /// Hold the safe state and wait for a new controller.
+    Wait,
+}
+
+/// `[plant]`: deadline, fallback and safety limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct PlantConfig {
+    /// Deadline D after the tick (us), at most the period.
+    pub deadline_us: u64,
+    /// Fallback torque on a miss.
+    pub fallback: Fallback,
+    /// Damping of the brake fallback per joint (N m s/rad).
+    pub brake_gain: JointVec,
+    /// Torques beyond this magnitude are rejected (N m).
+    pub torque_limit: JointVec,
+    /// Consecutive misses after which the controller is declared lost.
+    pub peer_lost_misses: u32,
+    /// Behaviour once the controller is lost.
+    pub on_controller_loss: OnControllerLoss,
+}
+
+/// `[rt]`: real-time setup requests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RtConfig {
+    /// Core of the plant (-1: do not pin).
+    pub plant_cpu: i32,
+    /// Core of the controller (-1: do not pin).
+    pub controller_cpu: i32,
+    /// SCHED_FIFO priority of the plant (0: default policy).
+    pub plant_priority: i32,
+    /// SCHED_FIFO priority of the controller (0: default policy).
+    pub controller_priority: i32,
+    /// mlockall after mapping shared memory.
+    pub lock_memory: bool,
+    /// Hold /dev/cpu_dma_latency at 0.
+    pub dma_latency: bool,
+    /// Turn any refusal into an error.
+    pub strict: bool,
+}
+
+/// `[services]`: iceoryx2 naming.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ServicesConfig {
+    /// Prefix of every service name.
+    pub prefix: String,
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Config {
+    /// `[task]`
+    pub task: TaskConfig,
+    /// `[trajectory]`
+    pub trajectory: TrajectoryConfig,
+    /// `[model]`
+    pub model: ModelConfig,
+    /// `[controller]`
+    pub controller: ControllerConfig,
+    /// `[plant]`
+    pub plant: PlantConfig,
+    /// `[rt]`
+    pub rt: RtConfig,
+    /// `[services]`
+    pub services: ServicesConfig,
+}
+
+/// The embedded default with every key required: parsing it proves the file
+/// is complete. (`Default` cannot parse through the `serde(default)` types,
+/// which would recurse.)
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+struct RawConfig {
+    task: RawTask,
+    trajectory: RawTrajectory,
+    model: RawModel,
+    controller: RawController,
+    plant: RawPlant,
+    rt: RawRt,
+    services: RawServices,
+}
+
+macro_rules! raw_mirror {
+    ($raw:ident => $ty:ident { $($f:ident : $t:ty),* $(,)? }) => {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields, rename_all = "kebab-case")]
+        struct $raw { $($f: $t),* }
+        impl From<$raw> for $ty {
+            fn from(r: $raw) -> Self { $ty { $($f: r.$f),* } }
+        }
+    };
+}
+
+raw_mirror!(RawTask => TaskConfig { period_us: u64, trial_seconds: f64, trials: u32 });
+raw_mirror!(RawTrajectory => TrajectoryConfig { amplitude: JointVec, offset: JointVec, frequency_hz: f64 });
+raw_mirror!(RawModel => ModelConfig {
+    gravity: bool, coulomb: JointVec, viscous: JointVec, stiction_velocity: f64,
+    stiction_limit: JointVec, substeps: u32,
+});
+raw_mirror!(RawController => ControllerConfig {
+    eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, wait: WaitStrategy,
+    hybrid_early_us: u64, watchdog_ms: u64,
+});
+raw_mirror!(RawPlant => PlantConfig {
+    deadline_us: u64, fallback: Fallback, brake_gain: JointVec, torque_limit: JointVec,
+    peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
+});
+raw_mirror!(RawRt => RtConfig {
+    plant_cpu: i32, controller_cpu: i32, plant_priority: i32, controller_priority: i32,
+    lock_memory: bool, dma_latency: bool, strict: bool,
+});
+raw_mirror!(RawServices => ServicesConfig { prefix: String });
+
+impl From<RawConfig> for Config {
+    fn from(r: RawConfig) -> Self {
+        Config {
+            task: r.task.into(),
+            trajectory: r.trajectory.into(),
+            model: r.model.into(),
+            controller: r.controller.into(),
+            plant: r.plant.into(),
+            rt: r.rt.into(),
+            services: r.services.into(),
+        }
+    }
+}
+
+/// The embedded default, parsed once per process.
+fn embedded_default() -> &'static Config {
+    static DEFAULT: std::sync::OnceLock<Config> = std::sync::OnceLock::new();
+    DEFAULT.get_or_init(|| {
+        let raw: RawConfig =
+            toml::from_str(DEFAULT_TOML).expect("embedded default.toml is complete and valid");
+        raw.into()
+    })
+}
+
+macro_rules! default_from_embedded {
+    ($($ty:ident => $field:ident),* $(,)?) => {
+        $(impl Default for $ty {
+            fn default() -> Self { embedded_default().$field.clone() }
+        })*
+    };
+}
+
+default_from_embedded!(
+    TaskConfig => task,
+    TrajectoryConfig => trajectory,
+    ModelConfig => model,
+    ControllerConfig => controller,
+    PlantConfig => plant,
+    RtConfig => rt,
+    ServicesConfig => services,
+);
+
+impl Default for Config {
+    fn default() -> Self {
+        embedded_default().clone()
+    }
+}
+
+impl Config {
+    /// Loads the embedded default, then `file` (if any), then each
+    /// `section.key=value` override in order, and validates the result.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Config, ConfigError> {
+        let mut table: toml::Table = toml::Table::new();
+        if let Some(path) = file {
+            let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            table = text
+                .parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    origin: path.display().to_string(),
+                    message: e.message().to_string(),
+                })?;
+        }
+        for arg in overrides {
+            apply_override(&mut table, arg)?;
+        }
+        let cfg = Self::from_table(table)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Parses a TOML text (keys missing from it take their defaults) and validates it.
+    pub fn from_toml_str(text: &str) -> Result<Config, ConfigError> {
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    origin: "<text>".into(),
+                    message: e.message().to_string(),
+                })?;
+        let cfg = Self::from_table(table)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
+        serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+            let key = e.path().to_string();
+            let message = e.inner().to_string();
+            ConfigError::Schema {
+                key: if key == "." { "<root>".into() } else { key },
+                message: message.trim().to_string(),
+            }
+        })
+    }
+
+    /// The configuration as TOML text (every key), e.g. for a report.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).expect("config serializes")
+    }
+
+    /// Number of ticks in one trial.
+    pub fn ticks_per_trial(&self) -> usize {
+        (self.task.trial_seconds * 1e6 / self.task.period_us as f64).round() as usize
+    }
+
+    /// Control period in seconds.
+    pub fn period_s(&self) -> f64 {
+        self.task.period_us as f64 * 1e-6
+    }
+
+    /// Control period in nanoseconds.
+    pub fn period_ns(&self) -> u64 {
+        self.task.period_us * 1000
+    }
+
+    /// Checks every rule; returns all violations at once.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let mut errs = Vec::new();
+        let mut bad = |key: &str, value: String, rule: &str| {
+            errs.push(ConfigError::Invalid {
+                key: key.to_string(),
+                value,
+                rule: rule.to_string(),
+            })
+        };
+        let t = &self.task;
+        if t.period_us == 0 {
+            bad(
+                "task.period-us",
+                t.period_us.to_string(),
+                "must be at least 1",
+            );
+        } else if t.period_us > 1_000_000 {
+            bad(
+                "task.period-us",
+                t.period_us.to_string(),
+                "must be at most 1000000 (1 s)",
+            );
+        }
+        if !(t.trial_seconds.is_finite() && t.trial_seconds > 0.0) {
+            bad(
+                "task.trial-seconds",
+                fmt_f(t.trial_seconds),
+                "must be a finite number > 0",
+            );
+        } else if t.period_us > 0 {
+            let ticks = t.trial_seconds * 1e6 / t.period_us as f64;
+            if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
+                bad(
+                    "task.trial-seconds",
+                    fmt_f(t.trial_seconds),
+                    &format!(
+                        "must be a whole number of periods (period {} us gives {ticks} ticks)",
+                        t.period_us
+                    ),
+                );
+            } else if ticks.round() > u32::MAX as f64 {
+                bad(
+                    "task.trial-seconds",
+                    fmt_f(t.trial_seconds),
+                    "is too many ticks",
+                );
+            }
+        }
+        if t.trials == 0 {
+            bad("task.trials", "0".into(), "must be at least 1");
+        }
+        let tr = &self.trajectory;
+        finite_vec(&mut bad, "trajectory.amplitude", &tr.amplitude, false);
+        finite_vec(&mut bad, "trajectory.offset", &tr.offset, false);
+        if !(tr.frequency_hz.is_finite() && tr.frequency_hz >= 0.0) {
+            bad(
+                "trajectory.frequency-hz",
+                fmt_f(tr.frequency_hz),
+                "must be a finite number >= 0",
+            );
+        }
+        let m = &self.model;
+        finite_vec(&mut bad, "model.coulomb", &m.coulomb, true);
+        finite_vec(&mut bad, "model.viscous", &m.viscous, true);
+        finite_vec(&mut bad, "model.stiction-limit", &m.stiction_limit, true);
+        if !(m.stiction_velocity.is_finite() && m.stiction_velocity > 0.0) {
+            bad(
+                "model.stiction-velocity",
+                fmt_f(m.stiction_velocity),
+                "must be a finite number > 0",
+            );
+        }
+        if m.substeps == 0 {
+            bad("model.substeps", "0".into(), "must be at least 1");
+        } else if m.substeps > 10_000 {
+            bad(
+                "model.substeps",
+                m.substeps.to_string(),
+                "must be at most 10000",
+            );
+        }
+        let c = &self.controller;
+        finite_vec(&mut bad, "controller.eta", &c.eta, true);
+        finite_vec(&mut bad, "controller.kv", &c.kv, true);
+        finite_vec(&mut bad, "controller.kp", &c.kp, true);
+        if !(c.alpha.is_finite() && c.alpha >= 0.0) {
+            bad(
+                "controller.alpha",
+                fmt_f(c.alpha),
+                "must be a finite number >= 0",
+            );
+        }
+        if c.hybrid_early_us >= t.period_us && t.period_us > 0 {
+            bad(
+                "controller.hybrid-early-us",
+                c.hybrid_early_us.to_string(),
+                &format!("must be less than task.period-us ({})", t.period_us),
+            );
+        }
+        if c.watchdog_ms == 0 {
+            bad("controller.watchdog-ms", "0".into(), "must be at least 1");
+        } else if c.watchdog_ms * 1000 <= t.period_us {
+            bad(
+                "controller.watchdog-ms",
+                c.watchdog_ms.to_string(),
+                &format!("must be longer than task.period-us ({} us)", t.period_us),
+            );
+        }
+        let p = &self.plant;
+        if p.deadline_us == 0 {
+            bad("plant.deadline-us", "0".into(), "must be at least 1");
+        } else if p.deadline_us > t.period_us {
+            bad(
+                "plant.deadline-us",
+                p.deadline_us.to_string(),
+                &format!("must not exceed task.period-us ({})", t.period_us),
+            );
+        }
+        finite_vec(&mut bad, "plant.brake-gain", &p.brake_gain, true);
+        for (i, v) in p.torque_limit.iter().enumerate() {
+            if !(v.is_finite() && *v > 0.0) {
+                bad(
+                    &format!("plant.torque-limit[{i}]"),
+                    fmt_f(*v),
+                    "must be a finite number > 0",
+                );
+            }
+        }
+        if p.peer_lost_misses == 0 {
+            bad("plant.peer-lost-misses", "0".into(), "must be at least 1");
+        }
+        let r = &self.rt;
+        let ncpu = available_cpus();
+        for (key, cpu) in [
+            ("rt.plant-cpu", r.plant_cpu),
+            ("rt.controller-cpu", r.controller_cpu),
+        ] {
+            if cpu < -1 {
+                bad(
+                    key,
+                    cpu.to_string(),
+                    "must be -1 (do not pin) or a core number",
+                );
+            } else if cpu >= 0 && (cpu as usize) >= ncpu {
+                bad(
+                    key,
+                    cpu.to_string(),
+                    &format!(
+                        "names a core that does not exist (this machine has cores 0..{})",
+                        ncpu - 1
+                    ),
+                );
+            }
+        }
+        for (key, prio) in [
+            ("rt.plant-priority", r.plant_priority),
+            ("rt.controller-priority", r.controller_priority),
+        ] {
+            if !(0..=99).contains(&prio) {
+                bad(
+                    key,
+                    prio.to_string(),
+                    "must be 0 (default policy) or a SCHED_FIFO priority 1..99",
+                );
+            }
+        }
+        let s = &self.services;
+        if s.prefix.is_empty()
+            || s.prefix.len() > 64
+            || !s
+                .prefix
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
+        {
+            bad(
+                "services.prefix",
+                format!("{:?}", s.prefix),
+                "must be 1..64 characters of [A-Za-z0-9_-]",
+            );
+        }
+        match errs.len() {
+            0 => Ok(()),
+            1 => Err(errs.pop().expect("one error")),
+            _ => Err(ConfigError::Many(errs)),
+        }
+    }
+}
+
+fn finite_vec(
+    bad: &mut impl FnMut(&str, String, &str),
+    key: &str,
+    v: &JointVec,
+    non_negative: bool,
+) {
+    for (i, x) in v.iter().enumerate() {
+        if !x.is_finite() {
+            bad(&format!("{key}[{i}]"), fmt_f(*x), "must be a finite number");
+        } else if non_negative && *x < 0.0 {
+            bad(&format!("{key}[{i}]"), fmt_f(*x), "must not be negative");
+        }
+    }
+}
+
+fn fmt_f(x: f64) -> String {
+    format!("{x}")
+}
+
+/// Number of CPUs this process could be pinned to.
+pub fn available_cpus() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
+/// Applies one `section.key=value` override to a TOML table. The value is
+/// parsed as TOML (`3`, `2.5`, `true`, `[1, 2, 3]`, `"text"`); a bare word
+/// that is not valid TOML is taken as a string (`controller.wait=spin`).
+pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
+    let malformed = |rule: &str| ConfigError::Override {
+        arg: arg.to_string(),
+        rule: rule.to_string(),
+    };
+    let (key, raw) = arg
+        .split_once('=')
+        .ok_or_else(|| malformed("expected section.key=value"))?;
+    let key = key.trim();
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.len() < 2 || parts.iter().any(|p| p.is_empty()) {
+        return Err(malformed("the key must be section.key, e.g. task.trials=5"));
+    }
+    let raw = raw.trim();
+    let value: toml::Value = match format!("v = {raw}").parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("parsed v"),
+        Err(_) if !raw.is_empty() => toml::Value::String(raw.to_string()),
+        Err(_) => return Err(malformed("the value is empty")),
+    };
+    let mut cur = table;
+    for part in &parts[..parts.len() - 1] {
+        let entry = cur
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(malformed(&format!("`{part}` is not a section"))),
+        };
+    }
+    cur.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(overrides: &[&str]) -> String {
+        let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        Config::load(None, &o).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn embedded_default_is_complete_and_valid() {
+        let cfg = Config::default();
+        cfg.validate().unwrap();
+        // Parsing the file through the defaulting types gives the same thing.
+        assert_eq!(Config::from_toml_str(DEFAULT_TOML).unwrap(), cfg);
+        assert_eq!(cfg.ticks_per_trial(), 3000);
+        assert_eq!(cfg.task.trials, 40);
+        assert_eq!(cfg.trajectory.amplitude[2], std::f64::consts::FRAC_PI_4);
+        assert_eq!(cfg.trajectory.offset[0], std::f64::consts::PI);
+    }
+
+    #[test]
+    fn empty_file_gives_default_and_roundtrips() {
+        let cfg = Config::from_toml_str("").unwrap();
+        assert_eq!(cfg, Config::default());
+        let again = Config::from_toml_str(&cfg.to_toml_string()).unwrap();
+        assert_eq!(again, cfg);
+    }
+
+    #[test]
+    fn overrides_apply() {
+        let cfg = Config::load(
+            None,
+            &[
+                "task.trials=5".into(),
+                "controller.wait=spin".into(),
+                "model.coulomb=[1,2,3]".into(),
+            ],
+        )
+        .unwrap();
+        assert_eq!(cfg.task.trials, 5);
+        assert_eq!(cfg.controller.wait, WaitStrategy::Spin);
+        assert_eq!(cfg.model.coulomb, [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = err(&["task.trails=5"]);
+        assert!(e.contains("trails"), "{e}");
+        assert!(e.contains("unknown field"), "{e}");
+        let e = err(&["nosuch.key=1"]);
+        assert!(e.contains("nosuch"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_key() {
+        let e = err(&["task.trials=\"many\""]);
+        assert!(e.contains("task.trials"), "{e}");
+        let e = err(&["controller.wait=sometimes"]);
+        assert!(e.contains("controller.wait"), "{e}");
+    }
+
+    #[test]
+    fn rules_name_key_value_and_rule() {
+        let e = err(&["task.period-us=0"]);
+        assert!(
+            e.contains("task.period-us") && e.contains("= 0") && e.contains("at least 1"),
+            "{e}"
+        );
+        let e = err(&["task.trial-seconds=0.0005"]);
+        assert!(e.contains("whole number of periods"), "{e}");
+        let e = err(&["model.substeps=0"]);
+        assert!(e.contains("model.substeps"), "{e}");
+        let e = err(&["controller.kv=[27, -1, 27]"]);
+        assert!(
+            e.contains("controller.kv[1]") && e.contains("-1") && e.contains("negative"),
+            "{e}"
+        );
+        let e = err(&["controller.alpha=nan"]);
+        assert!(e.contains("controller.alpha") && e.contains("NaN"), "{e}");
+        let e = err(&["plant.deadline-us=2000"]);
+        assert!(e.contains("must not exceed task.period-us"), "{e}");
+        let e = err(&["rt.plant-cpu=4096"]);
+        assert!(e.contains("does not exist"), "{e}");
+        let e = err(&["services.prefix=a/b"]);
+        assert!(e.contains("services.prefix"), "{e}");
+    }
+
+    #[test]
+    fn several_errors_are_all_reported() {
+        let e = err(&["task.trials=0", "model.substeps=0"]);
+        assert!(
+            e.contains("task.trials") && e.contains("model.substeps"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn malformed_override() {
+        assert!(err(&["trials"]).contains("section.key=value"));
+        assert!(err(&["trials=3"]).contains("section.key"));
+    }
+
+    #[test]
+    fn missing_file() {
+        let e = Config::load(Some(Path::new("/nonexistent/x.toml")), &[]).unwrap_err();
+        assert!(matches!(e, ConfigError::Io { .. }));
+        assert!(e.to_string().contains("/nonexistent/x.toml"));
+    }
+}

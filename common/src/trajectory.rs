@@ -1,0 +1,94 @@
+//! The desired trajectory q_d(t) of spec §4 and its derivatives.
+
+use crate::config::{JointVec, TrajectoryConfig, JOINTS};
+
+/// Desired position, velocity and acceleration at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DesiredSample {
+    /// q_d (rad)
+    pub q: JointVec,
+    /// q'_d (rad/s)
+    pub qd: JointVec,
+    /// q''_d (rad/s²)
+    pub qdd: JointVec,
+}
+
+/// q_d,i(t) = a_i sin(ω t) + o_i with ω = 2π f.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trajectory {
+    amplitude: JointVec,
+    offset: JointVec,
+    omega: f64,
+}
+
+impl Trajectory {
+    /// Builds the trajectory from its configuration.
+    pub fn new(cfg: &TrajectoryConfig) -> Self {
+        Trajectory {
+            amplitude: cfg.amplitude,
+            offset: cfg.offset,
+            omega: 2.0 * std::f64::consts::PI * cfg.frequency_hz,
+        }
+    }
+
+    /// The desired sample at time `t` seconds from the trial start.
+    #[inline]
+    pub fn at(&self, t: f64) -> DesiredSample {
+        let (s, c) = (self.omega * t).sin_cos();
+        let w = self.omega;
+        let mut out = DesiredSample {
+            q: [0.0; JOINTS],
+            qd: [0.0; JOINTS],
+            qdd: [0.0; JOINTS],
+        };
+        for i in 0..JOINTS {
+            let a = self.amplitude[i];
+            out.q[i] = a * s + self.offset[i];
+            out.qd[i] = a * w * c;
+            out.qdd[i] = -a * w * w * s;
+        }
+        out
+    }
+
+    /// The desired sample at tick `n` of a trial with period `period_s`.
+    #[inline]
+    pub fn at_tick(&self, n: usize, period_s: f64) -> DesiredSample {
+        self.at(n as f64 * period_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn start_matches_the_resetting_condition() {
+        let t = Trajectory::new(&TrajectoryConfig::default());
+        let d = t.at(0.0);
+        assert_eq!(d.q, [PI, 1.0, PI]);
+        let expect = [4.0 * PI, 0.4 * PI, PI * PI / 2.0];
+        for i in 0..3 {
+            assert!(
+                (d.qd[i] - expect[i]).abs() < 1e-12,
+                "{i}: {} vs {}",
+                d.qd[i],
+                expect[i]
+            );
+        }
+        assert_eq!(d.qdd, [0.0, 0.0, 0.0].map(|x: f64| -x));
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let t = Trajectory::new(&TrajectoryConfig::default());
+        let h = 1e-6;
+        for &x in &[0.1, 0.77, 2.3] {
+            let (a, b, m) = (t.at(x - h), t.at(x + h), t.at(x));
+            for i in 0..3 {
+                assert!(((b.q[i] - a.q[i]) / (2.0 * h) - m.qd[i]).abs() < 1e-6);
+                assert!(((b.qd[i] - a.qd[i]) / (2.0 * h) - m.qdd[i]).abs() < 1e-5);
+            }
+        }
+    }
+}

@@ -1,0 +1,123 @@
+//! Fixed-size wire types exchanged over iceoryx2 (design §2) and the names
+//! of the services that carry them.
+//!
+//! Arrays only (no nalgebra types), `#[repr(C)]`, explicit padding, a
+//! compile-time size check, and a layout version that is part of every
+//! service name and of the type names, so a peer built with another layout
+//! never connects silently.
+
+use iceoryx2::prelude::*;
+
+/// Version of the wire layout below; bump it on any change to these types.
+pub const WIRE_LAYOUT_VERSION: u32 = 1;
+
+/// `JointState::flags`: this tick is the first of a trial (the plant was reset).
+pub const FLAG_TRIAL_START: u32 = 1 << 0;
+/// `JointState::flags`: this tick is the last of a trial.
+pub const FLAG_TRIAL_END: u32 = 1 << 1;
+/// `JointState::flags`: the plant was reset to the trajectory start before this tick.
+pub const FLAG_RESET: u32 = 1 << 2;
+/// `JointState::flags` / `TorqueCommand::flags`: the sender is shutting down;
+/// this is its last sample.
+pub const FLAG_SHUTDOWN: u32 = 1 << 3;
+/// `JointState::flags`: the run is complete (all trials done); sent once, after the last tick.
+pub const FLAG_RUN_COMPLETE: u32 = 1 << 4;
+
+/// The plant's state at one tick, published at the start of the tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("puma_ilc::JointState::v1")]
+#[repr(C)]
+pub struct JointState {
+    /// Tick number since the plant started (never wraps in practice).
+    pub seq: u64,
+    /// Trial number k, from 1.
+    pub trial: u32,
+    /// Tick within the trial, from 0.
+    pub index: u32,
+    /// Scheduled wake-up time of this tick (CLOCK_MONOTONIC, ns).
+    pub t_sched_ns: u64,
+    /// Actual wake-up time (CLOCK_MONOTONIC, ns).
+    pub t_wake_ns: u64,
+    /// Time just before publishing (CLOCK_MONOTONIC, ns).
+    pub t_publish_ns: u64,
+    /// Joint positions (rad).
+    pub q: [f64; 3],
+    /// Joint velocities (rad/s).
+    pub qd: [f64; 3],
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Explicit padding, always zero.
+    pub reserved: u32,
+}
+
+/// The controller's answer to one state.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("puma_ilc::TorqueCommand::v1")]
+#[repr(C)]
+pub struct TorqueCommand {
+    /// The `JointState::seq` this command answers.
+    pub seq: u64,
+    /// The trial of that state.
+    pub trial: u32,
+    /// `FLAG_*` bits (only `FLAG_SHUTDOWN` is meaningful here).
+    pub flags: u32,
+    /// Joint torques (N m), held over the period.
+    pub tau: [f64; 3],
+    /// Time the controller received the state (CLOCK_MONOTONIC, ns).
+    pub t_receive_ns: u64,
+    /// Time just before publishing this command (CLOCK_MONOTONIC, ns).
+    pub t_send_ns: u64,
+}
+
+const _: () = assert!(core::mem::size_of::<JointState>() == 96);
+const _: () = assert!(core::mem::align_of::<JointState>() == 8);
+const _: () = assert!(core::mem::size_of::<TorqueCommand>() == 56);
+const _: () = assert!(core::mem::align_of::<TorqueCommand>() == 8);
+
+/// The names of the iceoryx2 services of one loop, derived from the prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Publish-subscribe: plant → controller, `JointState`.
+    pub state: String,
+    /// Event: plant notifies a new state.
+    pub state_event: String,
+    /// Publish-subscribe: controller → plant, `TorqueCommand`.
+    pub torque: String,
+    /// Event: controller notifies a new torque.
+    pub torque_event: String,
+}
+
+impl ServiceNames {
+    /// Service names for a prefix; the wire layout version is part of each.
+    pub fn new(prefix: &str) -> Self {
+        let base = format!("{prefix}/v{WIRE_LAYOUT_VERSION}");
+        ServiceNames {
+            state: format!("{base}/state"),
+            state_event: format!("{base}/state/event"),
+            torque: format!("{base}/torque"),
+            torque_event: format!("{base}/torque/event"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_carry_prefix_and_version() {
+        let n = ServiceNames::new("abc");
+        assert_eq!(n.state, format!("abc/v{WIRE_LAYOUT_VERSION}/state"));
+        assert_ne!(n.state, n.torque);
+        assert_ne!(n.state_event, n.torque_event);
+    }
+
+    #[test]
+    fn type_names_are_explicit() {
+        // SAFETY: type_name only returns a static string.
+        unsafe {
+            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v1");
+            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v1");
+        }
+    }
+}

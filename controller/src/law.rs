@@ -1,0 +1,259 @@
+//! The DO-ILC law (spec §2-§3): computed torque without gravity
+//! compensation plus the learned disturbance term, and the learning memory.
+
+use common::config::ControllerConfig;
+use common::{Config, Trajectory};
+use nalgebra::Vector3;
+use plant::model::{coriolis, mass_matrix, Trig};
+
+/// Gains of the law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// Learning gain η (diagonal).
+    pub eta: Vector3<f64>,
+    /// Velocity gain Kv (diagonal).
+    pub kv: Vector3<f64>,
+    /// Position gain Kp (diagonal).
+    pub kp: Vector3<f64>,
+    /// α in z = e' + α e.
+    pub alpha: f64,
+}
+
+impl Gains {
+    /// From the controller configuration.
+    pub fn new(cfg: &ControllerConfig) -> Self {
+        Gains {
+            eta: cfg.eta.into(),
+            kv: cfg.kv.into(),
+            kp: cfg.kp.into(),
+            alpha: cfg.alpha,
+        }
+    }
+}
+
+/// What the law computed at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawOutput {
+    /// Torque to apply, held over the period (N m).
+    pub tau: Vector3<f64>,
+    /// z = e' + α e, to be added to the learning memory at this tick.
+    pub z: Vector3<f64>,
+    /// Position error e = q_d − q.
+    pub e: Vector3<f64>,
+    /// Velocity error e' = q'_d − q'.
+    pub ed: Vector3<f64>,
+}
+
+/// The learning memory S(t): one 3-vector per tick, the sum of z over past
+/// trials. Allocated once, for the trial length; never grows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearningMemory {
+    sums: Vec<[f64; 3]>,
+}
+
+impl LearningMemory {
+    /// Zeroed memory for `ticks` ticks (S_0 = 0).
+    pub fn new(ticks: usize) -> Self {
+        LearningMemory {
+            sums: vec![[0.0; 3]; ticks],
+        }
+    }
+
+    /// A memory from stored sums (e.g. a checkpoint).
+    pub fn from_sums(sums: Vec<[f64; 3]>) -> Self {
+        LearningMemory { sums }
+    }
+
+    /// Number of ticks it covers.
+    pub fn len(&self) -> usize {
+        self.sums.len()
+    }
+
+    /// True when it covers no tick.
+    pub fn is_empty(&self) -> bool {
+        self.sums.is_empty()
+    }
+
+    /// S[n].
+    #[inline]
+    pub fn get(&self, n: usize) -> Vector3<f64> {
+        self.sums[n].into()
+    }
+
+    /// S[n] += z.
+    #[inline]
+    pub fn add(&mut self, n: usize, z: &Vector3<f64>) {
+        let s = &mut self.sums[n];
+        for i in 0..3 {
+            s[i] += z[i];
+        }
+    }
+
+    /// All sums, tick by tick.
+    pub fn sums(&self) -> &[[f64; 3]] {
+        &self.sums
+    }
+}
+
+/// The controller: gains, desired trajectory and learning memory.
+#[derive(Debug, Clone)]
+pub struct DoIlc {
+    gains: Gains,
+    trajectory: Trajectory,
+    period_s: f64,
+    memory: LearningMemory,
+}
+
+impl DoIlc {
+    /// A fresh controller (trial 1 runs on feedback alone).
+    pub fn new(cfg: &Config) -> Self {
+        Self::with_memory(cfg, LearningMemory::new(cfg.ticks_per_trial()))
+    }
+
+    /// A controller resuming from stored memory (length must match the trial).
+    pub fn with_memory(cfg: &Config, memory: LearningMemory) -> Self {
+        assert_eq!(
+            memory.len(),
+            cfg.ticks_per_trial(),
+            "memory length must equal the trial length"
+        );
+        DoIlc {
+            gains: Gains::new(&cfg.controller),
+            trajectory: Trajectory::new(&cfg.trajectory),
+            period_s: cfg.period_s(),
+            memory,
+        }
+    }
+
+    /// Computes the torque for tick `n` of the trial from the measured state:
+    /// tau = M(q)[q''_d + Kv e' + Kp e] + C(q, q') q' + M(q) η S[n].
+    #[inline]
+    pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {
+        let q = Vector3::from(*q);
+        let qd = Vector3::from(*qd);
+        let d = self.trajectory.at_tick(n, self.period_s);
+        let e = Vector3::from(d.q) - q;
+        let ed = Vector3::from(d.qd) - qd;
+        let g = &self.gains;
+        let t = Trig::new(&q);
+        let m = mass_matrix(&t);
+        let feedback = Vector3::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
+        let dhat = m * g.eta.component_mul(&self.memory.get(n));
+        let tau = m * feedback + coriolis(&t, &qd) * qd + dhat;
+        let z = ed + e * g.alpha;
+        LawOutput { tau, z, e, ed }
+    }
+
+    /// Same-sample learning update: S[n] += z_k[n] (after the torque is sent).
+    #[inline]
+    pub fn learn(&mut self, n: usize, z: &Vector3<f64>) {
+        self.memory.add(n, z);
+    }
+
+    /// The learning memory.
+    pub fn memory(&self) -> &LearningMemory {
+        &self.memory
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn torque_at_a_fixed_state_equals_hand_computation() {
+        // Hand computation at t = 0 (tick 0), q = (π, 1, π) + (0.01, -0.02, 0.03),
+        // q' = q'_d(0) - (0.1, 0.2, -0.1), S = 0. Values worked out
+        // independently below from the spec's formulas, written out longhand.
+        let cfg = Config::default();
+        let c = DoIlc::new(&cfg);
+        let pi = std::f64::consts::PI;
+        let q = [pi + 0.01, 1.0 - 0.02, pi + 0.03];
+        let qd = [4.0 * pi - 0.1, 0.4 * pi - 0.2, pi * pi / 2.0 + 0.1];
+        let out = c.compute(0, &q, &qd);
+        // e = (-0.01, 0.02, -0.03), e' = (0.1, 0.2, -0.1), q''_d(0) = 0.
+        // v = Kv e' + Kp e = 27 e' + 675 e.
+        let v = [
+            27.0 * 0.1 - 675.0 * 0.01,
+            27.0 * 0.2 + 675.0 * 0.02,
+            -27.0 * 0.1 - 675.0 * 0.03,
+        ];
+        let (s2, c2) = (q[1].sin(), q[1].cos());
+        let (s3, c3) = (q[2].sin(), q[2].cos());
+        let (s23, c23) = ((q[1] + q[2]).sin(), (q[1] + q[2]).cos());
+        let m11 = 2.57 + 1.38 * c2 * c2 + 0.30 * s23 * s23 + 0.744 * c2 * s23
+            - 0.0213 * s23 * c23
+            - 0.022 * c2 * c23;
+        let m12 = 0.69 * s2 - 0.134 * c23 + 0.0238 * c2 - 0.00379 * s23;
+        let m13 = -0.134 * c23 - 0.00379 * s23;
+        let m22 = 6.79 + 0.744 * s3 - 0.022 * c3;
+        let m23 = 0.333 + 0.372 * s3 - 0.011 * c3;
+        let m33 = 1.16;
+        // Christoffel terms written out: h_i = Σ_jk Γ_ijk q'_j q'_k, with
+        // Γ_ijk = ½(∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i).
+        let d11_2 = -2.76 * s2 * c2 + 0.60 * s23 * c23 + 0.744 * (c2 * c23 - s2 * s23)
+            - 0.0213 * (c23 * c23 - s23 * s23)
+            + 0.022 * (s2 * c23 + c2 * s23);
+        let d11_3 = 0.60 * s23 * c23 + 0.744 * c2 * c23 - 0.0213 * (c23 * c23 - s23 * s23)
+            + 0.022 * c2 * s23;
+        let d12_2 = 0.69 * c2 + 0.134 * s23 - 0.0238 * s2 - 0.00379 * c23;
+        let d12_3 = 0.134 * s23 - 0.00379 * c23;
+        let d13 = d12_3;
+        let d22_3 = 0.744 * c3 + 0.022 * s3;
+        let d23_3 = 0.372 * c3 + 0.011 * s3;
+        let (w1, w2, w3) = (qd[0], qd[1], qd[2]);
+        // Row 1: Mdot_1 q' − ½ ∂(q'ᵀMq')/∂q1 (the latter is 0).
+        let h1 = (d11_2 * w2 + d11_3 * w3) * w1
+            + (d12_2 * w2 + d12_3 * w3) * w2
+            + (d13 * w2 + d13 * w3) * w3;
+        // Row 2: Mdot_2 q' − ½ q'ᵀ (∂M/∂q2) q'.
+        let mdot2 = [d12_2 * w2 + d12_3 * w3, d22_3 * w3, d23_3 * w3];
+        let quad2 = d11_2 * w1 * w1 + 2.0 * d12_2 * w1 * w2 + 2.0 * d13 * w1 * w3;
+        let h2 = mdot2[0] * w1 + mdot2[1] * w2 + mdot2[2] * w3 - 0.5 * quad2;
+        // Row 3: Mdot_3 q' − ½ q'ᵀ (∂M/∂q3) q'.
+        let mdot3 = [d13 * w2 + d13 * w3, d23_3 * w3, 0.0];
+        let quad3 = d11_3 * w1 * w1
+            + 2.0 * d12_3 * w1 * w2
+            + 2.0 * d13 * w1 * w3
+            + d22_3 * w2 * w2
+            + 2.0 * d23_3 * w2 * w3;
+        let h3 = mdot3[0] * w1 + mdot3[1] * w2 + mdot3[2] * w3 - 0.5 * quad3;
+        let expect = [
+            m11 * v[0] + m12 * v[1] + m13 * v[2] + h1,
+            m12 * v[0] + m22 * v[1] + m23 * v[2] + h2,
+            m13 * v[0] + m23 * v[1] + m33 * v[2] + h3,
+        ];
+        for i in 0..3 {
+            assert!(
+                (out.tau[i] - expect[i]).abs() < 1e-9 * (1.0 + expect[i].abs()),
+                "joint {i}: {} vs {}",
+                out.tau[i],
+                expect[i]
+            );
+        }
+        let z_expect = [0.1 - 0.25, 0.2 + 0.5, -0.1 - 0.75];
+        for i in 0..3 {
+            assert!((out.z[i] - z_expect[i]).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn learned_term_is_m_eta_s() {
+        let cfg = Config::default();
+        let mut c = DoIlc::new(&cfg);
+        let q = [1.0, 0.5, 2.0];
+        let qd = [0.3, -0.2, 0.1];
+        let before = c.compute(7, &q, &qd).tau;
+        let s = Vector3::new(0.5, -1.0, 2.0);
+        c.learn(7, &s);
+        let after = c.compute(7, &q, &qd).tau;
+        let m = mass_matrix(&Trig::new(&Vector3::from(q)));
+        let expect = m * (Vector3::new(4.0, 4.0, 4.0).component_mul(&s));
+        assert!((after - before - expect).abs().max() < 1e-9);
+        // Other ticks are untouched.
+        assert_eq!(
+            c.compute(8, &q, &qd).tau,
+            DoIlc::new(&cfg).compute(8, &q, &qd).tau
+        );
+    }
+}

@@ -1,0 +1,12 @@
+//! The DO-ILC controller: law and learning memory, per-trial metrics, the
+//! theorem's conditions, and the offline lockstep experiment.
+#![deny(missing_docs)]
+
+pub mod conditions;
+pub mod law;
+pub mod lockstep;
+pub mod metrics;
+
+pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
+pub use lockstep::{run_lockstep, LockstepResult, TrialTrace};
+pub use metrics::{MetricsAccumulator, TrialMetrics};

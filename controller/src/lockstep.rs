@@ -1,0 +1,128 @@
+//! The offline experiment: plant and controller in one process, in lockstep,
+//! as fast as the CPU allows. It is the reference every real-time run is
+//! compared with: a real-time run with no deadline miss must give the same
+//! numbers to the last bit.
+
+use crate::law::DoIlc;
+use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use common::{Config, Trajectory, TrialSchedule};
+use nalgebra::Vector3;
+use plant::{Plant, PlantError};
+use std::time::{Duration, Instant};
+
+/// Every state and torque of one trial, for the paper's figures.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrialTrace {
+    /// Trial number.
+    pub trial: u32,
+    /// Measured positions, one per tick.
+    pub q: Vec<[f64; 3]>,
+    /// Measured velocities, one per tick.
+    pub qd: Vec<[f64; 3]>,
+    /// Applied torques, one per tick.
+    pub tau: Vec<[f64; 3]>,
+}
+
+impl TrialTrace {
+    fn with_capacity(trial: u32, n: usize) -> Self {
+        TrialTrace {
+            trial,
+            q: Vec::with_capacity(n),
+            qd: Vec::with_capacity(n),
+            tau: Vec::with_capacity(n),
+        }
+    }
+}
+
+/// Result of an offline run.
+#[derive(Debug, Clone)]
+pub struct LockstepResult {
+    /// Metrics of every trial, in order.
+    pub metrics: Vec<TrialMetrics>,
+    /// Trace of the first trial.
+    pub first: TrialTrace,
+    /// Trace of the last trial.
+    pub last: TrialTrace,
+    /// Largest |tau| per joint over the run.
+    pub max_abs_tau: [f64; 3],
+    /// Wall time of the simulation loop (excludes reporting).
+    pub wall: Duration,
+    /// Ticks simulated.
+    pub ticks: u64,
+}
+
+/// Runs every trial of `cfg` in lockstep. `on_trial` is called after each
+/// trial with its metrics (for progress output).
+pub fn run_lockstep(
+    cfg: &Config,
+    mut on_trial: impl FnMut(&TrialMetrics),
+) -> Result<LockstepResult, PlantError> {
+    let schedule = TrialSchedule::new(cfg);
+    let n = schedule.ticks_per_trial as usize;
+    let period = cfg.period_s();
+    let trajectory = Trajectory::new(&cfg.trajectory);
+    let start = trajectory.at(0.0);
+    let mut plant = Plant::new(&cfg.model);
+    let mut law = DoIlc::new(cfg);
+    let mut acc = MetricsAccumulator::new();
+    let mut metrics = Vec::with_capacity(cfg.task.trials as usize);
+    let last_trial = cfg.task.trials;
+    let mut first = TrialTrace::with_capacity(1, n);
+    let mut last = TrialTrace::with_capacity(last_trial, n);
+    let mut max_abs_tau = [0.0f64; 3];
+    let t0 = Instant::now();
+    for seq in 0..schedule.total_ticks() {
+        let place = schedule.place(seq, 1);
+        if place.trial_start {
+            plant.reset(&start);
+        }
+        let s = *plant.state();
+        let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
+        let out = law.compute(place.index as usize, &q, &qd);
+        law.learn(place.index as usize, &out.z);
+        acc.push(&out.e, &out.ed);
+        for i in 0..3 {
+            max_abs_tau[i] = max_abs_tau[i].max(out.tau[i].abs());
+        }
+        for trace in [&mut first, &mut last] {
+            if trace.trial == place.trial {
+                trace.q.push(q);
+                trace.qd.push(qd);
+                trace.tau.push(out.tau.into());
+            }
+        }
+        plant.step(&out.tau, period)?;
+        if place.trial_end {
+            let m = acc.finish(place.trial);
+            on_trial(&m);
+            metrics.push(m);
+        }
+    }
+    let wall = t0.elapsed();
+    Ok(LockstepResult {
+        metrics,
+        first,
+        last,
+        max_abs_tau,
+        wall,
+        ticks: schedule.total_ticks(),
+    })
+}
+
+/// Convenience: the error vectors of a trace against the desired trajectory.
+pub fn trace_errors(cfg: &Config, trace: &TrialTrace) -> Vec<([f64; 3], [f64; 3])> {
+    let traj = Trajectory::new(&cfg.trajectory);
+    let period = cfg.period_s();
+    trace
+        .q
+        .iter()
+        .zip(&trace.qd)
+        .enumerate()
+        .map(|(n, (q, qd))| {
+            let d = traj.at_tick(n, period);
+            let e = Vector3::from(d.q) - Vector3::from(*q);
+            let ed = Vector3::from(d.qd) - Vector3::from(*qd);
+            (e.into(), ed.into())
+        })
+        .collect()
+}

@@ -1,0 +1,78 @@
+//! Per-trial tracking metrics (spec §5): max |e|, RMS e and max |e'| per joint.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Metrics of one trial.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrialMetrics {
+    /// Trial number k, from 1.
+    pub trial: u32,
+    /// max |e| per joint (rad).
+    pub max_abs_e: [f64; 3],
+    /// RMS e per joint (rad).
+    pub rms_e: [f64; 3],
+    /// max |e'| per joint (rad/s).
+    pub max_abs_ed: [f64; 3],
+    /// Number of states the metrics cover.
+    pub samples: u32,
+}
+
+/// Accumulates the errors of one trial; fixed size, no allocation.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MetricsAccumulator {
+    max_e: [f64; 3],
+    sum_sq: [f64; 3],
+    max_ed: [f64; 3],
+    n: u32,
+}
+
+impl MetricsAccumulator {
+    /// An empty accumulator.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds the errors of one state.
+    #[inline]
+    pub fn push(&mut self, e: &Vector3<f64>, ed: &Vector3<f64>) {
+        for i in 0..3 {
+            self.max_e[i] = self.max_e[i].max(e[i].abs());
+            self.sum_sq[i] += e[i] * e[i];
+            self.max_ed[i] = self.max_ed[i].max(ed[i].abs());
+        }
+        self.n += 1;
+    }
+
+    /// The metrics so far, labelled as trial `trial`; resets the accumulator.
+    pub fn finish(&mut self, trial: u32) -> TrialMetrics {
+        let n = self.n.max(1) as f64;
+        let out = TrialMetrics {
+            trial,
+            max_abs_e: self.max_e,
+            rms_e: self.sum_sq.map(|s| (s / n).sqrt()),
+            max_abs_ed: self.max_ed,
+            samples: self.n,
+        };
+        *self = Self::default();
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_values() {
+        let mut a = MetricsAccumulator::new();
+        a.push(&Vector3::new(3.0, -1.0, 0.0), &Vector3::new(-2.0, 0.0, 1.0));
+        a.push(&Vector3::new(-4.0, 1.0, 0.0), &Vector3::new(1.0, 0.5, -3.0));
+        let m = a.finish(1);
+        assert_eq!(m.max_abs_e, [4.0, 1.0, 0.0]);
+        assert_eq!(m.rms_e, [(12.5f64).sqrt(), 1.0, 0.0]);
+        assert_eq!(m.max_abs_ed, [2.0, 0.5, 3.0]);
+        assert_eq!(m.samples, 2);
+        assert_eq!(a.finish(2).samples, 0);
+    }
+}

@@ -1,0 +1,235 @@
+//! Rigid-body model of the first three joints of a PUMA 560 (spec §1):
+//! inertia M(q), its partial derivatives, the Christoffel-symbol Coriolis
+//! matrix C(q, q') and gravity G(q). Nothing depends on q1.
+//!
+//! Both the plant and the controller use these functions, so the
+//! controller's M and C are the plant's by construction.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// Sines and cosines of one configuration, computed once and shared by
+/// M, dM/dq and G.
+#[derive(Debug, Clone, Copy)]
+pub struct Trig {
+    s2: f64,
+    c2: f64,
+    s3: f64,
+    c3: f64,
+    s23: f64,
+    c23: f64,
+}
+
+impl Trig {
+    /// Evaluates the trigonometric terms at `q`.
+    #[inline]
+    pub fn new(q: &Vector3<f64>) -> Self {
+        let (s2, c2) = q[1].sin_cos();
+        let (s3, c3) = q[2].sin_cos();
+        let (s23, c23) = (q[1] + q[2]).sin_cos();
+        Trig {
+            s2,
+            c2,
+            s3,
+            c3,
+            s23,
+            c23,
+        }
+    }
+}
+
+/// Inertia matrix M(q) (symmetric, positive definite).
+#[inline]
+pub fn mass_matrix(t: &Trig) -> Matrix3<f64> {
+    let Trig {
+        s2,
+        c2,
+        s3,
+        c3,
+        s23,
+        c23,
+    } = *t;
+    let m11 = 2.57 + 1.38 * c2 * c2 + 0.30 * s23 * s23 + 0.744 * c2 * s23
+        - 0.0213 * s23 * c23
+        - 0.022 * c2 * c23;
+    let m12 = 0.69 * s2 - 0.134 * c23 + 0.0238 * c2 - 0.00379 * s23;
+    let m13 = -0.134 * c23 - 0.00379 * s23;
+    let m22 = 6.79 + 0.744 * s3 - 0.022 * c3;
+    let m23 = 0.333 + 0.372 * s3 - 0.011 * c3;
+    let m33 = 1.16;
+    Matrix3::new(m11, m12, m13, m12, m22, m23, m13, m23, m33)
+}
+
+/// Partial derivatives [dM/dq1, dM/dq2, dM/dq3] (dM/dq1 = 0).
+#[inline]
+pub fn mass_matrix_partials(t: &Trig) -> [Matrix3<f64>; 3] {
+    let Trig {
+        s2,
+        c2,
+        s3,
+        c3,
+        s23,
+        c23,
+    } = *t;
+    let cos2_23 = c23 * c23 - s23 * s23;
+    let d11_2 = -2.76 * s2 * c2 + 0.60 * s23 * c23 + 0.744 * (c2 * c23 - s2 * s23)
+        - 0.0213 * cos2_23
+        + 0.022 * (s2 * c23 + c2 * s23);
+    let d11_3 = 0.60 * s23 * c23 + 0.744 * c2 * c23 - 0.0213 * cos2_23 + 0.022 * c2 * s23;
+    let d12_2 = 0.69 * c2 + 0.134 * s23 - 0.0238 * s2 - 0.00379 * c23;
+    let d12_3 = 0.134 * s23 - 0.00379 * c23;
+    let d13 = 0.134 * s23 - 0.00379 * c23;
+    let d22_3 = 0.744 * c3 + 0.022 * s3;
+    let d23_3 = 0.372 * c3 + 0.011 * s3;
+    let dq2 = Matrix3::new(d11_2, d12_2, d13, d12_2, 0.0, 0.0, d13, 0.0, 0.0);
+    let dq3 = Matrix3::new(d11_3, d12_3, d13, d12_3, d22_3, d23_3, d13, d23_3, 0.0);
+    [Matrix3::zeros(), dq2, dq3]
+}
+
+/// Coriolis and centrifugal matrix from the Christoffel symbols of M:
+/// C_ij = Σ_k ½ (∂M_ij/∂q_k + ∂M_ik/∂q_j − ∂M_jk/∂q_i) q'_k.
+#[inline]
+pub fn coriolis(t: &Trig, qd: &Vector3<f64>) -> Matrix3<f64> {
+    let d = mass_matrix_partials(t);
+    let mut c = Matrix3::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            let mut acc = 0.0;
+            for k in 0..3 {
+                acc += 0.5 * (d[k][(i, j)] + d[j][(i, k)] - d[i][(j, k)]) * qd[k];
+            }
+            c[(i, j)] = acc;
+        }
+    }
+    c
+}
+
+/// Gravity torques G(q).
+#[inline]
+pub fn gravity(t: &Trig) -> Vector3<f64> {
+    let Trig {
+        s2, c2, s23, c23, ..
+    } = *t;
+    Vector3::new(
+        0.0,
+        -37.2 * c2 - 8.4 * s23 + 1.02 * s2,
+        -8.4 * s23 + 0.25 * c23,
+    )
+}
+
+/// Jacobian ∂G/∂q (used to bound the gravity term in the stability report).
+pub fn gravity_jacobian(t: &Trig) -> Matrix3<f64> {
+    let Trig {
+        s2, c2, s23, c23, ..
+    } = *t;
+    let g2_2 = 37.2 * s2 - 8.4 * c23 + 1.02 * c2;
+    let g2_3 = -8.4 * c23;
+    let g3_23 = -8.4 * c23 - 0.25 * s23;
+    Matrix3::new(0.0, 0.0, 0.0, 0.0, g2_2, g2_3, 0.0, g3_23, g3_23)
+}
+
+/// Kinetic energy ½ q'ᵀ M(q) q'.
+pub fn kinetic_energy(q: &Vector3<f64>, qd: &Vector3<f64>) -> f64 {
+    0.5 * qd.dot(&(mass_matrix(&Trig::new(q)) * qd))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::PI;
+
+    fn grid() -> impl Iterator<Item = Vector3<f64>> {
+        let n = 37;
+        (0..n).flat_map(move |a| {
+            (0..n).map(move |b| {
+                let q2 = -PI + 2.0 * PI * a as f64 / (n - 1) as f64;
+                let q3 = -PI + 2.0 * PI * b as f64 / (n - 1) as f64;
+                Vector3::new(0.3, q2, q3)
+            })
+        })
+    }
+
+    #[test]
+    fn mass_matrix_symmetric_positive_definite_on_grid() {
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for q in grid() {
+            let m = mass_matrix(&Trig::new(&q));
+            assert_eq!(m, m.transpose());
+            assert!(m.cholesky().is_some(), "not PD at {q:?}");
+            let ev = m.symmetric_eigenvalues();
+            lo = lo.min(ev.min());
+            hi = hi.max(ev.max());
+        }
+        // Spec: eigenvalues in about [1.08, 7.75].
+        assert!(lo > 1.0 && lo < 1.15, "lambda_min {lo}");
+        assert!(hi > 7.6 && hi < 7.9, "lambda_max {hi}");
+    }
+
+    #[test]
+    fn partials_equal_central_differences() {
+        let h = 1e-6;
+        for q in grid().step_by(7) {
+            let d = mass_matrix_partials(&Trig::new(&q));
+            for k in 0..3 {
+                let mut qp = q;
+                let mut qm = q;
+                qp[k] += h;
+                qm[k] -= h;
+                let num = (mass_matrix(&Trig::new(&qp)) - mass_matrix(&Trig::new(&qm))) / (2.0 * h);
+                let err = (num - d[k]).abs().max();
+                assert!(err < 1e-8, "dM/dq{} at {q:?}: err {err}", k + 1);
+            }
+        }
+    }
+
+    #[test]
+    fn gravity_jacobian_equals_central_differences() {
+        let h = 1e-6;
+        for q in grid().step_by(11) {
+            let j = gravity_jacobian(&Trig::new(&q));
+            for k in 0..3 {
+                let mut qp = q;
+                let mut qm = q;
+                qp[k] += h;
+                qm[k] -= h;
+                let num = (gravity(&Trig::new(&qp)) - gravity(&Trig::new(&qm))) / (2.0 * h);
+                assert!((num - j.column(k)).abs().max() < 1e-7);
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn prop_m_spd_and_mdot_minus_2c_skew(
+            q in proptest::array::uniform3(-10.0f64..10.0),
+            qd in proptest::array::uniform3(-20.0f64..20.0),
+        ) {
+            let (q, qd) = (Vector3::from(q), Vector3::from(qd));
+            let t = Trig::new(&q);
+            let m = mass_matrix(&t);
+            proptest::prop_assert_eq!(m, m.transpose());
+            proptest::prop_assert!(m.symmetric_eigenvalues().min() > 1.0);
+            let d = mass_matrix_partials(&t);
+            let n = (d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2]) - 2.0 * coriolis(&t, &qd);
+            proptest::prop_assert!((n + n.transpose()).abs().max() < 1e-11);
+        }
+    }
+
+    #[test]
+    fn mdot_minus_2c_is_skew_symmetric() {
+        let vels = [
+            Vector3::new(1.0, -2.0, 0.5),
+            Vector3::new(-3.0, 0.7, 4.0),
+            Vector3::new(12.0, 1.2, 4.9),
+        ];
+        for q in grid().step_by(5) {
+            let t = Trig::new(&q);
+            let d = mass_matrix_partials(&t);
+            for qd in &vels {
+                let mdot = d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2];
+                let n = mdot - 2.0 * coriolis(&t, qd);
+                let asym = (n + n.transpose()).abs().max();
+                assert!(asym < 1e-12, "N + N^T = {asym} at {q:?}");
+            }
+        }
+    }
+}

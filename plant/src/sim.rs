@@ -1,0 +1,259 @@
+//! The simulated arm: state, forward dynamics and the RK4 integrator of
+//! spec §5 (classical RK4, sub-steps, torque held over the period, friction
+//! evaluated at each stage's velocity).
+
+use crate::friction::Friction;
+use crate::model::{coriolis, gravity, mass_matrix, Trig};
+use common::config::ModelConfig;
+use common::DesiredSample;
+use nalgebra::Vector3;
+
+/// Why the plant refused to integrate.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// M(q) failed its Cholesky factorisation (should never happen for this arm).
+    #[error("inertia matrix is not positive definite at q = {q:?}")]
+    MassMatrixNotPositiveDefinite {
+        /// The configuration at which it failed.
+        q: [f64; 3],
+    },
+    /// The torque handed to the integrator is NaN or infinite.
+    #[error("torque is not finite: {tau:?}")]
+    NonFiniteTorque {
+        /// The torque.
+        tau: [f64; 3],
+    },
+    /// The state became NaN or infinite.
+    #[error("plant state is not finite: q = {q:?}, q' = {qd:?}")]
+    NonFiniteState {
+        /// Positions.
+        q: [f64; 3],
+        /// Velocities.
+        qd: [f64; 3],
+    },
+}
+
+/// Joint positions and velocities.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    /// q (rad)
+    pub q: Vector3<f64>,
+    /// q' (rad/s)
+    pub qd: Vector3<f64>,
+}
+
+/// Forward dynamics of the arm with friction and optional gravity.
+#[derive(Debug, Clone, Copy)]
+pub struct ArmDynamics {
+    friction: Friction,
+    gravity: bool,
+}
+
+impl ArmDynamics {
+    /// From the model configuration.
+    pub fn new(cfg: &ModelConfig) -> Self {
+        ArmDynamics {
+            friction: Friction::new(cfg),
+            gravity: cfg.gravity,
+        }
+    }
+
+    /// Frictionless, gravity-free arm (energy checks).
+    pub fn conservative() -> Self {
+        ArmDynamics {
+            friction: Friction::none(),
+            gravity: false,
+        }
+    }
+
+    /// q'' = M⁻¹ (tau − C q' − G − d_r(q', tau)).
+    #[inline]
+    pub fn acceleration(
+        &self,
+        s: &ArmState,
+        tau: &Vector3<f64>,
+    ) -> Result<Vector3<f64>, PlantError> {
+        if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
+            return Err(PlantError::NonFiniteState {
+                q: s.q.into(),
+                qd: s.qd.into(),
+            });
+        }
+        let t = Trig::new(&s.q);
+        let m = mass_matrix(&t);
+        let mut rhs = tau - coriolis(&t, &s.qd) * s.qd - self.friction.revised(&s.qd, tau);
+        if self.gravity {
+            rhs -= gravity(&t);
+        }
+        let chol = m
+            .cholesky()
+            .ok_or(PlantError::MassMatrixNotPositiveDefinite { q: s.q.into() })?;
+        Ok(chol.solve(&rhs))
+    }
+
+    /// One classical RK4 step of length `h` with the torque held.
+    #[inline]
+    pub fn rk4_step(
+        &self,
+        s: &ArmState,
+        tau: &Vector3<f64>,
+        h: f64,
+    ) -> Result<ArmState, PlantError> {
+        let k1v = s.qd;
+        let k1a = self.acceleration(s, tau)?;
+        let s2 = ArmState {
+            q: s.q + k1v * (h / 2.0),
+            qd: s.qd + k1a * (h / 2.0),
+        };
+        let k2v = s2.qd;
+        let k2a = self.acceleration(&s2, tau)?;
+        let s3 = ArmState {
+            q: s.q + k2v * (h / 2.0),
+            qd: s.qd + k2a * (h / 2.0),
+        };
+        let k3v = s3.qd;
+        let k3a = self.acceleration(&s3, tau)?;
+        let s4 = ArmState {
+            q: s.q + k3v * h,
+            qd: s.qd + k3a * h,
+        };
+        let k4v = s4.qd;
+        let k4a = self.acceleration(&s4, tau)?;
+        Ok(ArmState {
+            q: s.q + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0),
+            qd: s.qd + (k1a + k2a * 2.0 + k3a * 2.0 + k4a) * (h / 6.0),
+        })
+    }
+}
+
+/// The plant: the arm's state advanced one control period at a time.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    dynamics: ArmDynamics,
+    substeps: u32,
+    state: ArmState,
+}
+
+impl Plant {
+    /// A plant at rest at q = 0 (call [`Plant::reset`] before use).
+    pub fn new(cfg: &ModelConfig) -> Self {
+        Self::with_dynamics(ArmDynamics::new(cfg), cfg.substeps)
+    }
+
+    /// A plant with explicit dynamics and sub-step count.
+    pub fn with_dynamics(dynamics: ArmDynamics, substeps: u32) -> Self {
+        Plant {
+            dynamics,
+            substeps: substeps.max(1),
+            state: ArmState {
+                q: Vector3::zeros(),
+                qd: Vector3::zeros(),
+            },
+        }
+    }
+
+    /// The resetting condition: put the arm exactly on the desired trajectory.
+    pub fn reset(&mut self, start: &DesiredSample) {
+        self.state = ArmState {
+            q: start.q.into(),
+            qd: start.qd.into(),
+        };
+    }
+
+    /// Sets the state directly.
+    pub fn set_state(&mut self, state: ArmState) {
+        self.state = state;
+    }
+
+    /// Current state.
+    pub fn state(&self) -> &ArmState {
+        &self.state
+    }
+
+    /// Advances one control period `period_s` with `tau` held constant.
+    /// On error the state is left unchanged.
+    #[inline]
+    pub fn step(&mut self, tau: &Vector3<f64>, period_s: f64) -> Result<(), PlantError> {
+        if !tau.iter().all(|x| x.is_finite()) {
+            return Err(PlantError::NonFiniteTorque { tau: (*tau).into() });
+        }
+        let h = period_s / self.substeps as f64;
+        let mut s = self.state;
+        for _ in 0..self.substeps {
+            s = self.dynamics.rk4_step(&s, tau, h)?;
+        }
+        if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
+            return Err(PlantError::NonFiniteState {
+                q: s.q.into(),
+                qd: s.qd.into(),
+            });
+        }
+        self.state = s;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::kinetic_energy;
+
+    #[test]
+    fn unforced_conservative_arm_conserves_kinetic_energy() {
+        let mut p = Plant::with_dynamics(ArmDynamics::conservative(), 1);
+        p.set_state(ArmState {
+            q: Vector3::new(0.2, 1.0, -0.4),
+            qd: Vector3::new(1.5, -0.8, 2.0),
+        });
+        let e0 = kinetic_energy(&p.state().q, &p.state().qd);
+        let h = 1e-4;
+        let mut worst = 0.0f64;
+        for _ in 0..100_000 {
+            p.step(&Vector3::zeros(), h).unwrap();
+            let e = kinetic_energy(&p.state().q, &p.state().qd);
+            worst = worst.max(((e - e0) / e0).abs());
+        }
+        assert!(worst < 1e-9, "relative energy drift {worst}");
+        // The arm really moved (the test is not vacuous).
+        assert!(p.state().q[1] != 1.0 && p.state().q[2] != -0.4);
+    }
+
+    #[test]
+    fn joint_at_rest_under_small_torque_stays_at_rest() {
+        let cfg = ModelConfig {
+            gravity: false,
+            ..ModelConfig::default()
+        };
+        let mut p = Plant::new(&cfg);
+        let start = ArmState {
+            q: Vector3::new(1.0, 0.5, -0.3),
+            qd: Vector3::zeros(),
+        };
+        p.set_state(start);
+        let tau = Vector3::new(60.0, -99.0, 30.0); // |tau| < K = 100 on every joint
+        for _ in 0..1000 {
+            p.step(&tau, 1e-3).unwrap();
+        }
+        assert_eq!(p.state().qd, Vector3::zeros());
+        assert_eq!(p.state().q, start.q);
+        // Beyond the limit it breaks away.
+        p.step(&Vector3::new(300.0, 0.0, 0.0), 1e-3).unwrap();
+        assert!(p.state().qd[0] > 0.0);
+    }
+
+    #[test]
+    fn failed_step_leaves_state_unchanged() {
+        let mut p = Plant::new(&ModelConfig::default());
+        let before = ArmState {
+            q: Vector3::new(0.0, 1.0, 3.0),
+            qd: Vector3::zeros(),
+        };
+        p.set_state(before);
+        let err = p.step(&Vector3::new(f64::NAN, 0.0, 0.0), 1e-3).unwrap_err();
+        assert!(matches!(err, PlantError::NonFiniteTorque { .. }));
+        // A state that diverges is refused too.
+        let err = p.step(&Vector3::new(1e300, 0.0, 0.0), 1e-3).unwrap_err();
+        assert!(matches!(err, PlantError::NonFiniteState { .. }), "{err}");
+        assert_eq!(*p.state(), before);
+    }
+}
