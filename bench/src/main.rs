@@ -18,12 +18,15 @@ struct Cli {
 enum Command {
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
+    /// Micro-benchmark one controller step and one plant step.
+    Steps(bench::steps::StepsArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Offline(a) => bench::offline::run(a),
+        Command::Steps(a) => bench::steps::run(a).map(|_| ()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -30,6 +30,9 @@ pub struct PlotError {
     pub message: String,
 }
 
+/// A polyline's points.
+pub type Points = Vec<(f64, f64)>;
+
 /// One named polyline.
 pub struct Series<'a> {
     /// Legend label.
@@ -299,8 +302,7 @@ pub fn write_experiment_figures(
             .map(|(n, (e, _))| (time(n), e[j]))
             .collect()
     };
-    let errs: Vec<(Vec<(f64, f64)>, Vec<(f64, f64)>)> =
-        (0..3).map(|j| (err(first, j), err(last, j))).collect();
+    let errs: Vec<(Points, Points)> = (0..3).map(|j| (err(first, j), err(last, j))).collect();
     let titles: Vec<String> = (0..3)
         .map(|j| format!("joint {} position error", j + 1))
         .collect();

@@ -383,7 +383,14 @@ impl Config {
     fn from_table(table: toml::Table) -> Result<Config, ConfigError> {
         serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
             let key = e.path().to_string();
-            let message = e.inner().to_string();
+            // toml appends "in `key`" on a second line; the key is given already.
+            let message = e
+                .inner()
+                .to_string()
+                .lines()
+                .next()
+                .unwrap_or_default()
+                .to_string();
             ConfigError::Schema {
                 key: if key == "." { "<root>".into() } else { key },
                 message: message.trim().to_string(),

@@ -2,6 +2,7 @@
 //! desired trajectory and the wire types with their service names.
 #![deny(missing_docs)]
 
+pub mod alloc_count;
 pub mod config;
 pub mod schedule;
 pub mod trajectory;

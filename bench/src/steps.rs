@@ -1,0 +1,80 @@
+//! `bench steps`: micro-benchmark of one controller step and one plant step.
+
+use common::{Config, Trajectory};
+use controller::DoIlc;
+use hdrhistogram::Histogram;
+use plant::Plant;
+use std::time::Instant;
+
+/// Arguments of `bench steps`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StepsArgs {
+    /// Number of timed steps of each kind.
+    #[arg(long, default_value_t = 120_000)]
+    pub iterations: u64,
+}
+
+/// Percentiles of one timed step, in nanoseconds.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct StepFigures {
+    /// Median.
+    pub p50_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// Maximum.
+    pub max_ns: u64,
+}
+
+fn figures(h: &Histogram<u64>) -> StepFigures {
+    StepFigures {
+        p50_ns: h.value_at_quantile(0.5),
+        p99_ns: h.value_at_quantile(0.99),
+        max_ns: h.max(),
+    }
+}
+
+/// Times the controller step (law + learning update) and the plant step
+/// (all RK4 sub-steps) on the real trajectory, each call on its own.
+pub fn run(args: &StepsArgs) -> anyhow::Result<(StepFigures, StepFigures)> {
+    let cfg = Config::default();
+    let mut law = DoIlc::new(&cfg);
+    let mut plant = Plant::new(&cfg.model);
+    let traj = Trajectory::new(&cfg.trajectory);
+    let ticks = cfg.ticks_per_trial() as u64;
+    let period = cfg.period_s();
+    let mut hc = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3)?;
+    let mut hp = hc.clone();
+    for i in 0..args.iterations {
+        let n = (i % ticks) as usize;
+        if n == 0 {
+            plant.reset(&traj.at(0.0));
+        }
+        let s = *plant.state();
+        let (q, qd) = (s.q.into(), s.qd.into());
+        let t0 = Instant::now();
+        let out = law.compute(n, &q, &qd);
+        law.learn(n, &out.z);
+        let t1 = Instant::now();
+        plant.step(&std::hint::black_box(out.tau), period)?;
+        let t2 = Instant::now();
+        hc.saturating_record((t1 - t0).as_nanos() as u64);
+        hp.saturating_record((t2 - t1).as_nanos() as u64);
+    }
+    let (c, p) = (figures(&hc), figures(&hp));
+    println!(
+        "{:<42} {:>9} {:>9} {:>9}",
+        "step (timed one by one)", "p50 ns", "p99 ns", "max ns"
+    );
+    println!(
+        "{:<42} {:>9} {:>9} {:>9}",
+        "controller: law + learning update", c.p50_ns, c.p99_ns, c.max_ns
+    );
+    println!(
+        "{:<42} {:>9} {:>9} {:>9}",
+        format!("plant: {} RK4 sub-steps with friction", cfg.model.substeps),
+        p.p50_ns,
+        p.p99_ns,
+        p.max_ns
+    );
+    Ok((c, p))
+}
