@@ -2,7 +2,9 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod observer;
 pub mod offline;
 pub mod plots;
 pub mod report;
+pub mod run;
 pub mod steps;

@@ -3,6 +3,9 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+#[global_allocator]
+static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+
 #[derive(Parser)]
 #[command(
     name = "bench",
@@ -16,27 +19,39 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the loop for real: plant and controller as two processes over iceoryx2 (the main job).
+    Run(bench::run::RunArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
+    /// The plant process (what `bench run` starts; same as the `plant` binary).
+    Plant(plant::process::PlantArgs),
+    /// The controller process (what `bench run` starts; same as the `controller` binary).
+    Controller(controller::process::ControllerArgs),
     /// Micro-benchmark one controller step and one plant step.
     Steps(bench::steps::StepsArgs),
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result = match &cli.command {
-        Command::Offline(a) => bench::offline::run(a),
-        Command::Steps(a) => bench::steps::run(a).map(|_| ()),
-    };
+fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
             if e.downcast_ref::<common::ConfigError>().is_some() {
-                ExitCode::from(common::ConfigError::EXIT_CODE as u8)
+                ExitCode::from(common::exit::CONFIG)
             } else {
-                ExitCode::FAILURE
+                ExitCode::from(common::exit::FAILURE)
             }
         }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match &cli.command {
+        Command::Run(a) => exit_for(bench::run::run(a)),
+        Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
+        Command::Plant(a) => plant::process::main_with(a),
+        Command::Controller(a) => controller::process::main_with(a),
+        Command::Steps(a) => exit_for(bench::steps::run(a).map(|_| 0)),
     }
 }

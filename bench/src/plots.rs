@@ -337,3 +337,68 @@ pub fn write_experiment_figures(
     written.push(path);
     Ok(written)
 }
+
+/// OSADL-style latency plot: samples per 1 us bucket on a log scale, one
+/// line per histogram, the floor (if given) drawn dashed in grey.
+pub fn write_latency_histograms(
+    path: &Path,
+    hists: &[common::stats::StoredHistogram],
+    floor: Option<&common::stats::StoredHistogram>,
+) -> Result<(), PlotError> {
+    let decode = |h: &common::stats::StoredHistogram| -> Result<Points, PlotError> {
+        let d = h.decode().map_err(|e| PlotError {
+            path: path.display().to_string(),
+            message: e,
+        })?;
+        let inner = d.inner();
+        if inner.is_empty() {
+            return Ok(Vec::new());
+        }
+        // 1 us buckets up to the max (coarser past 2 ms to bound the point count).
+        let step = if inner.max() > 2_000_000 {
+            10_000
+        } else {
+            1_000
+        };
+        Ok(inner
+            .iter_linear(step)
+            .filter(|v| v.count_since_last_iteration() > 0)
+            .map(|v| {
+                (
+                    v.value_iterated_to() as f64 / 1000.0,
+                    v.count_since_last_iteration() as f64,
+                )
+            })
+            .collect())
+    };
+    let mut data: Vec<(String, Points, bool)> = Vec::new();
+    if let Some(f) = floor {
+        data.push((format!("{} (floor)", f.name), decode(f)?, true));
+    }
+    for h in hists {
+        data.push((h.name.clone(), decode(h)?, false));
+    }
+    let series: Vec<Series> = data
+        .iter()
+        .enumerate()
+        .map(|(i, (label, pts, dashed))| Series {
+            label,
+            color: if *dashed { PALETTE[5] } else { PALETTE[i % 5] },
+            points: pts,
+            dashed: *dashed,
+        })
+        .collect();
+    draw_grid(
+        path,
+        (1200, 700),
+        1,
+        1,
+        &[Panel {
+            title: "latency histograms (samples per bucket)",
+            x_label: "latency (us)",
+            y_label: "samples",
+            log_y: true,
+            series,
+        }],
+    )
+}

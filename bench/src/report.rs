@@ -189,3 +189,67 @@ mod tests {
         );
     }
 }
+
+/// A table of histogram percentiles in microseconds; with a floor, each
+/// p50/p99 is also given as a ratio to the floor's.
+pub fn histogram_table(
+    hists: &[common::stats::StoredHistogram],
+    floor: Option<&common::stats::StoredHistogram>,
+) -> String {
+    use common::stats::us;
+    let mut s = format!(
+        "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>7} {:>7}",
+        "histogram (us)",
+        "count",
+        "p50",
+        "p90",
+        "p99",
+        "p99.9",
+        "p99.99",
+        "max",
+        ">100us",
+        ">500us"
+    );
+    if floor.is_some() {
+        s.push_str(&format!(" {:>8} {:>8}", "p50/flr", "p99/flr"));
+    }
+    s.push('\n');
+    let mut row = |h: &common::stats::StoredHistogram| {
+        let m = &h.summary;
+        s.push_str(&format!(
+            "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>7} {:>7}",
+            h.name,
+            m.count,
+            us(m.p50_ns),
+            us(m.p90_ns),
+            us(m.p99_ns),
+            us(m.p999_ns),
+            us(m.p9999_ns),
+            us(m.max_ns),
+            m.over_100us,
+            m.over_500us
+        ));
+        if let Some(f) = floor {
+            let r = |a: u64, b: u64| {
+                if b == 0 {
+                    "-".to_string()
+                } else {
+                    format!("{:.2}", a as f64 / b as f64)
+                }
+            };
+            s.push_str(&format!(
+                " {:>8} {:>8}",
+                r(m.p50_ns, f.summary.p50_ns),
+                r(m.p99_ns, f.summary.p99_ns)
+            ));
+        }
+        s.push('\n');
+    };
+    if let Some(f) = floor {
+        row(f);
+    }
+    for h in hists {
+        row(h);
+    }
+    s
+}

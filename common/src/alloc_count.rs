@@ -13,6 +13,9 @@ thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
     static COUNT: Cell<u64> = const { Cell::new(0) };
     static BYTES: Cell<u64> = const { Cell::new(0) };
+    static IN_IPC: Cell<bool> = const { Cell::new(false) };
+    static IPC_COUNT: Cell<u64> = const { Cell::new(0) };
+    static IPC_BYTES: Cell<u64> = const { Cell::new(0) };
 }
 
 /// The system allocator with per-thread counting of allocations made while armed.
@@ -26,6 +29,10 @@ fn note(size: usize) {
         if armed.get() {
             let _ = COUNT.try_with(|c| c.set(c.get() + 1));
             let _ = BYTES.try_with(|b| b.set(b.get() + size as u64));
+            if IN_IPC.try_with(|f| f.get()).unwrap_or(false) {
+                let _ = IPC_COUNT.try_with(|c| c.set(c.get() + 1));
+                let _ = IPC_BYTES.try_with(|b| b.set(b.get() + size as u64));
+            }
         }
     });
 }
@@ -117,4 +124,60 @@ pub fn count_allocations<R>(f: impl FnOnce() -> R) -> (R, AllocStats) {
     let s = scope.stats();
     drop(scope);
     (r, s)
+}
+
+/// Runs `f` (a call into iceoryx2) so that allocations it makes while
+/// counting is armed are attributed to the IPC layer as well as to the total.
+#[inline]
+pub fn in_ipc<R>(f: impl FnOnce() -> R) -> R {
+    let was = IN_IPC.with(|x| x.replace(true));
+    let r = f();
+    IN_IPC.with(|x| x.set(was));
+    r
+}
+
+/// Allocations counted inside [`in_ipc`] on this thread so far (only while armed).
+pub fn thread_ipc_stats() -> AllocStats {
+    AllocStats {
+        count: IPC_COUNT.with(|c| c.get()),
+        bytes: IPC_BYTES.with(|b| b.get()),
+    }
+}
+
+/// Allocation figures of a real-time loop, split by who allocated.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct CycleAllocations {
+    /// Cycles counted.
+    pub cycles: u64,
+    /// Allocations made by the project's own code in those cycles (must be 0).
+    pub project_count: u64,
+    /// Allocations made inside iceoryx2 calls in those cycles.
+    pub ipc_count: u64,
+    /// Bytes requested inside iceoryx2 calls.
+    pub ipc_bytes: u64,
+    /// Whether a counting allocator was installed (false: the figures mean nothing).
+    pub counter_installed: bool,
+}
+
+impl CycleAllocations {
+    /// Figures of this thread since `start`/`ipc_start` were taken.
+    pub fn since(cycles: u64, start: AllocStats, ipc_start: AllocStats) -> Self {
+        let (now, ipc) = (thread_stats(), thread_ipc_stats());
+        let total = now.count - start.count;
+        let ipc_count = ipc.count - ipc_start.count;
+        CycleAllocations {
+            cycles,
+            project_count: total - ipc_count,
+            ipc_count,
+            ipc_bytes: ipc.bytes - ipc_start.bytes,
+            counter_installed: counter_installed(),
+        }
+    }
+}
+
+/// True when the [`CountingAllocator`] is this process's global allocator
+/// (checked by making one armed allocation).
+pub fn counter_installed() -> bool {
+    let (_, s) = count_allocations(|| std::hint::black_box(Box::new(0u64)));
+    s.count > 0
 }

@@ -1,10 +1,19 @@
 //! Shared by the plant, the controller and the bench: the configuration, the
-//! desired trajectory and the wire types with their service names.
+//! trajectory and trial schedule, the wire types and service names, the
+//! iceoryx2 plumbing, real-time setup, statistics and the counting allocator.
 #![deny(missing_docs)]
 
 pub mod alloc_count;
+pub mod cli;
+pub mod clock;
 pub mod config;
+pub mod exit;
+pub mod ipc;
+pub mod rt;
 pub mod schedule;
+pub mod signals;
+pub mod spsc;
+pub mod stats;
 pub mod trajectory;
 pub mod wire;
 

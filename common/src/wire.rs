@@ -46,8 +46,9 @@ pub struct JointState {
     pub qd: [f64; 3],
     /// `FLAG_*` bits.
     pub flags: u32,
-    /// Explicit padding, always zero.
-    pub reserved: u32,
+    /// Deadline misses the plant has counted so far in this run (a health
+    /// counter for observers; it also fills what would be padding).
+    pub misses: u32,
 }
 
 /// The controller's answer to one state.

@@ -6,7 +6,10 @@ pub mod conditions;
 pub mod law;
 pub mod lockstep;
 pub mod metrics;
+pub mod process;
 
 pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
-pub use lockstep::{run_lockstep, LockstepResult, TrialTrace};
+pub use lockstep::{
+    run_lockstep, run_lockstep_with_faults, FaultPattern, LockstepResult, TrialTrace,
+};
 pub use metrics::{MetricsAccumulator, TrialMetrics};

@@ -7,7 +7,9 @@ use crate::law::DoIlc;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use common::{Config, Trajectory, TrialSchedule};
 use nalgebra::Vector3;
+use plant::process::fallback_torque;
 use plant::{Plant, PlantError};
+use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 /// Every state and torque of one trial, for the paper's figures.
@@ -51,10 +53,33 @@ pub struct LockstepResult {
     pub ticks: u64,
 }
 
+/// The faults of a real-time run, to replay them offline: ticks whose torque
+/// missed its deadline (the plant applied the fallback) and states the
+/// controller skipped (it never computed or learned from them).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FaultPattern {
+    /// Seqs at which the plant applied the fallback torque.
+    pub missed: BTreeSet<u64>,
+    /// Seqs the controller never answered nor learned from.
+    pub skipped: BTreeSet<u64>,
+}
+
 /// Runs every trial of `cfg` in lockstep. `on_trial` is called after each
 /// trial with its metrics (for progress output).
 pub fn run_lockstep(
     cfg: &Config,
+    on_trial: impl FnMut(&TrialMetrics),
+) -> Result<LockstepResult, PlantError> {
+    run_lockstep_with_faults(cfg, &FaultPattern::default(), on_trial)
+}
+
+/// [`run_lockstep`] with the faults of a real-time run replayed: the plant
+/// applies the configured fallback at each missed seq, and the controller
+/// does nothing at each skipped seq. A real-time run and its replay give the
+/// same numbers to the last bit.
+pub fn run_lockstep_with_faults(
+    cfg: &Config,
+    faults: &FaultPattern,
     mut on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, PlantError> {
     let schedule = TrialSchedule::new(cfg);
@@ -70,6 +95,7 @@ pub fn run_lockstep(
     let mut first = TrialTrace::with_capacity(1, n);
     let mut last = TrialTrace::with_capacity(last_trial, n);
     let mut max_abs_tau = [0.0f64; 3];
+    let mut last_tau = Vector3::zeros();
     let t0 = Instant::now();
     for seq in 0..schedule.total_ticks() {
         let place = schedule.place(seq, 1);
@@ -78,20 +104,32 @@ pub fn run_lockstep(
         }
         let s = *plant.state();
         let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
-        let out = law.compute(place.index as usize, &q, &qd);
-        law.learn(place.index as usize, &out.z);
-        acc.push(&out.e, &out.ed);
+        let answer = if faults.skipped.contains(&seq) {
+            None
+        } else {
+            let out = law.compute(place.index as usize, &q, &qd);
+            law.learn(place.index as usize, &out.z);
+            acc.push(&out.e, &out.ed);
+            Some(out.tau)
+        };
+        let tau = match answer {
+            Some(t) if !faults.missed.contains(&seq) => {
+                last_tau = t;
+                t
+            }
+            _ => fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &cfg.plant.brake_gain),
+        };
         for i in 0..3 {
-            max_abs_tau[i] = max_abs_tau[i].max(out.tau[i].abs());
+            max_abs_tau[i] = max_abs_tau[i].max(tau[i].abs());
         }
         for trace in [&mut first, &mut last] {
             if trace.trial == place.trial {
                 trace.q.push(q);
                 trace.qd.push(qd);
-                trace.tau.push(out.tau.into());
+                trace.tau.push(tau.into());
             }
         }
-        plant.step(&out.tau, period)?;
+        plant.step(&tau, period)?;
         if place.trial_end {
             let m = acc.finish(place.trial);
             on_trial(&m);

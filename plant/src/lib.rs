@@ -4,6 +4,7 @@
 
 pub mod friction;
 pub mod model;
+pub mod process;
 pub mod sim;
 
 pub use friction::Friction;

@@ -1,0 +1,178 @@
+//! The bench's observer: an extra subscriber on both streams that logs every
+//! sample to CSV and keeps the first and last trial for the plots.
+//!
+//! It can never stall the loop: its subscribers have a bounded buffer with
+//! safe overflow (the publisher overwrites the oldest sample and never
+//! waits), and every sample lost that way is counted from the seq gaps.
+
+use common::ipc::{LoopServices, ObserverPorts};
+use common::wire::{JointState, TorqueCommand};
+use controller::TrialTrace;
+use serde::{Deserialize, Serialize};
+use std::io::{BufWriter, Write};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Header of `samples-state.csv`.
+pub const STATE_CSV_HEADER: &str =
+    "seq,trial,index,t_sched_ns,t_wake_ns,t_publish_ns,q1,q2,q3,qd1,qd2,qd3,flags,misses";
+/// Header of `samples-torque.csv`.
+pub const TORQUE_CSV_HEADER: &str = "seq,trial,tau1,tau2,tau3,t_receive_ns,t_send_ns,flags";
+
+/// What the observer saw.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObserverStats {
+    /// States logged.
+    pub states_logged: u64,
+    /// Torques logged.
+    pub torques_logged: u64,
+    /// States lost (overwritten before the observer read them).
+    pub states_lost: u64,
+    /// Torques lost.
+    pub torques_lost: u64,
+}
+
+/// Live figures for the progress line.
+#[derive(Debug, Default)]
+pub struct Progress {
+    /// Trial of the newest state.
+    pub trial: AtomicU32,
+    /// Plant's miss counter in the newest state.
+    pub misses: AtomicU32,
+    /// Newest seq seen.
+    pub seq: AtomicU64,
+}
+
+/// What the observer hands back at the end.
+pub struct ObserverResult {
+    /// Counters.
+    pub stats: ObserverStats,
+    /// First trial's states and torques (complete only if nothing was lost in it).
+    pub first: TrialTrace,
+    /// Last trial's.
+    pub last: TrialTrace,
+}
+
+/// Runs the observer until `stop` is set, then drains once more.
+pub fn observe(
+    services: &LoopServices,
+    dir: &Path,
+    last_trial: u32,
+    stop: Arc<AtomicBool>,
+    progress: Arc<Progress>,
+) -> std::io::Result<ObserverResult> {
+    let ports = ObserverPorts::new(services).map_err(std::io::Error::other)?;
+    let mut sf = BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(dir.join("samples-state.csv"))?,
+    );
+    let mut tf = BufWriter::with_capacity(
+        1 << 20,
+        std::fs::File::create(dir.join("samples-torque.csv"))?,
+    );
+    writeln!(sf, "{STATE_CSV_HEADER}")?;
+    writeln!(tf, "{TORQUE_CSV_HEADER}")?;
+    let mut stats = ObserverStats::default();
+    let (mut next_state, mut next_torque): (Option<u64>, Option<u64>) = (None, None);
+    let mut first = TrialTrace {
+        trial: 1,
+        ..Default::default()
+    };
+    let mut last = TrialTrace {
+        trial: last_trial,
+        ..Default::default()
+    };
+    // torque per seq of the traced trials, filled as torques arrive
+    let mut pending_tau: std::collections::BTreeMap<u64, [f64; 3]> = Default::default();
+    let mut traced_seqs: Vec<(u32, u64)> = Vec::new();
+    loop {
+        let stopping = stop.load(Ordering::SeqCst);
+        while let Ok(Some(s)) = ports.state_sub.receive() {
+            let s: JointState = *s;
+            if s.flags & (common::wire::FLAG_RUN_COMPLETE | common::wire::FLAG_SHUTDOWN) != 0
+                && s.trial == 0
+            {
+                continue;
+            }
+            if let Some(n) = next_state {
+                stats.states_lost += s.seq.saturating_sub(n);
+            }
+            next_state = Some(s.seq + 1);
+            stats.states_logged += 1;
+            writeln!(
+                sf,
+                "{},{},{},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{},{}",
+                s.seq,
+                s.trial,
+                s.index,
+                s.t_sched_ns,
+                s.t_wake_ns,
+                s.t_publish_ns,
+                s.q[0],
+                s.q[1],
+                s.q[2],
+                s.qd[0],
+                s.qd[1],
+                s.qd[2],
+                s.flags,
+                s.misses
+            )?;
+            progress.trial.store(s.trial, Ordering::Relaxed);
+            progress.misses.store(s.misses, Ordering::Relaxed);
+            progress.seq.store(s.seq, Ordering::Relaxed);
+            let trace = if s.trial == 1 {
+                Some(&mut first)
+            } else if s.trial == last_trial {
+                Some(&mut last)
+            } else {
+                None
+            };
+            if let Some(trace) = trace {
+                if trace.q.len() == s.index as usize {
+                    trace.q.push(s.q);
+                    trace.qd.push(s.qd);
+                    traced_seqs.push((s.trial, s.seq));
+                }
+            }
+        }
+        while let Ok(Some(t)) = ports.torque_sub.receive() {
+            let t: TorqueCommand = *t;
+            if t.flags & common::wire::FLAG_SHUTDOWN != 0 {
+                continue;
+            }
+            if let Some(n) = next_torque {
+                stats.torques_lost += t.seq.saturating_sub(n);
+            }
+            next_torque = Some(t.seq + 1);
+            stats.torques_logged += 1;
+            writeln!(
+                tf,
+                "{},{},{:?},{:?},{:?},{},{},{}",
+                t.seq, t.trial, t.tau[0], t.tau[1], t.tau[2], t.t_receive_ns, t.t_send_ns, t.flags
+            )?;
+            if t.trial == 1 || t.trial == last_trial {
+                pending_tau.insert(t.seq, t.tau);
+            }
+        }
+        if stopping {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    sf.flush()?;
+    tf.flush()?;
+    for (trial, seq) in traced_seqs {
+        let tau = pending_tau.get(&seq).copied().unwrap_or([f64::NAN; 3]);
+        if trial == 1 {
+            first.tau.push(tau);
+        } else {
+            last.tau.push(tau);
+        }
+    }
+    if last_trial == 1 {
+        last = first.clone();
+    }
+    Ok(ObserverResult { stats, first, last })
+}

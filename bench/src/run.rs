@@ -1,0 +1,518 @@
+//! `bench run`: the product's main job. Starts the plant and the controller
+//! as two child processes (this same executable, subcommands `plant` and
+//! `controller`), watches them, logs both streams, and reports.
+
+use crate::cli::{ConfigArgs, TaskArgs};
+use crate::observer::{self, ObserverResult, ObserverStats, Progress};
+use crate::report;
+use anyhow::Context;
+use common::stats::StoredHistogram;
+use common::Config;
+use controller::process::ControllerReport;
+use controller::TrialMetrics;
+use plant::process::PlantReport;
+use serde::{Deserialize, Serialize};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Arguments of `bench run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    /// Configuration.
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    /// Trial shape.
+    pub task: TaskArgs,
+    /// Output folder (default: out/run-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Controller wait strategy (overrides controller.wait).
+    #[arg(long, value_enum)]
+    pub wait: Option<controller::process::WaitArg>,
+    /// Do not subscribe to the streams nor log them (to measure the observer's cost).
+    #[arg(long)]
+    pub no_observer: bool,
+    /// Skip the PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Fail if any real-time setting is refused.
+    #[arg(long)]
+    pub strict: bool,
+}
+
+/// `report.json` of `bench run`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    /// What produced it.
+    pub command: String,
+    /// Version of this program.
+    pub version: String,
+    /// The configuration used (every key).
+    pub config: Config,
+    /// Exit codes of plant and controller.
+    pub exit_codes: ChildExits,
+    /// Per-trial metrics (from the controller).
+    pub trials: Vec<TrialMetrics>,
+    /// The plant's statistics.
+    pub plant: Option<PlantReport>,
+    /// The controller's statistics.
+    pub controller: Option<ControllerReport>,
+    /// The observer's counts (None with --no-observer).
+    pub observer: Option<ObserverStats>,
+    /// Wall time of the run (s).
+    pub wall_s: f64,
+    /// The run replayed offline with its own faults: must be identical.
+    pub replay: Option<ReplayCheck>,
+}
+
+/// Result of replaying a run offline with the same faults (design §3: the
+/// trajectory depends only on the samples, never on when they arrived).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ReplayCheck {
+    /// Misses replayed (fallback applied at the same seqs).
+    pub misses_replayed: usize,
+    /// Controller skips replayed.
+    pub skips_replayed: usize,
+    /// Trials compared.
+    pub trials_compared: usize,
+    /// Every metric of every compared trial has the same bits.
+    pub identical: bool,
+    /// First difference, if any.
+    pub first_difference: Option<String>,
+}
+
+/// Replays a completed run offline with its faults and compares the trial
+/// metrics bit for bit. None when the run cannot be replayed (it did not
+/// complete, or recorded more faults than it could list).
+pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
+    let p = r.plant.as_ref()?;
+    let c = r.controller.as_ref()?;
+    if p.exit != plant::process::PlantExit::Completed
+        || p.missed_seqs_truncated
+        || c.skipped_seqs_truncated
+    {
+        return None;
+    }
+    let faults = controller::FaultPattern {
+        missed: p.missed_seqs.iter().copied().collect(),
+        skipped: c.skipped_seqs.iter().copied().collect(),
+    };
+    let offline = controller::run_lockstep_with_faults(cfg, &faults, |_| {}).ok()?;
+    let mut first_difference = None;
+    for (a, b) in r.trials.iter().zip(&offline.metrics) {
+        let bits = |m: &TrialMetrics| {
+            let mut v = vec![m.trial as u64, m.samples as u64];
+            for j in 0..3 {
+                v.extend([
+                    m.max_abs_e[j].to_bits(),
+                    m.rms_e[j].to_bits(),
+                    m.max_abs_ed[j].to_bits(),
+                ]);
+            }
+            v
+        };
+        if bits(a) != bits(b) && first_difference.is_none() {
+            first_difference = Some(format!("trial {}: run {:?} vs replay {:?}", a.trial, a, b));
+        }
+    }
+    let trials_compared = r.trials.len().min(offline.metrics.len());
+    let identical = first_difference.is_none() && r.trials.len() == offline.metrics.len();
+    if first_difference.is_none() && !identical {
+        first_difference = Some(format!(
+            "run has {} trials, replay {}",
+            r.trials.len(),
+            offline.metrics.len()
+        ));
+    }
+    Some(ReplayCheck {
+        misses_replayed: faults.missed.len(),
+        skips_replayed: faults.skipped.len(),
+        trials_compared,
+        identical,
+        first_difference,
+    })
+}
+
+/// Exit codes of the two children (None: killed by a signal).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ChildExits {
+    /// Plant.
+    pub plant: Option<i32>,
+    /// Controller.
+    pub controller: Option<i32>,
+}
+
+/// What `run_loop_processes` gives back.
+pub struct LoopRun {
+    /// The report (also written as report.json).
+    pub report: RunReport,
+    /// Folder of the run.
+    pub dir: PathBuf,
+    /// What the observer saw (None with --no-observer).
+    pub observed: Option<ObserverResult>,
+}
+
+fn spawn_child(
+    role: &str,
+    cfg_args: &[String],
+    extra: &[String],
+    dir: &Path,
+) -> anyhow::Result<Child> {
+    let exe = std::env::current_exe().context("locating the bench executable")?;
+    let log = std::fs::File::create(dir.join(format!("{role}.log")))
+        .with_context(|| format!("creating {role}.log"))?;
+    let err = log.try_clone()?;
+    Command::new(exe)
+        .arg(role)
+        .args(cfg_args)
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::from(log))
+        .stderr(Stdio::from(err))
+        .spawn()
+        .with_context(|| format!("starting the {role} process"))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
+    std::fs::read(path)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
+}
+
+/// Lines of `trials.jsonl` written so far (progress).
+fn trials_so_far(path: &Path) -> Vec<TrialMetrics> {
+    std::fs::read_to_string(path)
+        .map(|t| {
+            t.lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Starts plant and controller with one configuration, watches them to the
+/// end, and collects everything. Shared by `bench run` and `bench jitter`.
+pub fn run_loop_processes(
+    cfg: &Config,
+    cfg_args: &[String],
+    dir: &Path,
+    with_observer: bool,
+    show_progress: bool,
+) -> anyhow::Result<LoopRun> {
+    let t_start = Instant::now();
+    // Files of an earlier run in the same folder must not be mistaken for this one's.
+    for f in ["plant.json", "controller.json", "trials.jsonl"] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+    let mut plant = spawn_child(
+        "plant",
+        cfg_args,
+        &[
+            "--stats-out".into(),
+            dir.join("plant.json").display().to_string(),
+        ],
+        dir,
+    )?;
+    let mut observer_thread = None;
+    let stop = Arc::new(AtomicBool::new(false));
+    let progress = Arc::new(Progress::default());
+    if with_observer {
+        let cfg2 = cfg.clone();
+        let dir2 = dir.to_path_buf();
+        let (stop2, prog2) = (stop.clone(), progress.clone());
+        observer_thread = Some(std::thread::spawn(
+            move || -> anyhow::Result<ObserverResult> {
+                let (node, _) = common::ipc::create_node(&cfg2.services.prefix, "bench-observer")?;
+                let services =
+                    common::ipc::LoopServices::open(&node, &cfg2, Duration::from_secs(30), false)?;
+                Ok(observer::observe(
+                    &services,
+                    &dir2,
+                    cfg2.task.trials,
+                    stop2,
+                    prog2,
+                )?)
+            },
+        ));
+    }
+    let mut controller = spawn_child(
+        "controller",
+        cfg_args,
+        &[
+            "--stats-out".into(),
+            dir.join("controller.json").display().to_string(),
+            "--metrics-out".into(),
+            dir.join("trials.jsonl").display().to_string(),
+        ],
+        dir,
+    )?;
+    let total_trials = cfg.task.trials;
+    let tty = std::io::stderr().is_terminal();
+    let (mut plant_code, mut ctrl_code) = (None, None);
+    let (mut plant_done, mut ctrl_done) = (false, false);
+    let mut shown = 0usize;
+    let mut forwarded = false;
+    while !(plant_done && ctrl_done) {
+        if common::signals::stop_requested() && !forwarded {
+            for c in [&plant, &controller] {
+                // SAFETY: plain kill(2) on our own children.
+                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            }
+            forwarded = true;
+        }
+        if !plant_done {
+            if let Some(s) = plant.try_wait()? {
+                plant_code = s.code();
+                plant_done = true;
+            }
+        }
+        if !ctrl_done {
+            if let Some(s) = controller.try_wait()? {
+                ctrl_code = s.code();
+                ctrl_done = true;
+            }
+        }
+        if show_progress {
+            let done = trials_so_far(&dir.join("trials.jsonl"));
+            let misses = progress.misses.load(Ordering::Relaxed);
+            let last = done.last().map(|m| {
+                format!(
+                    "{:.2e}/{:.2e}/{:.2e}",
+                    m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2]
+                )
+            });
+            let last = last.unwrap_or_else(|| "-".into());
+            if tty {
+                let width = 30usize;
+                let filled = (done.len() * width) / total_trials.max(1) as usize;
+                eprint!(
+                    "\r[{}{}] trial {}/{}  last max|e| {}  misses {}   ",
+                    "#".repeat(filled),
+                    "-".repeat(width - filled),
+                    (done.len() + 1).min(total_trials as usize),
+                    total_trials,
+                    last,
+                    misses
+                );
+            } else {
+                for m in done.iter().skip(shown) {
+                    eprintln!(
+                        "trial {}/{} done: max|e| {:.3e} {:.3e} {:.3e}, plant misses so far {}",
+                        m.trial,
+                        total_trials,
+                        m.max_abs_e[0],
+                        m.max_abs_e[1],
+                        m.max_abs_e[2],
+                        misses
+                    );
+                }
+            }
+            shown = done.len();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if show_progress && tty {
+        eprintln!();
+    }
+    stop.store(true, Ordering::SeqCst);
+    let observed = match observer_thread {
+        Some(t) => match t.join() {
+            Ok(Ok(r)) => Some(r),
+            Ok(Err(e)) => {
+                eprintln!("warning: the observer failed: {e:#}");
+                None
+            }
+            Err(_) => None,
+        },
+        None => None,
+    };
+    let plant_report: Option<PlantReport> = read_json(&dir.join("plant.json"));
+    let ctrl_report: Option<ControllerReport> = read_json(&dir.join("controller.json"));
+    let trials = ctrl_report
+        .as_ref()
+        .map(|c| c.trials.clone())
+        .unwrap_or_else(|| trials_so_far(&dir.join("trials.jsonl")));
+    let report = RunReport {
+        command: "run".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+        config: cfg.clone(),
+        exit_codes: ChildExits {
+            plant: plant_code,
+            controller: ctrl_code,
+        },
+        trials,
+        plant: plant_report,
+        controller: ctrl_report,
+        observer: observed.as_ref().map(|o| o.stats.clone()),
+        wall_s: t_start.elapsed().as_secs_f64(),
+        replay: None,
+    };
+    let mut report = report;
+    report.replay = replay_check(cfg, &report);
+    Ok(LoopRun {
+        report,
+        dir: dir.to_path_buf(),
+        observed,
+    })
+}
+
+/// All histograms of a run: plant's then controller's.
+pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
+    let mut v = Vec::new();
+    if let Some(p) = &r.plant {
+        v.extend(p.histograms.iter().cloned());
+    }
+    if let Some(c) = &r.controller {
+        v.extend(c.histograms.iter().cloned());
+    }
+    v
+}
+
+/// The timing summary printed after a run.
+pub fn timing_summary(r: &RunReport) -> String {
+    let mut s = report::histogram_table(&histograms(r), None);
+    if let Some(p) = &r.plant {
+        let c = &p.misses_by_cause;
+        s.push_str(&format!(
+            "ticks {}: answered {}, missed {} (plant woke late {}, controller woke late {}, controller computed late {}, delivery late {}, unanswered {}, rejected torque {}); late answers discarded {}\n",
+            p.ticks, p.answered, p.missed, c.plant_woke_late, c.controller_woke_late, c.controller_computed_late, c.delivery_late, c.unanswered, c.rejected_torque, p.stale_torques
+        ));
+        s.push_str(&format!(
+            "allocations in real-time cycles: plant {} by project code, {} inside iceoryx2 ({} B) over {} cycles",
+            p.allocations.project_count, p.allocations.ipc_count, p.allocations.ipc_bytes, p.allocations.cycles
+        ));
+    }
+    if let Some(c) = &r.controller {
+        s.push_str(&format!(
+            "; controller {} by project code, {} inside iceoryx2 ({} B) over {} cycles\n",
+            c.allocations.project_count,
+            c.allocations.ipc_count,
+            c.allocations.ipc_bytes,
+            c.allocations.cycles
+        ));
+        s.push_str(&format!(
+            "controller: wait {}, answered {}, skipped {}\n",
+            c.wait.name(),
+            c.answered,
+            c.skipped
+        ));
+    }
+    if let Some(o) = &r.observer {
+        s.push_str(&format!(
+            "observer: logged {} states and {} torques, lost {} and {}\n",
+            o.states_logged, o.torques_logged, o.states_lost, o.torques_lost
+        ));
+    }
+    match &r.replay {
+        Some(rc) if rc.identical => s.push_str(&format!(
+            "offline replay with the same faults ({} misses, {} skips): identical to the last bit over {} trials\n",
+            rc.misses_replayed, rc.skips_replayed, rc.trials_compared
+        )),
+        Some(rc) => s.push_str(&format!(
+            "offline replay DIFFERS: {}\n",
+            rc.first_difference.clone().unwrap_or_default()
+        )),
+        None => s.push_str("offline replay: not possible (the run did not complete)\n"),
+    }
+    s
+}
+
+/// Runs `bench run`; returns the process exit code.
+pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
+    let mut extra = args.task.overrides();
+    if let Some(w) = args.wait {
+        extra.push(format!(
+            "controller.wait=\"{}\"",
+            format!("{w:?}").to_lowercase()
+        ));
+    }
+    if args.strict {
+        extra.push("rt.strict=true".into());
+    }
+    let cfg = args.config.load(&extra)?;
+    let dir = report::prepare_out_dir(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| report::default_out_dir("run")),
+    )?;
+    common::signals::install_stop_handlers()?;
+    println!(
+        "bench run: {} trials x {} s at {} us, wait {}, prefix `{}`, output {}",
+        cfg.task.trials,
+        cfg.task.trial_seconds,
+        cfg.task.period_us,
+        cfg.controller.wait.name(),
+        cfg.services.prefix,
+        dir.display()
+    );
+    let cfg_args = args.config.to_args(&extra);
+    let lr = run_loop_processes(&cfg, &cfg_args, &dir, !args.no_observer, true)?;
+    let r = &lr.report;
+    println!("{}", report::trial_header());
+    for m in &r.trials {
+        println!("{}", report::trial_row(m));
+    }
+    print!("{}", timing_summary(r));
+    let mut problems = Vec::new();
+    let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
+        if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
+            problems.push(format!("{name}: {e}"));
+        }
+    };
+    write(
+        "metrics.csv",
+        report::metrics_csv(&r.trials).as_bytes(),
+        &mut problems,
+    );
+    write(
+        "report.json",
+        serde_json::to_string_pretty(r)?.as_bytes(),
+        &mut problems,
+    );
+    if !args.no_plots {
+        if let Err(e) =
+            crate::plots::write_latency_histograms(&dir.join("latency.png"), &histograms(r), None)
+        {
+            problems.push(e.to_string());
+        }
+        match &lr.observed {
+            Some(o) if complete(&o.first, &cfg) && complete(&o.last, &cfg) && !r.trials.is_empty() => {
+                if let Err(e) = crate::plots::write_experiment_figures(&dir, &cfg, &r.trials, &o.first, &o.last) {
+                    problems.push(e.to_string());
+                }
+            }
+            Some(_) => problems.push("paper figures skipped: the observer did not see every state of the first and last trial".into()),
+            None => {}
+        }
+    }
+    for p in &problems {
+        eprintln!("warning: could not write {p}");
+    }
+    println!("report: {}", dir.display());
+    let code = match (r.exit_codes.plant, r.exit_codes.controller) {
+        (Some(0), Some(0)) => common::exit::OK,
+        (Some(0), other) | (other, _) => {
+            let c = other.unwrap_or(common::exit::FAILURE as i32);
+            eprintln!(
+                "error: plant exited {:?}, controller exited {:?} (see plant.log and controller.log in {})",
+                r.exit_codes.plant,
+                r.exit_codes.controller,
+                dir.display()
+            );
+            u8::try_from(c)
+                .unwrap_or(common::exit::FAILURE)
+                .max(common::exit::FAILURE)
+        }
+    };
+    Ok(code)
+}
+
+fn complete(t: &controller::TrialTrace, cfg: &Config) -> bool {
+    t.q.len() == cfg.ticks_per_trial()
+}

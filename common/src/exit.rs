@@ -1,0 +1,53 @@
+//! Process exit codes of `plant`, `controller` and `bench` (documented in the README).
+
+/// Success: the run completed (or was stopped by SIGINT/SIGTERM and shut down cleanly).
+pub const OK: u8 = 0;
+/// A runtime failure (I/O, iceoryx2, a refused integration).
+pub const FAILURE: u8 = 1;
+/// Bad configuration or command-line arguments.
+pub const CONFIG: u8 = 2;
+/// The peer was lost (controller dead or hung past the limit, plant silent past the watchdog).
+pub const PEER_LOST: u8 = 3;
+/// `--strict` and the OS refused part of the real-time setup.
+pub const RT_REFUSED: u8 = 4;
+/// Refused at connect: another plant/controller owns the prefix, or the peers' contracts differ.
+pub const REFUSED_AT_CONNECT: u8 = 5;
+
+/// Why a plant or controller process ended with an error; maps to an exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] crate::ConfigError),
+    /// iceoryx2 or connection problem.
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::IpcError),
+    /// Strict real-time setup refused.
+    #[error(transparent)]
+    Rt(#[from] crate::rt::RtRefused),
+    /// The peer is gone.
+    #[error("{0}")]
+    PeerLost(String),
+    /// Anything else (I/O, integration).
+    #[error("{0}")]
+    Other(String),
+}
+
+impl ProcessError {
+    /// The exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        use crate::ipc::IpcError;
+        match self {
+            ProcessError::Config(_) => CONFIG,
+            ProcessError::Rt(_) => RT_REFUSED,
+            ProcessError::PeerLost(_) => PEER_LOST,
+            ProcessError::Ipc(
+                IpcError::PlantAlreadyRunning { .. }
+                | IpcError::ControllerAlreadyRunning { .. }
+                | IpcError::ContractMismatch { .. },
+            ) => REFUSED_AT_CONNECT,
+            ProcessError::Ipc(IpcError::NoPlant { .. }) => PEER_LOST,
+            ProcessError::Ipc(_) | ProcessError::Other(_) => FAILURE,
+        }
+    }
+}

@@ -1,0 +1,513 @@
+//! The iceoryx2 plumbing of one loop, in one place: nodes (with dead-node
+//! cleanup), the four services and their ports, and the loop contract that
+//! both peers must agree on before the clock starts.
+
+use crate::wire::{JointState, ServiceNames, TorqueCommand, WIRE_LAYOUT_VERSION};
+use crate::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeSet, AttributeSpecifier};
+use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
+use std::time::{Duration, Instant};
+
+/// The iceoryx2 service type used everywhere (inter-process, shared memory).
+pub type Svc = ipc::Service;
+
+/// A failure of the IPC layer, with what the user should know.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// iceoryx2 refused an operation.
+    #[error("iceoryx2: {what}: {detail}")]
+    Iceoryx {
+        /// What was being done.
+        what: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A plant already serves this prefix.
+    #[error("a plant is already running on service prefix `{prefix}` (services exist and their owner is alive); stop it or choose another services.prefix")]
+    PlantAlreadyRunning {
+        /// The prefix.
+        prefix: String,
+    },
+    /// A controller is already connected to this prefix.
+    #[error("a controller is already connected on service prefix `{prefix}`; stop it or choose another services.prefix")]
+    ControllerAlreadyRunning {
+        /// The prefix.
+        prefix: String,
+    },
+    /// No plant appeared within the wait.
+    #[error("no plant on service prefix `{prefix}` after {waited_s:.1} s (start the plant first, or check services.prefix)")]
+    NoPlant {
+        /// The prefix.
+        prefix: String,
+        /// How long it waited.
+        waited_s: f64,
+    },
+    /// The peers disagree on the loop contract.
+    #[error("the plant on prefix `{prefix}` runs a different loop: {differences}; start both with the same configuration")]
+    ContractMismatch {
+        /// The prefix.
+        prefix: String,
+        /// `key: plant has X, controller has Y` list.
+        differences: String,
+    },
+    /// Interrupted by a stop signal while waiting.
+    #[error("interrupted while waiting for the peer")]
+    Interrupted,
+}
+
+fn iox<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
+    move |e| IpcError::Iceoryx {
+        what: what.to_string(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Silences iceoryx2's console logger below warnings (override with IOX2_LOG_LEVEL).
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// Creates a node named `{prefix}-{role}` with signal handling left to us,
+/// after removing the resources of dead nodes (a killed peer's leftovers).
+/// Returns the node and how many dead nodes were cleaned.
+pub fn create_node(prefix: &str, role: &str) -> Result<(Node<Svc>, usize), IpcError> {
+    init_logging();
+    let name = format!("{prefix}-{role}");
+    let node = NodeBuilder::new()
+        .name(&NodeName::new(&name).map_err(iox("node name"))?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(iox("create node"))?;
+    let cleaned = node.try_cleanup_dead_nodes();
+    Ok((node, cleaned.cleanups as usize))
+}
+
+/// Names of the nodes of one loop whose process is alive or dead (for tests and cleanup checks).
+pub fn nodes_with_prefix(prefix: &str) -> Vec<(String, bool)> {
+    let mut out = Vec::new();
+    let _ = Node::<Svc>::list(iceoryx2::config::Config::global_config(), |state| {
+        let (name, alive) = match &state {
+            NodeState::Alive(v) => (v.details().as_ref().map(|d| d.name().to_string()), true),
+            NodeState::Dead(v) => (v.details().as_ref().map(|d| d.name().to_string()), false),
+            _ => (None, false),
+        };
+        if let Some(n) = name {
+            if n.starts_with(&format!("{prefix}-")) {
+                out.push((n, alive));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// The loop contract: what the plant publishes as service attributes and the
+/// controller checks before it connects.
+pub fn contract(cfg: &Config) -> Vec<(&'static str, String)> {
+    vec![
+        ("wire-layout-version", WIRE_LAYOUT_VERSION.to_string()),
+        ("joints", crate::JOINTS.to_string()),
+        ("period-ns", cfg.period_ns().to_string()),
+        ("ticks-per-trial", cfg.ticks_per_trial().to_string()),
+        ("trials", cfg.task.trials.to_string()),
+    ]
+}
+
+fn specifier(cfg: &Config) -> Result<AttributeSpecifier, IpcError> {
+    let mut spec = AttributeSpecifier::new();
+    for (k, v) in contract(cfg) {
+        spec = spec
+            .define(
+                &k.try_into().map_err(iox("attribute key"))?,
+                &v.as_str().try_into().map_err(iox("attribute value"))?,
+            )
+            .map_err(iox("define attribute"))?;
+    }
+    Ok(spec)
+}
+
+/// Compares the attributes of a service with our contract; lists every difference.
+fn check_contract(prefix: &str, attrs: &AttributeSet, cfg: &Config) -> Result<(), IpcError> {
+    let mut diffs = Vec::new();
+    for (k, mine) in contract(cfg) {
+        let key = k.try_into().map_err(iox("attribute key"))?;
+        let theirs = attrs.key_value(&key, 0).map(|v| v.to_string());
+        match theirs {
+            Some(t) if t == mine => {}
+            Some(t) => diffs.push(format!("{k}: plant has {t}, controller has {mine}")),
+            None => diffs.push(format!("{k}: plant does not say, controller has {mine}")),
+        }
+    }
+    if diffs.is_empty() {
+        Ok(())
+    } else {
+        Err(IpcError::ContractMismatch {
+            prefix: prefix.into(),
+            differences: diffs.join("; "),
+        })
+    }
+}
+
+/// Buffer of the observer's subscribers (samples): about 4 s at 1 kHz. When
+/// the observer falls behind, the oldest samples are overwritten (safe
+/// overflow): the publisher never waits.
+pub const OBSERVER_BUFFER: usize = 4096;
+
+/// The four services of a loop (their factories keep them alive).
+pub struct LoopServices {
+    /// `JointState` publish-subscribe.
+    pub state: ps::PortFactory<Svc, JointState, ()>,
+    /// State event.
+    pub state_event: ev::PortFactory<Svc>,
+    /// `TorqueCommand` publish-subscribe.
+    pub torque: ps::PortFactory<Svc, TorqueCommand, ()>,
+    /// Torque event.
+    pub torque_event: ev::PortFactory<Svc>,
+}
+
+fn service_name(s: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(s).map_err(iox("service name"))
+}
+
+impl LoopServices {
+    /// Creates the services (plant side), with the loop contract as attributes.
+    /// Fails with [`IpcError::PlantAlreadyRunning`] when a live plant owns them.
+    pub fn create(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
+        let names = ServiceNames::new(&cfg.services.prefix);
+        let already = |e: &dyn std::fmt::Debug| format!("{e:?}").contains("AlreadyExists");
+        let prefix = cfg.services.prefix.clone();
+        let spec = specifier(cfg)?;
+        let map_ps =
+            |e: iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError| {
+                if already(&e) {
+                    IpcError::PlantAlreadyRunning {
+                        prefix: prefix.clone(),
+                    }
+                } else {
+                    iox::<_>("create publish-subscribe service")(e)
+                }
+            };
+        let state = node
+            .service_builder(&service_name(&names.state)?)
+            .publish_subscribe::<JointState>()
+            .max_publishers(1)
+            .max_subscribers(4)
+            .history_size(0)
+            .subscriber_max_buffer_size(OBSERVER_BUFFER)
+            .enable_safe_overflow(true)
+            .create_with_attributes(&spec)
+            .map_err(map_ps)?;
+        let torque = node
+            .service_builder(&service_name(&names.torque)?)
+            .publish_subscribe::<TorqueCommand>()
+            .max_publishers(1)
+            .max_subscribers(4)
+            .history_size(0)
+            .subscriber_max_buffer_size(OBSERVER_BUFFER)
+            .enable_safe_overflow(true)
+            .create_with_attributes(&spec)
+            .map_err(map_ps)?;
+        let map_ev = |e: iceoryx2::service::builder::event::EventCreateError| {
+            if already(&e) {
+                IpcError::PlantAlreadyRunning {
+                    prefix: prefix.clone(),
+                }
+            } else {
+                iox::<_>("create event service")(e)
+            }
+        };
+        let state_event = node
+            .service_builder(&service_name(&names.state_event)?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(4)
+            .create_with_attributes(&spec)
+            .map_err(map_ev)?;
+        let torque_event = node
+            .service_builder(&service_name(&names.torque_event)?)
+            .event()
+            .max_notifiers(1)
+            .max_listeners(2)
+            .create_with_attributes(&spec)
+            .map_err(map_ev)?;
+        Ok(LoopServices {
+            state,
+            state_event,
+            torque,
+            torque_event,
+        })
+    }
+
+    /// Opens the services a plant created (controller and observer side),
+    /// waiting up to `wait` for them to appear. With `cfg_check`, refuses a
+    /// plant whose contract differs, naming every difference.
+    pub fn open(
+        node: &Node<Svc>,
+        cfg: &Config,
+        wait: Duration,
+        check_contract_too: bool,
+    ) -> Result<Self, IpcError> {
+        let names = ServiceNames::new(&cfg.services.prefix);
+        let prefix = &cfg.services.prefix;
+        let start = Instant::now();
+        let state = loop {
+            match node
+                .service_builder(&service_name(&names.state)?)
+                .publish_subscribe::<JointState>()
+                .open()
+            {
+                Ok(s) => break s,
+                Err(e) => {
+                    let text = format!("{e:?}");
+                    if !(text.contains("DoesNotExist")
+                        || text.contains("InProgress")
+                        || text.contains("NotInitialized"))
+                    {
+                        return Err(IpcError::Iceoryx {
+                            what: "open state service".into(),
+                            detail: text,
+                        });
+                    }
+                    if crate::signals::stop_requested() {
+                        return Err(IpcError::Interrupted);
+                    }
+                    if start.elapsed() >= wait {
+                        return Err(IpcError::NoPlant {
+                            prefix: prefix.clone(),
+                            waited_s: start.elapsed().as_secs_f64(),
+                        });
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+        };
+        if check_contract_too {
+            use iceoryx2::service::port_factory::PortFactory;
+            check_contract(prefix, state.attributes(), cfg)?;
+        }
+        // The other three are created right after the state service; give them a moment.
+        let retry = |f: &mut dyn FnMut() -> Result<(), String>| -> Result<(), IpcError> {
+            loop {
+                match f() {
+                    Ok(()) => return Ok(()),
+                    Err(t)
+                        if start.elapsed() < wait + Duration::from_secs(2)
+                            && t.contains("DoesNotExist") =>
+                    {
+                        std::thread::sleep(Duration::from_millis(5))
+                    }
+                    Err(t) => {
+                        return Err(IpcError::Iceoryx {
+                            what: "open loop services".into(),
+                            detail: t,
+                        })
+                    }
+                }
+            }
+        };
+        let mut torque = None;
+        retry(&mut || {
+            torque = Some(
+                node.service_builder(&service_name(&names.torque).map_err(|e| e.to_string())?)
+                    .publish_subscribe::<TorqueCommand>()
+                    .open()
+                    .map_err(|e| format!("{e:?}"))?,
+            );
+            Ok(())
+        })?;
+        let mut state_event = None;
+        retry(&mut || {
+            state_event = Some(
+                node.service_builder(&service_name(&names.state_event).map_err(|e| e.to_string())?)
+                    .event()
+                    .open()
+                    .map_err(|e| format!("{e:?}"))?,
+            );
+            Ok(())
+        })?;
+        let mut torque_event = None;
+        retry(&mut || {
+            torque_event = Some(
+                node.service_builder(
+                    &service_name(&names.torque_event).map_err(|e| e.to_string())?,
+                )
+                .event()
+                .open()
+                .map_err(|e| format!("{e:?}"))?,
+            );
+            Ok(())
+        })?;
+        Ok(LoopServices {
+            state,
+            state_event: state_event.expect("opened"),
+            torque: torque.expect("opened"),
+            torque_event: torque_event.expect("opened"),
+        })
+    }
+}
+
+/// The plant's ports.
+pub struct PlantPorts {
+    /// Publishes states.
+    pub state_pub: Publisher<Svc, JointState, ()>,
+    /// Wakes the controller.
+    pub state_notifier: Notifier<Svc>,
+    /// Receives torques.
+    pub torque_sub: Subscriber<Svc, TorqueCommand, ()>,
+    /// Woken by the controller.
+    pub torque_listener: Listener<Svc>,
+}
+
+/// The controller's ports.
+pub struct ControllerPorts {
+    /// Publishes torques.
+    pub torque_pub: Publisher<Svc, TorqueCommand, ()>,
+    /// Wakes the plant.
+    pub torque_notifier: Notifier<Svc>,
+    /// Receives states.
+    pub state_sub: Subscriber<Svc, JointState, ()>,
+    /// Woken by the plant.
+    pub state_listener: Listener<Svc>,
+}
+
+/// The observer's ports (the bench's logger).
+pub struct ObserverPorts {
+    /// Every state (bounded buffer, oldest overwritten).
+    pub state_sub: Subscriber<Svc, JointState, ()>,
+    /// Every torque (bounded buffer, oldest overwritten).
+    pub torque_sub: Subscriber<Svc, TorqueCommand, ()>,
+}
+
+impl PlantPorts {
+    /// Creates the plant's ports on its services.
+    pub fn new(s: &LoopServices) -> Result<Self, IpcError> {
+        Ok(PlantPorts {
+            state_pub: s
+                .state
+                .publisher_builder()
+                .max_loaned_samples(2)
+                .create()
+                .map_err(iox("state publisher"))?,
+            state_notifier: s
+                .state_event
+                .notifier_builder()
+                .create()
+                .map_err(iox("state notifier"))?,
+            torque_sub: s
+                .torque
+                .subscriber_builder()
+                .buffer_size(8)
+                .create()
+                .map_err(iox("torque subscriber"))?,
+            torque_listener: s
+                .torque_event
+                .listener_builder()
+                .create()
+                .map_err(iox("torque listener"))?,
+        })
+    }
+}
+
+impl ControllerPorts {
+    /// Creates the controller's ports; refuses a second controller.
+    pub fn new(s: &LoopServices, prefix: &str) -> Result<Self, IpcError> {
+        let torque_pub = s
+            .torque
+            .publisher_builder()
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| {
+                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
+                    IpcError::ControllerAlreadyRunning {
+                        prefix: prefix.into(),
+                    }
+                } else {
+                    iox::<_>("torque publisher")(e)
+                }
+            })?;
+        let torque_notifier = s.torque_event.notifier_builder().create().map_err(|e| {
+            if format!("{e:?}").contains("ExceedsMaxSupportedNotifiers") {
+                IpcError::ControllerAlreadyRunning {
+                    prefix: prefix.into(),
+                }
+            } else {
+                iox::<_>("torque notifier")(e)
+            }
+        })?;
+        Ok(ControllerPorts {
+            torque_pub,
+            torque_notifier,
+            state_sub: s
+                .state
+                .subscriber_builder()
+                .buffer_size(8)
+                .create()
+                .map_err(iox("state subscriber"))?,
+            state_listener: s
+                .state_event
+                .listener_builder()
+                .create()
+                .map_err(iox("state listener"))?,
+        })
+    }
+}
+
+impl ObserverPorts {
+    /// Subscribes to both streams with [`OBSERVER_BUFFER`] samples each.
+    pub fn new(s: &LoopServices) -> Result<Self, IpcError> {
+        Ok(ObserverPorts {
+            state_sub: s
+                .state
+                .subscriber_builder()
+                .buffer_size(OBSERVER_BUFFER)
+                .create()
+                .map_err(iox("observer state subscriber"))?,
+            torque_sub: s
+                .torque
+                .subscriber_builder()
+                .buffer_size(OBSERVER_BUFFER)
+                .create()
+                .map_err(iox("observer torque subscriber"))?,
+        })
+    }
+}
+
+/// The raw file descriptor of a listener, for `ppoll`.
+pub fn listener_fd(l: &Listener<Svc>) -> i32 {
+    // SAFETY: the descriptor stays owned by the listener, which outlives every wait.
+    unsafe { l.file_descriptor().native_handle() }
+}
+
+/// Drains a listener's pending notifications without blocking.
+#[inline]
+pub fn drain_listener(l: &Listener<Svc>) {
+    let _ = l.try_wait(|_| {});
+}
+
+/// Publishes one sample by value into a loaned shared-memory slot.
+#[inline]
+pub fn publish<T: Copy + std::fmt::Debug + ZeroCopySend>(
+    p: &Publisher<Svc, T, ()>,
+    value: T,
+) -> Result<(), IpcError> {
+    let sample = p.loan_uninit().map_err(iox("loan"))?;
+    sample.write_payload(value).send().map_err(iox("send"))?;
+    Ok(())
+}
+
+/// Number of subscribers/publishers connected to a pub-sub service.
+pub fn connected<T: std::fmt::Debug + ZeroCopySend>(
+    s: &ps::PortFactory<Svc, T, ()>,
+) -> (usize, usize) {
+    use iceoryx2::service::port_factory::PortFactory;
+    (
+        s.dynamic_config().number_of_publishers(),
+        s.dynamic_config().number_of_subscribers(),
+    )
+}

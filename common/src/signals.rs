@@ -1,0 +1,47 @@
+//! SIGINT/SIGTERM handling for clean shutdown: the handler only sets a
+//! flag; the loops check it once per tick and finish the tick first.
+
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+static SIGNAL: AtomicI32 = AtomicI32::new(0);
+
+extern "C" fn on_signal(sig: libc::c_int) {
+    SIGNAL.store(sig, Ordering::SeqCst);
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Installs the SIGINT and SIGTERM handlers (without SA_RESTART, so blocking
+/// sleeps and waits return early with EINTR and the loop sees the flag).
+pub fn install_stop_handlers() -> std::io::Result<()> {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: a zeroed sigaction with a plain handler that only touches atomics
+        // (async-signal-safe).
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_signal as *const () as usize;
+            sa.sa_flags = 0;
+            libc::sigemptyset(&mut sa.sa_mask);
+            if libc::sigaction(sig, &sa, std::ptr::null_mut()) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// True once SIGINT or SIGTERM arrived (or [`request_stop`] was called).
+#[inline]
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// The signal that requested the stop (0 if none).
+pub fn stop_signal() -> i32 {
+    SIGNAL.load(Ordering::Relaxed)
+}
+
+/// Requests a stop from inside the process.
+pub fn request_stop() {
+    STOP.store(true, Ordering::SeqCst);
+}

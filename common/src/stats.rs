@@ -1,0 +1,239 @@
+//! Latency statistics: hdrhistogram with nanosecond resolution and bounds
+//! fixed up front (recording never allocates), percentile summaries, and
+//! the base64 V2 encoding used in reports so that runs can be merged later.
+
+use base64::Engine;
+use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+/// Highest value a histogram records exactly (10 s); larger values saturate.
+pub const MAX_TRACKABLE_NS: u64 = 10_000_000_000;
+
+/// A nanosecond histogram with fixed bounds (1 ns .. 10 s, 3 significant digits).
+#[derive(Debug, Clone)]
+pub struct LatencyHistogram {
+    hist: Histogram<u64>,
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl LatencyHistogram {
+    /// Allocates the whole counts array now; [`LatencyHistogram::record`] never allocates.
+    pub fn new() -> Self {
+        let mut hist = Histogram::new_with_bounds(1, MAX_TRACKABLE_NS, 3).expect("valid bounds");
+        hist.auto(false);
+        LatencyHistogram { hist }
+    }
+
+    /// Records one value in ns (0 is recorded as 1 ns's bucket floor; values above 10 s saturate).
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        self.hist.saturating_record(ns);
+    }
+
+    /// Records a signed difference; negative values (clock skew between cores
+    /// should never give any) count as 0.
+    #[inline]
+    pub fn record_diff(&mut self, later: u64, earlier: u64) {
+        self.record(later.saturating_sub(earlier));
+    }
+
+    /// The underlying histogram.
+    pub fn inner(&self) -> &Histogram<u64> {
+        &self.hist
+    }
+
+    /// Number of values recorded.
+    pub fn len(&self) -> u64 {
+        self.hist.len()
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.hist.is_empty()
+    }
+
+    /// Adds another histogram's counts.
+    pub fn merge(&mut self, other: &LatencyHistogram) {
+        self.hist.add(&other.hist).expect("same bounds");
+    }
+
+    /// Encodes as hdrhistogram V2, base64.
+    pub fn to_base64(&self) -> String {
+        let mut buf = Vec::new();
+        V2Serializer::new()
+            .serialize(&self.hist, &mut buf)
+            .expect("serialize to memory");
+        base64::engine::general_purpose::STANDARD.encode(buf)
+    }
+
+    /// Decodes hdrhistogram V2 base64.
+    pub fn from_base64(text: &str) -> Result<Self, String> {
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(text.trim())
+            .map_err(|e| e.to_string())?;
+        let h: Histogram<u64> = Deserializer::new()
+            .deserialize(&mut bytes.as_slice())
+            .map_err(|e| format!("{e:?}"))?;
+        let mut out = Self::new();
+        out.hist.add(&h).map_err(|e| format!("{e:?}"))?;
+        Ok(out)
+    }
+
+    /// The percentile summary.
+    pub fn summary(&self) -> Summary {
+        let h = &self.hist;
+        let q = |x: f64| {
+            if h.is_empty() {
+                0
+            } else {
+                h.value_at_quantile(x)
+            }
+        };
+        let over = |t: u64| {
+            if h.is_empty() || h.max() <= t {
+                0
+            } else {
+                h.count_between(t + 1, u64::MAX)
+            }
+        };
+        Summary {
+            count: h.len(),
+            min_ns: if h.is_empty() { 0 } else { h.min() },
+            mean_ns: if h.is_empty() { 0.0 } else { h.mean() },
+            p50_ns: q(0.5),
+            p90_ns: q(0.9),
+            p99_ns: q(0.99),
+            p999_ns: q(0.999),
+            p9999_ns: q(0.9999),
+            max_ns: if h.is_empty() { 0 } else { h.max() },
+            over_100us: over(100_000),
+            over_500us: over(500_000),
+        }
+    }
+
+    /// Values above `threshold_ns`.
+    pub fn count_over(&self, threshold_ns: u64) -> u64 {
+        if self.hist.is_empty() || self.hist.max() <= threshold_ns {
+            0
+        } else {
+            self.hist.count_between(threshold_ns + 1, u64::MAX)
+        }
+    }
+}
+
+/// Percentiles of one histogram (ns).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Samples.
+    pub count: u64,
+    /// Minimum.
+    pub min_ns: u64,
+    /// Mean.
+    pub mean_ns: f64,
+    /// Median.
+    pub p50_ns: u64,
+    /// 90th percentile.
+    pub p90_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// 99.9th percentile.
+    pub p999_ns: u64,
+    /// 99.99th percentile.
+    pub p9999_ns: u64,
+    /// Maximum.
+    pub max_ns: u64,
+    /// Samples over 100 us.
+    pub over_100us: u64,
+    /// Samples over 500 us.
+    pub over_500us: u64,
+}
+
+/// A histogram as stored in a report: its name, summary and encoding.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredHistogram {
+    /// What it measures.
+    pub name: String,
+    /// Percentiles.
+    pub summary: Summary,
+    /// hdrhistogram V2, base64.
+    pub hdr_v2_base64: String,
+}
+
+impl StoredHistogram {
+    /// From a live histogram.
+    pub fn new(name: &str, h: &LatencyHistogram) -> Self {
+        StoredHistogram {
+            name: name.into(),
+            summary: h.summary(),
+            hdr_v2_base64: h.to_base64(),
+        }
+    }
+
+    /// Decodes the histogram.
+    pub fn decode(&self) -> Result<LatencyHistogram, String> {
+        LatencyHistogram::from_base64(&self.hdr_v2_base64)
+    }
+}
+
+/// Formats nanoseconds as microseconds with one decimal.
+pub fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1000.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_of_known_data() {
+        let mut h = LatencyHistogram::new();
+        for v in 1..=10_000u64 {
+            h.record(v * 1000); // 1 us .. 10 ms
+        }
+        let s = h.summary();
+        assert_eq!(s.count, 10_000);
+        let close = |a: u64, b: u64| (a as f64 - b as f64).abs() <= b as f64 * 0.001 + 1.0;
+        assert!(close(s.p50_ns, 5_000_000), "{}", s.p50_ns);
+        assert!(close(s.p99_ns, 9_900_000), "{}", s.p99_ns);
+        assert!(close(s.max_ns, 10_000_000), "{}", s.max_ns);
+        assert_eq!(s.over_100us, 10_000 - 100);
+        assert_eq!(s.over_500us, 10_000 - 500);
+    }
+
+    #[test]
+    fn merge_equals_one_histogram_of_all_samples() {
+        let (mut a, mut b, mut all) = (
+            LatencyHistogram::new(),
+            LatencyHistogram::new(),
+            LatencyHistogram::new(),
+        );
+        for v in 0..5000u64 {
+            let x = (v * 7919) % 100_000 + 1;
+            if v % 3 == 0 {
+                a.record(x)
+            } else {
+                b.record(x)
+            }
+            all.record(x);
+        }
+        a.merge(&b);
+        assert_eq!(a.inner(), all.inner());
+    }
+
+    #[test]
+    fn base64_roundtrip_and_saturation() {
+        let mut h = LatencyHistogram::new();
+        h.record(20_000);
+        h.record(MAX_TRACKABLE_NS * 5);
+        let back = LatencyHistogram::from_base64(&h.to_base64()).unwrap();
+        assert_eq!(back.inner(), h.inner());
+        assert!(back.summary().max_ns >= MAX_TRACKABLE_NS - MAX_TRACKABLE_NS / 1000);
+        assert!(LatencyHistogram::from_base64("not base64!").is_err());
+    }
+}

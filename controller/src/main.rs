@@ -1,0 +1,21 @@
+//! `controller`: the DO-ILC controller process on its own (same as `bench controller`).
+
+use clap::Parser;
+
+#[global_allocator]
+static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+
+#[derive(Parser)]
+#[command(
+    name = "controller",
+    version,
+    about = "DO-ILC controller: answers each plant state with a torque over iceoryx2"
+)]
+struct Cli {
+    #[command(flatten)]
+    args: controller::process::ControllerArgs,
+}
+
+fn main() -> std::process::ExitCode {
+    controller::process::main_with(&Cli::parse().args)
+}

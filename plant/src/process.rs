@@ -1,0 +1,590 @@
+//! The plant process: owns the clock and closes the loop over iceoryx2
+//! (design §3). One cycle, at tick n:
+//!
+//! 1. sleep until t_n = t_0 + n·T (absolute `clock_nanosleep`), stamp the wake;
+//! 2. publish the state x_n (stamped t_sched / t_wake / t_publish) and notify;
+//! 3. wait for the torque answering seq n until the deadline t_n + D;
+//! 4. integrate x_{n+1} with that torque, or with the fallback on a miss.
+//!
+//! The cycle allocates nothing, takes no lock, does no I/O: figures go into
+//! preallocated histograms and counters and are reported after the run.
+
+use crate::Plant;
+use common::alloc_count::{self, CycleAllocations};
+use common::cli::ConfigArgs;
+use common::clock::{self, Wake};
+use common::config::{Fallback, OnControllerLoss};
+use common::exit::ProcessError;
+use common::ipc::{self, LoopServices, PlantPorts};
+use common::rt::{self, RtReport, RtRequest};
+use common::stats::{LatencyHistogram, StoredHistogram};
+use common::wire::*;
+use common::{Config, Trajectory, TrialSchedule};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// Arguments of the plant process.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlantArgs {
+    #[command(flatten)]
+    /// Configuration.
+    pub config: ConfigArgs,
+    /// Write the statistics report (JSON) here at exit.
+    #[arg(long, value_name = "FILE")]
+    pub stats_out: Option<PathBuf>,
+    /// Fail if any real-time setting is refused (overrides rt.strict).
+    #[arg(long)]
+    pub strict: bool,
+    /// When the controller is lost, hold the safe state and wait for a new
+    /// one (overrides plant.on-controller-loss).
+    #[arg(long)]
+    pub wait_for_controller: bool,
+    /// How long to wait for a controller before the clock starts (s).
+    #[arg(long, default_value_t = 30.0, value_name = "S")]
+    pub connect_timeout: f64,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Deadline misses, by cause (design §3).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MissCauses {
+    /// The plant itself woke so late that the deadline had passed.
+    pub plant_woke_late: u64,
+    /// The controller woke late (t_receive − t_publish was the largest share).
+    pub controller_woke_late: u64,
+    /// The controller computed late (t_send − t_receive was the largest share).
+    pub controller_computed_late: u64,
+    /// Delivery was late (arrival − t_send was the largest share).
+    pub delivery_late: u64,
+    /// No answer ever arrived for that tick (controller absent, hung or skipping).
+    pub unanswered: u64,
+    /// An answer arrived in time but was rejected (NaN, infinite or over the torque limit).
+    pub rejected_torque: u64,
+}
+
+impl MissCauses {
+    /// Sum over causes.
+    pub fn total(&self) -> u64 {
+        self.plant_woke_late
+            + self.controller_woke_late
+            + self.controller_computed_late
+            + self.delivery_late
+            + self.unanswered
+            + self.rejected_torque
+    }
+}
+
+/// How the plant's run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlantExit {
+    /// Every trial ran.
+    Completed,
+    /// SIGINT/SIGTERM: finished the tick and stopped.
+    StoppedBySignal,
+    /// The controller was lost (too many consecutive misses) under the `stop` policy.
+    ControllerLost,
+    /// The controller announced its shutdown before the run was complete.
+    ControllerLeft,
+}
+
+/// The plant's statistics, written at exit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantReport {
+    /// How the run ended.
+    pub exit: PlantExit,
+    /// What the OS granted.
+    pub rt: RtReport,
+    /// Dead iceoryx2 nodes cleaned at start.
+    pub dead_nodes_cleaned: usize,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks answered in time with an accepted torque.
+    pub answered: u64,
+    /// Ticks that missed (answered + missed = ticks).
+    pub missed: u64,
+    /// Misses by cause.
+    pub misses_by_cause: MissCauses,
+    /// Answers that arrived after their deadline (discarded, never integrated).
+    pub stale_torques: u64,
+    /// Torques rejected as NaN, infinite or over the limit.
+    pub rejected_torques: u64,
+    /// Seq of the first miss, if any.
+    pub first_miss_seq: Option<u64>,
+    /// Every seq at which the fallback was applied (up to [`MAX_RECORDED_SEQS`]),
+    /// so the run can be replayed offline bit for bit.
+    pub missed_seqs: Vec<u64>,
+    /// True when more misses happened than `missed_seqs` holds.
+    pub missed_seqs_truncated: bool,
+    /// Allocations in the real-time cycles.
+    pub allocations: CycleAllocations,
+    /// wake latency, cycle execution, state-to-torque latency, slack.
+    pub histograms: Vec<StoredHistogram>,
+}
+
+/// Capacity of the preallocated list of missed seqs.
+pub const MAX_RECORDED_SEQS: usize = 65_536;
+
+/// Names of the plant's histograms in its report.
+pub mod hist {
+    /// t_wake − t_sched.
+    pub const WAKE_LATENCY: &str = "plant_wake_latency";
+    /// Time spent computing in a cycle (publish part + integration), excluding waits.
+    pub const CYCLE_EXEC: &str = "plant_cycle_exec";
+    /// Torque arrival − t_publish.
+    pub const STATE_TO_TORQUE: &str = "state_to_torque_latency";
+    /// Deadline − torque arrival (answered ticks only).
+    pub const SLACK: &str = "slack";
+}
+
+/// A miss whose cause is known only if (and when) the late answer arrives.
+#[derive(Debug, Clone, Copy)]
+struct PendingMiss {
+    seq: u64,
+    t_publish: u64,
+}
+
+/// Per-run counters and histograms of the cycle (preallocated).
+struct CycleStats {
+    wake: LatencyHistogram,
+    exec: LatencyHistogram,
+    latency: LatencyHistogram,
+    slack: LatencyHistogram,
+    answered: u64,
+    missed: u64,
+    causes: MissCauses,
+    stale: u64,
+    rejected: u64,
+    first_miss: Option<u64>,
+    pending: Option<PendingMiss>,
+    missed_seqs: Vec<u64>,
+    truncated: bool,
+}
+
+impl CycleStats {
+    fn new() -> Self {
+        CycleStats {
+            wake: LatencyHistogram::new(),
+            exec: LatencyHistogram::new(),
+            latency: LatencyHistogram::new(),
+            slack: LatencyHistogram::new(),
+            answered: 0,
+            missed: 0,
+            causes: MissCauses::default(),
+            stale: 0,
+            rejected: 0,
+            first_miss: None,
+            pending: None,
+            missed_seqs: Vec::with_capacity(MAX_RECORDED_SEQS),
+            truncated: false,
+        }
+    }
+
+    fn miss(&mut self, seq: u64) {
+        self.missed += 1;
+        self.first_miss.get_or_insert(seq);
+        // Preallocated: push never reallocates below capacity.
+        if self.missed_seqs.len() < self.missed_seqs.capacity() {
+            self.missed_seqs.push(seq);
+        } else {
+            self.truncated = true;
+        }
+    }
+
+    /// A late answer arrived: attribute the pending miss it belongs to.
+    fn late_answer(&mut self, cmd: &TorqueCommand, arrival: u64) {
+        self.stale += 1;
+        if let Some(p) = self.pending {
+            if p.seq == cmd.seq {
+                let ctrl_wake = cmd.t_receive_ns.saturating_sub(p.t_publish);
+                let compute = cmd.t_send_ns.saturating_sub(cmd.t_receive_ns);
+                let delivery = arrival.saturating_sub(cmd.t_send_ns);
+                if ctrl_wake >= compute && ctrl_wake >= delivery {
+                    self.causes.controller_woke_late += 1;
+                } else if compute >= delivery {
+                    self.causes.controller_computed_late += 1;
+                } else {
+                    self.causes.delivery_late += 1;
+                }
+                self.pending = None;
+            }
+        }
+    }
+
+    /// A pending miss that will never be answered.
+    fn settle_pending(&mut self) {
+        if self.pending.take().is_some() {
+            self.causes.unanswered += 1;
+        }
+    }
+}
+
+/// The fallback torque of a miss (also used by the offline replay of a run's faults).
+#[inline]
+pub fn fallback_torque(
+    kind: Fallback,
+    last: &Vector3<f64>,
+    qd: &Vector3<f64>,
+    brake: &[f64; 3],
+) -> Vector3<f64> {
+    match kind {
+        Fallback::HoldLast => *last,
+        Fallback::Zero => Vector3::zeros(),
+        Fallback::Brake => Vector3::new(-brake[0] * qd[0], -brake[1] * qd[1], -brake[2] * qd[2]),
+    }
+}
+
+/// True when the torque may be integrated: finite and within the limit.
+#[inline]
+pub fn torque_acceptable(tau: &[f64; 3], limit: &[f64; 3]) -> bool {
+    tau.iter()
+        .zip(limit)
+        .all(|(t, l)| t.is_finite() && t.abs() <= *l)
+}
+
+fn log(quiet: bool, msg: impl AsRef<str>) {
+    if !quiet {
+        eprintln!("plant: {}", msg.as_ref());
+    }
+}
+
+/// Runs the plant process to the end of the run. Returns its report (also
+/// written to `--stats-out`) and the exit code.
+pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
+    let mut overrides = Vec::new();
+    if args.strict {
+        overrides.push("rt.strict=true".to_string());
+    }
+    if args.wait_for_controller {
+        overrides.push("plant.on-controller-loss=\"wait\"".to_string());
+    }
+    let cfg = args.config.load(&overrides)?;
+    common::signals::install_stop_handlers()
+        .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
+    let prefix = cfg.services.prefix.clone();
+    let (node, cleaned) = ipc::create_node(&prefix, "plant")?;
+    if cleaned > 0 {
+        log(
+            args.quiet,
+            format!("cleaned the resources of {cleaned} dead iceoryx2 node(s)"),
+        );
+    }
+    let services = LoopServices::create(&node, &cfg)?;
+    let mut ports = PlantPorts::new(&services)?;
+    log(
+        args.quiet,
+        format!("services up on prefix `{prefix}`; waiting for a controller"),
+    );
+    wait_for_controller(&services, args.connect_timeout)?;
+    let guard = rt::apply(&RtRequest::from_config(&cfg.rt, true))?;
+    for line in guard.report.lines() {
+        log(args.quiet, format!("rt: {line}"));
+    }
+    let mut report = run_loop(&cfg, &mut ports, args.quiet)?;
+    report.rt = guard.report.clone();
+    report.dead_nodes_cleaned = cleaned;
+    drop(ports);
+    drop(services);
+    drop(node);
+    let code = match report.exit {
+        PlantExit::Completed | PlantExit::StoppedBySignal => common::exit::OK,
+        PlantExit::ControllerLost | PlantExit::ControllerLeft => common::exit::PEER_LOST,
+    };
+    if let Some(path) = &args.stats_out {
+        let text = serde_json::to_string_pretty(&report)
+            .map_err(|e| ProcessError::Other(e.to_string()))?;
+        write_atomic(path, text.as_bytes())
+            .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
+    }
+    log(
+        args.quiet,
+        format!(
+            "{:?}: {} ticks, {} answered, {} missed ({} unanswered, {} rejected)",
+            report.exit,
+            report.ticks,
+            report.answered,
+            report.missed,
+            report.misses_by_cause.unanswered,
+            report.rejected_torques
+        ),
+    );
+    Ok((report, code))
+}
+
+fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    std::fs::rename(tmp, path)
+}
+
+/// Waits until a controller has a torque publisher and a state subscriber.
+fn wait_for_controller(s: &LoopServices, timeout_s: f64) -> Result<(), ProcessError> {
+    let start = std::time::Instant::now();
+    loop {
+        let (torque_pubs, _) = ipc::connected(&s.torque);
+        let (_, state_subs) = ipc::connected(&s.state);
+        if torque_pubs >= 1 && state_subs >= 1 {
+            return Ok(());
+        }
+        if common::signals::stop_requested() {
+            return Err(ProcessError::Ipc(ipc::IpcError::Interrupted));
+        }
+        if start.elapsed().as_secs_f64() > timeout_s {
+            return Err(ProcessError::PeerLost(format!(
+                "no controller connected within {timeout_s} s"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// The real-time loop. Everything it touches is allocated before the first tick.
+fn run_loop(
+    cfg: &Config,
+    ports: &mut PlantPorts,
+    _quiet: bool,
+) -> Result<PlantReport, ProcessError> {
+    let schedule = TrialSchedule::new(cfg);
+    let period_ns = cfg.period_ns();
+    let period_s = cfg.period_s();
+    let deadline_ns = cfg.plant.deadline_us * 1000;
+    let traj = Trajectory::new(&cfg.trajectory);
+    let start = traj.at(0.0);
+    let mut plant = Plant::new(&cfg.model);
+    let mut stats = CycleStats::new();
+    let torque_fd = ipc::listener_fd(&ports.torque_listener);
+    let limit = cfg.plant.torque_limit;
+    let brake = cfg.plant.brake_gain;
+    let mut last_tau = Vector3::zeros();
+    let mut consecutive_misses = 0u32;
+    let mut exit = PlantExit::Completed;
+    let total = schedule.total_ticks();
+
+    // Drop anything a previous controller instance left in the buffer.
+    while let Ok(Some(_)) = ports.torque_sub.receive() {}
+    ipc::drain_listener(&ports.torque_listener);
+
+    // Start on a period boundary a few periods from now, so setup jitter is gone.
+    let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
+    let alloc_start = alloc_count::thread_stats();
+    let ipc_start = alloc_count::thread_ipc_stats();
+    let armed = alloc_count::ArmedScope::new();
+    let mut seq = 0u64;
+    while seq < total {
+        let t_sched = t0 + seq * period_ns;
+        // 1. Absolute sleep to the tick (retry after a signal unless stopping).
+        while clock::now_ns() < t_sched {
+            if clock::sleep_until(t_sched) == Wake::Interrupted && common::signals::stop_requested()
+            {
+                break;
+            }
+        }
+        if common::signals::stop_requested() {
+            exit = PlantExit::StoppedBySignal;
+            break;
+        }
+        let t_wake = clock::now_ns();
+        stats.wake.record_diff(t_wake, t_sched);
+        let place = schedule.place(seq, 1);
+        if place.trial_start {
+            plant.reset(&start);
+        }
+        let s = *plant.state();
+        let mut flags = 0;
+        if place.trial_start {
+            flags |= FLAG_TRIAL_START | FLAG_RESET;
+        }
+        if place.trial_end {
+            flags |= FLAG_TRIAL_END;
+        }
+        let t_publish = clock::now_ns();
+        let state = JointState {
+            seq,
+            trial: place.trial,
+            index: place.index,
+            t_sched_ns: t_sched,
+            t_wake_ns: t_wake,
+            t_publish_ns: t_publish,
+            q: s.q.into(),
+            qd: s.qd.into(),
+            flags,
+            misses: stats.missed.min(u32::MAX as u64) as u32,
+        };
+        // 2. Publish and notify.
+        alloc_count::in_ipc(|| {
+            ipc::publish(&ports.state_pub, state)?;
+            ports
+                .state_notifier
+                .notify()
+                .map_err(|e| ipc::IpcError::Iceoryx {
+                    what: "notify".into(),
+                    detail: format!("{e:?}"),
+                })?;
+            Ok::<(), ipc::IpcError>(())
+        })?;
+        let t_published = clock::now_ns();
+        let deadline = t_sched + deadline_ns;
+
+        // 3. Wait for the answer to this seq until the deadline.
+        let mut accepted: Option<(TorqueCommand, u64)> = None;
+        let mut peer_left = false;
+        let mut classified = false;
+        if t_published >= deadline {
+            // Woke (or published) past the deadline: the plant itself is late.
+            stats.causes.plant_woke_late += 1;
+        } else {
+            'wait: loop {
+                while let Some(cmd) = alloc_count::in_ipc(|| ports.torque_sub.receive())
+                    .ok()
+                    .flatten()
+                    .map(|s| *s)
+                {
+                    let arrival = clock::now_ns();
+                    if cmd.flags & FLAG_SHUTDOWN != 0 {
+                        peer_left = true;
+                        continue;
+                    }
+                    if cmd.seq == seq {
+                        if arrival <= deadline {
+                            accepted = Some((cmd, arrival));
+                            break 'wait;
+                        }
+                        // This tick's answer, just too late: its cause is known now.
+                        stats.settle_pending();
+                        stats.pending = Some(PendingMiss { seq, t_publish });
+                        stats.late_answer(&cmd, arrival);
+                        classified = true;
+                    } else if cmd.seq < seq {
+                        stats.late_answer(&cmd, arrival);
+                    }
+                    // cmd.seq > seq cannot answer a state not yet published: ignored.
+                }
+                let now = clock::now_ns();
+                if now >= deadline || peer_left {
+                    break;
+                }
+                match clock::wait_readable(torque_fd, deadline - now) {
+                    Wake::Ready => {
+                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener))
+                    }
+                    Wake::TimedOut => {}
+                    Wake::Interrupted => {
+                        if common::signals::stop_requested() {
+                            // Finish the tick: keep waiting for this answer until the deadline.
+                        }
+                    }
+                }
+            }
+        }
+        let t_resume = clock::now_ns();
+        // 4. Accept or fall back, then integrate.
+        let tau = match accepted {
+            Some((cmd, arrival)) if torque_acceptable(&cmd.tau, &limit) => {
+                stats.answered += 1;
+                stats.latency.record_diff(arrival, t_publish);
+                stats.slack.record(deadline - arrival);
+                consecutive_misses = 0;
+                stats.settle_pending();
+                last_tau = Vector3::from(cmd.tau);
+                last_tau
+            }
+            other => {
+                if other.is_some() {
+                    stats.rejected += 1;
+                    stats.causes.rejected_torque += 1;
+                } else if t_published < deadline && !classified {
+                    // Cause decided later if the answer turns up; else unanswered.
+                    stats.settle_pending();
+                    stats.pending = Some(PendingMiss { seq, t_publish });
+                }
+                stats.miss(seq);
+                consecutive_misses += 1;
+                fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &brake)
+            }
+        };
+        if let Err(e) = plant.step(&tau, period_s) {
+            drop(armed);
+            return Err(ProcessError::Other(format!(
+                "integration refused at seq {seq}: {e}"
+            )));
+        }
+        let t_end = clock::now_ns();
+        stats
+            .exec
+            .record((t_published - t_wake) + (t_end - t_resume));
+        seq += 1;
+        if peer_left && !common::signals::stop_requested() {
+            exit = PlantExit::ControllerLeft;
+            break;
+        }
+        if consecutive_misses >= cfg.plant.peer_lost_misses
+            && cfg.plant.on_controller_loss == OnControllerLoss::Stop
+        {
+            exit = PlantExit::ControllerLost;
+            break;
+        }
+    }
+    let allocations = CycleAllocations::since(seq, alloc_start, ipc_start);
+    drop(armed);
+    stats.settle_pending();
+    // Tell the peer: run complete, or shutting down.
+    let last_flags = if exit == PlantExit::Completed {
+        FLAG_RUN_COMPLETE
+    } else {
+        FLAG_SHUTDOWN
+    };
+    let now = clock::now_ns();
+    let goodbye = JointState {
+        seq,
+        trial: 0,
+        index: 0,
+        t_sched_ns: now,
+        t_wake_ns: now,
+        t_publish_ns: now,
+        flags: last_flags,
+        ..Default::default()
+    };
+    let _ = ipc::publish(&ports.state_pub, goodbye);
+    let _ = ports.state_notifier.notify();
+    // Give the controller a moment to read it before the ports go away.
+    std::thread::sleep(Duration::from_millis(20));
+    Ok(PlantReport {
+        exit,
+        rt: RtReport::default(),
+        dead_nodes_cleaned: 0,
+        ticks: seq,
+        answered: stats.answered,
+        missed: stats.missed,
+        misses_by_cause: stats.causes,
+        stale_torques: stats.stale,
+        rejected_torques: stats.rejected,
+        first_miss_seq: stats.first_miss,
+        missed_seqs: stats.missed_seqs,
+        missed_seqs_truncated: stats.truncated,
+        allocations,
+        histograms: vec![
+            StoredHistogram::new(hist::WAKE_LATENCY, &stats.wake),
+            StoredHistogram::new(hist::CYCLE_EXEC, &stats.exec),
+            StoredHistogram::new(hist::STATE_TO_TORQUE, &stats.latency),
+            StoredHistogram::new(hist::SLACK, &stats.slack),
+        ],
+    })
+}
+
+/// Exits the process with the outcome of [`run`], printing errors.
+pub fn main_with(args: &PlantArgs) -> std::process::ExitCode {
+    match run(args) {
+        Ok((_, code)) => std::process::ExitCode::from(code),
+        Err(e) => {
+            eprintln!("plant: error: {e}");
+            std::process::ExitCode::from(e.exit_code())
+        }
+    }
+}
