@@ -47,6 +47,8 @@ impl ProcessError {
                 | IpcError::ContractMismatch { .. },
             ) => REFUSED_AT_CONNECT,
             ProcessError::Ipc(IpcError::NoPlant { .. }) => PEER_LOST,
+            // Stopped by SIGINT/SIGTERM before the loop started: a clean stop.
+            ProcessError::Ipc(IpcError::Interrupted) => OK,
             ProcessError::Ipc(_) | ProcessError::Other(_) => FAILURE,
         }
     }

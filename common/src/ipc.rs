@@ -90,6 +90,7 @@ pub fn create_node(prefix: &str, role: &str) -> Result<(Node<Svc>, usize), IpcEr
 
 /// Names of the nodes of one loop whose process is alive or dead (for tests and cleanup checks).
 pub fn nodes_with_prefix(prefix: &str) -> Vec<(String, bool)> {
+    init_logging();
     let mut out = Vec::new();
     let _ = Node::<Svc>::list(iceoryx2::config::Config::global_config(), |state| {
         let (name, alive) = match &state {

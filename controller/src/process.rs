@@ -137,11 +137,14 @@ enum Waited {
     Stop,
 }
 
-/// States the controller skipped (preallocated record).
+/// States the controller skipped (preallocated record): older states it
+/// found queued behind a newer one, and states that never reached it
+/// (overwritten while it was descheduled), seen as gaps in seq.
 struct Skipped {
     count: u64,
     seqs: Vec<u64>,
     truncated: bool,
+    next_expected: u64,
 }
 
 impl Skipped {
@@ -161,10 +164,18 @@ impl Skipped {
 fn receive_latest(ports: &ControllerPorts, skipped: &mut Skipped) -> Option<JointState> {
     let mut latest: Option<JointState> = None;
     while let Ok(Some(sample)) = alloc_count::in_ipc(|| ports.state_sub.receive()) {
+        let s = *sample;
+        if s.seq < skipped.next_expected {
+            continue; // duplicate or from an earlier plant instance
+        }
+        for lost in skipped.next_expected..s.seq {
+            skipped.note(lost);
+        }
         if let Some(old) = latest {
             skipped.note(old.seq);
         }
-        latest = Some(*sample);
+        skipped.next_expected = s.seq + 1;
+        latest = Some(s);
     }
     latest
 }
@@ -302,6 +313,14 @@ fn reporter(
         .expect("spawn reporter thread")
 }
 
+fn rt_runtime() -> String {
+    let read = |f: &str| std::fs::read_to_string(format!("/proc/sys/kernel/{f}")).map(|s| s.trim().to_string());
+    match (read("sched_rt_runtime_us"), read("sched_rt_period_us")) {
+        (Ok(r), Ok(p)) => format!("{r} us per {p} us"),
+        _ => "unknown".into(),
+    }
+}
+
 /// Runs the controller process until the plant ends the run.
 pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
     let mut overrides = Vec::new();
@@ -339,7 +358,16 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     // The reporter is spawned before the real-time setup, so it keeps the normal policy.
     let (tx, rx) = spsc::ring::<TickRecord>(2 * cfg.ticks_per_trial() + 1024);
     let reporter = reporter(rx, args.metrics_out.clone(), args.quiet);
-    let guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
+    let mut request = RtRequest::from_config(&cfg.rt, false);
+    if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() {
+        // A busy-polling SCHED_FIFO thread exhausts sched_rt_runtime_us and gets
+        // the whole CPU's real-time class (the plant too) throttled.
+        log(
+            args.quiet,
+            format!("rt: sched-fifo not requested for `spin`: a busy-polling FIFO thread is throttled by sched_rt_runtime_us ({}); spinning at SCHED_OTHER", rt_runtime()),
+        );
+    }
+    let guard = rt::apply(&request)?;
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
@@ -406,6 +434,7 @@ fn run_loop(
         count: 0,
         seqs: Vec::with_capacity(plant::process::MAX_RECORDED_SEQS),
         truncated: false,
+        next_expected: 0,
     };
     let mut give_up_at = clock::now_ns() + (connect_timeout_s * 1e9) as u64;
     let mut expected_at: Option<u64> = None;
