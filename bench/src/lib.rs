@@ -2,6 +2,7 @@
 #![deny(missing_docs)]
 
 pub mod cli;
+pub mod floor;
 pub mod observer;
 pub mod offline;
 pub mod plots;

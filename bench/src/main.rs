@@ -29,6 +29,13 @@ enum Command {
     Controller(controller::process::ControllerArgs),
     /// Micro-benchmark one controller step and one plant step.
     Steps(bench::steps::StepsArgs),
+    /// The platform's floor: a cyclictest-style absolute-sleep loop, like the plant's but with no IPC.
+    Floor(bench::floor::FloorArgs),
+    /// The transport's floor: a bare iceoryx2 publish+notify ping-pong between two processes.
+    Pingpong(bench::floor::PingPongArgs),
+    /// The ping-pong's peer process (started by `bench pingpong`).
+    #[command(hide = true)]
+    PingpongPeer(bench::floor::PeerArgs),
 }
 
 fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
@@ -53,5 +60,8 @@ fn main() -> ExitCode {
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),
         Command::Steps(a) => exit_for(bench::steps::run(a).map(|_| 0)),
+        Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
+        Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
+        Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),
     }
 }

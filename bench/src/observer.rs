@@ -28,9 +28,10 @@ pub struct ObserverStats {
     pub states_logged: u64,
     /// Torques logged.
     pub torques_logged: u64,
-    /// States lost (overwritten before the observer read them).
+    /// States lost (overwritten before the observer read them): ticks the
+    /// plant ran minus states logged.
     pub states_lost: u64,
-    /// Torques lost.
+    /// Torques lost: torques the controller sent minus torques logged.
     pub torques_lost: u64,
 }
 
@@ -75,7 +76,6 @@ pub fn observe(
     writeln!(sf, "{STATE_CSV_HEADER}")?;
     writeln!(tf, "{TORQUE_CSV_HEADER}")?;
     let mut stats = ObserverStats::default();
-    let (mut next_state, mut next_torque): (Option<u64>, Option<u64>) = (None, None);
     let mut first = TrialTrace {
         trial: 1,
         ..Default::default()
@@ -96,10 +96,6 @@ pub fn observe(
             {
                 continue;
             }
-            if let Some(n) = next_state {
-                stats.states_lost += s.seq.saturating_sub(n);
-            }
-            next_state = Some(s.seq + 1);
             stats.states_logged += 1;
             writeln!(
                 sf,
@@ -142,10 +138,6 @@ pub fn observe(
             if t.flags & common::wire::FLAG_SHUTDOWN != 0 {
                 continue;
             }
-            if let Some(n) = next_torque {
-                stats.torques_lost += t.seq.saturating_sub(n);
-            }
-            next_torque = Some(t.seq + 1);
             stats.torques_logged += 1;
             writeln!(
                 tf,

@@ -156,40 +156,6 @@ pub fn trial_header() -> String {
     )
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn utc_stamp_known_dates() {
-        assert_eq!(utc_stamp(0), "19700101-000000");
-        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
-        assert_eq!(utc_stamp(1_797_113_045), "20261212-220405");
-    }
-
-    #[test]
-    fn csv_is_exact() {
-        let m = TrialMetrics {
-            trial: 1,
-            max_abs_e: [0.1, 1.0 / 3.0, 2.0],
-            rms_e: [0.0; 3],
-            max_abs_ed: [1e-300; 3],
-            samples: 1,
-        };
-        let csv = metrics_csv(&[m]);
-        let mut lines = csv.lines();
-        assert_eq!(lines.next(), Some(METRICS_CSV_HEADER));
-        let row: Vec<&str> = lines.next().unwrap().split(',').collect();
-        assert_eq!(row[0], "1");
-        assert_eq!(row[3].parse::<f64>().unwrap(), 0.0);
-        let second: Vec<&str> = csv.lines().nth(2).unwrap().split(',').collect();
-        assert_eq!(
-            second[2].parse::<f64>().unwrap().to_bits(),
-            (1.0f64 / 3.0).to_bits()
-        );
-    }
-}
-
 /// A table of histogram percentiles in microseconds; with a floor, each
 /// p50/p99 is also given as a ratio to the floor's.
 pub fn histogram_table(
@@ -252,4 +218,38 @@ pub fn histogram_table(
         row(h);
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamp_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+        assert_eq!(utc_stamp(1_797_113_045), "20261212-220405");
+    }
+
+    #[test]
+    fn csv_is_exact() {
+        let m = TrialMetrics {
+            trial: 1,
+            max_abs_e: [0.1, 1.0 / 3.0, 2.0],
+            rms_e: [0.0; 3],
+            max_abs_ed: [1e-300; 3],
+            samples: 1,
+        };
+        let csv = metrics_csv(&[m]);
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some(METRICS_CSV_HEADER));
+        let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(row[0], "1");
+        assert_eq!(row[3].parse::<f64>().unwrap(), 0.0);
+        let second: Vec<&str> = csv.lines().nth(2).unwrap().split(',').collect();
+        assert_eq!(
+            second[2].parse::<f64>().unwrap().to_bits(),
+            (1.0f64 / 3.0).to_bits()
+        );
+    }
 }

@@ -337,6 +337,17 @@ pub fn run_loop_processes(
         .as_ref()
         .map(|c| c.trials.clone())
         .unwrap_or_else(|| trials_so_far(&dir.join("trials.jsonl")));
+    let mut observed = observed;
+    if let Some(o) = observed.as_mut() {
+        // Lost = what the processes say they sent minus what the observer logged
+        // (the controller sends no torque for a state it skipped: not a loss).
+        if let Some(p) = &plant_report {
+            o.stats.states_lost = p.ticks.saturating_sub(o.stats.states_logged);
+        }
+        if let Some(c) = &ctrl_report {
+            o.stats.torques_lost = c.answered.saturating_sub(o.stats.torques_logged);
+        }
+    }
     let report = RunReport {
         command: "run".into(),
         version: env!("CARGO_PKG_VERSION").into(),

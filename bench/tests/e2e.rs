@@ -36,17 +36,30 @@ fn run_loop(name: &str, extra: &[&str]) -> (PathBuf, Value, std::process::Output
     let out = bench()
         .arg("run")
         .args(SHORT)
-        .args(["--no-plots", "--out", dir.to_str().unwrap(), "--set", &format!("services.prefix={pfx}")])
+        .args([
+            "--no-plots",
+            "--out",
+            dir.to_str().unwrap(),
+            "--set",
+            &format!("services.prefix={pfx}"),
+        ])
         .args(extra)
         .output()
         .expect("bench run starts");
-    let report: Value = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap_or_default()).unwrap_or(Value::Null);
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap_or_default())
+            .unwrap_or(Value::Null);
     (dir, report, out)
 }
 
 fn offline_metrics(name: &str) -> String {
     let dir = tmp(&format!("{name}-offline"));
-    let st = bench().arg("offline").args(SHORT).args(["--no-plots", "--out", dir.to_str().unwrap()]).output().unwrap();
+    let st = bench()
+        .arg("offline")
+        .args(SHORT)
+        .args(["--no-plots", "--out", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(st.status.success());
     std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
 }
@@ -60,9 +73,12 @@ fn check_run(name: &str, strategy: &str) {
     let (dir, r, out) = run_loop(name, &["--wait", strategy]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "bench run failed: {stdout}\n{stderr}\nplant.log: {}\ncontroller.log: {}",
+    assert!(
+        out.status.success(),
+        "bench run failed: {stdout}\n{stderr}\nplant.log: {}\ncontroller.log: {}",
         std::fs::read_to_string(dir.join("plant.log")).unwrap_or_default(),
-        std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default());
+        std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default()
+    );
     assert_eq!(r["exit_codes"]["plant"], 0);
     assert_eq!(r["exit_codes"]["controller"], 0);
     let p = &r["plant"];
@@ -73,10 +89,19 @@ fn check_run(name: &str, strategy: &str) {
     assert_eq!(ticks, 1000);
     assert_eq!(u(&p["answered"]) + u(&p["missed"]), ticks);
     // Every miss has exactly one cause.
-    let causes: u64 = p["misses_by_cause"].as_object().unwrap().values().map(u).sum();
+    let causes: u64 = p["misses_by_cause"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(u)
+        .sum();
     assert_eq!(causes, u(&p["missed"]));
     // The controller answered every state it did not skip, and saw every tick.
-    assert_eq!(u(&c["answered"]) + u(&c["skipped"]), ticks, "controller answered + skipped = ticks");
+    assert_eq!(
+        u(&c["answered"]) + u(&c["skipped"]),
+        ticks,
+        "controller answered + skipped = ticks"
+    );
     // The run equals its offline replay, faults included, to the last bit.
     let replay = &r["replay"];
     assert_eq!(replay["identical"], true, "replay: {replay}");
@@ -84,13 +109,25 @@ fn check_run(name: &str, strategy: &str) {
     // With zero misses it equals the plain offline experiment, file for file.
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     if u(&p["missed"]) == 0 && u(&c["skipped"]) == 0 {
-        assert_eq!(metrics, offline_metrics(name), "zero misses: metrics.csv must equal bench offline's");
+        assert_eq!(
+            metrics,
+            offline_metrics(name),
+            "zero misses: metrics.csv must equal bench offline's"
+        );
     } else {
-        eprintln!("{name}: {} misses (noisy machine); compared against the faulted replay only", p["missed"]);
+        eprintln!(
+            "{name}: {} misses (noisy machine); compared against the faulted replay only",
+            p["missed"]
+        );
     }
     // Histograms hold one sample per answered tick.
     let hist = |v: &Value, n: &str| -> u64 {
-        let h = v["histograms"].as_array().unwrap().iter().find(|h| h["name"] == n).unwrap_or_else(|| panic!("{n}"));
+        let h = v["histograms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|h| h["name"] == n)
+            .unwrap_or_else(|| panic!("{n}"));
         u(&h["summary"]["count"])
     };
     assert_eq!(hist(p, "plant_wake_latency"), ticks);
@@ -99,7 +136,10 @@ fn check_run(name: &str, strategy: &str) {
     // The observer logged both streams and counted what it lost.
     let o = &r["observer"];
     assert_eq!(u(&o["states_logged"]) + u(&o["states_lost"]), ticks);
-    let lines = std::fs::read_to_string(dir.join("samples-state.csv")).unwrap().lines().count() as u64;
+    let lines = std::fs::read_to_string(dir.join("samples-state.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64;
     assert_eq!(lines, 1 + u(&o["states_logged"]));
     // No iceoryx2 node of the run is left.
     let left = common::ipc::nodes_with_prefix(&prefix(name));
@@ -125,18 +165,36 @@ fn hybrid_strategy_closes_the_loop() {
 fn no_allocation_by_project_code_in_real_time_cycles() {
     let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, r, out) = run_loop("alloc", &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for role in ["plant", "controller"] {
         let a = &r[role]["allocations"];
-        assert_eq!(a["counter_installed"], true, "{role}: counting allocator must be installed");
-        let cycles = if role == "plant" { u(&r[role]["ticks"]) } else { u(&r[role]["answered"]) };
+        assert_eq!(
+            a["counter_installed"], true,
+            "{role}: counting allocator must be installed"
+        );
+        let cycles = if role == "plant" {
+            u(&r[role]["ticks"])
+        } else {
+            u(&r[role]["answered"])
+        };
         assert_eq!(u(&a["cycles"]), cycles, "{role}: every cycle counted {a}");
-        assert_eq!(u(&a["project_count"]), 0, "{role}: the project's code allocated in the real-time cycle: {a}");
+        assert_eq!(
+            u(&a["project_count"]),
+            0,
+            "{role}: the project's code allocated in the real-time cycle: {a}"
+        );
         // iceoryx2's own allocations are measured and reported (documented in the README).
         let _ = u(&a["ipc_count"]);
     }
     let summary = String::from_utf8_lossy(&out.stdout);
-    assert!(summary.contains("inside iceoryx2"), "the summary reports iceoryx2's allocations");
+    assert!(
+        summary.contains("inside iceoryx2"),
+        "the summary reports iceoryx2's allocations"
+    );
     let _ = dir;
 }
 
@@ -146,28 +204,159 @@ fn controller_with_another_config_is_refused() {
     let pfx = prefix("mismatch");
     let set = format!("services.prefix={pfx}");
     let mut plant = bench()
-        .args(["plant", "--set", "task.trials=2", "--set", "task.trial-seconds=0.5", "--set", &set, "--connect-timeout", "10"])
+        .args([
+            "plant",
+            "--set",
+            "task.trials=2",
+            "--set",
+            "task.trial-seconds=0.5",
+            "--set",
+            &set,
+            "--connect-timeout",
+            "10",
+        ])
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
     let out = bench()
-        .args(["controller", "--set", "task.trials=2", "--set", "task.trial-seconds=0.25", "--set", &set, "--connect-timeout", "10"])
+        .args([
+            "controller",
+            "--set",
+            "task.trials=2",
+            "--set",
+            "task.trial-seconds=0.25",
+            "--set",
+            &set,
+            "--connect-timeout",
+            "10",
+        ])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(common::exit::REFUSED_AT_CONNECT as i32), "{err}");
-    assert!(err.contains("ticks-per-trial: plant has 500, controller has 250"), "{err}");
+    assert_eq!(
+        out.status.code(),
+        Some(common::exit::REFUSED_AT_CONNECT as i32),
+        "{err}"
+    );
+    assert!(
+        err.contains("ticks-per-trial: plant has 500, controller has 250"),
+        "{err}"
+    );
     // Another period too.
     let out = bench()
-        .args(["controller", "--set", "task.trials=2", "--set", "task.trial-seconds=0.5", "--set", "task.period-us=500", "--set", "plant.deadline-us=500", "--set", &set])
+        .args([
+            "controller",
+            "--set",
+            "task.trials=2",
+            "--set",
+            "task.trial-seconds=0.5",
+            "--set",
+            "task.period-us=500",
+            "--set",
+            "plant.deadline-us=500",
+            "--set",
+            &set,
+        ])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(common::exit::REFUSED_AT_CONNECT as i32), "{err}");
-    assert!(err.contains("period-ns: plant has 1000000, controller has 500000"), "{err}");
+    assert_eq!(
+        out.status.code(),
+        Some(common::exit::REFUSED_AT_CONNECT as i32),
+        "{err}"
+    );
+    assert!(
+        err.contains("period-ns: plant has 1000000, controller has 500000"),
+        "{err}"
+    );
     // SAFETY: plain kill(2) on our child.
     unsafe { libc::kill(plant.id() as i32, libc::SIGTERM) };
     let st = plant.wait().unwrap();
-    assert!(st.code().is_some(), "plant ended by the signal handler, not killed");
+    assert!(
+        st.code().is_some(),
+        "plant ended by the signal handler, not killed"
+    );
     assert!(common::ipc::nodes_with_prefix(&pfx).is_empty());
+}
+
+fn spawn_pair(name: &str) -> (std::process::Child, std::process::Child, String) {
+    let pfx = prefix(name);
+    let set = format!("services.prefix={pfx}");
+    let common = [
+        "--set",
+        "task.trials=100",
+        "--set",
+        "task.trial-seconds=1.0",
+        "--set",
+    ];
+    let plant = bench()
+        .arg("plant")
+        .args(common)
+        .arg(&set)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let ctrl = bench()
+        .arg("controller")
+        .args(common)
+        .arg(&set)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    (plant, ctrl, pfx)
+}
+
+fn signal(child: &std::process::Child, sig: i32) {
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, sig) };
+}
+
+#[test]
+fn sigterm_to_the_plant_stops_both_cleanly() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (plant, ctrl, pfx) = spawn_pair("sigterm");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    signal(&plant, libc::SIGTERM);
+    let p = plant.wait_with_output().unwrap();
+    let c = ctrl.wait_with_output().unwrap();
+    let (pe, ce) = (
+        String::from_utf8_lossy(&p.stderr),
+        String::from_utf8_lossy(&c.stderr),
+    );
+    assert_eq!(p.status.code(), Some(0), "plant: {pe}");
+    assert!(pe.contains("StoppedBySignal"), "{pe}");
+    // The controller was told, and stopped cleanly too.
+    assert_eq!(c.status.code(), Some(0), "controller: {ce}");
+    assert!(ce.contains("PlantStopped"), "{ce}");
+    assert!(
+        common::ipc::nodes_with_prefix(&pfx).is_empty(),
+        "no iceoryx2 node left"
+    );
+}
+
+#[test]
+fn sigint_to_the_controller_is_reported_by_the_plant() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (plant, ctrl, pfx) = spawn_pair("sigint");
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    signal(&ctrl, libc::SIGINT);
+    let c = ctrl.wait_with_output().unwrap();
+    let p = plant.wait_with_output().unwrap();
+    let (pe, ce) = (
+        String::from_utf8_lossy(&p.stderr),
+        String::from_utf8_lossy(&c.stderr),
+    );
+    assert_eq!(c.status.code(), Some(0), "controller: {ce}");
+    // The plant saw its peer leave mid-run: a documented non-zero code.
+    assert_eq!(
+        p.status.code(),
+        Some(common::exit::PEER_LOST as i32),
+        "plant: {pe}"
+    );
+    assert!(pe.contains("ControllerLeft"), "{pe}");
+    assert!(
+        common::ipc::nodes_with_prefix(&pfx).is_empty(),
+        "no iceoryx2 node left"
+    );
 }

@@ -130,7 +130,9 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
     };
 
     if let Some(cpu) = req.cpu {
-        let ok = core_affinity::set_for_current(core_affinity::CoreId { id: cpu });
+        // core_affinity panics (libc CPU_SET) past CPU_SETSIZE: refuse before calling it.
+        let ok = cpu < libc::CPU_SETSIZE as usize
+            && core_affinity::set_for_current(core_affinity::CoreId { id: cpu });
         push(
             "pin",
             format!("cpu {cpu}"),
@@ -234,7 +236,7 @@ mod tests {
     fn refusals_are_reported_and_strict_fails() {
         // Pinning to a core that does not exist is always refused.
         let req = RtRequest {
-            cpu: Some(100_000),
+            cpu: Some(1000),
             fifo_priority: None,
             lock_memory: false,
             dma_latency: false,
@@ -251,5 +253,11 @@ mod tests {
         };
         let e = apply(&strict).unwrap_err();
         assert!(e.to_string().contains("pin"), "{e}");
+        // Past CPU_SETSIZE: refused, not a panic.
+        let far = RtRequest {
+            cpu: Some(1 << 20),
+            ..req
+        };
+        assert!(!apply(&far).unwrap().report.items[0].granted);
     }
 }

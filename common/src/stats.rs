@@ -95,13 +95,7 @@ impl LatencyHistogram {
                 h.value_at_quantile(x)
             }
         };
-        let over = |t: u64| {
-            if h.is_empty() || h.max() <= t {
-                0
-            } else {
-                h.count_between(t + 1, u64::MAX)
-            }
-        };
+        let over = |t: u64| self.count_over(t);
         Summary {
             count: h.len(),
             min_ns: if h.is_empty() { 0 } else { h.min() },
@@ -117,12 +111,14 @@ impl LatencyHistogram {
         }
     }
 
-    /// Values above `threshold_ns`.
+    /// Values above `threshold_ns`, at the histogram's resolution (0.1 %):
+    /// values in the bucket that holds the threshold count as not above it.
     pub fn count_over(&self, threshold_ns: u64) -> u64 {
-        if self.hist.is_empty() || self.hist.max() <= threshold_ns {
+        let low = self.hist.next_non_equivalent(threshold_ns);
+        if self.hist.is_empty() || self.hist.max() < low {
             0
         } else {
-            self.hist.count_between(threshold_ns + 1, u64::MAX)
+            self.hist.count_between(low, u64::MAX)
         }
     }
 }

@@ -29,15 +29,36 @@ fn hot_path_calls_measured() {
     let n = 1000u64;
     let mut totals = [0u64; 6];
     for i in 0..n {
-        let (_, a) = count_allocations(|| ipc::publish(&plant.state_pub, JointState { seq: i, ..Default::default() }).unwrap());
+        let (_, a) = count_allocations(|| {
+            ipc::publish(
+                &plant.state_pub,
+                JointState {
+                    seq: i,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+        });
         let (_, b) = count_allocations(|| plant.state_notifier.notify().unwrap());
         let (_, c) = count_allocations(|| {
-            std::hint::black_box(common::clock::wait_readable(ipc::listener_fd(&ctrl.state_listener), 1_000_000));
+            std::hint::black_box(common::clock::wait_readable(
+                ipc::listener_fd(&ctrl.state_listener),
+                1_000_000,
+            ));
             ipc::drain_listener(&ctrl.state_listener)
         });
         let (got, d) = count_allocations(|| ctrl.state_sub.receive().unwrap().map(|s| *s));
         assert_eq!(got.map(|s| s.seq), Some(i));
-        let (_, e) = count_allocations(|| ipc::publish(&ctrl.torque_pub, TorqueCommand { seq: i, ..Default::default() }).unwrap());
+        let (_, e) = count_allocations(|| {
+            ipc::publish(
+                &ctrl.torque_pub,
+                TorqueCommand {
+                    seq: i,
+                    ..Default::default()
+                },
+            )
+            .unwrap()
+        });
         let (_, f) = count_allocations(|| ctrl.torque_notifier.notify().unwrap());
         while let Ok(Some(_)) = plant.torque_sub.receive() {}
         ipc::drain_listener(&plant.torque_listener);
@@ -45,16 +66,37 @@ fn hot_path_calls_measured() {
             *t += s.count;
         }
     }
-    let names = ["publish state", "notify state", "wait+drain listener", "receive state", "publish torque", "notify torque"];
+    let names = [
+        "publish state",
+        "notify state",
+        "wait+drain listener",
+        "receive state",
+        "publish torque",
+        "notify torque",
+    ];
     for (name, t) in names.iter().zip(totals) {
-        println!("iceoryx2 {name:<22}: {:.3} allocations per call", t as f64 / n as f64);
+        println!(
+            "iceoryx2 {name:<22}: {:.3} allocations per call",
+            t as f64 / n as f64
+        );
     }
     assert_eq!(totals[2], 0, "waiting on / draining a listener allocated");
     assert_eq!(totals[3], 0, "receive allocated");
     // One handle per loan (and rarely more from send), as documented.
-    assert!(totals[0] >= n && totals[0] <= 2 * n, "publish state: {} allocations in {n} calls", totals[0]);
-    assert!(totals[4] >= n && totals[4] <= 2 * n, "publish torque: {} allocations in {n} calls", totals[4]);
-    assert!(totals[1] < n && totals[5] < n, "notify allocates at most occasionally");
+    assert!(
+        totals[0] >= n && totals[0] <= 2 * n,
+        "publish state: {} allocations in {n} calls",
+        totals[0]
+    );
+    assert!(
+        totals[4] >= n && totals[4] <= 2 * n,
+        "publish torque: {} allocations in {n} calls",
+        totals[4]
+    );
+    assert!(
+        totals[1] < n && totals[5] < n,
+        "notify allocates at most occasionally"
+    );
     drop((plant, ctrl, services, node));
     std::thread::sleep(Duration::from_millis(1));
 }

@@ -227,7 +227,7 @@ impl Waiter {
                 }
                 WaitStrategy::Spin | WaitStrategy::Hybrid => {
                     polls = polls.wrapping_add(1);
-                    if polls % 256 == 0 {
+                    if polls.is_multiple_of(256) {
                         if clock::now_ns() >= give_up_at {
                             return Waited::Lost;
                         }
@@ -314,7 +314,9 @@ fn reporter(
 }
 
 fn rt_runtime() -> String {
-    let read = |f: &str| std::fs::read_to_string(format!("/proc/sys/kernel/{f}")).map(|s| s.trim().to_string());
+    let read = |f: &str| {
+        std::fs::read_to_string(format!("/proc/sys/kernel/{f}")).map(|s| s.trim().to_string())
+    };
     match (read("sched_rt_runtime_us"), read("sched_rt_period_us")) {
         (Ok(r), Ok(p)) => format!("{r} us per {p} us"),
         _ => "unknown".into(),

@@ -1,0 +1,247 @@
+//! The platform's floors, measured in the same session as the loop:
+//!
+//! - `bench floor`: a cyclictest-style loop (absolute `clock_nanosleep`,
+//!   same period, core, policy and priority as the plant, no IPC): what the
+//!   OS itself gives a periodic real-time thread;
+//! - `bench pingpong`: a bare iceoryx2 publish + notify round trip between two
+//!   processes, with the loop's own services and ports but no computation:
+//!   the transport's floor for the state-to-torque latency.
+
+use crate::cli::ConfigArgs;
+use anyhow::Context;
+use common::clock::{self, Wake};
+use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
+use common::rt::{self, RtReport, RtRequest};
+use common::stats::{LatencyHistogram, StoredHistogram};
+use common::wire::{JointState, TorqueCommand, FLAG_RUN_COMPLETE};
+use common::Config;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// Name of the floor's wake-latency histogram.
+pub const FLOOR_WAKE: &str = "floor_wake_latency";
+/// Name of the ping-pong round-trip histogram.
+pub const PINGPONG_RTT: &str = "pingpong_round_trip";
+
+/// Arguments of `bench floor`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FloorArgs {
+    #[command(flatten)]
+    /// Configuration (period, plant core and priority).
+    pub config: ConfigArgs,
+    /// How long to measure (s).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub duration: f64,
+}
+
+/// Measures the cyclictest-style floor on the calling process: a thread
+/// pinned and prioritised like the plant, sleeping to absolute ticks.
+pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<(StoredHistogram, RtReport)> {
+    let req = RtRequest::from_config(&cfg.rt, true);
+    let period = cfg.period_ns();
+    let ticks = ((duration_s * 1e9) as u64 / period).max(1);
+    let handle = std::thread::Builder::new().name("floor".into()).spawn(
+        move || -> anyhow::Result<(LatencyHistogram, RtReport)> {
+            let guard = rt::apply(&req)?;
+            let mut h = LatencyHistogram::new();
+            let t0 = (clock::now_ns() / period + 5) * period;
+            for n in 0..ticks {
+                let t = t0 + n * period;
+                while clock::now_ns() < t {
+                    if clock::sleep_until(t) == Wake::Interrupted
+                        && common::signals::stop_requested()
+                    {
+                        return Ok((h, guard.report.clone()));
+                    }
+                }
+                h.record_diff(clock::now_ns(), t);
+            }
+            Ok((h, guard.report.clone()))
+        },
+    )?;
+    let (h, report) = handle
+        .join()
+        .map_err(|_| anyhow::anyhow!("floor thread panicked"))??;
+    Ok((StoredHistogram::new(FLOOR_WAKE, &h), report))
+}
+
+/// Runs `bench floor`.
+pub fn run_floor(args: &FloorArgs) -> anyhow::Result<()> {
+    let cfg = args.config.load(&[])?;
+    println!(
+        "floor: absolute-sleep loop, period {} us, cpu {}, priority {}, {} s",
+        cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.plant_priority, args.duration
+    );
+    let (h, rt) = measure_floor(&cfg, args.duration)?;
+    for l in rt.lines() {
+        println!("rt: {l}");
+    }
+    print!("{}", crate::report::histogram_table(&[h], None));
+    Ok(())
+}
+
+/// Arguments of `bench pingpong`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PingPongArgs {
+    #[command(flatten)]
+    /// Configuration (period, cores and priorities of plant and controller).
+    pub config: ConfigArgs,
+    /// How long to measure (s).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub duration: f64,
+}
+
+/// Arguments of the hidden `bench pingpong-peer`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PeerArgs {
+    #[command(flatten)]
+    /// Same configuration as the pinger.
+    pub config: ConfigArgs,
+}
+
+fn pingpong_cfg(cfg: &Config) -> Config {
+    let mut c = cfg.clone();
+    c.services.prefix = format!("{}-pingpong-{}", cfg.services.prefix, std::process::id());
+    c
+}
+
+/// Measures the transport floor: this process pings (as the plant would,
+/// pinned and prioritised like it) once per period; a child process pongs
+/// (as the controller would) with no computation. Returns the round trip
+/// publish → answer arrival, the same definition as the loop's
+/// state-to-torque latency.
+pub fn measure_pingpong(
+    cfg: &Config,
+    cfg_args: &[String],
+    duration_s: f64,
+) -> anyhow::Result<StoredHistogram> {
+    let pp = pingpong_cfg(cfg);
+    let cfg_args = cfg_args.to_vec();
+    // iceoryx2 ports are !Send: node, ports and loop all live on this thread,
+    // which alone gets the real-time settings.
+    let h = std::thread::Builder::new().name("ping".into()).spawn(
+        move || -> anyhow::Result<LatencyHistogram> {
+            let (node, _) = ipc::create_node(&pp.services.prefix, "ping")?;
+            let services = LoopServices::create(&node, &pp)?;
+            let ports = PlantPorts::new(&services)?;
+            let exe = std::env::current_exe()?;
+            let mut child = Command::new(exe)
+                .arg("pingpong-peer")
+                .args(&cfg_args)
+                .args(["--set", &format!("services.prefix={}", pp.services.prefix)])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .spawn()
+                .context("starting the ping-pong peer")?;
+            let start = std::time::Instant::now();
+            while ipc::connected(&services.torque).0 == 0 {
+                if start.elapsed() > Duration::from_secs(20) {
+                    let _ = child.kill();
+                    anyhow::bail!("the ping-pong peer did not connect");
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            let _guard = rt::apply(&RtRequest::from_config(&pp.rt, true))?;
+            let period = pp.period_ns();
+            let ticks = ((duration_s * 1e9) as u64 / period).max(1);
+            let fd = ipc::listener_fd(&ports.torque_listener);
+            let mut h = LatencyHistogram::new();
+            let t0 = (clock::now_ns() / period + 5) * period;
+            for seq in 0..ticks {
+                let t = t0 + seq * period;
+                while clock::now_ns() < t {
+                    if clock::sleep_until(t) == Wake::Interrupted
+                        && common::signals::stop_requested()
+                    {
+                        break;
+                    }
+                }
+                let t_pub = clock::now_ns();
+                ipc::publish(
+                    &ports.state_pub,
+                    JointState {
+                        seq,
+                        t_publish_ns: t_pub,
+                        ..Default::default()
+                    },
+                )?;
+                let _ = ports.state_notifier.notify();
+                let deadline = t + period;
+                'wait: loop {
+                    while let Ok(Some(c)) = ports.torque_sub.receive() {
+                        if c.seq == seq {
+                            h.record_diff(clock::now_ns(), t_pub);
+                            break 'wait;
+                        }
+                    }
+                    let now = clock::now_ns();
+                    if now >= deadline {
+                        break;
+                    }
+                    if clock::wait_readable(fd, deadline - now) == Wake::Ready {
+                        ipc::drain_listener(&ports.torque_listener);
+                    }
+                }
+            }
+            let _ = ipc::publish(
+                &ports.state_pub,
+                JointState {
+                    seq: ticks,
+                    flags: FLAG_RUN_COMPLETE,
+                    ..Default::default()
+                },
+            );
+            let _ = ports.state_notifier.notify();
+            let _ = child.wait();
+            Ok(h)
+        },
+    )?;
+    let h = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("ping thread panicked"))??;
+    Ok(StoredHistogram::new(PINGPONG_RTT, &h))
+}
+
+/// The ping-pong peer: answers every ping at once, pinned and prioritised like the controller.
+pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
+    let cfg = args.config.load(&[])?;
+    let (node, _) = ipc::create_node(&cfg.services.prefix, "pong")?;
+    let services = LoopServices::open(&node, &cfg, Duration::from_secs(20), false)?;
+    let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
+    let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
+    let fd = ipc::listener_fd(&ports.state_listener);
+    loop {
+        if clock::wait_readable(fd, 2_000_000_000) == Wake::TimedOut {
+            anyhow::bail!("no ping for 2 s");
+        }
+        ipc::drain_listener(&ports.state_listener);
+        while let Ok(Some(s)) = ports.state_sub.receive() {
+            if s.flags & FLAG_RUN_COMPLETE != 0 {
+                return Ok(());
+            }
+            let now = clock::now_ns();
+            ipc::publish(
+                &ports.torque_pub,
+                TorqueCommand {
+                    seq: s.seq,
+                    t_receive_ns: now,
+                    t_send_ns: now,
+                    ..Default::default()
+                },
+            )?;
+            let _ = ports.torque_notifier.notify();
+        }
+    }
+}
+
+/// Runs `bench pingpong`.
+pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
+    let cfg = args.config.load(&[])?;
+    println!(
+        "pingpong: iceoryx2 publish+notify round trip between two processes, period {} us, cpus {}/{}, {} s",
+        cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.controller_cpu, args.duration
+    );
+    let h = measure_pingpong(&cfg, &args.config.to_args(&[]), args.duration)?;
+    print!("{}", crate::report::histogram_table(&[h], None));
+    Ok(())
+}
