@@ -1,8 +1,13 @@
 //! The bench harness: the offline experiment, reports and plots.
 #![deny(missing_docs)]
 
+pub mod ci;
 pub mod cli;
+pub mod compare;
+pub mod cyclictest;
 pub mod floor;
+pub mod jitter;
+pub mod load;
 pub mod observer;
 pub mod offline;
 pub mod plots;

@@ -21,6 +21,12 @@ struct Cli {
 enum Command {
     /// Run the loop for real: plant and controller as two processes over iceoryx2 (the main job).
     Run(bench::run::RunArgs),
+    /// Latency testing: the real loop beside the same-session floor, under load, by placement; --matrix sweeps.
+    Jitter(bench::jitter::JitterArgs),
+    /// Compare two report.json files; non-zero exit past a tolerance.
+    Compare(bench::compare::CompareArgs),
+    /// The CI jitter gate: a short run judged against a committed baseline and the same-run floor.
+    Ci(bench::ci::CiArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
     /// The plant process (what `bench run` starts; same as the `plant` binary).
@@ -56,6 +62,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match &cli.command {
         Command::Run(a) => exit_for(bench::run::run(a)),
+        Command::Jitter(a) => exit_for(bench::jitter::run(a)),
+        Command::Compare(a) => exit_for(bench::compare::run(a)),
+        Command::Ci(a) => exit_for(bench::ci::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),

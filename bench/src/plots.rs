@@ -55,6 +55,8 @@ pub struct Panel<'a> {
     pub y_label: &'a str,
     /// Logarithmic y axis.
     pub log_y: bool,
+    /// Logarithmic x axis, drawn as markers (histograms with empty buckets).
+    pub log_x: bool,
     /// The lines.
     pub series: Vec<Series<'a>>,
 }
@@ -156,7 +158,49 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                 .map_err(|e| e.to_string())?;
         }};
     }
-    if p.log_y {
+    if p.log_x {
+        let (lx0, lx1) = (x0.max(0.1) / 1.3, x1 * 1.3);
+        let mut chart = builder
+            .build_cartesian_2d((lx0..lx1).log_scale(), (y0..y1).log_scale())
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc(p.x_label)
+            .y_desc(p.y_label)
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 15))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        for s in &p.series {
+            let color = s.color;
+            let pts: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| *x > 0.0 && *y > 0.0)
+                .collect();
+            let style = ShapeStyle {
+                color: color.to_rgba(),
+                filled: !s.dashed,
+                stroke_width: 1,
+            };
+            let radius = if s.dashed { 4 } else { 2 };
+            chart
+                .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), radius, style)))
+                .map_err(|e| e.to_string())?
+                .label(s.label)
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| e.to_string())?;
+    } else if p.log_y {
         body!(builder
             .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
             .map_err(|e| e.to_string())?);
@@ -226,6 +270,7 @@ pub fn write_experiment_figures(
             x_label: "trial k",
             y_label: "max |e| (rad)",
             log_y: true,
+            log_x: false,
             series: (0..3)
                 .map(|j| Series {
                     label: labels[j],
@@ -273,6 +318,7 @@ pub fn write_experiment_figures(
                 x_label: "t (s)",
                 y_label: &ylabel,
                 log_y: false,
+                log_x: false,
                 series: vec![
                     Series {
                         label: "desired",
@@ -316,6 +362,7 @@ pub fn write_experiment_figures(
             x_label: "t (s)",
             y_label: "e (rad)",
             log_y: false,
+            log_x: false,
             series: vec![
                 Series {
                     label: &l1,
@@ -395,9 +442,10 @@ pub fn write_latency_histograms(
         1,
         &[Panel {
             title: "latency histograms (samples per bucket)",
-            x_label: "latency (us)",
+            x_label: "latency (us, log scale)",
             y_label: "samples",
             log_y: true,
+            log_x: true,
             series,
         }],
     )

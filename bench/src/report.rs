@@ -195,7 +195,7 @@ pub fn histogram_table(
             m.over_100us,
             m.over_500us
         ));
-        if let Some(f) = floor {
+        if let Some(f) = floor.filter(|_| h.name != "slack") {
             let r = |a: u64, b: u64| {
                 if b == 0 {
                     "-".to_string()
@@ -208,6 +208,8 @@ pub fn histogram_table(
                 r(m.p50_ns, f.summary.p50_ns),
                 r(m.p99_ns, f.summary.p99_ns)
             ));
+        } else if floor.is_some() {
+            s.push_str(&format!(" {:>8} {:>8}", "-", "-"));
         }
         s.push('\n');
     };

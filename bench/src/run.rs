@@ -203,6 +203,7 @@ pub fn run_loop_processes(
     dir: &Path,
     with_observer: bool,
     show_progress: bool,
+    controller_extra: &[String],
 ) -> anyhow::Result<LoopRun> {
     let t_start = Instant::now();
     // Files of an earlier run in the same folder must not be mistaken for this one's.
@@ -248,7 +249,10 @@ pub fn run_loop_processes(
             dir.join("controller.json").display().to_string(),
             "--metrics-out".into(),
             dir.join("trials.jsonl").display().to_string(),
-        ],
+        ]
+        .into_iter()
+        .chain(controller_extra.iter().cloned())
+        .collect::<Vec<_>>(),
         dir,
     )?;
     let total_trials = cfg.task.trials;
@@ -387,6 +391,13 @@ pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
 /// The timing summary printed after a run.
 pub fn timing_summary(r: &RunReport) -> String {
     let mut s = report::histogram_table(&histograms(r), None);
+    s.push_str(&counts_summary(r));
+    s
+}
+
+/// The counts part of the summary: misses by cause, allocations, observer, replay.
+pub fn counts_summary(r: &RunReport) -> String {
+    let mut s = String::new();
     if let Some(p) = &r.plant {
         let c = &p.misses_by_cause;
         s.push_str(&format!(
@@ -463,7 +474,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         dir.display()
     );
     let cfg_args = args.config.to_args(&extra);
-    let lr = run_loop_processes(&cfg, &cfg_args, &dir, !args.no_observer, true)?;
+    let lr = run_loop_processes(&cfg, &cfg_args, &dir, !args.no_observer, true, &[])?;
     let r = &lr.report;
     println!("{}", report::trial_header());
     for m in &r.trials {

@@ -36,6 +36,11 @@ impl LatencyHistogram {
         self.hist.saturating_record(ns);
     }
 
+    /// Records `count` samples of one value (values above 10 s saturate).
+    pub fn record_n(&mut self, ns: u64, count: u64) {
+        self.hist.saturating_record_n(ns, count);
+    }
+
     /// Records a signed difference; negative values (clock skew between cores
     /// should never give any) count as 0.
     #[inline]
@@ -218,6 +223,10 @@ mod tests {
             }
             all.record(x);
         }
+        // As across processes: each side travels as base64 V2, then they are merged.
+        let mut merged = LatencyHistogram::from_base64(&a.to_base64()).unwrap();
+        merged.merge(&LatencyHistogram::from_base64(&b.to_base64()).unwrap());
+        assert_eq!(merged.inner(), all.inner());
         a.merge(&b);
         assert_eq!(a.inner(), all.inner());
     }

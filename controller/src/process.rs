@@ -48,6 +48,10 @@ pub struct ControllerArgs {
     /// Print nothing but errors and trial rows.
     #[arg(long)]
     pub quiet: bool,
+    /// FAULT INJECTION, for testing the CI gate: busy-wait this long (us) in
+    /// every cycle between receiving the state and sending the torque.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
+    pub fault_busy_us: u64,
 }
 
 /// `--wait` values.
@@ -110,6 +114,8 @@ pub struct ControllerReport {
     pub trials: Vec<TrialMetrics>,
     /// controller wake latency and compute time.
     pub histograms: Vec<StoredHistogram>,
+    /// Busy wait injected per cycle (us); non-zero only in fault-injection runs.
+    pub fault_busy_us: u64,
 }
 
 /// Names of the controller's histograms.
@@ -374,7 +380,20 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         log(args.quiet, format!("rt: {line}"));
     }
     let law = DoIlc::new(&cfg);
-    let result = run_loop(&cfg, &ports, law, tx, args.connect_timeout);
+    if args.fault_busy_us > 0 {
+        eprintln!(
+            "controller: FAULT INJECTION: busy-waiting {} us in every cycle",
+            args.fault_busy_us
+        );
+    }
+    let result = run_loop(
+        &cfg,
+        &ports,
+        law,
+        tx,
+        args.connect_timeout,
+        args.fault_busy_us * 1000,
+    );
     let trials = reporter
         .join()
         .map_err(|_| ProcessError::Other("reporter thread panicked".into()))?
@@ -382,6 +401,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     let mut report = result?;
     report.trials = trials;
     report.rt = guard.report.clone();
+    report.fault_busy_us = args.fault_busy_us;
     drop(ports);
     drop(services);
     drop(node);
@@ -419,6 +439,7 @@ fn run_loop(
     mut law: DoIlc,
     mut tx: spsc::Producer<TickRecord>,
     connect_timeout_s: f64,
+    fault_busy_ns: u64,
 ) -> Result<ControllerReport, ProcessError> {
     let ticks = cfg.ticks_per_trial() as u32;
     let watchdog_ns = cfg.controller.watchdog_ms * 1_000_000;
@@ -463,6 +484,11 @@ fn run_loop(
         }
         let n = state.index as usize;
         let out = law.compute(n, &state.q, &state.qd);
+        if fault_busy_ns > 0 {
+            while clock::now_ns() < t_receive + fault_busy_ns {
+                std::hint::spin_loop();
+            }
+        }
         let t_send = clock::now_ns();
         let cmd = TorqueCommand {
             seq: state.seq,
@@ -531,6 +557,7 @@ fn run_loop(
             StoredHistogram::new(hist::WAKE_LATENCY, &wake),
             StoredHistogram::new(hist::COMPUTE, &compute),
         ],
+        fault_busy_us: 0,
     })
 }
 

@@ -505,7 +505,11 @@ fn run_loop(
                     stats.pending = Some(PendingMiss { seq, t_publish });
                 }
                 stats.miss(seq);
-                consecutive_misses += 1;
+                // Only a tick the plant waited on without an answer counts against
+                // the controller; the plant's own late wake-ups do not.
+                if t_published < deadline {
+                    consecutive_misses += 1;
+                }
                 fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &brake)
             }
         };

@@ -1,0 +1,279 @@
+//! `bench ci`: a short real run that fails on a real regression and passes
+//! on a noisy shared VM. It gates only on what is stable there:
+//!
+//! - compute-time percentiles (controller compute, plant cycle execution)
+//!   against a committed baseline, with a generous tolerance: they are CPU
+//!   work, not scheduling luck;
+//! - zero misses caused by controller compute;
+//! - latency as ratios to the floors measured in the same run (the VM's
+//!   noise moves both), never as absolute figures;
+//! - the run completed and equals its offline replay to the last bit.
+
+use crate::cli::ConfigArgs;
+use crate::jitter::{self, JitterReport, JitterSettings, Placement};
+use crate::load::LoadKind;
+use crate::report;
+use common::stats::us;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// Default baseline file (relative to the repository root).
+pub const DEFAULT_BASELINE: &str = "bench/ci-baseline.json";
+
+/// Arguments of `bench ci`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CiArgs {
+    #[command(flatten)]
+    /// Configuration.
+    pub config: ConfigArgs,
+    /// Baseline to gate against.
+    #[arg(long, default_value = DEFAULT_BASELINE, value_name = "FILE")]
+    pub baseline: PathBuf,
+    /// Measure and write the baseline instead of gating (see the README).
+    #[arg(long)]
+    pub write_baseline: bool,
+    /// Loop time (s).
+    #[arg(long, default_value_t = 20.0, value_name = "S")]
+    pub duration: f64,
+    /// Each floor's length (s).
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub floor_seconds: f64,
+    /// Output folder (default: out/ci-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// FAULT INJECTION (to show the gate works): busy-wait this long (us) in every controller cycle.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
+    pub fault_busy_us: u64,
+}
+
+/// A compute-time figure in the baseline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct BaselineFigure {
+    /// Histogram name.
+    pub name: String,
+    /// Median (ns).
+    pub p50_ns: u64,
+    /// 99th percentile (ns).
+    pub p99_ns: u64,
+}
+
+/// The committed baseline and the gate's limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Baseline {
+    /// How it was made.
+    pub note: String,
+    /// Compute-time figures.
+    pub compute: Vec<BaselineFigure>,
+    /// Allowed: baseline × factor + slack.
+    pub factor: f64,
+    /// Allowed absolute slack (us) on top of the factor.
+    pub slack_us: f64,
+    /// Limit of plant wake p99 / floor p99.
+    pub max_plant_wake_p99_over_floor: f64,
+    /// Limit of state-to-torque p50 / ping-pong p50.
+    pub max_state_to_torque_p50_over_pingpong: f64,
+}
+
+/// One gate check.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    /// What is checked.
+    pub what: String,
+    /// Measured.
+    pub value: String,
+    /// Limit.
+    pub limit: String,
+    /// Passed?
+    pub pass: bool,
+}
+
+/// Evaluates the gate on one measurement.
+pub fn gate(r: &JitterReport, b: &Baseline) -> Vec<Check> {
+    let mut checks = Vec::new();
+    let hists = crate::run::histograms(&r.run);
+    for f in &b.compute {
+        let Some(h) = hists.iter().find(|h| h.name == f.name) else {
+            checks.push(Check {
+                what: format!("{} present", f.name),
+                value: "missing".into(),
+                limit: "present".into(),
+                pass: false,
+            });
+            continue;
+        };
+        for (label, base, got) in [
+            ("p50", f.p50_ns, h.summary.p50_ns),
+            ("p99", f.p99_ns, h.summary.p99_ns),
+        ] {
+            let limit = base as f64 * b.factor + b.slack_us * 1000.0;
+            checks.push(Check {
+                what: format!("{} {label}", f.name),
+                value: format!("{} us", us(got)),
+                limit: format!(
+                    "{:.1} us (baseline {} us x {} + {} us)",
+                    limit / 1000.0,
+                    us(base),
+                    b.factor,
+                    b.slack_us
+                ),
+                pass: (got as f64) <= limit,
+            });
+        }
+    }
+    checks.push(Check {
+        what: "misses caused by controller compute".into(),
+        value: r.compute_misses().to_string(),
+        limit: "0".into(),
+        pass: r.compute_misses() == 0,
+    });
+    for (what, v, limit) in [
+        (
+            "plant wake p99 / floor p99 (same run)",
+            r.ratios.plant_wake_p99_over_floor,
+            b.max_plant_wake_p99_over_floor,
+        ),
+        (
+            "state-to-torque p50 / ping-pong p50 (same run)",
+            r.ratios.state_to_torque_p50_over_pingpong,
+            b.max_state_to_torque_p50_over_pingpong,
+        ),
+    ] {
+        checks.push(Check {
+            what: what.into(),
+            value: format!("{v:.2}"),
+            limit: format!("{limit:.2}"),
+            pass: v.is_finite() && v <= limit,
+        });
+    }
+    let completed = r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0);
+    checks.push(Check {
+        what: "run completed (both processes exit 0)".into(),
+        value: format!(
+            "plant {:?}, controller {:?}",
+            r.run.exit_codes.plant, r.run.exit_codes.controller
+        ),
+        limit: "0, 0".into(),
+        pass: completed,
+    });
+    let replay = r.run.replay.as_ref().map(|x| x.identical).unwrap_or(false);
+    checks.push(Check {
+        what: "run equals its offline replay".into(),
+        value: if replay {
+            "identical".into()
+        } else {
+            "differs or not replayable".into()
+        },
+        limit: "identical".into(),
+        pass: replay,
+    });
+    checks
+}
+
+/// Runs `bench ci`; 0 when every check passes, 1 otherwise.
+pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
+    let cfg = args.config.load(&[])?;
+    let dir = report::prepare_out_dir(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| report::default_out_dir("ci")),
+    )?;
+    common::signals::install_stop_handlers()?;
+    let baseline: Option<Baseline> = if args.write_baseline {
+        None
+    } else {
+        let text = std::fs::read_to_string(&args.baseline)
+            .map_err(|e| anyhow::anyhow!("cannot read the baseline {}: {e} (run from the repository root, or pass --baseline)", args.baseline.display()))?;
+        Some(
+            serde_json::from_str(&text).map_err(|e| {
+                anyhow::anyhow!("baseline {} is invalid: {e}", args.baseline.display())
+            })?,
+        )
+    };
+    let mut controller_extra = Vec::new();
+    if args.fault_busy_us > 0 {
+        controller_extra = vec!["--fault-busy-us".into(), args.fault_busy_us.to_string()];
+        eprintln!(
+            "bench ci: FAULT INJECTION: {} us busy wait in every controller cycle",
+            args.fault_busy_us
+        );
+    }
+    let s = JitterSettings {
+        duration_s: args.duration,
+        floor_s: args.floor_seconds,
+        strategy: cfg.controller.wait,
+        placement: Placement::SameCore,
+        load: LoadKind::None,
+        load_cpus: Vec::new(),
+        cyclictest: false,
+        observer: true,
+        controller_extra,
+        progress: true,
+    };
+    let r = jitter::measure(&cfg, &args.config, &s, &dir)?;
+    print!("{}", jitter::summary_text(&r));
+    jitter::write_cell(&dir, &r);
+    if args.write_baseline {
+        let hists = crate::run::histograms(&r.run);
+        let fig = |name: &str| -> anyhow::Result<BaselineFigure> {
+            let h = hists
+                .iter()
+                .find(|h| h.name == name)
+                .ok_or_else(|| anyhow::anyhow!("{name} missing from the run"))?;
+            Ok(BaselineFigure {
+                name: name.into(),
+                p50_ns: h.summary.p50_ns,
+                p99_ns: h.summary.p99_ns,
+            })
+        };
+        let b = Baseline {
+            note: format!(
+                "written by `bench ci --write-baseline --duration {}` ({} trials of {} s); refresh after a deliberate change of the compute path",
+                args.duration, r.run.config.task.trials, r.run.config.task.trial_seconds
+            ),
+            compute: vec![fig(controller::process::hist::COMPUTE)?, fig(plant::process::hist::CYCLE_EXEC)?],
+            factor: 3.0,
+            slack_us: 50.0,
+            max_plant_wake_p99_over_floor: 4.0,
+            max_state_to_torque_p50_over_pingpong: 3.0,
+        };
+        report::write_atomic(
+            &args.baseline,
+            format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
+        )?;
+        println!("baseline written to {}", args.baseline.display());
+        return Ok(0);
+    }
+    let b = baseline.expect("read above");
+    let checks = gate(&r, &b);
+    report::write_atomic(
+        &dir.join("gate.json"),
+        serde_json::to_string_pretty(&checks)?.as_bytes(),
+    )?;
+    println!("{:<50} {:>12}  {:<44} verdict", "gate", "measured", "limit");
+    for c in &checks {
+        println!(
+            "{:<50} {:>12}  {:<44} {}",
+            c.what,
+            c.value,
+            c.limit,
+            if c.pass { "pass" } else { "FAIL" }
+        );
+    }
+    let failed: Vec<&Check> = checks.iter().filter(|c| !c.pass).collect();
+    println!("report: {}", dir.display());
+    if failed.is_empty() {
+        println!("bench ci: PASS ({} checks)", checks.len());
+        Ok(0)
+    } else {
+        for c in &failed {
+            eprintln!(
+                "bench ci: FAIL: {} = {} exceeds {}",
+                c.what, c.value, c.limit
+            );
+        }
+        Ok(1)
+    }
+}

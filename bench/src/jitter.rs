@@ -1,0 +1,585 @@
+//! `bench jitter`: latency testing of the real loop beside the platform's
+//! floor measured in the same session, under a chosen load and placement;
+//! and the matrix mode that sweeps strategy × placement × load.
+
+use crate::cli::ConfigArgs;
+use crate::cyclictest;
+use crate::floor::{self, FLOOR_WAKE};
+use crate::load::{LoadKind, LoadReport, RunningLoad};
+use crate::report;
+use crate::run::{self, RunReport};
+use common::config::WaitStrategy;
+use common::stats::StoredHistogram;
+use common::Config;
+use controller::process::WaitArg;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where plant and controller run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Placement {
+    /// Both on the plant's core.
+    SameCore,
+    /// The controller on another core.
+    Split,
+}
+
+impl Placement {
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Placement::SameCore => "same-core",
+            Placement::Split => "split",
+        }
+    }
+}
+
+/// Arguments of `bench jitter`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct JitterArgs {
+    #[command(flatten)]
+    /// Configuration.
+    pub config: ConfigArgs,
+    /// How long the loop runs (s); trials wrap around.
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    pub duration: f64,
+    /// Control period (us; overrides task.period-us).
+    #[arg(long, value_name = "US")]
+    pub period: Option<u64>,
+    /// Deadline after the tick (us; overrides plant.deadline-us).
+    #[arg(long, value_name = "US")]
+    pub deadline: Option<u64>,
+    /// Controller wait strategy.
+    #[arg(long, value_enum)]
+    pub strategy: Option<WaitArg>,
+    /// Plant and controller on one core or on two.
+    #[arg(long, value_enum, default_value = "same-core")]
+    pub placement: Placement,
+    /// Background load during the floors and the loop.
+    #[arg(long, value_enum, default_value = "none")]
+    pub load: LoadKind,
+    /// Cores the load runs on (default: every core).
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub load_cpus: Vec<usize>,
+    /// Length of each floor measurement, before and after the loop (s).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub floor_seconds: f64,
+    /// Also run the real cyclictest (rt-tests) when installed, and report it beside our floor.
+    #[arg(long)]
+    pub cyclictest: bool,
+    /// Sweep strategy × placement × load and print one table.
+    #[arg(long)]
+    pub matrix: bool,
+    /// Matrix mode: loop time per cell (s).
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub cell_seconds: f64,
+    /// Leave out the observer (measures its cost).
+    #[arg(long)]
+    pub no_observer: bool,
+    /// Output folder (default: out/jitter-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+/// One cell's measurement settings.
+#[derive(Debug, Clone)]
+pub struct JitterSettings {
+    /// Loop time (s).
+    pub duration_s: f64,
+    /// Each floor's length (s).
+    pub floor_s: f64,
+    /// Strategy.
+    pub strategy: WaitStrategy,
+    /// Placement.
+    pub placement: Placement,
+    /// Load.
+    pub load: LoadKind,
+    /// Load cores.
+    pub load_cpus: Vec<usize>,
+    /// Run cyclictest too.
+    pub cyclictest: bool,
+    /// Observer on.
+    pub observer: bool,
+    /// Extra controller arguments (fault injection).
+    pub controller_extra: Vec<String>,
+    /// Show progress.
+    pub progress: bool,
+}
+
+/// Ratios of loop figures to the floors of the same session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Ratios {
+    /// plant wake latency p50 / floor p50.
+    pub plant_wake_p50_over_floor: f64,
+    /// plant wake latency p99 / floor p99.
+    pub plant_wake_p99_over_floor: f64,
+    /// state-to-torque p50 / ping-pong p50.
+    pub state_to_torque_p50_over_pingpong: f64,
+    /// state-to-torque p99 / ping-pong p99.
+    pub state_to_torque_p99_over_pingpong: f64,
+}
+
+/// Counts over thresholds, per histogram.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OverThresholds {
+    /// Histogram.
+    pub name: String,
+    /// Samples over 100 us.
+    pub over_100us: u64,
+    /// Samples over 500 us.
+    pub over_500us: u64,
+    /// Samples over the deadline.
+    pub over_deadline: u64,
+}
+
+/// `report.json` of `bench jitter`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JitterReport {
+    /// What produced it.
+    pub command: String,
+    /// Strategy.
+    pub strategy: WaitStrategy,
+    /// Placement.
+    pub placement: Placement,
+    /// Load that ran.
+    pub load: LoadReport,
+    /// Floor before the loop.
+    pub floor_before: StoredHistogram,
+    /// Floor after the loop.
+    pub floor_after: StoredHistogram,
+    /// Both floors merged: the reference of every ratio.
+    pub floor: StoredHistogram,
+    /// iceoryx2 ping-pong round trip (transport floor).
+    pub pingpong: StoredHistogram,
+    /// The real cyclictest, when asked for and installed.
+    pub cyclictest: Option<StoredHistogram>,
+    /// Why cyclictest did not run, when asked for.
+    pub cyclictest_note: Option<String>,
+    /// The loop run (config, both processes' reports, replay check).
+    pub run: RunReport,
+    /// Ratios to the floors.
+    pub ratios: Ratios,
+    /// Counts over thresholds.
+    pub thresholds: Vec<OverThresholds>,
+}
+
+impl JitterReport {
+    /// Every histogram of the report (floors first).
+    pub fn histograms(&self) -> Vec<StoredHistogram> {
+        let mut v = vec![self.floor.clone(), self.pingpong.clone()];
+        v.extend(self.cyclictest.clone());
+        v.extend(run::histograms(&self.run));
+        v
+    }
+
+    /// Misses whose cause was the controller's compute time.
+    pub fn compute_misses(&self) -> u64 {
+        self.run
+            .plant
+            .as_ref()
+            .map(|p| p.misses_by_cause.controller_computed_late)
+            .unwrap_or(0)
+    }
+
+    /// Total misses.
+    pub fn misses(&self) -> u64 {
+        self.run.plant.as_ref().map(|p| p.missed).unwrap_or(0)
+    }
+}
+
+fn find<'a>(hists: &'a [StoredHistogram], name: &str) -> Option<&'a StoredHistogram> {
+    hists.iter().find(|h| h.name == name)
+}
+
+fn ratio(a: u64, b: u64) -> f64 {
+    if b == 0 {
+        f64::NAN
+    } else {
+        a as f64 / b as f64
+    }
+}
+
+/// Applies strategy, placement and duration to a configuration.
+pub fn cell_config(base: &Config, s: &JitterSettings) -> (Config, Vec<String>) {
+    let mut cfg = base.clone();
+    let mut extra = Vec::new();
+    cfg.controller.wait = s.strategy;
+    extra.push(format!("controller.wait=\"{}\"", s.strategy.name()));
+    let ncpu = common::config::available_cpus();
+    let plant_cpu = cfg.rt.plant_cpu.max(0);
+    let ctrl_cpu = match s.placement {
+        Placement::SameCore => plant_cpu,
+        Placement::Split if ncpu >= 2 => {
+            if plant_cpu == 0 {
+                1
+            } else {
+                0
+            }
+        }
+        Placement::Split => plant_cpu,
+    };
+    cfg.rt.controller_cpu = ctrl_cpu;
+    extra.push(format!("rt.controller-cpu={ctrl_cpu}"));
+    let trials = (s.duration_s / cfg.task.trial_seconds).ceil().max(1.0) as u32;
+    cfg.task.trials = trials;
+    extra.push(format!("task.trials={trials}"));
+    (cfg, extra)
+}
+
+/// Measures one cell: floor, ping-pong, (cyclictest), loop, floor again, all
+/// under the same load.
+pub fn measure(
+    base: &Config,
+    base_args: &ConfigArgs,
+    s: &JitterSettings,
+    dir: &Path,
+) -> anyhow::Result<JitterReport> {
+    let (cfg, extra) = cell_config(base, s);
+    cfg.validate()?;
+    let cfg_args = base_args.to_args(&extra);
+    let load_cpus = if s.load_cpus.is_empty() {
+        (0..common::config::available_cpus()).collect()
+    } else {
+        s.load_cpus.clone()
+    };
+    let load = RunningLoad::start(s.load, &load_cpus);
+    let say = |m: &str| {
+        if s.progress {
+            eprintln!("{m}");
+        }
+    };
+    say(&format!("floor (before): {:.0} s", s.floor_s));
+    let (floor_before, _) = floor::measure_floor(&cfg, s.floor_s)?;
+    say(&format!("ping-pong: {:.0} s", s.floor_s));
+    let pingpong = floor::measure_pingpong(&cfg, &cfg_args, s.floor_s)?;
+    let (cyclictest, cyclictest_note) = if s.cyclictest {
+        say(&format!("cyclictest: {:.0} s", s.floor_s));
+        match cyclictest::run_cyclictest(&cfg, s.floor_s) {
+            Ok(h) => (Some(h), None),
+            Err(why) => (None, Some(why)),
+        }
+    } else {
+        (None, None)
+    };
+    say(&format!(
+        "loop: {:.0} s ({} trials), wait {}, {}, load {}",
+        s.duration_s,
+        cfg.task.trials,
+        s.strategy.name(),
+        s.placement.name(),
+        s.load.name()
+    ));
+    let lr = run::run_loop_processes(
+        &cfg,
+        &cfg_args,
+        dir,
+        s.observer,
+        s.progress,
+        &s.controller_extra,
+    )?;
+    say(&format!("floor (after): {:.0} s", s.floor_s));
+    let (floor_after, _) = floor::measure_floor(&cfg, s.floor_s)?;
+    let load = load.stop();
+    let mut merged = floor_before.decode().map_err(anyhow::Error::msg)?;
+    merged.merge(&floor_after.decode().map_err(anyhow::Error::msg)?);
+    let floor = StoredHistogram::new(FLOOR_WAKE, &merged);
+    let hists = run::histograms(&lr.report);
+    let wake = find(&hists, plant::process::hist::WAKE_LATENCY)
+        .map(|h| h.summary)
+        .unwrap_or_default();
+    let s2t = find(&hists, plant::process::hist::STATE_TO_TORQUE)
+        .map(|h| h.summary)
+        .unwrap_or_default();
+    let ratios = Ratios {
+        plant_wake_p50_over_floor: ratio(wake.p50_ns, floor.summary.p50_ns),
+        plant_wake_p99_over_floor: ratio(wake.p99_ns, floor.summary.p99_ns),
+        state_to_torque_p50_over_pingpong: ratio(s2t.p50_ns, pingpong.summary.p50_ns),
+        state_to_torque_p99_over_pingpong: ratio(s2t.p99_ns, pingpong.summary.p99_ns),
+    };
+    let deadline_ns = cfg.plant.deadline_us * 1000;
+    let mut all = vec![floor.clone(), pingpong.clone()];
+    all.extend(cyclictest.clone());
+    all.extend(hists.iter().cloned());
+    let thresholds = all
+        .iter()
+        .filter(|h| h.name != plant::process::hist::SLACK)
+        .map(|h| {
+            let d = h.decode().unwrap_or_default();
+            OverThresholds {
+                name: h.name.clone(),
+                over_100us: d.count_over(100_000),
+                over_500us: d.count_over(500_000),
+                over_deadline: d.count_over(deadline_ns),
+            }
+        })
+        .collect();
+    Ok(JitterReport {
+        command: "jitter".into(),
+        strategy: s.strategy,
+        placement: s.placement,
+        load,
+        floor_before,
+        floor_after,
+        floor,
+        pingpong,
+        cyclictest,
+        cyclictest_note,
+        run: lr.report,
+        ratios,
+        thresholds,
+    })
+}
+
+/// The human summary of one cell.
+pub fn summary_text(r: &JitterReport) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "wait {}, placement {}, load {} ({})\n",
+        r.strategy.name(),
+        r.placement.name(),
+        r.load.kind.name(),
+        r.load.detail
+    ));
+    let mut rows = vec![r.pingpong.clone()];
+    rows.extend(r.cyclictest.clone());
+    rows.extend(run::histograms(&r.run));
+    s.push_str(&report::histogram_table(&rows, Some(&r.floor)));
+    if let Some(n) = &r.cyclictest_note {
+        s.push_str(&format!("cyclictest: {n}\n"));
+    }
+    s.push_str(&format!(
+        "ratios: plant wake p50 {:.2}x and p99 {:.2}x the floor; state-to-torque p50 {:.2}x and p99 {:.2}x the iceoryx2 ping-pong\n",
+        r.ratios.plant_wake_p50_over_floor,
+        r.ratios.plant_wake_p99_over_floor,
+        r.ratios.state_to_torque_p50_over_pingpong,
+        r.ratios.state_to_torque_p99_over_pingpong
+    ));
+    s.push_str(&format!(
+        "{:<26} {:>8} {:>8} {:>10}\n",
+        "over thresholds", ">100us", ">500us", ">deadline"
+    ));
+    for t in &r.thresholds {
+        s.push_str(&format!(
+            "{:<26} {:>8} {:>8} {:>10}\n",
+            t.name, t.over_100us, t.over_500us, t.over_deadline
+        ));
+    }
+    s.push_str(&run::counts_summary(&r.run));
+    s
+}
+
+/// Writes a cell's files: report.json, histogram.txt (cyclictest format), latency.png.
+pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
+    let mut problems = Vec::new();
+    let mut put = |name: &str, bytes: &[u8]| {
+        if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
+            problems.push(format!("{name}: {e}"));
+        }
+    };
+    let json =
+        serde_json::to_string_pretty(r).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"));
+    put("report.json", json.as_bytes());
+    let mut cols = vec![r.floor.clone(), r.pingpong.clone()];
+    cols.extend(
+        run::histograms(&r.run)
+            .into_iter()
+            .filter(|h| h.name != plant::process::hist::SLACK),
+    );
+    put(
+        "histogram.txt",
+        cyclictest::to_cyclictest_text(&cols, 2000).as_bytes(),
+    );
+    let loop_hists: Vec<StoredHistogram> = run::histograms(&r.run)
+        .into_iter()
+        .filter(|h| {
+            h.name != plant::process::hist::SLACK && h.name != controller::process::hist::COMPUTE
+        })
+        .collect();
+    if let Err(e) = crate::plots::write_latency_histograms(
+        &dir.join("latency.png"),
+        &loop_hists,
+        Some(&r.floor),
+    ) {
+        problems.push(e.to_string());
+    }
+    problems
+}
+
+/// Runs `bench jitter` (or the matrix); returns the exit code.
+pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
+    let mut extra = Vec::new();
+    if let Some(p) = args.period {
+        extra.push(format!("task.period-us={p}"));
+        if args.deadline.is_none() {
+            extra.push(format!("plant.deadline-us={p}"));
+        }
+    }
+    if let Some(d) = args.deadline {
+        extra.push(format!("plant.deadline-us={d}"));
+    }
+    let cfg = args.config.load(&extra)?;
+    let mut base_args = args.config.clone();
+    base_args.set.extend(extra);
+    let dir = report::prepare_out_dir(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| report::default_out_dir("jitter")),
+    )?;
+    common::signals::install_stop_handlers()?;
+    let strategy = args
+        .strategy
+        .map(wait_strategy)
+        .unwrap_or(cfg.controller.wait);
+    if !args.matrix {
+        let s = JitterSettings {
+            duration_s: args.duration,
+            floor_s: args.floor_seconds,
+            strategy,
+            placement: args.placement,
+            load: args.load,
+            load_cpus: args.load_cpus.clone(),
+            cyclictest: args.cyclictest,
+            observer: !args.no_observer,
+            controller_extra: Vec::new(),
+            progress: true,
+        };
+        let r = measure(&cfg, &base_args, &s, &dir)?;
+        print!("{}", summary_text(&r));
+        for p in write_cell(&dir, &r) {
+            eprintln!("warning: could not write {p}");
+        }
+        println!("report: {}", dir.display());
+        return Ok(
+            if r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0) {
+                0
+            } else {
+                1
+            },
+        );
+    }
+    // Matrix.
+    let loads: Vec<LoadKind> = LoadKind::ALL
+        .into_iter()
+        .filter(|l| match l {
+            LoadKind::StressNg => crate::load::which("stress-ng").is_some(),
+            LoadKind::Hackbench => crate::load::which("hackbench").is_some(),
+            _ => true,
+        })
+        .collect();
+    let placements = if common::config::available_cpus() >= 2 {
+        vec![Placement::SameCore, Placement::Split]
+    } else {
+        vec![Placement::SameCore]
+    };
+    let mut cells: Vec<(WaitStrategy, Placement, LoadKind)> = Vec::new();
+    for w in WaitStrategy::ALL {
+        for &p in &placements {
+            for &l in &loads {
+                cells.push((w, p, l));
+            }
+        }
+    }
+    let per_cell = args.cell_seconds + 3.0 * args.floor_seconds.min(3.0) + 1.0;
+    eprintln!(
+        "matrix: {} cells, about {:.0} s each, {:.1} min in all",
+        cells.len(),
+        per_cell,
+        cells.len() as f64 * per_cell / 60.0
+    );
+    let mut rows = Vec::new();
+    for (i, (w, p, l)) in cells.iter().enumerate() {
+        if common::signals::stop_requested() {
+            break;
+        }
+        eprintln!(
+            "[{}/{}] wait {} {} load {}",
+            i + 1,
+            cells.len(),
+            w.name(),
+            p.name(),
+            l.name()
+        );
+        let cell_dir = dir.join(format!("{}-{}-{}", w.name(), p.name(), l.name()));
+        std::fs::create_dir_all(&cell_dir)?;
+        let s = JitterSettings {
+            duration_s: args.cell_seconds,
+            floor_s: args.floor_seconds.min(3.0),
+            strategy: *w,
+            placement: *p,
+            load: *l,
+            load_cpus: args.load_cpus.clone(),
+            cyclictest: false,
+            observer: !args.no_observer,
+            controller_extra: Vec::new(),
+            progress: false,
+        };
+        let r = measure(&cfg, &base_args, &s, &cell_dir)?;
+        write_cell(&cell_dir, &r);
+        rows.push(r);
+    }
+    let table = matrix_table(&rows);
+    print!("{table}");
+    report::write_atomic(&dir.join("matrix.txt"), table.as_bytes())?;
+    println!("report: {}", dir.display());
+    Ok(0)
+}
+
+fn wait_strategy(w: WaitArg) -> WaitStrategy {
+    match w {
+        WaitArg::Event => WaitStrategy::Event,
+        WaitArg::Spin => WaitStrategy::Spin,
+        WaitArg::Hybrid => WaitStrategy::Hybrid,
+    }
+}
+
+/// One row per cell: the figures that choose a layout.
+pub fn matrix_table(rows: &[JitterReport]) -> String {
+    use common::stats::us;
+    let mut s = format!(
+        "{:<7} {:<10} {:<10} {:>9} {:>9} {:>8} {:>9} {:>9} {:>9} {:>7} {:>8}\n",
+        "wait",
+        "placement",
+        "load",
+        "floor p99",
+        "wake p99",
+        "wake/flr",
+        "s2t p50",
+        "s2t p99",
+        "s2t max",
+        "misses",
+        "compute"
+    );
+    for r in rows {
+        let h = run::histograms(&r.run);
+        let wake = find(&h, plant::process::hist::WAKE_LATENCY)
+            .map(|h| h.summary)
+            .unwrap_or_default();
+        let s2t = find(&h, plant::process::hist::STATE_TO_TORQUE)
+            .map(|h| h.summary)
+            .unwrap_or_default();
+        s.push_str(&format!(
+            "{:<7} {:<10} {:<10} {:>9} {:>9} {:>8.2} {:>9} {:>9} {:>9} {:>7} {:>8}\n",
+            r.strategy.name(),
+            r.placement.name(),
+            if r.load.ran {
+                r.load.kind.name().to_string()
+            } else {
+                format!("{}(absent)", r.load.kind.name())
+            },
+            us(r.floor.summary.p99_ns),
+            us(wake.p99_ns),
+            r.ratios.plant_wake_p99_over_floor,
+            us(s2t.p50_ns),
+            us(s2t.p99_ns),
+            us(s2t.max_ns),
+            r.misses(),
+            r.compute_misses()
+        ));
+    }
+    s.push_str(
+        "(us; s2t = state-to-torque latency; compute = misses caused by controller compute time)\n",
+    );
+    s
+}

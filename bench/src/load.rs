@@ -1,0 +1,282 @@
+//! Background load for latency tests: built-in generators (cpu, memory,
+//! syscalls) pinned to chosen cores, or the external `stress-ng` /
+//! `hackbench` when installed. Loads run at the normal policy, never at a
+//! real-time priority.
+
+use serde::{Deserialize, Serialize};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// Kind of background load.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum LoadKind {
+    /// No load.
+    None,
+    /// Busy loops, one thread per load core.
+    Cpu,
+    /// Memory streaming (32 MiB copies), one thread per load core: cache and bus pressure.
+    Memory,
+    /// System-call storm (getppid, stat, sched_yield), one thread per load core.
+    Syscalls,
+    /// `stress-ng --cpu N --vm 1 --io 1` when installed.
+    StressNg,
+    /// `hackbench` (scheduler and IPC load) when installed.
+    Hackbench,
+}
+
+impl LoadKind {
+    /// Every kind, for matrix sweeps.
+    pub const ALL: [LoadKind; 6] = [
+        Self::None,
+        Self::Cpu,
+        Self::Memory,
+        Self::Syscalls,
+        Self::StressNg,
+        Self::Hackbench,
+    ];
+
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Cpu => "cpu",
+            Self::Memory => "memory",
+            Self::Syscalls => "syscalls",
+            Self::StressNg => "stress-ng",
+            Self::Hackbench => "hackbench",
+        }
+    }
+}
+
+/// What ran as load.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LoadReport {
+    /// Kind asked for.
+    pub kind: LoadKind,
+    /// Cores it ran on.
+    pub cpus: Vec<usize>,
+    /// True when it ran; false when its tool is not installed.
+    pub ran: bool,
+    /// What ran, or why not.
+    pub detail: String,
+    /// Work units done (loop iterations, copies, syscalls) by built-in loads.
+    pub work: u64,
+}
+
+/// A running load; stops when dropped or with [`RunningLoad::stop`].
+pub struct RunningLoad {
+    stop: Arc<AtomicBool>,
+    threads: Vec<JoinHandle<()>>,
+    child: Option<Child>,
+    work: Arc<AtomicU64>,
+    report: LoadReport,
+}
+
+/// Finds an executable on PATH.
+pub fn which(tool: &str) -> Option<std::path::PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(tool))
+        .find(|p| p.is_file())
+}
+
+impl RunningLoad {
+    /// Starts a load on `cpus`.
+    pub fn start(kind: LoadKind, cpus: &[usize]) -> RunningLoad {
+        let stop = Arc::new(AtomicBool::new(false));
+        let work = Arc::new(AtomicU64::new(0));
+        let mut threads = Vec::new();
+        let mut child = None;
+        let mut report = LoadReport {
+            kind,
+            cpus: cpus.to_vec(),
+            ran: true,
+            detail: String::new(),
+            work: 0,
+        };
+        let cpu_list = cpus
+            .iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        match kind {
+            LoadKind::None => report.detail = "no load".into(),
+            LoadKind::Cpu | LoadKind::Memory | LoadKind::Syscalls => {
+                for &cpu in cpus {
+                    let (stop, work) = (stop.clone(), work.clone());
+                    threads.push(std::thread::spawn(move || {
+                        core_affinity_pin(cpu);
+                        run_builtin(kind, &stop, &work);
+                    }));
+                }
+                report.detail = format!(
+                    "built-in {} load, {} thread(s) on cpus {cpu_list}",
+                    kind.name(),
+                    cpus.len()
+                );
+            }
+            LoadKind::StressNg | LoadKind::Hackbench => {
+                let tool = if kind == LoadKind::StressNg {
+                    "stress-ng"
+                } else {
+                    "hackbench"
+                };
+                match which(tool) {
+                    None => {
+                        report.ran = false;
+                        report.detail = format!("{tool} is not installed (Debian: apt-get install {}); ran without load", if tool == "hackbench" { "rt-tests" } else { "stress-ng" });
+                    }
+                    Some(path) => {
+                        let mut cmd = if let Some(taskset) = which("taskset") {
+                            let mut c = Command::new(taskset);
+                            c.arg("-c").arg(&cpu_list).arg(&path);
+                            c
+                        } else {
+                            Command::new(&path)
+                        };
+                        if kind == LoadKind::StressNg {
+                            cmd.args([
+                                "--cpu",
+                                &cpus.len().to_string(),
+                                "--vm",
+                                "1",
+                                "--vm-bytes",
+                                "64M",
+                                "--io",
+                                "1",
+                                "--timeout",
+                                "24h",
+                                "--quiet",
+                            ]);
+                        } else {
+                            cmd.args(["-l", "100000000", "-g", "2"]);
+                        }
+                        match cmd
+                            .stdin(Stdio::null())
+                            .stdout(Stdio::null())
+                            .stderr(Stdio::null())
+                            .spawn()
+                        {
+                            Ok(c) => {
+                                report.detail = format!("{} on cpus {cpu_list}", path.display());
+                                child = Some(c);
+                            }
+                            Err(e) => {
+                                report.ran = false;
+                                report.detail = format!("{tool} failed to start: {e}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        RunningLoad {
+            stop,
+            threads,
+            child,
+            work,
+            report,
+        }
+    }
+
+    /// Stops the load and returns what ran.
+    pub fn stop(mut self) -> LoadReport {
+        self.halt();
+        let mut r = self.report.clone();
+        r.work = self.work.load(Ordering::Relaxed);
+        r
+    }
+
+    fn halt(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        if let Some(mut c) = self.child.take() {
+            // SAFETY: plain kill(2) on our own child; SIGTERM lets stress-ng reap its workers.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for RunningLoad {
+    fn drop(&mut self) {
+        self.halt();
+    }
+}
+
+fn core_affinity_pin(cpu: usize) {
+    if cpu < libc::CPU_SETSIZE as usize {
+        let _ = core_affinity::set_for_current(core_affinity::CoreId { id: cpu });
+    }
+}
+
+fn run_builtin(kind: LoadKind, stop: &AtomicBool, work: &AtomicU64) {
+    match kind {
+        LoadKind::Cpu => {
+            let mut x = 1u64;
+            while !stop.load(Ordering::Relaxed) {
+                for _ in 0..100_000 {
+                    x = x
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                }
+                std::hint::black_box(x);
+                work.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        LoadKind::Memory => {
+            let mut a = vec![1u8; 32 << 20];
+            let mut b = vec![0u8; 32 << 20];
+            while !stop.load(Ordering::Relaxed) {
+                b.copy_from_slice(&a);
+                std::mem::swap(&mut a, &mut b);
+                std::hint::black_box(&a);
+                work.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        LoadKind::Syscalls => {
+            while !stop.load(Ordering::Relaxed) {
+                for _ in 0..100 {
+                    // SAFETY: trivial system calls.
+                    unsafe {
+                        libc::getppid();
+                        libc::sched_yield();
+                    }
+                    let _ = std::fs::metadata("/proc/self/stat");
+                }
+                work.fetch_add(300, Ordering::Relaxed);
+            }
+        }
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_loads_do_work_and_stop() {
+        for kind in [LoadKind::Cpu, LoadKind::Memory, LoadKind::Syscalls] {
+            let l = RunningLoad::start(kind, &[0]);
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            let r = l.stop();
+            assert!(r.ran && r.work > 0, "{kind:?}: {r:?}");
+        }
+    }
+
+    #[test]
+    fn missing_tool_is_reported() {
+        let l = RunningLoad::start(LoadKind::None, &[0]);
+        assert_eq!(l.stop().detail, "no load");
+        if which("hackbench").is_none() {
+            let r = RunningLoad::start(LoadKind::Hackbench, &[0]).stop();
+            assert!(!r.ran && r.detail.contains("not installed"), "{r:?}");
+        }
+    }
+}

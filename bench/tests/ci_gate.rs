@@ -1,0 +1,115 @@
+//! The CI jitter gate on short real runs: it passes on the committed
+//! baseline and fails, saying why, when 300 us of busy wait are injected
+//! into every controller cycle. Also: a jitter report round-trips through
+//! report.json, and `bench compare` flags the regression.
+
+use bench::jitter::JitterReport;
+use std::path::PathBuf;
+use std::process::Command;
+use std::sync::Mutex;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("puma-ci-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
+    let dir = tmp(name);
+    let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
+    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args([
+            "ci",
+            "--duration",
+            "3",
+            "--floor-seconds",
+            "1",
+            "--baseline",
+            baseline,
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .args([
+            "--set",
+            &format!("services.prefix=ci-{}-{name}", std::process::id()),
+        ])
+        .args(extra)
+        .output()
+        .unwrap();
+    (out, dir)
+}
+
+#[test]
+fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (ok, ok_dir) = ci("ok", &[]);
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "gate failed on the baseline:\n{text}\n{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(text.contains("bench ci: PASS"), "{text}");
+
+    let (bad, bad_dir) = ci("fault", &["--fault-busy-us", "300"]);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(
+        bad.status.code(),
+        Some(1),
+        "gate must fail with 300 us injected:\n{}\n{err}",
+        String::from_utf8_lossy(&bad.stdout)
+    );
+    assert!(
+        err.contains("bench ci: FAIL: controller_compute p50"),
+        "says why: {err}"
+    );
+
+    // The faulted run's report records the injection.
+    let r: JitterReport =
+        serde_json::from_slice(&std::fs::read(bad_dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(r.run.controller.as_ref().unwrap().fault_busy_us, 300);
+    let compute = bench::run::histograms(&r.run)
+        .into_iter()
+        .find(|h| h.name == "controller_compute")
+        .unwrap();
+    assert!(compute.summary.p50_ns >= 300_000, "{:?}", compute.summary);
+
+    // report.json round-trips exactly.
+    let good: JitterReport =
+        serde_json::from_slice(&std::fs::read(ok_dir.join("report.json")).unwrap()).unwrap();
+    let again: JitterReport = serde_json::from_str(&serde_json::to_string(&good).unwrap()).unwrap();
+    assert_eq!(good, again);
+    // Histograms decode to their own summaries.
+    for h in good.histograms() {
+        assert_eq!(h.decode().unwrap().summary(), h.summary, "{}", h.name);
+    }
+    // The cyclictest-format histogram parses back.
+    let text = std::fs::read_to_string(ok_dir.join("histogram.txt")).unwrap();
+    let parsed = bench::cyclictest::parse_histogram(&text).unwrap();
+    assert_eq!(parsed.threads[0].len(), good.floor.summary.count);
+
+    // bench compare sees the regression and exits non-zero; a report against itself passes.
+    let cmp = |a: &PathBuf, b: &PathBuf| {
+        Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args([
+                "compare",
+                a.join("report.json").to_str().unwrap(),
+                b.join("report.json").to_str().unwrap(),
+            ])
+            .output()
+            .unwrap()
+    };
+    let same = cmp(&ok_dir, &ok_dir);
+    assert_eq!(
+        same.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&same.stdout)
+    );
+    let worse = cmp(&ok_dir, &bad_dir);
+    assert_eq!(worse.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&worse.stderr).contains("regression: controller_compute p50"));
+}
