@@ -91,10 +91,13 @@ pub fn observe(
         let stopping = stop.load(Ordering::SeqCst);
         while let Ok(Some(s)) = ports.state_sub.receive() {
             let s: JointState = *s;
-            if s.flags & (common::wire::FLAG_RUN_COMPLETE | common::wire::FLAG_SHUTDOWN) != 0
-                && s.trial == 0
+            if s.flags
+                & (common::wire::FLAG_RUN_COMPLETE
+                    | common::wire::FLAG_SHUTDOWN
+                    | common::wire::FLAG_HOLD)
+                != 0
             {
-                continue;
+                continue; // not a trial tick
             }
             stats.states_logged += 1;
             writeln!(
@@ -135,8 +138,8 @@ pub fn observe(
         }
         while let Ok(Some(t)) = ports.torque_sub.receive() {
             let t: TorqueCommand = *t;
-            if t.flags & common::wire::FLAG_SHUTDOWN != 0 {
-                continue;
+            if t.flags & (common::wire::FLAG_SHUTDOWN | common::wire::FLAG_READY) != 0 {
+                continue; // not an answer to a trial tick
             }
             stats.torques_logged += 1;
             writeln!(

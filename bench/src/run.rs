@@ -93,14 +93,16 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
     let p = r.plant.as_ref()?;
     let c = r.controller.as_ref()?;
     if p.exit != plant::process::PlantExit::Completed
-        || p.missed_seqs_truncated
-        || c.skipped_seqs_truncated
+        || p.restarts > 0
+        || c.first_trial != 1
+        || p.missed_ticks_truncated
+        || c.skipped_ticks_truncated
     {
         return None;
     }
     let faults = controller::FaultPattern {
-        missed: p.missed_seqs.iter().copied().collect(),
-        skipped: c.skipped_seqs.iter().copied().collect(),
+        missed: p.missed_ticks.iter().copied().collect(),
+        skipped: c.skipped_ticks.iter().copied().collect(),
     };
     let offline = controller::run_lockstep_with_faults(cfg, &faults, |_| {}).ok()?;
     let mut first_difference = None;
@@ -249,6 +251,8 @@ pub fn run_loop_processes(
             dir.join("controller.json").display().to_string(),
             "--metrics-out".into(),
             dir.join("trials.jsonl").display().to_string(),
+            "--checkpoint".into(),
+            dir.join("checkpoint.json").display().to_string(),
         ]
         .into_iter()
         .chain(controller_extra.iter().cloned())
@@ -346,7 +350,7 @@ pub fn run_loop_processes(
         // Lost = what the processes say they sent minus what the observer logged
         // (the controller sends no torque for a state it skipped: not a loss).
         if let Some(p) = &plant_report {
-            o.stats.states_lost = p.ticks.saturating_sub(o.stats.states_logged);
+            o.stats.states_lost = p.trial_ticks.saturating_sub(o.stats.states_logged);
         }
         if let Some(c) = &ctrl_report {
             o.stats.torques_lost = c.answered.saturating_sub(o.stats.torques_logged);
@@ -401,8 +405,8 @@ pub fn counts_summary(r: &RunReport) -> String {
     if let Some(p) = &r.plant {
         let c = &p.misses_by_cause;
         s.push_str(&format!(
-            "ticks {}: answered {}, missed {} (plant woke late {}, controller woke late {}, controller computed late {}, delivery late {}, unanswered {}, rejected torque {}); late answers discarded {}\n",
-            p.ticks, p.answered, p.missed, c.plant_woke_late, c.controller_woke_late, c.controller_computed_late, c.delivery_late, c.unanswered, c.rejected_torque, p.stale_torques
+            "trial ticks {}: answered {}, missed {} (plant woke late {}, controller woke late {}, controller computed late {}, delivery late {}, unanswered {}, rejected torque {}); late answers discarded {}\n",
+            p.trial_ticks, p.answered, p.missed, c.plant_woke_late, c.controller_woke_late, c.controller_computed_late, c.delivery_late, c.unanswered, c.rejected_torque, p.stale_torques
         ));
         s.push_str(&format!(
             "allocations in real-time cycles: plant {} by project code, {} inside iceoryx2 ({} B) over {} cycles",

@@ -84,10 +84,11 @@ fn check_run(name: &str, strategy: &str) {
     let p = &r["plant"];
     let c = &r["controller"];
     assert_eq!(c["wait"], strategy);
-    // Every tick is answered or counted as a miss.
-    let ticks = u(&p["ticks"]);
+    // Every trial tick is answered or counted as a miss.
+    let ticks = u(&p["trial_ticks"]);
     assert_eq!(ticks, 1000);
     assert_eq!(u(&p["answered"]) + u(&p["missed"]), ticks);
+    assert_eq!(u(&p["restarts"]), 0);
     // Every miss has exactly one cause.
     let causes: u64 = p["misses_by_cause"]
         .as_object()
@@ -96,11 +97,20 @@ fn check_run(name: &str, strategy: &str) {
         .map(u)
         .sum();
     assert_eq!(causes, u(&p["missed"]));
-    // The controller answered every state it did not skip, and saw every tick.
+    // The controller answered every trial state it did not skip.
     assert_eq!(
         u(&c["answered"]) + u(&c["skipped"]),
         ticks,
-        "controller answered + skipped = ticks"
+        "controller answered + skipped = trial ticks"
+    );
+    assert!(
+        u(&c["ready_answers"]) >= 1,
+        "the plant started on the controller's READY"
+    );
+    assert_eq!(
+        u(&c["checkpoints_written"]),
+        2,
+        "a checkpoint after each trial"
     );
     // The run equals its offline replay, faults included, to the last bit.
     let replay = &r["replay"];
@@ -130,7 +140,11 @@ fn check_run(name: &str, strategy: &str) {
             .unwrap_or_else(|| panic!("{n}"));
         u(&h["summary"]["count"])
     };
-    assert_eq!(hist(p, "plant_wake_latency"), ticks);
+    assert_eq!(
+        hist(p, "plant_wake_latency"),
+        u(&p["ticks"]),
+        "one wake sample per tick, holds included"
+    );
     assert_eq!(hist(p, "state_to_torque_latency"), u(&p["answered"]));
     assert_eq!(hist(c, "controller_compute"), u(&c["answered"]));
     // The observer logged both streams and counted what it lost.
@@ -296,8 +310,11 @@ fn spawn_pair(name: &str) -> (std::process::Child, std::process::Child, String) 
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
+    let ck = tmp(&format!("{name}-ck"));
+    std::fs::create_dir_all(&ck).unwrap();
     let ctrl = bench()
         .arg("controller")
+        .args(["--checkpoint", ck.join("checkpoint.json").to_str().unwrap()])
         .args(common)
         .arg(&set)
         .stdout(std::process::Stdio::null())

@@ -12,6 +12,8 @@ pub const PEER_LOST: u8 = 3;
 pub const RT_REFUSED: u8 = 4;
 /// Refused at connect: another plant/controller owns the prefix, or the peers' contracts differ.
 pub const REFUSED_AT_CONNECT: u8 = 5;
+/// `--resume` and the checkpoint was refused (damaged, other version, other configuration).
+pub const CHECKPOINT_REFUSED: u8 = 6;
 
 /// Why a plant or controller process ended with an error; maps to an exit code.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +30,9 @@ pub enum ProcessError {
     /// The peer is gone.
     #[error("{0}")]
     PeerLost(String),
+    /// The learning checkpoint was refused.
+    #[error("{0}")]
+    Checkpoint(String),
     /// Anything else (I/O, integration).
     #[error("{0}")]
     Other(String),
@@ -41,10 +46,12 @@ impl ProcessError {
             ProcessError::Config(_) => CONFIG,
             ProcessError::Rt(_) => RT_REFUSED,
             ProcessError::PeerLost(_) => PEER_LOST,
+            ProcessError::Checkpoint(_) => CHECKPOINT_REFUSED,
             ProcessError::Ipc(
                 IpcError::PlantAlreadyRunning { .. }
                 | IpcError::ControllerAlreadyRunning { .. }
-                | IpcError::ContractMismatch { .. },
+                | IpcError::ContractMismatch { .. }
+                | IpcError::WireVersionMismatch { .. },
             ) => REFUSED_AT_CONNECT,
             ProcessError::Ipc(IpcError::NoPlant { .. }) => PEER_LOST,
             // Stopped by SIGINT/SIGTERM before the loop started: a clean stop.

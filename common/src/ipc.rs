@@ -56,6 +56,16 @@ pub enum IpcError {
         /// `key: plant has X, controller has Y` list.
         differences: String,
     },
+    /// A plant runs on this prefix with another wire layout version.
+    #[error("the plant on prefix `{prefix}` speaks wire layout version {theirs}, this build speaks version {ours}; rebuild both from the same source")]
+    WireVersionMismatch {
+        /// The prefix.
+        prefix: String,
+        /// The plant's version.
+        theirs: u32,
+        /// Ours.
+        ours: u32,
+    },
     /// Interrupted by a stop signal while waiting.
     #[error("interrupted while waiting for the peer")]
     Interrupted,
@@ -101,6 +111,28 @@ pub fn nodes_with_prefix(prefix: &str) -> Vec<(String, bool)> {
         if let Some(n) = name {
             if n.starts_with(&format!("{prefix}-")) {
                 out.push((n, alive));
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// Wire layout versions other than ours that have a state service on this prefix.
+pub fn other_wire_versions(prefix: &str) -> Vec<u32> {
+    use iceoryx2::service::Service as _;
+    let mut out = Vec::new();
+    let head = format!("{prefix}/v");
+    let _ = Svc::list(iceoryx2::config::Config::global_config(), |details| {
+        let name = details.static_details.name().to_string();
+        if let Some(rest) = name.strip_prefix(&head) {
+            if let Some(v) = rest
+                .strip_suffix("/state")
+                .and_then(|v| v.parse::<u32>().ok())
+            {
+                if v != WIRE_LAYOUT_VERSION && !out.contains(&v) {
+                    out.push(v);
+                }
             }
         }
         CallbackProgression::Continue
@@ -277,6 +309,13 @@ impl LoopServices {
                     }
                     if crate::signals::stop_requested() {
                         return Err(IpcError::Interrupted);
+                    }
+                    if let Some(theirs) = other_wire_versions(prefix).into_iter().next() {
+                        return Err(IpcError::WireVersionMismatch {
+                            prefix: prefix.clone(),
+                            theirs,
+                            ours: WIRE_LAYOUT_VERSION,
+                        });
                     }
                     if start.elapsed() >= wait {
                         return Err(IpcError::NoPlant {

@@ -18,5 +18,5 @@ pub mod trajectory;
 pub mod wire;
 
 pub use config::{Config, ConfigError, JointVec, JOINTS};
-pub use schedule::{TickPlace, TrialSchedule};
+pub use schedule::{TickId, TickPlace, TrialSchedule};
 pub use trajectory::{DesiredSample, Trajectory};

@@ -1,5 +1,17 @@
 //! Where a tick falls: trial number and index within the trial.
 
+/// A tick of a trial: (trial from 1, index from 0). Faults are recorded by
+/// tick, so a run can be replayed whatever the hold periods in between.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
+pub struct TickId {
+    /// Trial number.
+    pub trial: u32,
+    /// Index within the trial.
+    pub index: u32,
+}
+
 /// Maps the plant's tick counter to (trial, index) for a run of fixed-length trials.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TrialSchedule {

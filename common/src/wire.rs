@@ -22,6 +22,13 @@ pub const FLAG_RESET: u32 = 1 << 2;
 pub const FLAG_SHUTDOWN: u32 = 1 << 3;
 /// `JointState::flags`: the run is complete (all trials done); sent once, after the last tick.
 pub const FLAG_RUN_COMPLETE: u32 = 1 << 4;
+/// `JointState::flags`: the plant holds its safe state (brake) between trials
+/// and waits for a controller to answer with [`FLAG_READY`].
+pub const FLAG_HOLD: u32 = 1 << 5;
+/// `TorqueCommand::flags`: the controller is ready to run trial
+/// `TorqueCommand::trial` from its start (answer to a hold, or a request to
+/// restart after the plant lost its previous controller).
+pub const FLAG_READY: u32 = 1 << 6;
 
 /// The plant's state at one tick, published at the start of the tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

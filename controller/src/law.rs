@@ -93,6 +93,11 @@ impl LearningMemory {
     pub fn sums(&self) -> &[[f64; 3]] {
         &self.sums
     }
+
+    /// Copies another memory of the same length into this one (no allocation).
+    pub fn copy_from(&mut self, other: &LearningMemory) {
+        self.sums.copy_from_slice(&other.sums);
+    }
 }
 
 /// The controller: gains, desired trajectory and learning memory.
@@ -153,6 +158,11 @@ impl DoIlc {
     /// The learning memory.
     pub fn memory(&self) -> &LearningMemory {
         &self.memory
+    }
+
+    /// Puts the memory back to an earlier copy (a trial abandoned mid-way).
+    pub fn restore_memory(&mut self, from: &LearningMemory) {
+        self.memory.copy_from(from);
     }
 }
 

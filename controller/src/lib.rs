@@ -2,6 +2,7 @@
 //! theorem's conditions, and the offline lockstep experiment.
 #![deny(missing_docs)]
 
+pub mod checkpoint;
 pub mod conditions;
 pub mod law;
 pub mod lockstep;
@@ -10,6 +11,7 @@ pub mod process;
 
 pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
 pub use lockstep::{
-    run_lockstep, run_lockstep_with_faults, FaultPattern, LockstepResult, TrialTrace,
+    run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern, LockstepResult,
+    TrialTrace,
 };
 pub use metrics::{MetricsAccumulator, TrialMetrics};

@@ -3,9 +3,9 @@
 //! compared with: a real-time run with no deadline miss must give the same
 //! numbers to the last bit.
 
-use crate::law::DoIlc;
+use crate::law::{DoIlc, LearningMemory};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use common::{Config, Trajectory, TrialSchedule};
+use common::{Config, TickId, Trajectory, TrialSchedule};
 use nalgebra::Vector3;
 use plant::process::fallback_torque;
 use plant::{Plant, PlantError};
@@ -58,10 +58,10 @@ pub struct LockstepResult {
 /// controller skipped (it never computed or learned from them).
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct FaultPattern {
-    /// Seqs at which the plant applied the fallback torque.
-    pub missed: BTreeSet<u64>,
-    /// Seqs the controller never answered nor learned from.
-    pub skipped: BTreeSet<u64>,
+    /// Ticks at which the plant applied the fallback torque.
+    pub missed: BTreeSet<TickId>,
+    /// Ticks the controller never answered nor learned from.
+    pub skipped: BTreeSet<TickId>,
 }
 
 /// Runs every trial of `cfg` in lockstep. `on_trial` is called after each
@@ -80,6 +80,25 @@ pub fn run_lockstep(
 pub fn run_lockstep_with_faults(
     cfg: &Config,
     faults: &FaultPattern,
+    on_trial: impl FnMut(&TrialMetrics),
+) -> Result<LockstepResult, PlantError> {
+    run_lockstep_from(
+        cfg,
+        1,
+        LearningMemory::new(cfg.ticks_per_trial()),
+        faults,
+        on_trial,
+    )
+}
+
+/// [`run_lockstep_with_faults`] for trials `first_trial..=trials`, starting
+/// from a learning memory (a checkpoint's): what a resumed controller must
+/// reproduce to the last bit.
+pub fn run_lockstep_from(
+    cfg: &Config,
+    first_trial: u32,
+    memory: LearningMemory,
+    faults: &FaultPattern,
     mut on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, PlantError> {
     let schedule = TrialSchedule::new(cfg);
@@ -88,23 +107,28 @@ pub fn run_lockstep_with_faults(
     let trajectory = Trajectory::new(&cfg.trajectory);
     let start = trajectory.at(0.0);
     let mut plant = Plant::new(&cfg.model);
-    let mut law = DoIlc::new(cfg);
+    let mut law = DoIlc::with_memory(cfg, memory);
     let mut acc = MetricsAccumulator::new();
     let mut metrics = Vec::with_capacity(cfg.task.trials as usize);
     let last_trial = cfg.task.trials;
-    let mut first = TrialTrace::with_capacity(1, n);
+    let mut first = TrialTrace::with_capacity(first_trial, n);
     let mut last = TrialTrace::with_capacity(last_trial, n);
     let mut max_abs_tau = [0.0f64; 3];
     let mut last_tau = Vector3::zeros();
     let t0 = Instant::now();
-    for seq in 0..schedule.total_ticks() {
-        let place = schedule.place(seq, 1);
+    let total = n as u64 * u64::from(last_trial.saturating_sub(first_trial) + 1);
+    for seq in 0..total {
+        let place = schedule.place(seq, first_trial);
         if place.trial_start {
             plant.reset(&start);
         }
         let s = *plant.state();
         let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
-        let answer = if faults.skipped.contains(&seq) {
+        let tick = TickId {
+            trial: place.trial,
+            index: place.index,
+        };
+        let answer = if faults.skipped.contains(&tick) {
             None
         } else {
             let out = law.compute(place.index as usize, &q, &qd);
@@ -113,7 +137,7 @@ pub fn run_lockstep_with_faults(
             Some(out.tau)
         };
         let tau = match answer {
-            Some(t) if !faults.missed.contains(&seq) => {
+            Some(t) if !faults.missed.contains(&tick) => {
                 last_tau = t;
                 t
             }
@@ -143,7 +167,7 @@ pub fn run_lockstep_with_faults(
         last,
         max_abs_tau,
         wall,
-        ticks: schedule.total_ticks(),
+        ticks: total,
     })
 }
 

@@ -2,10 +2,18 @@
 //! publishes it and notifies, then updates its learning memory (design §3).
 //!
 //! The real-time cycle allocates nothing, takes no lock and does no I/O. Per
-//! tick it pushes the errors into a wait-free ring; a normal-priority
-//! reporter thread turns them into trial metrics and writes them out.
+//! tick it pushes the errors and z into a wait-free ring; a normal-priority
+//! reporter thread turns them into trial metrics, keeps a shadow of the
+//! learning memory (the same additions in the same order, so the same bits)
+//! and writes the checkpoint after every completed trial.
+//!
+//! Joining: the controller only runs a trial it saw start. To a hold state
+//! (or mid-trial, when it did not see the start) it answers READY(k), k the
+//! trial it will run next (1, or the checkpoint's next trial); the plant then
+//! starts trial k from its reset state.
 
-use crate::law::DoIlc;
+use crate::checkpoint;
+use crate::law::{DoIlc, LearningMemory};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
@@ -17,7 +25,7 @@ use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, StoredHistogram};
 use common::wire::*;
-use common::Config;
+use common::{Config, TickId};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -36,6 +44,14 @@ pub struct ControllerArgs {
     /// Append one JSON line of metrics per completed trial to this file.
     #[arg(long, value_name = "FILE")]
     pub metrics_out: Option<PathBuf>,
+    /// Learning checkpoint, written atomically after every completed trial
+    /// (default: `<services.prefix>-checkpoint.json` in the working folder).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Resume learning from the checkpoint (refused, with the reason, if it
+    /// is damaged or was learned under another configuration).
+    #[arg(long)]
+    pub resume: bool,
     /// Wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
     pub wait: Option<WaitArg>,
@@ -52,6 +68,10 @@ pub struct ControllerArgs {
     /// every cycle between receiving the state and sending the torque.
     #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
     pub fault_busy_us: u64,
+    /// FAULT INJECTION, for testing the plant's torque checks: every Nth
+    /// answer carries a bad torque (NaN, +inf, then 1e9 N m, in turn).
+    #[arg(long, hide = true, default_value_t = 0, value_name = "N")]
+    pub fault_bad_torque_every: u64,
 }
 
 /// `--wait` values.
@@ -98,16 +118,26 @@ pub struct ControllerReport {
     pub wait: WaitStrategy,
     /// What the OS granted.
     pub rt: RtReport,
-    /// States received and answered.
+    /// Trial learning resumed at (1 when fresh).
+    pub first_trial: u32,
+    /// Trial states received and answered with a torque.
     pub answered: u64,
-    /// States skipped because a newer one was already waiting (overruns).
+    /// Trial states skipped: older ones queued behind a newer one, and ones
+    /// that never arrived (overwritten while descheduled).
     pub skipped: u64,
-    /// Their seqs (up to the plant's `MAX_RECORDED_SEQS`), for the offline replay.
-    pub skipped_seqs: Vec<u64>,
-    /// True when more were skipped than `skipped_seqs` holds.
-    pub skipped_seqs_truncated: bool,
+    /// The skipped ticks (up to `MAX_RECORDED_TICKS`), for the offline replay.
+    pub skipped_ticks: Vec<TickId>,
+    /// True when more were skipped than `skipped_ticks` holds.
+    pub skipped_ticks_truncated: bool,
+    /// Hold states answered with READY.
+    pub ready_answers: u64,
+    /// Trials abandoned mid-way (the plant lost us and restarted the trial); the
+    /// memory was restored to the start of that trial each time.
+    pub trials_abandoned: u32,
     /// Ring records the reporter could not keep up with.
     pub metrics_records_dropped: u64,
+    /// Checkpoints written.
+    pub checkpoints_written: u32,
     /// Allocations in the real-time cycles.
     pub allocations: CycleAllocations,
     /// Trial metrics, in order.
@@ -116,6 +146,8 @@ pub struct ControllerReport {
     pub histograms: Vec<StoredHistogram>,
     /// Busy wait injected per cycle (us); non-zero only in fault-injection runs.
     pub fault_busy_us: u64,
+    /// Bad torque injected every N answers; non-zero only in fault-injection runs.
+    pub fault_bad_torque_every: u64,
 }
 
 /// Names of the controller's histograms.
@@ -126,6 +158,9 @@ pub mod hist {
     pub const COMPUTE: &str = "controller_compute";
 }
 
+/// Record flag: the trial in progress was abandoned (discard its partial sums).
+const RECORD_ABANDON: u32 = 1 << 31;
+
 /// What the real-time cycle hands the reporter, per tick.
 #[derive(Debug, Clone, Copy)]
 struct TickRecord {
@@ -134,6 +169,7 @@ struct TickRecord {
     flags: u32,
     e: Vector3<f64>,
     ed: Vector3<f64>,
+    z: Vector3<f64>,
 }
 
 /// Outcome of one wait.
@@ -143,25 +179,81 @@ enum Waited {
     Stop,
 }
 
-/// States the controller skipped (preallocated record): older states it
-/// found queued behind a newer one, and states that never reached it
+/// Trial states the controller skipped (preallocated record): older states
+/// it found queued behind a newer one, and states that never reached it
 /// (overwritten while it was descheduled), seen as gaps in seq.
 struct Skipped {
     count: u64,
-    seqs: Vec<u64>,
+    ticks: Vec<TickId>,
     truncated: bool,
-    next_expected: u64,
+    next_seq: u64,
+    /// The trial tick expected with `next_seq`, when inside a trial.
+    next_tick: Option<TickId>,
+    ticks_per_trial: u32,
 }
 
 impl Skipped {
     #[inline]
-    fn note(&mut self, seq: u64) {
+    fn note(&mut self, t: TickId) {
         self.count += 1;
-        if self.seqs.len() < self.seqs.capacity() {
-            self.seqs.push(seq);
+        if self.ticks.len() < self.ticks.capacity() {
+            self.ticks.push(t);
         } else {
             self.truncated = true;
         }
+    }
+
+    /// Forgets the skips noted since the list had `len` entries (states of a
+    /// trial attempt this controller did not run, or abandoned).
+    fn forget_since(&mut self, len: usize) {
+        if len < self.ticks.len() {
+            self.count -= (self.ticks.len() - len) as u64;
+            self.ticks.truncate(len);
+        }
+    }
+
+    /// Accounts for a received state: notes the trial ticks between the
+    /// expected one and it (lost states), then expects its successor.
+    #[inline]
+    fn saw(&mut self, s: &JointState) {
+        let in_trial = s.flags & (FLAG_HOLD | FLAG_RUN_COMPLETE | FLAG_SHUTDOWN) == 0;
+        if let Some(mut t) = self.next_tick {
+            // Bounded: at most the seq gap.
+            for _ in self.next_seq..s.seq {
+                if in_trial && (t.trial, t.index) >= (s.trial, s.index) {
+                    break;
+                }
+                if !in_trial && t.index == 0 {
+                    break; // the trial had ended; what followed were holds
+                }
+                self.note(t);
+                t = if t.index + 1 < self.ticks_per_trial {
+                    TickId {
+                        trial: t.trial,
+                        index: t.index + 1,
+                    }
+                } else {
+                    TickId {
+                        trial: t.trial + 1,
+                        index: 0,
+                    }
+                };
+            }
+        }
+        self.next_seq = s.seq + 1;
+        self.next_tick = in_trial.then(|| {
+            if s.index + 1 < self.ticks_per_trial {
+                TickId {
+                    trial: s.trial,
+                    index: s.index + 1,
+                }
+            } else {
+                TickId {
+                    trial: s.trial + 1,
+                    index: 0,
+                }
+            }
+        });
     }
 }
 
@@ -171,16 +263,18 @@ fn receive_latest(ports: &ControllerPorts, skipped: &mut Skipped) -> Option<Join
     let mut latest: Option<JointState> = None;
     while let Ok(Some(sample)) = alloc_count::in_ipc(|| ports.state_sub.receive()) {
         let s = *sample;
-        if s.seq < skipped.next_expected {
-            continue; // duplicate or from an earlier plant instance
-        }
-        for lost in skipped.next_expected..s.seq {
-            skipped.note(lost);
+        if s.seq < skipped.next_seq {
+            continue; // duplicate, or from an earlier plant instance
         }
         if let Some(old) = latest {
-            skipped.note(old.seq);
+            if old.flags & (FLAG_HOLD | FLAG_RUN_COMPLETE | FLAG_SHUTDOWN) == 0 {
+                skipped.note(TickId {
+                    trial: old.trial,
+                    index: old.index,
+                });
+            }
         }
-        skipped.next_expected = s.seq + 1;
+        skipped.saw(&s);
         latest = Some(s);
     }
     latest
@@ -253,12 +347,21 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
     }
 }
 
-/// The reporter: trial metrics from the ring, outside the real-time path.
+/// What the reporter produced.
+struct ReporterResult {
+    trials: Vec<TrialMetrics>,
+    checkpoints: u32,
+}
+
+/// The reporter: trial metrics and the checkpoint, outside the real-time path.
 fn reporter(
     mut rx: spsc::Consumer<TickRecord>,
+    cfg: Config,
+    start: LearningMemory,
     metrics_out: Option<PathBuf>,
+    checkpoint_path: PathBuf,
     quiet: bool,
-) -> std::thread::JoinHandle<Result<Vec<TrialMetrics>, String>> {
+) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
     std::thread::Builder::new()
         .name("ilc-reporter".into())
         .spawn(move || {
@@ -272,11 +375,48 @@ fn reporter(
                 ),
                 None => None,
             };
+            // The shadow memory gets the same z in the same order as the law's.
+            let mut shadow = start.clone();
+            let mut committed = start;
             let mut acc = MetricsAccumulator::new();
             let mut current: Option<u32> = None;
-            let mut out = Vec::new();
-            let mut finish = |acc: &mut MetricsAccumulator, trial: u32, out: &mut Vec<TrialMetrics>| -> Result<(), String> {
-                let m = acc.finish(trial);
+            let mut out = ReporterResult { trials: Vec::new(), checkpoints: 0 };
+            loop {
+                let Some(r) = rx.pop() else {
+                    if rx.producer_gone() {
+                        // A trial cut short at shutdown is neither reported nor checkpointed.
+                        return Ok(out);
+                    }
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
+                };
+                if r.flags & RECORD_ABANDON != 0 {
+                    shadow = committed.clone();
+                    let _ = acc.finish(0);
+                    current = None;
+                    continue;
+                }
+                if current.is_some_and(|c| c != r.trial) {
+                    // Cannot happen: the law only moves on at a trial end or an abandon.
+                    let _ = acc.finish(0);
+                }
+                current = Some(r.trial);
+                acc.push(&r.e, &r.ed);
+                shadow.add(r.index as usize, &r.z);
+                if r.flags & FLAG_TRIAL_END == 0 {
+                    continue;
+                }
+                let m = acc.finish(r.trial);
+                current = None;
+                committed = shadow.clone();
+                if rx.dropped() == 0 {
+                    match checkpoint::save(&checkpoint_path, &checkpoint::payload(&cfg, r.trial, committed.sums())) {
+                        Ok(()) => out.checkpoints += 1,
+                        Err(e) => eprintln!("controller: warning: cannot write the checkpoint {}: {e}", checkpoint_path.display()),
+                    }
+                } else {
+                    eprintln!("controller: warning: the reporter fell behind; the checkpoint is not written (its memory would be incomplete)");
+                }
                 if let Some(f) = file.as_mut() {
                     let line = serde_json::to_string(&m).map_err(|e| e.to_string())?;
                     writeln!(f, "{line}").and_then(|_| f.flush()).map_err(|e| format!("writing metrics: {e}"))?;
@@ -287,33 +427,7 @@ fn reporter(
                         m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
                     );
                 }
-                out.push(m);
-                Ok(())
-            };
-            loop {
-                match rx.pop() {
-                    Some(r) => {
-                        if current.is_some_and(|c| c != r.trial) {
-                            // A trial ended without its last tick reaching us.
-                            finish(&mut acc, current.expect("some"), &mut out)?;
-                        }
-                        current = Some(r.trial);
-                        acc.push(&r.e, &r.ed);
-                        if r.flags & FLAG_TRIAL_END != 0 {
-                            finish(&mut acc, r.trial, &mut out)?;
-                            current = None;
-                        }
-                        let _ = r.index;
-                    }
-                    None if rx.producer_gone() => {
-                        if let Some(c) = current {
-                            // Partial trial at shutdown: not reported as a trial.
-                            let _ = c;
-                        }
-                        return Ok(out);
-                    }
-                    None => std::thread::sleep(Duration::from_millis(2)),
-                }
+                out.trials.push(m);
             }
         })
         .expect("spawn reporter thread")
@@ -329,6 +443,13 @@ fn rt_runtime() -> String {
     }
 }
 
+/// The checkpoint path of a run.
+pub fn checkpoint_path(args: &ControllerArgs, cfg: &Config) -> PathBuf {
+    args.checkpoint
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("{}-checkpoint.json", cfg.services.prefix)))
+}
+
 /// Runs the controller process until the plant ends the run.
 pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
     let mut overrides = Vec::new();
@@ -341,6 +462,49 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     let cfg = args.config.load(&overrides)?;
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
+    // Learning memory: fresh, or from the checkpoint (never used silently).
+    let ck_path = checkpoint_path(args, &cfg);
+    let (memory, first_trial) = if args.resume {
+        let p = checkpoint::load(&ck_path, &cfg)
+            .map_err(|e| ProcessError::Checkpoint(e.to_string()))?;
+        if p.completed_trials >= cfg.task.trials {
+            return Err(ProcessError::Checkpoint(format!(
+                "checkpoint {} already holds all {} trials; nothing to resume",
+                ck_path.display(),
+                cfg.task.trials
+            )));
+        }
+        log(
+            args.quiet,
+            format!(
+                "resuming from {}: {} trials learned, next trial {}",
+                ck_path.display(),
+                p.completed_trials,
+                p.completed_trials + 1
+            ),
+        );
+        (LearningMemory::from_sums(p.sums), p.completed_trials + 1)
+    } else {
+        if ck_path.exists() {
+            // Learned data is never lost: move the old checkpoint aside.
+            let stamp = clock::now_ns();
+            let aside = ck_path.with_extension(format!("json.{stamp}.bak"));
+            std::fs::rename(&ck_path, &aside).map_err(|e| {
+                ProcessError::Other(format!(
+                    "cannot move the old checkpoint {} aside: {e}",
+                    ck_path.display()
+                ))
+            })?;
+            log(
+                args.quiet,
+                format!(
+                    "starting fresh; the previous checkpoint was moved to {}",
+                    aside.display()
+                ),
+            );
+        }
+        (LearningMemory::new(cfg.ticks_per_trial()), 1)
+    };
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&prefix, "controller")?;
     if cleaned > 0 {
@@ -365,7 +529,14 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     );
     // The reporter is spawned before the real-time setup, so it keeps the normal policy.
     let (tx, rx) = spsc::ring::<TickRecord>(2 * cfg.ticks_per_trial() + 1024);
-    let reporter = reporter(rx, args.metrics_out.clone(), args.quiet);
+    let reporter = reporter(
+        rx,
+        cfg.clone(),
+        memory.clone(),
+        args.metrics_out.clone(),
+        ck_path.clone(),
+        args.quiet,
+    );
     let mut request = RtRequest::from_config(&cfg.rt, false);
     if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() {
         // A busy-polling SCHED_FIFO thread exhausts sched_rt_runtime_us and gets
@@ -379,29 +550,42 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
-    let law = DoIlc::new(&cfg);
     if args.fault_busy_us > 0 {
         eprintln!(
             "controller: FAULT INJECTION: busy-waiting {} us in every cycle",
             args.fault_busy_us
         );
     }
+    if args.fault_bad_torque_every > 0 {
+        eprintln!(
+            "controller: FAULT INJECTION: a bad torque every {} answers",
+            args.fault_bad_torque_every
+        );
+    }
+    let law = DoIlc::with_memory(&cfg, memory);
+    let faults = Faults {
+        busy_ns: args.fault_busy_us * 1000,
+        bad_torque_every: args.fault_bad_torque_every,
+    };
     let result = run_loop(
         &cfg,
         &ports,
         law,
+        first_trial,
         tx,
         args.connect_timeout,
-        args.fault_busy_us * 1000,
+        faults,
     );
-    let trials = reporter
+    let rep = reporter
         .join()
         .map_err(|_| ProcessError::Other("reporter thread panicked".into()))?
         .map_err(ProcessError::Other)?;
     let mut report = result?;
-    report.trials = trials;
+    report.trials = rep.trials;
+    report.checkpoints_written = rep.checkpoints;
     report.rt = guard.report.clone();
     report.fault_busy_us = args.fault_busy_us;
+    report.fault_bad_torque_every = args.fault_bad_torque_every;
     drop(ports);
     drop(services);
     drop(node);
@@ -414,8 +598,12 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     log(
         args.quiet,
         format!(
-            "{:?}: {} states answered, {} skipped",
-            report.exit, report.answered, report.skipped
+            "{:?}: {} states answered, {} skipped, {} trials reported, {} checkpoints",
+            report.exit,
+            report.answered,
+            report.skipped,
+            report.trials.len(),
+            report.checkpoints_written
         ),
     );
     let code = match report.exit {
@@ -424,8 +612,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         | ControllerExit::StoppedBySignal => common::exit::OK,
         ControllerExit::PlantLost => {
             eprintln!(
-                "controller: error: the plant went silent (no state for {} ms); is it still running?",
-                cfg.controller.watchdog_ms
+                "controller: error: the plant went silent (no state for {} ms); is it still running? Learning is kept in {}",
+                cfg.controller.watchdog_ms,
+                ck_path.display()
             );
             common::exit::PEER_LOST
         }
@@ -433,13 +622,21 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     Ok((report, code))
 }
 
+/// Injected faults (all zero in normal runs).
+#[derive(Debug, Clone, Copy)]
+struct Faults {
+    busy_ns: u64,
+    bad_torque_every: u64,
+}
+
 fn run_loop(
     cfg: &Config,
     ports: &ControllerPorts,
     mut law: DoIlc,
+    first_trial: u32,
     mut tx: spsc::Producer<TickRecord>,
     connect_timeout_s: f64,
-    fault_busy_ns: u64,
+    faults: Faults,
 ) -> Result<ControllerReport, ProcessError> {
     let ticks = cfg.ticks_per_trial() as u32;
     let watchdog_ns = cfg.controller.watchdog_ms * 1_000_000;
@@ -452,13 +649,25 @@ fn run_loop(
     };
     let mut wake = LatencyHistogram::new();
     let mut compute = LatencyHistogram::new();
-    let mut answered = 0u64;
+    let (mut answered, mut ready_answers) = (0u64, 0u64);
+    let mut abandoned = 0u32;
     let mut skipped = Skipped {
         count: 0,
-        seqs: Vec::with_capacity(plant::process::MAX_RECORDED_SEQS),
+        ticks: Vec::with_capacity(plant::process::MAX_RECORDED_TICKS),
         truncated: false,
-        next_expected: 0,
+        next_seq: 0,
+        next_tick: None,
+        ticks_per_trial: ticks,
     };
+    // The memory at the start of the trial in progress, to restore it if the
+    // trial is abandoned (preallocated; copied once per trial).
+    let mut at_trial_start = law.memory().clone();
+    let mut next_trial = first_trial;
+    let mut joined: Option<u32> = None;
+    // Length of the skipped list at the end of the last trial this controller
+    // completed: later skips count only once it runs a trial of its own.
+    let mut committed_skips = 0usize;
+    let mut has_run = false;
     let mut give_up_at = clock::now_ns() + (connect_timeout_s * 1e9) as u64;
     let mut expected_at: Option<u64> = None;
     let mut last_seq = 0u64;
@@ -472,29 +681,89 @@ fn run_loop(
             Waited::Stop => break ControllerExit::StoppedBySignal,
         };
         let t_receive = clock::now_ns();
+        last_seq = state.seq;
+        give_up_at = t_receive + watchdog_ns;
+        expected_at = Some(state.t_sched_ns + period_ns);
         if state.flags & FLAG_RUN_COMPLETE != 0 {
             break ControllerExit::RunComplete;
         }
         if state.flags & FLAG_SHUTDOWN != 0 {
             break ControllerExit::PlantStopped;
         }
-        if state.index >= ticks {
-            // Cannot happen with a matching contract; never index out of the memory.
+        let hold = state.flags & FLAG_HOLD != 0;
+        // A controller joins a trial at its start; one that has been running
+        // trials may also go straight on into the next one if it missed its
+        // first states (they count as skipped). A controller new to the run
+        // never joins an attempt mid-way: it asks for a restart instead.
+        let starts_ours = state.index == 0 && state.trial == next_trial;
+        let continues = has_run && joined.is_none() && state.trial == next_trial;
+        if hold || (joined != Some(state.trial) && !starts_ours && !continues) {
+            if let Some(k) = joined.take() {
+                // The plant gave up on the trial we were running: forget what
+                // this trial taught, it will be run again from its start.
+                law.restore_memory(&at_trial_start);
+                skipped.forget_since(committed_skips);
+                tx.push(TickRecord {
+                    trial: k,
+                    index: 0,
+                    flags: RECORD_ABANDON,
+                    e: Vector3::zeros(),
+                    ed: Vector3::zeros(),
+                    z: Vector3::zeros(),
+                });
+                abandoned += 1;
+            }
+            let cmd = TorqueCommand {
+                seq: state.seq,
+                trial: next_trial,
+                flags: FLAG_READY,
+                t_receive_ns: t_receive,
+                t_send_ns: clock::now_ns(),
+                ..Default::default()
+            };
+            alloc_count::in_ipc(|| {
+                ipc::publish(&ports.torque_pub, cmd)?;
+                ports
+                    .torque_notifier
+                    .notify()
+                    .map_err(|e| ipc::IpcError::Iceoryx {
+                        what: "notify".into(),
+                        detail: format!("{e:?}"),
+                    })?;
+                Ok::<(), ipc::IpcError>(())
+            })?;
+            ready_answers += 1;
             continue;
+        }
+        if joined != Some(state.trial) {
+            joined = Some(state.trial);
+            if !has_run {
+                // What it saw before its first trial were another run's states.
+                skipped.forget_since(committed_skips);
+            }
+            has_run = true;
+        }
+        if state.index >= ticks {
+            continue; // cannot happen with a matching contract; never index out of the memory
         }
         let n = state.index as usize;
         let out = law.compute(n, &state.q, &state.qd);
-        if fault_busy_ns > 0 {
-            while clock::now_ns() < t_receive + fault_busy_ns {
+        if faults.busy_ns > 0 {
+            while clock::now_ns() < t_receive + faults.busy_ns {
                 std::hint::spin_loop();
             }
+        }
+        let mut tau: [f64; 3] = out.tau.into();
+        if faults.bad_torque_every > 0 && (answered + 1).is_multiple_of(faults.bad_torque_every) {
+            let k = (answered + 1) / faults.bad_torque_every;
+            tau[(k % 3) as usize] = [f64::NAN, f64::INFINITY, 1e9][(k % 3) as usize];
         }
         let t_send = clock::now_ns();
         let cmd = TorqueCommand {
             seq: state.seq,
             trial: state.trial,
             flags: 0,
-            tau: out.tau.into(),
+            tau,
             t_receive_ns: t_receive,
             t_send_ns: t_send,
         };
@@ -517,13 +786,18 @@ fn run_loop(
             flags: state.flags,
             e: out.e,
             ed: out.ed,
+            z: out.z,
         });
         wake.record_diff(t_receive, state.t_publish_ns);
         compute.record_diff(t_send, t_receive);
         answered += 1;
-        last_seq = state.seq;
-        give_up_at = t_receive + watchdog_ns;
-        expected_at = Some(state.t_sched_ns + period_ns);
+        if state.flags & FLAG_TRIAL_END != 0 {
+            next_trial = state.trial + 1;
+            joined = None;
+            committed_skips = skipped.ticks.len();
+            // The next trial starts from this memory (bounded copy, no allocation).
+            at_trial_start.copy_from(law.memory());
+        }
     };
     let allocations = CycleAllocations::since(answered, alloc_start, ipc_start);
     drop(armed);
@@ -546,11 +820,15 @@ fn run_loop(
         exit,
         wait: cfg.controller.wait,
         rt: RtReport::default(),
+        first_trial,
         answered,
         skipped: skipped.count,
-        skipped_seqs: skipped.seqs,
-        skipped_seqs_truncated: skipped.truncated,
+        skipped_ticks: skipped.ticks,
+        skipped_ticks_truncated: skipped.truncated,
+        ready_answers,
+        trials_abandoned: abandoned,
         metrics_records_dropped: dropped,
+        checkpoints_written: 0,
         allocations,
         trials: Vec::new(),
         histograms: vec![
@@ -558,6 +836,7 @@ fn run_loop(
             StoredHistogram::new(hist::COMPUTE, &compute),
         ],
         fault_busy_us: 0,
+        fault_bad_torque_every: 0,
     })
 }
 

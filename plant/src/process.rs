@@ -19,7 +19,7 @@ use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram};
 use common::wire::*;
-use common::{Config, Trajectory, TrialSchedule};
+use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -101,11 +101,19 @@ pub struct PlantReport {
     pub rt: RtReport,
     /// Dead iceoryx2 nodes cleaned at start.
     pub dead_nodes_cleaned: usize,
-    /// Ticks run.
+    /// Ticks run, holds included (one wake-latency sample each).
     pub ticks: u64,
+    /// Ticks inside trials (answered + missed).
+    pub trial_ticks: u64,
+    /// Ticks spent holding the safe state, waiting for a controller.
+    pub hold_ticks: u64,
+    /// Trials restarted from their beginning because the controller was lost or replaced.
+    pub restarts: u32,
+    /// Times the controller was declared lost (or left) while a trial ran.
+    pub controller_losses: u32,
     /// Ticks answered in time with an accepted torque.
     pub answered: u64,
-    /// Ticks that missed (answered + missed = ticks).
+    /// Ticks that missed (answered + missed = trial_ticks).
     pub missed: u64,
     /// Misses by cause.
     pub misses_by_cause: MissCauses,
@@ -113,21 +121,24 @@ pub struct PlantReport {
     pub stale_torques: u64,
     /// Torques rejected as NaN, infinite or over the limit.
     pub rejected_torques: u64,
-    /// Seq of the first miss, if any.
-    pub first_miss_seq: Option<u64>,
-    /// Every seq at which the fallback was applied (up to [`MAX_RECORDED_SEQS`]),
+    /// First missed tick, if any.
+    pub first_miss: Option<TickId>,
+    /// Every tick at which the fallback was applied (up to [`MAX_RECORDED_TICKS`]),
     /// so the run can be replayed offline bit for bit.
-    pub missed_seqs: Vec<u64>,
-    /// True when more misses happened than `missed_seqs` holds.
-    pub missed_seqs_truncated: bool,
+    pub missed_ticks: Vec<TickId>,
+    /// True when more misses happened than `missed_ticks` holds.
+    pub missed_ticks_truncated: bool,
+    /// Misses in trial attempts that were abandoned and restarted: counted in
+    /// `missed`, but not listed in `missed_ticks` (the restart erased their effect).
+    pub missed_in_abandoned_attempts: u64,
     /// Allocations in the real-time cycles.
     pub allocations: CycleAllocations,
     /// wake latency, cycle execution, state-to-torque latency, slack.
     pub histograms: Vec<StoredHistogram>,
 }
 
-/// Capacity of the preallocated list of missed seqs.
-pub const MAX_RECORDED_SEQS: usize = 65_536;
+/// Capacity of the preallocated lists of faulted ticks (plant misses, controller skips).
+pub const MAX_RECORDED_TICKS: usize = 65_536;
 
 /// Names of the plant's histograms in its report.
 pub mod hist {
@@ -159,9 +170,9 @@ struct CycleStats {
     causes: MissCauses,
     stale: u64,
     rejected: u64,
-    first_miss: Option<u64>,
+    first_miss: Option<TickId>,
     pending: Option<PendingMiss>,
-    missed_seqs: Vec<u64>,
+    missed_ticks: Vec<TickId>,
     truncated: bool,
 }
 
@@ -179,17 +190,17 @@ impl CycleStats {
             rejected: 0,
             first_miss: None,
             pending: None,
-            missed_seqs: Vec::with_capacity(MAX_RECORDED_SEQS),
+            missed_ticks: Vec::with_capacity(MAX_RECORDED_TICKS),
             truncated: false,
         }
     }
 
-    fn miss(&mut self, seq: u64) {
+    fn miss(&mut self, tick: TickId) {
         self.missed += 1;
-        self.first_miss.get_or_insert(seq);
+        self.first_miss.get_or_insert(tick);
         // Preallocated: push never reallocates below capacity.
-        if self.missed_seqs.len() < self.missed_seqs.capacity() {
-            self.missed_seqs.push(seq);
+        if self.missed_ticks.len() < self.missed_ticks.capacity() {
+            self.missed_ticks.push(tick);
         } else {
             self.truncated = true;
         }
@@ -284,7 +295,8 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
-    let mut report = run_loop(&cfg, &mut ports, args.quiet)?;
+    let hold_limit_ticks = (args.connect_timeout * 1e9) as u64 / cfg.period_ns();
+    let mut report = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1))?;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -303,13 +315,15 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     log(
         args.quiet,
         format!(
-            "{:?}: {} ticks, {} answered, {} missed ({} unanswered, {} rejected)",
+            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts",
             report.exit,
-            report.ticks,
+            report.trial_ticks,
             report.answered,
             report.missed,
             report.misses_by_cause.unanswered,
-            report.rejected_torques
+            report.rejected_torques,
+            report.hold_ticks,
+            report.restarts
         ),
     );
     Ok((report, code))
@@ -345,27 +359,53 @@ fn wait_for_controller(s: &LoopServices, timeout_s: f64) -> Result<(), ProcessEr
     }
 }
 
+/// What the plant is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Holding the safe state (brake), waiting for a controller's READY.
+    Hold,
+    /// Running a trial.
+    Run { trial: u32, index: u32 },
+}
+
 /// The real-time loop. Everything it touches is allocated before the first tick.
+///
+/// The plant starts in `Hold`: it publishes hold states each tick until a
+/// controller answers READY(k); it then runs trial k from its start. When
+/// the controller is lost (or leaves) mid-trial, the `stop` policy ends the
+/// run; the `wait` policy returns to `Hold`, and the next READY restarts a
+/// trial from its start. A READY received mid-trial while answers are
+/// missing (a replacement controller) restarts at once.
 fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
-    _quiet: bool,
+    hold_limit_ticks: u64,
 ) -> Result<PlantReport, ProcessError> {
-    let schedule = TrialSchedule::new(cfg);
+    let ticks_per_trial = cfg.ticks_per_trial() as u32;
+    let trials = cfg.task.trials;
     let period_ns = cfg.period_ns();
     let period_s = cfg.period_s();
     let deadline_ns = cfg.plant.deadline_us * 1000;
     let traj = Trajectory::new(&cfg.trajectory);
     let start = traj.at(0.0);
     let mut plant = Plant::new(&cfg.model);
+    plant.reset(&start);
     let mut stats = CycleStats::new();
     let torque_fd = ipc::listener_fd(&ports.torque_listener);
     let limit = cfg.plant.torque_limit;
     let brake = cfg.plant.brake_gain;
+    let wait_policy = cfg.plant.on_controller_loss == OnControllerLoss::Wait;
     let mut last_tau = Vector3::zeros();
     let mut consecutive_misses = 0u32;
     let mut exit = PlantExit::Completed;
-    let total = schedule.total_ticks();
+    let mut mode = Mode::Hold;
+    let mut start_next: Option<u32> = None;
+    let (mut trial_ticks, mut hold_ticks, mut held_in_a_row) = (0u64, 0u64, 0u64);
+    let (mut restarts, mut losses) = (0u32, 0u32);
+    let mut ran_before = false;
+    // Length of the missed list when the trial attempt in progress began.
+    let mut attempt_start_len = 0usize;
+    let mut missed_abandoned = 0u64;
 
     // Drop anything a previous controller instance left in the buffer.
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
@@ -377,7 +417,7 @@ fn run_loop(
     let ipc_start = alloc_count::thread_ipc_stats();
     let armed = alloc_count::ArmedScope::new();
     let mut seq = 0u64;
-    while seq < total {
+    'ticks: loop {
         let t_sched = t0 + seq * period_ns;
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
         while clock::now_ns() < t_sched {
@@ -392,23 +432,43 @@ fn run_loop(
         }
         let t_wake = clock::now_ns();
         stats.wake.record_diff(t_wake, t_sched);
-        let place = schedule.place(seq, 1);
-        if place.trial_start {
-            plant.reset(&start);
+        if let Some(k) = start_next.take() {
+            if let Mode::Run { index, .. } = mode {
+                if index > 0 {
+                    // A replacement controller restarts the attempt in progress.
+                    missed_abandoned += (stats.missed_ticks.len() - attempt_start_len) as u64;
+                    stats.missed_ticks.truncate(attempt_start_len);
+                }
+            }
+            if ran_before {
+                restarts += 1;
+            }
+            ran_before = true;
+            mode = Mode::Run { trial: k, index: 0 };
+            consecutive_misses = 0;
+            held_in_a_row = 0;
         }
+        let (trial, index, flags) = match mode {
+            Mode::Hold => (0, 0, FLAG_HOLD),
+            Mode::Run { trial, index } => {
+                let mut f = 0;
+                if index == 0 {
+                    attempt_start_len = stats.missed_ticks.len();
+                    plant.reset(&start);
+                    f |= FLAG_TRIAL_START | FLAG_RESET;
+                }
+                if index + 1 == ticks_per_trial {
+                    f |= FLAG_TRIAL_END;
+                }
+                (trial, index, f)
+            }
+        };
         let s = *plant.state();
-        let mut flags = 0;
-        if place.trial_start {
-            flags |= FLAG_TRIAL_START | FLAG_RESET;
-        }
-        if place.trial_end {
-            flags |= FLAG_TRIAL_END;
-        }
         let t_publish = clock::now_ns();
         let state = JointState {
             seq,
-            trial: place.trial,
-            index: place.index,
+            trial,
+            index,
             t_sched_ns: t_sched,
             t_wake_ns: t_wake,
             t_publish_ns: t_publish,
@@ -436,10 +496,8 @@ fn run_loop(
         let mut accepted: Option<(TorqueCommand, u64)> = None;
         let mut peer_left = false;
         let mut classified = false;
-        if t_published >= deadline {
-            // Woke (or published) past the deadline: the plant itself is late.
-            stats.causes.plant_woke_late += 1;
-        } else {
+        let late_wake = t_published >= deadline;
+        if !late_wake {
             'wait: loop {
                 while let Some(cmd) = alloc_count::in_ipc(|| ports.torque_sub.receive())
                     .ok()
@@ -449,6 +507,18 @@ fn run_loop(
                     let arrival = clock::now_ns();
                     if cmd.flags & FLAG_SHUTDOWN != 0 {
                         peer_left = true;
+                        continue;
+                    }
+                    if cmd.flags & FLAG_READY != 0 {
+                        // A controller ready to run trial k from its start: taken in a
+                        // hold, or mid-trial when the current controller is not answering.
+                        let valid = (1..=trials).contains(&cmd.trial);
+                        if valid && (mode == Mode::Hold || consecutive_misses > 0 || peer_left) {
+                            start_next = Some(cmd.trial);
+                        }
+                        continue;
+                    }
+                    if mode == Mode::Hold {
                         continue;
                     }
                     if cmd.seq == seq {
@@ -467,50 +537,54 @@ fn run_loop(
                     // cmd.seq > seq cannot answer a state not yet published: ignored.
                 }
                 let now = clock::now_ns();
-                if now >= deadline || peer_left {
+                if now >= deadline || peer_left || (mode == Mode::Hold && start_next.is_some()) {
                     break;
                 }
-                match clock::wait_readable(torque_fd, deadline - now) {
-                    Wake::Ready => {
-                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener))
-                    }
-                    Wake::TimedOut => {}
-                    Wake::Interrupted => {
-                        if common::signals::stop_requested() {
-                            // Finish the tick: keep waiting for this answer until the deadline.
-                        }
-                    }
+                if clock::wait_readable(torque_fd, deadline - now) == Wake::Ready {
+                    alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener));
                 }
             }
         }
         let t_resume = clock::now_ns();
         // 4. Accept or fall back, then integrate.
-        let tau = match accepted {
-            Some((cmd, arrival)) if torque_acceptable(&cmd.tau, &limit) => {
-                stats.answered += 1;
-                stats.latency.record_diff(arrival, t_publish);
-                stats.slack.record(deadline - arrival);
-                consecutive_misses = 0;
-                stats.settle_pending();
-                last_tau = Vector3::from(cmd.tau);
-                last_tau
+        let tau = match mode {
+            Mode::Hold => {
+                hold_ticks += 1;
+                held_in_a_row += 1;
+                fallback_torque(Fallback::Brake, &last_tau, &s.qd, &brake)
             }
-            other => {
-                if other.is_some() {
-                    stats.rejected += 1;
-                    stats.causes.rejected_torque += 1;
-                } else if t_published < deadline && !classified {
-                    // Cause decided later if the answer turns up; else unanswered.
-                    stats.settle_pending();
-                    stats.pending = Some(PendingMiss { seq, t_publish });
+            Mode::Run { trial, index } => {
+                trial_ticks += 1;
+                match accepted {
+                    Some((cmd, arrival)) if torque_acceptable(&cmd.tau, &limit) => {
+                        stats.answered += 1;
+                        stats.latency.record_diff(arrival, t_publish);
+                        stats.slack.record(deadline - arrival);
+                        consecutive_misses = 0;
+                        stats.settle_pending();
+                        last_tau = Vector3::from(cmd.tau);
+                        last_tau
+                    }
+                    other => {
+                        if other.is_some() {
+                            stats.rejected += 1;
+                            stats.causes.rejected_torque += 1;
+                        } else if late_wake {
+                            stats.causes.plant_woke_late += 1;
+                        } else if !classified {
+                            // Cause decided later if the answer turns up; else unanswered.
+                            stats.settle_pending();
+                            stats.pending = Some(PendingMiss { seq, t_publish });
+                        }
+                        stats.miss(TickId { trial, index });
+                        // Only a tick the plant waited on without an answer counts
+                        // against the controller; the plant's own late wake-ups do not.
+                        if !late_wake {
+                            consecutive_misses += 1;
+                        }
+                        fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &brake)
+                    }
                 }
-                stats.miss(seq);
-                // Only a tick the plant waited on without an answer counts against
-                // the controller; the plant's own late wake-ups do not.
-                if t_published < deadline {
-                    consecutive_misses += 1;
-                }
-                fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &brake)
             }
         };
         if let Err(e) = plant.step(&tau, period_s) {
@@ -524,15 +598,51 @@ fn run_loop(
             .exec
             .record((t_published - t_wake) + (t_end - t_resume));
         seq += 1;
-        if peer_left && !common::signals::stop_requested() {
-            exit = PlantExit::ControllerLeft;
-            break;
-        }
-        if consecutive_misses >= cfg.plant.peer_lost_misses
-            && cfg.plant.on_controller_loss == OnControllerLoss::Stop
-        {
-            exit = PlantExit::ControllerLost;
-            break;
+        // 5. What next.
+        match mode {
+            Mode::Hold => {
+                if start_next.is_none() && !wait_policy && held_in_a_row >= hold_limit_ticks {
+                    exit = PlantExit::ControllerLost;
+                    break 'ticks;
+                }
+            }
+            Mode::Run { trial, index } => {
+                let lost = peer_left || consecutive_misses >= cfg.plant.peer_lost_misses;
+                if lost && start_next.is_none() {
+                    losses += 1;
+                    stats.settle_pending();
+                    if wait_policy {
+                        // The attempt is abandoned; it will be run again from its start.
+                        missed_abandoned += (stats.missed_ticks.len() - attempt_start_len) as u64;
+                        stats.missed_ticks.truncate(attempt_start_len);
+                        mode = Mode::Hold;
+                        held_in_a_row = 0;
+                        continue 'ticks;
+                    }
+                    exit = if peer_left {
+                        PlantExit::ControllerLeft
+                    } else {
+                        PlantExit::ControllerLost
+                    };
+                    break 'ticks;
+                }
+                if start_next.is_some() {
+                    continue 'ticks; // restart at the next tick
+                }
+                if index + 1 < ticks_per_trial {
+                    mode = Mode::Run {
+                        trial,
+                        index: index + 1,
+                    };
+                } else if trial < trials {
+                    mode = Mode::Run {
+                        trial: trial + 1,
+                        index: 0,
+                    };
+                } else {
+                    break 'ticks; // every trial done
+                }
+            }
         }
     }
     let allocations = CycleAllocations::since(seq, alloc_start, ipc_start);
@@ -564,14 +674,19 @@ fn run_loop(
         rt: RtReport::default(),
         dead_nodes_cleaned: 0,
         ticks: seq,
+        trial_ticks,
+        hold_ticks,
+        restarts,
+        controller_losses: losses,
         answered: stats.answered,
         missed: stats.missed,
         misses_by_cause: stats.causes,
         stale_torques: stats.stale,
         rejected_torques: stats.rejected,
-        first_miss_seq: stats.first_miss,
-        missed_seqs: stats.missed_seqs,
-        missed_seqs_truncated: stats.truncated,
+        first_miss: stats.first_miss,
+        missed_ticks: stats.missed_ticks,
+        missed_ticks_truncated: stats.truncated,
+        missed_in_abandoned_attempts: missed_abandoned,
         allocations,
         histograms: vec![
             StoredHistogram::new(hist::WAKE_LATENCY, &stats.wake),

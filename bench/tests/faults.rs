@@ -1,0 +1,583 @@
+//! Faults injected for real: signals to real processes, real files.
+//! Each case must end in a safe, reported state with nothing lost.
+
+use common::Config;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn bench() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bench"))
+}
+
+struct Case {
+    dir: PathBuf,
+    prefix: String,
+    sets: Vec<String>,
+}
+
+impl Case {
+    fn new(name: &str, trials: u32, trial_seconds: f64) -> Case {
+        let dir = std::env::temp_dir().join(format!("puma-faults-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let prefix = format!("flt-{}-{name}", std::process::id());
+        let sets = vec![
+            format!("services.prefix={prefix}"),
+            format!("task.trials={trials}"),
+            format!("task.trial-seconds={trial_seconds:?}"),
+        ];
+        Case { dir, prefix, sets }
+    }
+
+    fn cfg(&self) -> Config {
+        Config::load(None, &self.sets).unwrap()
+    }
+
+    fn set_args(&self) -> Vec<String> {
+        self.sets
+            .iter()
+            .flat_map(|s| ["--set".to_string(), s.clone()])
+            .collect()
+    }
+
+    fn plant(&self, extra: &[&str]) -> Child {
+        bench()
+            .arg("plant")
+            .args(self.set_args())
+            .args(["--stats-out", self.path("plant.json").to_str().unwrap()])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+
+    fn controller(&self, tag: &str, extra: &[&str]) -> Child {
+        bench()
+            .arg("controller")
+            .args(self.set_args())
+            .args([
+                "--checkpoint",
+                self.path("checkpoint.json").to_str().unwrap(),
+            ])
+            .args([
+                "--stats-out",
+                self.path(&format!("controller-{tag}.json"))
+                    .to_str()
+                    .unwrap(),
+            ])
+            .args([
+                "--metrics-out",
+                self.path(&format!("trials-{tag}.jsonl")).to_str().unwrap(),
+            ])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    }
+
+    fn path(&self, f: &str) -> PathBuf {
+        self.dir.join(f)
+    }
+
+    fn json(&self, f: &str) -> Value {
+        serde_json::from_slice(&std::fs::read(self.path(f)).unwrap_or_else(|e| panic!("{f}: {e}")))
+            .unwrap()
+    }
+
+    fn trials(&self, tag: &str) -> Vec<controller::TrialMetrics> {
+        std::fs::read_to_string(self.path(&format!("trials-{tag}.jsonl")))
+            .unwrap_or_default()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    }
+
+    fn wait_trials(&self, tag: &str, n: usize, limit: Duration) {
+        let t = Instant::now();
+        while self.trials(tag).len() < n {
+            assert!(
+                t.elapsed() < limit,
+                "{n} trials not reported within {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+fn signal(c: &Child, sig: i32) {
+    // SAFETY: plain kill(2) on our own child.
+    unsafe { libc::kill(c.id() as i32, sig) };
+}
+
+fn finish(c: Child) -> (Option<i32>, String) {
+    let o: Output = c.wait_with_output().unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+}
+
+fn bits(m: &controller::TrialMetrics) -> Vec<u64> {
+    let mut v = vec![m.trial as u64, m.samples as u64];
+    for j in 0..3 {
+        v.extend([
+            m.max_abs_e[j].to_bits(),
+            m.rms_e[j].to_bits(),
+            m.max_abs_ed[j].to_bits(),
+        ]);
+    }
+    v
+}
+
+fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMetrics> {
+    let ticks = |v: &Value| -> std::collections::BTreeSet<common::TickId> {
+        serde_json::from_value(v.clone()).unwrap()
+    };
+    let faults = controller::FaultPattern {
+        missed: ticks(&plant["missed_ticks"]),
+        skipped: ticks(&ctrl["skipped_ticks"]),
+    };
+    controller::run_lockstep_with_faults(cfg, &faults, |_| {})
+        .unwrap()
+        .metrics
+}
+
+/// The memory the resumed controller started from: the checkpoint of trial 2,
+/// kept aside by the test before the resumed run overwrote it.
+fn resumed_memory(c: &Case) -> Vec<[f64; 3]> {
+    let cfg = c.cfg();
+    controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &cfg)
+        .unwrap()
+        .sums
+}
+
+fn no_nodes_left(prefix: &str) {
+    let left = common::ipc::nodes_with_prefix(prefix);
+    assert!(left.is_empty(), "iceoryx2 nodes left: {left:?}");
+}
+
+#[test]
+fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("kill-ctrl", 10, 1.0);
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    c.wait_trials("a", 1, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(300));
+    signal(&ctrl, libc::SIGKILL);
+    let killed_at = Instant::now();
+    let (code, err) = finish(plant);
+    let took = killed_at.elapsed();
+    let _ = finish(ctrl);
+    assert_eq!(
+        code,
+        Some(common::exit::PEER_LOST as i32),
+        "documented exit code 3: {err}"
+    );
+    assert!(err.contains("ControllerLost"), "{err}");
+    let p = c.json("plant.json");
+    assert_eq!(p["exit"], "controller-lost");
+    assert_eq!(u(&p["controller_losses"]), 1);
+    // Fallback from the first missed deadline until the loss limit.
+    assert!(
+        u(&p["misses_by_cause"]["unanswered"]) >= 250,
+        "{}",
+        p["misses_by_cause"]
+    );
+    assert_eq!(u(&p["answered"]) + u(&p["missed"]), u(&p["trial_ticks"]));
+    assert!(
+        took < Duration::from_secs(5),
+        "the plant reported the loss in {took:?}"
+    );
+    // The killed controller's learning survives: one checkpoint per completed trial.
+    let ck = controller::checkpoint::load(&c.path("checkpoint.json"), &c.cfg()).unwrap();
+    assert!(ck.completed_trials >= 1);
+    // The dead controller's node is cleaned by the next start on the prefix.
+    let plant2 = c.plant(&["--connect-timeout", "5"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let ctrl2 = c.controller("b", &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    signal(&plant2, libc::SIGTERM);
+    let (pc, perr) = finish(plant2);
+    let (cc, cerr) = finish(ctrl2);
+    assert_eq!(
+        pc,
+        Some(0),
+        "a new plant starts on the dead controller's prefix: {perr}"
+    );
+    assert_eq!(cc, Some(0), "{cerr}");
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn resumed_controller_continues_bit_identically() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("resume", 5, 0.5);
+    let plant = c.plant(&["--wait-for-controller"]);
+    let first = c.controller("a", &[]);
+    // Kill it during trial 3 (trials 1 and 2 are checkpointed).
+    c.wait_trials("a", 2, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(200));
+    signal(&first, libc::SIGKILL);
+    let _ = finish(first);
+    assert_eq!(c.trials("a").len(), 2, "killed during trial 3");
+    std::fs::copy(c.path("checkpoint.json"), c.path("checkpoint-after-2.json")).unwrap();
+    assert_eq!(
+        controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &c.cfg())
+            .unwrap()
+            .completed_trials,
+        2
+    );
+    let second = c.controller("b", &["--resume"]);
+    let (cc, cerr) = finish(second);
+    let (pc, perr) = finish(plant);
+    assert_eq!(cc, Some(0), "{cerr}");
+    assert_eq!(pc, Some(0), "{perr}");
+    assert!(
+        cerr.contains("resuming from") && cerr.contains("next trial 3"),
+        "{cerr}"
+    );
+    let p = c.json("plant.json");
+    assert!(
+        u(&p["restarts"]) >= 1,
+        "the plant restarted the interrupted trial"
+    );
+    let resumed = c.trials("b");
+    assert_eq!(
+        resumed.iter().map(|m| m.trial).collect::<Vec<_>>(),
+        vec![3, 4, 5]
+    );
+    // The checkpoint the second controller resumed from holds trials 1-2.
+    let cfg = c.cfg();
+    let ck = controller::checkpoint::load(&c.path("checkpoint.json"), &cfg).unwrap();
+    assert_eq!(
+        ck.completed_trials, 5,
+        "checkpoints went on after the resume"
+    );
+    // Trials 3-5 are, to the last bit, what an uninterrupted run gives from the
+    // memory after trial 2 with the same faults (the abandoned attempt of
+    // trial 3 leaves no trace): replayed offline from trial 3.
+    let ctrl_b = c.json("controller-b.json");
+    let ticks = |v: &Value| -> std::collections::BTreeSet<common::TickId> {
+        serde_json::from_value(v.clone()).unwrap()
+    };
+    let missed = ticks(&p["missed_ticks"]);
+    let faults = controller::FaultPattern {
+        missed: missed.iter().copied().filter(|t| t.trial >= 3).collect(),
+        skipped: ticks(&ctrl_b["skipped_ticks"]),
+    };
+    // The memory after trial 2, rebuilt offline from trials 1-2 with their faults
+    // (controller a's skips are unknown: it was killed; a skip is always a miss,
+    // so with no miss in trials 1-2 there was no skip either).
+    let clean_12 = missed.iter().all(|t| t.trial >= 3);
+    let mut cfg2 = cfg.clone();
+    cfg2.task.trials = 2;
+    let first_two = controller::run_lockstep(&cfg2, |_| {}).unwrap();
+    if clean_12 {
+        for (a, b) in c.trials("a").iter().zip(&first_two.metrics) {
+            assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+        }
+    }
+    // Replay from the checkpoint's memory itself: what the resumed controller had.
+    let from_ck = controller::run_lockstep_from(
+        &cfg,
+        3,
+        controller::LearningMemory::from_sums(resumed_memory(&c)),
+        &faults,
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(from_ck.metrics.len(), 3);
+    for (a, b) in resumed.iter().zip(&from_ck.metrics) {
+        assert_eq!(
+            bits(a),
+            bits(b),
+            "resumed trial {} equals the replay from its checkpoint",
+            a.trial
+        );
+    }
+    // And with no fault anywhere, trials 3-5 equal the plain offline experiment.
+    if clean_12 && faults.missed.is_empty() && faults.skipped.is_empty() {
+        let offline = controller::run_lockstep(&cfg, |_| {}).unwrap().metrics;
+        for m in &resumed {
+            assert_eq!(
+                bits(m),
+                bits(&offline[m.trial as usize - 1]),
+                "trial {}",
+                m.trial
+            );
+        }
+    }
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("hang", 2, 1.0);
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    std::thread::sleep(Duration::from_millis(900));
+    signal(&ctrl, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(100));
+    signal(&ctrl, libc::SIGCONT);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!(pc, Some(0), "the loop recovered by itself: {perr}");
+    assert_eq!(cc, Some(0), "{cerr}");
+    let p = c.json("plant.json");
+    let k = c.json("controller-a.json");
+    assert!(
+        u(&p["missed"]) >= 50,
+        "a 100 ms hang misses about 100 ticks: {}",
+        p["missed"]
+    );
+    assert_eq!(u(&p["restarts"]), 0);
+    assert_eq!(u(&p["answered"]) + u(&p["missed"]), u(&p["trial_ticks"]));
+    // Never a stale or wrong-seq torque integrated: the run equals its offline
+    // replay with exactly these misses and skips, to the last bit.
+    let rt = &c.trials("a");
+    let off = replay(&c.cfg(), &p, &k);
+    assert_eq!(rt.len(), 2);
+    for (a, b) in rt.iter().zip(&off) {
+        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+    }
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn plant_killed_controller_exits_within_the_watchdog() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("kill-plant", 10, 1.0);
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    std::thread::sleep(Duration::from_millis(800));
+    signal(&plant, libc::SIGKILL);
+    let t = Instant::now();
+    let (cc, cerr) = finish(ctrl);
+    let took = t.elapsed();
+    let _ = finish(plant);
+    assert_eq!(cc, Some(common::exit::PEER_LOST as i32), "{cerr}");
+    assert!(
+        cerr.contains("the plant went silent (no state for 50 ms)"),
+        "{cerr}"
+    );
+    // 50 ms watchdog; generous bound for a loaded machine, far below "hung".
+    assert!(took < Duration::from_secs(2), "noticed in {took:?}");
+    // Either process starting next cleans the dead plant's resources: a new loop runs.
+    let c2 = Case {
+        dir: c.dir.clone(),
+        prefix: c.prefix.clone(),
+        sets: c
+            .sets
+            .iter()
+            .map(|s| {
+                s.replace("task.trials=10", "task.trials=1")
+                    .replace("task.trial-seconds=1.0", "task.trial-seconds=0.2")
+            })
+            .collect(),
+    };
+    let plant = c2.plant(&[]);
+    let ctrl = c2.controller("b", &[]);
+    let (pc, perr) = finish(plant);
+    let (cc, cerr) = finish(ctrl);
+    assert_eq!(pc, Some(0), "new plant on the dead plant's prefix: {perr}");
+    assert_eq!(cc, Some(0), "{cerr}");
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn bad_torques_are_rejected_counted_and_never_integrated() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("bad-torque", 2, 0.5);
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &["--fault-bad-torque-every", "40"]);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!(pc, Some(0), "{perr}");
+    assert_eq!(cc, Some(0), "{cerr}");
+    assert!(
+        cerr.contains("FAULT INJECTION"),
+        "the injection is announced"
+    );
+    let p = c.json("plant.json");
+    let k = c.json("controller-a.json");
+    let injected = u(&k["answered"]) / 40;
+    assert_eq!(
+        u(&p["rejected_torques"]),
+        injected,
+        "every bad torque rejected and counted"
+    );
+    assert_eq!(u(&p["misses_by_cause"]["rejected_torque"]), injected);
+    // Every logged... every state stayed finite: the run equals its replay, in which
+    // the fallback replaced each rejected torque.
+    let off = replay(&c.cfg(), &p, &k);
+    for (a, b) in c.trials("a").iter().zip(&off) {
+        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+        assert!(a.max_abs_e.iter().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn second_plant_and_second_controller_are_refused_and_the_loop_is_unaffected() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("second", 2, 1.0);
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    let o = bench().arg("plant").args(c.set_args()).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(common::exit::REFUSED_AT_CONNECT as i32),
+        "{err}"
+    );
+    assert!(
+        err.contains("a plant is already running on service prefix"),
+        "{err}"
+    );
+    let o = bench()
+        .arg("controller")
+        .args(c.set_args())
+        .args(["--checkpoint", c.path("other.json").to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(common::exit::REFUSED_AT_CONNECT as i32),
+        "{err}"
+    );
+    assert!(err.contains("a controller is already connected"), "{err}");
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!((pc, cc), (Some(0), Some(0)), "{perr}\n{cerr}");
+    let p = c.json("plant.json");
+    assert_eq!(u(&p["restarts"]), 0);
+    assert_eq!(
+        u(&p["controller_losses"]),
+        0,
+        "the running loop was not disturbed"
+    );
+    assert_eq!(c.trials("a").len(), 2);
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn plant_with_another_wire_layout_is_named_at_connect() {
+    use iceoryx2::prelude::*;
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("wire", 1, 0.5);
+    // A fake plant of a future layout: its state service under /v999/.
+    let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+    let name = format!("{}/v999/state", c.prefix);
+    let _svc = node
+        .service_builder(&name.as_str().try_into().unwrap())
+        .publish_subscribe::<u64>()
+        .create()
+        .unwrap();
+    let o = bench()
+        .arg("controller")
+        .args(c.set_args())
+        .args([
+            "--connect-timeout",
+            "2",
+            "--checkpoint",
+            c.path("ck.json").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(common::exit::REFUSED_AT_CONNECT as i32),
+        "{err}"
+    );
+    assert!(
+        err.contains("speaks wire layout version 999, this build speaks version 1"),
+        "{err}"
+    );
+}
+
+#[test]
+fn damaged_checkpoint_is_refused_with_how_to_start_fresh() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("bad-ck", 2, 0.5);
+    let ck = c.path("checkpoint.json");
+    let cfg = c.cfg();
+    controller::checkpoint::save(
+        &ck,
+        &controller::checkpoint::payload(&cfg, 1, &vec![[0.5; 3]; cfg.ticks_per_trial()]),
+    )
+    .unwrap();
+    let bytes = std::fs::read(&ck).unwrap();
+    std::fs::write(&ck, &bytes[..bytes.len() - 10]).unwrap();
+    let o = bench()
+        .arg("controller")
+        .args(c.set_args())
+        .args(["--resume", "--checkpoint", ck.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(
+        o.status.code(),
+        Some(common::exit::CHECKPOINT_REFUSED as i32),
+        "{err}"
+    );
+    assert!(
+        err.contains("truncated or corrupted") && err.contains("To start fresh"),
+        "{err}"
+    );
+    // The damaged file is left as it was: never used, never overwritten.
+    assert_eq!(std::fs::read(&ck).unwrap(), &bytes[..bytes.len() - 10]);
+    // Starting fresh moves it aside rather than destroying it.
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    let (cc, cerr) = finish(ctrl);
+    let _ = finish(plant);
+    assert_eq!(cc, Some(0), "{cerr}");
+    assert!(cerr.contains("previous checkpoint was moved to"), "{cerr}");
+    let baks = std::fs::read_dir(&c.dir)
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".bak")
+        })
+        .count();
+    assert_eq!(baks, 1);
+}
+
+#[test]
+fn unusable_output_folder_is_an_error_before_the_run() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let file = std::env::temp_dir().join(format!("puma-not-a-dir-{}", std::process::id()));
+    std::fs::write(&file, b"x").unwrap();
+    let out = file.join("run");
+    let t = Instant::now();
+    let o = bench()
+        .args(["run", "--out", out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("cannot create output folder"), "{err}");
+    assert!(
+        t.elapsed() < Duration::from_secs(5),
+        "refused before any run started"
+    );
+    let _ = Path::new(&file);
+}

@@ -1,0 +1,313 @@
+//! The learning checkpoint: the memory S after a completed trial, with a
+//! format version, a checksum and the configuration it was learned under.
+//!
+//! Written atomically (temporary file, fsync, rename, fsync of the folder),
+//! so a crash never leaves a half-written checkpoint. Loading refuses, with
+//! the reason and how to start fresh, anything truncated, corrupted, of
+//! another format version or learned under another configuration.
+
+use common::config::{ControllerConfig, ModelConfig, TaskConfig, TrajectoryConfig};
+use common::Config;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Format name in every checkpoint file.
+pub const FORMAT: &str = "puma-ilc-checkpoint";
+/// Format version; bump on any change of [`Payload`].
+pub const VERSION: u32 = 1;
+
+/// The parts of the configuration that learning depends on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnedUnder {
+    /// Control period (us).
+    pub period_us: u64,
+    /// Trial length (s).
+    pub trial_seconds: f64,
+    /// Desired trajectory.
+    pub trajectory: TrajectoryConfig,
+    /// Plant physics.
+    pub model: ModelConfig,
+    /// Gains: eta, kv, kp, alpha.
+    pub gains: [Vec<f64>; 4],
+}
+
+impl LearnedUnder {
+    /// From a configuration.
+    pub fn of(cfg: &Config) -> Self {
+        let c: &ControllerConfig = &cfg.controller;
+        let t: &TaskConfig = &cfg.task;
+        LearnedUnder {
+            period_us: t.period_us,
+            trial_seconds: t.trial_seconds,
+            trajectory: cfg.trajectory.clone(),
+            model: cfg.model.clone(),
+            gains: [c.eta.to_vec(), c.kv.to_vec(), c.kp.to_vec(), vec![c.alpha]],
+        }
+    }
+
+    /// Human list of differences with another (empty when equal).
+    pub fn differences(&self, other: &LearnedUnder) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut cmp = |what: &str, a: String, b: String| {
+            if a != b {
+                d.push(format!("{what}: checkpoint has {a}, this run has {b}"));
+            }
+        };
+        cmp(
+            "task.period-us",
+            self.period_us.to_string(),
+            other.period_us.to_string(),
+        );
+        cmp(
+            "task.trial-seconds",
+            format!("{:?}", self.trial_seconds),
+            format!("{:?}", other.trial_seconds),
+        );
+        cmp(
+            "trajectory",
+            format!("{:?}", self.trajectory),
+            format!("{:?}", other.trajectory),
+        );
+        cmp(
+            "model",
+            format!("{:?}", self.model),
+            format!("{:?}", other.model),
+        );
+        let names = [
+            "controller.eta",
+            "controller.kv",
+            "controller.kp",
+            "controller.alpha",
+        ];
+        for (i, n) in names.iter().enumerate() {
+            cmp(
+                n,
+                format!("{:?}", self.gains[i]),
+                format!("{:?}", other.gains[i]),
+            );
+        }
+        d
+    }
+}
+
+/// What a checkpoint holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Payload {
+    /// Always [`FORMAT`].
+    pub format: String,
+    /// Always [`VERSION`] when written by this build.
+    pub version: u32,
+    /// Trials completed; learning resumes at `completed_trials + 1`.
+    pub completed_trials: u32,
+    /// The configuration it was learned under.
+    pub learned_under: LearnedUnder,
+    /// S(t): the sum of z over the completed trials, one 3-vector per tick.
+    pub sums: Vec<[f64; 3]>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct File {
+    checksum: String,
+    payload: Payload,
+}
+
+/// Why a checkpoint was refused.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "checkpoint {path} refused: {why}. To start fresh, delete or move it, or run without --resume"
+)]
+pub struct CheckpointError {
+    /// The file.
+    pub path: PathBuf,
+    /// The reason.
+    pub why: String,
+}
+
+/// FNV-1a, 64 bit: a checksum against truncation and corruption (not an
+/// authenticity check).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+fn checksum(p: &Payload) -> String {
+    format!(
+        "fnv1a64:{:016x}",
+        fnv1a64(&serde_json::to_vec(p).expect("payload serializes"))
+    )
+}
+
+/// Builds the payload for a memory after `completed_trials` trials.
+pub fn payload(cfg: &Config, completed_trials: u32, sums: &[[f64; 3]]) -> Payload {
+    Payload {
+        format: FORMAT.into(),
+        version: VERSION,
+        completed_trials,
+        learned_under: LearnedUnder::of(cfg),
+        sums: sums.to_vec(),
+    }
+}
+
+/// Writes a checkpoint atomically.
+pub fn save(path: &Path, p: &Payload) -> std::io::Result<()> {
+    let file = File {
+        checksum: checksum(p),
+        payload: p.clone(),
+    };
+    let bytes = serde_json::to_vec(&file).map_err(std::io::Error::other)?;
+    let tmp = path.with_extension("json.tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+/// Loads and checks a checkpoint against the configuration of this run.
+pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
+    let refuse = |why: String| CheckpointError {
+        path: path.to_path_buf(),
+        why,
+    };
+    let bytes = std::fs::read(path).map_err(|e| refuse(format!("cannot read it: {e}")))?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+        refuse(format!(
+            "it is not valid JSON (truncated or corrupted): {e}"
+        ))
+    })?;
+    let format = v
+        .pointer("/payload/format")
+        .and_then(|x| x.as_str())
+        .unwrap_or("");
+    if format != FORMAT {
+        return Err(refuse(format!(
+            "it is not a {FORMAT} file (format {format:?})"
+        )));
+    }
+    let version = v
+        .pointer("/payload/version")
+        .and_then(|x| x.as_u64())
+        .unwrap_or(0);
+    if version != VERSION as u64 {
+        return Err(refuse(format!(
+            "it has format version {version}, this build reads version {VERSION}"
+        )));
+    }
+    let file: File =
+        serde_json::from_value(v).map_err(|e| refuse(format!("its content is malformed: {e}")))?;
+    if checksum(&file.payload) != file.checksum {
+        return Err(refuse(format!(
+            "its checksum does not match (stored {}, computed {}): the file is corrupted",
+            file.checksum,
+            checksum(&file.payload)
+        )));
+    }
+    let mine = LearnedUnder::of(cfg);
+    let diffs = file.payload.learned_under.differences(&mine);
+    if !diffs.is_empty() {
+        return Err(refuse(format!(
+            "it was learned under another configuration ({})",
+            diffs.join("; ")
+        )));
+    }
+    if file.payload.sums.len() != cfg.ticks_per_trial() {
+        return Err(refuse(format!(
+            "it holds {} ticks per trial, this run has {}",
+            file.payload.sums.len(),
+            cfg.ticks_per_trial()
+        )));
+    }
+    if file.payload.sums.iter().flatten().any(|x| !x.is_finite()) {
+        return Err(refuse("it holds non-finite values".into()));
+    }
+    Ok(file.payload)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg() -> Config {
+        let mut c = Config::default();
+        c.task.trial_seconds = 0.01;
+        c
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("ckpt-{}-{name}.json", std::process::id()))
+    }
+
+    fn sums(n: usize) -> Vec<[f64; 3]> {
+        (0..n)
+            .map(|i| [i as f64 * 0.1, -(i as f64) / 3.0, 1e-300])
+            .collect()
+    }
+
+    #[test]
+    fn roundtrip_is_exact() {
+        let c = cfg();
+        let p = payload(&c, 2, &sums(c.ticks_per_trial()));
+        let path = tmp("ok");
+        save(&path, &p).unwrap();
+        assert_eq!(load(&path, &c).unwrap(), p);
+        assert!(
+            !path.with_extension("json.tmp").exists(),
+            "no temporary left"
+        );
+    }
+
+    #[test]
+    fn truncated_corrupted_other_version_other_config_are_refused() {
+        let c = cfg();
+        let p = payload(&c, 2, &sums(c.ticks_per_trial()));
+        let path = tmp("bad");
+        save(&path, &p).unwrap();
+        let good = std::fs::read(&path).unwrap();
+        let check = |bytes: &[u8], cfg: &Config, needle: &str| {
+            std::fs::write(&path, bytes).unwrap();
+            let e = load(&path, cfg).unwrap_err().to_string();
+            assert!(
+                e.contains(needle) && e.contains("To start fresh"),
+                "{needle}: {e}"
+            );
+        };
+        check(&good[..good.len() / 2], &c, "truncated or corrupted");
+        let text = String::from_utf8(good.clone()).unwrap();
+        // Flip one digit of the memory: valid JSON, wrong checksum.
+        let i = text.find("0.1").unwrap();
+        let corrupted = format!("{}0.2{}", &text[..i], &text[i + 3..]);
+        check(corrupted.as_bytes(), &c, "checksum does not match");
+        check(
+            text.replace("\"version\":1", "\"version\":7").as_bytes(),
+            &c,
+            "format version 7",
+        );
+        check(br#"{"hello": 1}"#, &c, "not a puma-ilc-checkpoint file");
+        let mut other = c.clone();
+        other.controller.kv = [30.0; 3];
+        check(
+            &good,
+            &other,
+            "controller.kv: checkpoint has [27.0, 27.0, 27.0], this run has [30.0, 30.0, 30.0]",
+        );
+        let mut longer = c.clone();
+        longer.task.trial_seconds = 0.02;
+        check(&good, &longer, "task.trial-seconds");
+        assert!(load(Path::new("/nonexistent/ck.json"), &c)
+            .unwrap_err()
+            .to_string()
+            .contains("cannot read"));
+    }
+}
