@@ -5,6 +5,7 @@ pub mod ci;
 pub mod cli;
 pub mod compare;
 pub mod cyclictest;
+pub mod doctor;
 pub mod floor;
 pub mod jitter;
 pub mod load;

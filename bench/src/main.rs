@@ -27,6 +27,8 @@ enum Command {
     Compare(bench::compare::CompareArgs),
     /// The CI jitter gate: a short run judged against a committed baseline and the same-run floor.
     Ci(bench::ci::CiArgs),
+    /// Check this machine's real-time readiness: pass / warn / fail with a fix for each.
+    Doctor(bench::doctor::DoctorArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
     /// The plant process (what `bench run` starts; same as the `plant` binary).
@@ -65,6 +67,7 @@ fn main() -> ExitCode {
         Command::Jitter(a) => exit_for(bench::jitter::run(a)),
         Command::Compare(a) => exit_for(bench::compare::run(a)),
         Command::Ci(a) => exit_for(bench::ci::run(a)),
+        Command::Doctor(a) => exit_for(bench::doctor::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),

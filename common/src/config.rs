@@ -429,6 +429,8 @@ impl Config {
             })
         };
         let t = &self.task;
+        // Cross-key rules against the period only once the period itself is valid.
+        let period_ok = (1..=1_000_000).contains(&t.period_us);
         if t.period_us == 0 {
             bad(
                 "task.period-us",
@@ -448,7 +450,7 @@ impl Config {
                 fmt_f(t.trial_seconds),
                 "must be a finite number > 0",
             );
-        } else if t.period_us > 0 {
+        } else if period_ok {
             let ticks = t.trial_seconds * 1e6 / t.period_us as f64;
             if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
                 bad(
@@ -511,7 +513,7 @@ impl Config {
                 "must be a finite number >= 0",
             );
         }
-        if c.hybrid_early_us >= t.period_us && t.period_us > 0 {
+        if period_ok && c.hybrid_early_us >= t.period_us {
             bad(
                 "controller.hybrid-early-us",
                 c.hybrid_early_us.to_string(),
@@ -520,7 +522,7 @@ impl Config {
         }
         if c.watchdog_ms == 0 {
             bad("controller.watchdog-ms", "0".into(), "must be at least 1");
-        } else if c.watchdog_ms * 1000 <= t.period_us {
+        } else if period_ok && c.watchdog_ms * 1000 <= t.period_us {
             bad(
                 "controller.watchdog-ms",
                 c.watchdog_ms.to_string(),
@@ -530,7 +532,7 @@ impl Config {
         let p = &self.plant;
         if p.deadline_us == 0 {
             bad("plant.deadline-us", "0".into(), "must be at least 1");
-        } else if p.deadline_us > t.period_us {
+        } else if period_ok && p.deadline_us > t.period_us {
             bad(
                 "plant.deadline-us",
                 p.deadline_us.to_string(),
@@ -777,5 +779,148 @@ mod tests {
         let e = Config::load(Some(Path::new("/nonexistent/x.toml")), &[]).unwrap_err();
         assert!(matches!(e, ConfigError::Io { .. }));
         assert!(e.to_string().contains("/nonexistent/x.toml"));
+    }
+
+    /// One invalid value per key (and the cross-key rules), each with words
+    /// its error must contain. `every_key_has_a_bad_value_case` checks that
+    /// this table covers every key of the default file.
+    const BAD: &[(&str, &[&str])] = &[
+        ("task.period-us=0", &["task.period-us", "at least 1"]),
+        (
+            "task.period-us=2000000",
+            &["task.period-us", "at most 1000000"],
+        ),
+        ("task.trial-seconds=-1.0", &["task.trial-seconds", "> 0"]),
+        (
+            "task.trial-seconds=0.0015",
+            &["task.trial-seconds", "whole number of periods"],
+        ),
+        ("task.trials=0", &["task.trials", "at least 1"]),
+        (
+            "trajectory.amplitude=[2.0, nan, 0.5]",
+            &["trajectory.amplitude[1]", "finite"],
+        ),
+        (
+            "trajectory.offset=[inf, 1.0, 3.0]",
+            &["trajectory.offset[0]", "finite"],
+        ),
+        (
+            "trajectory.frequency-hz=-1.0",
+            &["trajectory.frequency-hz", ">= 0"],
+        ),
+        ("model.gravity=\"yes\"", &["model.gravity", "invalid type"]),
+        (
+            "model.coulomb=[100, -1, 100]",
+            &["model.coulomb[1]", "negative"],
+        ),
+        (
+            "model.viscous=[30, 30, -30]",
+            &["model.viscous[2]", "negative"],
+        ),
+        (
+            "model.stiction-velocity=0.0",
+            &["model.stiction-velocity", "> 0"],
+        ),
+        (
+            "model.stiction-limit=[-5, 100, 100]",
+            &["model.stiction-limit[0]", "negative"],
+        ),
+        ("model.substeps=0", &["model.substeps", "at least 1"]),
+        ("model.substeps=20000", &["model.substeps", "at most 10000"]),
+        (
+            "controller.eta=[4, -4, 4]",
+            &["controller.eta[1]", "negative"],
+        ),
+        (
+            "controller.kv=[nan, 27, 27]",
+            &["controller.kv[0]", "finite"],
+        ),
+        (
+            "controller.kp=[675, 675, -1]",
+            &["controller.kp[2]", "negative"],
+        ),
+        ("controller.alpha=-25.0", &["controller.alpha", ">= 0"]),
+        (
+            "controller.wait=sometimes",
+            &["controller.wait", "unknown variant"],
+        ),
+        (
+            "controller.hybrid-early-us=1000",
+            &["controller.hybrid-early-us", "less than task.period-us"],
+        ),
+        (
+            "controller.watchdog-ms=0",
+            &["controller.watchdog-ms", "at least 1"],
+        ),
+        (
+            "controller.watchdog-ms=1",
+            &["controller.watchdog-ms", "longer than task.period-us"],
+        ),
+        ("plant.deadline-us=0", &["plant.deadline-us", "at least 1"]),
+        (
+            "plant.deadline-us=1500",
+            &["plant.deadline-us", "must not exceed task.period-us (1000)"],
+        ),
+        (
+            "plant.fallback=coast",
+            &["plant.fallback", "unknown variant"],
+        ),
+        (
+            "plant.brake-gain=[50, -50, 50]",
+            &["plant.brake-gain[1]", "negative"],
+        ),
+        (
+            "plant.torque-limit=[2000, 0, 2000]",
+            &["plant.torque-limit[1]", "> 0"],
+        ),
+        (
+            "plant.peer-lost-misses=0",
+            &["plant.peer-lost-misses", "at least 1"],
+        ),
+        (
+            "plant.on-controller-loss=panic",
+            &["plant.on-controller-loss", "unknown variant"],
+        ),
+        ("rt.plant-cpu=-2", &["rt.plant-cpu", "-1 (do not pin)"]),
+        ("rt.plant-cpu=4096", &["rt.plant-cpu", "does not exist"]),
+        (
+            "rt.controller-cpu=4096",
+            &["rt.controller-cpu", "does not exist"],
+        ),
+        ("rt.plant-priority=100", &["rt.plant-priority", "1..99"]),
+        (
+            "rt.controller-priority=-1",
+            &["rt.controller-priority", "1..99"],
+        ),
+        ("rt.lock-memory=1", &["rt.lock-memory", "invalid type"]),
+        ("rt.dma-latency=\"on\"", &["rt.dma-latency", "invalid type"]),
+        ("rt.strict=2", &["rt.strict", "invalid type"]),
+        ("services.prefix=a/b", &["services.prefix", "[A-Za-z0-9_-]"]),
+        ("services.prefix=\"\"", &["services.prefix", "1..64"]),
+    ];
+
+    #[test]
+    fn every_bad_value_gets_its_own_clear_error() {
+        for (set, needles) in BAD {
+            let e = err(&[set]);
+            for n in *needles {
+                assert!(e.contains(n), "`{set}`: error lacks {n:?}: {e}");
+            }
+            assert!(!e.contains('\n'), "`{set}`: one error only: {e}");
+        }
+    }
+
+    #[test]
+    fn every_key_has_a_bad_value_case() {
+        let table: toml::Table = DEFAULT_TOML.parse().unwrap();
+        for (section, keys) in &table {
+            for key in keys.as_table().unwrap().keys() {
+                let dotted = format!("{section}.{key}=");
+                assert!(
+                    BAD.iter().any(|(s, _)| s.starts_with(&dotted)),
+                    "no bad-value case for {section}.{key}"
+                );
+            }
+        }
     }
 }

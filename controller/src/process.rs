@@ -52,6 +52,10 @@ pub struct ControllerArgs {
     /// is damaged or was learned under another configuration).
     #[arg(long)]
     pub resume: bool,
+    /// Resume when the checkpoint exists, start fresh when it does not (for
+    /// service managers; a damaged checkpoint is still refused).
+    #[arg(long, conflicts_with = "resume")]
+    pub resume_if_present: bool,
     /// Wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
     pub wait: Option<WaitArg>,
@@ -464,7 +468,8 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = checkpoint_path(args, &cfg);
-    let (memory, first_trial) = if args.resume {
+    let resume = args.resume || (args.resume_if_present && ck_path.exists());
+    let (memory, first_trial) = if resume {
         let p = checkpoint::load(&ck_path, &cfg)
             .map_err(|e| ProcessError::Checkpoint(e.to_string()))?;
         if p.completed_trials >= cfg.task.trials {

@@ -1,0 +1,768 @@
+//! `bench doctor`: what this machine will and will not give a real-time
+//! loop, one verdict per check with a one-line fix.
+//!
+//! Every check reads files under a root path (`/` by default), so tests point
+//! it at fake /proc and /sys trees and every verdict is tested on any machine.
+
+use common::Config;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `bench doctor`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DoctorArgs {
+    #[command(flatten)]
+    /// Configuration (the cores and priorities to check against).
+    pub config: common::cli::ConfigArgs,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Read /proc, /sys, /dev and /boot under this folder (for tests).
+    #[arg(long, default_value = "/", value_name = "DIR")]
+    pub root: PathBuf,
+}
+
+/// A verdict.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    /// Fine for real time.
+    Pass,
+    /// Works, with worse latency than it could.
+    Warn,
+    /// The configured loop cannot get what it asks for.
+    Fail,
+}
+
+/// One check's outcome.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Verdict {
+    /// Short name.
+    pub check: String,
+    /// Pass, warn or fail.
+    pub status: Status,
+    /// What was found.
+    pub found: String,
+    /// One-line fix (empty on pass).
+    pub fix: String,
+}
+
+struct Probe<'a> {
+    root: &'a Path,
+}
+
+impl Probe<'_> {
+    fn read(&self, rel: &str) -> Option<String> {
+        std::fs::read_to_string(self.root.join(rel.trim_start_matches('/')))
+            .ok()
+            .map(|s| s.trim().to_string())
+    }
+    fn exists(&self, rel: &str) -> bool {
+        self.root.join(rel.trim_start_matches('/')).exists()
+    }
+    fn path(&self, rel: &str) -> PathBuf {
+        self.root.join(rel.trim_start_matches('/'))
+    }
+}
+
+fn v(check: &str, status: Status, found: impl Into<String>, fix: impl Into<String>) -> Verdict {
+    Verdict {
+        check: check.into(),
+        status,
+        found: found.into(),
+        fix: if status == Status::Pass {
+            String::new()
+        } else {
+            fix.into()
+        },
+    }
+}
+
+/// Parses a kernel CPU list (`1,3-5`).
+pub fn parse_cpu_list(s: &str) -> Vec<usize> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let part = part.split(':').next().unwrap_or(part); // isolcpus=1-3:2 strides are rare; ignore
+        if let Some((a, b)) = part.split_once('-') {
+            if let (Ok(a), Ok(b)) = (a.parse::<usize>(), b.parse::<usize>()) {
+                out.extend(a..=b);
+            }
+        } else if let Ok(x) = part.parse() {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// The value of `key=` on a kernel command line (isolcpus may carry flags: `isolcpus=domain,managed_irq,1`).
+fn cmdline_cpus(cmdline: &str, key: &str) -> Option<Vec<usize>> {
+    cmdline
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix(&format!("{key}=")))
+        .map(|v| {
+            let cpus: String = v
+                .split(',')
+                .filter(|p| p.chars().next().is_some_and(|c| c.is_ascii_digit()))
+                .collect::<Vec<_>>()
+                .join(",");
+            parse_cpu_list(&cpus)
+        })
+}
+
+/// Runs every check for the cores and priorities of `cfg`.
+pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
+    let p = Probe { root };
+    let mut out = Vec::new();
+    let mut rt_cpus: Vec<usize> = [cfg.rt.plant_cpu, cfg.rt.controller_cpu]
+        .iter()
+        .filter_map(|c| usize::try_from(*c).ok())
+        .collect();
+    rt_cpus.sort_unstable();
+    rt_cpus.dedup();
+    let cpus_text = rt_cpus
+        .iter()
+        .map(|c| c.to_string())
+        .collect::<Vec<_>>()
+        .join(",");
+    let cmdline = p.read("proc/cmdline").unwrap_or_default();
+
+    // 1. Preemption model.
+    let version = p.read("proc/version").unwrap_or_default();
+    let release = version.split_whitespace().nth(2).unwrap_or("").to_string();
+    let kconfig = p
+        .read(&format!("boot/config-{release}"))
+        .unwrap_or_default();
+    let realtime = p.read("sys/kernel/realtime").as_deref() == Some("1");
+    let preempt = if realtime
+        || version.contains("PREEMPT_RT")
+        || kconfig.contains("CONFIG_PREEMPT_RT=y")
+    {
+        v("kernel preemption", Status::Pass, "PREEMPT_RT", "")
+    } else if cmdline.split_whitespace().any(|w| w == "preempt=full")
+        || (version.contains("PREEMPT ") && !version.contains("PREEMPT_DYNAMIC"))
+    {
+        v(
+            "kernel preemption",
+            Status::Warn,
+            "fully preemptible, not PREEMPT_RT",
+            "install a PREEMPT_RT kernel (Debian: apt-get install linux-image-rt-amd64)",
+        )
+    } else if version.contains("PREEMPT_DYNAMIC") {
+        v(
+            "kernel preemption",
+            Status::Warn,
+            "PREEMPT_DYNAMIC (voluntary unless preempt=full)",
+            "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64), or at least boot with preempt=full",
+        )
+    } else {
+        v(
+            "kernel preemption",
+            Status::Warn,
+            format!(
+                "not preemptible ({})",
+                version.split('#').nth(1).unwrap_or("?").trim()
+            ),
+            "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64)",
+        )
+    };
+    out.push(preempt);
+
+    // 2. Core isolation of the real-time cores.
+    for key in ["isolcpus", "nohz_full", "rcu_nocbs"] {
+        let mut listed = cmdline_cpus(&cmdline, key).unwrap_or_default();
+        if key == "isolcpus" {
+            if let Some(iso) = p.read("sys/devices/system/cpu/isolated") {
+                listed.extend(parse_cpu_list(&iso));
+            }
+        }
+        let missing: Vec<usize> = rt_cpus
+            .iter()
+            .copied()
+            .filter(|c| !listed.contains(c))
+            .collect();
+        out.push(if rt_cpus.is_empty() {
+            v(key, Status::Warn, "no core is configured (rt.*-cpu = -1)", "pin the loop: rt.plant-cpu and rt.controller-cpu")
+        } else if missing.is_empty() {
+            v(key, Status::Pass, format!("cores {cpus_text} listed"), "")
+        } else {
+            v(
+                key,
+                Status::Warn,
+                format!("real-time core(s) {} not in {key}", missing.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(",")),
+                format!("add `isolcpus={cpus_text} nohz_full={cpus_text} rcu_nocbs={cpus_text}` to the kernel command line (see deploy/README.md)"),
+            )
+        });
+    }
+
+    // 3. CPU frequency governor.
+    let mut govs = Vec::new();
+    for c in &rt_cpus {
+        if let Some(g) = p.read(&format!(
+            "sys/devices/system/cpu/cpu{c}/cpufreq/scaling_governor"
+        )) {
+            govs.push((*c, g));
+        }
+    }
+    out.push(if govs.is_empty() {
+        v("cpu frequency governor", Status::Pass, "no frequency scaling exposed (fixed clock or VM)", "")
+    } else if govs.iter().all(|(_, g)| g == "performance") {
+        v("cpu frequency governor", Status::Pass, "performance", "")
+    } else {
+        let slow: Vec<String> = govs.iter().filter(|(_, g)| g != "performance").map(|(c, g)| format!("cpu{c}: {g}")).collect();
+        v("cpu frequency governor", Status::Warn, slow.join(", "), format!("echo performance | tee /sys/devices/system/cpu/cpu{{{cpus_text}}}/cpufreq/scaling_governor"))
+    });
+
+    // 4. Limits and capabilities of this process.
+    let limits = p.read("proc/self/limits").unwrap_or_default();
+    let limit = |name: &str| -> Option<String> {
+        limits.lines().find(|l| l.starts_with(name)).and_then(|l| {
+            l[name.len()..]
+                .split_whitespace()
+                .next()
+                .map(str::to_string)
+        })
+    };
+    let caps = p
+        .read("proc/self/status")
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("CapEff:"))
+                .map(|l| l[7..].trim().to_string())
+        })
+        .and_then(|h| u64::from_str_radix(&h, 16).ok())
+        .unwrap_or(0);
+    let cap_sys_nice = caps & (1 << 23) != 0;
+    let cap_ipc_lock = caps & (1 << 14) != 0;
+    let want_prio = cfg.rt.plant_priority.max(cfg.rt.controller_priority);
+    let rtprio = limit("Max realtime priority")
+        .and_then(|x| x.parse::<i64>().ok())
+        .unwrap_or(0);
+    out.push(if want_prio == 0 {
+        v("RLIMIT_RTPRIO", Status::Pass, "no SCHED_FIFO configured", "")
+    } else if cap_sys_nice {
+        v("RLIMIT_RTPRIO", Status::Pass, format!("CAP_SYS_NICE held (limit {rtprio})"), "")
+    } else if rtprio >= want_prio as i64 {
+        v("RLIMIT_RTPRIO", Status::Pass, format!("{rtprio} >= priority {want_prio}"), "")
+    } else {
+        v(
+            "RLIMIT_RTPRIO",
+            Status::Fail,
+            format!("{rtprio} < priority {want_prio}, no CAP_SYS_NICE: SCHED_FIFO will be refused"),
+            "LimitRTPRIO=99 in the unit, `@realtime - rtprio 99` in /etc/security/limits.d, or AmbientCapabilities=CAP_SYS_NICE",
+        )
+    });
+    let memlock = limit("Max locked memory").unwrap_or_default();
+    out.push(if !cfg.rt.lock_memory {
+        v("RLIMIT_MEMLOCK", Status::Pass, "mlockall not configured", "")
+    } else if memlock == "unlimited" || cap_ipc_lock {
+        v("RLIMIT_MEMLOCK", Status::Pass, if cap_ipc_lock { "CAP_IPC_LOCK held".to_string() } else { "unlimited".to_string() }, "")
+    } else {
+        v(
+            "RLIMIT_MEMLOCK",
+            Status::Warn,
+            format!("{memlock} bytes: mlockall(MCL_CURRENT|MCL_FUTURE) will be refused"),
+            "LimitMEMLOCK=infinity in the unit, or `@realtime - memlock unlimited` in /etc/security/limits.d",
+        )
+    });
+
+    // 5. Real-time throttling.
+    let runtime = p
+        .read("proc/sys/kernel/sched_rt_runtime_us")
+        .and_then(|x| x.parse::<i64>().ok());
+    let period = p
+        .read("proc/sys/kernel/sched_rt_period_us")
+        .and_then(|x| x.parse::<i64>().ok())
+        .unwrap_or(1_000_000);
+    out.push(match runtime {
+        Some(-1) => v("sched_rt_runtime_us", Status::Warn, "-1: no throttling; a runaway FIFO thread can hang the core", "keep the default 950000 unless you know why"),
+        Some(r) if r * 100 >= period * 90 => v("sched_rt_runtime_us", Status::Pass, format!("{r} per {period} us (a busy-polling FIFO thread would be throttled: `spin` runs at SCHED_OTHER)"), ""),
+        Some(r) => v("sched_rt_runtime_us", Status::Warn, format!("{r} per {period} us: real-time tasks throttled early"), "sysctl kernel.sched_rt_runtime_us=950000"),
+        None => v("sched_rt_runtime_us", Status::Warn, "unreadable", "check /proc/sys/kernel/sched_rt_runtime_us"),
+    });
+
+    // 6. /dev/shm.
+    out.push(shm_verdict(&p));
+
+    // 7. Timer migration.
+    out.push(match p.read("proc/sys/kernel/timer_migration").as_deref() {
+        Some("0") => v("timer_migration", Status::Pass, "0", ""),
+        Some(x) => v(
+            "timer_migration",
+            Status::Warn,
+            format!("{x}: timers may migrate onto the real-time cores"),
+            "sysctl kernel.timer_migration=0",
+        ),
+        None => v(
+            "timer_migration",
+            Status::Pass,
+            "not present on this kernel",
+            "",
+        ),
+    });
+
+    // 8. irqbalance and the IRQ affinity of the real-time cores.
+    let irqbalance = std::fs::read_dir(p.path("proc"))
+        .map(|d| {
+            d.filter_map(|e| e.ok()).any(|e| {
+                std::fs::read_to_string(e.path().join("comm"))
+                    .is_ok_and(|c| c.trim() == "irqbalance")
+            })
+        })
+        .unwrap_or(false);
+    out.push(if irqbalance {
+        v("irqbalance", Status::Warn, "running: it moves interrupts onto the real-time cores", format!("systemctl disable --now irqbalance, or IRQBALANCE_BANNED_CPULIST={cpus_text} in /etc/default/irqbalance"))
+    } else {
+        v("irqbalance", Status::Pass, "not running", "")
+    });
+    let mut on_rt = Vec::new();
+    if let Ok(d) = std::fs::read_dir(p.path("proc/irq")) {
+        for e in d.filter_map(|e| e.ok()) {
+            let name = e.file_name().to_string_lossy().to_string();
+            if !name.chars().all(|c| c.is_ascii_digit()) {
+                continue;
+            }
+            if let Ok(list) = std::fs::read_to_string(e.path().join("smp_affinity_list")) {
+                if parse_cpu_list(list.trim())
+                    .iter()
+                    .any(|c| rt_cpus.contains(c))
+                {
+                    on_rt.push(name);
+                }
+            }
+        }
+    }
+    on_rt.sort_by_key(|n| n.parse::<u32>().unwrap_or(0));
+    out.push(if on_rt.is_empty() {
+        v("irq affinity", Status::Pass, format!("no interrupt may run on cores {cpus_text}"), "")
+    } else {
+        v(
+            "irq affinity",
+            Status::Warn,
+            format!("{} interrupt(s) may run on cores {cpus_text} (irq {})", on_rt.len(), on_rt.iter().take(8).cloned().collect::<Vec<_>>().join(",")),
+            "write the housekeeping cores to /proc/irq/*/smp_affinity_list (deploy/README.md), or boot with isolcpus=managed_irq,...",
+        )
+    });
+
+    // 9. Transparent huge pages.
+    let thp = p
+        .read("sys/kernel/mm/transparent_hugepage/enabled")
+        .unwrap_or_default();
+    out.push(if thp.contains("[always]") {
+        v("transparent huge pages", Status::Warn, "always: compaction can stall the loop", "echo madvise > /sys/kernel/mm/transparent_hugepage/enabled (or transparent_hugepage=madvise)")
+    } else if thp.is_empty() {
+        v("transparent huge pages", Status::Pass, "not present", "")
+    } else {
+        v("transparent huge pages", Status::Pass, thp.clone(), "")
+    });
+
+    // 10. Clocksource.
+    let cs = p
+        .read("sys/devices/system/clocksource/clocksource0/current_clocksource")
+        .unwrap_or_default();
+    out.push(match cs.as_str() {
+        "tsc" | "kvm-clock" | "arch_sys_counter" => v("clocksource", Status::Pass, cs.clone(), ""),
+        "" => v(
+            "clocksource",
+            Status::Warn,
+            "unknown",
+            "check /sys/devices/system/clocksource",
+        ),
+        other => v(
+            "clocksource",
+            Status::Warn,
+            format!("{other}: slow clock reads"),
+            "boot with clocksource=tsc if the TSC is stable (tsc=reliable)",
+        ),
+    });
+
+    // 11. Virtual machine.
+    let cpuinfo = p.read("proc/cpuinfo").unwrap_or_default();
+    let vendor = p.read("sys/class/dmi/id/sys_vendor").unwrap_or_default();
+    let product = p.read("sys/class/dmi/id/product_name").unwrap_or_default();
+    let hypervisor_flag = cpuinfo
+        .lines()
+        .any(|l| l.starts_with("flags") && l.split_whitespace().any(|f| f == "hypervisor"));
+    let vm_words = [
+        "QEMU",
+        "KVM",
+        "VMware",
+        "VirtualBox",
+        "Xen",
+        "Amazon EC2",
+        "Microsoft Corporation",
+        "Google",
+        "Firecracker",
+    ];
+    let vm_dmi = vm_words
+        .iter()
+        .find(|w| vendor.contains(*w) || product.contains(*w));
+    out.push(if hypervisor_flag || vm_dmi.is_some() {
+        v(
+            "virtual machine",
+            Status::Warn,
+            format!("yes ({})", vm_dmi.map(|s| s.to_string()).unwrap_or_else(|| "hypervisor cpu flag".into())),
+            "the host can stall a vCPU for milliseconds: measure on bare metal before trusting tails (bench jitter)",
+        )
+    } else {
+        v("virtual machine", Status::Pass, "bare metal", "")
+    });
+
+    // 12. /dev/cpu_dma_latency.
+    let dma = p.path("dev/cpu_dma_latency");
+    out.push(if !p.exists("dev/cpu_dma_latency") {
+        v(
+            "/dev/cpu_dma_latency",
+            Status::Warn,
+            "absent: deep idle states add wake-up latency",
+            "enable CONFIG_PM_QOS or boot with idle=poll / intel_idle.max_cstate=1",
+        )
+    } else if std::fs::OpenOptions::new().write(true).open(&dma).is_ok() {
+        v(
+            "/dev/cpu_dma_latency",
+            Status::Pass,
+            "writable: held at 0 during runs",
+            "",
+        )
+    } else {
+        v(
+            "/dev/cpu_dma_latency",
+            Status::Warn,
+            "not writable by this user: idle states stay deep (about +35 us per wake-up here)",
+            "run as root, or a udev rule granting the service user write access",
+        )
+    });
+    out
+}
+
+/// Shared memory the loop's iceoryx2 services need, measured with `du -sb
+/// /dev/shm` during a run with the observer (4 services, subscriber buffers of 4096 samples).
+pub const SHM_NEEDED_BYTES: u64 = 16 << 20;
+
+fn shm_verdict(p: &Probe) -> Verdict {
+    if !p.exists("dev/shm") {
+        return v(
+            "/dev/shm",
+            Status::Fail,
+            "absent: iceoryx2 cannot create its shared memory",
+            "mount a tmpfs on /dev/shm (containers: --ipc=host or --shm-size=64m)",
+        );
+    }
+    let path =
+        std::ffi::CString::new(p.path("dev/shm").to_string_lossy().as_bytes()).unwrap_or_default();
+    // SAFETY: valid C string and a zeroed statvfs to fill.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::statvfs(path.as_ptr(), &mut st) };
+    let size_from_mounts = p.read("proc/mounts").and_then(|m| {
+        m.lines()
+            .find(|l| l.split_whitespace().nth(1) == Some("/dev/shm"))
+            .and_then(|l| {
+                l.split_whitespace().nth(3).and_then(|o| {
+                    o.split(',')
+                        .find_map(|x| x.strip_prefix("size=").map(str::to_string))
+                })
+            })
+    });
+    let free = if rc == 0 {
+        st.f_bavail as u64 * st.f_frsize as u64
+    } else {
+        0
+    };
+    let mounted_size = size_from_mounts.as_deref().and_then(parse_size);
+    let avail = mounted_size.map(|m| m.min(free)).unwrap_or(free);
+    if avail >= SHM_NEEDED_BYTES {
+        v(
+            "/dev/shm",
+            Status::Pass,
+            format!(
+                "{} MiB free, the loop needs about {} MiB",
+                avail >> 20,
+                SHM_NEEDED_BYTES >> 20
+            ),
+            "",
+        )
+    } else {
+        v(
+            "/dev/shm",
+            Status::Fail,
+            format!(
+                "{} MiB available, the loop needs about {} MiB",
+                avail >> 20,
+                SHM_NEEDED_BYTES >> 20
+            ),
+            "mount -o remount,size=64m /dev/shm (containers: --shm-size=64m or --ipc=host)",
+        )
+    }
+}
+
+/// Parses tmpfs sizes (`65536k`, `64m`, `1g`, bytes).
+pub fn parse_size(s: &str) -> Option<u64> {
+    let (num, mul) = match s.chars().last()? {
+        'k' | 'K' => (&s[..s.len() - 1], 1u64 << 10),
+        'm' | 'M' => (&s[..s.len() - 1], 1 << 20),
+        'g' | 'G' => (&s[..s.len() - 1], 1 << 30),
+        _ => (s, 1),
+    };
+    num.parse::<u64>().ok().map(|n| n * mul)
+}
+
+/// Runs `bench doctor`; exit 1 when any check fails.
+pub fn run(args: &DoctorArgs) -> anyhow::Result<u8> {
+    let cfg = args.config.load(&[])?;
+    let verdicts = diagnose(&args.root, &cfg);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&verdicts)?);
+    } else {
+        println!("bench doctor: real-time readiness for plant cpu {}, controller cpu {}, priorities {}/{}", cfg.rt.plant_cpu, cfg.rt.controller_cpu, cfg.rt.plant_priority, cfg.rt.controller_priority);
+        for x in &verdicts {
+            let tag = match x.status {
+                Status::Pass => "pass",
+                Status::Warn => "WARN",
+                Status::Fail => "FAIL",
+            };
+            println!("{tag:<5} {:<24} {}", x.check, x.found);
+            if !x.fix.is_empty() {
+                println!("      {:<24} fix: {}", "", x.fix);
+            }
+        }
+        let count = |s| verdicts.iter().filter(|x| x.status == s).count();
+        println!(
+            "{} pass, {} warn, {} fail",
+            count(Status::Pass),
+            count(Status::Warn),
+            count(Status::Fail)
+        );
+    }
+    Ok(if verdicts.iter().any(|x| x.status == Status::Fail) {
+        1
+    } else {
+        0
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fake root with /proc, /sys, /dev and /boot files.
+    struct Fake(PathBuf);
+
+    impl Fake {
+        fn new(name: &str) -> Fake {
+            let d = std::env::temp_dir().join(format!("doctor-{}-{name}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&d);
+            std::fs::create_dir_all(d.join("dev/shm")).unwrap();
+            Fake(d)
+        }
+        fn put(&self, rel: &str, text: &str) -> &Fake {
+            let p = self.0.join(rel);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, text).unwrap();
+            self
+        }
+        fn limits(&self, rtprio: &str, memlock: &str) -> &Fake {
+            self.put(
+                "proc/self/limits",
+                &format!(
+                    "Limit                     Soft Limit           Hard Limit           Units\nMax locked memory         {memlock}              {memlock}              bytes\nMax realtime priority     {rtprio}                    {rtprio}                    \n"
+                ),
+            )
+        }
+        fn common(&self) -> &Fake {
+            self.put("proc/sys/kernel/sched_rt_runtime_us", "950000")
+                .put("proc/sys/kernel/sched_rt_period_us", "1000000")
+                .put(
+                    "proc/mounts",
+                    "tmpfs /dev/shm tmpfs rw,nosuid,nodev,size=65536k 0 0\n",
+                )
+        }
+        fn verdicts(&self) -> Vec<Verdict> {
+            diagnose(&self.0, &Config::default())
+        }
+    }
+
+    fn status(vs: &[Verdict], check: &str) -> Status {
+        vs.iter()
+            .find(|v| v.check == check)
+            .unwrap_or_else(|| panic!("no check {check}"))
+            .status
+    }
+
+    #[test]
+    fn preempt_rt_box_with_isolated_core_passes_everything() {
+        let f = Fake::new("rt");
+        f.common()
+            .put(
+                "proc/version",
+                "Linux version 6.6.15-rt22 (gcc) #1 SMP PREEMPT_RT Mon Jan 1 00:00:00 UTC 2024",
+            )
+            .put("sys/kernel/realtime", "1")
+            .put(
+                "proc/cmdline",
+                "BOOT_IMAGE=/vmlinuz isolcpus=1 nohz_full=1 rcu_nocbs=1 quiet",
+            )
+            .put(
+                "sys/devices/system/cpu/cpu1/cpufreq/scaling_governor",
+                "performance",
+            )
+            .limits("99", "unlimited")
+            .put(
+                "proc/self/status",
+                "Name: bench\nCapEff:\t0000000000000000\n",
+            )
+            .put("proc/sys/kernel/timer_migration", "0")
+            .put("proc/irq/0/smp_affinity_list", "0")
+            .put("proc/irq/24/smp_affinity_list", "0")
+            .put(
+                "sys/kernel/mm/transparent_hugepage/enabled",
+                "always madvise [never]",
+            )
+            .put(
+                "sys/devices/system/clocksource/clocksource0/current_clocksource",
+                "tsc",
+            )
+            .put("proc/cpuinfo", "processor : 0\nflags : fpu tsc sse2\n")
+            .put("sys/class/dmi/id/sys_vendor", "Advantech")
+            .put("dev/cpu_dma_latency", "");
+        let vs = f.verdicts();
+        for v in &vs {
+            assert_eq!(v.status, Status::Pass, "{v:?}");
+            assert!(v.fix.is_empty());
+        }
+        assert_eq!(vs.len(), 16, "every check ran");
+    }
+
+    #[test]
+    fn stock_desktop_gets_warnings_and_a_failure_with_fixes() {
+        let f = Fake::new("desktop");
+        f.common()
+            .put("proc/version", "Linux version 6.1.0-18-amd64 (debian-kernel) #1 SMP PREEMPT_DYNAMIC Debian 6.1.76-1")
+            .put("proc/cmdline", "BOOT_IMAGE=/vmlinuz root=/dev/sda1 quiet splash")
+            .put("sys/devices/system/cpu/cpu1/cpufreq/scaling_governor", "powersave")
+            .limits("0", "8388608")
+            .put("proc/self/status", "CapEff:\t0000000000000000\n")
+            .put("proc/sys/kernel/timer_migration", "1")
+            .put("proc/1234/comm", "irqbalance\n")
+            .put("proc/irq/5/smp_affinity_list", "0-3")
+            .put("sys/kernel/mm/transparent_hugepage/enabled", "[always] madvise never")
+            .put("sys/devices/system/clocksource/clocksource0/current_clocksource", "hpet")
+            .put("proc/cpuinfo", "flags : fpu tsc\n");
+        let vs = f.verdicts();
+        assert_eq!(status(&vs, "kernel preemption"), Status::Warn);
+        assert_eq!(status(&vs, "isolcpus"), Status::Warn);
+        assert_eq!(status(&vs, "nohz_full"), Status::Warn);
+        assert_eq!(status(&vs, "rcu_nocbs"), Status::Warn);
+        assert_eq!(status(&vs, "cpu frequency governor"), Status::Warn);
+        assert_eq!(status(&vs, "RLIMIT_RTPRIO"), Status::Fail);
+        assert_eq!(status(&vs, "RLIMIT_MEMLOCK"), Status::Warn);
+        assert_eq!(status(&vs, "timer_migration"), Status::Warn);
+        assert_eq!(status(&vs, "irqbalance"), Status::Warn);
+        assert_eq!(status(&vs, "irq affinity"), Status::Warn);
+        assert_eq!(status(&vs, "transparent huge pages"), Status::Warn);
+        assert_eq!(status(&vs, "clocksource"), Status::Warn);
+        assert_eq!(status(&vs, "virtual machine"), Status::Pass);
+        assert_eq!(status(&vs, "/dev/cpu_dma_latency"), Status::Warn);
+        for v in vs.iter().filter(|v| v.status != Status::Pass) {
+            assert!(!v.fix.is_empty(), "{v:?} has a fix");
+        }
+        assert!(vs
+            .iter()
+            .find(|v| v.check == "isolcpus")
+            .unwrap()
+            .fix
+            .contains("isolcpus=1 nohz_full=1 rcu_nocbs=1"));
+    }
+
+    #[test]
+    fn vm_like_this_one() {
+        let f = Fake::new("vm");
+        f.common()
+            .put(
+                "proc/version",
+                "Linux version 6.18.44-fc-v1607 (root@vm) #1 SMP PREEMPT_DYNAMIC @0",
+            )
+            .put("proc/cmdline", "console=ttyS0 quiet reboot=k panic=1")
+            .limits("0", "8388608")
+            .put("proc/self/status", "CapEff:\t000001ffffffffff\n")
+            .put(
+                "sys/kernel/mm/transparent_hugepage/enabled",
+                "always [madvise] never",
+            )
+            .put(
+                "sys/devices/system/clocksource/clocksource0/current_clocksource",
+                "kvm-clock",
+            )
+            .put("proc/cpuinfo", "flags : fpu tsc hypervisor\n")
+            .put("dev/cpu_dma_latency", "");
+        let vs = f.verdicts();
+        assert_eq!(status(&vs, "virtual machine"), Status::Warn);
+        assert_eq!(status(&vs, "kernel preemption"), Status::Warn);
+        assert_eq!(
+            status(&vs, "RLIMIT_RTPRIO"),
+            Status::Pass,
+            "root holds CAP_SYS_NICE"
+        );
+        assert_eq!(
+            status(&vs, "RLIMIT_MEMLOCK"),
+            Status::Pass,
+            "root holds CAP_IPC_LOCK"
+        );
+        assert_eq!(
+            status(&vs, "cpu frequency governor"),
+            Status::Pass,
+            "no cpufreq in a VM"
+        );
+        assert_eq!(status(&vs, "clocksource"), Status::Pass);
+        assert_eq!(
+            status(&vs, "timer_migration"),
+            Status::Pass,
+            "absent on this kernel"
+        );
+        assert_eq!(status(&vs, "/dev/shm"), Status::Pass);
+    }
+
+    #[test]
+    fn isolated_cores_with_interrupts_left_on_them() {
+        let f = Fake::new("iso");
+        f.common()
+            .put(
+                "proc/version",
+                "Linux version 6.1.0-rt-amd64 #1 SMP PREEMPT_RT Debian",
+            )
+            .put(
+                "proc/cmdline",
+                "isolcpus=domain,managed_irq,1 nohz_full=1 rcu_nocbs=1",
+            )
+            .put("proc/irq/11/smp_affinity_list", "0-1")
+            .put("proc/irq/12/smp_affinity_list", "0");
+        let vs = f.verdicts();
+        assert_eq!(
+            status(&vs, "isolcpus"),
+            Status::Pass,
+            "flags before the list are understood"
+        );
+        assert_eq!(status(&vs, "nohz_full"), Status::Pass);
+        let irq = vs.iter().find(|v| v.check == "irq affinity").unwrap();
+        assert_eq!(irq.status, Status::Warn);
+        assert!(
+            irq.found.contains("irq 11") && !irq.found.contains("12"),
+            "{irq:?}"
+        );
+    }
+
+    #[test]
+    fn small_or_missing_shm_fails() {
+        let f = Fake::new("shm");
+        f.put("proc/mounts", "tmpfs /dev/shm tmpfs rw,size=4m 0 0\n");
+        assert_eq!(status(&f.verdicts(), "/dev/shm"), Status::Fail);
+        std::fs::remove_dir_all(f.0.join("dev/shm")).unwrap();
+        assert_eq!(status(&f.verdicts(), "/dev/shm"), Status::Fail);
+    }
+
+    #[test]
+    fn cpu_lists_and_sizes() {
+        assert_eq!(parse_cpu_list("0,2-4,7"), vec![0, 2, 3, 4, 7]);
+        assert_eq!(parse_cpu_list(""), Vec::<usize>::new());
+        assert_eq!(parse_size("65536k"), Some(64 << 20));
+        assert_eq!(parse_size("1g"), Some(1 << 30));
+    }
+}
