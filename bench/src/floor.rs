@@ -157,15 +157,15 @@ pub fn measure_pingpong(
                     }
                 }
                 let t_pub = clock::now_ns();
-                ipc::publish(
+                ipc::send(
                     &ports.state_pub,
+                    &ports.state_notifier,
                     JointState {
                         seq,
                         t_publish_ns: t_pub,
                         ..Default::default()
                     },
                 )?;
-                let _ = ports.state_notifier.notify();
                 let deadline = t + period;
                 'wait: loop {
                     while let Ok(Some(c)) = ports.torque_sub.receive() {
@@ -183,15 +183,15 @@ pub fn measure_pingpong(
                     }
                 }
             }
-            let _ = ipc::publish(
+            let _ = ipc::send(
                 &ports.state_pub,
+                &ports.state_notifier,
                 JointState {
                     seq: ticks,
                     flags: FLAG_RUN_COMPLETE,
                     ..Default::default()
                 },
             );
-            let _ = ports.state_notifier.notify();
             let _ = child.wait();
             Ok(h)
         },
@@ -220,8 +220,9 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
                 return Ok(());
             }
             let now = clock::now_ns();
-            ipc::publish(
+            ipc::send(
                 &ports.torque_pub,
+                &ports.torque_notifier,
                 TorqueCommand {
                     seq: s.seq,
                     t_receive_ns: now,
@@ -229,7 +230,6 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
                     ..Default::default()
                 },
             )?;
-            let _ = ports.torque_notifier.notify();
         }
     }
 }

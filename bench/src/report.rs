@@ -3,7 +3,6 @@
 use controller::conditions::ConditionsReport;
 use controller::TrialMetrics;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Header of `metrics.csv`.
@@ -72,19 +71,7 @@ pub fn prepare_out_dir(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(dir.to_path_buf())
 }
 
-/// Writes a file atomically: a temporary beside it, fsync, rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-}
+pub use common::fsutil::write_atomic;
 
 /// Default output folder `out/<command>-<UTC timestamp>`, so runs never
 /// overwrite each other.

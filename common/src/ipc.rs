@@ -530,6 +530,21 @@ pub fn drain_listener(l: &Listener<Svc>) {
     let _ = l.try_wait(|_| {});
 }
 
+/// Publishes one sample and wakes the peer: what every cycle sends. The
+/// calls are counted as iceoryx2's in the allocation figures.
+#[inline]
+pub fn send<T: Copy + std::fmt::Debug + ZeroCopySend>(
+    p: &Publisher<Svc, T, ()>,
+    n: &Notifier<Svc>,
+    value: T,
+) -> Result<(), IpcError> {
+    crate::alloc_count::in_ipc(|| {
+        publish(p, value)?;
+        n.notify().map_err(iox("notify"))?;
+        Ok(())
+    })
+}
+
 /// Publishes one sample by value into a loaned shared-memory slot.
 #[inline]
 pub fn publish<T: Copy + std::fmt::Debug + ZeroCopySend>(

@@ -8,6 +8,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod exit;
+pub mod fsutil;
 pub mod ipc;
 pub mod rt;
 pub mod schedule;

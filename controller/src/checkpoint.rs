@@ -9,7 +9,6 @@
 use common::config::{ControllerConfig, ModelConfig, TaskConfig, TrajectoryConfig};
 use common::Config;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Format name in every checkpoint file.
@@ -160,19 +159,7 @@ pub fn save(path: &Path, p: &Payload) -> std::io::Result<()> {
         payload: p.clone(),
     };
     let bytes = serde_json::to_vec(&file).map_err(std::io::Error::other)?;
-    let tmp = path.with_extension("json.tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(&bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
+    common::fsutil::write_atomic(path, &bytes)
 }
 
 /// Loads and checks a checkpoint against the configuration of this run.

@@ -726,17 +726,7 @@ fn run_loop(
                 t_send_ns: clock::now_ns(),
                 ..Default::default()
             };
-            alloc_count::in_ipc(|| {
-                ipc::publish(&ports.torque_pub, cmd)?;
-                ports
-                    .torque_notifier
-                    .notify()
-                    .map_err(|e| ipc::IpcError::Iceoryx {
-                        what: "notify".into(),
-                        detail: format!("{e:?}"),
-                    })?;
-                Ok::<(), ipc::IpcError>(())
-            })?;
+            ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
             ready_answers += 1;
             continue;
         }
@@ -772,17 +762,7 @@ fn run_loop(
             t_receive_ns: t_receive,
             t_send_ns: t_send,
         };
-        alloc_count::in_ipc(|| {
-            ipc::publish(&ports.torque_pub, cmd)?;
-            ports
-                .torque_notifier
-                .notify()
-                .map_err(|e| ipc::IpcError::Iceoryx {
-                    what: "notify".into(),
-                    detail: format!("{e:?}"),
-                })?;
-            Ok::<(), ipc::IpcError>(())
-        })?;
+        ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
         // After the answer is out: learn, hand the errors to the reporter, record.
         law.learn(n, &out.z);
         tx.push(TickRecord {
@@ -816,8 +796,7 @@ fn run_loop(
             t_send_ns: now,
             ..Default::default()
         };
-        let _ = ipc::publish(&ports.torque_pub, bye);
-        let _ = ports.torque_notifier.notify();
+        let _ = ipc::send(&ports.torque_pub, &ports.torque_notifier, bye);
     }
     let dropped = tx.dropped();
     drop(tx);

@@ -309,7 +309,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     if let Some(path) = &args.stats_out {
         let text = serde_json::to_string_pretty(&report)
             .map_err(|e| ProcessError::Other(e.to_string()))?;
-        write_atomic(path, text.as_bytes())
+        common::fsutil::write_atomic(path, text.as_bytes())
             .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
     }
     log(
@@ -327,15 +327,6 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         ),
     );
     Ok((report, code))
-}
-
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let tmp = path.with_extension("tmp");
-    let mut f = std::fs::File::create(&tmp)?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    std::fs::rename(tmp, path)
 }
 
 /// Waits until a controller has a torque publisher and a state subscriber.
@@ -478,17 +469,7 @@ fn run_loop(
             misses: stats.missed.min(u32::MAX as u64) as u32,
         };
         // 2. Publish and notify.
-        alloc_count::in_ipc(|| {
-            ipc::publish(&ports.state_pub, state)?;
-            ports
-                .state_notifier
-                .notify()
-                .map_err(|e| ipc::IpcError::Iceoryx {
-                    what: "notify".into(),
-                    detail: format!("{e:?}"),
-                })?;
-            Ok::<(), ipc::IpcError>(())
-        })?;
+        ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
         let deadline = t_sched + deadline_ns;
 
@@ -665,8 +646,7 @@ fn run_loop(
         flags: last_flags,
         ..Default::default()
     };
-    let _ = ipc::publish(&ports.state_pub, goodbye);
-    let _ = ports.state_notifier.notify();
+    let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
     // Give the controller a moment to read it before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
     Ok(PlantReport {
