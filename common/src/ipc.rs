@@ -213,62 +213,56 @@ impl LoopServices {
     /// Fails with [`IpcError::PlantAlreadyRunning`] when a live plant owns them.
     pub fn create(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
         let names = ServiceNames::new(&cfg.services.prefix);
-        let already = |e: &dyn std::fmt::Debug| format!("{e:?}").contains("AlreadyExists");
-        let prefix = cfg.services.prefix.clone();
         let spec = specifier(cfg)?;
-        let map_ps =
-            |e: iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError| {
-                if already(&e) {
-                    IpcError::PlantAlreadyRunning {
-                        prefix: prefix.clone(),
-                    }
-                } else {
-                    iox::<_>("create publish-subscribe service")(e)
-                }
-            };
-        let state = node
-            .service_builder(&service_name(&names.state)?)
-            .publish_subscribe::<JointState>()
-            .max_publishers(1)
-            .max_subscribers(4)
-            .history_size(0)
-            .subscriber_max_buffer_size(OBSERVER_BUFFER)
-            .enable_safe_overflow(true)
-            .create_with_attributes(&spec)
-            .map_err(map_ps)?;
-        let torque = node
-            .service_builder(&service_name(&names.torque)?)
-            .publish_subscribe::<TorqueCommand>()
-            .max_publishers(1)
-            .max_subscribers(4)
-            .history_size(0)
-            .subscriber_max_buffer_size(OBSERVER_BUFFER)
-            .enable_safe_overflow(true)
-            .create_with_attributes(&spec)
-            .map_err(map_ps)?;
-        let map_ev = |e: iceoryx2::service::builder::event::EventCreateError| {
-            if already(&e) {
+        let refuse = |what: &str, e: &dyn std::fmt::Debug| {
+            if format!("{e:?}").contains("AlreadyExists") {
                 IpcError::PlantAlreadyRunning {
-                    prefix: prefix.clone(),
+                    prefix: cfg.services.prefix.clone(),
                 }
             } else {
-                iox::<_>("create event service")(e)
+                IpcError::Iceoryx {
+                    what: what.into(),
+                    detail: format!("{e:?}"),
+                }
             }
         };
-        let state_event = node
-            .service_builder(&service_name(&names.state_event)?)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(4)
-            .create_with_attributes(&spec)
-            .map_err(map_ev)?;
-        let torque_event = node
-            .service_builder(&service_name(&names.torque_event)?)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(2)
-            .create_with_attributes(&spec)
-            .map_err(map_ev)?;
+        // One publisher, a few subscribers (controller, observer), no history;
+        // subscribers' buffers overflow safely (oldest overwritten): the
+        // publisher never waits.
+        fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
+            node: &Node<Svc>,
+            name: &str,
+            spec: &AttributeSpecifier,
+            refuse: &dyn Fn(&str, &dyn std::fmt::Debug) -> IpcError,
+        ) -> Result<ps::PortFactory<Svc, T, ()>, IpcError> {
+            node.service_builder(&service_name(name)?)
+                .publish_subscribe::<T>()
+                .max_publishers(1)
+                .max_subscribers(4)
+                .history_size(0)
+                .subscriber_max_buffer_size(OBSERVER_BUFFER)
+                .enable_safe_overflow(true)
+                .create_with_attributes(spec)
+                .map_err(|e| refuse("create publish-subscribe service", &e))
+        }
+        fn event(
+            node: &Node<Svc>,
+            name: &str,
+            listeners: usize,
+            spec: &AttributeSpecifier,
+            refuse: &dyn Fn(&str, &dyn std::fmt::Debug) -> IpcError,
+        ) -> Result<ev::PortFactory<Svc>, IpcError> {
+            node.service_builder(&service_name(name)?)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(listeners)
+                .create_with_attributes(spec)
+                .map_err(|e| refuse("create event service", &e))
+        }
+        let state = pubsub::<JointState>(node, &names.state, &spec, &refuse)?;
+        let torque = pubsub::<TorqueCommand>(node, &names.torque, &spec, &refuse)?;
+        let state_event = event(node, &names.state_event, 4, &spec, &refuse)?;
+        let torque_event = event(node, &names.torque_event, 2, &spec, &refuse)?;
         Ok(LoopServices {
             state,
             state_event,
@@ -332,62 +326,50 @@ impl LoopServices {
             check_contract(prefix, state.attributes(), cfg)?;
         }
         // The other three are created right after the state service; give them a moment.
-        let retry = |f: &mut dyn FnMut() -> Result<(), String>| -> Result<(), IpcError> {
+        fn retry<T, E: std::fmt::Debug>(
+            deadline: Instant,
+            mut open: impl FnMut() -> Result<T, E>,
+        ) -> Result<T, IpcError> {
             loop {
-                match f() {
-                    Ok(()) => return Ok(()),
-                    Err(t)
-                        if start.elapsed() < wait + Duration::from_secs(2)
-                            && t.contains("DoesNotExist") =>
+                match open() {
+                    Ok(v) => return Ok(v),
+                    Err(e)
+                        if Instant::now() < deadline
+                            && format!("{e:?}").contains("DoesNotExist") =>
                     {
                         std::thread::sleep(Duration::from_millis(5))
                     }
-                    Err(t) => {
+                    Err(e) => {
                         return Err(IpcError::Iceoryx {
                             what: "open loop services".into(),
-                            detail: t,
+                            detail: format!("{e:?}"),
                         })
                     }
                 }
             }
-        };
-        let mut torque = None;
-        retry(&mut || {
-            torque = Some(
-                node.service_builder(&service_name(&names.torque).map_err(|e| e.to_string())?)
-                    .publish_subscribe::<TorqueCommand>()
-                    .open()
-                    .map_err(|e| format!("{e:?}"))?,
-            );
-            Ok(())
-        })?;
-        let mut state_event = None;
-        retry(&mut || {
-            state_event = Some(
-                node.service_builder(&service_name(&names.state_event).map_err(|e| e.to_string())?)
-                    .event()
-                    .open()
-                    .map_err(|e| format!("{e:?}"))?,
-            );
-            Ok(())
-        })?;
-        let mut torque_event = None;
-        retry(&mut || {
-            torque_event = Some(
-                node.service_builder(
-                    &service_name(&names.torque_event).map_err(|e| e.to_string())?,
-                )
-                .event()
+        }
+        let deadline = start + wait + Duration::from_secs(2);
+        let (torque_name, state_ev_name, torque_ev_name) = (
+            service_name(&names.torque)?,
+            service_name(&names.state_event)?,
+            service_name(&names.torque_event)?,
+        );
+        let torque = retry(deadline, || {
+            node.service_builder(&torque_name)
+                .publish_subscribe::<TorqueCommand>()
                 .open()
-                .map_err(|e| format!("{e:?}"))?,
-            );
-            Ok(())
+        })?;
+        let state_event = retry(deadline, || {
+            node.service_builder(&state_ev_name).event().open()
+        })?;
+        let torque_event = retry(deadline, || {
+            node.service_builder(&torque_ev_name).event().open()
         })?;
         Ok(LoopServices {
             state,
-            state_event: state_event.expect("opened"),
-            torque: torque.expect("opened"),
-            torque_event: torque_event.expect("opened"),
+            state_event,
+            torque,
+            torque_event,
         })
     }
 }
