@@ -326,6 +326,12 @@ fn resumed_controller_continues_bit_identically() {
 fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let c = Case::new("hang", 2, 1.0);
+    // The stop is 100 ms; a VM stall on top must not reach the loss limit
+    // (this test is about riding the stall out, not about the limit).
+    let c = Case {
+        sets: [c.sets.clone(), vec!["plant.peer-lost-misses=2000".into()]].concat(),
+        ..c
+    };
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     std::thread::sleep(Duration::from_millis(900));
@@ -580,4 +586,52 @@ fn unusable_output_folder_is_an_error_before_the_run() {
         "refused before any run started"
     );
     let _ = Path::new(&file);
+}
+
+#[test]
+fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("boundary", 3, 0.5);
+    // The stop is 100 ms; a VM stall on top must not reach the loss limit
+    // (this test is about riding the stall out, not about the limit).
+    let c = Case {
+        sets: [c.sets.clone(), vec!["plant.peer-lost-misses=2000".into()]].concat(),
+        ..c
+    };
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("a", &[]);
+    // Trial 1 reported at about t = 0.5 s: stop the controller 50 ms before the
+    // end of trial 2, for 100 ms, so trial 2's last states never reach it.
+    c.wait_trials("a", 1, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(450));
+    signal(&ctrl, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(100));
+    signal(&ctrl, libc::SIGCONT);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!((pc, cc), (Some(0), Some(0)), "{perr}\n{cerr}");
+    let p = c.json("plant.json");
+    let k = c.json("controller-a.json");
+    assert_eq!(
+        u(&p["restarts"]),
+        0,
+        "no restart: the controller went straight on into trial 3"
+    );
+    assert_eq!(u(&k["trials_abandoned"]), 0);
+    assert_eq!(
+        u(&k["checkpoints_written"]),
+        3,
+        "trial 2 was closed and checkpointed though its end went unseen"
+    );
+    let rt = c.trials("a");
+    assert_eq!(
+        rt.iter().map(|m| m.trial).collect::<Vec<_>>(),
+        vec![1, 2, 3]
+    );
+    assert!(u(&k["skipped"]) > 0, "the stall skipped states");
+    let off = replay(&c.cfg(), &p, &k);
+    for (a, b) in rt.iter().zip(&off) {
+        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+    }
+    no_nodes_left(&c.prefix);
 }

@@ -164,6 +164,9 @@ pub mod hist {
 
 /// Record flag: the trial in progress was abandoned (discard its partial sums).
 const RECORD_ABANDON: u32 = 1 << 31;
+/// Record flag: the trial ended without its last tick reaching the controller
+/// (skipped); close it now. Carries no sample.
+const RECORD_CLOSE: u32 = 1 << 30;
 
 /// What the real-time cycle hands the reporter, per tick.
 #[derive(Debug, Clone, Copy)]
@@ -357,6 +360,57 @@ struct ReporterResult {
     checkpoints: u32,
 }
 
+/// What the reporter does at the end of each trial: metrics, checkpoint, output.
+struct TrialCloser {
+    file: Option<std::fs::File>,
+    cfg: Config,
+    path: PathBuf,
+    quiet: bool,
+}
+
+impl TrialCloser {
+    fn close(
+        &mut self,
+        trial: u32,
+        acc: &mut MetricsAccumulator,
+        shadow: &LearningMemory,
+        committed: &mut LearningMemory,
+        dropped: u64,
+        out: &mut ReporterResult,
+    ) -> Result<(), String> {
+        let m = acc.finish(trial);
+        committed.copy_from(shadow);
+        if dropped == 0 {
+            match checkpoint::save(
+                &self.path,
+                &checkpoint::payload(&self.cfg, trial, committed.sums()),
+            ) {
+                Ok(()) => out.checkpoints += 1,
+                Err(e) => eprintln!(
+                    "controller: warning: cannot write the checkpoint {}: {e}",
+                    self.path.display()
+                ),
+            }
+        } else {
+            eprintln!("controller: warning: the reporter fell behind; the checkpoint is not written (its memory would be incomplete)");
+        }
+        if let Some(f) = self.file.as_mut() {
+            let line = serde_json::to_string(&m).map_err(|e| e.to_string())?;
+            writeln!(f, "{line}")
+                .and_then(|_| f.flush())
+                .map_err(|e| format!("writing metrics: {e}"))?;
+        }
+        if !self.quiet {
+            println!(
+                "trial {:>3}: max|e| = {:.3e} {:.3e} {:.3e} rad, rms e = {:.3e} {:.3e} {:.3e} rad ({} samples)",
+                m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
+            );
+        }
+        out.trials.push(m);
+        Ok(())
+    }
+}
+
 /// The reporter: trial metrics and the checkpoint, outside the real-time path.
 fn reporter(
     mut rx: spsc::Consumer<TickRecord>,
@@ -384,7 +438,16 @@ fn reporter(
             let mut committed = start;
             let mut acc = MetricsAccumulator::new();
             let mut current: Option<u32> = None;
-            let mut out = ReporterResult { trials: Vec::new(), checkpoints: 0 };
+            let mut close = TrialCloser {
+                file: file.take(),
+                cfg,
+                path: checkpoint_path,
+                quiet,
+            };
+            let mut out = ReporterResult {
+                trials: Vec::new(),
+                checkpoints: 0,
+            };
             loop {
                 let Some(r) = rx.pop() else {
                     if rx.producer_gone() {
@@ -400,38 +463,28 @@ fn reporter(
                     current = None;
                     continue;
                 }
-                if current.is_some_and(|c| c != r.trial) {
-                    // Cannot happen: the law only moves on at a trial end or an abandon.
-                    let _ = acc.finish(0);
+                if let Some(c) = current.filter(|&c| c != r.trial || r.flags & RECORD_CLOSE != 0) {
+                    // Trial c ended without its last tick reaching us: close it now.
+                    close.close(c, &mut acc, &shadow, &mut committed, rx.dropped(), &mut out)?;
+                    current = None;
+                }
+                if r.flags & RECORD_CLOSE != 0 {
+                    continue;
                 }
                 current = Some(r.trial);
                 acc.push(&r.e, &r.ed);
                 shadow.add(r.index as usize, &r.z);
-                if r.flags & FLAG_TRIAL_END == 0 {
-                    continue;
+                if r.flags & FLAG_TRIAL_END != 0 {
+                    close.close(
+                        r.trial,
+                        &mut acc,
+                        &shadow,
+                        &mut committed,
+                        rx.dropped(),
+                        &mut out,
+                    )?;
+                    current = None;
                 }
-                let m = acc.finish(r.trial);
-                current = None;
-                committed = shadow.clone();
-                if rx.dropped() == 0 {
-                    match checkpoint::save(&checkpoint_path, &checkpoint::payload(&cfg, r.trial, committed.sums())) {
-                        Ok(()) => out.checkpoints += 1,
-                        Err(e) => eprintln!("controller: warning: cannot write the checkpoint {}: {e}", checkpoint_path.display()),
-                    }
-                } else {
-                    eprintln!("controller: warning: the reporter fell behind; the checkpoint is not written (its memory would be incomplete)");
-                }
-                if let Some(f) = file.as_mut() {
-                    let line = serde_json::to_string(&m).map_err(|e| e.to_string())?;
-                    writeln!(f, "{line}").and_then(|_| f.flush()).map_err(|e| format!("writing metrics: {e}"))?;
-                }
-                if !quiet {
-                    println!(
-                        "trial {:>3}: max|e| = {:.3e} {:.3e} {:.3e} rad, rms e = {:.3e} {:.3e} {:.3e} rad ({} samples)",
-                        m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
-                    );
-                }
-                out.trials.push(m);
             }
         })
         .expect("spawn reporter thread")
@@ -689,6 +742,25 @@ fn run_loop(
         last_seq = state.seq;
         give_up_at = t_receive + watchdog_ns;
         expected_at = Some(state.t_sched_ns + period_ns);
+        if let Some(k) = joined {
+            let later = state.flags & FLAG_HOLD == 0 && state.trial > k;
+            if later || state.flags & FLAG_RUN_COMPLETE != 0 {
+                // The end of trial k went by unseen (its last states were
+                // skipped): close it as its last tick would have, then go on.
+                next_trial = k + 1;
+                joined = None;
+                committed_skips = skipped.ticks.len();
+                at_trial_start.copy_from(law.memory());
+                tx.push(TickRecord {
+                    trial: k,
+                    index: 0,
+                    flags: RECORD_CLOSE,
+                    e: Vector3::zeros(),
+                    ed: Vector3::zeros(),
+                    z: Vector3::zeros(),
+                });
+            }
+        }
         if state.flags & FLAG_RUN_COMPLETE != 0 {
             break ControllerExit::RunComplete;
         }
