@@ -12,6 +12,23 @@ pub struct TickId {
     pub index: u32,
 }
 
+impl TickId {
+    /// The tick after this one, in trials of `ticks_per_trial` ticks.
+    pub fn next(self, ticks_per_trial: u32) -> TickId {
+        if self.index + 1 < ticks_per_trial {
+            TickId {
+                trial: self.trial,
+                index: self.index + 1,
+            }
+        } else {
+            TickId {
+                trial: self.trial + 1,
+                index: 0,
+            }
+        }
+    }
+}
+
 /// Maps the plant's tick counter to (trial, index) for a run of fixed-length trials.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TrialSchedule {
@@ -83,5 +100,13 @@ mod tests {
         );
         assert!(s.place(3, 1).trial_start && s.place(5, 1).trial_end);
         assert_eq!(s.place(0, 7).trial, 7);
+        assert_eq!(
+            TickId { trial: 2, index: 1 }.next(3),
+            TickId { trial: 2, index: 2 }
+        );
+        assert_eq!(
+            TickId { trial: 2, index: 2 }.next(3),
+            TickId { trial: 3, index: 0 }
+        );
     }
 }

@@ -234,33 +234,15 @@ impl Skipped {
                     break; // the trial had ended; what followed were holds
                 }
                 self.note(t);
-                t = if t.index + 1 < self.ticks_per_trial {
-                    TickId {
-                        trial: t.trial,
-                        index: t.index + 1,
-                    }
-                } else {
-                    TickId {
-                        trial: t.trial + 1,
-                        index: 0,
-                    }
-                };
+                t = t.next(self.ticks_per_trial);
             }
         }
         self.next_seq = s.seq + 1;
-        self.next_tick = in_trial.then(|| {
-            if s.index + 1 < self.ticks_per_trial {
-                TickId {
-                    trial: s.trial,
-                    index: s.index + 1,
-                }
-            } else {
-                TickId {
-                    trial: s.trial + 1,
-                    index: 0,
-                }
-            }
-        });
+        let here = TickId {
+            trial: s.trial,
+            index: s.index,
+        };
+        self.next_tick = in_trial.then(|| here.next(self.ticks_per_trial));
     }
 }
 
