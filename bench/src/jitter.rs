@@ -390,12 +390,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
         "histogram.txt",
         cyclictest::to_cyclictest_text(&cols, 2000).as_bytes(),
     );
-    let loop_hists: Vec<StoredHistogram> = run::histograms(&r.run)
-        .into_iter()
-        .filter(|h| {
-            h.name != plant::process::hist::SLACK && h.name != controller::process::hist::COMPUTE
-        })
-        .collect();
+    let loop_hists = run::latency_histograms(&r.run);
     if let Err(e) = crate::plots::write_latency_histograms(
         &dir.join("latency.png"),
         &loop_hists,

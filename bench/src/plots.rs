@@ -125,11 +125,25 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                 .map_err(|e| e.to_string())?;
             for s in &p.series {
                 let color = s.color;
-                let pts = s
-                    .points
-                    .iter()
-                    .copied()
-                    .filter(|(x, y)| x.is_finite() && y.is_finite() && (!p.log_y || *y > 0.0));
+                let keep = |&(x, y): &(f64, f64)| {
+                    x.is_finite() && y.is_finite() && (!p.log_y || y > 0.0) && (!p.log_x || x > 0.0)
+                };
+                let pts = s.points.iter().copied().filter(keep);
+                if p.log_x {
+                    // Histograms with empty buckets: markers, not lines across the gaps.
+                    let style = ShapeStyle {
+                        color: color.to_rgba(),
+                        filled: !s.dashed,
+                        stroke_width: 1,
+                    };
+                    let radius = if s.dashed { 4 } else { 2 };
+                    chart
+                        .draw_series(pts.map(|(x, y)| Circle::new((x, y), radius, style)))
+                        .map_err(|e| e.to_string())?
+                        .label(s.label)
+                        .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+                    continue;
+                }
                 let style = ShapeStyle {
                     color: color.to_rgba(),
                     filled: false,
@@ -160,46 +174,9 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
     }
     if p.log_x {
         let (lx0, lx1) = (x0.max(0.1) / 1.3, x1 * 1.3);
-        let mut chart = builder
+        body!(builder
             .build_cartesian_2d((lx0..lx1).log_scale(), (y0..y1).log_scale())
-            .map_err(|e| e.to_string())?;
-        chart
-            .configure_mesh()
-            .x_desc(p.x_label)
-            .y_desc(p.y_label)
-            .label_style((FONT, 14))
-            .axis_desc_style((FONT, 15))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(|e| e.to_string())?;
-        for s in &p.series {
-            let color = s.color;
-            let pts: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                .filter(|(x, y)| *x > 0.0 && *y > 0.0)
-                .collect();
-            let style = ShapeStyle {
-                color: color.to_rgba(),
-                filled: !s.dashed,
-                stroke_width: 1,
-            };
-            let radius = if s.dashed { 4 } else { 2 };
-            chart
-                .draw_series(pts.iter().map(|&(x, y)| Circle::new((x, y), radius, style)))
-                .map_err(|e| e.to_string())?
-                .label(s.label)
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
-        }
-        chart
-            .configure_series_labels()
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| e.to_string())?);
     } else if p.log_y {
         body!(builder
             .build_cartesian_2d(x0..x1, (y0..y1).log_scale())

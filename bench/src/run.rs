@@ -392,6 +392,17 @@ pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
     v
 }
 
+/// The latency histograms worth plotting on one latency axis (slack and
+/// compute time have other scales): what `latency.png` shows.
+pub fn latency_histograms(r: &RunReport) -> Vec<StoredHistogram> {
+    histograms(r)
+        .into_iter()
+        .filter(|h| {
+            h.name != plant::process::hist::SLACK && h.name != controller::process::hist::COMPUTE
+        })
+        .collect()
+}
+
 /// The timing summary printed after a run.
 pub fn timing_summary(r: &RunReport) -> String {
     let mut s = report::histogram_table(&histograms(r), None);
@@ -502,9 +513,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         &mut problems,
     );
     if !args.no_plots {
-        if let Err(e) =
-            crate::plots::write_latency_histograms(&dir.join("latency.png"), &histograms(r), None)
-        {
+        if let Err(e) = crate::plots::write_latency_histograms(
+            &dir.join("latency.png"),
+            &latency_histograms(r),
+            None,
+        ) {
             problems.push(e.to_string());
         }
         match &lr.observed {
