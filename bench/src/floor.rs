@@ -12,7 +12,7 @@ use anyhow::Context;
 use common::clock::{self, Wake};
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
-use common::stats::{LatencyHistogram, StoredHistogram};
+use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
 use common::wire::{JointState, TorqueCommand, FLAG_RUN_COMPLETE};
 use common::Config;
 use std::process::{Command, Stdio};
@@ -34,16 +34,28 @@ pub struct FloorArgs {
     pub duration: f64,
 }
 
+/// One floor measurement.
+#[derive(Debug, Clone)]
+pub struct Floor {
+    /// Wake latency.
+    pub hist: StoredHistogram,
+    /// Wake latency's 1 % tail per window (the same windows as the plant's).
+    pub tails: WindowTails,
+    /// What the OS granted the floor's thread.
+    pub rt: RtReport,
+}
+
 /// Measures the cyclictest-style floor on the calling process: a thread
 /// pinned and prioritised like the plant, sleeping to absolute ticks.
-pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<(StoredHistogram, RtReport)> {
+pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
     let req = RtRequest::from_config(&cfg.rt, true);
     let period = cfg.period_ns();
     let ticks = ((duration_s * 1e9) as u64 / period).max(1);
     let handle = std::thread::Builder::new().name("floor".into()).spawn(
-        move || -> anyhow::Result<(LatencyHistogram, RtReport)> {
+        move || -> anyhow::Result<(LatencyHistogram, WindowedTail, RtReport)> {
             let guard = rt::apply(&req)?;
             let mut h = LatencyHistogram::new();
+            let mut tail = WindowedTail::new();
             let t0 = (clock::now_ns() / period + 5) * period;
             for n in 0..ticks {
                 let t = t0 + n * period;
@@ -51,18 +63,24 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<(StoredHis
                     if clock::sleep_until(t) == Wake::Interrupted
                         && common::signals::stop_requested()
                     {
-                        return Ok((h, guard.report.clone()));
+                        return Ok((h, tail, guard.report.clone()));
                     }
                 }
-                h.record_diff(clock::now_ns(), t);
+                let now = clock::now_ns();
+                h.record_diff(now, t);
+                tail.record_diff(now, t);
             }
-            Ok((h, guard.report.clone()))
+            Ok((h, tail, guard.report.clone()))
         },
     )?;
-    let (h, report) = handle
+    let (h, tail, rt) = handle
         .join()
         .map_err(|_| anyhow::anyhow!("floor thread panicked"))??;
-    Ok((StoredHistogram::new(FLOOR_WAKE, &h), report))
+    Ok(Floor {
+        hist: StoredHistogram::new(FLOOR_WAKE, &h),
+        tails: tail.report(),
+        rt,
+    })
 }
 
 /// Runs `bench floor`.
@@ -72,11 +90,11 @@ pub fn run_floor(args: &FloorArgs) -> anyhow::Result<()> {
         "floor: absolute-sleep loop, period {} us, cpu {}, priority {}, {} s",
         cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.plant_priority, args.duration
     );
-    let (h, rt) = measure_floor(&cfg, args.duration)?;
-    for l in rt.lines() {
+    let f = measure_floor(&cfg, args.duration)?;
+    for l in f.rt.lines() {
         println!("rt: {l}");
     }
-    print!("{}", crate::report::histogram_table(&[h], None));
+    print!("{}", crate::report::histogram_table(&[f.hist], None));
     Ok(())
 }
 

@@ -9,7 +9,7 @@ use crate::load::{LoadKind, LoadReport, RunningLoad};
 use crate::report;
 use crate::run::{self, RunReport};
 use common::config::WaitStrategy;
-use common::stats::StoredHistogram;
+use common::stats::{us, StoredHistogram, WindowTails};
 use common::Config;
 use controller::process::WaitArg;
 use serde::{Deserialize, Serialize};
@@ -101,8 +101,8 @@ pub struct JitterSettings {
     pub cyclictest: bool,
     /// Observer on.
     pub observer: bool,
-    /// Extra controller arguments (fault injection).
-    pub controller_extra: Vec<String>,
+    /// Extra child arguments (fault injection).
+    pub extras: run::ChildExtras,
     /// Show progress.
     pub progress: bool,
 }
@@ -112,8 +112,12 @@ pub struct JitterSettings {
 pub struct Ratios {
     /// plant wake latency p50 / floor p50.
     pub plant_wake_p50_over_floor: f64,
-    /// plant wake latency p99 / floor p99.
+    /// plant wake latency p99 / floor p99 (whole run; moved by any VM stall).
     pub plant_wake_p99_over_floor: f64,
+    /// Median window's wake-latency tail, plant / floor (1 % tail of each
+    /// window of 1000 samples; a minority of bad seconds cannot move it).
+    #[serde(default)]
+    pub plant_wake_window_p99_over_floor: f64,
     /// state-to-torque p50 / ping-pong p50.
     pub state_to_torque_p50_over_pingpong: f64,
     /// state-to-torque p99 / ping-pong p99.
@@ -150,6 +154,9 @@ pub struct JitterReport {
     pub floor_after: StoredHistogram,
     /// Both floors merged: the reference of every ratio.
     pub floor: StoredHistogram,
+    /// Both floors' wake-latency tails per window (before, then after).
+    #[serde(default)]
+    pub floor_tails: WindowTails,
     /// iceoryx2 ping-pong round trip (transport floor).
     pub pingpong: StoredHistogram,
     /// The real cyclictest, when asked for and installed.
@@ -198,6 +205,45 @@ fn ratio(a: u64, b: u64) -> f64 {
     } else {
         a as f64 / b as f64
     }
+}
+
+/// Median window tail of the plant's wake latency over the floor's (NaN
+/// when either has no complete window).
+pub fn window_ratio(run: &RunReport, floor: &WindowTails) -> f64 {
+    let plant = run
+        .plant
+        .as_ref()
+        .and_then(|p| p.wake_latency_tails.median_ns());
+    match (plant, floor.median_ns()) {
+        (Some(p), Some(f)) if f > 0.0 => p / f,
+        _ => f64::NAN,
+    }
+}
+
+/// One line on the per-window tails: how many windows, the median and the
+/// worst, for the plant and the floor.
+fn window_tails_line(r: &JitterReport) -> String {
+    let describe = |t: &WindowTails| match t.median_ns() {
+        Some(m) => format!(
+            "median {:.1} us, worst {} us over {} windows",
+            m / 1000.0,
+            us(t.tails_ns.iter().copied().max().unwrap_or(0)),
+            t.tails_ns.len()
+        ),
+        None => "no complete window".into(),
+    };
+    let plant = r
+        .run
+        .plant
+        .as_ref()
+        .map(|p| describe(&p.wake_latency_tails))
+        .unwrap_or_else(|| "no plant report".into());
+    format!(
+        "wake-latency p99 per window of {} samples: plant {}; floor {}\n",
+        r.floor_tails.window_samples,
+        plant,
+        describe(&r.floor_tails)
+    )
 }
 
 /// Applies strategy, placement and duration to a configuration.
@@ -250,7 +296,7 @@ pub fn measure(
         }
     };
     say(&format!("floor (before): {:.0} s", s.floor_s));
-    let (floor_before, _) = floor::measure_floor(&cfg, s.floor_s)?;
+    let before = floor::measure_floor(&cfg, s.floor_s)?;
     say(&format!("ping-pong: {:.0} s", s.floor_s));
     let pingpong = floor::measure_pingpong(&cfg, &cfg_args, s.floor_s)?;
     let (cyclictest, cyclictest_note) = if s.cyclictest {
@@ -270,17 +316,13 @@ pub fn measure(
         s.placement.name(),
         s.load.name()
     ));
-    let lr = run::run_loop_processes(
-        &cfg,
-        &cfg_args,
-        dir,
-        s.observer,
-        s.progress,
-        &s.controller_extra,
-    )?;
+    let lr = run::run_loop_processes(&cfg, &cfg_args, dir, s.observer, s.progress, &s.extras)?;
     say(&format!("floor (after): {:.0} s", s.floor_s));
-    let (floor_after, _) = floor::measure_floor(&cfg, s.floor_s)?;
+    let after = floor::measure_floor(&cfg, s.floor_s)?;
     let load = load.stop();
+    let (floor_before, floor_after) = (before.hist, after.hist);
+    let mut floor_tails = before.tails;
+    floor_tails.extend(&after.tails);
     let mut merged = floor_before.decode().map_err(anyhow::Error::msg)?;
     merged.merge(&floor_after.decode().map_err(anyhow::Error::msg)?);
     let floor = StoredHistogram::new(FLOOR_WAKE, &merged);
@@ -294,6 +336,7 @@ pub fn measure(
     let ratios = Ratios {
         plant_wake_p50_over_floor: ratio(wake.p50_ns, floor.summary.p50_ns),
         plant_wake_p99_over_floor: ratio(wake.p99_ns, floor.summary.p99_ns),
+        plant_wake_window_p99_over_floor: window_ratio(&lr.report, &floor_tails),
         state_to_torque_p50_over_pingpong: ratio(s2t.p50_ns, pingpong.summary.p50_ns),
         state_to_torque_p99_over_pingpong: ratio(s2t.p99_ns, pingpong.summary.p99_ns),
     };
@@ -322,6 +365,7 @@ pub fn measure(
         floor_before,
         floor_after,
         floor,
+        floor_tails,
         pingpong,
         cyclictest,
         cyclictest_note,
@@ -348,10 +392,12 @@ pub fn summary_text(r: &JitterReport) -> String {
     if let Some(n) = &r.cyclictest_note {
         s.push_str(&format!("cyclictest: {n}\n"));
     }
+    s.push_str(&window_tails_line(r));
     s.push_str(&format!(
-        "ratios: plant wake p50 {:.2}x and p99 {:.2}x the floor; state-to-torque p50 {:.2}x and p99 {:.2}x the iceoryx2 ping-pong\n",
+        "ratios: plant wake p50 {:.2}x, p99 {:.2}x and median-window p99 {:.2}x the floor; state-to-torque p50 {:.2}x and p99 {:.2}x the iceoryx2 ping-pong\n",
         r.ratios.plant_wake_p50_over_floor,
         r.ratios.plant_wake_p99_over_floor,
+        r.ratios.plant_wake_window_p99_over_floor,
         r.ratios.state_to_torque_p50_over_pingpong,
         r.ratios.state_to_torque_p99_over_pingpong
     ));
@@ -437,7 +483,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             load_cpus: args.load_cpus.clone(),
             cyclictest: args.cyclictest,
             observer: !args.no_observer,
-            controller_extra: Vec::new(),
+            extras: Default::default(),
             progress: true,
         };
         let r = measure(&cfg, &base_args, &s, &dir)?;
@@ -507,7 +553,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             load_cpus: args.load_cpus.clone(),
             cyclictest: false,
             observer: !args.no_observer,
-            controller_extra: Vec::new(),
+            extras: Default::default(),
             progress: false,
         };
         let r = measure(&cfg, &base_args, &s, &cell_dir)?;
@@ -531,7 +577,6 @@ fn wait_strategy(w: WaitArg) -> WaitStrategy {
 
 /// One row per cell: the figures that choose a layout.
 pub fn matrix_table(rows: &[JitterReport]) -> String {
-    use common::stats::us;
     let mut s = format!(
         "{:<7} {:<10} {:<10} {:>9} {:>9} {:>8} {:>9} {:>9} {:>9} {:>7} {:>8}\n",
         "wait",

@@ -197,6 +197,15 @@ fn trials_so_far(path: &Path) -> Vec<TrialMetrics> {
         .unwrap_or_default()
 }
 
+/// Extra command-line arguments for the children (fault injection).
+#[derive(Debug, Clone, Default)]
+pub struct ChildExtras {
+    /// Appended to the plant's arguments.
+    pub plant: Vec<String>,
+    /// Appended to the controller's arguments.
+    pub controller: Vec<String>,
+}
+
 /// Starts plant and controller with one configuration, watches them to the
 /// end, and collects everything. Shared by `bench run` and `bench jitter`.
 pub fn run_loop_processes(
@@ -205,7 +214,7 @@ pub fn run_loop_processes(
     dir: &Path,
     with_observer: bool,
     show_progress: bool,
-    controller_extra: &[String],
+    extras: &ChildExtras,
 ) -> anyhow::Result<LoopRun> {
     let t_start = Instant::now();
     // Files of an earlier run in the same folder must not be mistaken for this one's.
@@ -218,7 +227,10 @@ pub fn run_loop_processes(
         &[
             "--stats-out".into(),
             dir.join("plant.json").display().to_string(),
-        ],
+        ]
+        .into_iter()
+        .chain(extras.plant.iter().cloned())
+        .collect::<Vec<_>>(),
         dir,
     )?;
     let mut observer_thread = None;
@@ -255,7 +267,7 @@ pub fn run_loop_processes(
             dir.join("checkpoint.json").display().to_string(),
         ]
         .into_iter()
-        .chain(controller_extra.iter().cloned())
+        .chain(extras.controller.iter().cloned())
         .collect::<Vec<_>>(),
         dir,
     )?;
@@ -489,7 +501,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         dir.display()
     );
     let cfg_args = args.config.to_args(&extra);
-    let lr = run_loop_processes(&cfg, &cfg_args, &dir, !args.no_observer, true, &[])?;
+    let lr = run_loop_processes(
+        &cfg,
+        &cfg_args,
+        &dir,
+        !args.no_observer,
+        true,
+        &ChildExtras::default(),
+    )?;
     let r = &lr.report;
     println!("{}", report::trial_header());
     for m in &r.trials {

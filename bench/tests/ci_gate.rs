@@ -1,7 +1,8 @@
 //! The CI jitter gate on short real runs: it passes on the committed
 //! baseline and fails, saying why, when 300 us of busy wait are injected
-//! into every controller cycle. Also: a jitter report round-trips through
-//! report.json, and `bench compare` flags the regression.
+//! into every controller cycle, and when the plant wakes 600 us late on
+//! every tick. Also: a jitter report round-trips through report.json, and
+//! `bench compare` flags the regression.
 
 use bench::jitter::JitterReport;
 use std::path::PathBuf;
@@ -17,6 +18,10 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
+    ci_with_floor(name, "1", extra)
+}
+
+fn ci_with_floor(name: &str, floor_s: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
     let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
@@ -25,7 +30,7 @@ fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
             "--duration",
             "3",
             "--floor-seconds",
-            "1",
+            floor_s,
             "--baseline",
             baseline,
             "--out",
@@ -112,4 +117,45 @@ fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
     let worse = cmp(&ok_dir, &bad_dir);
     assert_eq!(worse.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&worse.stderr).contains("regression: controller_compute p50"));
+}
+
+#[test]
+fn latency_gate_fails_when_every_wake_is_late() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // 600 us late on every tick: every 1 s window's p99 is over 600 us, while
+    // the floor's median window (of six, so that one bad second cannot move
+    // it) on any machine that can run the loop at all is far below 150 us.
+    // One attempt: this is a regression, not noise.
+    let (bad, dir) = ci_with_floor(
+        "late-wake",
+        "3",
+        &["--fault-wake-late-us", "600", "--attempts", "1"],
+    );
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(
+        bad.status.code(),
+        Some(1),
+        "gate must fail with every wake 600 us late:\n{}\n{err}",
+        String::from_utf8_lossy(&bad.stdout)
+    );
+    assert!(
+        err.contains("bench ci: FAIL: plant wake p99 / floor p99, median 1 s window"),
+        "says why: {err}"
+    );
+    let r: JitterReport =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    let plant = r.run.plant.as_ref().unwrap();
+    assert_eq!(plant.fault_wake_late_us, 600);
+    let tails = &plant.wake_latency_tails;
+    assert!(tails.tails_ns.len() >= 3, "{tails:?}");
+    assert!(tails.tails_ns.iter().all(|&t| t >= 600_000), "{tails:?}");
+    // The compute checks are unaffected by a late wake.
+    let gate: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("gate.json")).unwrap()).unwrap();
+    let checks = gate[0]["checks"].as_array().unwrap();
+    let p50 = checks
+        .iter()
+        .find(|c| c["what"] == "controller_compute p50")
+        .unwrap();
+    assert_eq!(p50["pass"], true);
 }

@@ -182,6 +182,146 @@ impl StoredHistogram {
     }
 }
 
+/// Samples per window of a [`WindowedTail`] (1 s at the default 1 kHz).
+pub const TAIL_WINDOW_SAMPLES: u32 = 1000;
+/// Windows a [`WindowedTail`] keeps (about 4.5 h at 1 kHz); later windows are counted, not kept.
+pub const TAIL_MAX_WINDOWS: usize = 16_384;
+/// Largest top-k a [`WindowedTail`] tracks (windows up to 6400 samples at 1 %).
+const TAIL_MAX_TOP: usize = 64;
+
+/// The tail of a latency, window by window: for every window of
+/// [`TAIL_WINDOW_SAMPLES`] consecutive samples, the value that the top 1 %
+/// of the window reach or exceed (the k-th largest, k = window / 100).
+///
+/// One VM stall moves a whole run's p99 but only the windows it falls in, so
+/// the median window's tail is a p99 that a few bad seconds cannot move,
+/// while a regression that shows in every second still moves it. Recording
+/// never allocates (a fixed top-k array and a preallocated list of windows)
+/// and costs at most k compares per sample.
+#[derive(Debug, Clone)]
+pub struct WindowedTail {
+    window: u32,
+    k: usize,
+    /// The k largest values of the current window, in descending order.
+    top: [u64; TAIL_MAX_TOP],
+    filled: usize,
+    seen: u32,
+    windows: Vec<u64>,
+    dropped: u64,
+}
+
+impl Default for WindowedTail {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl WindowedTail {
+    /// Windows of [`TAIL_WINDOW_SAMPLES`], at most [`TAIL_MAX_WINDOWS`] kept
+    /// (the list is allocated now).
+    pub fn new() -> Self {
+        Self::with_window(TAIL_WINDOW_SAMPLES, TAIL_MAX_WINDOWS)
+    }
+
+    /// Windows of `window` samples (100 ..= 6400), at most `max_windows` kept.
+    pub fn with_window(window: u32, max_windows: usize) -> Self {
+        assert!(
+            (100..=100 * TAIL_MAX_TOP as u32).contains(&window),
+            "window of {window} samples is outside 100..=6400"
+        );
+        WindowedTail {
+            window,
+            k: (window / 100) as usize,
+            top: [0; TAIL_MAX_TOP],
+            filled: 0,
+            seen: 0,
+            windows: Vec::with_capacity(max_windows),
+            dropped: 0,
+        }
+    }
+
+    /// Records one sample (ns).
+    #[inline]
+    pub fn record(&mut self, ns: u64) {
+        let k = self.k;
+        if self.filled < k || ns > self.top[k - 1] {
+            // insertion into the descending top-k
+            let mut i = self.filled.min(k - 1);
+            while i > 0 && self.top[i - 1] < ns {
+                self.top[i] = self.top[i - 1];
+                i -= 1;
+            }
+            self.top[i] = ns;
+            self.filled = (self.filled + 1).min(k);
+        }
+        self.seen += 1;
+        if self.seen == self.window {
+            let tail = self.top[k - 1];
+            // Preallocated: push never reallocates below capacity.
+            if self.windows.len() < self.windows.capacity() {
+                self.windows.push(tail);
+            } else {
+                self.dropped += 1;
+            }
+            self.seen = 0;
+            self.filled = 0;
+        }
+    }
+
+    /// Records a signed difference (negative counts as 0).
+    #[inline]
+    pub fn record_diff(&mut self, later: u64, earlier: u64) {
+        self.record(later.saturating_sub(earlier));
+    }
+
+    /// The completed windows, for a report (a partial last window is left out).
+    pub fn report(&self) -> WindowTails {
+        WindowTails {
+            window_samples: self.window,
+            tails_ns: self.windows.clone(),
+            windows_not_kept: self.dropped,
+        }
+    }
+}
+
+/// The per-window tails of one latency, as stored in a report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct WindowTails {
+    /// Samples per window.
+    pub window_samples: u32,
+    /// Each complete window's 1 % tail (ns), in time order.
+    pub tails_ns: Vec<u64>,
+    /// Windows completed after the list was full (not in `tails_ns`).
+    pub windows_not_kept: u64,
+}
+
+impl WindowTails {
+    /// Appends another run's windows (e.g. the floor before and after the loop).
+    pub fn extend(&mut self, other: &WindowTails) {
+        if self.window_samples == 0 {
+            self.window_samples = other.window_samples;
+        }
+        self.tails_ns.extend_from_slice(&other.tails_ns);
+        self.windows_not_kept += other.windows_not_kept;
+    }
+
+    /// The median window's tail (ns; the mean of the two middle windows for
+    /// an even count), or None without a complete window.
+    pub fn median_ns(&self) -> Option<f64> {
+        let mut v = self.tails_ns.clone();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_unstable();
+        let n = v.len();
+        Some(if n % 2 == 1 {
+            v[n / 2] as f64
+        } else {
+            (v[n / 2 - 1] as f64 + v[n / 2] as f64) / 2.0
+        })
+    }
+}
+
 /// Formats nanoseconds as microseconds with one decimal.
 pub fn us(ns: u64) -> String {
     format!("{:.1}", ns as f64 / 1000.0)
@@ -240,5 +380,70 @@ mod tests {
         assert_eq!(back.inner(), h.inner());
         assert!(back.summary().max_ns >= MAX_TRACKABLE_NS - MAX_TRACKABLE_NS / 1000);
         assert!(LatencyHistogram::from_base64("not base64!").is_err());
+    }
+
+    #[test]
+    fn windowed_tail_is_the_kth_largest_of_each_window() {
+        let mut t = WindowedTail::with_window(100, 10);
+        // window 1: 1..=100 shuffled -> k = 1: the largest, 100
+        for v in (0..100u64).map(|i| (i * 37) % 100 + 1) {
+            t.record(v);
+        }
+        // window 2: constant 5 with one spike of 1000 -> 1000
+        for i in 0..100u64 {
+            t.record(if i == 50 { 1000 } else { 5 });
+        }
+        // partial window: left out
+        t.record(7);
+        let r = t.report();
+        assert_eq!(r.tails_ns, vec![100, 1000]);
+        assert_eq!(r.window_samples, 100);
+
+        let mut t = WindowedTail::with_window(1000, 10);
+        for i in 0..1000u64 {
+            t.record((i * 7919) % 1000 + 1); // a permutation of 1..=1000
+        }
+        // k = 10: the 10th largest of 1..=1000
+        assert_eq!(t.report().tails_ns, vec![991]);
+    }
+
+    #[test]
+    fn windowed_tail_median_ignores_a_minority_of_bad_windows() {
+        let mut t = WindowedTail::with_window(100, 100);
+        for w in 0..9u64 {
+            for i in 0..100u64 {
+                // windows 2, 5 and 6 have a 5 ms stall in 3 % of their samples
+                let stall = (w == 2 || w == 5 || w == 6) && i % 33 == 0;
+                t.record(if stall { 5_000_000 } else { 20_000 + i });
+            }
+        }
+        let r = t.report();
+        assert_eq!(r.tails_ns.len(), 9);
+        assert_eq!(r.median_ns(), Some(20_099.0));
+        let mut all = LatencyHistogram::new();
+        for w in 0..9u64 {
+            for i in 0..100u64 {
+                let stall = (w == 2 || w == 5 || w == 6) && i % 33 == 0;
+                all.record(if stall { 5_000_000 } else { 20_000 + i });
+            }
+        }
+        // ... which the whole run's p99 does not
+        assert!(all.summary().p99_ns > 4_000_000);
+    }
+
+    #[test]
+    fn windowed_tail_keeps_its_capacity_and_counts_the_rest() {
+        let mut t = WindowedTail::with_window(100, 2);
+        for v in 0..500u64 {
+            t.record(v);
+        }
+        let r = t.report();
+        assert_eq!(r.tails_ns, vec![99, 199]);
+        assert_eq!(r.windows_not_kept, 3);
+        let mut both = r.clone();
+        both.extend(&r);
+        assert_eq!(both.tails_ns, vec![99, 199, 99, 199]);
+        assert_eq!(both.median_ns(), Some(149.0));
+        assert_eq!(WindowTails::default().median_ns(), None);
     }
 }

@@ -17,7 +17,7 @@ use common::config::{Fallback, OnControllerLoss};
 use common::exit::ProcessError;
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
-use common::stats::{LatencyHistogram, StoredHistogram};
+use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
 use common::wire::*;
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
@@ -47,6 +47,10 @@ pub struct PlantArgs {
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
+    /// FAULT INJECTION, for testing the CI latency gate: wake this long (us)
+    /// after each tick's scheduled time (a mis-programmed timer).
+    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
+    pub fault_wake_late_us: u64,
 }
 
 /// Deadline misses, by cause (design §3).
@@ -135,6 +139,13 @@ pub struct PlantReport {
     pub allocations: CycleAllocations,
     /// wake latency, cycle execution, state-to-torque latency, slack.
     pub histograms: Vec<StoredHistogram>,
+    /// Wake latency's 1 % tail in each window of the run (what `bench ci`
+    /// compares with the floor's windows).
+    #[serde(default)]
+    pub wake_latency_tails: WindowTails,
+    /// The injected late wake (us; 0 = none): see `--fault-wake-late-us`.
+    #[serde(default)]
+    pub fault_wake_late_us: u64,
 }
 
 /// Capacity of the preallocated lists of faulted ticks (plant misses, controller skips).
@@ -162,6 +173,7 @@ struct PendingMiss {
 /// Per-run counters and histograms of the cycle (preallocated).
 struct CycleStats {
     wake: LatencyHistogram,
+    wake_tail: WindowedTail,
     exec: LatencyHistogram,
     latency: LatencyHistogram,
     slack: LatencyHistogram,
@@ -180,6 +192,7 @@ impl CycleStats {
     fn new() -> Self {
         CycleStats {
             wake: LatencyHistogram::new(),
+            wake_tail: WindowedTail::new(),
             exec: LatencyHistogram::new(),
             latency: LatencyHistogram::new(),
             slack: LatencyHistogram::new(),
@@ -296,7 +309,19 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         log(args.quiet, format!("rt: {line}"));
     }
     let hold_limit_ticks = (args.connect_timeout * 1e9) as u64 / cfg.period_ns();
-    let mut report = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1))?;
+    if args.fault_wake_late_us > 0 {
+        eprintln!(
+            "plant: FAULT INJECTION: waking {} us after every tick",
+            args.fault_wake_late_us
+        );
+    }
+    let mut report = run_loop(
+        &cfg,
+        &mut ports,
+        hold_limit_ticks.max(1),
+        args.fault_wake_late_us * 1000,
+    )?;
+    report.fault_wake_late_us = args.fault_wake_late_us;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -371,6 +396,7 @@ fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
     hold_limit_ticks: u64,
+    fault_wake_late_ns: u64,
 ) -> Result<PlantReport, ProcessError> {
     let ticks_per_trial = cfg.ticks_per_trial() as u32;
     let trials = cfg.task.trials;
@@ -411,8 +437,10 @@ fn run_loop(
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
-        while clock::now_ns() < t_sched {
-            if clock::sleep_until(t_sched) == Wake::Interrupted && common::signals::stop_requested()
+        let t_target = t_sched + fault_wake_late_ns;
+        while clock::now_ns() < t_target {
+            if clock::sleep_until(t_target) == Wake::Interrupted
+                && common::signals::stop_requested()
             {
                 break;
             }
@@ -423,6 +451,7 @@ fn run_loop(
         }
         let t_wake = clock::now_ns();
         stats.wake.record_diff(t_wake, t_sched);
+        stats.wake_tail.record_diff(t_wake, t_sched);
         if let Some(k) = start_next.take() {
             if let Mode::Run { index, .. } = mode {
                 if index > 0 {
@@ -674,6 +703,8 @@ fn run_loop(
             StoredHistogram::new(hist::STATE_TO_TORQUE, &stats.latency),
             StoredHistogram::new(hist::SLACK, &stats.slack),
         ],
+        wake_latency_tails: stats.wake_tail.report(),
+        fault_wake_late_us: 0,
     })
 }
 
