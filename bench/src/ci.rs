@@ -283,7 +283,10 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     let measure = |dir: &std::path::Path| -> anyhow::Result<JitterReport> {
         let r = jitter::measure(&cfg, &args.config, &s, dir)?;
         print!("{}", jitter::summary_text(&r));
-        jitter::write_cell(dir, &r);
+        let problems = jitter::write_cell(dir, &r);
+        if !problems.is_empty() {
+            anyhow::bail!("the gate's report is incomplete: {}", problems.join("; "));
+        }
         Ok(r)
     };
     if args.write_baseline {

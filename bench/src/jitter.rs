@@ -420,7 +420,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
     let mut problems = Vec::new();
     let mut put = |name: &str, bytes: &[u8]| {
         if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
-            problems.push(format!("{name}: {e}"));
+            problems.push(format!("could not write {name}: {e}"));
         }
     };
     let json =
@@ -488,17 +488,17 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
         };
         let r = measure(&cfg, &base_args, &s, &dir)?;
         print!("{}", summary_text(&r));
-        for p in write_cell(&dir, &r) {
-            eprintln!("warning: could not write {p}");
+        let problems = write_cell(&dir, &r);
+        for p in &problems {
+            eprintln!("warning: {p}");
         }
         println!("report: {}", dir.display());
-        return Ok(
-            if r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0) {
-                0
-            } else {
-                1
-            },
-        );
+        let completed = r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0);
+        return Ok(if completed && problems.is_empty() {
+            0
+        } else {
+            1
+        });
     }
     // Matrix.
     let loads: Vec<LoadKind> = LoadKind::ALL
@@ -530,6 +530,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
         cells.len() as f64 * per_cell / 60.0
     );
     let mut rows = Vec::new();
+    let mut incomplete = 0usize;
     for (i, (w, p, l)) in cells.iter().enumerate() {
         if common::signals::stop_requested() {
             break;
@@ -557,13 +558,20 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             progress: false,
         };
         let r = measure(&cfg, &base_args, &s, &cell_dir)?;
-        write_cell(&cell_dir, &r);
+        for p in write_cell(&cell_dir, &r) {
+            eprintln!("warning: {}: {p}", cell_dir.display());
+            incomplete += 1;
+        }
         rows.push(r);
     }
     let table = matrix_table(&rows);
     print!("{table}");
     report::write_atomic(&dir.join("matrix.txt"), table.as_bytes())?;
     println!("report: {}", dir.display());
+    if incomplete > 0 {
+        eprintln!("error: {incomplete} file(s) of the cells could not be written (above)");
+        return Ok(1);
+    }
     Ok(0)
 }
 

@@ -202,14 +202,18 @@ pub fn draw_grid(
         path: path.display().to_string(),
         message,
     };
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let areas = root.split_evenly((rows, cols));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel).map_err(err)?;
-    }
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    // Drawn into a temporary beside the target and renamed over it, so a full
+    // disk never leaves a truncated PNG.
+    common::fsutil::replace_atomic(path, "tmp.png", |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+        root.fill(&WHITE).map_err(std::io::Error::other)?;
+        let areas = root.split_evenly((rows, cols));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel).map_err(std::io::Error::other)?;
+        }
+        root.present().map_err(std::io::Error::other)
+    })
+    .map_err(|e| err(e.to_string()))
 }
 
 /// Writes the experiment's figures into `dir` and returns the files written:

@@ -155,35 +155,69 @@ pub struct LoopRun {
     pub report: RunReport,
     /// Folder of the run.
     pub dir: PathBuf,
-    /// What the observer saw (None with --no-observer).
+    /// What the observer saw (None with --no-observer, or when it failed).
     pub observed: Option<ObserverResult>,
+    /// Files of the run that could not be written, and why.
+    pub problems: Vec<String>,
+}
+
+/// A child process whose report (`--stats-out -`) arrives through a pipe on
+/// its standard output, so that a full output disk cannot lose it; its
+/// standard error goes to `<role>.log`.
+struct ReportingChild {
+    role: &'static str,
+    child: Child,
+    report: std::thread::JoinHandle<std::io::Result<Vec<u8>>>,
 }
 
 fn spawn_child(
-    role: &str,
+    role: &'static str,
     cfg_args: &[String],
     extra: &[String],
     dir: &Path,
-) -> anyhow::Result<Child> {
+) -> anyhow::Result<ReportingChild> {
     let exe = std::env::current_exe().context("locating the bench executable")?;
     let log = std::fs::File::create(dir.join(format!("{role}.log")))
         .with_context(|| format!("creating {role}.log"))?;
-    let err = log.try_clone()?;
-    Command::new(exe)
+    let mut child = Command::new(exe)
         .arg(role)
         .args(cfg_args)
+        .args(["--stats-out", "-"])
         .args(extra)
         .stdin(Stdio::null())
-        .stdout(Stdio::from(log))
-        .stderr(Stdio::from(err))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(log))
         .spawn()
-        .with_context(|| format!("starting the {role} process"))
+        .with_context(|| format!("starting the {role} process"))?;
+    let mut out = child.stdout.take().expect("stdout is piped");
+    let report = std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        std::io::Read::read_to_end(&mut out, &mut buf).map(|_| buf)
+    });
+    Ok(ReportingChild {
+        role,
+        child,
+        report,
+    })
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Option<T> {
-    std::fs::read(path)
-        .ok()
-        .and_then(|b| serde_json::from_slice(&b).ok())
+impl ReportingChild {
+    /// After the child exited: its report (None if it wrote none, e.g. it
+    /// was killed), also saved as `<role>.json` in `dir`; a file that cannot
+    /// be written is added to `problems`.
+    fn collect<T: serde::de::DeserializeOwned>(
+        self,
+        dir: &Path,
+        problems: &mut Vec<String>,
+    ) -> Option<T> {
+        let bytes = self.report.join().ok()?.ok()?;
+        let report = serde_json::from_slice(&bytes).ok()?;
+        let name = format!("{}.json", self.role);
+        if let Err(e) = report::write_atomic(&dir.join(&name), &bytes) {
+            problems.push(format!("could not write {name}: {e}"));
+        }
+        Some(report)
+    }
 }
 
 /// Lines of `trials.jsonl` written so far (progress).
@@ -195,6 +229,67 @@ fn trials_so_far(path: &Path) -> Vec<TrialMetrics> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+/// Bytes the observer's sample logs take per tick (both CSV files; about
+/// 265 B measured, rounded up).
+pub const SAMPLE_LOG_BYTES_PER_TICK: u64 = 300;
+/// Bytes a run writes besides the sample logs and the checkpoint: plots,
+/// reports and logs (about 2 MB measured, doubled).
+pub const REPORT_BYTES: u64 = 4 << 20;
+
+/// What a run will write into its output folder, about (bytes).
+pub fn bytes_needed(cfg: &Config, with_observer: bool) -> u64 {
+    let ticks = cfg.task.trials as u64 * cfg.ticks_per_trial() as u64;
+    let logs = if with_observer {
+        ticks * SAMPLE_LOG_BYTES_PER_TICK
+    } else {
+        0
+    };
+    // The checkpoint is about 60 B per tick of a trial; a new one is written
+    // beside the old one before it replaces it, and one backup is kept.
+    logs + REPORT_BYTES + 3 * 60 * cfg.ticks_per_trial() as u64
+}
+
+/// Bytes in decimal units with one decimal: `4.2 MB`.
+pub fn human_bytes(b: u64) -> String {
+    let mut v = b as f64;
+    for unit in ["B", "kB", "MB", "GB", "TB"] {
+        if v < 1000.0 {
+            return format!("{v:.1} {unit}");
+        }
+        v /= 1000.0;
+    }
+    format!("{v:.1} PB")
+}
+
+/// Refuses to start a run whose output cannot fit in the folder's free space.
+pub fn check_free_space(dir: &Path, cfg: &Config, with_observer: bool) -> anyhow::Result<()> {
+    let need = bytes_needed(cfg, with_observer);
+    let free = common::fsutil::free_bytes(dir)
+        .map_err(|e| anyhow::anyhow!("cannot read the free space of {}: {e}", dir.display()))?;
+    if free < need {
+        anyhow::bail!(
+            "output folder {} has {} free, but this run writes about {}{}: free some space or choose another --out{}",
+            dir.display(),
+            human_bytes(free),
+            human_bytes(need),
+            if with_observer {
+                format!(
+                    " (sample logs {} at {SAMPLE_LOG_BYTES_PER_TICK} B per tick)",
+                    human_bytes(need - bytes_needed(cfg, false))
+                )
+            } else {
+                String::new()
+            },
+            if with_observer {
+                ", or leave out the sample logs with --no-observer"
+            } else {
+                ""
+            }
+        );
+    }
+    Ok(())
 }
 
 /// Extra command-line arguments for the children (fault injection).
@@ -216,23 +311,13 @@ pub fn run_loop_processes(
     show_progress: bool,
     extras: &ChildExtras,
 ) -> anyhow::Result<LoopRun> {
+    check_free_space(dir, cfg, with_observer)?;
     let t_start = Instant::now();
     // Files of an earlier run in the same folder must not be mistaken for this one's.
     for f in ["plant.json", "controller.json", "trials.jsonl"] {
         let _ = std::fs::remove_file(dir.join(f));
     }
-    let mut plant = spawn_child(
-        "plant",
-        cfg_args,
-        &[
-            "--stats-out".into(),
-            dir.join("plant.json").display().to_string(),
-        ]
-        .into_iter()
-        .chain(extras.plant.iter().cloned())
-        .collect::<Vec<_>>(),
-        dir,
-    )?;
+    let mut plant = spawn_child("plant", cfg_args, &extras.plant, dir)?;
     let mut observer_thread = None;
     let stop = Arc::new(AtomicBool::new(false));
     let progress = Arc::new(Progress::default());
@@ -259,8 +344,6 @@ pub fn run_loop_processes(
         "controller",
         cfg_args,
         &[
-            "--stats-out".into(),
-            dir.join("controller.json").display().to_string(),
             "--metrics-out".into(),
             dir.join("trials.jsonl").display().to_string(),
             "--checkpoint".into(),
@@ -281,18 +364,18 @@ pub fn run_loop_processes(
         if common::signals::stop_requested() && !forwarded {
             for c in [&plant, &controller] {
                 // SAFETY: plain kill(2) on our own children.
-                unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+                unsafe { libc::kill(c.child.id() as i32, libc::SIGTERM) };
             }
             forwarded = true;
         }
         if !plant_done {
-            if let Some(s) = plant.try_wait()? {
+            if let Some(s) = plant.child.try_wait()? {
                 plant_code = s.code();
                 plant_done = true;
             }
         }
         if !ctrl_done {
-            if let Some(s) = controller.try_wait()? {
+            if let Some(s) = controller.child.try_wait()? {
                 ctrl_code = s.code();
                 ctrl_done = true;
             }
@@ -340,19 +423,24 @@ pub fn run_loop_processes(
         eprintln!();
     }
     stop.store(true, Ordering::SeqCst);
+    let mut problems = Vec::new();
     let observed = match observer_thread {
         Some(t) => match t.join() {
             Ok(Ok(r)) => Some(r),
             Ok(Err(e)) => {
                 eprintln!("warning: the observer failed: {e:#}");
+                problems.push(format!("the sample logs are incomplete: {e:#}"));
                 None
             }
-            Err(_) => None,
+            Err(_) => {
+                problems.push("the sample logs are incomplete: the observer panicked".into());
+                None
+            }
         },
         None => None,
     };
-    let plant_report: Option<PlantReport> = read_json(&dir.join("plant.json"));
-    let ctrl_report: Option<ControllerReport> = read_json(&dir.join("controller.json"));
+    let plant_report: Option<PlantReport> = plant.collect(dir, &mut problems);
+    let ctrl_report: Option<ControllerReport> = controller.collect(dir, &mut problems);
     let trials = ctrl_report
         .as_ref()
         .map(|c| c.trials.clone())
@@ -389,6 +477,7 @@ pub fn run_loop_processes(
         report,
         dir: dir.to_path_buf(),
         observed,
+        problems,
     })
 }
 
@@ -515,10 +604,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         println!("{}", report::trial_row(m));
     }
     print!("{}", timing_summary(r));
-    let mut problems = Vec::new();
+    let mut problems = lr.problems.clone();
     let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
         if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
-            problems.push(format!("{name}: {e}"));
+            problems.push(format!("could not write {name}: {e}"));
         }
     };
     write(
@@ -550,11 +639,19 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         }
     }
     for p in &problems {
-        eprintln!("warning: could not write {p}");
+        eprintln!("warning: {p}");
     }
     println!("report: {}", dir.display());
     let code = match (r.exit_codes.plant, r.exit_codes.controller) {
-        (Some(0), Some(0)) => common::exit::OK,
+        (Some(0), Some(0)) if problems.is_empty() => common::exit::OK,
+        (Some(0), Some(0)) => {
+            eprintln!(
+                "error: the run completed, but its report in {} is incomplete ({} file(s) above)",
+                dir.display(),
+                problems.len()
+            );
+            common::exit::FAILURE
+        }
         (Some(0), other) | (other, _) => {
             let c = other.unwrap_or(common::exit::FAILURE as i32);
             eprintln!(

@@ -635,3 +635,153 @@ fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     }
     no_nodes_left(&c.prefix);
 }
+
+#[test]
+fn output_that_cannot_fit_is_refused_before_the_run() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // 4e9 trials of 3 s log about 3.6 PB of samples: no disk holds that.
+    let dir = std::env::temp_dir().join(format!("puma-too-big-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let t = Instant::now();
+    let o = bench()
+        .args([
+            "run",
+            "--trials",
+            "4000000000",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .args([
+            "--set",
+            &format!("services.prefix=big-{}", std::process::id()),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("free, but this run writes about 3.6 PB"),
+        "{err}"
+    );
+    assert!(err.contains("--no-observer"), "says what to do: {err}");
+    assert!(
+        t.elapsed() < Duration::from_secs(10),
+        "refused before the run"
+    );
+    assert!(!dir.join("plant.log").exists(), "no process was started");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A small tmpfs to fill up for real (needs root, as CI runs; skipped with a
+/// message otherwise). Unmounted when dropped.
+struct SmallFs(PathBuf);
+
+impl SmallFs {
+    fn mount(name: &str, size: &str) -> Option<SmallFs> {
+        let dir = std::env::temp_dir().join(format!("puma-smallfs-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).ok()?;
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&dir)
+            .stderr(Stdio::null())
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
+        if ok {
+            Some(SmallFs(dir))
+        } else {
+            let _ = std::fs::remove_dir(&dir);
+            None
+        }
+    }
+}
+
+impl Drop for SmallFs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+        let _ = std::fs::remove_dir(&self.0);
+    }
+}
+
+#[test]
+fn disk_full_during_the_run_loses_no_report_and_no_checkpoint() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(fs) = SmallFs::mount("full", "8m") else {
+        eprintln!("SKIPPED disk_full_during_the_run: mounting a small tmpfs needs root");
+        return;
+    };
+    let c = Case::new("diskfull", 3, 1.0);
+    let out = fs.0.join("run");
+    let run = bench()
+        .arg("run")
+        .args(c.set_args())
+        .args(["--out", out.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Once trial 1 is reported, fill the disk to the last byte.
+    let t = Instant::now();
+    while std::fs::read_to_string(out.join("trials.jsonl"))
+        .map(|s| s.lines().count())
+        .unwrap_or(0)
+        < 1
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "trial 1 never reported"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    {
+        use std::io::Write;
+        let mut filler = std::fs::File::create(fs.0.join("filler")).unwrap();
+        let block = vec![0u8; 64 << 10];
+        while filler.write_all(&block).is_ok() {}
+        while filler.write_all(&block[..512]).is_ok() {}
+    }
+    let o = run.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    // The run finished, said what it could not write, and failed.
+    assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("could not write report.json: No space left on device"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("the run completed, but its report"),
+        "{stderr}"
+    );
+    // Nothing was lost on the way to the terminal: every trial, the timing
+    // summary (the processes' reports came through pipes), and the replay.
+    for k in 1..=3 {
+        assert!(
+            stdout
+                .lines()
+                .any(|l| l.trim_start().starts_with(&format!("{k} "))),
+            "trial {k} row: {stdout}"
+        );
+    }
+    assert!(stdout.contains("plant_wake_latency"), "{stdout}");
+    assert!(
+        stdout.contains("identical to the last bit over 3 trials"),
+        "{stdout}"
+    );
+    // The checkpoint is a whole one (checksum verified), never half-written,
+    // and no temporary is left behind.
+    let ck = controller::checkpoint::load(&out.join("checkpoint.json"), &c.cfg())
+        .expect("the checkpoint on the full disk is whole");
+    assert!(
+        (1..=3).contains(&ck.completed_trials),
+        "{}",
+        ck.completed_trials
+    );
+    for e in std::fs::read_dir(&out).unwrap() {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        assert!(!name.contains(".tmp"), "temporary left behind: {name}");
+    }
+    let _ = std::fs::remove_dir_all(&c.dir);
+}

@@ -5,26 +5,72 @@ use std::path::Path;
 
 /// Writes a file atomically: a temporary beside it, fsync, rename over the
 /// target, fsync of the folder. A crash leaves the old file or the new one,
-/// never a mix.
+/// never a mix; a failed write (disk full) leaves the old file and no
+/// temporary.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    replace_atomic(path, "tmp", |tmp| {
+        let mut f = std::fs::File::create(tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()
+    })
+}
+
+/// Writes `path` atomically through `write`, which must fill the temporary
+/// it is given (named `<name>.<tmp_suffix>`, beside the target; a writer that
+/// picks its format from the extension can be given e.g. `tmp.png`). On any
+/// error the temporary is removed and the old file is left as it was.
+pub fn replace_atomic(
+    path: &Path,
+    tmp_suffix: &str,
+    write: impl FnOnce(&Path) -> std::io::Result<()>,
+) -> std::io::Result<()> {
     let mut tmp_name = path
         .file_name()
         .map(|n| n.to_os_string())
         .unwrap_or_default();
-    tmp_name.push(".tmp");
+    tmp_name.push(".");
+    tmp_name.push(tmp_suffix);
     let tmp = path.with_file_name(tmp_name);
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let result = write(&tmp)
+        .and_then(|()| std::fs::File::open(&tmp)?.sync_all())
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return result;
     }
-    std::fs::rename(&tmp, path)?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         if let Ok(d) = std::fs::File::open(dir) {
             let _ = d.sync_all();
         }
     }
     Ok(())
+}
+
+/// Writes a process's report: to standard output when `path` is `-` (how
+/// the bench harness collects it, through a pipe, so that a full disk cannot
+/// lose it), otherwise atomically to the file.
+pub fn write_report(path: &Path, text: &str) -> std::io::Result<()> {
+    if path.as_os_str() == "-" {
+        let mut out = std::io::stdout().lock();
+        out.write_all(text.as_bytes())?;
+        out.write_all(b"\n")?;
+        out.flush()
+    } else {
+        write_atomic(path, text.as_bytes())
+    }
+}
+
+/// Bytes available to an unprivileged writer on the file system holding `path`.
+pub fn free_bytes(path: &Path) -> std::io::Result<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+    // SAFETY: statvfs writes into the zeroed struct we own; the path is NUL-terminated.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(st.f_bavail as u64 * st.f_frsize as u64)
 }
 
 #[cfg(test)]
@@ -38,5 +84,23 @@ mod tests {
         assert!(!p
             .with_file_name(format!("atomic-{}.json.tmp", std::process::id()))
             .exists());
+    }
+
+    #[test]
+    fn failed_write_keeps_the_old_file_and_no_temporary() {
+        let p = std::env::temp_dir().join(format!("atomic-fail-{}.json", std::process::id()));
+        super::write_atomic(&p, b"old").unwrap();
+        let e = super::replace_atomic(&p, "tmp", |tmp| {
+            std::fs::write(tmp, b"half")?;
+            Err(std::io::Error::from_raw_os_error(libc::ENOSPC))
+        })
+        .unwrap_err();
+        assert_eq!(e.raw_os_error(), Some(libc::ENOSPC));
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert!(!p
+            .with_file_name(format!("atomic-fail-{}.json.tmp", std::process::id()))
+            .exists());
+        assert!(super::free_bytes(&std::env::temp_dir()).unwrap() > 0);
+        let _ = std::fs::remove_file(&p);
     }
 }

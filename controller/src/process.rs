@@ -38,7 +38,8 @@ pub struct ControllerArgs {
     #[command(flatten)]
     /// Configuration.
     pub config: ConfigArgs,
-    /// Write the statistics report (JSON) here at exit.
+    /// Write the statistics report (JSON) here at exit (`-`: standard
+    /// output; the trial rows then go to standard error).
     #[arg(long, value_name = "FILE")]
     pub stats_out: Option<PathBuf>,
     /// Append one JSON line of metrics per completed trial to this file.
@@ -142,6 +143,9 @@ pub struct ControllerReport {
     pub metrics_records_dropped: u64,
     /// Checkpoints written.
     pub checkpoints_written: u32,
+    /// Trial lines that could not be appended to `--metrics-out` (disk full).
+    #[serde(default)]
+    pub metrics_lines_not_written: u64,
     /// Allocations in the real-time cycles.
     pub allocations: CycleAllocations,
     /// Trial metrics, in order.
@@ -340,6 +344,7 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
 struct ReporterResult {
     trials: Vec<TrialMetrics>,
     checkpoints: u32,
+    metrics_lines_not_written: u64,
 }
 
 /// What the reporter does at the end of each trial: metrics, checkpoint, output.
@@ -347,7 +352,18 @@ struct TrialCloser {
     file: Option<std::fs::File>,
     cfg: Config,
     path: PathBuf,
-    quiet: bool,
+    rows: TrialRows,
+}
+
+/// Where the reporter prints a row per completed trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TrialRows {
+    /// Nowhere (`--quiet`).
+    Off,
+    /// Standard output.
+    Stdout,
+    /// Standard error (standard output carries the report: `--stats-out -`).
+    Stderr,
 }
 
 impl TrialCloser {
@@ -378,15 +394,25 @@ impl TrialCloser {
         }
         if let Some(f) = self.file.as_mut() {
             let line = serde_json::to_string(&m).map_err(|e| e.to_string())?;
-            writeln!(f, "{line}")
-                .and_then(|_| f.flush())
-                .map_err(|e| format!("writing metrics: {e}"))?;
+            // A metrics file that cannot be written (disk full) must not stop
+            // the checkpoints: say it once, count the lines, go on.
+            if let Err(e) = writeln!(f, "{line}").and_then(|_| f.flush()) {
+                if out.metrics_lines_not_written == 0 {
+                    eprintln!("controller: warning: cannot append to the metrics file: {e} (the trials stay in the report)");
+                }
+                out.metrics_lines_not_written += 1;
+            }
         }
-        if !self.quiet {
-            println!(
+        if self.rows != TrialRows::Off {
+            let row = format!(
                 "trial {:>3}: max|e| = {:.3e} {:.3e} {:.3e} rad, rms e = {:.3e} {:.3e} {:.3e} rad ({} samples)",
                 m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
             );
+            if self.rows == TrialRows::Stderr {
+                eprintln!("{row}");
+            } else {
+                println!("{row}");
+            }
         }
         out.trials.push(m);
         Ok(())
@@ -400,7 +426,7 @@ fn reporter(
     start: LearningMemory,
     metrics_out: Option<PathBuf>,
     checkpoint_path: PathBuf,
-    quiet: bool,
+    rows: TrialRows,
 ) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
     std::thread::Builder::new()
         .name("ilc-reporter".into())
@@ -424,11 +450,12 @@ fn reporter(
                 file: file.take(),
                 cfg,
                 path: checkpoint_path,
-                quiet,
+                rows,
             };
             let mut out = ReporterResult {
                 trials: Vec::new(),
                 checkpoints: 0,
+                metrics_lines_not_written: 0,
             };
             loop {
                 let Some(r) = rx.pop() else {
@@ -575,7 +602,13 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         memory.clone(),
         args.metrics_out.clone(),
         ck_path.clone(),
-        args.quiet,
+        if args.quiet {
+            TrialRows::Off
+        } else if args.stats_out.as_deref() == Some(std::path::Path::new("-")) {
+            TrialRows::Stderr
+        } else {
+            TrialRows::Stdout
+        },
     );
     let mut request = RtRequest::from_config(&cfg.rt, false);
     if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() {
@@ -623,6 +656,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     let mut report = result?;
     report.trials = rep.trials;
     report.checkpoints_written = rep.checkpoints;
+    report.metrics_lines_not_written = rep.metrics_lines_not_written;
     report.rt = guard.report.clone();
     report.fault_busy_us = args.fault_busy_us;
     report.fault_bad_torque_every = args.fault_bad_torque_every;
@@ -632,7 +666,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     if let Some(path) = &args.stats_out {
         let text = serde_json::to_string_pretty(&report)
             .map_err(|e| ProcessError::Other(e.to_string()))?;
-        std::fs::write(path, text)
+        common::fsutil::write_report(path, &text)
             .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
     }
     log(
@@ -867,6 +901,7 @@ fn run_loop(
         trials_abandoned: abandoned,
         metrics_records_dropped: dropped,
         checkpoints_written: 0,
+        metrics_lines_not_written: 0,
         allocations,
         trials: Vec::new(),
         histograms: vec![

@@ -31,7 +31,7 @@ pub struct PlantArgs {
     #[command(flatten)]
     /// Configuration.
     pub config: ConfigArgs,
-    /// Write the statistics report (JSON) here at exit.
+    /// Write the statistics report (JSON) here at exit (`-`: standard output).
     #[arg(long, value_name = "FILE")]
     pub stats_out: Option<PathBuf>,
     /// Fail if any real-time setting is refused (overrides rt.strict).
@@ -334,7 +334,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     if let Some(path) = &args.stats_out {
         let text = serde_json::to_string_pretty(&report)
             .map_err(|e| ProcessError::Other(e.to_string()))?;
-        common::fsutil::write_atomic(path, text.as_bytes())
+        common::fsutil::write_report(path, &text)
             .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
     }
     log(
