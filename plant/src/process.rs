@@ -462,6 +462,9 @@ fn run_loop(
             }
             if ran_before {
                 restarts += 1;
+                // `hold-last` holds this attempt's last torque: the abandoned
+                // attempt's must not carry over (as in a replay from a checkpoint).
+                last_tau = Vector3::zeros();
             }
             ran_before = true;
             mode = Mode::Run { trial: k, index: 0 };
