@@ -169,6 +169,9 @@ pub struct JitterReport {
     pub ratios: Ratios,
     /// Counts over thresholds.
     pub thresholds: Vec<OverThresholds>,
+    /// Files of the loop run that could not be written (disk full), and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub problems: Vec<String>,
 }
 
 impl JitterReport {
@@ -372,6 +375,7 @@ pub fn measure(
         run: lr.report,
         ratios,
         thresholds,
+        problems: lr.problems,
     })
 }
 
@@ -415,9 +419,11 @@ pub fn summary_text(r: &JitterReport) -> String {
     s
 }
 
-/// Writes a cell's files: report.json, histogram.txt (cyclictest format), latency.png.
+/// Writes a cell's files: report.json, histogram.txt (cyclictest format),
+/// latency.png. Returns every file of the cell that could not be written
+/// (the loop run's too).
 pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
-    let mut problems = Vec::new();
+    let mut problems = r.problems.clone();
     let mut put = |name: &str, bytes: &[u8]| {
         if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
             problems.push(format!("could not write {name}: {e}"));
