@@ -46,8 +46,8 @@ p = rep["run"]["plant"]
 fl = rep["floor"]["summary"]
 print(f"plant: {p['trial_ticks']} trial ticks, {p['missed']} missed {p['misses_by_cause']}")
 print(f"floor over deadline: {[t for t in rep['thresholds'] if t['name']=='floor_wake_latency'][0]['over_deadline']} of {fl['count']}; plant wake over deadline: {[t for t in rep['thresholds'] if t['name']=='plant_wake_latency'][0]['over_deadline']} of {p['ticks']}")
-for name in ("state-logged", ):
-    pass
+r = rep["ratios"]
+print(f"plant wake vs floor: p99 {r['plant_wake_p99_over_floor']:.2f}x, median 1 s window p99 {r.get('plant_wake_window_p99_over_floor', float('nan')):.2f}x")
 for f in sorted(os.listdir(out)):
     print(f"  {f}: {os.path.getsize(os.path.join(out, f))} bytes")
 PY

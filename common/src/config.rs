@@ -190,6 +190,9 @@ pub struct PlantConfig {
     pub deadline_us: u64,
     /// Fallback torque on a miss.
     pub fallback: Fallback,
+    /// Misses in a row that get `fallback`; after them the brake takes over
+    /// until an answer is accepted again (0: brake from the first miss).
+    pub fallback_max_misses: u32,
     /// Damping of the brake fallback per joint (N m s/rad).
     pub brake_gain: JointVec,
     /// Torques beyond this magnitude are rejected (N m).
@@ -285,8 +288,8 @@ raw_mirror!(RawController => ControllerConfig {
     hybrid_early_us: u64, watchdog_ms: u64,
 });
 raw_mirror!(RawPlant => PlantConfig {
-    deadline_us: u64, fallback: Fallback, brake_gain: JointVec, torque_limit: JointVec,
-    peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
+    deadline_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
+    torque_limit: JointVec, peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
 });
 raw_mirror!(RawRt => RtConfig {
     plant_cpu: i32, controller_cpu: i32, plant_priority: i32, controller_priority: i32,
@@ -864,6 +867,10 @@ mod tests {
         (
             "plant.fallback=coast",
             &["plant.fallback", "unknown variant"],
+        ),
+        (
+            "plant.fallback-max-misses=-1",
+            &["plant.fallback-max-misses", "-1"],
         ),
         (
             "plant.brake-gain=[50, -50, 50]",

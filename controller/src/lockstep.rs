@@ -7,7 +7,7 @@ use crate::law::{DoIlc, LearningMemory};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use common::{Config, TickId, Trajectory, TrialSchedule};
 use nalgebra::Vector3;
-use plant::process::fallback_torque;
+use plant::process::MissFallback;
 use plant::{Plant, PlantError};
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -115,12 +115,14 @@ pub fn run_lockstep_from(
     let mut last = TrialTrace::with_capacity(last_trial, n);
     let mut max_abs_tau = [0.0f64; 3];
     let mut last_tau = Vector3::zeros();
+    let mut miss_fallback = MissFallback::default();
     let t0 = Instant::now();
     let total = n as u64 * u64::from(last_trial.saturating_sub(first_trial) + 1);
     for seq in 0..total {
         let place = schedule.place(seq, first_trial);
         if place.trial_start {
             plant.reset(&start);
+            miss_fallback.clear();
         }
         let s = *plant.state();
         let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
@@ -139,9 +141,10 @@ pub fn run_lockstep_from(
         let tau = match answer {
             Some(t) if !faults.missed.contains(&tick) => {
                 last_tau = t;
+                miss_fallback.clear();
                 t
             }
-            _ => fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &cfg.plant.brake_gain),
+            _ => miss_fallback.torque(&cfg.plant, &last_tau, &s.qd),
         };
         for i in 0..3 {
             max_abs_tau[i] = max_abs_tau[i].max(tau[i].abs());

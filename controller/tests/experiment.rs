@@ -92,3 +92,51 @@ fn memory_after_one_trial_is_the_sum_of_z() {
         .iter()
         .any(|s| s.iter().any(|x| *x != 0.0)));
 }
+
+/// The soak's finding, replayed offline: a 152 ms stall near the end of a
+/// trial (the arm decelerating to rest) with the torque held throughout
+/// swings joint 1 far off its path and asks for torques beyond the limit.
+/// With the default policy (hold the last torque for 10 misses, then brake)
+/// the arm stays near its path and every torque within the limit.
+#[test]
+fn long_outage_brakes_after_the_configured_misses() {
+    use common::TickId;
+    use controller::lockstep::{run_lockstep_with_faults, FaultPattern};
+    let outage = |trial: u32| {
+        let mut f = FaultPattern::default();
+        for index in 2647..2647 + 152 {
+            f.missed.insert(TickId { trial, index });
+            f.skipped.insert(TickId { trial, index });
+        }
+        f
+    };
+    let run = |max_misses: &str| {
+        let cfg = Config::load(
+            None,
+            &[
+                "task.trials=16".to_string(),
+                format!("plant.fallback-max-misses={max_misses}"),
+            ],
+        )
+        .unwrap();
+        let r = run_lockstep_with_faults(&cfg, &outage(16), |_| {}).unwrap();
+        let limit = cfg.plant.torque_limit;
+        let within = r.max_abs_tau.iter().zip(&limit).all(|(t, l)| t <= l);
+        (r.metrics.last().unwrap().max_abs_e[0], within)
+    };
+    let (e_default, within_default) = run("10");
+    let (e_held, within_held) = run("4294967295");
+    assert!(
+        e_default < 0.1,
+        "joint 1 max |e| {e_default} rad with the brake"
+    );
+    assert!(within_default, "every torque within plant.torque-limit");
+    assert!(
+        e_held > 0.3,
+        "joint 1 max |e| {e_held} rad with the torque held"
+    );
+    assert!(
+        !within_held,
+        "held through the outage, it asks for more than the limit"
+    );
+}

@@ -247,7 +247,7 @@ impl CycleStats {
     }
 }
 
-/// The fallback torque of a miss (also used by the offline replay of a run's faults).
+/// The torque of one fallback kind (see [`MissFallback`] for which kind a miss gets).
 #[inline]
 pub fn fallback_torque(
     kind: Fallback,
@@ -259,6 +259,40 @@ pub fn fallback_torque(
         Fallback::HoldLast => *last,
         Fallback::Zero => Vector3::zeros(),
         Fallback::Brake => Vector3::new(-brake[0] * qd[0], -brake[1] * qd[1], -brake[2] * qd[2]),
+    }
+}
+
+/// The torque of each missed tick: `plant.fallback` for the first
+/// `plant.fallback-max-misses` misses in a row, then the brake until an
+/// answer is accepted again. Shared by the plant and the offline replay, so
+/// both apply the same torque at the same tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MissFallback {
+    in_a_row: u32,
+}
+
+impl MissFallback {
+    /// An answer was accepted (or a trial starts from reset).
+    #[inline]
+    pub fn clear(&mut self) {
+        self.in_a_row = 0;
+    }
+
+    /// The torque for one more missed tick.
+    #[inline]
+    pub fn torque(
+        &mut self,
+        cfg: &common::config::PlantConfig,
+        last: &Vector3<f64>,
+        qd: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        self.in_a_row = self.in_a_row.saturating_add(1);
+        let kind = if self.in_a_row > cfg.fallback_max_misses {
+            Fallback::Brake
+        } else {
+            cfg.fallback
+        };
+        fallback_torque(kind, last, qd, &cfg.brake_gain)
     }
 }
 
@@ -413,6 +447,7 @@ fn run_loop(
     let brake = cfg.plant.brake_gain;
     let wait_policy = cfg.plant.on_controller_loss == OnControllerLoss::Wait;
     let mut last_tau = Vector3::zeros();
+    let mut miss_fallback = MissFallback::default();
     let mut consecutive_misses = 0u32;
     let mut exit = PlantExit::Completed;
     let mut mode = Mode::Hold;
@@ -478,6 +513,7 @@ fn run_loop(
                 if index == 0 {
                     attempt_start_len = stats.missed_ticks.len();
                     plant.reset(&start);
+                    miss_fallback.clear();
                     f |= FLAG_TRIAL_START | FLAG_RESET;
                 }
                 if index + 1 == ticks_per_trial {
@@ -576,6 +612,7 @@ fn run_loop(
                         consecutive_misses = 0;
                         stats.settle_pending();
                         last_tau = Vector3::from(cmd.tau);
+                        miss_fallback.clear();
                         last_tau
                     }
                     other => {
@@ -595,7 +632,7 @@ fn run_loop(
                         if !late_wake {
                             consecutive_misses += 1;
                         }
-                        fallback_torque(cfg.plant.fallback, &last_tau, &s.qd, &brake)
+                        miss_fallback.torque(&cfg.plant, &last_tau, &s.qd)
                     }
                 }
             }
@@ -719,5 +756,33 @@ pub fn main_with(args: &PlantArgs) -> std::process::ExitCode {
             eprintln!("plant: error: {e}");
             std::process::ExitCode::from(e.exit_code())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fallback_holds_for_the_configured_misses_then_brakes_until_an_answer() {
+        let mut cfg = common::Config::load(None, &[]).unwrap().plant;
+        cfg.fallback = Fallback::HoldLast;
+        cfg.fallback_max_misses = 3;
+        cfg.brake_gain = [10.0, 20.0, 30.0];
+        let last = Vector3::new(100.0, -50.0, 25.0);
+        let qd = Vector3::new(1.0, 2.0, -1.0);
+        let brake = Vector3::new(-10.0, -40.0, 30.0);
+        let mut f = MissFallback::default();
+        for _ in 0..3 {
+            assert_eq!(f.torque(&cfg, &last, &qd), last);
+        }
+        for _ in 0..5 {
+            assert_eq!(f.torque(&cfg, &last, &qd), brake);
+        }
+        f.clear();
+        assert_eq!(f.torque(&cfg, &last, &qd), last);
+        cfg.fallback_max_misses = 0;
+        let mut f = MissFallback::default();
+        assert_eq!(f.torque(&cfg, &last, &qd), brake);
     }
 }
