@@ -240,15 +240,18 @@ pub const REPORT_BYTES: u64 = 4 << 20;
 
 /// What a run will write into its output folder, about (bytes).
 pub fn bytes_needed(cfg: &Config, with_observer: bool) -> u64 {
-    let ticks = cfg.task.trials as u64 * cfg.ticks_per_trial() as u64;
+    let per_trial = cfg.ticks_per_trial() as u64;
     let logs = if with_observer {
-        ticks * SAMPLE_LOG_BYTES_PER_TICK
+        (cfg.task.trials as u64)
+            .saturating_mul(per_trial)
+            .saturating_mul(SAMPLE_LOG_BYTES_PER_TICK)
     } else {
         0
     };
     // The checkpoint is about 60 B per tick of a trial; a new one is written
     // beside the old one before it replaces it, and one backup is kept.
-    logs + REPORT_BYTES + 3 * 60 * cfg.ticks_per_trial() as u64
+    logs.saturating_add(REPORT_BYTES)
+        .saturating_add(per_trial.saturating_mul(3 * 60))
 }
 
 /// Bytes in decimal units with one decimal: `4.2 MB`.
