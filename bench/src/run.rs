@@ -107,18 +107,7 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
     let offline = controller::run_lockstep_with_faults(cfg, &faults, |_| {}).ok()?;
     let mut first_difference = None;
     for (a, b) in r.trials.iter().zip(&offline.metrics) {
-        let bits = |m: &TrialMetrics| {
-            let mut v = vec![m.trial as u64, m.samples as u64];
-            for j in 0..3 {
-                v.extend([
-                    m.max_abs_e[j].to_bits(),
-                    m.rms_e[j].to_bits(),
-                    m.max_abs_ed[j].to_bits(),
-                ]);
-            }
-            v
-        };
-        if bits(a) != bits(b) && first_difference.is_none() {
+        if a.bits() != b.bits() && first_difference.is_none() {
             first_difference = Some(format!("trial {}: run {:?} vs replay {:?}", a.trial, a, b));
         }
     }

@@ -34,6 +34,12 @@ impl Case {
         Case { dir, prefix, sets }
     }
 
+    /// The same case with one more `--set`.
+    fn with_set(mut self, set: &str) -> Case {
+        self.sets.push(set.into());
+        self
+    }
+
     fn cfg(&self) -> Config {
         Config::load(None, &self.sets).unwrap()
     }
@@ -126,18 +132,6 @@ fn finish(c: Child) -> (Option<i32>, String) {
 
 fn u(v: &Value) -> u64 {
     v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
-}
-
-fn bits(m: &controller::TrialMetrics) -> Vec<u64> {
-    let mut v = vec![m.trial as u64, m.samples as u64];
-    for j in 0..3 {
-        v.extend([
-            m.max_abs_e[j].to_bits(),
-            m.rms_e[j].to_bits(),
-            m.max_abs_ed[j].to_bits(),
-        ]);
-    }
-    v
 }
 
 fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMetrics> {
@@ -286,7 +280,7 @@ fn resumed_controller_continues_bit_identically() {
     let first_two = controller::run_lockstep(&cfg2, |_| {}).unwrap();
     if clean_12 {
         for (a, b) in c.trials("a").iter().zip(&first_two.metrics) {
-            assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+            assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
         }
     }
     // Replay from the checkpoint's memory itself: what the resumed controller had.
@@ -301,8 +295,8 @@ fn resumed_controller_continues_bit_identically() {
     assert_eq!(from_ck.metrics.len(), 3);
     for (a, b) in resumed.iter().zip(&from_ck.metrics) {
         assert_eq!(
-            bits(a),
-            bits(b),
+            a.bits(),
+            b.bits(),
             "resumed trial {} equals the replay from its checkpoint",
             a.trial
         );
@@ -312,8 +306,8 @@ fn resumed_controller_continues_bit_identically() {
         let offline = controller::run_lockstep(&cfg, |_| {}).unwrap().metrics;
         for m in &resumed {
             assert_eq!(
-                bits(m),
-                bits(&offline[m.trial as usize - 1]),
+                m.bits(),
+                offline[m.trial as usize - 1].bits(),
                 "trial {}",
                 m.trial
             );
@@ -328,10 +322,7 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let c = Case::new("hang", 2, 1.0);
     // The stop is 100 ms; a VM stall on top must not reach the loss limit
     // (this test is about riding the stall out, not about the limit).
-    let c = Case {
-        sets: [c.sets.clone(), vec!["plant.peer-lost-misses=2000".into()]].concat(),
-        ..c
-    };
+    let c = c.with_set("plant.peer-lost-misses=2000");
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     std::thread::sleep(Duration::from_millis(900));
@@ -357,7 +348,7 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let off = replay(&c.cfg(), &p, &k);
     assert_eq!(rt.len(), 2);
     for (a, b) in rt.iter().zip(&off) {
-        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
     }
     no_nodes_left(&c.prefix);
 }
@@ -430,7 +421,7 @@ fn bad_torques_are_rejected_counted_and_never_integrated() {
     // the fallback replaced each rejected torque.
     let off = replay(&c.cfg(), &p, &k);
     for (a, b) in c.trials("a").iter().zip(&off) {
-        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
         assert!(a.max_abs_e.iter().all(|x| x.is_finite()));
     }
 }
@@ -594,10 +585,7 @@ fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     let c = Case::new("boundary", 3, 0.5);
     // The stop is 100 ms; a VM stall on top must not reach the loss limit
     // (this test is about riding the stall out, not about the limit).
-    let c = Case {
-        sets: [c.sets.clone(), vec!["plant.peer-lost-misses=2000".into()]].concat(),
-        ..c
-    };
+    let c = c.with_set("plant.peer-lost-misses=2000");
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     // Trial 1 reported at about t = 0.5 s: stop the controller 50 ms before the
@@ -631,7 +619,7 @@ fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     assert!(u(&k["skipped"]) > 0, "the stall skipped states");
     let off = replay(&c.cfg(), &p, &k);
     for (a, b) in rt.iter().zip(&off) {
-        assert_eq!(bits(a), bits(b), "trial {}", a.trial);
+        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
     }
     no_nodes_left(&c.prefix);
 }

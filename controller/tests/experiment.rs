@@ -51,12 +51,9 @@ fn default_experiment_matches_the_spec_and_is_deterministic() {
     );
     // Bit-identical second run.
     let b = run();
+    assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
-        for j in 0..3 {
-            assert_eq!(x.max_abs_e[j].to_bits(), y.max_abs_e[j].to_bits());
-            assert_eq!(x.rms_e[j].to_bits(), y.rms_e[j].to_bits());
-            assert_eq!(x.max_abs_ed[j].to_bits(), y.max_abs_ed[j].to_bits());
-        }
+        assert_eq!(x.bits(), y.bits(), "trial {}", x.trial);
     }
 }
 
