@@ -111,6 +111,12 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
             first_difference = Some(format!("trial {}: run {:?} vs replay {:?}", a.trial, a, b));
         }
     }
+    if first_difference.is_none() && c.saturated != offline.saturated {
+        first_difference = Some(format!(
+            "torques saturated at plant.torque-limit: run {}, replay {}",
+            c.saturated, offline.saturated
+        ));
+    }
     let trials_compared = r.trials.len().min(offline.metrics.len());
     let identical = first_difference.is_none() && r.trials.len() == offline.metrics.len();
     if first_difference.is_none() && !identical {
@@ -526,10 +532,11 @@ pub fn counts_summary(r: &RunReport) -> String {
             c.allocations.cycles
         ));
         s.push_str(&format!(
-            "controller: wait {}, answered {}, skipped {}\n",
+            "controller: wait {}, answered {}, skipped {}, saturated at plant.torque-limit {}\n",
             c.wait.name(),
             c.answered,
-            c.skipped
+            c.skipped,
+            c.saturated
         ));
     }
     if let Some(o) = &r.observer {

@@ -135,6 +135,10 @@ fn u(v: &Value) -> u64 {
 }
 
 fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMetrics> {
+    replay_run(cfg, plant, ctrl).metrics
+}
+
+fn replay_run(cfg: &Config, plant: &Value, ctrl: &Value) -> controller::LockstepResult {
     let ticks = |v: &Value| -> std::collections::BTreeSet<common::TickId> {
         serde_json::from_value(v.clone()).unwrap()
     };
@@ -142,9 +146,7 @@ fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMet
         missed: ticks(&plant["missed_ticks"]),
         skipped: ticks(&ctrl["skipped_ticks"]),
     };
-    controller::run_lockstep_with_faults(cfg, &faults, |_| {})
-        .unwrap()
-        .metrics
+    controller::run_lockstep_with_faults(cfg, &faults, |_| {}).unwrap()
 }
 
 /// The memory the resumed controller started from: the checkpoint of trial 2,
@@ -348,6 +350,49 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let off = replay(&c.cfg(), &p, &k);
     assert_eq!(rt.len(), 2);
     for (a, b) in rt.iter().zip(&off) {
+        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
+    }
+    no_nodes_left(&c.prefix);
+}
+
+/// What failed CI once: a ~110 ms host stall of the plant in mid-motion. The
+/// arm drifts under the fallback, and on the way back the law asks for more
+/// than `plant.torque-limit`. Unsaturated, those torques were rejected tick
+/// after tick until the plant declared the (healthy) controller lost (exit
+/// 3). The law now saturates at the limit: every answer after the stall is
+/// accepted and the run completes, equal to its offline replay.
+#[test]
+fn plant_stalled_in_mid_motion_recovers_and_completes() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // Tick 900 of trial 2: joint 1 near full speed; the replay below checks
+    // that the law did saturate. Only the plant stalls here (on a VM both
+    // do), so the controller's watchdog is set past the stall.
+    let c = Case::new("stall", 2, 3.0).with_set("controller.watchdog-ms=1000");
+    let plant = c.plant(&["--fault-stall", "2:900:130"]);
+    let ctrl = c.controller("a", &[]);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!(pc, Some(0), "the loop recovered by itself: {perr}");
+    assert_eq!(cc, Some(0), "{cerr}");
+    let p = c.json("plant.json");
+    let k = c.json("controller-a.json");
+    assert!(
+        u(&p["misses_by_cause"]["plant_woke_late"]) >= 120,
+        "a 130 ms stall: {}",
+        p["misses_by_cause"]
+    );
+    assert_eq!(u(&p["rejected_torques"]), 0, "{}", p["misses_by_cause"]);
+    assert_eq!(u(&p["restarts"]), 0);
+    assert_eq!(u(&p["answered"]) + u(&p["missed"]), u(&p["trial_ticks"]));
+    let off = replay_run(&c.cfg(), &p, &k);
+    assert!(
+        off.saturated > 0,
+        "the stall must push the law past the limit for this test to mean anything"
+    );
+    assert_eq!(u(&k["saturated"]), off.saturated);
+    let rt = &c.trials("a");
+    assert_eq!(rt.len(), 2);
+    for (a, b) in rt.iter().zip(&off.metrics) {
         assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
     }
     no_nodes_left(&c.prefix);

@@ -195,7 +195,7 @@ pub struct PlantConfig {
     pub fallback_max_misses: u32,
     /// Damping of the brake fallback per joint (N m s/rad).
     pub brake_gain: JointVec,
-    /// Torques beyond this magnitude are rejected (N m).
+    /// Torques beyond this magnitude are rejected (N m); the law saturates at it.
     pub torque_limit: JointVec,
     /// Consecutive misses after which the controller is declared lost.
     pub peer_lost_misses: u32,

@@ -42,6 +42,9 @@ pub struct LawOutput {
     pub e: Vector3<f64>,
     /// Velocity error e' = q'_d − q'.
     pub ed: Vector3<f64>,
+    /// True when the law asked for more than `plant.torque-limit` on some
+    /// joint and `tau` was saturated there.
+    pub saturated: bool,
 }
 
 /// The learning memory S(t): one 3-vector per tick, the sum of z over past
@@ -100,12 +103,13 @@ impl LearningMemory {
     }
 }
 
-/// The controller: gains, desired trajectory and learning memory.
+/// The controller: gains, desired trajectory, actuator limits and learning memory.
 #[derive(Debug, Clone)]
 pub struct DoIlc {
     gains: Gains,
     trajectory: Trajectory,
     period_s: f64,
+    torque_limit: Vector3<f64>,
     memory: LearningMemory,
 }
 
@@ -126,12 +130,22 @@ impl DoIlc {
             gains: Gains::new(&cfg.controller),
             trajectory: Trajectory::new(&cfg.trajectory),
             period_s: cfg.period_s(),
+            torque_limit: cfg.plant.torque_limit.into(),
             memory,
         }
     }
 
     /// Computes the torque for tick `n` of the trial from the measured state:
-    /// tau = M(q)[q''_d + Kv e' + Kp e] + C(q, q') q' + M(q) η S[n].
+    /// tau = M(q)[q''_d + Kv e' + Kp e] + C(q, q') q' + M(q) η S[n],
+    /// saturated per joint at `plant.torque-limit` (the actuator's limit).
+    ///
+    /// The paper's experiment never reaches the limit (the default run peaks
+    /// well below it), so there the saturation changes nothing. It matters
+    /// after an outage: an arm pushed off its path asks for more than the
+    /// actuators give, and an unsaturated command would be rejected by the
+    /// plant tick after tick while the arm drifts further. Saturated, it is
+    /// accepted and pulls the arm back. The learning uses z alone, so it is
+    /// unaffected. A NaN stays NaN, for the plant to reject.
     #[inline]
     pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {
         let q = Vector3::from(*q);
@@ -144,9 +158,20 @@ impl DoIlc {
         let m = mass_matrix(&t);
         let feedback = Vector3::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
         let dhat = m * g.eta.component_mul(&self.memory.get(n));
-        let tau = m * feedback + coriolis(&t, &qd) * qd + dhat;
+        let demand = m * feedback + coriolis(&t, &qd) * qd + dhat;
+        let tau = demand.zip_map(&self.torque_limit, |t, l| t.clamp(-l, l));
+        let saturated = demand
+            .iter()
+            .zip(self.torque_limit.iter())
+            .any(|(t, l)| t.abs() > *l);
         let z = ed + e * g.alpha;
-        LawOutput { tau, z, e, ed }
+        LawOutput {
+            tau,
+            z,
+            e,
+            ed,
+            saturated,
+        }
     }
 
     /// Same-sample learning update: S[n] += z_k[n] (after the torque is sent).
@@ -251,9 +276,13 @@ mod tests {
     fn learned_term_is_m_eta_s() {
         let cfg = Config::default();
         let mut c = DoIlc::new(&cfg);
-        let q = [1.0, 0.5, 2.0];
-        let qd = [0.3, -0.2, 0.1];
-        let before = c.compute(7, &q, &qd).tau;
+        // Near the path, so that nothing saturates.
+        let d = Trajectory::new(&cfg.trajectory).at_tick(7, cfg.period_s());
+        let q = [d.q[0] + 0.01, d.q[1] - 0.02, d.q[2] + 0.03];
+        let qd = [d.qd[0] + 0.3, d.qd[1] - 0.2, d.qd[2] + 0.1];
+        let before = c.compute(7, &q, &qd);
+        assert!(!before.saturated, "{:?}", before.tau);
+        let before = before.tau;
         let s = Vector3::new(0.5, -1.0, 2.0);
         c.learn(7, &s);
         let after = c.compute(7, &q, &qd).tau;
@@ -265,5 +294,36 @@ mod tests {
             c.compute(8, &q, &qd).tau,
             DoIlc::new(&cfg).compute(8, &q, &qd).tau
         );
+    }
+
+    #[test]
+    fn torque_saturates_at_the_limit_and_nan_stays_nan() {
+        let cfg = Config::load(None, &["plant.torque-limit=[100, 200, 300]".into()]).unwrap();
+        let c = DoIlc::new(&cfg);
+        let d = Trajectory::new(&cfg.trajectory).at_tick(0, cfg.period_s());
+        // Far off the path, each joint on the other side: the demand is
+        // thousands of N m, in both directions.
+        for sign in [1.0, -1.0] {
+            let q = [d.q[0] + sign, d.q[1] - sign, d.q[2] + sign];
+            let out = c.compute(0, &q, &d.qd);
+            assert!(out.saturated);
+            let unsat = DoIlc::new(&Config::default()).compute(0, &q, &d.qd).tau;
+            for (i, l) in [100.0, 200.0, 300.0].iter().enumerate() {
+                assert!(unsat[i].abs() > *l, "joint {i}: demand {}", unsat[i]);
+                assert_eq!(out.tau[i], l * unsat[i].signum());
+            }
+        }
+        // Near the path: no saturation, the torque untouched.
+        let out = c.compute(0, &d.q, &d.qd);
+        assert!(!out.saturated);
+        assert_eq!(
+            out.tau,
+            DoIlc::new(&Config::default()).compute(0, &d.q, &d.qd).tau
+        );
+        // A NaN state gives a NaN torque, for the plant to reject; it is not
+        // saturated into a plausible value.
+        let out = c.compute(0, &[f64::NAN, 0.0, 0.0], &d.qd);
+        assert!(out.tau.iter().any(|t| t.is_nan()));
+        assert!(!out.saturated);
     }
 }

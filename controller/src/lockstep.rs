@@ -47,6 +47,9 @@ pub struct LockstepResult {
     pub last: TrialTrace,
     /// Largest |tau| per joint over the run.
     pub max_abs_tau: [f64; 3],
+    /// Ticks at which the law asked for more than `plant.torque-limit` and
+    /// its torque was saturated.
+    pub saturated: u64,
     /// Wall time of the simulation loop (excludes reporting).
     pub wall: Duration,
     /// Ticks simulated.
@@ -114,6 +117,7 @@ pub fn run_lockstep_from(
     let mut first = TrialTrace::with_capacity(first_trial, n);
     let mut last = TrialTrace::with_capacity(last_trial, n);
     let mut max_abs_tau = [0.0f64; 3];
+    let mut saturated = 0u64;
     let mut last_tau = Vector3::zeros();
     let mut miss_fallback = MissFallback::default();
     let t0 = Instant::now();
@@ -136,6 +140,7 @@ pub fn run_lockstep_from(
             let out = law.compute(place.index as usize, &q, &qd);
             law.learn(place.index as usize, &out.z);
             acc.push(&out.e, &out.ed);
+            saturated += u64::from(out.saturated);
             Some(out.tau)
         };
         let tau = match answer {
@@ -169,6 +174,7 @@ pub fn run_lockstep_from(
         first,
         last,
         max_abs_tau,
+        saturated,
         wall,
         ticks: total,
     })

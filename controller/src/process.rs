@@ -134,6 +134,9 @@ pub struct ControllerReport {
     pub skipped_ticks: Vec<TickId>,
     /// True when more were skipped than `skipped_ticks` holds.
     pub skipped_ticks_truncated: bool,
+    /// Answers whose torque the law saturated at `plant.torque-limit`.
+    #[serde(default)]
+    pub saturated: u64,
     /// Hold states answered with READY.
     pub ready_answers: u64,
     /// Trials abandoned mid-way (the plant lost us and restarted the trial); the
@@ -723,7 +726,7 @@ fn run_loop(
     };
     let mut wake = LatencyHistogram::new();
     let mut compute = LatencyHistogram::new();
-    let (mut answered, mut ready_answers) = (0u64, 0u64);
+    let (mut answered, mut ready_answers, mut saturated) = (0u64, 0u64, 0u64);
     let mut abandoned = 0u32;
     let mut skipped = Skipped {
         count: 0,
@@ -864,6 +867,7 @@ fn run_loop(
         wake.record_diff(t_receive, state.t_publish_ns);
         compute.record_diff(t_send, t_receive);
         answered += 1;
+        saturated += u64::from(out.saturated);
         if state.flags & FLAG_TRIAL_END != 0 {
             next_trial = state.trial + 1;
             joined = None;
@@ -897,6 +901,7 @@ fn run_loop(
         skipped: skipped.count,
         skipped_ticks: skipped.ticks,
         skipped_ticks_truncated: skipped.truncated,
+        saturated,
         ready_answers,
         trials_abandoned: abandoned,
         metrics_records_dropped: dropped,

@@ -1,13 +1,14 @@
 //! The paper's experiment with the default configuration (spec §5 anchor).
 
-use common::Config;
-use controller::run_lockstep;
-use controller::TrialMetrics;
+use common::{Config, TickId};
+use controller::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
 
 fn run() -> Vec<TrialMetrics> {
-    run_lockstep(&Config::default(), |_| {})
-        .expect("experiment runs")
-        .metrics
+    let r = run_lockstep(&Config::default(), |_| {}).expect("experiment runs");
+    // The law saturates at plant.torque-limit; the paper's experiment never
+    // reaches it, so the saturation changes none of its numbers.
+    assert_eq!(r.saturated, 0, "peak torques {:?}", r.max_abs_tau);
+    r.metrics
 }
 
 #[test]
@@ -92,21 +93,12 @@ fn memory_after_one_trial_is_the_sum_of_z() {
 
 /// The soak's finding, replayed offline: a 152 ms stall near the end of a
 /// trial (the arm decelerating to rest) with the torque held throughout
-/// swings joint 1 far off its path and asks for torques beyond the limit.
-/// With the default policy (hold the last torque for 10 misses, then brake)
-/// the arm stays near its path and every torque within the limit.
+/// swings joint 1 far off its path, and bringing it back asks for more than
+/// `plant.torque-limit`. With the default policy (hold the last torque for
+/// 10 misses, then brake) the arm stays near its path and the law never
+/// needs to saturate.
 #[test]
 fn long_outage_brakes_after_the_configured_misses() {
-    use common::TickId;
-    use controller::lockstep::{run_lockstep_with_faults, FaultPattern};
-    let outage = |trial: u32| {
-        let mut f = FaultPattern::default();
-        for index in 2647..2647 + 152 {
-            f.missed.insert(TickId { trial, index });
-            f.skipped.insert(TickId { trial, index });
-        }
-        f
-    };
     let run = |max_misses: &str| {
         let cfg = Config::load(
             None,
@@ -116,24 +108,68 @@ fn long_outage_brakes_after_the_configured_misses() {
             ],
         )
         .unwrap();
-        let r = run_lockstep_with_faults(&cfg, &outage(16), |_| {}).unwrap();
-        let limit = cfg.plant.torque_limit;
-        let within = r.max_abs_tau.iter().zip(&limit).all(|(t, l)| t <= l);
-        (r.metrics.last().unwrap().max_abs_e[0], within)
+        let r = run_lockstep_with_faults(&cfg, &outage(16, 2647, 152), |_| {}).unwrap();
+        (r.metrics.last().unwrap().max_abs_e[0], r.saturated)
     };
-    let (e_default, within_default) = run("10");
-    let (e_held, within_held) = run("4294967295");
+    let (e_default, saturated_default) = run("10");
+    let (e_held, saturated_held) = run("4294967295");
     assert!(
         e_default < 0.1,
         "joint 1 max |e| {e_default} rad with the brake"
     );
-    assert!(within_default, "every torque within plant.torque-limit");
+    assert_eq!(saturated_default, 0, "with the brake, no torque saturated");
     assert!(
         e_held > 0.3,
         "joint 1 max |e| {e_held} rad with the torque held"
     );
     assert!(
-        !within_held,
-        "held through the outage, it asks for more than the limit"
+        saturated_held > 0,
+        "held through the outage, the law asks for more than the limit"
     );
+}
+
+/// The fault that failed CI, replayed offline: a 132 ms outage in mid-motion
+/// (joint 1 near full speed). Braked, the arm falls far behind its path and
+/// the law asks for more than the limit on the way back; saturated, every
+/// torque is within the limit and the arm is pulled back. The outage's large
+/// errors stay in the learning memory (the law has no forgetting), so later
+/// trials stay somewhat worse than undisturbed ones, but they keep learning.
+#[test]
+fn outage_in_mid_motion_is_recovered_with_saturated_torques() {
+    let cfg = Config::load(None, &["task.trials=6".to_string()]).unwrap();
+    let undisturbed = run_lockstep(&cfg, |_| {}).unwrap();
+    let r = run_lockstep_with_faults(&cfg, &outage(3, 900, 132), |_| {}).unwrap();
+    assert!(r.saturated > 0, "the law had to saturate");
+    for (t, l) in r.max_abs_tau.iter().zip(&cfg.plant.torque_limit) {
+        assert!(t <= l, "applied {t} N m beyond the limit {l}");
+    }
+    let e = |m: &TrialMetrics| m.max_abs_e;
+    // Trial 3 is far off (the outage); trials 4-6 are back near the path ...
+    assert!(e(&r.metrics[2])[0] > 1.0, "{:?}", e(&r.metrics[2]));
+    for t in 3..6 {
+        for j in 0..3 {
+            let ratio = e(&r.metrics[t])[j] / e(&undisturbed.metrics[t])[j];
+            assert!(
+                ratio < 1.3,
+                "trial {} joint {}: {ratio:.3} x the undisturbed error",
+                t + 1,
+                j + 1
+            );
+        }
+    }
+    // ... and still learning.
+    for j in 0..3 {
+        assert!(e(&r.metrics[5])[j] < e(&r.metrics[3])[j], "joint {}", j + 1);
+    }
+}
+
+/// Ticks `start..start + len` of `trial` missed by the plant and never seen
+/// by the controller: an outage.
+fn outage(trial: u32, start: u32, len: u32) -> FaultPattern {
+    let mut f = FaultPattern::default();
+    for index in start..start + len {
+        f.missed.insert(TickId { trial, index });
+        f.skipped.insert(TickId { trial, index });
+    }
+    f
 }

@@ -51,6 +51,41 @@ pub struct PlantArgs {
     /// after each tick's scheduled time (a mis-programmed timer).
     #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
     pub fault_wake_late_us: u64,
+    /// FAULT INJECTION, for testing recovery from a host stall: at tick
+    /// INDEX of trial TRIAL (first attempt only), sleep MS ms past the tick,
+    /// as a hypervisor that deschedules the plant's vCPU would.
+    #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS", value_parser = parse_stall)]
+    pub fault_stall: Option<Stall>,
+}
+
+/// An injected stall of the plant (`--fault-stall`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stall {
+    /// The tick before which the plant stalls.
+    pub at: TickId,
+    /// How long (ms).
+    pub ms: u64,
+}
+
+fn parse_stall(s: &str) -> Result<Stall, String> {
+    let rule = "expected TRIAL:INDEX:MS, e.g. 3:1200:130";
+    let parts: Vec<&str> = s.split(':').collect();
+    let [trial, index, ms] = parts[..] else {
+        return Err(rule.into());
+    };
+    let num = |v: &str| {
+        v.trim()
+            .parse::<u64>()
+            .map_err(|_| format!("`{v}`: {rule}"))
+    };
+    let (trial, index, ms) = (num(trial)?, num(index)?, num(ms)?);
+    Ok(Stall {
+        at: TickId {
+            trial: u32::try_from(trial).map_err(|_| rule.to_string())?,
+            index: u32::try_from(index).map_err(|_| rule.to_string())?,
+        },
+        ms,
+    })
 }
 
 /// Deadline misses, by cause (design §3).
@@ -146,6 +181,9 @@ pub struct PlantReport {
     /// The injected late wake (us; 0 = none): see `--fault-wake-late-us`.
     #[serde(default)]
     pub fault_wake_late_us: u64,
+    /// The injected stall, if any: see `--fault-stall`.
+    #[serde(default)]
+    pub fault_stall: Option<Stall>,
 }
 
 /// Capacity of the preallocated lists of faulted ticks (plant misses, controller skips).
@@ -349,13 +387,19 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
             args.fault_wake_late_us
         );
     }
-    let mut report = run_loop(
-        &cfg,
-        &mut ports,
-        hold_limit_ticks.max(1),
-        args.fault_wake_late_us * 1000,
-    )?;
+    if let Some(st) = args.fault_stall {
+        eprintln!(
+            "plant: FAULT INJECTION: stalling {} ms before tick {} of trial {}",
+            st.ms, st.at.index, st.at.trial
+        );
+    }
+    let faults = Faults {
+        wake_late_ns: args.fault_wake_late_us * 1000,
+        stall: args.fault_stall,
+    };
+    let mut report = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults)?;
     report.fault_wake_late_us = args.fault_wake_late_us;
+    report.fault_stall = args.fault_stall;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -426,11 +470,18 @@ enum Mode {
 /// run; the `wait` policy returns to `Hold`, and the next READY restarts a
 /// trial from its start. A READY received mid-trial while answers are
 /// missing (a replacement controller) restarts at once.
+/// Injected faults (none in normal runs).
+#[derive(Debug, Clone, Copy)]
+struct Faults {
+    wake_late_ns: u64,
+    stall: Option<Stall>,
+}
+
 fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
     hold_limit_ticks: u64,
-    fault_wake_late_ns: u64,
+    mut faults: Faults,
 ) -> Result<PlantReport, ProcessError> {
     let ticks_per_trial = cfg.ticks_per_trial() as u32;
     let trials = cfg.task.trials;
@@ -472,7 +523,13 @@ fn run_loop(
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
-        let t_target = t_sched + fault_wake_late_ns;
+        let mut t_target = t_sched + faults.wake_late_ns;
+        if let (Some(st), Mode::Run { trial, index }) = (faults.stall, mode) {
+            if st.at == (TickId { trial, index }) && start_next.is_none() {
+                t_target += st.ms * 1_000_000;
+                faults.stall = None;
+            }
+        }
         while clock::now_ns() < t_target {
             if clock::sleep_until(t_target) == Wake::Interrupted
                 && common::signals::stop_requested()
@@ -745,6 +802,7 @@ fn run_loop(
         ],
         wake_latency_tails: stats.wake_tail.report(),
         fault_wake_late_us: 0,
+        fault_stall: None,
     })
 }
 
