@@ -205,11 +205,15 @@ pub fn gate(r: &JitterReport, b: &Baseline) -> Vec<Check> {
     }
     let completed = r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0);
     checks.push(Check {
-        what: "run completed (both processes exit 0)".into(),
-        value: format!(
-            "plant {:?}, controller {:?}",
-            r.run.exit_codes.plant, r.run.exit_codes.controller
-        ),
+        what: "run completed (exit codes plant, controller)".into(),
+        value: {
+            let code = |c: Option<i32>| c.map_or("killed".to_string(), |c| c.to_string());
+            format!(
+                "{}, {}",
+                code(r.run.exit_codes.plant),
+                code(r.run.exit_codes.controller)
+            )
+        },
         limit: "0, 0".into(),
         pass: completed,
         noise_sensitive: false,
@@ -391,10 +395,26 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
 }
 
 fn print_checks(checks: &[Check]) {
-    println!("{:<50} {:>12}  {:<44} verdict", "gate", "measured", "limit");
+    let width = |f: fn(&Check) -> &str, min: usize| {
+        checks
+            .iter()
+            .map(|c| f(c).len())
+            .max()
+            .unwrap_or(0)
+            .max(min)
+    };
+    let (w1, w2, w3) = (
+        width(|c| &c.what, 4),
+        width(|c| &c.value, 8),
+        width(|c| &c.limit, 5),
+    );
+    println!(
+        "{:<w1$} {:>w2$}  {:<w3$} verdict",
+        "gate", "measured", "limit"
+    );
     for c in checks {
         println!(
-            "{:<50} {:>12}  {:<44} {}",
+            "{:<w1$} {:>w2$}  {:<w3$} {}",
             c.what,
             c.value,
             c.limit,
