@@ -105,6 +105,16 @@ impl Case {
             .collect()
     }
 
+    /// Waits for both; asserts that both exited 0 (the loop recovered by
+    /// itself) and returns the plant's and controller `a`'s reports.
+    fn recovered(&self, plant: Child, ctrl: Child) -> (Value, Value) {
+        let (cc, cerr) = finish(ctrl);
+        let (pc, perr) = finish(plant);
+        assert_eq!(pc, Some(0), "the loop recovered by itself: {perr}");
+        assert_eq!(cc, Some(0), "{cerr}");
+        (self.json("plant.json"), self.json("controller-a.json"))
+    }
+
     fn wait_trials(&self, tag: &str, n: usize, limit: Duration) {
         let t = Instant::now();
         while self.trials(tag).len() < n {
@@ -331,12 +341,7 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     signal(&ctrl, libc::SIGSTOP);
     std::thread::sleep(Duration::from_millis(100));
     signal(&ctrl, libc::SIGCONT);
-    let (cc, cerr) = finish(ctrl);
-    let (pc, perr) = finish(plant);
-    assert_eq!(pc, Some(0), "the loop recovered by itself: {perr}");
-    assert_eq!(cc, Some(0), "{cerr}");
-    let p = c.json("plant.json");
-    let k = c.json("controller-a.json");
+    let (p, k) = c.recovered(plant, ctrl);
     assert!(
         u(&p["missed"]) >= 50,
         "a 100 ms hang misses about 100 ticks: {}",
@@ -370,12 +375,7 @@ fn plant_stalled_in_mid_motion_recovers_and_completes() {
     let c = Case::new("stall", 2, 3.0).with_set("controller.watchdog-ms=1000");
     let plant = c.plant(&["--fault-stall", "2:900:130"]);
     let ctrl = c.controller("a", &[]);
-    let (cc, cerr) = finish(ctrl);
-    let (pc, perr) = finish(plant);
-    assert_eq!(pc, Some(0), "the loop recovered by itself: {perr}");
-    assert_eq!(cc, Some(0), "{cerr}");
-    let p = c.json("plant.json");
-    let k = c.json("controller-a.json");
+    let (p, k) = c.recovered(plant, ctrl);
     assert!(
         u(&p["misses_by_cause"]["plant_woke_late"]) >= 120,
         "a 130 ms stall: {}",
