@@ -144,6 +144,18 @@ fn u(v: &Value) -> u64 {
     v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
 }
 
+/// A run's trials equal its replay's: as many, and every metric to the last bit.
+fn assert_same_bits(run: &[controller::TrialMetrics], replay: &[controller::TrialMetrics]) {
+    assert_eq!(
+        run.len(),
+        replay.len(),
+        "trials in the run and in its replay"
+    );
+    for (a, b) in run.iter().zip(replay) {
+        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
+    }
+}
+
 fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMetrics> {
     replay_run(cfg, plant, ctrl).metrics
 }
@@ -354,9 +366,7 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let rt = &c.trials("a");
     let off = replay(&c.cfg(), &p, &k);
     assert_eq!(rt.len(), 2);
-    for (a, b) in rt.iter().zip(&off) {
-        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
-    }
+    assert_same_bits(rt, &off);
     no_nodes_left(&c.prefix);
 }
 
@@ -392,9 +402,7 @@ fn plant_stalled_in_mid_motion_recovers_and_completes() {
     assert_eq!(u(&k["saturated"]), off.saturated);
     let rt = &c.trials("a");
     assert_eq!(rt.len(), 2);
-    for (a, b) in rt.iter().zip(&off.metrics) {
-        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
-    }
+    assert_same_bits(rt, &off.metrics);
     no_nodes_left(&c.prefix);
 }
 
@@ -465,10 +473,9 @@ fn bad_torques_are_rejected_counted_and_never_integrated() {
     // Every logged... every state stayed finite: the run equals its replay, in which
     // the fallback replaced each rejected torque.
     let off = replay(&c.cfg(), &p, &k);
-    for (a, b) in c.trials("a").iter().zip(&off) {
-        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
-        assert!(a.max_abs_e.iter().all(|x| x.is_finite()));
-    }
+    let rt = c.trials("a");
+    assert_same_bits(&rt, &off);
+    assert!(rt.iter().all(|a| a.max_abs_e.iter().all(|x| x.is_finite())));
 }
 
 #[test]
@@ -663,9 +670,7 @@ fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     );
     assert!(u(&k["skipped"]) > 0, "the stall skipped states");
     let off = replay(&c.cfg(), &p, &k);
-    for (a, b) in rt.iter().zip(&off) {
-        assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
-    }
+    assert_same_bits(&rt, &off);
     no_nodes_left(&c.prefix);
 }
 
