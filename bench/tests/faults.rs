@@ -34,6 +34,13 @@ impl Case {
         Case { dir, prefix, sets }
     }
 
+    /// A case that SIGSTOPs the controller for 100 ms: a VM stall on top must
+    /// not reach the loss limit (such a test is about riding the stop out,
+    /// not about the limit), so the limit is raised to 2000 misses.
+    fn riding_out_a_stop(name: &str, trials: u32, trial_seconds: f64) -> Case {
+        Case::new(name, trials, trial_seconds).with_set("plant.peer-lost-misses=2000")
+    }
+
     /// The same case with one more `--set`.
     fn with_set(mut self, set: &str) -> Case {
         self.sets.push(set.into());
@@ -343,10 +350,7 @@ fn resumed_controller_continues_bit_identically() {
 #[test]
 fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let c = Case::new("hang", 2, 1.0);
-    // The stop is 100 ms; a VM stall on top must not reach the loss limit
-    // (this test is about riding the stall out, not about the limit).
-    let c = c.with_set("plant.peer-lost-misses=2000");
+    let c = Case::riding_out_a_stop("hang", 2, 1.0);
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     std::thread::sleep(Duration::from_millis(900));
@@ -634,10 +638,7 @@ fn unusable_output_folder_is_an_error_before_the_run() {
 #[test]
 fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let c = Case::new("boundary", 3, 0.5);
-    // The stop is 100 ms; a VM stall on top must not reach the loss limit
-    // (this test is about riding the stall out, not about the limit).
-    let c = c.with_set("plant.peer-lost-misses=2000");
+    let c = Case::riding_out_a_stop("boundary", 3, 0.5);
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     // Trial 1 reported at about t = 0.5 s: stop the controller 50 ms before the
