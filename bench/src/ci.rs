@@ -185,7 +185,7 @@ pub fn gate(r: &JitterReport, b: &Baseline) -> Vec<Check> {
     });
     for (what, v, limit) in [
         (
-            "plant wake p99 / floor p99, median 1 s window",
+            "plant wake p99 / floor p99, median 1000-tick window",
             r.ratios.plant_wake_window_p99_over_floor,
             b.max_plant_wake_window_p99_over_floor,
         ),

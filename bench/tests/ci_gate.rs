@@ -1,8 +1,8 @@
 //! The CI jitter gate on short real runs: it passes on the committed
 //! baseline and fails, saying why, when 300 us of busy wait are injected
-//! into every controller cycle, and when the plant wakes 600 us late on
-//! every tick. Also: a jitter report round-trips through report.json, and
-//! `bench compare` flags the regression.
+//! into every controller cycle, and when the plant wakes late on every
+//! tick (3.6 ms of a 4 ms period). Also: a jitter report round-trips
+//! through report.json, and `bench compare` flags the regression.
 
 use bench::jitter::JitterReport;
 use std::path::PathBuf;
@@ -17,30 +17,26 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+/// A 3 s run with 1 s floors.
 fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
-    ci_with_floor(name, "1", extra)
+    let args: Vec<&str> = ["--duration", "3", "--floor-seconds", "1"]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect();
+    ci_run(name, &args)
 }
 
-fn ci_with_floor(name: &str, floor_s: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
+/// `bench ci` against the committed baseline, on its own service prefix.
+fn ci_run(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
     let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args([
-            "ci",
-            "--duration",
-            "3",
-            "--floor-seconds",
-            floor_s,
-            "--baseline",
-            baseline,
-            "--out",
-            dir.to_str().unwrap(),
-        ])
+        .args(["ci", "--baseline", baseline, "--out", dir.to_str().unwrap()])
         .args([
             "--set",
             &format!("services.prefix=ci-{}-{name}", std::process::id()),
         ])
-        .args(extra)
+        .args(args)
         .output()
         .unwrap();
     (out, dir)
@@ -122,33 +118,47 @@ fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
 #[test]
 fn latency_gate_fails_when_every_wake_is_late() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    // 600 us late on every tick: every 1 s window's p99 is over 600 us, while
-    // the floor's median window (of six, so that one bad second cannot move
-    // it) on any machine that can run the loop at all is far below 150 us.
+    // 3.6 ms late on every tick of a 4 ms period: every window's p99 is over
+    // 3.6 ms, so the ratio stays over its limit of 4 unless the floor's
+    // median window (of six, so that one bad stretch cannot move it) is over
+    // 900 us. At 1 kHz the lateness could be at most ~0.9 ms, and a noisy CI
+    // VM once measured a 205 us median floor window, which hid 600 us.
     // One attempt: this is a regression, not noise.
-    let (bad, dir) = ci_with_floor(
+    let (bad, dir) = ci_run(
         "late-wake",
-        "3",
-        &["--fault-wake-late-us", "600", "--attempts", "1"],
+        &[
+            "--duration",
+            "12",
+            "--floor-seconds",
+            "12",
+            "--fault-wake-late-us",
+            "3600",
+            "--attempts",
+            "1",
+            "--set",
+            "task.period-us=4000",
+            "--set",
+            "plant.deadline-us=4000",
+        ],
     );
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(
         bad.status.code(),
         Some(1),
-        "gate must fail with every wake 600 us late:\n{}\n{err}",
+        "gate must fail with every wake 3.6 ms late:\n{}\n{err}",
         String::from_utf8_lossy(&bad.stdout)
     );
     assert!(
-        err.contains("bench ci: FAIL: plant wake p99 / floor p99, median 1 s window"),
+        err.contains("bench ci: FAIL: plant wake p99 / floor p99, median 1000-tick window"),
         "says why: {err}"
     );
     let r: JitterReport =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
     let plant = r.run.plant.as_ref().unwrap();
-    assert_eq!(plant.fault_wake_late_us, 600);
+    assert_eq!(plant.fault_wake_late_us, 3600);
     let tails = &plant.wake_latency_tails;
     assert!(tails.tails_ns.len() >= 3, "{tails:?}");
-    assert!(tails.tails_ns.iter().all(|&t| t >= 600_000), "{tails:?}");
+    assert!(tails.tails_ns.iter().all(|&t| t >= 3_600_000), "{tails:?}");
     // The compute checks are unaffected by a late wake.
     let gate: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("gate.json")).unwrap()).unwrap();
