@@ -6,7 +6,8 @@
 //!   work, not scheduling luck;
 //! - zero misses caused by controller compute;
 //! - latency as ratios to the floors measured in the same run (the VM's
-//!   noise moves both), never as absolute figures; the plant's wake tail is
+//!   noise moves both), never as absolute figures: the plant's wake median
+//!   against the floor's catches a lateness on every tick; its wake tail is
 //!   compared window by window (the median second's p99), so that a few
 //!   seconds of VM stall during the loop but not during the floors cannot
 //!   fail it;
@@ -84,6 +85,9 @@ pub struct Baseline {
     pub factor: f64,
     /// Allowed absolute slack (us) on top of the factor.
     pub slack_us: f64,
+    /// Limit of the plant's wake p50 / the floor's wake p50 (a lateness on
+    /// every tick: stalls cannot move a median).
+    pub max_plant_wake_p50_over_floor: f64,
     /// Limit of the median window's plant wake p99 / the median window's floor p99.
     pub max_plant_wake_window_p99_over_floor: f64,
     /// Limit of state-to-torque p50 / ping-pong p50.
@@ -184,6 +188,11 @@ pub fn gate(r: &JitterReport, b: &Baseline) -> Vec<Check> {
         noise_sensitive: true,
     });
     for (what, v, limit) in [
+        (
+            "plant wake p50 / floor p50 (same run)",
+            r.ratios.plant_wake_p50_over_floor,
+            b.max_plant_wake_p50_over_floor,
+        ),
         (
             "plant wake p99 / floor p99, median 1000-tick window",
             r.ratios.plant_wake_window_p99_over_floor,
@@ -315,6 +324,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             compute: vec![fig(controller::process::hist::COMPUTE)?, fig(plant::process::hist::CYCLE_EXEC)?],
             factor: 3.0,
             slack_us: 50.0,
+            max_plant_wake_p50_over_floor: 3.0,
             max_plant_wake_window_p99_over_floor: 4.0,
             max_state_to_torque_p50_over_pingpong: 3.0,
         };
@@ -459,6 +469,7 @@ mod tests {
                 .unwrap();
         let b: Baseline = serde_json::from_str(&text).unwrap();
         assert_eq!(b.compute.len(), 2);
+        assert!(b.max_plant_wake_p50_over_floor > 1.0);
         assert!(b.max_plant_wake_window_p99_over_floor > 1.0);
     }
 }

@@ -1,8 +1,8 @@
 //! The CI jitter gate on short real runs: it passes on the committed
 //! baseline and fails, saying why, when 300 us of busy wait are injected
-//! into every controller cycle, and when the plant wakes late on every
-//! tick (3.6 ms of a 4 ms period). Also: a jitter report round-trips
-//! through report.json, and `bench compare` flags the regression.
+//! into every controller cycle, and when the plant wakes 600 us late on
+//! every tick. Also: a jitter report round-trips through report.json, and
+//! `bench compare` flags the regression.
 
 use bench::jitter::JitterReport;
 use std::path::PathBuf;
@@ -118,54 +118,69 @@ fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
 #[test]
 fn latency_gate_fails_when_every_wake_is_late() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    // 3.6 ms late on every tick of a 4 ms period: every window's p99 is over
-    // 3.6 ms, so the ratio stays over its limit of 4 unless the floor's
-    // median window (of six, so that one bad stretch cannot move it) is over
-    // 900 us. At 1 kHz the lateness could be at most ~0.9 ms, and a noisy CI
-    // VM once measured a 205 us median floor window, which hid 600 us.
+    // 600 us late on every tick. The median check fails unless the floor's
+    // p50 is over 200 us (600 / 3): VM stalls cannot move a median, and the
+    // worst floor p50 seen here, under a stall generator, was 37 us. The tail
+    // check is noisier by nature (CI once measured a 205 us median floor
+    // window, which hid the 600 us): it must fail whenever the floor's median
+    // window is under 150 us (600 / 4), and agree with its figures always.
     // One attempt: this is a regression, not noise.
     let (bad, dir) = ci_run(
         "late-wake",
         &[
             "--duration",
-            "12",
+            "3",
             "--floor-seconds",
-            "12",
+            "3",
             "--fault-wake-late-us",
-            "3600",
+            "600",
             "--attempts",
             "1",
-            "--set",
-            "task.period-us=4000",
-            "--set",
-            "plant.deadline-us=4000",
         ],
     );
     let err = String::from_utf8_lossy(&bad.stderr);
     assert_eq!(
         bad.status.code(),
         Some(1),
-        "gate must fail with every wake 3.6 ms late:\n{}\n{err}",
+        "gate must fail with every wake 600 us late:\n{}\n{err}",
         String::from_utf8_lossy(&bad.stdout)
     );
     assert!(
-        err.contains("bench ci: FAIL: plant wake p99 / floor p99, median 1000-tick window"),
+        err.contains("bench ci: FAIL: plant wake p50 / floor p50 (same run)"),
         "says why: {err}"
     );
     let r: JitterReport =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
     let plant = r.run.plant.as_ref().unwrap();
-    assert_eq!(plant.fault_wake_late_us, 3600);
+    assert_eq!(plant.fault_wake_late_us, 600);
     let tails = &plant.wake_latency_tails;
     assert!(tails.tails_ns.len() >= 3, "{tails:?}");
-    assert!(tails.tails_ns.iter().all(|&t| t >= 3_600_000), "{tails:?}");
-    // The compute checks are unaffected by a late wake.
+    assert!(tails.tails_ns.iter().all(|&t| t >= 600_000), "{tails:?}");
+
     let gate: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("gate.json")).unwrap()).unwrap();
     let checks = gate[0]["checks"].as_array().unwrap();
-    let p50 = checks
-        .iter()
-        .find(|c| c["what"] == "controller_compute p50")
-        .unwrap();
-    assert_eq!(p50["pass"], true);
+    let check = |what: &str| {
+        checks
+            .iter()
+            .find(|c| c["what"] == what)
+            .unwrap_or_else(|| panic!("no check {what}: {checks:?}"))
+            .clone()
+    };
+    let num = |v: &serde_json::Value| v.as_str().unwrap().parse::<f64>().unwrap();
+    let window = check("plant wake p99 / floor p99, median 1000-tick window");
+    assert_eq!(
+        window["pass"].as_bool().unwrap(),
+        num(&window["value"]) <= num(&window["limit"]),
+        "{window}"
+    );
+    let floor_window = r.floor_tails.median_ns().unwrap();
+    if floor_window < 150_000.0 {
+        assert_eq!(
+            window["pass"], false,
+            "floor window {floor_window} ns: {window}"
+        );
+    }
+    // The compute checks are unaffected by a late wake.
+    assert_eq!(check("controller_compute p50")["pass"], true);
 }
