@@ -42,6 +42,21 @@ fn ci_run(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
     (out, dir)
 }
 
+/// The gate exited 1 and named `check` among its failures.
+fn assert_gate_failed_on(out: &std::process::Output, check: &str, fault: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "gate must fail with {fault}:\n{}\n{err}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert!(
+        err.contains(&format!("bench ci: FAIL: {check}")),
+        "says why: {err}"
+    );
+}
+
 #[test]
 fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -56,17 +71,7 @@ fn gate_passes_on_baseline_and_fails_with_injected_busy_wait() {
     assert!(text.contains("bench ci: PASS"), "{text}");
 
     let (bad, bad_dir) = ci("fault", &["--fault-busy-us", "300"]);
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert_eq!(
-        bad.status.code(),
-        Some(1),
-        "gate must fail with 300 us injected:\n{}\n{err}",
-        String::from_utf8_lossy(&bad.stdout)
-    );
-    assert!(
-        err.contains("bench ci: FAIL: controller_compute p50"),
-        "says why: {err}"
-    );
+    assert_gate_failed_on(&bad, "controller_compute p50", "300 us injected");
 
     // The faulted run's report records the injection.
     let r: JitterReport =
@@ -138,16 +143,10 @@ fn latency_gate_fails_when_every_wake_is_late() {
             "1",
         ],
     );
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert_eq!(
-        bad.status.code(),
-        Some(1),
-        "gate must fail with every wake 600 us late:\n{}\n{err}",
-        String::from_utf8_lossy(&bad.stdout)
-    );
-    assert!(
-        err.contains("bench ci: FAIL: plant wake p50 / floor p50 (same run)"),
-        "says why: {err}"
+    assert_gate_failed_on(
+        &bad,
+        "plant wake p50 / floor p50 (same run)",
+        "every wake 600 us late",
     );
     let r: JitterReport =
         serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
