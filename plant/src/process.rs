@@ -394,12 +394,10 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         );
     }
     let faults = Faults {
-        wake_late_ns: args.fault_wake_late_us * 1000,
+        wake_late_us: args.fault_wake_late_us,
         stall: args.fault_stall,
     };
     let mut report = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults)?;
-    report.fault_wake_late_us = args.fault_wake_late_us;
-    report.fault_stall = args.fault_stall;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -462,6 +460,15 @@ enum Mode {
     Run { trial: u32, index: u32 },
 }
 
+/// Injected faults (none in normal runs), as given on the command line.
+#[derive(Debug, Clone, Copy)]
+struct Faults {
+    /// `--fault-wake-late-us`.
+    wake_late_us: u64,
+    /// `--fault-stall`.
+    stall: Option<Stall>,
+}
+
 /// The real-time loop. Everything it touches is allocated before the first tick.
 ///
 /// The plant starts in `Hold`: it publishes hold states each tick until a
@@ -470,19 +477,15 @@ enum Mode {
 /// run; the `wait` policy returns to `Hold`, and the next READY restarts a
 /// trial from its start. A READY received mid-trial while answers are
 /// missing (a replacement controller) restarts at once.
-/// Injected faults (none in normal runs).
-#[derive(Debug, Clone, Copy)]
-struct Faults {
-    wake_late_ns: u64,
-    stall: Option<Stall>,
-}
-
 fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
     hold_limit_ticks: u64,
-    mut faults: Faults,
+    faults: Faults,
 ) -> Result<PlantReport, ProcessError> {
+    let wake_late_ns = faults.wake_late_us * 1000;
+    // Taken (once) when it fires; the report records `faults` as given.
+    let mut pending_stall = faults.stall;
     let ticks_per_trial = cfg.ticks_per_trial() as u32;
     let trials = cfg.task.trials;
     let period_ns = cfg.period_ns();
@@ -523,11 +526,11 @@ fn run_loop(
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
-        let mut t_target = t_sched + faults.wake_late_ns;
-        if let (Some(st), Mode::Run { trial, index }) = (faults.stall, mode) {
+        let mut t_target = t_sched + wake_late_ns;
+        if let (Some(st), Mode::Run { trial, index }) = (pending_stall, mode) {
             if st.at == (TickId { trial, index }) && start_next.is_none() {
                 t_target += st.ms * 1_000_000;
-                faults.stall = None;
+                pending_stall = None;
             }
         }
         while clock::now_ns() < t_target {
@@ -801,8 +804,8 @@ fn run_loop(
             StoredHistogram::new(hist::SLACK, &stats.slack),
         ],
         wake_latency_tails: stats.wake_tail.report(),
-        fault_wake_late_us: 0,
-        fault_stall: None,
+        fault_wake_late_us: faults.wake_late_us,
+        fault_stall: faults.stall,
     })
 }
 
