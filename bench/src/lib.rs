@@ -15,3 +15,4 @@ pub mod plots;
 pub mod report;
 pub mod run;
 pub mod steps;
+pub mod study;

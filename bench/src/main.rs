@@ -31,6 +31,8 @@ enum Command {
     Doctor(bench::doctor::DoctorArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
+    /// The Q-filter cutoff sweep behind the robust learning law's defaults (long offline runs).
+    Study(bench::study::StudyArgs),
     /// The plant process (what `bench run` starts; same as the `plant` binary).
     Plant(plant::process::PlantArgs),
     /// The controller process (what `bench run` starts; same as the `controller` binary).
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
         Command::Ci(a) => exit_for(bench::ci::run(a)),
         Command::Doctor(a) => exit_for(bench::doctor::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
+        Command::Study(a) => exit_for(bench::study::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),
         Command::Steps(a) => exit_for(bench::steps::run(a).map(|_| 0)),

@@ -27,6 +27,11 @@ pub struct OfflineArgs {
 /// Runs `bench offline`.
 pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let cfg = args.config.load(&args.task.overrides())?;
+    if cfg.task.trials == 0 {
+        anyhow::bail!(
+            "bench offline needs a finite task.trials (0 means run until stopped, which only a real-time run can do): give --trials N"
+        );
+    }
     let out = report::prepare_out_dir(
         &args
             .out
@@ -48,6 +53,9 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let result = controller::run_lockstep(&cfg, |m| println!("{}", report::trial_row(m)))
         .context("the plant refused to integrate")?;
     let wall = result.wall.as_secs_f64();
+    if let Some(line) = report::learning_summary(&result.metrics) {
+        println!("{line}");
+    }
     println!(
         "wall time {:.3} s for {} ticks ({:.2} us per tick); max |tau| = [{:.1}, {:.1}, {:.1}] N m",
         wall,
@@ -82,6 +90,9 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     .context("writing report.json")?;
     let mut files = vec![out.join("metrics.csv"), out.join("report.json")];
     if !args.no_plots {
+        let gain = out.join("trial_to_trial_gain.png");
+        crate::plots::write_gain_plot(&gain, &rep.conditions.frequency)?;
+        files.push(gain);
         files.extend(write_experiment_figures(
             &out,
             &cfg,

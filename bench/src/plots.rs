@@ -61,14 +61,15 @@ pub struct Panel<'a> {
     pub series: Vec<Series<'a>>,
 }
 
-/// Distinguishable colours for up to six series.
-pub const PALETTE: [RGBColor; 6] = [
+/// Distinguishable colours for up to seven series.
+pub const PALETTE: [RGBColor; 7] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
     RGBColor(255, 127, 14),
     RGBColor(148, 103, 189),
     RGBColor(90, 90, 90),
+    RGBColor(140, 86, 75),
 ];
 
 fn bounds(series: &[Series], log_y: bool) -> (f64, f64, f64, f64) {
@@ -172,7 +173,12 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                 .map_err(|e| e.to_string())?;
         }};
     }
-    if p.log_x {
+    if p.log_x && !p.log_y {
+        let (lx0, lx1) = (x0.max(0.1) / 1.3, x1 * 1.3);
+        body!(builder
+            .build_cartesian_2d((lx0..lx1).log_scale(), y0..y1)
+            .map_err(|e| e.to_string())?);
+    } else if p.log_x {
         let (lx0, lx1) = (x0.max(0.1) / 1.3, x1 * 1.3);
         body!(builder
             .build_cartesian_2d((lx0..lx1).log_scale(), (y0..y1).log_scale())
@@ -214,6 +220,71 @@ pub fn draw_grid(
         root.present().map_err(std::io::Error::other)
     })
     .map_err(|e| err(e.to_string()))
+}
+
+/// The trial-to-trial gain per frequency of both learning laws, with the
+/// line at 1 above which an error component grows from trial to trial; the
+/// lower panel shows what that gain does to a component over 1000 trials.
+pub fn write_gain_plot(
+    path: &Path,
+    f: &controller::frequency::FrequencyCondition,
+) -> Result<(), PlotError> {
+    let pts = |power: i32, g: fn(&controller::frequency::GainPoint) -> f64| -> Points {
+        f.points
+            .iter()
+            .map(|p| (p.hz, g(p).powi(power).clamp(1e-12, 1e12)))
+            .collect()
+    };
+    let all = [pts(1, |p| p.paper), pts(1, |p| p.robust)];
+    let near = [pts(1000, |p| p.paper), pts(1000, |p| p.robust)];
+    let one: Points = f.points.iter().map(|p| (p.hz, 1.0)).collect();
+    let robust_label = format!("robust ({})", f.q_filter);
+    fn lines(data: &[Points; 2]) -> Vec<Series<'_>> {
+        vec![
+            Series {
+                label: "paper",
+                color: PALETTE[1],
+                points: &data[0],
+                dashed: false,
+            },
+            Series {
+                label: "robust",
+                color: PALETTE[0],
+                points: &data[1],
+                dashed: false,
+            },
+        ]
+    }
+    let mut top = lines(&all);
+    let mut bottom = lines(&near);
+    for s in [&mut top, &mut bottom] {
+        s[1].label = &robust_label;
+        s.push(Series {
+            label: "1 (no growth)",
+            color: PALETTE[5],
+            points: &one,
+            dashed: true,
+        });
+    }
+    let panels = [
+        Panel {
+            title: "trial-to-trial gain, worst over the trajectory",
+            x_label: "frequency (Hz)",
+            y_label: "gain per trial",
+            log_y: false,
+            log_x: true,
+            series: top,
+        },
+        Panel {
+            title: "the same over 1000 trials (gain^1000): above 1 grows",
+            x_label: "frequency (Hz)",
+            y_label: "gain over 1000 trials",
+            log_y: true,
+            log_x: true,
+            series: bottom,
+        },
+    ];
+    draw_grid(path, (1000, 1100), 2, 1, &panels)
 }
 
 /// Writes the experiment's figures into `dir` and returns the files written:

@@ -105,9 +105,51 @@ pub fn utc_stamp(secs: u64) -> String {
     )
 }
 
-/// One line of the per-trial table.
+/// One line on what the robust law's policy did over the trials (None in
+/// paper mode, where every trial is learned from).
+pub fn learning_summary(trials: &[TrialMetrics]) -> Option<String> {
+    use controller::TrialVerdict;
+    let verdicts: Vec<TrialVerdict> = trials.iter().filter_map(|m| m.learning).collect();
+    if verdicts.is_empty() {
+        return None;
+    }
+    let count = |f: fn(&TrialVerdict) -> bool| verdicts.iter().filter(|v| f(v)).count();
+    let restored: Vec<String> = trials
+        .iter()
+        .filter_map(|m| match m.learning {
+            Some(TrialVerdict::RestoredBest { best_trial }) => {
+                Some(format!("after trial {} (to trial {best_trial})", m.trial))
+            }
+            _ => None,
+        })
+        .take(10)
+        .collect();
+    Some(format!(
+        "learning (robust): {} trials learned from, {} discarded (too many misses), {} supervisor restores{}",
+        count(|v| matches!(v, TrialVerdict::Learned)),
+        count(|v| matches!(v, TrialVerdict::Discarded { .. })),
+        count(|v| matches!(v, TrialVerdict::RestoredBest { .. })),
+        if restored.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", restored.join(", "))
+        }
+    ))
+}
+
+/// One line of the per-trial table (robust mode: a trial not learned from
+/// as usual says so at the end of its row).
 pub fn trial_row(m: &TrialMetrics) -> String {
-    format!(
+    let note = match m.learning {
+        Some(controller::TrialVerdict::Discarded { misses }) => {
+            format!("  not learned from ({misses} misses)")
+        }
+        Some(controller::TrialVerdict::RestoredBest { best_trial }) => {
+            format!("  supervisor: restored trial {best_trial}'s memory")
+        }
+        _ => String::new(),
+    };
+    let row = format!(
         "{:>5}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}",
         m.trial,
         m.max_abs_e[0],
@@ -119,7 +161,8 @@ pub fn trial_row(m: &TrialMetrics) -> String {
         m.max_abs_ed[0],
         m.max_abs_ed[1],
         m.max_abs_ed[2]
-    )
+    );
+    row + &note
 }
 
 /// Header of the per-trial table.
@@ -228,6 +271,7 @@ mod tests {
             rms_e: [0.0; 3],
             max_abs_ed: [1e-300; 3],
             samples: 1,
+            learning: None,
         };
         let csv = metrics_csv(&[m]);
         let mut lines = csv.lines();

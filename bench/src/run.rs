@@ -92,7 +92,11 @@ pub struct ReplayCheck {
 pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
     let p = r.plant.as_ref()?;
     let c = r.controller.as_ref()?;
-    if p.exit != plant::process::PlantExit::Completed
+    // A run until stopped ends by a signal: its completed trials are replayed.
+    let until_stopped =
+        cfg.task.trials == 0 && p.exit == plant::process::PlantExit::StoppedBySignal;
+    if (p.exit != plant::process::PlantExit::Completed && !until_stopped)
+        || r.trials.is_empty()
         || p.restarts > 0
         || c.first_trial != 1
         || p.missed_ticks_truncated
@@ -104,10 +108,15 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
         missed: p.missed_ticks.iter().copied().collect(),
         skipped: c.skipped_ticks.iter().copied().collect(),
     };
-    let offline = controller::run_lockstep_with_faults(cfg, &faults, |_| {}).ok()?;
+    let mut replay_cfg = cfg.clone();
+    if until_stopped {
+        replay_cfg.task.trials = r.trials.len() as u32;
+    }
+    let offline = controller::run_lockstep_with_faults(&replay_cfg, &faults, |_| {}).ok()?;
     let mut first_difference = None;
     for (a, b) in r.trials.iter().zip(&offline.metrics) {
-        if a.bits() != b.bits() && first_difference.is_none() {
+        let same = a.bits() == b.bits() && a.learning == b.learning;
+        if !same && first_difference.is_none() {
             first_difference = Some(format!("trial {}: run {:?} vs replay {:?}", a.trial, a, b));
         }
     }
@@ -388,7 +397,14 @@ pub fn run_loop_processes(
                 )
             });
             let last = last.unwrap_or_else(|| "-".into());
-            if tty {
+            if tty && total_trials == 0 {
+                eprint!(
+                    "\rtrial {} (until stopped: Ctrl-C)  last max|e| {}  misses {}   ",
+                    done.len() + 1,
+                    last,
+                    misses
+                );
+            } else if tty {
                 let width = 30usize;
                 let filled = (done.len() * width) / total_trials.max(1) as usize;
                 eprint!(
@@ -401,15 +417,15 @@ pub fn run_loop_processes(
                     misses
                 );
             } else {
+                let of = if total_trials == 0 {
+                    String::new()
+                } else {
+                    format!("/{total_trials}")
+                };
                 for m in done.iter().skip(shown) {
                     eprintln!(
-                        "trial {}/{} done: max|e| {:.3e} {:.3e} {:.3e}, plant misses so far {}",
-                        m.trial,
-                        total_trials,
-                        m.max_abs_e[0],
-                        m.max_abs_e[1],
-                        m.max_abs_e[2],
-                        misses
+                        "trial {}{of} done: max|e| {:.3e} {:.3e} {:.3e}, plant misses so far {}",
+                        m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], misses
                     );
                 }
             }
@@ -532,11 +548,13 @@ pub fn counts_summary(r: &RunReport) -> String {
             c.allocations.cycles
         ));
         s.push_str(&format!(
-            "controller: wait {}, answered {}, skipped {}, saturated at plant.torque-limit {}\n",
+            "controller: wait {}, answered {}, skipped {}, saturated at plant.torque-limit {}; learning memories copied on the real-time thread {} (received {})\n",
             c.wait.name(),
             c.answered,
             c.skipped,
-            c.saturated
+            c.saturated,
+            c.memory_copies_on_rt_thread,
+            c.memories_received
         ));
     }
     if let Some(o) = &r.observer {
@@ -579,15 +597,26 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
             .unwrap_or_else(|| report::default_out_dir("run")),
     )?;
     common::signals::install_stop_handlers()?;
+    let trials = match cfg.task.trials {
+        0 => "trials until stopped (SIGINT/SIGTERM),".to_string(),
+        n => format!("{n} trials x"),
+    };
     println!(
-        "bench run: {} trials x {} s at {} us, wait {}, prefix `{}`, output {}",
-        cfg.task.trials,
+        "bench run: {} {} s at {} us, wait {}, learning {}, prefix `{}`, output {}",
+        trials,
         cfg.task.trial_seconds,
         cfg.task.period_us,
         cfg.controller.wait.name(),
+        cfg.controller.learning.name(),
         cfg.services.prefix,
         dir.display()
     );
+    if cfg.task.trials == 0 && !args.no_observer {
+        eprintln!(
+            "note: a run until stopped logs every sample (about {} per hour); --no-observer leaves them out",
+            human_bytes(3_600_000_000 / cfg.task.period_us.max(1) * SAMPLE_LOG_BYTES_PER_TICK)
+        );
+    }
     let cfg_args = args.config.to_args(&extra);
     let lr = run_loop_processes(
         &cfg,
@@ -601,6 +630,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     println!("{}", report::trial_header());
     for m in &r.trials {
         println!("{}", report::trial_row(m));
+    }
+    if let Some(line) = report::learning_summary(&r.trials) {
+        println!("{line}");
     }
     print!("{}", timing_summary(r));
     let mut problems = lr.problems.clone();
@@ -632,6 +664,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
                 if let Err(e) = crate::plots::write_experiment_figures(&dir, &cfg, &r.trials, &o.first, &o.last) {
                     problems.push(e.to_string());
                 }
+            }
+            Some(_) if cfg.task.trials == 0 => {
+                println!("note: the paper's figures need a fixed task.trials (a run until stopped has no last trial)")
             }
             Some(_) => problems.push("paper figures skipped: the observer did not see every state of the first and last trial".into()),
             None => {}

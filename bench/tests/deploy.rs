@@ -98,8 +98,14 @@ fn install_into_destdir_then_uninstall() {
     )
     .unwrap();
     assert!(ctrl.contains("--resume-if-present") && ctrl.contains("Restart=always"));
-    common::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
+    let installed = common::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
         .expect("installed config is valid");
+    // A deployment learns until stopped, which only the robust law survives.
+    assert_eq!(installed.task.trials, 0);
+    assert_eq!(
+        installed.controller.learning,
+        common::config::LearningMode::Robust
+    );
     let installed_plant = dest.join("opt/puma/bin/plant");
     assert!(Command::new(&installed_plant)
         .arg("--version")

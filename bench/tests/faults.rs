@@ -178,13 +178,18 @@ fn replay_run(cfg: &Config, plant: &Value, ctrl: &Value) -> controller::Lockstep
     controller::run_lockstep_with_faults(cfg, &faults, |_| {}).unwrap()
 }
 
-/// The memory the resumed controller started from: the checkpoint of trial 2,
-/// kept aside by the test before the resumed run overwrote it.
-fn resumed_memory(c: &Case) -> Vec<[f64; 3]> {
+/// The learning state the resumed controller started from: the checkpoint
+/// of trial 2 (memory, supervisor, best memory), kept aside by the test
+/// before the resumed run overwrote it.
+fn resumed_state(c: &Case) -> controller::Resume {
     let cfg = c.cfg();
-    controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &cfg)
-        .unwrap()
-        .sums
+    let p = controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &cfg).unwrap();
+    controller::Resume {
+        first_trial: p.completed_trials + 1,
+        memory: controller::LearningMemory::from_sums(p.sums),
+        supervisor: p.supervisor,
+        best_memory: p.best_sums,
+    }
 }
 
 fn no_nodes_left(prefix: &str) {
@@ -247,8 +252,21 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
 
 #[test]
 fn resumed_controller_continues_bit_identically() {
+    resume_continues_bit_identically(Case::new("resume", 5, 0.5));
+}
+
+/// Robust learning: the checkpoint brings back the last memory and the
+/// supervisor's best memory, and the plant's waits between trials do not
+/// count as restarts.
+#[test]
+fn resumed_robust_controller_continues_bit_identically() {
+    resume_continues_bit_identically(
+        Case::new("resume-robust", 5, 0.5).with_set("controller.learning=robust"),
+    );
+}
+
+fn resume_continues_bit_identically(c: Case) {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let c = Case::new("resume", 5, 0.5);
     let plant = c.plant(&["--wait-for-controller"]);
     let first = c.controller("a", &[]);
     // Kill it during trial 3 (trials 1 and 2 are checkpointed).
@@ -314,15 +332,20 @@ fn resumed_controller_continues_bit_identically() {
             assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
         }
     }
-    // Replay from the checkpoint's memory itself: what the resumed controller had.
-    let from_ck = controller::run_lockstep_from(
-        &cfg,
-        3,
-        controller::LearningMemory::from_sums(resumed_memory(&c)),
-        &faults,
-        |_| {},
-    )
-    .unwrap();
+    // Replay from the checkpoint's learning state itself: what the resumed controller had.
+    let state = resumed_state(&c);
+    if cfg.controller.learning == common::config::LearningMode::Robust {
+        assert!(
+            state.supervisor.best.is_some() && state.best_memory.is_some(),
+            "the robust checkpoint keeps the best memory"
+        );
+        assert!(
+            u(&p["restarts"]) >= 1,
+            "the interrupted trial was restarted"
+        );
+        assert!(u(&p["hold_ticks"]) >= 4, "the plant held between trials");
+    }
+    let from_ck = controller::run_lockstep_from(&cfg, state, &faults, |_| {}).unwrap();
     assert_eq!(from_ck.metrics.len(), 3);
     for (a, b) in resumed.iter().zip(&from_ck.metrics) {
         assert_eq!(
@@ -331,6 +354,7 @@ fn resumed_controller_continues_bit_identically() {
             "resumed trial {} equals the replay from its checkpoint",
             a.trial
         );
+        assert_eq!(a.learning, b.learning, "trial {}", a.trial);
     }
     // And with no fault anywhere, trials 3-5 equal the plain offline experiment.
     if clean_12 && faults.missed.is_empty() && faults.skipped.is_empty() {
@@ -558,7 +582,10 @@ fn plant_with_another_wire_layout_is_named_at_connect() {
         "{err}"
     );
     assert!(
-        err.contains("speaks wire layout version 999, this build speaks version 1"),
+        err.contains(&format!(
+            "speaks wire layout version 999, this build speaks version {}",
+            common::wire::WIRE_LAYOUT_VERSION
+        )),
         "{err}"
     );
 }
@@ -823,4 +850,109 @@ fn disk_full_during_the_run_loses_no_report_and_no_checkpoint() {
         assert!(!name.contains(".tmp"), "temporary left behind: {name}");
     }
     let _ = std::fs::remove_dir_all(&c.dir);
+}
+
+/// Robust learning: a trial hit by a 130 ms plant stall (over 100 misses,
+/// more than `controller.learn-max-misses`) is not learned from; the run
+/// still equals its replay, verdicts included; the real-time thread never
+/// copies a memory (each next memory arrives by an O(1) swap).
+#[test]
+fn robust_stall_is_not_learned_from_and_the_run_replays() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("robust-stall", 4, 1.0)
+        .with_set("controller.learning=robust")
+        .with_set("controller.watchdog-ms=1000");
+    let plant = c.plant(&["--fault-stall", "2:500:130"]);
+    let ctrl = c.controller("a", &[]);
+    let (p, k) = c.recovered(plant, ctrl);
+    assert!(
+        u(&p["misses_by_cause"]["plant_woke_late"]) >= 120,
+        "{}",
+        p["misses_by_cause"]
+    );
+    assert_eq!(u(&p["restarts"]), 0);
+    assert!(u(&p["hold_ticks"]) >= 3, "the plant held between trials");
+    let rt = c.trials("a");
+    assert_eq!(rt.len(), 4);
+    let Some(controller::TrialVerdict::Discarded { misses }) = rt[1].learning else {
+        panic!("trial 2 was learned from: {:?}", rt[1].learning)
+    };
+    assert!(misses >= 120, "{misses}");
+    let off = replay_run(&c.cfg(), &p, &k);
+    assert_same_bits(&rt, &off.metrics);
+    for (a, b) in rt.iter().zip(&off.metrics) {
+        assert_eq!(a.learning, b.learning, "trial {}", a.trial);
+    }
+    assert_eq!(u(&k["memory_copies_on_rt_thread"]), 0);
+    assert_eq!(u(&k["memories_received"]), 3, "one per trial boundary");
+    no_nodes_left(&c.prefix);
+}
+
+/// `task.trials = 0` runs until SIGTERM, then stops cleanly: both exit 0,
+/// every completed trial equals its replay.
+#[test]
+fn run_until_stopped_ends_on_sigterm_and_replays() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("forever", 0, 0.2).with_set("controller.learning=robust");
+    let run = bench()
+        .arg("run")
+        .args(c.set_args())
+        .args(["--no-plots", "--out", c.path("run").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !c.path("run/trials.jsonl").exists()
+        || std::fs::read_to_string(c.path("run/trials.jsonl"))
+            .unwrap()
+            .lines()
+            .count()
+            < 6
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "6 trials within 30 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    signal(&run, libc::SIGTERM);
+    let o = run.wait_with_output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let r = serde_json::from_slice::<Value>(&std::fs::read(c.path("run/report.json")).unwrap())
+        .unwrap();
+    assert_eq!(r["plant"]["exit"], "stopped-by-signal");
+    // Both got the SIGTERM; the controller may see the plant's goodbye first.
+    let ce = r["controller"]["exit"].as_str().unwrap();
+    assert!(["stopped-by-signal", "plant-stopped"].contains(&ce), "{ce}");
+    assert!(r["trials"].as_array().unwrap().len() >= 6);
+    assert_eq!(r["replay"]["identical"], true, "{}", r["replay"]);
+    assert_eq!(u(&r["controller"]["memory_copies_on_rt_thread"]), 0);
+    assert!(out.contains("learning (robust):"), "{out}");
+    no_nodes_left(&c.prefix);
+}
+
+/// The paper's law left to learn destroys the arm: `task.trials = 0` is
+/// refused with exit 2, naming the key and why.
+#[test]
+fn run_until_stopped_in_paper_mode_is_refused() {
+    for role in ["run", "plant", "controller"] {
+        let o = bench()
+            .arg(role)
+            .args(["--set", "task.trials=0"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{role}: {err}");
+        assert!(
+            err.contains("task.trials") && err.contains("robust") && err.contains("diverges"),
+            "{role}: {err}"
+        );
+    }
 }

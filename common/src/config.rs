@@ -140,7 +140,30 @@ impl WaitStrategy {
     }
 }
 
-/// `[controller]`: gains and waiting.
+/// Which learning law the controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LearningMode {
+    /// The paper's law exactly: S_k = S_{k-1} + z_k, no filter, no supervisor.
+    /// Reproduces the paper's experiment; diverges after some hundreds of trials.
+    Paper,
+    /// S_k = Q[γ (S_{k-1} + z_k)] with a zero-phase low-pass Q-filter applied
+    /// once per trial, plus the learning supervisor. For loops that learn
+    /// for as long as they run.
+    Robust,
+}
+
+impl LearningMode {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Robust => "robust",
+        }
+    }
+}
+
+/// `[controller]`: gains, learning and waiting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct ControllerConfig {
@@ -152,6 +175,22 @@ pub struct ControllerConfig {
     pub kp: JointVec,
     /// alpha in z = e' + alpha e.
     pub alpha: f64,
+    /// Learning law: the paper's, or the robust one for indefinite learning.
+    pub learning: LearningMode,
+    /// Robust mode: order of the Butterworth Q-filter (run forwards and
+    /// backwards, so the zero-phase filter has twice this order).
+    pub q_filter_order: u32,
+    /// Robust mode: cutoff of the Q-filter (Hz), below the Nyquist frequency.
+    pub q_filter_cutoff_hz: f64,
+    /// Robust mode: forgetting factor γ in (0, 1] (1 = no forgetting).
+    pub forgetting: f64,
+    /// Robust mode: the supervisor acts when a trial's max |e| exceeds this
+    /// factor times the best trial's.
+    pub supervisor_factor: f64,
+    /// Robust mode: ... for this many learned trials in a row.
+    pub supervisor_trials: u32,
+    /// Robust mode: a trial with more plant misses than this is not learned from.
+    pub learn_max_misses: u32,
     /// Wait strategy.
     pub wait: WaitStrategy,
     /// Hybrid strategy: stop sleeping this long before the expected tick (us).
@@ -284,7 +323,9 @@ raw_mirror!(RawModel => ModelConfig {
     stiction_limit: JointVec, substeps: u32,
 });
 raw_mirror!(RawController => ControllerConfig {
-    eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, wait: WaitStrategy,
+    eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, learning: LearningMode,
+    q_filter_order: u32, q_filter_cutoff_hz: f64, forgetting: f64, supervisor_factor: f64,
+    supervisor_trials: u32, learn_max_misses: u32, wait: WaitStrategy,
     hybrid_early_us: u64, watchdog_ms: u64,
 });
 raw_mirror!(RawPlant => PlantConfig {
@@ -472,8 +513,12 @@ impl Config {
                 );
             }
         }
-        if t.trials == 0 {
-            bad("task.trials", "0".into(), "must be at least 1");
+        if t.trials == 0 && self.controller.learning == LearningMode::Paper {
+            bad(
+                "task.trials",
+                "0".into(),
+                "0 (run until stopped) needs controller.learning = \"robust\": the paper's law diverges after about 600 trials (docs/learning.md)",
+            );
         }
         let tr = &self.trajectory;
         finite_vec(&mut bad, "trajectory.amplitude", &tr.amplitude, false);
@@ -516,6 +561,7 @@ impl Config {
                 "must be a finite number >= 0",
             );
         }
+        validate_learning(&mut bad, c, period_ok.then_some(t.period_us));
         if period_ok && c.hybrid_early_us >= t.period_us {
             bad(
                 "controller.hybrid-early-us",
@@ -609,6 +655,68 @@ impl Config {
             1 => Err(errs.pop().expect("one error")),
             _ => Err(ConfigError::Many(errs)),
         }
+    }
+}
+
+/// The robust-learning keys (checked in every mode, so a file switched to
+/// `robust` later is already valid).
+fn validate_learning(
+    bad: &mut impl FnMut(&str, String, &str),
+    c: &ControllerConfig,
+    period_us: Option<u64>,
+) {
+    if c.q_filter_order == 0 {
+        bad(
+            "controller.q-filter-order",
+            "0".into(),
+            "must be at least 1",
+        );
+    } else if c.q_filter_order > 8 {
+        bad(
+            "controller.q-filter-order",
+            c.q_filter_order.to_string(),
+            "must be at most 8",
+        );
+    }
+    let f = c.q_filter_cutoff_hz;
+    if !(f.is_finite() && f > 0.0) {
+        bad(
+            "controller.q-filter-cutoff-hz",
+            fmt_f(f),
+            "must be a finite number > 0",
+        );
+    } else if let Some(p) = period_us {
+        let nyquist = 0.5e6 / p as f64;
+        if f >= nyquist {
+            bad(
+                "controller.q-filter-cutoff-hz",
+                fmt_f(f),
+                &format!(
+                    "must be below the Nyquist frequency, {nyquist} Hz at task.period-us = {p}"
+                ),
+            );
+        }
+    }
+    if !(c.forgetting.is_finite() && c.forgetting > 0.0 && c.forgetting <= 1.0) {
+        bad(
+            "controller.forgetting",
+            fmt_f(c.forgetting),
+            "must be in (0, 1] (1 = no forgetting)",
+        );
+    }
+    if !(c.supervisor_factor.is_finite() && c.supervisor_factor > 1.0) {
+        bad(
+            "controller.supervisor-factor",
+            fmt_f(c.supervisor_factor),
+            "must be a finite number > 1",
+        );
+    }
+    if c.supervisor_trials == 0 {
+        bad(
+            "controller.supervisor-trials",
+            "0".into(),
+            "must be at least 1",
+        );
     }
 }
 
@@ -798,7 +906,59 @@ mod tests {
             "task.trial-seconds=0.0015",
             &["task.trial-seconds", "whole number of periods"],
         ),
-        ("task.trials=0", &["task.trials", "at least 1"]),
+        (
+            "task.trials=0",
+            &[
+                "task.trials",
+                "= 0",
+                "robust",
+                "diverges after about 600 trials",
+            ],
+        ),
+        (
+            "controller.learning=\"sometimes\"",
+            &["controller.learning", "unknown variant"],
+        ),
+        (
+            "controller.q-filter-cutoff-hz=500",
+            &[
+                "controller.q-filter-cutoff-hz",
+                "= 500",
+                "below the Nyquist frequency, 500 Hz",
+            ],
+        ),
+        (
+            "controller.q-filter-cutoff-hz=0",
+            &["controller.q-filter-cutoff-hz", "> 0"],
+        ),
+        (
+            "controller.q-filter-order=0",
+            &["controller.q-filter-order", "at least 1"],
+        ),
+        (
+            "controller.q-filter-order=9",
+            &["controller.q-filter-order", "at most 8"],
+        ),
+        (
+            "controller.forgetting=0",
+            &["controller.forgetting", "(0, 1]"],
+        ),
+        (
+            "controller.forgetting=1.5",
+            &["controller.forgetting", "(0, 1]"],
+        ),
+        (
+            "controller.supervisor-factor=1",
+            &["controller.supervisor-factor", "> 1"],
+        ),
+        (
+            "controller.supervisor-trials=0",
+            &["controller.supervisor-trials", "at least 1"],
+        ),
+        (
+            "controller.learn-max-misses=-1",
+            &["controller.learn-max-misses", "invalid value"],
+        ),
         (
             "trajectory.amplitude=[2.0, nan, 0.5]",
             &["trajectory.amplitude[1]", "finite"],

@@ -9,7 +9,7 @@
 use iceoryx2::prelude::*;
 
 /// Version of the wire layout below; bump it on any change to these types.
-pub const WIRE_LAYOUT_VERSION: u32 = 1;
+pub const WIRE_LAYOUT_VERSION: u32 = 2;
 
 /// `JointState::flags`: this tick is the first of a trial (the plant was reset).
 pub const FLAG_TRIAL_START: u32 = 1 << 0;
@@ -25,6 +25,11 @@ pub const FLAG_RUN_COMPLETE: u32 = 1 << 4;
 /// `JointState::flags`: the plant holds its safe state (brake) between trials
 /// and waits for a controller to answer with [`FLAG_READY`].
 pub const FLAG_HOLD: u32 = 1 << 5;
+/// `JointState::flags`, with [`FLAG_HOLD`]: the hold follows the completed
+/// trial `JointState::trial` (robust learning: the plant waits between
+/// trials while the controller prepares the next trial's memory), and
+/// `JointState::misses` counts that trial's misses too.
+pub const FLAG_BETWEEN_TRIALS: u32 = 1 << 7;
 /// `TorqueCommand::flags`: the controller is ready to run trial
 /// `TorqueCommand::trial` from its start (answer to a hold, or a request to
 /// restart after the plant lost its previous controller).
@@ -32,7 +37,7 @@ pub const FLAG_READY: u32 = 1 << 6;
 
 /// The plant's state at one tick, published at the start of the tick.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("puma_ilc::JointState::v1")]
+#[type_name("puma_ilc::JointState::v2")]
 #[repr(C)]
 pub struct JointState {
     /// Tick number since the plant started (never wraps in practice).
@@ -60,7 +65,7 @@ pub struct JointState {
 
 /// The controller's answer to one state.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("puma_ilc::TorqueCommand::v1")]
+#[type_name("puma_ilc::TorqueCommand::v2")]
 #[repr(C)]
 pub struct TorqueCommand {
     /// The `JointState::seq` this command answers.
@@ -124,8 +129,8 @@ mod tests {
     fn type_names_are_explicit() {
         // SAFETY: type_name only returns a static string.
         unsafe {
-            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v1");
-            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v1");
+            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v2");
+            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v2");
         }
     }
 }

@@ -1,12 +1,17 @@
 //! The learning checkpoint: the memory S after a completed trial, with a
 //! format version, a checksum and the configuration it was learned under.
 //!
+//! Version 2 adds the learning supervisor's state and the memory of its
+//! best trial (robust mode), so a resume restores both memories; version 1
+//! files (paper mode, no supervisor) are still read.
+//!
 //! Written atomically (temporary file, fsync, rename, fsync of the folder),
 //! so a crash never leaves a half-written checkpoint. Loading refuses, with
 //! the reason and how to start fresh, anything truncated, corrupted, of
 //! another format version or learned under another configuration.
 
-use common::config::{ControllerConfig, ModelConfig, TaskConfig, TrajectoryConfig};
+use crate::learning::SupervisorState;
+use common::config::{ControllerConfig, LearningMode, ModelConfig, TaskConfig, TrajectoryConfig};
 use common::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -14,7 +19,7 @@ use std::path::{Path, PathBuf};
 /// Format name in every checkpoint file.
 pub const FORMAT: &str = "puma-ilc-checkpoint";
 /// Format version; bump on any change of [`Payload`].
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// The parts of the configuration that learning depends on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,6 +34,25 @@ pub struct LearnedUnder {
     pub model: ModelConfig,
     /// Gains: eta, kv, kp, alpha.
     pub gains: [Vec<f64>; 4],
+    /// The learning law and its filter: `paper`, or `robust order cutoff forgetting`.
+    #[serde(default = "paper_law")]
+    pub learning: String,
+}
+
+fn paper_law() -> String {
+    LearningMode::Paper.name().into()
+}
+
+/// The learning law's identity (the supervisor's thresholds do not change
+/// what a memory means, so they may change across a resume).
+fn learning_law(c: &ControllerConfig) -> String {
+    match c.learning {
+        LearningMode::Paper => paper_law(),
+        LearningMode::Robust => format!(
+            "robust order {} cutoff {:?} Hz forgetting {:?}",
+            c.q_filter_order, c.q_filter_cutoff_hz, c.forgetting
+        ),
+    }
 }
 
 impl LearnedUnder {
@@ -42,6 +66,7 @@ impl LearnedUnder {
             trajectory: cfg.trajectory.clone(),
             model: cfg.model.clone(),
             gains: [c.eta.to_vec(), c.kv.to_vec(), c.kp.to_vec(), vec![c.alpha]],
+            learning: learning_law(c),
         }
     }
 
@@ -79,6 +104,11 @@ impl LearnedUnder {
             "controller.kp",
             "controller.alpha",
         ];
+        cmp(
+            "controller.learning (and its filter)",
+            self.learning.clone(),
+            other.learning.clone(),
+        );
         for (i, n) in names.iter().enumerate() {
             cmp(
                 n,
@@ -101,14 +131,93 @@ pub struct Payload {
     pub completed_trials: u32,
     /// The configuration it was learned under.
     pub learned_under: LearnedUnder,
-    /// S(t): the sum of z over the completed trials, one 3-vector per tick.
+    /// S(t): the memory the next trial runs with, one 3-vector per tick
+    /// (paper mode: the sum of z over the completed trials).
     pub sums: Vec<[f64; 3]>,
+    /// The learning supervisor's state (robust mode).
+    #[serde(default)]
+    pub supervisor: SupervisorState,
+    /// The memory of the supervisor's best trial (robust mode, once it has one).
+    #[serde(default)]
+    pub best_sums: Option<Vec<[f64; 3]>>,
+}
+
+impl Payload {
+    /// Adds the supervisor's state and, when it has a best trial, its memory.
+    pub fn with_supervisor(mut self, state: SupervisorState, best: &[[f64; 3]]) -> Self {
+        self.best_sums = state.best.map(|_| best.to_vec());
+        self.supervisor = state;
+        self
+    }
 }
 
 #[derive(Serialize, Deserialize)]
 struct File {
     checksum: String,
     payload: Payload,
+}
+
+/// Version 1's payload, as it was written (its checksum covers exactly this).
+#[derive(Serialize, Deserialize)]
+struct PayloadV1 {
+    format: String,
+    version: u32,
+    completed_trials: u32,
+    learned_under: LearnedUnderV1,
+    sums: Vec<[f64; 3]>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct LearnedUnderV1 {
+    period_us: u64,
+    trial_seconds: f64,
+    trajectory: TrajectoryConfig,
+    model: ModelConfig,
+    gains: [Vec<f64>; 4],
+}
+
+#[derive(Serialize, Deserialize)]
+struct FileV1 {
+    checksum: String,
+    payload: PayloadV1,
+}
+
+/// Reads a version 1 file: checks its own checksum, then lifts it to the
+/// current payload (paper law, no supervisor).
+fn lift_v1(v: serde_json::Value) -> Result<File, String> {
+    let f: FileV1 =
+        serde_json::from_value(v).map_err(|e| format!("its content is malformed: {e}"))?;
+    let sum = format!(
+        "fnv1a64:{:016x}",
+        fnv1a64(&serde_json::to_vec(&f.payload).expect("payload serializes"))
+    );
+    if sum != f.checksum {
+        return Err(format!(
+            "its checksum does not match (stored {}, computed {sum}): the file is corrupted",
+            f.checksum
+        ));
+    }
+    let p = f.payload;
+    let payload = Payload {
+        format: p.format,
+        version: VERSION,
+        completed_trials: p.completed_trials,
+        learned_under: LearnedUnder {
+            period_us: p.learned_under.period_us,
+            trial_seconds: p.learned_under.trial_seconds,
+            trajectory: p.learned_under.trajectory,
+            model: p.learned_under.model,
+            gains: p.learned_under.gains,
+            learning: paper_law(),
+        },
+        sums: p.sums,
+        supervisor: SupervisorState::default(),
+        best_sums: None,
+    };
+    Ok(File {
+        checksum: checksum(&payload),
+        payload,
+    })
 }
 
 /// Why a checkpoint was refused.
@@ -149,6 +258,8 @@ pub fn payload(cfg: &Config, completed_trials: u32, sums: &[[f64; 3]]) -> Payloa
         completed_trials,
         learned_under: LearnedUnder::of(cfg),
         sums: sums.to_vec(),
+        supervisor: SupervisorState::default(),
+        best_sums: None,
     }
 }
 
@@ -187,13 +298,16 @@ pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
         .pointer("/payload/version")
         .and_then(|x| x.as_u64())
         .unwrap_or(0);
-    if version != VERSION as u64 {
-        return Err(refuse(format!(
-            "it has format version {version}, this build reads version {VERSION}"
-        )));
-    }
-    let file: File =
-        serde_json::from_value(v).map_err(|e| refuse(format!("its content is malformed: {e}")))?;
+    let file: File = match version {
+        1 => lift_v1(v).map_err(refuse)?,
+        2 => serde_json::from_value(v)
+            .map_err(|e| refuse(format!("its content is malformed: {e}")))?,
+        _ => {
+            return Err(refuse(format!(
+                "it has format version {version}, this build reads versions 1 and {VERSION}"
+            )))
+        }
+    };
     if checksum(&file.payload) != file.checksum {
         return Err(refuse(format!(
             "its checksum does not match (stored {}, computed {}): the file is corrupted",
@@ -216,7 +330,22 @@ pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
             cfg.ticks_per_trial()
         )));
     }
-    if file.payload.sums.iter().flatten().any(|x| !x.is_finite()) {
+    let best = file.payload.best_sums.as_deref().unwrap_or_default();
+    if !best.is_empty() && best.len() != cfg.ticks_per_trial() {
+        return Err(refuse(format!(
+            "its best memory holds {} ticks per trial, this run has {}",
+            best.len(),
+            cfg.ticks_per_trial()
+        )));
+    }
+    if file
+        .payload
+        .sums
+        .iter()
+        .chain(best)
+        .flatten()
+        .any(|x| !x.is_finite())
+    {
         return Err(refuse("it holds non-finite values".into()));
     }
     Ok(file.payload)
@@ -277,7 +406,7 @@ mod tests {
         let corrupted = format!("{}0.2{}", &text[..i], &text[i + 3..]);
         check(corrupted.as_bytes(), &c, "checksum does not match");
         check(
-            text.replace("\"version\":1", "\"version\":7").as_bytes(),
+            text.replace("\"version\":2", "\"version\":7").as_bytes(),
             &c,
             "format version 7",
         );

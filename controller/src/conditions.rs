@@ -3,6 +3,7 @@
 //! printed constants, and with bounds computed honestly from this model.
 //! The scheme is never made to depend on them.
 
+use crate::frequency::{frequency_condition, FrequencyCondition};
 use common::{Config, Trajectory};
 use nalgebra::Vector3;
 use plant::model::{gravity, gravity_jacobian, mass_matrix, mass_matrix_partials, Trig};
@@ -66,6 +67,8 @@ pub struct ConditionsReport {
     pub condition2_holds: bool,
     /// Whether Kp = α Kv (the paper's choice).
     pub kp_equals_alpha_kv: bool,
+    /// The trial-to-trial gain per frequency, both learning laws.
+    pub frequency: FrequencyCondition,
 }
 
 impl ConditionsReport {
@@ -86,7 +89,7 @@ impl ConditionsReport {
                 verdict(c.holds)
             )
         };
-        vec![
+        let mut lines = vec![
             format!(
                 "model: lambda(M) in [{:.4}, {:.4}]",
                 self.bounds.lambda_min_m, self.bounds.lambda_max_m
@@ -100,7 +103,9 @@ impl ConditionsReport {
                 verdict(self.condition2_holds)
             ),
             "(the conditions are sufficient, not necessary: the scheme may converge where they fail)".into(),
-        ]
+        ];
+        lines.extend(self.frequency.lines());
+        lines
     }
 
     /// True when every condition holds in the model reading.
@@ -218,6 +223,7 @@ pub fn conditions_report(cfg: &Config) -> ConditionsReport {
             .iter()
             .zip(&c.kv)
             .all(|(p, v)| (p - alpha * v).abs() <= 1e-12 * p.abs()),
+        frequency: frequency_condition(cfg),
     }
 }
 

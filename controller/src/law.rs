@@ -97,10 +97,27 @@ impl LearningMemory {
         &self.sums
     }
 
-    /// Copies another memory of the same length into this one (no allocation).
+    /// All sums, to be written (between trials, off the real-time thread).
+    pub fn sums_mut(&mut self) -> &mut [[f64; 3]] {
+        &mut self.sums
+    }
+
+    /// Copies another memory of the same length into this one (no
+    /// allocation). Counted per thread ([`memory_copies_on_this_thread`]):
+    /// the real-time thread must make none.
     pub fn copy_from(&mut self, other: &LearningMemory) {
+        COPIES.with(|c| c.set(c.get() + 1));
         self.sums.copy_from_slice(&other.sums);
     }
+}
+
+thread_local! {
+    static COPIES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many whole memories this thread has copied ([`LearningMemory::copy_from`]).
+pub fn memory_copies_on_this_thread() -> u64 {
+    COPIES.with(|c| c.get())
 }
 
 /// The controller: gains, desired trajectory, actuator limits and learning memory.
@@ -185,9 +202,16 @@ impl DoIlc {
         &self.memory
     }
 
-    /// Puts the memory back to an earlier copy (a trial abandoned mid-way).
-    pub fn restore_memory(&mut self, from: &LearningMemory) {
-        self.memory.copy_from(from);
+    /// Exchanges the memory with another of the same length: O(1), no
+    /// copy and no allocation (how a new memory reaches the real-time thread).
+    #[inline]
+    pub fn swap_memory(&mut self, other: &mut LearningMemory) {
+        assert_eq!(
+            self.memory.len(),
+            other.len(),
+            "memories of one trial length"
+        );
+        std::mem::swap(&mut self.memory, other);
     }
 }
 

@@ -4,14 +4,17 @@
 
 pub mod checkpoint;
 pub mod conditions;
+pub mod frequency;
 pub mod law;
+pub mod learning;
 pub mod lockstep;
 pub mod metrics;
 pub mod process;
 
 pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
+pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};
 pub use lockstep::{
     run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern, LockstepResult,
-    TrialTrace,
+    Resume, TrialTrace,
 };
 pub use metrics::{MetricsAccumulator, TrialMetrics};

@@ -4,7 +4,9 @@
 //! numbers to the last bit.
 
 use crate::law::{DoIlc, LearningMemory};
+use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use common::config::LearningMode;
 use common::{Config, TickId, Trajectory, TrialSchedule};
 use nalgebra::Vector3;
 use plant::process::MissFallback;
@@ -54,6 +56,9 @@ pub struct LockstepResult {
     pub wall: Duration,
     /// Ticks simulated.
     pub ticks: u64,
+    /// The learning state the next trial would start from: what a
+    /// checkpoint after the last trial holds.
+    pub next: Resume,
 }
 
 /// The faults of a real-time run, to replay them offline: ticks whose torque
@@ -65,6 +70,49 @@ pub struct FaultPattern {
     pub missed: BTreeSet<TickId>,
     /// Ticks the controller never answered nor learned from.
     pub skipped: BTreeSet<TickId>,
+}
+
+impl FaultPattern {
+    /// Plant misses in trial `k` (what the controller's learning policy is told).
+    pub fn misses_in_trial(&self, k: u32) -> u64 {
+        let from = TickId { trial: k, index: 0 };
+        let to = TickId {
+            trial: k.saturating_add(1),
+            index: 0,
+        };
+        self.missed.range(from..to).count() as u64
+    }
+}
+
+/// Where learning starts: trial 1 from zero, or a checkpoint's trial with
+/// its memory and its supervisor.
+#[derive(Debug, Clone)]
+pub struct Resume {
+    /// The first trial to run.
+    pub first_trial: u32,
+    /// The memory it runs with.
+    pub memory: LearningMemory,
+    /// The supervisor's state (robust mode).
+    pub supervisor: SupervisorState,
+    /// The memory of the supervisor's best trial, if any.
+    pub best_memory: Option<Vec<[f64; 3]>>,
+}
+
+impl Resume {
+    /// Trial 1, zero memory.
+    pub fn fresh(cfg: &Config) -> Self {
+        Self::at(1, LearningMemory::new(cfg.ticks_per_trial()))
+    }
+
+    /// Trial `first_trial` with `memory` and no supervisor history.
+    pub fn at(first_trial: u32, memory: LearningMemory) -> Self {
+        Resume {
+            first_trial,
+            memory,
+            supervisor: SupervisorState::default(),
+            best_memory: None,
+        }
+    }
 }
 
 /// Runs every trial of `cfg` in lockstep. `on_trial` is called after each
@@ -85,25 +133,25 @@ pub fn run_lockstep_with_faults(
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, PlantError> {
-    run_lockstep_from(
-        cfg,
-        1,
-        LearningMemory::new(cfg.ticks_per_trial()),
-        faults,
-        on_trial,
-    )
+    run_lockstep_from(cfg, Resume::fresh(cfg), faults, on_trial)
 }
 
-/// [`run_lockstep_with_faults`] for trials `first_trial..=trials`, starting
-/// from a learning memory (a checkpoint's): what a resumed controller must
-/// reproduce to the last bit.
+/// [`run_lockstep_with_faults`] for trials `resume.first_trial..=trials`,
+/// starting from a checkpoint's learning state: what a resumed controller
+/// must reproduce to the last bit. Between trials the same
+/// [`LearningPolicy`] as the real-time controller's decides the next memory.
 pub fn run_lockstep_from(
     cfg: &Config,
-    first_trial: u32,
-    memory: LearningMemory,
+    resume: Resume,
     faults: &FaultPattern,
     mut on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, PlantError> {
+    let first_trial = resume.first_trial;
+    let mut policy = LearningPolicy::for_config(cfg);
+    policy.restore(resume.supervisor, resume.best_memory.as_deref());
+    let memory = resume.memory;
+    let mut at_start = memory.clone();
+    let mut next = memory.clone();
     let schedule = TrialSchedule::new(cfg);
     let n = schedule.ticks_per_trial as usize;
     let period = cfg.period_s();
@@ -163,13 +211,33 @@ pub fn run_lockstep_from(
         }
         plant.step(&tau, period)?;
         if place.trial_end {
-            let m = acc.finish(place.trial);
+            let mut m = acc.finish(place.trial);
+            let verdict = policy.end_trial(
+                &m,
+                faults.misses_in_trial(place.trial),
+                at_start.sums(),
+                law.memory().sums(),
+                next.sums_mut(),
+            );
+            law.swap_memory(&mut next);
+            at_start.copy_from(law.memory());
+            if policy.mode() == LearningMode::Robust {
+                m.learning = Some(verdict);
+            }
             on_trial(&m);
             metrics.push(m);
         }
     }
     let wall = t0.elapsed();
+    let state = policy.state();
+    let next = Resume {
+        first_trial: last_trial + 1,
+        memory: law.memory().clone(),
+        supervisor: state,
+        best_memory: state.best.map(|_| policy.best_memory().to_vec()),
+    };
     Ok(LockstepResult {
+        next,
         metrics,
         first,
         last,

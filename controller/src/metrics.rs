@@ -16,6 +16,10 @@ pub struct TrialMetrics {
     pub max_abs_ed: [f64; 3],
     /// Number of states the metrics cover.
     pub samples: u32,
+    /// What the learning policy did with this trial's update (robust mode;
+    /// absent in paper mode, where every trial is learned from).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learning: Option<crate::learning::TrialVerdict>,
 }
 
 impl TrialMetrics {
@@ -70,6 +74,7 @@ impl MetricsAccumulator {
             rms_e: self.sum_sq.map(|s| (s / n).sqrt()),
             max_abs_ed: self.max_ed,
             samples: self.n,
+            learning: None,
         };
         *self = Self::default();
         out

@@ -14,11 +14,13 @@
 
 use crate::checkpoint;
 use crate::law::{DoIlc, LearningMemory};
+use crate::learning::{LearningPolicy, TrialVerdict};
+use crate::lockstep::Resume;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
-use common::config::WaitStrategy;
+use common::config::{LearningMode, WaitStrategy};
 use common::exit::ProcessError;
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::rt::{self, RtReport, RtRequest};
@@ -151,6 +153,14 @@ pub struct ControllerReport {
     pub metrics_lines_not_written: u64,
     /// Allocations in the real-time cycles.
     pub allocations: CycleAllocations,
+    /// Whole learning memories the real-time thread copied (0: every trial
+    /// boundary is an O(1) swap; copies happen on the reporter thread).
+    #[serde(default)]
+    pub memory_copies_on_rt_thread: u64,
+    /// Memories the reporter handed over to the real-time thread (robust:
+    /// one per trial; both modes: one per abandoned trial).
+    #[serde(default)]
+    pub memories_received: u64,
     /// Trial metrics, in order.
     pub trials: Vec<TrialMetrics>,
     /// controller wake latency and compute time.
@@ -171,9 +181,16 @@ pub mod hist {
 
 /// Record flag: the trial in progress was abandoned (discard its partial sums).
 const RECORD_ABANDON: u32 = 1 << 31;
-/// Record flag: the trial ended without its last tick reaching the controller
-/// (skipped); close it now. Carries no sample.
+/// Record flag: close the trial now. Carries no sample. Paper mode sends it
+/// when the trial ended without its last tick reaching the controller; robust
+/// mode sends it for every trial, once the plant has said how many misses the
+/// trial had (in `misses`), and waits for the next memory.
 const RECORD_CLOSE: u32 = 1 << 30;
+
+/// Memories travelling between the real-time thread and the reporter, in
+/// rings that never allocate: a few buffers circulate, none is freed on the
+/// real-time thread.
+const MEMORY_RING: usize = 4;
 
 /// What the real-time cycle hands the reporter, per tick.
 #[derive(Debug, Clone, Copy)]
@@ -181,9 +198,60 @@ struct TickRecord {
     trial: u32,
     index: u32,
     flags: u32,
+    /// With `RECORD_CLOSE` in robust mode: the plant's misses in the trial.
+    misses: u32,
     e: Vector3<f64>,
     ed: Vector3<f64>,
     z: Vector3<f64>,
+}
+
+impl TickRecord {
+    /// A record that carries no sample (`RECORD_*` flags).
+    fn marker(trial: u32, flags: u32, misses: u32) -> Self {
+        TickRecord {
+            trial,
+            index: 0,
+            flags,
+            misses,
+            e: Vector3::zeros(),
+            ed: Vector3::zeros(),
+            z: Vector3::zeros(),
+        }
+    }
+}
+
+/// The real-time thread's halves of the memory rings.
+struct RtMail {
+    from_reporter: spsc::Consumer<LearningMemory>,
+    back: spsc::Producer<LearningMemory>,
+    /// A memory is due from the reporter before the next trial may start.
+    awaiting: bool,
+    /// Memories received.
+    received: u64,
+}
+
+impl RtMail {
+    /// True when no memory is awaited; otherwise takes the awaited memory
+    /// if it has arrived, swaps it into the law (O(1)) and hands the old
+    /// buffer back, so nothing is freed on the real-time thread.
+    #[inline]
+    fn collect(&mut self, law: &mut DoIlc) -> bool {
+        if !self.awaiting {
+            return true;
+        }
+        let Some(mut m) = self.from_reporter.pop() else {
+            return false;
+        };
+        law.swap_memory(&mut m);
+        if let Err(m) = self.back.try_push(m) {
+            // Cannot happen (fewer buffers circulate than the ring holds);
+            // never free on the real-time thread.
+            std::mem::forget(m);
+        }
+        self.awaiting = false;
+        self.received += 1;
+        true
+    }
 }
 
 /// Outcome of one wait.
@@ -350,12 +418,18 @@ struct ReporterResult {
     metrics_lines_not_written: u64,
 }
 
-/// What the reporter does at the end of each trial: metrics, checkpoint, output.
+/// What the reporter does at the end of each trial: metrics, the learning
+/// policy, checkpoint, output.
 struct TrialCloser {
     file: Option<std::fs::File>,
     cfg: Config,
     path: PathBuf,
     rows: TrialRows,
+    policy: LearningPolicy,
+    /// Buffers for the next memory (returned by the real-time thread).
+    spares: Vec<LearningMemory>,
+    to_rt: spsc::Producer<LearningMemory>,
+    back: spsc::Consumer<LearningMemory>,
 }
 
 /// Where the reporter prints a row per completed trial.
@@ -370,22 +444,77 @@ enum TrialRows {
 }
 
 impl TrialCloser {
+    /// A buffer for a memory that goes to the real-time thread.
+    fn spare(&mut self, like: &LearningMemory) -> LearningMemory {
+        while let Some(b) = self.back.pop() {
+            self.spares.push(b);
+        }
+        self.spares.pop().unwrap_or_else(|| like.clone())
+    }
+
+    /// Hands the real-time thread the memory of the trial it runs next.
+    fn send(&mut self, memory: &LearningMemory) -> Result<(), String> {
+        let mut m = self.spare(memory);
+        m.copy_from(memory);
+        self.to_rt
+            .try_push(m)
+            .map_err(|_| "the memory ring to the real-time thread is full".to_string())
+    }
+
+    /// The real-time thread abandoned the trial: it gets the trial's starting memory back.
+    fn abandon(
+        &mut self,
+        shadow: &mut LearningMemory,
+        committed: &LearningMemory,
+    ) -> Result<(), String> {
+        shadow.copy_from(committed);
+        self.send(committed)
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn close(
         &mut self,
         trial: u32,
+        misses: u64,
         acc: &mut MetricsAccumulator,
-        shadow: &LearningMemory,
+        shadow: &mut LearningMemory,
         committed: &mut LearningMemory,
         dropped: u64,
         out: &mut ReporterResult,
     ) -> Result<(), String> {
-        let m = acc.finish(trial);
-        committed.copy_from(shadow);
+        let mut m = acc.finish(trial);
+        let robust = self.policy.mode() == LearningMode::Robust;
+        let mut next = self.spare(committed);
+        let verdict = if dropped > 0 && robust {
+            // The shadow misses records: learning from it would corrupt the memory.
+            next.copy_from(committed);
+            TrialVerdict::Discarded { misses }
+        } else {
+            self.policy
+                .end_trial(&m, misses, committed.sums(), shadow.sums(), next.sums_mut())
+        };
+        committed.copy_from(&next);
+        shadow.copy_from(&next);
+        self.spares.push(next);
+        if robust {
+            m.learning = Some(verdict);
+            self.send(committed)?;
+            match verdict {
+                TrialVerdict::Learned => {}
+                TrialVerdict::Discarded { misses } => eprintln!(
+                    "controller: learning: trial {trial} had {misses} misses (more than controller.learn-max-misses = {}); its update is discarded, trial {} starts from trial {trial}'s memory",
+                    self.cfg.controller.learn_max_misses, trial + 1
+                ),
+                TrialVerdict::RestoredBest { best_trial } => eprintln!(
+                    "controller: learning: max |e| stayed above {} x the best trial's for {} trials; restored the memory of trial {best_trial}",
+                    self.cfg.controller.supervisor_factor, self.cfg.controller.supervisor_trials
+                ),
+            }
+        }
         if dropped == 0 {
-            match checkpoint::save(
-                &self.path,
-                &checkpoint::payload(&self.cfg, trial, committed.sums()),
-            ) {
+            let payload = checkpoint::payload(&self.cfg, trial, committed.sums())
+                .with_supervisor(self.policy.state(), self.policy.best_memory());
+            match checkpoint::save(&self.path, &payload) {
                 Ok(()) => out.checkpoints += 1,
                 Err(e) => eprintln!(
                     "controller: warning: cannot write the checkpoint {}: {e}",
@@ -422,11 +551,19 @@ impl TrialCloser {
     }
 }
 
-/// The reporter: trial metrics and the checkpoint, outside the real-time path.
+/// The reporter's two memory rings (its halves).
+struct ReporterMail {
+    to_rt: spsc::Producer<LearningMemory>,
+    back: spsc::Consumer<LearningMemory>,
+}
+
+/// The reporter: trial metrics, the learning policy and the checkpoint,
+/// outside the real-time path.
 fn reporter(
     mut rx: spsc::Consumer<TickRecord>,
     cfg: Config,
-    start: LearningMemory,
+    start: Resume,
+    mail: ReporterMail,
     metrics_out: Option<PathBuf>,
     checkpoint_path: PathBuf,
     rows: TrialRows,
@@ -445,15 +582,22 @@ fn reporter(
                 None => None,
             };
             // The shadow memory gets the same z in the same order as the law's.
-            let mut shadow = start.clone();
-            let mut committed = start;
+            let mut shadow = start.memory.clone();
+            let mut committed = start.memory;
             let mut acc = MetricsAccumulator::new();
             let mut current: Option<u32> = None;
+            let mut policy = LearningPolicy::for_config(&cfg);
+            policy.restore(start.supervisor, start.best_memory.as_deref());
+            let robust = policy.mode() == LearningMode::Robust;
             let mut close = TrialCloser {
                 file: file.take(),
                 cfg,
                 path: checkpoint_path,
                 rows,
+                policy,
+                spares: vec![shadow.clone(), shadow.clone()],
+                to_rt: mail.to_rt,
+                back: mail.back,
             };
             let mut out = ReporterResult {
                 trials: Vec::new(),
@@ -470,14 +614,39 @@ fn reporter(
                     continue;
                 };
                 if r.flags & RECORD_ABANDON != 0 {
-                    shadow = committed.clone();
+                    close.abandon(&mut shadow, &committed)?;
                     let _ = acc.finish(0);
+                    current = None;
+                    continue;
+                }
+                if robust && r.flags & RECORD_CLOSE != 0 {
+                    // Robust: every trial is closed here, with its misses.
+                    let misses = u64::from(r.misses);
+                    let dropped = rx.dropped();
+                    close.close(
+                        r.trial,
+                        misses,
+                        &mut acc,
+                        &mut shadow,
+                        &mut committed,
+                        dropped,
+                        &mut out,
+                    )?;
                     current = None;
                     continue;
                 }
                 if let Some(c) = current.filter(|&c| c != r.trial || r.flags & RECORD_CLOSE != 0) {
                     // Trial c ended without its last tick reaching us: close it now.
-                    close.close(c, &mut acc, &shadow, &mut committed, rx.dropped(), &mut out)?;
+                    let dropped = rx.dropped();
+                    close.close(
+                        c,
+                        0,
+                        &mut acc,
+                        &mut shadow,
+                        &mut committed,
+                        dropped,
+                        &mut out,
+                    )?;
                     current = None;
                 }
                 if r.flags & RECORD_CLOSE != 0 {
@@ -486,13 +655,15 @@ fn reporter(
                 current = Some(r.trial);
                 acc.push(&r.e, &r.ed);
                 shadow.add(r.index as usize, &r.z);
-                if r.flags & FLAG_TRIAL_END != 0 {
+                if !robust && r.flags & FLAG_TRIAL_END != 0 {
+                    let dropped = rx.dropped();
                     close.close(
                         r.trial,
+                        0,
                         &mut acc,
-                        &shadow,
+                        &mut shadow,
                         &mut committed,
-                        rx.dropped(),
+                        dropped,
                         &mut out,
                     )?;
                     current = None;
@@ -534,10 +705,10 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = checkpoint_path(args, &cfg);
     let resume = args.resume || (args.resume_if_present && ck_path.exists());
-    let (memory, first_trial) = if resume {
+    let start = if resume {
         let p = checkpoint::load(&ck_path, &cfg)
             .map_err(|e| ProcessError::Checkpoint(e.to_string()))?;
-        if p.completed_trials >= cfg.task.trials {
+        if cfg.task.trials != 0 && p.completed_trials >= cfg.task.trials {
             return Err(ProcessError::Checkpoint(format!(
                 "checkpoint {} already holds all {} trials; nothing to resume",
                 ck_path.display(),
@@ -553,7 +724,12 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
                 p.completed_trials + 1
             ),
         );
-        (LearningMemory::from_sums(p.sums), p.completed_trials + 1)
+        Resume {
+            first_trial: p.completed_trials + 1,
+            memory: LearningMemory::from_sums(p.sums),
+            supervisor: p.supervisor,
+            best_memory: p.best_sums,
+        }
     } else {
         if ck_path.exists() {
             // Learned data is never lost: move the old checkpoint aside.
@@ -573,8 +749,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
                 ),
             );
         }
-        (LearningMemory::new(cfg.ticks_per_trial()), 1)
+        Resume::fresh(&cfg)
     };
+    let first_trial = start.first_trial;
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&prefix, "controller")?;
     if cleaned > 0 {
@@ -599,10 +776,17 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     );
     // The reporter is spawned before the real-time setup, so it keeps the normal policy.
     let (tx, rx) = spsc::ring::<TickRecord>(2 * cfg.ticks_per_trial() + 1024);
+    let (to_rt, from_reporter) = spsc::ring::<LearningMemory>(MEMORY_RING);
+    let (back, returned) = spsc::ring::<LearningMemory>(MEMORY_RING);
+    let memory = start.memory.clone();
     let reporter = reporter(
         rx,
         cfg.clone(),
-        memory.clone(),
+        start,
+        ReporterMail {
+            to_rt,
+            back: returned,
+        },
         args.metrics_out.clone(),
         ck_path.clone(),
         if args.quiet {
@@ -643,12 +827,19 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         busy_ns: args.fault_busy_us * 1000,
         bad_torque_every: args.fault_bad_torque_every,
     };
+    let mail = RtMail {
+        from_reporter,
+        back,
+        awaiting: false,
+        received: 0,
+    };
     let result = run_loop(
         &cfg,
         &ports,
         law,
         first_trial,
         tx,
+        mail,
         args.connect_timeout,
         faults,
     );
@@ -706,12 +897,14 @@ struct Faults {
     bad_torque_every: u64,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_loop(
     cfg: &Config,
     ports: &ControllerPorts,
     mut law: DoIlc,
     first_trial: u32,
     mut tx: spsc::Producer<TickRecord>,
+    mut mail: RtMail,
     connect_timeout_s: f64,
     faults: Faults,
 ) -> Result<ControllerReport, ProcessError> {
@@ -736,11 +929,14 @@ fn run_loop(
         next_tick: None,
         ticks_per_trial: ticks,
     };
-    // The memory at the start of the trial in progress, to restore it if the
-    // trial is abandoned (preallocated; copied once per trial).
-    let mut at_trial_start = law.memory().clone();
+    let robust = cfg.controller.learning == LearningMode::Robust;
     let mut next_trial = first_trial;
     let mut joined: Option<u32> = None;
+    // Robust: the trial whose last tick was answered, until the plant says
+    // how many misses it had (its first hold after it, or the run's end).
+    let mut pending_close: Option<u32> = None;
+    // The plant's miss counter when the trial in progress started.
+    let mut misses_base = 0u32;
     // Length of the skipped list at the end of the last trial this controller
     // completed: later skips count only once it runs a trial of its own.
     let mut committed_skips = 0usize;
@@ -750,6 +946,7 @@ fn run_loop(
     let mut last_seq = 0u64;
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
+    let copies_start = crate::law::memory_copies_on_this_thread();
     let armed = alloc_count::ArmedScope::new();
     let exit = loop {
         let state = match waiter.wait(ports, give_up_at, expected_at, &mut skipped) {
@@ -761,30 +958,45 @@ fn run_loop(
         last_seq = state.seq;
         give_up_at = t_receive + watchdog_ns;
         expected_at = Some(state.t_sched_ns + period_ns);
-        if let Some(k) = joined {
+        let complete = state.flags & FLAG_RUN_COMPLETE != 0;
+        if robust {
+            let between =
+                state.flags & (FLAG_HOLD | FLAG_BETWEEN_TRIALS) == FLAG_HOLD | FLAG_BETWEEN_TRIALS;
+            let shutdown = state.flags & FLAG_SHUTDOWN != 0;
+            let open = pending_close.or(joined);
+            let over = |k: u32| {
+                (between && state.trial == k) || complete || (shutdown && pending_close == Some(k))
+            };
+            if let Some(k) = open.filter(|&k| over(k)) {
+                // Trial k is over (its end seen or not): the reporter closes
+                // it with its misses and prepares the next trial's memory.
+                tx.push(TickRecord::marker(
+                    k,
+                    RECORD_CLOSE,
+                    state.misses.saturating_sub(misses_base),
+                ));
+                (next_trial, joined, pending_close) = (k + 1, None, None);
+                committed_skips = skipped.ticks.len();
+                mail.awaiting = !(complete || shutdown);
+            }
+        } else if let Some(k) = joined {
             let later = state.flags & FLAG_HOLD == 0 && state.trial > k;
-            if later || state.flags & FLAG_RUN_COMPLETE != 0 {
+            if later || complete {
                 // The end of trial k went by unseen (its last states were
                 // skipped): close it as its last tick would have, then go on.
-                next_trial = k + 1;
-                joined = None;
+                (next_trial, joined) = (k + 1, None);
                 committed_skips = skipped.ticks.len();
-                at_trial_start.copy_from(law.memory());
-                tx.push(TickRecord {
-                    trial: k,
-                    index: 0,
-                    flags: RECORD_CLOSE,
-                    e: Vector3::zeros(),
-                    ed: Vector3::zeros(),
-                    z: Vector3::zeros(),
-                });
+                tx.push(TickRecord::marker(k, RECORD_CLOSE, 0));
             }
         }
-        if state.flags & FLAG_RUN_COMPLETE != 0 {
+        if complete {
             break ControllerExit::RunComplete;
         }
         if state.flags & FLAG_SHUTDOWN != 0 {
             break ControllerExit::PlantStopped;
+        }
+        if !mail.collect(&mut law) {
+            continue; // the next memory is not here yet: the plant holds meanwhile
         }
         let hold = state.flags & FLAG_HOLD != 0;
         // A controller joins a trial at its start; one that has been running
@@ -794,20 +1006,15 @@ fn run_loop(
         let starts_ours = state.index == 0 && state.trial == next_trial;
         let continues = has_run && joined.is_none() && state.trial == next_trial;
         if hold || (joined != Some(state.trial) && !starts_ours && !continues) {
-            if let Some(k) = joined.take() {
+            if let Some(k) = joined.take().or(pending_close.take()) {
                 // The plant gave up on the trial we were running: forget what
-                // this trial taught, it will be run again from its start.
-                law.restore_memory(&at_trial_start);
+                // this trial taught, it will be run again from its start. The
+                // reporter sends the trial's starting memory back; READY waits for it.
                 skipped.forget_since(committed_skips);
-                tx.push(TickRecord {
-                    trial: k,
-                    index: 0,
-                    flags: RECORD_ABANDON,
-                    e: Vector3::zeros(),
-                    ed: Vector3::zeros(),
-                    z: Vector3::zeros(),
-                });
+                tx.push(TickRecord::marker(k, RECORD_ABANDON, 0));
                 abandoned += 1;
+                mail.awaiting = true;
+                continue;
             }
             let cmd = TorqueCommand {
                 seq: state.seq,
@@ -818,11 +1025,15 @@ fn run_loop(
                 ..Default::default()
             };
             ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
+            misses_base = state.misses;
             ready_answers += 1;
             continue;
         }
         if joined != Some(state.trial) {
             joined = Some(state.trial);
+            if state.index == 0 {
+                misses_base = state.misses;
+            }
             if !has_run {
                 // What it saw before its first trial were another run's states.
                 skipped.forget_since(committed_skips);
@@ -860,6 +1071,7 @@ fn run_loop(
             trial: state.trial,
             index: state.index,
             flags: state.flags,
+            misses: 0,
             e: out.e,
             ed: out.ed,
             z: out.z,
@@ -869,14 +1081,20 @@ fn run_loop(
         answered += 1;
         saturated += u64::from(out.saturated);
         if state.flags & FLAG_TRIAL_END != 0 {
-            next_trial = state.trial + 1;
+            // O(1): paper mode learns on in the same memory; robust mode
+            // waits for the plant's word on the trial's misses, then for the
+            // reporter's filtered memory.
             joined = None;
-            committed_skips = skipped.ticks.len();
-            // The next trial starts from this memory (bounded copy, no allocation).
-            at_trial_start.copy_from(law.memory());
+            if robust {
+                pending_close = Some(state.trial);
+            } else {
+                next_trial = state.trial + 1;
+                committed_skips = skipped.ticks.len();
+            }
         }
     };
     let allocations = CycleAllocations::since(answered, alloc_start, ipc_start);
+    let memory_copies_on_rt_thread = crate::law::memory_copies_on_this_thread() - copies_start;
     drop(armed);
     if exit == ControllerExit::StoppedBySignal {
         // Tell the plant we are leaving.
@@ -908,6 +1126,8 @@ fn run_loop(
         checkpoints_written: 0,
         metrics_lines_not_written: 0,
         allocations,
+        memory_copies_on_rt_thread,
+        memories_received: mail.received,
         trials: Vec::new(),
         histograms: vec![
             StoredHistogram::new(hist::WAKE_LATENCY, &wake),

@@ -13,7 +13,7 @@ use crate::Plant;
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
-use common::config::{Fallback, OnControllerLoss};
+use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
@@ -454,8 +454,10 @@ fn wait_for_controller(s: &LoopServices, timeout_s: f64) -> Result<(), ProcessEr
 /// What the plant is doing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Mode {
-    /// Holding the safe state (brake), waiting for a controller's READY.
-    Hold,
+    /// Holding the safe state (brake), waiting for a controller's READY;
+    /// `after` is the trial just completed when the hold is the robust
+    /// law's wait between trials (not a restart).
+    Hold { after: Option<u32> },
     /// Running a trial.
     Run { trial: u32, index: u32 },
 }
@@ -488,6 +490,9 @@ fn run_loop(
     let mut pending_stall = faults.stall;
     let ticks_per_trial = cfg.ticks_per_trial() as u32;
     let trials = cfg.task.trials;
+    // Robust learning filters the memory between trials: the plant holds
+    // after each trial until the controller is READY for the next one.
+    let hold_between_trials = cfg.controller.learning == LearningMode::Robust;
     let period_ns = cfg.period_ns();
     let period_s = cfg.period_s();
     let deadline_ns = cfg.plant.deadline_us * 1000;
@@ -504,7 +509,7 @@ fn run_loop(
     let mut miss_fallback = MissFallback::default();
     let mut consecutive_misses = 0u32;
     let mut exit = PlantExit::Completed;
-    let mut mode = Mode::Hold;
+    let mut mode = Mode::Hold { after: None };
     let mut start_next: Option<u32> = None;
     let (mut trial_ticks, mut hold_ticks, mut held_in_a_row) = (0u64, 0u64, 0u64);
     let (mut restarts, mut losses) = (0u32, 0u32);
@@ -555,7 +560,8 @@ fn run_loop(
                     stats.missed_ticks.truncate(attempt_start_len);
                 }
             }
-            if ran_before {
+            let goes_on = mode == Mode::Hold { after: Some(k - 1) };
+            if ran_before && !goes_on {
                 restarts += 1;
                 // `hold-last` holds this attempt's last torque: the abandoned
                 // attempt's must not carry over (as in a replay from a checkpoint).
@@ -567,7 +573,8 @@ fn run_loop(
             held_in_a_row = 0;
         }
         let (trial, index, flags) = match mode {
-            Mode::Hold => (0, 0, FLAG_HOLD),
+            Mode::Hold { after: None } => (0, 0, FLAG_HOLD),
+            Mode::Hold { after: Some(k) } => (k, 0, FLAG_HOLD | FLAG_BETWEEN_TRIALS),
             Mode::Run { trial, index } => {
                 let mut f = 0;
                 if index == 0 {
@@ -621,13 +628,14 @@ fn run_loop(
                     if cmd.flags & FLAG_READY != 0 {
                         // A controller ready to run trial k from its start: taken in a
                         // hold, or mid-trial when the current controller is not answering.
-                        let valid = (1..=trials).contains(&cmd.trial);
-                        if valid && (mode == Mode::Hold || consecutive_misses > 0 || peer_left) {
+                        let valid = cmd.trial >= 1 && (trials == 0 || cmd.trial <= trials);
+                        let holding = matches!(mode, Mode::Hold { .. });
+                        if valid && (holding || consecutive_misses > 0 || peer_left) {
                             start_next = Some(cmd.trial);
                         }
                         continue;
                     }
-                    if mode == Mode::Hold {
+                    if matches!(mode, Mode::Hold { .. }) {
                         continue;
                     }
                     if cmd.seq == seq {
@@ -646,7 +654,8 @@ fn run_loop(
                     // cmd.seq > seq cannot answer a state not yet published: ignored.
                 }
                 let now = clock::now_ns();
-                if now >= deadline || peer_left || (mode == Mode::Hold && start_next.is_some()) {
+                let holding = matches!(mode, Mode::Hold { .. });
+                if now >= deadline || peer_left || (holding && start_next.is_some()) {
                     break;
                 }
                 if clock::wait_readable(torque_fd, deadline - now) == Wake::Ready {
@@ -657,7 +666,7 @@ fn run_loop(
         let t_resume = clock::now_ns();
         // 4. Accept or fall back, then integrate.
         let tau = match mode {
-            Mode::Hold => {
+            Mode::Hold { .. } => {
                 hold_ticks += 1;
                 held_in_a_row += 1;
                 fallback_torque(Fallback::Brake, &last_tau, &s.qd, &brake)
@@ -710,7 +719,7 @@ fn run_loop(
         seq += 1;
         // 5. What next.
         match mode {
-            Mode::Hold => {
+            Mode::Hold { .. } => {
                 if start_next.is_none() && !wait_policy && held_in_a_row >= hold_limit_ticks {
                     exit = PlantExit::ControllerLost;
                     break 'ticks;
@@ -725,7 +734,7 @@ fn run_loop(
                         // The attempt is abandoned; it will be run again from its start.
                         missed_abandoned += (stats.missed_ticks.len() - attempt_start_len) as u64;
                         stats.missed_ticks.truncate(attempt_start_len);
-                        mode = Mode::Hold;
+                        mode = Mode::Hold { after: None };
                         held_in_a_row = 0;
                         continue 'ticks;
                     }
@@ -744,13 +753,16 @@ fn run_loop(
                         trial,
                         index: index + 1,
                     };
-                } else if trial < trials {
+                } else if trials != 0 && trial >= trials {
+                    break 'ticks; // every trial done
+                } else if hold_between_trials {
+                    mode = Mode::Hold { after: Some(trial) };
+                    held_in_a_row = 0;
+                } else {
                     mode = Mode::Run {
                         trial: trial + 1,
                         index: 0,
                     };
-                } else {
-                    break 'ticks; // every trial done
                 }
             }
         }
@@ -773,6 +785,7 @@ fn run_loop(
         t_wake_ns: now,
         t_publish_ns: now,
         flags: last_flags,
+        misses: stats.missed.min(u32::MAX as u64) as u32,
         ..Default::default()
     };
     let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
