@@ -43,6 +43,12 @@ pub struct RunArgs {
     /// Fail if any real-time setting is refused.
     #[arg(long)]
     pub strict: bool,
+    /// Background load for the whole run (at the normal policy).
+    #[arg(long, value_enum, default_value = "none")]
+    pub load: crate::load::LoadKind,
+    /// Cores the load runs on (default: every core).
+    #[arg(long, value_delimiter = ',', value_name = "LIST")]
+    pub load_cpus: Vec<usize>,
 }
 
 /// `report.json` of `bench run`.
@@ -66,6 +72,9 @@ pub struct RunReport {
     pub observer: Option<ObserverStats>,
     /// Wall time of the run (s).
     pub wall_s: f64,
+    /// The background load, when one ran (`--load`).
+    #[serde(default)]
+    pub load: Option<crate::load::LoadReport>,
     /// The run replayed offline with its own faults: must be identical.
     pub replay: Option<ReplayCheck>,
 }
@@ -483,6 +492,7 @@ pub fn run_loop_processes(
         controller: ctrl_report,
         observer: observed.as_ref().map(|o| o.stats.clone()),
         wall_s: t_start.elapsed().as_secs_f64(),
+        load: None,
         replay: None,
     };
     let mut report = report;
@@ -618,6 +628,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         );
     }
     let cfg_args = args.config.to_args(&extra);
+    let load_cpus: Vec<usize> = if args.load_cpus.is_empty() {
+        (0..common::config::available_cpus()).collect()
+    } else {
+        args.load_cpus.clone()
+    };
+    let load = (args.load != crate::load::LoadKind::None)
+        .then(|| crate::load::RunningLoad::start(args.load, &load_cpus));
     let lr = run_loop_processes(
         &cfg,
         &cfg_args,
@@ -625,7 +642,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         !args.no_observer,
         true,
         &ChildExtras::default(),
-    )?;
+    );
+    let load = load.map(|l| l.stop());
+    let mut lr = lr?;
+    lr.report.load = load;
     let r = &lr.report;
     println!("{}", report::trial_header());
     for m in &r.trials {
@@ -633,6 +653,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     }
     if let Some(line) = report::learning_summary(&r.trials) {
         println!("{line}");
+    }
+    if let Some(l) = &r.load {
+        println!(
+            "background load: {} on cores {:?}{}",
+            l.kind.name(),
+            l.cpus,
+            if l.ran {
+                String::new()
+            } else {
+                format!(" (did not run: {})", l.detail)
+            }
+        );
     }
     print!("{}", timing_summary(r));
     let mut problems = lr.problems.clone();

@@ -418,20 +418,6 @@ struct ReporterResult {
     metrics_lines_not_written: u64,
 }
 
-/// What the reporter does at the end of each trial: metrics, the learning
-/// policy, checkpoint, output.
-struct TrialCloser {
-    file: Option<std::fs::File>,
-    cfg: Config,
-    path: PathBuf,
-    rows: TrialRows,
-    policy: LearningPolicy,
-    /// Buffers for the next memory (returned by the real-time thread).
-    spares: Vec<LearningMemory>,
-    to_rt: spsc::Producer<LearningMemory>,
-    back: spsc::Consumer<LearningMemory>,
-}
-
 /// Where the reporter prints a row per completed trial.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum TrialRows {
@@ -443,89 +429,163 @@ enum TrialRows {
     Stderr,
 }
 
-impl TrialCloser {
-    /// A buffer for a memory that goes to the real-time thread.
-    fn spare(&mut self, like: &LearningMemory) -> LearningMemory {
-        while let Some(b) = self.back.pop() {
-            self.spares.push(b);
-        }
-        self.spares.pop().unwrap_or_else(|| like.clone())
+/// The reporter's two memory rings (its halves).
+struct ReporterMail {
+    to_rt: spsc::Producer<LearningMemory>,
+    back: spsc::Consumer<LearningMemory>,
+}
+
+/// Where the reporter writes: the checkpoint, the trial lines, the rows.
+struct ReporterOutputs {
+    cfg: Config,
+    checkpoint: PathBuf,
+    metrics: Option<std::fs::File>,
+    rows: TrialRows,
+}
+
+/// The reporter's state: it mirrors the real-time thread's learning memory
+/// (the same additions in the same order, so the same bits), closes trials
+/// (metrics, learning policy, checkpoint, output) and hands the real-time
+/// thread the memories it waits for.
+struct Reporter {
+    io: ReporterOutputs,
+    policy: LearningPolicy,
+    mail: ReporterMail,
+    /// Buffers for the next memory (returned by the real-time thread).
+    spares: Vec<LearningMemory>,
+    /// The real-time thread's memory, as it learns during the trial.
+    shadow: LearningMemory,
+    /// The memory the trial in progress started from.
+    committed: LearningMemory,
+    acc: MetricsAccumulator,
+    current: Option<u32>,
+    out: ReporterResult,
+}
+
+impl Reporter {
+    fn robust(&self) -> bool {
+        self.policy.mode() == LearningMode::Robust
     }
 
-    /// Hands the real-time thread the memory of the trial it runs next.
-    fn send(&mut self, memory: &LearningMemory) -> Result<(), String> {
-        let mut m = self.spare(memory);
-        m.copy_from(memory);
-        self.to_rt
+    /// One record from the real-time thread (`dropped`: records lost so far).
+    fn handle(&mut self, r: TickRecord, dropped: u64) -> Result<(), String> {
+        if r.flags & RECORD_ABANDON != 0 {
+            // The trial is run again from its start: forget it, send its
+            // starting memory back.
+            self.shadow.copy_from(&self.committed);
+            let _ = self.acc.finish(0);
+            self.current = None;
+            return self.send_committed();
+        }
+        if self.robust() && r.flags & RECORD_CLOSE != 0 {
+            // Robust: every trial is closed here, with its misses.
+            return self.close(r.trial, u64::from(r.misses), dropped);
+        }
+        if let Some(c) = self
+            .current
+            .filter(|&c| c != r.trial || r.flags & RECORD_CLOSE != 0)
+        {
+            // Trial c ended without its last tick reaching us: close it now.
+            self.close(c, 0, dropped)?;
+        }
+        if r.flags & RECORD_CLOSE != 0 {
+            return Ok(());
+        }
+        self.current = Some(r.trial);
+        self.acc.push(&r.e, &r.ed);
+        self.shadow.add(r.index as usize, &r.z);
+        if !self.robust() && r.flags & FLAG_TRIAL_END != 0 {
+            self.close(r.trial, 0, dropped)?;
+        }
+        Ok(())
+    }
+
+    /// Hands the real-time thread a copy of `committed`, in a spare buffer.
+    fn send_committed(&mut self) -> Result<(), String> {
+        while let Some(b) = self.mail.back.pop() {
+            self.spares.push(b);
+        }
+        let mut m = self.spares.pop().unwrap_or_else(|| self.committed.clone());
+        m.copy_from(&self.committed);
+        self.mail
+            .to_rt
             .try_push(m)
             .map_err(|_| "the memory ring to the real-time thread is full".to_string())
     }
 
-    /// The real-time thread abandoned the trial: it gets the trial's starting memory back.
-    fn abandon(
-        &mut self,
-        shadow: &mut LearningMemory,
-        committed: &LearningMemory,
-    ) -> Result<(), String> {
-        shadow.copy_from(committed);
-        self.send(committed)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn close(
-        &mut self,
-        trial: u32,
-        misses: u64,
-        acc: &mut MetricsAccumulator,
-        shadow: &mut LearningMemory,
-        committed: &mut LearningMemory,
-        dropped: u64,
-        out: &mut ReporterResult,
-    ) -> Result<(), String> {
-        let mut m = acc.finish(trial);
-        let robust = self.policy.mode() == LearningMode::Robust;
-        let mut next = self.spare(committed);
+    /// Ends trial `trial`: metrics, the learning policy's verdict, the next
+    /// memory (sent to the real-time thread in robust mode), the outputs.
+    fn close(&mut self, trial: u32, misses: u64, dropped: u64) -> Result<(), String> {
+        let mut m = self.acc.finish(trial);
+        self.current = None;
+        let robust = self.robust();
+        let mut next = self.spares.pop().unwrap_or_else(|| self.committed.clone());
         let verdict = if dropped > 0 && robust {
             // The shadow misses records: learning from it would corrupt the memory.
-            next.copy_from(committed);
+            next.copy_from(&self.committed);
             TrialVerdict::Discarded { misses }
         } else {
+            let (start, learned) = (self.committed.sums(), self.shadow.sums());
             self.policy
-                .end_trial(&m, misses, committed.sums(), shadow.sums(), next.sums_mut())
+                .end_trial(&m, misses, start, learned, next.sums_mut())
         };
-        committed.copy_from(&next);
-        shadow.copy_from(&next);
+        self.committed.copy_from(&next);
+        self.shadow.copy_from(&next);
         self.spares.push(next);
         if robust {
             m.learning = Some(verdict);
-            self.send(committed)?;
-            match verdict {
-                TrialVerdict::Learned => {}
-                TrialVerdict::Discarded { misses } => eprintln!(
-                    "controller: learning: trial {trial} had {misses} misses (more than controller.learn-max-misses = {}); its update is discarded, trial {} starts from trial {trial}'s memory",
-                    self.cfg.controller.learn_max_misses, trial + 1
-                ),
-                TrialVerdict::RestoredBest { best_trial } => eprintln!(
-                    "controller: learning: max |e| stayed above {} x the best trial's for {} trials; restored the memory of trial {best_trial}",
-                    self.cfg.controller.supervisor_factor, self.cfg.controller.supervisor_trials
-                ),
-            }
+            self.send_committed()?;
+            say_verdict(&self.io.cfg, trial, verdict);
         }
+        self.io
+            .write(&m, &self.committed, &self.policy, dropped, &mut self.out)?;
+        self.out.trials.push(m);
+        Ok(())
+    }
+}
+
+/// The robust law's log line for a trial not learned from as usual.
+fn say_verdict(cfg: &Config, trial: u32, verdict: TrialVerdict) {
+    let c = &cfg.controller;
+    match verdict {
+        TrialVerdict::Learned => {}
+        TrialVerdict::Discarded { misses } => eprintln!(
+            "controller: learning: trial {trial} had {misses} misses (more than controller.learn-max-misses = {}); its update is discarded, trial {} starts from trial {trial}'s memory",
+            c.learn_max_misses,
+            trial + 1
+        ),
+        TrialVerdict::RestoredBest { best_trial } => eprintln!(
+            "controller: learning: max |e| stayed above {} x the best trial's for {} trials; restored the memory of trial {best_trial}",
+            c.supervisor_factor, c.supervisor_trials
+        ),
+    }
+}
+
+impl ReporterOutputs {
+    /// The checkpoint (unless records were lost), the trial line, the row.
+    fn write(
+        &mut self,
+        m: &TrialMetrics,
+        memory: &LearningMemory,
+        policy: &LearningPolicy,
+        dropped: u64,
+        out: &mut ReporterResult,
+    ) -> Result<(), String> {
         if dropped == 0 {
-            let payload = checkpoint::payload(&self.cfg, trial, committed.sums())
-                .with_supervisor(self.policy.state(), self.policy.best_memory());
-            match checkpoint::save(&self.path, &payload) {
+            let payload = checkpoint::payload(&self.cfg, m.trial, memory.sums())
+                .with_supervisor(policy.state(), policy.best_memory());
+            match checkpoint::save(&self.checkpoint, &payload) {
                 Ok(()) => out.checkpoints += 1,
                 Err(e) => eprintln!(
                     "controller: warning: cannot write the checkpoint {}: {e}",
-                    self.path.display()
+                    self.checkpoint.display()
                 ),
             }
         } else {
             eprintln!("controller: warning: the reporter fell behind; the checkpoint is not written (its memory would be incomplete)");
         }
-        if let Some(f) = self.file.as_mut() {
-            let line = serde_json::to_string(&m).map_err(|e| e.to_string())?;
+        if let Some(f) = self.metrics.as_mut() {
+            let line = serde_json::to_string(m).map_err(|e| e.to_string())?;
             // A metrics file that cannot be written (disk full) must not stop
             // the checkpoints: say it once, count the lines, go on.
             if let Err(e) = writeln!(f, "{line}").and_then(|_| f.flush()) {
@@ -546,19 +606,12 @@ impl TrialCloser {
                 println!("{row}");
             }
         }
-        out.trials.push(m);
         Ok(())
     }
 }
 
-/// The reporter's two memory rings (its halves).
-struct ReporterMail {
-    to_rt: spsc::Producer<LearningMemory>,
-    back: spsc::Consumer<LearningMemory>,
-}
-
-/// The reporter: trial metrics, the learning policy and the checkpoint,
-/// outside the real-time path.
+/// The reporter thread: trial metrics, the learning policy and the
+/// checkpoint, outside the real-time path.
 fn reporter(
     mut rx: spsc::Consumer<TickRecord>,
     cfg: Config,
@@ -571,7 +624,7 @@ fn reporter(
     std::thread::Builder::new()
         .name("ilc-reporter".into())
         .spawn(move || {
-            let mut file = match &metrics_out {
+            let metrics = match &metrics_out {
                 Some(p) => Some(
                     std::fs::OpenOptions::new()
                         .create(true)
@@ -581,93 +634,38 @@ fn reporter(
                 ),
                 None => None,
             };
-            // The shadow memory gets the same z in the same order as the law's.
-            let mut shadow = start.memory.clone();
-            let mut committed = start.memory;
-            let mut acc = MetricsAccumulator::new();
-            let mut current: Option<u32> = None;
             let mut policy = LearningPolicy::for_config(&cfg);
             policy.restore(start.supervisor, start.best_memory.as_deref());
-            let robust = policy.mode() == LearningMode::Robust;
-            let mut close = TrialCloser {
-                file: file.take(),
-                cfg,
-                path: checkpoint_path,
-                rows,
+            let mut rep = Reporter {
+                io: ReporterOutputs {
+                    cfg,
+                    checkpoint: checkpoint_path,
+                    metrics,
+                    rows,
+                },
                 policy,
-                spares: vec![shadow.clone(), shadow.clone()],
-                to_rt: mail.to_rt,
-                back: mail.back,
-            };
-            let mut out = ReporterResult {
-                trials: Vec::new(),
-                checkpoints: 0,
-                metrics_lines_not_written: 0,
+                mail,
+                spares: vec![start.memory.clone(), start.memory.clone()],
+                shadow: start.memory.clone(),
+                committed: start.memory,
+                acc: MetricsAccumulator::new(),
+                current: None,
+                out: ReporterResult {
+                    trials: Vec::new(),
+                    checkpoints: 0,
+                    metrics_lines_not_written: 0,
+                },
             };
             loop {
                 let Some(r) = rx.pop() else {
                     if rx.producer_gone() {
                         // A trial cut short at shutdown is neither reported nor checkpointed.
-                        return Ok(out);
+                        return Ok(rep.out);
                     }
                     std::thread::sleep(Duration::from_millis(2));
                     continue;
                 };
-                if r.flags & RECORD_ABANDON != 0 {
-                    close.abandon(&mut shadow, &committed)?;
-                    let _ = acc.finish(0);
-                    current = None;
-                    continue;
-                }
-                if robust && r.flags & RECORD_CLOSE != 0 {
-                    // Robust: every trial is closed here, with its misses.
-                    let misses = u64::from(r.misses);
-                    let dropped = rx.dropped();
-                    close.close(
-                        r.trial,
-                        misses,
-                        &mut acc,
-                        &mut shadow,
-                        &mut committed,
-                        dropped,
-                        &mut out,
-                    )?;
-                    current = None;
-                    continue;
-                }
-                if let Some(c) = current.filter(|&c| c != r.trial || r.flags & RECORD_CLOSE != 0) {
-                    // Trial c ended without its last tick reaching us: close it now.
-                    let dropped = rx.dropped();
-                    close.close(
-                        c,
-                        0,
-                        &mut acc,
-                        &mut shadow,
-                        &mut committed,
-                        dropped,
-                        &mut out,
-                    )?;
-                    current = None;
-                }
-                if r.flags & RECORD_CLOSE != 0 {
-                    continue;
-                }
-                current = Some(r.trial);
-                acc.push(&r.e, &r.ed);
-                shadow.add(r.index as usize, &r.z);
-                if !robust && r.flags & FLAG_TRIAL_END != 0 {
-                    let dropped = rx.dropped();
-                    close.close(
-                        r.trial,
-                        0,
-                        &mut acc,
-                        &mut shadow,
-                        &mut committed,
-                        dropped,
-                        &mut out,
-                    )?;
-                    current = None;
-                }
+                rep.handle(r, rx.dropped())?;
             }
         })
         .expect("spawn reporter thread")

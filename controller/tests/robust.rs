@@ -129,17 +129,17 @@ fn supervisor_restores_the_best_memory_and_bounds_a_filter_that_is_too_open() {
 
 #[test]
 fn an_outage_is_not_learned_from() {
-    // 40 misses in a row in the middle of trial 5 (more than learn-max-misses = 10).
+    // 80 misses in a row in the middle of trial 5 (more than learn-max-misses = 50).
     let c = Config::load(
         None,
         &["controller.learning=robust".into(), "task.trials=8".into()],
     )
     .unwrap();
     let outage = FaultPattern {
-        missed: (1200..1240)
+        missed: (1200..1280)
             .map(|index| TickId { trial: 5, index })
             .collect(),
-        skipped: (1200..1240)
+        skipped: (1200..1280)
             .map(|index| TickId { trial: 5, index })
             .collect(),
     };
@@ -149,7 +149,7 @@ fn an_outage_is_not_learned_from() {
         .metrics;
     assert_eq!(
         hit[4].learning,
-        Some(TrialVerdict::Discarded { misses: 40 })
+        Some(TrialVerdict::Discarded { misses: 80 })
     );
     assert_ne!(hit[4].bits(), clean[4].bits(), "the outage changed trial 5");
     // Trial 6 starts from trial 5's memory, as trial 5 of the clean run did:
