@@ -112,7 +112,14 @@ fn unmodelled(
     let m = &cfg.model;
     let mut rhs = Vector3::zeros();
     for i in 0..3 {
-        rhs[i] = m.coulomb[i] * vd[i].signum() * f64::from(vd[i] != 0.0) + m.viscous[i] * v[i];
+        // Coulomb friction keeps its sign on the path (its derivative is 0
+        // away from the isolated instants where the path's velocity crosses 0).
+        let coulomb = if vd[i] == 0.0 {
+            0.0
+        } else {
+            m.coulomb[i] * vd[i].signum()
+        };
+        rhs[i] = coulomb + m.viscous[i] * v[i];
     }
     if m.gravity {
         rhs += gravity(&t);
