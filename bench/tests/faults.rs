@@ -664,8 +664,21 @@ fn unusable_output_folder_is_an_error_before_the_run() {
 
 #[test]
 fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
+    stalled_across_a_trial_boundary(Case::riding_out_a_stop("boundary", 3, 0.5));
+}
+
+/// Robust learning: the plant holds after trial 2 (between trials); the
+/// controller, back from its stop, closes trial 2 from that hold, though it
+/// never saw its last states, and goes on with the memory the reporter made.
+#[test]
+fn robust_controller_stalled_across_a_trial_boundary_closes_the_trial_at_the_hold() {
+    stalled_across_a_trial_boundary(
+        Case::riding_out_a_stop("boundary-robust", 3, 0.5).with_set("controller.learning=robust"),
+    );
+}
+
+fn stalled_across_a_trial_boundary(c: Case) {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let c = Case::riding_out_a_stop("boundary", 3, 0.5);
     let plant = c.plant(&[]);
     let ctrl = c.controller("a", &[]);
     // Trial 1 reported at about t = 0.5 s: stop the controller 50 ms before the
@@ -699,6 +712,9 @@ fn controller_stalled_across_a_trial_boundary_goes_straight_on() {
     assert!(u(&k["skipped"]) > 0, "the stall skipped states");
     let off = replay(&c.cfg(), &p, &k);
     assert_same_bits(&rt, &off);
+    for (a, b) in rt.iter().zip(&off) {
+        assert_eq!(a.learning, b.learning, "trial {}", a.trial);
+    }
     no_nodes_left(&c.prefix);
 }
 
