@@ -40,6 +40,18 @@ fn growth(m: &[TrialMetrics]) -> (TrialMetrics, [f64; 3]) {
     (best, g)
 }
 
+/// Asserts that no joint grew past `limit` times its best after the best trial.
+fn assert_bounded(g: &[f64; 3], limit: f64, best: &TrialMetrics, what: &str) {
+    for (j, x) in g.iter().enumerate() {
+        assert!(
+            *x <= limit,
+            "{what}, joint {}: after its best trial ({}) max |e| reached {x:.2} x the best",
+            j + 1,
+            best.trial
+        );
+    }
+}
+
 fn restores(m: &[TrialMetrics]) -> usize {
     m.iter()
         .filter(|t| matches!(t.learning, Some(TrialVerdict::RestoredBest { .. })))
@@ -60,14 +72,7 @@ fn paper_law_diverges_where_the_robust_law_stays_bounded() {
     let robust = run_lockstep(&cfg(&["controller.learning=robust"]), |_| {}).unwrap();
     let (best, g) = growth(&robust.metrics);
     eprintln!("robust: growth {g:?}");
-    for (j, x) in g.iter().enumerate() {
-        assert!(
-            *x <= 2.0,
-            "joint {}: after its best trial ({}) max |e| reached {x:.2} x the best",
-            j + 1,
-            best.trial
-        );
-    }
+    assert_bounded(&g, 2.0, &best, "robust");
     assert_eq!(robust.saturated, 0);
     assert_eq!(restores(&robust.metrics), 0, "the filter alone holds it");
     // And it learns better than the paper's law ever did.
@@ -99,14 +104,7 @@ fn supervisor_restores_the_best_memory_and_bounds_a_filter_that_is_too_open() {
     assert!(n >= 1, "the supervisor never acted");
     let (best, g) = growth(&supervised.metrics);
     eprintln!("300 Hz, supervised: {n} restores, growth {g:?}");
-    for (j, x) in g.iter().enumerate() {
-        assert!(
-            *x <= 3.0,
-            "joint {}: {x:.2} x the best (trial {}) with {n} restores",
-            j + 1,
-            best.trial
-        );
-    }
+    assert_bounded(&g, 3.0, &best, &format!("300 Hz supervised, {n} restores"));
     // A restore puts the best trial's memory back: the trial after it is the
     // best trial again, to the last bit.
     let m = &supervised.metrics;
