@@ -160,6 +160,7 @@ pub fn run_cyclictest(cfg: &Config, duration_s: f64) -> Result<StoredHistogram, 
     let path = crate::load::which("cyclictest")
         .ok_or("cyclictest is not installed (Debian: apt-get install rt-tests)")?;
     let mut cmd = Command::new(path);
+    crate::child::tie_to_this_process(&mut cmd);
     cmd.args(["-q", "-m", "-t", "1", "-h", "2000"])
         .arg(format!("-i{}", cfg.task.period_us))
         .arg(format!("-D{}", duration_s.ceil() as u64));

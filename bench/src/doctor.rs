@@ -431,7 +431,151 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "run as root, or a udev rule granting the service user write access",
         )
     });
+    out.extend(service_checks(&p, &rt_cpus, &kconfig));
     out
+}
+
+/// The user the shipped units run as (deploy/sysusers.d/puma-ilc.conf).
+pub const SERVICE_USER: &str = "puma-ilc";
+
+/// The id of `name` in a passwd or group file (`name:x:id:...`).
+fn id_of(file: &str, name: &str) -> Option<u32> {
+    file.lines()
+        .find(|l| l.split(':').next() == Some(name))
+        .and_then(|l| l.split(':').nth(2)?.parse().ok())
+}
+
+/// What the systemd service needs beyond a real-time machine (checks 13-17).
+fn service_checks(p: &Probe, rt_cpus: &[usize], kconfig: &str) -> Vec<Verdict> {
+    let install = "sudo deploy/install.sh (it applies deploy/sysusers.d and deploy/udev)";
+    vec![
+        service_user(p, install),
+        dma_group(p, install),
+        smt_siblings(p, rt_cpus),
+        rt_group_sched(p, kconfig),
+        nmi_watchdog(p),
+    ]
+}
+
+// 13. The service user.
+fn service_user(p: &Probe, install: &str) -> Verdict {
+    match id_of(&p.read("etc/passwd").unwrap_or_default(), SERVICE_USER) {
+        Some(uid) => v(
+            "service user",
+            Status::Pass,
+            format!("{SERVICE_USER} (uid {uid})"),
+            "",
+        ),
+        None => v(
+            "service user",
+            Status::Warn,
+            format!("no user {SERVICE_USER}: the systemd units cannot start"),
+            install,
+        ),
+    }
+}
+
+// 14. The service group may open /dev/cpu_dma_latency.
+fn dma_group(p: &Probe, install: &str) -> Verdict {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(meta) = std::fs::metadata(p.path("dev/cpu_dma_latency")) else {
+        return v(
+            "service dma-latency",
+            Status::Pass,
+            "no /dev/cpu_dma_latency (see check 12)",
+            "",
+        );
+    };
+    let gid = id_of(&p.read("etc/group").unwrap_or_default(), SERVICE_USER);
+    let mode = meta.mode() & 0o777;
+    if gid == Some(meta.gid()) && mode & 0o060 == 0o060 {
+        v(
+            "service dma-latency",
+            Status::Pass,
+            format!("group {SERVICE_USER} may write it (mode {mode:04o})"),
+            "",
+        )
+    } else {
+        v(
+            "service dma-latency",
+            Status::Warn,
+            format!("gid {} mode {mode:04o}: the service user cannot hold it at 0", meta.gid()),
+            format!("{install}; or chgrp {SERVICE_USER} /dev/cpu_dma_latency && chmod 0660 /dev/cpu_dma_latency"),
+        )
+    }
+}
+
+// 15. SMT siblings of the real-time cores.
+fn smt_siblings(p: &Probe, rt_cpus: &[usize]) -> Verdict {
+    let isolated = parse_cpu_list(
+        &p.read("sys/devices/system/cpu/isolated")
+            .unwrap_or_default(),
+    );
+    let mut busy = Vec::new();
+    for &c in rt_cpus {
+        let list = p
+            .read(&format!(
+                "sys/devices/system/cpu/cpu{c}/topology/thread_siblings_list"
+            ))
+            .unwrap_or_default();
+        for s in parse_cpu_list(&list).into_iter().filter(|&s| s != c) {
+            if !isolated.contains(&s) {
+                busy.push(format!("cpu {c} shares its core with cpu {s}"));
+            }
+        }
+    }
+    if busy.is_empty() {
+        v(
+            "SMT sibling",
+            Status::Pass,
+            "no busy sibling of a real-time core",
+            "",
+        )
+    } else {
+        v(
+            "SMT sibling",
+            Status::Warn,
+            format!("{}: the sibling's work slows the loop", busy.join("; ")),
+            "isolate the sibling too (isolcpus=...), or turn SMT off (nosmt, or echo off > /sys/devices/system/cpu/smt/control)",
+        )
+    }
+}
+
+// 16. RT_GROUP_SCHED: a unit's cgroup gets no real-time runtime by default.
+fn rt_group_sched(p: &Probe, kconfig: &str) -> Verdict {
+    let cgroup = p.exists("sys/fs/cgroup/cpu.rt_runtime_us")
+        || p.exists("sys/fs/cgroup/cpu/cpu.rt_runtime_us");
+    if kconfig.contains("CONFIG_RT_GROUP_SCHED=y") || cgroup {
+        v(
+            "RT_GROUP_SCHED",
+            Status::Warn,
+            "enabled: a systemd service's cgroup has no real-time runtime, so SCHED_FIFO is refused in the unit",
+            "give the units' slice real-time runtime (cpu.rt_runtime_us), or use a kernel without CONFIG_RT_GROUP_SCHED",
+        )
+    } else if kconfig.is_empty() {
+        v(
+            "RT_GROUP_SCHED",
+            Status::Pass,
+            "no kernel config to read; no cpu.rt_runtime_us in the cgroup tree",
+            "",
+        )
+    } else {
+        v("RT_GROUP_SCHED", Status::Pass, "not enabled", "")
+    }
+}
+
+// 17. The NMI watchdog interrupts every core periodically.
+fn nmi_watchdog(p: &Probe) -> Verdict {
+    match p.read("proc/sys/kernel/nmi_watchdog").as_deref() {
+        Some("1") => v(
+            "nmi_watchdog",
+            Status::Warn,
+            "enabled: a periodic NMI (a perf counter) on the real-time cores",
+            "boot with nmi_watchdog=0, or sysctl kernel.nmi_watchdog=0",
+        ),
+        Some(x) => v("nmi_watchdog", Status::Pass, format!("{x} (off)"), ""),
+        None => v("nmi_watchdog", Status::Pass, "absent", ""),
+    }
 }
 
 /// Shared memory the loop's iceoryx2 services need, measured with `du -sb
@@ -622,13 +766,22 @@ mod tests {
             )
             .put("proc/cpuinfo", "processor : 0\nflags : fpu tsc sse2\n")
             .put("sys/class/dmi/id/sys_vendor", "Advantech")
-            .put("dev/cpu_dma_latency", "");
+            .put("dev/cpu_dma_latency", "")
+            .put(
+                "etc/passwd",
+                "puma-ilc:x:990:990::/var/lib/puma-ilc:/usr/sbin/nologin\n",
+            )
+            .put("etc/group", "puma-ilc:x:990:\n");
+        let dma = f.0.join("dev/cpu_dma_latency");
+        std::os::unix::fs::chown(&dma, None, Some(990)).unwrap();
+        std::fs::set_permissions(&dma, std::os::unix::fs::PermissionsExt::from_mode(0o660))
+            .unwrap();
         let vs = f.verdicts();
         for v in &vs {
             assert_eq!(v.status, Status::Pass, "{v:?}");
             assert!(v.fix.is_empty());
         }
-        assert_eq!(vs.len(), 16, "every check ran");
+        assert_eq!(vs.len(), 21, "every check ran");
     }
 
     #[test]
@@ -756,6 +909,56 @@ mod tests {
         assert_eq!(status(&f.verdicts(), "/dev/shm"), Status::Fail);
         std::fs::remove_dir_all(f.0.join("dev/shm")).unwrap();
         assert_eq!(status(&f.verdicts(), "/dev/shm"), Status::Fail);
+    }
+
+    #[test]
+    fn service_checks_pass_on_a_provisioned_box_and_warn_with_fixes_otherwise() {
+        let f = Fake::new("svc-ok");
+        f.common()
+            .put("etc/passwd", "root:x:0:0::/root:/bin/sh\npuma-ilc:x:990:990::/var/lib/puma-ilc:/usr/sbin/nologin\n")
+            .put("etc/group", "root:x:0:\npuma-ilc:x:990:\n")
+            .put("dev/cpu_dma_latency", "")
+            .put("sys/devices/system/cpu/cpu1/topology/thread_siblings_list", "1,3")
+            .put("sys/devices/system/cpu/isolated", "1,3")
+            .put("proc/sys/kernel/nmi_watchdog", "0");
+        let dma = f.0.join("dev/cpu_dma_latency");
+        std::os::unix::fs::chown(&dma, None, Some(990)).unwrap();
+        std::fs::set_permissions(&dma, std::os::unix::fs::PermissionsExt::from_mode(0o660))
+            .unwrap();
+        let vs = f.verdicts();
+        for c in [
+            "service user",
+            "service dma-latency",
+            "SMT sibling",
+            "RT_GROUP_SCHED",
+            "nmi_watchdog",
+        ] {
+            assert_eq!(status(&vs, c), Status::Pass, "{c}: {vs:#?}");
+        }
+        let f = Fake::new("svc-bad");
+        f.common()
+            .put("etc/passwd", "root:x:0:0::/root:/bin/sh\n")
+            .put("etc/group", "root:x:0:\n")
+            .put("dev/cpu_dma_latency", "")
+            .put(
+                "sys/devices/system/cpu/cpu1/topology/thread_siblings_list",
+                "1,3",
+            )
+            .put("sys/devices/system/cpu/isolated", "1")
+            .put("sys/fs/cgroup/cpu.rt_runtime_us", "0")
+            .put("proc/sys/kernel/nmi_watchdog", "1");
+        let vs = f.verdicts();
+        for (c, says) in [
+            ("service user", "no user puma-ilc"),
+            ("service dma-latency", "cannot hold it at 0"),
+            ("SMT sibling", "cpu 1 shares its core with cpu 3"),
+            ("RT_GROUP_SCHED", "SCHED_FIFO is refused"),
+            ("nmi_watchdog", "enabled"),
+        ] {
+            let x = vs.iter().find(|x| x.check == c).unwrap();
+            assert_eq!(x.status, Status::Warn, "{x:?}");
+            assert!(x.found.contains(says) && !x.fix.is_empty(), "{x:?}");
+        }
     }
 
     #[test]

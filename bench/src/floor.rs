@@ -139,11 +139,11 @@ pub fn measure_pingpong(
     // which alone gets the real-time settings.
     let h = std::thread::Builder::new().name("ping".into()).spawn(
         move || -> anyhow::Result<LatencyHistogram> {
-            let (node, _) = ipc::create_node(&pp.services.prefix, "ping")?;
+            let (node, _) = ipc::create_node(&pp.services, "ping")?;
             let services = LoopServices::create(&node, &pp)?;
             let ports = PlantPorts::new(&services)?;
             let exe = std::env::current_exe()?;
-            let mut child = Command::new(exe)
+            let mut child = crate::child::tie_to_this_process(&mut Command::new(exe))
                 .arg("pingpong-peer")
                 .args(&cfg_args)
                 .args(["--set", &format!("services.prefix={}", pp.services.prefix)])
@@ -223,7 +223,7 @@ pub fn measure_pingpong(
 /// The ping-pong peer: answers every ping at once, pinned and prioritised like the controller.
 pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
     let cfg = args.config.load(&[])?;
-    let (node, _) = ipc::create_node(&cfg.services.prefix, "pong")?;
+    let (node, _) = ipc::create_node(&cfg.services, "pong")?;
     let services = LoopServices::open(&node, &cfg, Duration::from_secs(20), false)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;

@@ -1,6 +1,7 @@
 //! The bench harness: the offline experiment, reports and plots.
 #![deny(missing_docs)]
 
+pub mod child;
 pub mod ci;
 pub mod cli;
 pub mod compare;
@@ -16,3 +17,4 @@ pub mod report;
 pub mod run;
 pub mod steps;
 pub mod study;
+pub mod unitrun;

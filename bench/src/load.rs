@@ -154,6 +154,7 @@ impl RunningLoad {
                         } else {
                             cmd.args(["-l", "100000000", "-g", "2"]);
                         }
+                        crate::child::tie_to_this_process(&mut cmd);
                         match cmd
                             .stdin(Stdio::null())
                             .stdout(Stdio::null())

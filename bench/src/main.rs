@@ -29,6 +29,8 @@ enum Command {
     Ci(bench::ci::CiArgs),
     /// Check this machine's real-time readiness: pass / warn / fail with a fix for each.
     Doctor(bench::doctor::DoctorArgs),
+    /// Run installed systemd units the way systemd would, without systemd (deployment tests).
+    Units(bench::unitrun::UnitsArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::offline::OfflineArgs),
     /// The Q-filter cutoff sweep behind the robust learning law's defaults (long offline runs).
@@ -70,6 +72,7 @@ fn main() -> ExitCode {
         Command::Compare(a) => exit_for(bench::compare::run(a)),
         Command::Ci(a) => exit_for(bench::ci::run(a)),
         Command::Doctor(a) => exit_for(bench::doctor::run(a)),
+        Command::Units(a) => exit_for(bench::unitrun::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
         Command::Study(a) => exit_for(bench::study::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),

@@ -192,7 +192,7 @@ fn spawn_child(
     let exe = std::env::current_exe().context("locating the bench executable")?;
     let log = std::fs::File::create(dir.join(format!("{role}.log")))
         .with_context(|| format!("creating {role}.log"))?;
-    let mut child = Command::new(exe)
+    let mut child = crate::child::tie_to_this_process(&mut Command::new(exe))
         .arg(role)
         .args(cfg_args)
         .args(["--stats-out", "-"])
@@ -343,7 +343,7 @@ pub fn run_loop_processes(
         let (stop2, prog2) = (stop.clone(), progress.clone());
         observer_thread = Some(std::thread::spawn(
             move || -> anyhow::Result<ObserverResult> {
-                let (node, _) = common::ipc::create_node(&cfg2.services.prefix, "bench-observer")?;
+                let (node, _) = common::ipc::create_node(&cfg2.services, "bench-observer")?;
                 let services =
                     common::ipc::LoopServices::open(&node, &cfg2, Duration::from_secs(30), false)?;
                 Ok(observer::observe(

@@ -59,7 +59,10 @@ fn install_into_destdir_then_uninstall() {
         String::from_utf8_lossy(&out.stderr)
     );
     let expect: Vec<PathBuf> = [
+        "etc/puma-ilc/iceoryx2.toml",
         "etc/puma-ilc/loop.toml",
+        "etc/sysusers.d/puma-ilc.conf",
+        "etc/udev/rules.d/60-puma-ilc.rules",
         "opt/puma/bin/bench",
         "opt/puma/bin/controller",
         "opt/puma/bin/plant",
@@ -80,24 +83,39 @@ fn install_into_destdir_then_uninstall() {
             .unwrap();
     assert!(
         unit.contains("ExecStart=/opt/puma/bin/plant --config /etc/puma-ilc/loop.toml")
-            && !unit.contains('@'),
+            && !unit.contains("@PREFIX@")
+            && !unit.contains("@SYSCONFDIR@"),
         "{unit}"
     );
     for key in [
+        "Type=notify",
+        "WatchdogSec=",
+        "User=puma-ilc",
+        "AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK",
         "CPUAffinity=",
-        "CPUSchedulingPolicy=fifo",
-        "CPUSchedulingPriority=",
         "LimitRTPRIO=",
         "LimitMEMLOCK=infinity",
+        "RuntimeDirectory=puma-ilc",
+        "RuntimeDirectoryPreserve=yes",
         "RemoveIPC=no",
+        "Restart=on-failure",
     ] {
         assert!(unit.contains(key), "{key}");
     }
+    // The unit hands the process no real-time policy: only its real-time
+    // thread takes one (tests/service.rs checks the threads).
+    assert!(!unit.contains("CPUSchedulingPolicy"), "{unit}");
     let ctrl = std::fs::read_to_string(
         dest.join("opt/puma/lib/systemd/system/puma-ilc-controller.service"),
     )
     .unwrap();
-    assert!(ctrl.contains("--resume-if-present") && ctrl.contains("Restart=always"));
+    assert!(
+        ctrl.contains("--resume-if-present")
+            && ctrl.contains("--metrics-keep")
+            && ctrl.contains("Restart=on-failure")
+            && !ctrl.contains("Restart=always"),
+        "{ctrl}"
+    );
     let installed = common::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
         .expect("installed config is valid");
     // A deployment learns until stopped, which only the robust law survives.
@@ -106,7 +124,19 @@ fn install_into_destdir_then_uninstall() {
         installed.controller.learning,
         common::config::LearningMode::Robust
     );
+    assert!(installed
+        .services
+        .iceoryx2_config
+        .ends_with("etc/puma-ilc/iceoryx2.toml"));
     let installed_plant = dest.join("opt/puma/bin/plant");
+    // Installed stripped: no symbol table left.
+    let syms = Command::new("nm").arg(&installed_plant).output();
+    if let Ok(o) = syms {
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("no symbols"),
+            "the installed plant is not stripped"
+        );
+    }
     assert!(Command::new(&installed_plant)
         .arg("--version")
         .output()
@@ -115,6 +145,7 @@ fn install_into_destdir_then_uninstall() {
         .success());
     // A second install keeps the edited config.
     std::fs::write(dest.join("etc/puma-ilc/loop.toml"), "[task]\ntrials = 3\n").unwrap();
+    std::fs::write(dest.join("etc/puma-ilc/iceoryx2.toml"), "[global]\n").unwrap();
     let out = Command::new("bash")
         .arg(repo().join("deploy/install.sh"))
         .args(["--prefix", "/opt/puma", "--bin-dir", bins.to_str().unwrap()])
@@ -127,6 +158,7 @@ fn install_into_destdir_then_uninstall() {
         "[task]\ntrials = 3\n"
     );
     assert!(dest.join("etc/puma-ilc/loop.toml.new").exists());
+    assert!(dest.join("etc/puma-ilc/iceoryx2.toml.new").exists());
 
     // systemd-analyze verify, when available.
     if Command::new("systemd-analyze")
@@ -184,6 +216,9 @@ fn install_into_destdir_then_uninstall() {
     // Everything installed is gone; only the user's edited config stays.
     assert_eq!(
         files_under(&dest),
-        vec![PathBuf::from("etc/puma-ilc/loop.toml")]
+        vec![
+            PathBuf::from("etc/puma-ilc/iceoryx2.toml"),
+            PathBuf::from("etc/puma-ilc/loop.toml")
+        ]
     );
 }

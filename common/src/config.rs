@@ -260,6 +260,68 @@ pub struct RtConfig {
     pub dma_latency: bool,
     /// Turn any refusal into an error.
     pub strict: bool,
+    /// Cores of every non-real-time thread (empty: see [`RtConfig::housekeeping`]).
+    pub housekeeping_cpus: Vec<usize>,
+}
+
+impl RtConfig {
+    /// The real-time cores in use (pinned ones only).
+    pub fn realtime_cpus(&self) -> Vec<usize> {
+        let mut v: Vec<usize> = [self.plant_cpu, self.controller_cpu]
+            .into_iter()
+            .filter_map(|c| usize::try_from(c).ok())
+            .collect();
+        v.dedup();
+        v
+    }
+
+    /// The cores of the non-real-time threads: `housekeeping-cpus`, or when it
+    /// is empty, every online core except the real-time ones (every online
+    /// core when that leaves none).
+    pub fn housekeeping(&self) -> Vec<usize> {
+        if !self.housekeeping_cpus.is_empty() {
+            return self.housekeeping_cpus.clone();
+        }
+        let online = online_cpus();
+        let rt = self.realtime_cpus();
+        let rest: Vec<usize> = online.iter().copied().filter(|c| !rt.contains(c)).collect();
+        if rest.is_empty() {
+            online
+        } else {
+            rest
+        }
+    }
+
+    /// Configured cores outside the CPU mask this process inherited (a
+    /// `taskset` or a unit's `CPUAffinity=`): one warning each, naming both.
+    pub fn affinity_warnings(&self) -> Vec<String> {
+        let Some(mask) = inherited_cpus() else {
+            return Vec::new();
+        };
+        let named = [
+            ("rt.plant-cpu", usize::try_from(self.plant_cpu).ok()),
+            (
+                "rt.controller-cpu",
+                usize::try_from(self.controller_cpu).ok(),
+            ),
+        ];
+        let mut out = Vec::new();
+        for (key, cpu) in named {
+            if let Some(c) = cpu.filter(|c| !mask.contains(c)) {
+                out.push(format!(
+                    "{key} = {c} is outside the CPUs this process was started on ({}); its real-time thread moves there anyway",
+                    cpu_list(&mask)
+                ));
+            }
+        }
+        for c in self.housekeeping_cpus.iter().filter(|c| !mask.contains(c)) {
+            out.push(format!(
+                "rt.housekeeping-cpus names core {c}, outside the CPUs this process was started on ({}); its housekeeping threads move there anyway",
+                cpu_list(&mask)
+            ));
+        }
+        out
+    }
 }
 
 /// `[services]`: iceoryx2 naming.
@@ -268,6 +330,8 @@ pub struct RtConfig {
 pub struct ServicesConfig {
     /// Prefix of every service name.
     pub prefix: String,
+    /// iceoryx2 configuration file ("" = iceoryx2's own lookup and defaults).
+    pub iceoryx2_config: String,
 }
 
 /// The whole configuration.
@@ -334,9 +398,9 @@ raw_mirror!(RawPlant => PlantConfig {
 });
 raw_mirror!(RawRt => RtConfig {
     plant_cpu: i32, controller_cpu: i32, plant_priority: i32, controller_priority: i32,
-    lock_memory: bool, dma_latency: bool, strict: bool,
+    lock_memory: bool, dma_latency: bool, strict: bool, housekeeping_cpus: Vec<usize>,
 });
-raw_mirror!(RawServices => ServicesConfig { prefix: String });
+raw_mirror!(RawServices => ServicesConfig { prefix: String, iceoryx2_config: String });
 
 impl From<RawConfig> for Config {
     fn from(r: RawConfig) -> Self {
@@ -406,7 +470,14 @@ impl Config {
         for arg in overrides {
             apply_override(&mut table, arg)?;
         }
-        let cfg = Self::from_table(table)?;
+        let mut cfg = Self::from_table(table)?;
+        // A relative iceoryx2 configuration sits beside the loop's own file.
+        let ice = &mut cfg.services.iceoryx2_config;
+        if let Some(dir) = file.and_then(Path::parent) {
+            if !ice.is_empty() && Path::new(ice.as_str()).is_relative() {
+                *ice = dir.join(ice.as_str()).display().to_string();
+            }
+        }
         cfg.validate()?;
         Ok(cfg)
     }
@@ -602,7 +673,15 @@ impl Config {
             bad("plant.peer-lost-misses", "0".into(), "must be at least 1");
         }
         let r = &self.rt;
-        let ncpu = available_cpus();
+        // Cores that exist and are online, not the ones this process may use:
+        // a unit's CPUAffinity= or a taskset narrows the latter (a warning).
+        let online = online_cpus();
+        let offline_rule = || {
+            format!(
+                "names a core that does not exist or is offline (online cores: {})",
+                cpu_list(&online)
+            )
+        };
         for (key, cpu) in [
             ("rt.plant-cpu", r.plant_cpu),
             ("rt.controller-cpu", r.controller_cpu),
@@ -613,14 +692,22 @@ impl Config {
                     cpu.to_string(),
                     "must be -1 (do not pin) or a core number",
                 );
-            } else if cpu >= 0 && (cpu as usize) >= ncpu {
+            } else if cpu >= 0 && !online.contains(&(cpu as usize)) {
+                bad(key, cpu.to_string(), &offline_rule());
+            }
+        }
+        for c in &r.housekeeping_cpus {
+            if !online.contains(c) {
                 bad(
-                    key,
-                    cpu.to_string(),
-                    &format!(
-                        "names a core that does not exist (this machine has cores 0..{})",
-                        ncpu - 1
-                    ),
+                    "rt.housekeeping-cpus",
+                    format!("{:?}", r.housekeeping_cpus),
+                    &format!("core {c} {}", offline_rule()),
+                );
+            } else if r.realtime_cpus().contains(c) {
+                bad(
+                    "rt.housekeeping-cpus",
+                    format!("{:?}", r.housekeeping_cpus),
+                    &format!("core {c} is a real-time core (rt.plant-cpu / rt.controller-cpu): housekeeping threads must stay off it"),
                 );
             }
         }
@@ -637,6 +724,14 @@ impl Config {
             }
         }
         let s = &self.services;
+        let ice = &s.iceoryx2_config;
+        if !ice.is_empty() && !Path::new(ice).is_file() {
+            bad(
+                "services.iceoryx2-config",
+                format!("{ice:?}"),
+                "must name an existing iceoryx2 configuration file (a relative path is read beside this configuration file)",
+            );
+        }
         if s.prefix.is_empty()
             || s.prefix.len() > 64
             || !s
@@ -737,6 +832,71 @@ fn finite_vec(
 
 fn fmt_f(x: f64) -> String {
     format!("{x}")
+}
+
+/// The online CPUs (`/sys/devices/system/cpu/online`; when it cannot be
+/// read, `0..available_parallelism`).
+pub fn online_cpus() -> Vec<usize> {
+    std::fs::read_to_string("/sys/devices/system/cpu/online")
+        .ok()
+        .and_then(|t| parse_cpu_list(&t))
+        .unwrap_or_else(|| (0..available_cpus()).collect())
+}
+
+/// Parses a kernel CPU list (`0-3,5,7-8`); None when malformed.
+pub fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
+    let mut out = Vec::new();
+    for part in text.trim().split(',').filter(|p| !p.is_empty()) {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (usize, usize) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+                if b < a {
+                    return None;
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.trim().parse().ok()?),
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    Some(out)
+}
+
+/// Writes a CPU list the kernel's way (`0-3,5`).
+pub fn cpu_list(cpus: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < cpus.len() {
+        let mut j = i;
+        while j + 1 < cpus.len() && cpus[j + 1] == cpus[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j > i {
+            format!("{}-{}", cpus[i], cpus[j])
+        } else {
+            cpus[i].to_string()
+        });
+        i = j + 1;
+    }
+    parts.join(",")
+}
+
+/// The CPUs of the calling thread's affinity mask (None if it cannot be read).
+pub fn inherited_cpus() -> Option<Vec<usize>> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
+    // writes at most size_of::<cpu_set_t>() bytes into it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        Some(
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect(),
+        )
+    }
 }
 
 /// Number of CPUs this process could be pinned to.
@@ -1064,6 +1224,18 @@ mod tests {
         ("rt.strict=2", &["rt.strict", "invalid type"]),
         ("services.prefix=a/b", &["services.prefix", "[A-Za-z0-9_-]"]),
         ("services.prefix=\"\"", &["services.prefix", "1..64"]),
+        (
+            "rt.housekeeping-cpus=[4096]",
+            &["rt.housekeeping-cpus", "core 4096", "does not exist"],
+        ),
+        (
+            "rt.housekeeping-cpus=[1]",
+            &["rt.housekeeping-cpus", "[1]", "real-time core"],
+        ),
+        (
+            "services.iceoryx2-config=\"/nonexistent/iceoryx2.toml\"",
+            &["services.iceoryx2-config", "/nonexistent", "existing"],
+        ),
     ];
 
     #[test]

@@ -73,6 +73,64 @@ pub fn free_bytes(path: &Path) -> std::io::Result<u64> {
     Ok(st.f_bavail as u64 * st.f_frsize as u64)
 }
 
+/// An append-only file of lines, rotated to `<name>.1` once it holds
+/// `keep` lines (0: never rotated), so the two hold at most 2 × `keep` lines
+/// between them. Lines already in the file (a restart) count.
+#[derive(Debug)]
+pub struct RotatingLines {
+    path: std::path::PathBuf,
+    file: std::fs::File,
+    keep: u64,
+    lines: u64,
+    rotations: u32,
+}
+
+impl RotatingLines {
+    /// Opens (or creates) `path` for appending.
+    pub fn open(path: &Path, keep: u64) -> std::io::Result<Self> {
+        let lines = match std::fs::read(path) {
+            Ok(b) => b.iter().filter(|&&c| c == b'\n').count() as u64,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => 0,
+            Err(e) => return Err(e),
+        };
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)?;
+        Ok(RotatingLines {
+            path: path.to_path_buf(),
+            file,
+            keep,
+            lines,
+            rotations: 0,
+        })
+    }
+
+    /// Appends one line (and flushes), rotating first when the file is full.
+    pub fn append(&mut self, line: &str) -> std::io::Result<()> {
+        if self.keep > 0 && self.lines >= self.keep {
+            let mut old = self.path.as_os_str().to_os_string();
+            old.push(".1");
+            std::fs::rename(&self.path, &old)?;
+            self.file = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.path)?;
+            self.lines = 0;
+            self.rotations += 1;
+        }
+        writeln!(self.file, "{line}")?;
+        self.file.flush()?;
+        self.lines += 1;
+        Ok(())
+    }
+
+    /// Rotations so far.
+    pub fn rotations(&self) -> u32 {
+        self.rotations
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -102,5 +160,41 @@ mod tests {
             .exists());
         assert!(super::free_bytes(&std::env::temp_dir()).unwrap() > 0);
         let _ = std::fs::remove_file(&p);
+    }
+
+    #[test]
+    fn rotated_lines_stay_within_two_files_of_keep_lines_across_reopens() {
+        let dir = std::env::temp_dir().join(format!("rotate-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("trials.jsonl");
+        let count =
+            |p: &std::path::Path| std::fs::read_to_string(p).map_or(0, |t| t.lines().count());
+        let mut f = super::RotatingLines::open(&p, 10).unwrap();
+        for i in 0..25 {
+            f.append(&format!("line {i}")).unwrap();
+        }
+        assert_eq!(f.rotations(), 2);
+        drop(f);
+        // A restart continues the count of the file it finds.
+        let mut f = super::RotatingLines::open(&p, 10).unwrap();
+        for i in 25..31 {
+            f.append(&format!("line {i}")).unwrap();
+        }
+        assert_eq!(f.rotations(), 1);
+        let old = dir.join("trials.jsonl.1");
+        assert_eq!((count(&p), count(&old)), (1, 10));
+        assert!(std::fs::read_to_string(&p).unwrap().starts_with("line 30"));
+        assert!(std::fs::read_to_string(&old)
+            .unwrap()
+            .starts_with("line 20"));
+        // keep = 0: one file, never rotated.
+        let q = dir.join("all.jsonl");
+        let mut f = super::RotatingLines::open(&q, 0).unwrap();
+        for i in 0..25 {
+            f.append(&format!("line {i}")).unwrap();
+        }
+        assert_eq!((f.rotations(), count(&q)), (0, 25));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

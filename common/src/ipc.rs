@@ -69,6 +69,29 @@ pub enum IpcError {
     /// Interrupted by a stop signal while waiting.
     #[error("interrupted while waiting for the peer")]
     Interrupted,
+    /// `services.iceoryx2-config` cannot be used.
+    #[error("services.iceoryx2-config = {path:?}: {rule}")]
+    Iceoryx2Config {
+        /// The configured path.
+        path: String,
+        /// What is wrong with it.
+        rule: String,
+    },
+    /// iceoryx2's root directory (or one below it) belongs to someone else
+    /// and this user may not create files in it (typically: left by a root run).
+    #[error("iceoryx2's directory {path} belongs to {owner} (uid {uid}) with mode {mode:04o}, and this user (uid {euid}) cannot create files in it. Fix: run as {owner}; or, when no loop runs, remove it (sudo rm -rf {path}); or give this user a root of its own with services.iceoryx2-config (deploy/config/iceoryx2.toml puts it under /run/puma-ilc)")]
+    RootNotWritable {
+        /// The directory.
+        path: String,
+        /// Its owner's name (or uid).
+        owner: String,
+        /// Its owner's uid.
+        uid: u32,
+        /// Its permission bits.
+        mode: u32,
+        /// This process's effective uid.
+        euid: u32,
+    },
 }
 
 fn iox<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
@@ -83,13 +106,104 @@ pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// The iceoryx2 configuration of this process: `services.iceoryx2-config`
+/// when set (installed as iceoryx2's global configuration, so every later
+/// iceoryx2 call uses it too), else iceoryx2's own lookup.
+pub fn iceoryx2_config(
+    services: &crate::config::ServicesConfig,
+) -> Result<&'static iceoryx2::config::Config, IpcError> {
+    use iceoryx2::config::ConfigCreationError as E;
+    init_logging();
+    let path = &services.iceoryx2_config;
+    if path.is_empty() {
+        return Ok(iceoryx2::config::Config::global_config());
+    }
+    let bad = |rule: &str| IpcError::Iceoryx2Config {
+        path: path.clone(),
+        rule: rule.to_string(),
+    };
+    let file = iceoryx2_bb_system_types::file_path::FilePath::new(path.as_bytes())
+        .map_err(|_| bad("not a valid file path for iceoryx2"))?;
+    iceoryx2::config::Config::setup_global_config_from_file(&file).map_err(|e| match e {
+        E::ConfigFileDoesNotExist => bad("the file does not exist"),
+        E::InsufficientPermissions => bad("this user may not read the file"),
+        E::UnableToDeserializeContents => bad("not a valid iceoryx2 configuration (TOML)"),
+        E::FailedToReadConfigFileContents | E::UnableToOpenConfigFile => {
+            bad("the file cannot be read")
+        }
+    })
+}
+
+/// Refuses, with the fix, an iceoryx2 directory this user cannot create
+/// files in (iceoryx2 itself says only `InternalError`).
+pub fn check_root_access(config: &iceoryx2::config::Config) -> Result<(), IpcError> {
+    use std::os::unix::fs::MetadataExt;
+    let g = &config.global;
+    for dir in [*g.root_path(), g.node_dir(), g.service_dir()] {
+        // A directory iceoryx2 has yet to create: its nearest existing parent
+        // must let this user create it.
+        let mut path = std::path::PathBuf::from(dir.to_string());
+        while !path.exists() {
+            match path.parent() {
+                Some(p) => path = p.to_path_buf(),
+                None => break,
+            }
+        }
+        let path = path.display().to_string();
+        let Ok(meta) = std::fs::metadata(&path) else {
+            continue;
+        };
+        let Ok(c) = std::ffi::CString::new(path.as_bytes()) else {
+            continue;
+        };
+        // SAFETY: c is a valid NUL-terminated path.
+        if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } == 0 {
+            continue;
+        }
+        return Err(IpcError::RootNotWritable {
+            owner: user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+            uid: meta.uid(),
+            mode: meta.mode() & 0o7777,
+            // SAFETY: geteuid cannot fail.
+            euid: unsafe { libc::geteuid() },
+            path,
+        });
+    }
+    Ok(())
+}
+
+/// The name of user `uid`, from the password database.
+pub fn user_name(uid: u32) -> Option<String> {
+    let mut buf = vec![0 as libc::c_char; 4096];
+    // SAFETY: a zeroed passwd is a valid out-parameter; buf outlives the call
+    // and its length is passed; pw_name points into buf on success.
+    unsafe {
+        let mut pwd: libc::passwd = std::mem::zeroed();
+        let mut out: *mut libc::passwd = std::ptr::null_mut();
+        let rc = libc::getpwuid_r(uid, &mut pwd, buf.as_mut_ptr(), buf.len(), &mut out);
+        if rc != 0 || out.is_null() {
+            return None;
+        }
+        Some(
+            std::ffi::CStr::from_ptr(pwd.pw_name)
+                .to_string_lossy()
+                .into_owned(),
+        )
+    }
+}
+
 /// Creates a node named `{prefix}-{role}` with signal handling left to us,
 /// after removing the resources of dead nodes (a killed peer's leftovers).
 /// Returns the node and how many dead nodes were cleaned.
-pub fn create_node(prefix: &str, role: &str) -> Result<(Node<Svc>, usize), IpcError> {
-    init_logging();
-    let name = format!("{prefix}-{role}");
+pub fn create_node(
+    services: &crate::config::ServicesConfig,
+    role: &str,
+) -> Result<(Node<Svc>, usize), IpcError> {
+    let config = iceoryx2_config(services)?;
+    check_root_access(config)?;
+    let name = format!("{}-{role}", services.prefix);
     let node = NodeBuilder::new()
+        .config(config)
         .name(&NodeName::new(&name).map_err(iox("node name"))?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()

@@ -217,6 +217,55 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
     Ok(RtGuard { _dma: dma, report })
 }
 
+/// Makes the calling thread a housekeeping thread: SCHED_OTHER (whatever
+/// policy it inherited from its creator or from `chrt`/`CPUSchedulingPolicy=`)
+/// on `cpus`. Every thread but the real-time one calls it first thing.
+pub fn become_housekeeping(cpus: &[usize]) -> Result<(), String> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; param is valid.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) } != 0 {
+        return Err(format!("sched_setscheduler(SCHED_OTHER): {}", errno_text()));
+    }
+    if cpus.is_empty() {
+        return Ok(());
+    }
+    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET is given in-range
+    // cores only, and sched_setaffinity reads size_of::<cpu_set_t>() bytes.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        return Err(format!(
+            "sched_setaffinity({}): {}",
+            crate::config::cpu_list(cpus),
+            errno_text()
+        ));
+    }
+    Ok(())
+}
+
+/// Spawns a named housekeeping thread: it runs `f` after
+/// [`become_housekeeping`] (a refusal is printed, not fatal).
+pub fn spawn_housekeeping<T: Send + 'static>(
+    name: &str,
+    cpus: Vec<usize>,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> std::io::Result<std::thread::JoinHandle<T>> {
+    let who = name.to_string();
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || {
+            if let Err(e) = become_housekeeping(&cpus) {
+                eprintln!("{who}: warning: housekeeping placement refused: {e}");
+            }
+            f()
+        })
+}
+
 /// Touches 256 KiB of stack so that the loop never page-faults on it.
 #[inline(never)]
 pub fn prefault_stack() {

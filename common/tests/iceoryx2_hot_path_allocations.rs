@@ -22,7 +22,7 @@ static ALLOC: CountingAllocator = CountingAllocator;
 fn hot_path_calls_measured() {
     let mut cfg = Config::default();
     cfg.services.prefix = format!("alloc-probe-{}", std::process::id());
-    let (node, _) = ipc::create_node(&cfg.services.prefix, "probe").unwrap();
+    let (node, _) = ipc::create_node(&cfg.services, "probe").unwrap();
     let services = LoopServices::create(&node, &cfg).unwrap();
     let plant = PlantPorts::new(&services).unwrap();
     let ctrl = ControllerPorts::new(&services, &cfg.services.prefix).unwrap();

@@ -22,15 +22,16 @@ use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{LearningMode, WaitStrategy};
 use common::exit::ProcessError;
+use common::health::{self, HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::rt::{self, RtReport, RtRequest};
+use common::sdnotify;
 use common::spsc;
 use common::stats::{LatencyHistogram, StoredHistogram};
 use common::wire::*;
 use common::{Config, TickId};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -47,6 +48,11 @@ pub struct ControllerArgs {
     /// Append one JSON line of metrics per completed trial to this file.
     #[arg(long, value_name = "FILE")]
     pub metrics_out: Option<PathBuf>,
+    /// Rotate `--metrics-out` to `<file>.1` every N trials (0: never), so a
+    /// run until stopped keeps at most 2 × N trial lines on disk; the report
+    /// (`--stats-out`) then keeps the last N trials.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub metrics_keep: u64,
     /// Learning checkpoint, written atomically after every completed trial
     /// (default: `<services.prefix>-checkpoint.json` in the working folder).
     #[arg(long, value_name = "FILE")]
@@ -169,6 +175,16 @@ pub struct ControllerReport {
     pub fault_busy_us: u64,
     /// Bad torque injected every N answers; non-zero only in fault-injection runs.
     pub fault_bad_torque_every: u64,
+    /// What the health thread did (watchdog pings).
+    #[serde(default)]
+    pub health: HealthCounts,
+    /// Times `--metrics-out` was rotated (`--metrics-keep`).
+    #[serde(default)]
+    pub metrics_rotations: u32,
+    /// Completed trials left out of `trials` (`--metrics-keep`: the report
+    /// keeps the last N).
+    #[serde(default)]
+    pub trials_elided: u64,
 }
 
 /// Names of the controller's histograms.
@@ -416,6 +432,8 @@ struct ReporterResult {
     trials: Vec<TrialMetrics>,
     checkpoints: u32,
     metrics_lines_not_written: u64,
+    metrics_rotations: u32,
+    trials_elided: u64,
 }
 
 /// Where the reporter prints a row per completed trial.
@@ -439,7 +457,7 @@ struct ReporterMail {
 struct ReporterOutputs {
     cfg: Config,
     checkpoint: PathBuf,
-    metrics: Option<std::fs::File>,
+    metrics: Option<common::fsutil::RotatingLines>,
     rows: TrialRows,
 }
 
@@ -460,6 +478,8 @@ struct Reporter {
     acc: MetricsAccumulator,
     current: Option<u32>,
     out: ReporterResult,
+    /// Trials the report keeps (0: all; `--metrics-keep`).
+    keep: usize,
 }
 
 impl Reporter {
@@ -540,6 +560,13 @@ impl Reporter {
         self.io
             .write(&m, &self.committed, &self.policy, dropped, &mut self.out)?;
         self.out.trials.push(m);
+        if self.keep > 0 && self.out.trials.len() > self.keep {
+            // A run until stopped: the report keeps the last `keep` trials.
+            let extra = self.out.trials.len() - self.keep;
+            self.out.trials.drain(..extra);
+            self.out.trials_elided += extra as u64;
+        }
+        self.out.metrics_rotations = self.io.metrics.as_ref().map_or(0, |f| f.rotations());
         Ok(())
     }
 }
@@ -588,7 +615,7 @@ impl ReporterOutputs {
             let line = serde_json::to_string(m).map_err(|e| e.to_string())?;
             // A metrics file that cannot be written (disk full) must not stop
             // the checkpoints: say it once, count the lines, go on.
-            if let Err(e) = writeln!(f, "{line}").and_then(|_| f.flush()) {
+            if let Err(e) = f.append(&line) {
                 if out.metrics_lines_not_written == 0 {
                     eprintln!("controller: warning: cannot append to the metrics file: {e} (the trials stay in the report)");
                 }
@@ -617,58 +644,59 @@ fn reporter(
     cfg: Config,
     start: Resume,
     mail: ReporterMail,
-    metrics_out: Option<PathBuf>,
+    (metrics_out, metrics_keep): (Option<PathBuf>, u64),
     checkpoint_path: PathBuf,
     rows: TrialRows,
 ) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
-    std::thread::Builder::new()
-        .name("ilc-reporter".into())
-        .spawn(move || {
-            let metrics = match &metrics_out {
-                Some(p) => Some(
-                    std::fs::OpenOptions::new()
-                        .create(true)
-                        .append(true)
-                        .open(p)
-                        .map_err(|e| format!("cannot open {}: {e}", p.display()))?,
-                ),
-                None => None,
+    // A housekeeping thread: SCHED_OTHER off the real-time core, whatever
+    // policy the process was started with.
+    let cpus = cfg.rt.housekeeping();
+    common::rt::spawn_housekeeping("ilc-reporter", cpus, move || {
+        let metrics = match &metrics_out {
+            Some(p) => Some(
+                common::fsutil::RotatingLines::open(p, metrics_keep)
+                    .map_err(|e| format!("cannot open {}: {e}", p.display()))?,
+            ),
+            None => None,
+        };
+        let mut policy = LearningPolicy::for_config(&cfg);
+        policy.restore(start.supervisor, start.best_memory.as_deref());
+        let mut rep = Reporter {
+            io: ReporterOutputs {
+                cfg,
+                checkpoint: checkpoint_path,
+                metrics,
+                rows,
+            },
+            policy,
+            mail,
+            spares: vec![start.memory.clone(), start.memory.clone()],
+            shadow: start.memory.clone(),
+            committed: start.memory,
+            acc: MetricsAccumulator::new(),
+            current: None,
+            out: ReporterResult {
+                trials: Vec::new(),
+                checkpoints: 0,
+                metrics_lines_not_written: 0,
+                metrics_rotations: 0,
+                trials_elided: 0,
+            },
+            keep: metrics_keep as usize,
+        };
+        loop {
+            let Some(r) = rx.pop() else {
+                if rx.producer_gone() {
+                    // A trial cut short at shutdown is neither reported nor checkpointed.
+                    return Ok(rep.out);
+                }
+                std::thread::sleep(Duration::from_millis(2));
+                continue;
             };
-            let mut policy = LearningPolicy::for_config(&cfg);
-            policy.restore(start.supervisor, start.best_memory.as_deref());
-            let mut rep = Reporter {
-                io: ReporterOutputs {
-                    cfg,
-                    checkpoint: checkpoint_path,
-                    metrics,
-                    rows,
-                },
-                policy,
-                mail,
-                spares: vec![start.memory.clone(), start.memory.clone()],
-                shadow: start.memory.clone(),
-                committed: start.memory,
-                acc: MetricsAccumulator::new(),
-                current: None,
-                out: ReporterResult {
-                    trials: Vec::new(),
-                    checkpoints: 0,
-                    metrics_lines_not_written: 0,
-                },
-            };
-            loop {
-                let Some(r) = rx.pop() else {
-                    if rx.producer_gone() {
-                        // A trial cut short at shutdown is neither reported nor checkpointed.
-                        return Ok(rep.out);
-                    }
-                    std::thread::sleep(Duration::from_millis(2));
-                    continue;
-                };
-                rep.handle(r, rx.dropped())?;
-            }
-        })
-        .expect("spawn reporter thread")
+            rep.handle(r, rx.dropped())?;
+        }
+    })
+    .expect("spawn reporter thread")
 }
 
 fn rt_runtime() -> String {
@@ -700,6 +728,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     let cfg = args.config.load(&overrides)?;
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
+    for w in cfg.rt.affinity_warnings() {
+        log(args.quiet, format!("warning: {w}"));
+    }
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = checkpoint_path(args, &cfg);
     let resume = args.resume || (args.resume_if_present && ck_path.exists());
@@ -751,7 +782,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     };
     let first_trial = start.first_trial;
     let prefix = cfg.services.prefix.clone();
-    let (node, cleaned) = ipc::create_node(&prefix, "controller")?;
+    let (node, cleaned) = ipc::create_node(&cfg.services, "controller")?;
     if cleaned > 0 {
         log(
             args.quiet,
@@ -785,7 +816,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
             to_rt,
             back: returned,
         },
-        args.metrics_out.clone(),
+        (args.metrics_out.clone(), args.metrics_keep),
         ck_path.clone(),
         if args.quiet {
             TrialRows::Off
@@ -808,6 +839,17 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
+    let heartbeat = Heartbeat::default();
+    let health = HealthThread::spawn(
+        "ilc-health",
+        cfg.rt.housekeeping(),
+        heartbeat.clone(),
+        health::notify_ready("controller"),
+        sdnotify::watchdog_interval(),
+        StatusOut::Off,
+        || None,
+    )
+    .map_err(|e| ProcessError::Other(format!("cannot start the health thread: {e}")))?;
     if args.fault_busy_us > 0 {
         eprintln!(
             "controller: FAULT INJECTION: busy-waiting {} us in every cycle",
@@ -840,7 +882,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         mail,
         args.connect_timeout,
         faults,
+        &heartbeat,
     );
+    let health_counts = health.stop();
     let rep = reporter
         .join()
         .map_err(|_| ProcessError::Other("reporter thread panicked".into()))?
@@ -849,7 +893,10 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     report.trials = rep.trials;
     report.checkpoints_written = rep.checkpoints;
     report.metrics_lines_not_written = rep.metrics_lines_not_written;
+    report.metrics_rotations = rep.metrics_rotations;
+    report.trials_elided = rep.trials_elided;
     report.rt = guard.report.clone();
+    report.health = health_counts;
     report.fault_busy_us = args.fault_busy_us;
     report.fault_bad_torque_every = args.fault_bad_torque_every;
     drop(ports);
@@ -905,6 +952,7 @@ fn run_loop(
     mut mail: RtMail,
     connect_timeout_s: f64,
     faults: Faults,
+    heartbeat: &Heartbeat,
 ) -> Result<ControllerReport, ProcessError> {
     let ticks = cfg.ticks_per_trial() as u32;
     let watchdog_ns = cfg.controller.watchdog_ms * 1_000_000;
@@ -953,6 +1001,7 @@ fn run_loop(
             Waited::Stop => break ControllerExit::StoppedBySignal,
         };
         let t_receive = clock::now_ns();
+        heartbeat.beat();
         last_seq = state.seq;
         give_up_at = t_receive + watchdog_ns;
         expected_at = Some(state.t_sched_ns + period_ns);
@@ -1133,6 +1182,9 @@ fn run_loop(
         ],
         fault_busy_us: 0,
         fault_bad_torque_every: 0,
+        health: HealthCounts::default(),
+        metrics_rotations: 0,
+        trials_elided: 0,
     })
 }
 

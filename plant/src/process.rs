@@ -15,10 +15,12 @@ use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
+use common::health::{self, HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
 use common::wire::*;
+use common::{sdnotify, spsc};
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -184,6 +186,12 @@ pub struct PlantReport {
     /// The injected stall, if any: see `--fault-stall`.
     #[serde(default)]
     pub fault_stall: Option<Stall>,
+    /// Status records the health thread had no room for.
+    #[serde(default)]
+    pub status_records_dropped: u64,
+    /// What the health thread did (watchdog pings, status lines).
+    #[serde(default)]
+    pub health: HealthCounts,
 }
 
 /// Capacity of the preallocated lists of faulted ticks (plant misses, controller skips).
@@ -361,8 +369,11 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     let cfg = args.config.load(&overrides)?;
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
+    for w in cfg.rt.affinity_warnings() {
+        log(args.quiet, format!("warning: {w}"));
+    }
     let prefix = cfg.services.prefix.clone();
-    let (node, cleaned) = ipc::create_node(&prefix, "plant")?;
+    let (node, cleaned) = ipc::create_node(&cfg.services, "plant")?;
     if cleaned > 0 {
         log(
             args.quiet,
@@ -371,15 +382,29 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     }
     let services = LoopServices::create(&node, &cfg)?;
     let mut ports = PlantPorts::new(&services)?;
-    log(
-        args.quiet,
-        format!("services up on prefix `{prefix}`; waiting for a controller"),
-    );
-    wait_for_controller(&services, args.connect_timeout)?;
+    // Real-time setup before the wait, so that READY means "set up" and a
+    // controller unit ordered after this one can start.
     let guard = rt::apply(&RtRequest::from_config(&cfg.rt, true))?;
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
+    let heartbeat = Heartbeat::default();
+    let (status_tx, status_rx) = spsc::ring::<TrialStatus>(STATUS_RING);
+    let health = HealthThread::spawn(
+        "plant-health",
+        cfg.rt.housekeeping(),
+        heartbeat.clone(),
+        health::notify_ready("plant"),
+        sdnotify::watchdog_interval(),
+        status_out(args),
+        status_lines(status_rx),
+    )
+    .map_err(|e| ProcessError::Other(format!("cannot start the health thread: {e}")))?;
+    log(
+        args.quiet,
+        format!("services up on prefix `{prefix}`; waiting for a controller"),
+    );
+    wait_for_controller(&services, args.connect_timeout, &heartbeat)?;
     let hold_limit_ticks = (args.connect_timeout * 1e9) as u64 / cfg.period_ns();
     if args.fault_wake_late_us > 0 {
         eprintln!(
@@ -397,7 +422,14 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         wake_late_us: args.fault_wake_late_us,
         stall: args.fault_stall,
     };
-    let mut report = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults)?;
+    let telemetry = Telemetry {
+        heartbeat,
+        status: status_tx,
+    };
+    let result = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults, telemetry);
+    let health_counts = health.stop();
+    let mut report = result?;
+    report.health = health_counts;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -430,10 +462,110 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     Ok((report, code))
 }
 
+/// Where the status lines go: nowhere under `--quiet`, standard error when
+/// standard output carries the report, else standard output (the journal).
+fn status_out(args: &PlantArgs) -> StatusOut {
+    if args.quiet {
+        StatusOut::Off
+    } else if args.stats_out.as_deref() == Some(std::path::Path::new("-")) {
+        StatusOut::Stderr
+    } else {
+        StatusOut::Stdout
+    }
+}
+
+/// Capacity of the ring of per-trial status records (the health thread
+/// drains it every 50 ms; a trial lasts seconds).
+const STATUS_RING: usize = 64;
+
+/// What the real-time thread hands the health thread at each trial's end.
+#[derive(Debug, Clone, Copy)]
+pub struct TrialStatus {
+    /// The trial that completed.
+    pub trial: u32,
+    /// Largest |q_d − q| over the trial's states and joints (rad).
+    pub max_abs_e: f64,
+    /// Misses by cause since the start of the run.
+    pub causes: MissCauses,
+    /// Worst wake latency since the previous status (ns).
+    pub worst_wake_ns: u64,
+    /// Lowest slack of an answered tick since the previous status (ns).
+    pub lowest_slack_ns: Option<u64>,
+    /// Trial restarts since the start of the run.
+    pub restarts: u32,
+}
+
+/// The status line source of the health thread: one line per completed
+/// trial, with the misses by cause since the previous line.
+fn status_lines(mut rx: spsc::Consumer<TrialStatus>) -> impl FnMut() -> Option<String> + Send {
+    let mut before = MissCauses::default();
+    move || {
+        let st = rx.pop()?;
+        let line = format_status(&st, &before);
+        before = st.causes;
+        Some(line)
+    }
+}
+
+/// One status line: trial, max |e|, misses by cause since `before`, the
+/// worst wake latency and the lowest slack.
+pub fn format_status(st: &TrialStatus, before: &MissCauses) -> String {
+    let (c, b) = (&st.causes, before);
+    let parts = [
+        ("plant-woke-late", c.plant_woke_late - b.plant_woke_late),
+        (
+            "controller-woke-late",
+            c.controller_woke_late - b.controller_woke_late,
+        ),
+        (
+            "controller-computed-late",
+            c.controller_computed_late - b.controller_computed_late,
+        ),
+        ("delivery-late", c.delivery_late - b.delivery_late),
+        ("unanswered", c.unanswered - b.unanswered),
+        ("rejected-torque", c.rejected_torque - b.rejected_torque),
+    ];
+    let total: u64 = parts.iter().map(|p| p.1).sum();
+    let by_cause: Vec<String> = parts
+        .iter()
+        .filter(|p| p.1 > 0)
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    let slack = st.lowest_slack_ns.map_or("none answered".to_string(), |s| {
+        format!("{:.1} us", s as f64 / 1e3)
+    });
+    format!(
+        "plant: status: trial {} done: max|e| {:.3e} rad; misses {}{}; worst wake {:.1} us; lowest slack {}; restarts {}",
+        st.trial,
+        st.max_abs_e,
+        total,
+        if by_cause.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", by_cause.join(", "))
+        },
+        st.worst_wake_ns as f64 / 1e3,
+        slack,
+        st.restarts
+    )
+}
+
+/// What the real-time loop shares with the health thread: a heartbeat per
+/// tick and a status record per completed trial (wait-free, no allocation).
+struct Telemetry {
+    heartbeat: Heartbeat,
+    status: spsc::Producer<TrialStatus>,
+}
+
 /// Waits until a controller has a torque publisher and a state subscriber.
-fn wait_for_controller(s: &LoopServices, timeout_s: f64) -> Result<(), ProcessError> {
+fn wait_for_controller(
+    s: &LoopServices,
+    timeout_s: f64,
+    heartbeat: &Heartbeat,
+) -> Result<(), ProcessError> {
     let start = std::time::Instant::now();
     loop {
+        heartbeat.beat();
         let (torque_pubs, _) = ipc::connected(&s.torque);
         let (_, state_subs) = ipc::connected(&s.state);
         if torque_pubs >= 1 && state_subs >= 1 {
@@ -484,6 +616,7 @@ fn run_loop(
     ports: &mut PlantPorts,
     hold_limit_ticks: u64,
     faults: Faults,
+    mut telemetry: Telemetry,
 ) -> Result<PlantReport, ProcessError> {
     let wake_late_ns = faults.wake_late_us * 1000;
     // Taken (once) when it fires; the report records `faults` as given.
@@ -500,6 +633,11 @@ fn run_loop(
     let start = traj.at(0.0);
     let mut plant = Plant::new(&cfg.model);
     plant.reset(&start);
+    // q_d of every tick of a trial, for the status line's max |e|.
+    let reference: Vec<[f64; 3]> = (0..ticks_per_trial as usize)
+        .map(|n| traj.at_tick(n, period_s).q)
+        .collect();
+    let mut window = StatusWindow::new();
     let mut stats = CycleStats::new();
     let torque_fd = ipc::listener_fd(&ports.torque_listener);
     let limit = cfg.plant.torque_limit;
@@ -550,6 +688,8 @@ fn run_loop(
             break;
         }
         let t_wake = clock::now_ns();
+        telemetry.heartbeat.beat();
+        window.worst_wake_ns = window.worst_wake_ns.max(t_wake.saturating_sub(t_sched));
         stats.wake.record_diff(t_wake, t_sched);
         stats.wake_tail.record_diff(t_wake, t_sched);
         if let Some(k) = start_next.take() {
@@ -581,6 +721,7 @@ fn run_loop(
                     attempt_start_len = stats.missed_ticks.len();
                     plant.reset(&start);
                     miss_fallback.clear();
+                    window.max_abs_e = 0.0;
                     f |= FLAG_TRIAL_START | FLAG_RESET;
                 }
                 if index + 1 == ticks_per_trial {
@@ -590,6 +731,9 @@ fn run_loop(
             }
         };
         let s = *plant.state();
+        if let Mode::Run { index, .. } = mode {
+            window.track_error(&reference[index as usize], &s.q);
+        }
         let t_publish = clock::now_ns();
         let state = JointState {
             seq,
@@ -678,6 +822,7 @@ fn run_loop(
                         stats.answered += 1;
                         stats.latency.record_diff(arrival, t_publish);
                         stats.slack.record(deadline - arrival);
+                        window.lowest_slack_ns = window.lowest_slack_ns.min(deadline - arrival);
                         consecutive_misses = 0;
                         stats.settle_pending();
                         last_tau = Vector3::from(cmd.tau);
@@ -753,7 +898,14 @@ fn run_loop(
                         trial,
                         index: index + 1,
                     };
-                } else if trials != 0 && trial >= trials {
+                    continue 'ticks;
+                }
+                // The trial is complete: its status line (dropped, never
+                // waited for, if the health thread fell behind).
+                telemetry
+                    .status
+                    .push(window.close(trial, stats.causes, restarts));
+                if trials != 0 && trial >= trials {
                     break 'ticks; // every trial done
                 } else if hold_between_trials {
                     mode = Mode::Hold { after: Some(trial) };
@@ -819,7 +971,47 @@ fn run_loop(
         wake_latency_tails: stats.wake_tail.report(),
         fault_wake_late_us: faults.wake_late_us,
         fault_stall: faults.stall,
+        status_records_dropped: telemetry.status.dropped(),
+        health: HealthCounts::default(),
     })
+}
+
+/// The status figures gathered between two status lines.
+struct StatusWindow {
+    max_abs_e: f64,
+    worst_wake_ns: u64,
+    lowest_slack_ns: u64,
+}
+
+impl StatusWindow {
+    fn new() -> Self {
+        StatusWindow {
+            max_abs_e: 0.0,
+            worst_wake_ns: 0,
+            lowest_slack_ns: u64::MAX,
+        }
+    }
+
+    #[inline]
+    fn track_error(&mut self, desired: &[f64; 3], q: &Vector3<f64>) {
+        for i in 0..3 {
+            self.max_abs_e = self.max_abs_e.max((desired[i] - q[i]).abs());
+        }
+    }
+
+    /// The record of the trial that just completed; starts a new window.
+    fn close(&mut self, trial: u32, causes: MissCauses, restarts: u32) -> TrialStatus {
+        let st = TrialStatus {
+            trial,
+            max_abs_e: self.max_abs_e,
+            causes,
+            worst_wake_ns: self.worst_wake_ns,
+            lowest_slack_ns: (self.lowest_slack_ns != u64::MAX).then_some(self.lowest_slack_ns),
+            restarts,
+        };
+        *self = StatusWindow::new();
+        st
+    }
 }
 
 /// Exits the process with the outcome of [`run`], printing errors.

@@ -1,0 +1,41 @@
+//! Child processes that die with the harness. Every process `bench` starts
+//! (plant, controller, ping-pong peer, cyclictest, load generators) is
+//! spawned through [`tie_to_this_process`]: the kernel sends it SIGTERM when
+//! `bench` dies, even by `kill -9`, so a killed harness never leaves a loop
+//! holding its service prefix.
+
+use std::os::unix::process::CommandExt;
+use std::process::Command;
+
+/// Makes the child started by `cmd` receive SIGTERM (a clean stop for the
+/// plant and controller) when this process dies. Between `fork` and `exec`
+/// the child also checks that its parent is still this process: if `bench`
+/// died before the request took effect, the child exits at once (status 1)
+/// instead of running on as an orphan.
+///
+/// The death signal is tied to the spawning *thread*: spawn from a thread
+/// that outlives the child (the main thread, or the one that waits on it).
+pub fn tie_to_this_process(cmd: &mut Command) -> &mut Command {
+    // SAFETY: getpid cannot fail.
+    let parent = unsafe { libc::getpid() };
+    // SAFETY: the closure runs in the forked child before exec and calls only
+    // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        })
+    }
+}

@@ -1,0 +1,832 @@
+//! The deployment, run the way systemd runs it (without booting systemd):
+//! the installed units started by `bench::unitrun` as the service user with
+//! its capabilities, affinity and limits; thread placement under an
+//! inherited FIFO policy; a second user after a root run; a killed harness;
+//! validation under `taskset`; and the units' security score.
+//!
+//! Most of these need root (a service user, SCHED_FIFO, setpriv). Run as
+//! another user they say SKIP loudly; under CI (`CI` set) they fail instead.
+
+use bench::unitrun::{EventKind, UnitRunner};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The tests that use the service user, /run/puma-ilc and
+/// /dev/cpu_dma_latency run one at a time.
+static SERVICE: Mutex<()> = Mutex::new(());
+
+const PLANT: &str = "puma-ilc-plant.service";
+const CONTROLLER: &str = "puma-ilc-controller.service";
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn bins() -> PathBuf {
+    Path::new(env!("CARGO_BIN_EXE_bench"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// True as root; otherwise SKIP (or, in CI, a failure).
+fn root_or_skip(what: &str) -> bool {
+    // SAFETY: geteuid cannot fail.
+    if unsafe { libc::geteuid() } == 0 {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{what} needs root, and CI must run it"
+    );
+    eprintln!("SKIP (needs root): {what}");
+    false
+}
+
+fn tool_or_skip(tool: &str, what: &str) -> bool {
+    if Command::new(tool)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "{what} needs {tool}, and CI must run it"
+    );
+    eprintln!("SKIP ({tool} is not installed): {what}");
+    false
+}
+
+fn temp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("puma-svc-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Stages the deployment under a fresh DESTDIR with install.sh.
+fn stage(tag: &str) -> PathBuf {
+    let dest = temp(tag);
+    let out = Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .args([
+            "--prefix",
+            "/opt/puma",
+            "--bin-dir",
+            bins().to_str().unwrap(),
+        ])
+        .env("DESTDIR", &dest)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Readable by the service user, as a real /opt and /etc would be.
+    let _ = Command::new("chmod")
+        .args(["-R", "a+rX"])
+        .arg(&dest)
+        .status();
+    dest
+}
+
+/// The service user (from the shipped sysusers.d file) and the shipped udev
+/// rule's effect on /dev/cpu_dma_latency, as install.sh applies them.
+fn provision(dest: &Path) {
+    let sysusers = dest.join("etc/sysusers.d/puma-ilc.conf");
+    let ok = Command::new("systemd-sysusers")
+        .arg(&sysusers)
+        .status()
+        .is_ok_and(|s| s.success())
+        || Command::new("id")
+            .arg("puma-ilc")
+            .status()
+            .is_ok_and(|s| s.success())
+        || Command::new("useradd")
+            .args([
+                "--system",
+                "--user-group",
+                "--home-dir",
+                "/var/lib/puma-ilc",
+                "--shell",
+                "/usr/sbin/nologin",
+                "puma-ilc",
+            ])
+            .status()
+            .is_ok_and(|s| s.success());
+    assert!(ok, "cannot create the service user");
+    let rule = std::fs::read_to_string(dest.join("etc/udev/rules.d/60-puma-ilc.rules")).unwrap();
+    let field = |k: &str| {
+        let at = rule.find(&format!("{k}=\"")).unwrap() + k.len() + 2;
+        rule[at..].split('"').next().unwrap().to_string()
+    };
+    if Path::new("/dev/cpu_dma_latency").exists() {
+        assert!(Command::new("chgrp")
+            .arg(field("GROUP"))
+            .arg("/dev/cpu_dma_latency")
+            .status()
+            .unwrap()
+            .success());
+        assert!(Command::new("chmod")
+            .arg(field("MODE"))
+            .arg("/dev/cpu_dma_latency")
+            .status()
+            .unwrap()
+            .success());
+    }
+}
+
+/// Edits the staged loop.toml as an operator would.
+fn edit_config(dest: &Path, edits: &[(&str, &str)]) {
+    let p = dest.join("etc/puma-ilc/loop.toml");
+    let mut text = std::fs::read_to_string(&p).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "loop.toml has no `{from}`");
+        text = text.replace(from, to);
+    }
+    std::fs::write(&p, text).unwrap();
+}
+
+fn runner(dest: &Path, journal: &Path) -> UnitRunner {
+    // A fresh /run, as after boot.
+    let _ = std::fs::remove_dir_all("/run/puma-ilc");
+    UnitRunner::new(
+        dest,
+        &dest.join("opt/puma/lib/systemd/system"),
+        &[PLANT, CONTROLLER],
+        journal,
+    )
+    .unwrap()
+}
+
+fn exited(r: &UnitRunner, unit: &str, code: i32) -> usize {
+    r.events
+        .iter()
+        .filter(|e| {
+            e.unit == unit
+                && e.kind
+                    == EventKind::Exited {
+                        code: Some(code),
+                        signal: None,
+                    }
+        })
+        .count()
+}
+
+fn statuses(r: &UnitRunner) -> Vec<String> {
+    r.events
+        .iter()
+        .filter_map(|e| match &e.kind {
+            EventKind::Status(s) if e.unit == PLANT => Some(s.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
+    if !root_or_skip("the installed units under the unit runner") {
+        return;
+    }
+    let _one = SERVICE.lock().unwrap_or_else(|e| e.into_inner());
+    let dest = stage("units");
+    provision(&dest);
+    edit_config(
+        &dest,
+        &[
+            ("\ntrials = 0", "\ntrials = 3"),
+            ("trial-seconds = 3.0", "trial-seconds = 1.5"),
+            ("prefix = \"puma-ilc\"", "prefix = \"svc-units\""),
+        ],
+    );
+    let journal = dest.join("journal");
+    let mut r = runner(&dest, &journal);
+    r.start().expect("both units become READY");
+    for n in &r.notes {
+        eprintln!("note: {n}");
+    }
+    // Trial 1 completes: its status line arrives; then the controller crashes.
+    assert!(
+        r.run_until(Duration::from_secs(30), |r| !statuses(r).is_empty())
+            .unwrap(),
+        "no status line"
+    );
+    r.kill(CONTROLLER, libc::SIGKILL);
+    // Restarted (Restart=on-failure), it resumes; the run completes (exit 0
+    // for both) and nothing is restarted after that.
+    let done = |r: &UnitRunner| exited(r, PLANT, 0) == 1 && exited(r, CONTROLLER, 0) == 1;
+    assert!(
+        r.run_until(Duration::from_secs(60), done).unwrap(),
+        "{:#?}",
+        r.events
+    );
+    std::thread::sleep(Duration::from_secs(2)); // past RestartSec
+    r.pump().unwrap();
+    assert_eq!(
+        (r.starts(PLANT), r.starts(CONTROLLER)),
+        (1, 2),
+        "{:#?}",
+        r.events
+    );
+    assert!(r.has(CONTROLLER, |k| *k
+        == EventKind::Exited {
+            code: None,
+            signal: Some(libc::SIGKILL)
+        }));
+    assert!(!r.is_running(PLANT) && !r.is_running(CONTROLLER));
+    let log = std::fs::read_to_string(journal.join(format!("{CONTROLLER}.log"))).unwrap();
+    assert!(
+        log.contains("resuming from") && log.contains("next trial"),
+        "{log}"
+    );
+    // One status line per completed trial, in the journal and over notify.
+    let st = statuses(&r);
+    for k in 1..=3 {
+        assert!(
+            st.iter()
+                .any(|s| s.contains(&format!("trial {k} done: max|e|"))),
+            "{st:?}"
+        );
+    }
+    let plant_log = std::fs::read_to_string(journal.join(format!("{PLANT}.log"))).unwrap();
+    assert!(
+        plant_log.contains("plant: status: trial 3 done"),
+        "{plant_log}"
+    );
+    for u in [PLANT, CONTROLLER] {
+        assert!(
+            r.has(u, |k| *k == EventKind::Watchdog),
+            "{u}: no watchdog ping: {:?}",
+            r.counts(u)
+        );
+    }
+    // Every item of the real-time setup was granted to the unprivileged user.
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dest.join("var/lib/puma-ilc/plant.json")).unwrap(),
+    )
+    .unwrap();
+    for item in report["rt"]["items"].as_array().unwrap() {
+        assert_eq!(item["granted"], true, "refused as the service user: {item}");
+    }
+    let owner = std::fs::metadata(dest.join("var/lib/puma-ilc/checkpoint.json"))
+        .map(|m| std::os::unix::fs::MetadataExt::uid(&m))
+        .unwrap();
+    assert_ne!(owner, 0, "the checkpoint was written as root");
+    assert!(
+        Path::new("/run/puma-ilc/iceoryx2/nodes").exists(),
+        "iceoryx2's files are not under /run/puma-ilc"
+    );
+
+    // Until stopped: SIGTERM stops both cleanly, and neither is restarted.
+    edit_config(&dest, &[("\ntrials = 3", "\ntrials = 0")]);
+    let mut r = runner(&dest, &journal);
+    r.start().unwrap();
+    assert!(r
+        .run_until(Duration::from_secs(30), |r| !statuses(r).is_empty())
+        .unwrap());
+    r.stop().unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    r.pump().unwrap();
+    assert_eq!(
+        (exited(&r, PLANT, 0), exited(&r, CONTROLLER, 0)),
+        (1, 1),
+        "{:#?}",
+        r.events
+    );
+    assert_eq!((r.starts(PLANT), r.starts(CONTROLLER)), (1, 1));
+    let _ = std::fs::remove_dir_all(&dest);
+}
+
+#[test]
+fn a_stalled_real_time_thread_starves_the_watchdog_and_is_restarted() {
+    if !root_or_skip("the watchdog under the unit runner") {
+        return;
+    }
+    let _one = SERVICE.lock().unwrap_or_else(|e| e.into_inner());
+    let dest = stage("watchdog");
+    provision(&dest);
+    edit_config(
+        &dest,
+        &[
+            ("\ntrials = 0", "\ntrials = 2"),
+            ("trial-seconds = 3.0", "trial-seconds = 1.0"),
+            ("prefix = \"puma-ilc\"", "prefix = \"svc-wd\""),
+        ],
+    );
+    // The plant's real-time thread stalls 8 s (longer than WatchdogSec=5s)
+    // in trial 1; its health thread is fine, and must stop pinging.
+    let unit = dest.join("opt/puma/lib/systemd/system").join(PLANT);
+    let text = std::fs::read_to_string(&unit).unwrap().replace(
+        "--wait-for-controller",
+        "--wait-for-controller --fault-stall 1:300:8000",
+    );
+    std::fs::write(&unit, text).unwrap();
+    let journal = dest.join("journal");
+    let mut r = runner(&dest, &journal);
+    r.start().unwrap();
+    let expired = |r: &UnitRunner| r.has(PLANT, |k| *k == EventKind::WatchdogExpired);
+    assert!(
+        r.run_until(Duration::from_secs(30), expired).unwrap(),
+        "{:#?}",
+        r.events
+    );
+    assert!(
+        r.run_until(Duration::from_secs(10), |r| r.starts(PLANT) == 2)
+            .unwrap(),
+        "{:#?}",
+        r.events
+    );
+    assert!(r.has(PLANT, |k| *k
+        == EventKind::Exited {
+            code: None,
+            signal: Some(libc::SIGABRT)
+        }));
+    r.stop().unwrap();
+    let _ = std::fs::remove_dir_all(&dest);
+}
+
+#[test]
+fn both_units_score_at_most_2_in_systemd_analyze_security() {
+    if !tool_or_skip("systemd-analyze", "the units' security score") {
+        return;
+    }
+    let dest = stage("security");
+    for u in [PLANT, CONTROLLER] {
+        let out = Command::new("systemd-analyze")
+            .args(["security", "--offline=true"])
+            .arg(dest.join("opt/puma/lib/systemd/system").join(u))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout);
+        let score: f64 = text
+            .lines()
+            .find_map(|l| {
+                l.split_once("Overall exposure level for ")
+                    .map(|(_, r)| r.to_string())
+            })
+            .and_then(|r| {
+                r.split(": ")
+                    .nth(1)?
+                    .split_whitespace()
+                    .next()?
+                    .parse()
+                    .ok()
+            })
+            .unwrap_or_else(|| panic!("no score in: {text}"));
+        eprintln!("{u}: exposure {score}");
+        assert!(score <= 2.0, "{u}: exposure {score} > 2.0\n{text}");
+    }
+    let _ = std::fs::remove_dir_all(&dest);
+}
+
+fn run_pair(
+    prefix: &str,
+    wrap: &[&str],
+    extra: &[&str],
+) -> (std::process::Child, std::process::Child) {
+    let set = |v: &mut Vec<String>| {
+        for s in [
+            format!("services.prefix={prefix}"),
+            "task.trials=2".into(),
+            "task.trial-seconds=2".into(),
+        ] {
+            v.push("--set".into());
+            v.push(s);
+        }
+        v.extend(extra.iter().map(|s| s.to_string()));
+    };
+    let spawn = |role: &str, args: Vec<String>| {
+        let mut cmd = Command::new(wrap[0]);
+        cmd.args(&wrap[1..])
+            .arg(bins().join(role))
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null());
+        cmd.spawn().unwrap()
+    };
+    let mut pa = vec!["--quiet".to_string()];
+    set(&mut pa);
+    let plant = spawn("plant", pa);
+    std::thread::sleep(Duration::from_millis(300));
+    let ck = std::env::temp_dir().join(format!("{prefix}-ck-{}.json", std::process::id()));
+    let mut ca = vec![
+        "--quiet".to_string(),
+        "--checkpoint".into(),
+        ck.display().to_string(),
+    ];
+    set(&mut ca);
+    (plant, spawn("controller", ca))
+}
+
+/// `ps -L` of one process: (class, cpu, thread name) per thread.
+fn threads(pid: u32) -> Vec<(String, usize, String)> {
+    let out = Command::new("ps")
+        .args(["-L", "-o", "cls=,psr=,comm=", "-p", &pid.to_string()])
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.split_whitespace();
+            Some((
+                w.next()?.to_string(),
+                w.next()?.parse().ok()?,
+                w.next()?.to_string(),
+            ))
+        })
+        .collect()
+}
+
+#[test]
+fn under_an_inherited_fifo_policy_only_the_real_time_thread_is_fifo() {
+    if !root_or_skip("ps -L under chrt -f") || !tool_or_skip("ps", "ps -L") {
+        return;
+    }
+    let two = common::config::online_cpus().len() >= 2;
+    let (mut plant, mut controller) = run_pair("svc-psl", &["chrt", "-f", "50"], &[]);
+    std::thread::sleep(Duration::from_millis(1800));
+    let seen = [
+        ("plant", threads(plant.id())),
+        ("controller", threads(controller.id())),
+    ];
+    assert!(plant.wait().unwrap().success() && controller.wait().unwrap().success());
+    for (who, ts) in seen {
+        eprintln!("{who}: {ts:?}");
+        assert!(ts.len() >= 2, "{who}: {ts:?}");
+        let fifo: Vec<_> = ts.iter().filter(|t| t.0 == "FF").collect();
+        assert_eq!(fifo.len(), 1, "{who}: exactly one FIFO thread: {ts:?}");
+        assert_eq!(
+            fifo[0].2, who,
+            "{who}: the FIFO thread is the real-time one: {ts:?}"
+        );
+        for t in ts.iter().filter(|t| t.0 != "FF") {
+            assert_eq!(t.0, "TS", "{who}: {ts:?}");
+            if two {
+                // Default config: real-time core 1, housekeeping on the rest.
+                assert_ne!(
+                    t.1, 1,
+                    "{who}: a housekeeping thread on the real-time core: {ts:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn validation_under_taskset_checks_online_cores_and_warns_about_the_mask() {
+    if !tool_or_skip("taskset", "validation under taskset")
+        || common::config::online_cpus().len() < 2
+    {
+        eprintln!("SKIP: needs taskset and 2 online cores");
+        return;
+    }
+    let cfg = repo().join("deploy/config/two-core-box.toml");
+    let plant = |cpus: &str, prefix: &str| {
+        Command::new("taskset")
+            .args(["-c", cpus])
+            .arg(bins().join("plant"))
+            .arg("--config")
+            .arg(&cfg)
+            .args([
+                "--set",
+                "services.iceoryx2-config=\"\"",
+                "--set",
+                &format!("services.prefix={prefix}"),
+                "--set",
+                "rt.lock-memory=false",
+                "--connect-timeout",
+                "0.3",
+            ])
+            .output()
+            .unwrap()
+    };
+    // The unit's own mask: accepted (exit 3, no controller came), no warning about the plant.
+    let out = plant("1", "svc-ts1");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        !err.contains("does not exist") && !err.contains("rt.plant-cpu = 1 is outside"),
+        "{err}"
+    );
+    // Started on core 0 only: still valid, with a warning naming both.
+    let out = plant("0", "svc-ts0");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("rt.plant-cpu = 1 is outside the CPUs this process was started on (0)"),
+        "{err}"
+    );
+    // A core that is not online is still an error that names it.
+    let out = Command::new(bins().join("plant"))
+        .args(["--set", "rt.plant-cpu=4000"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("`rt.plant-cpu` = 4000") && err.contains("online cores:"),
+        "{err}"
+    );
+    // bench run under the unit's mask completes.
+    let dir = temp("taskset-run");
+    let out = Command::new("taskset")
+        .args(["-c", "1"])
+        .arg(bins().join("bench"))
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .args([
+            "--set",
+            "services.iceoryx2-config=\"\"",
+            "--set",
+            "services.prefix=svc-tsrun",
+            "--set",
+            "task.trials=1",
+            "--set",
+            "task.trial-seconds=0.5",
+            "--no-plots",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn copy_bins(dir: &Path) {
+    for b in ["plant", "controller"] {
+        std::fs::copy(bins().join(b), dir.join(b)).unwrap();
+    }
+    let _ = Command::new("chmod").args(["-R", "a+rX"]).arg(dir).status();
+}
+
+#[test]
+fn a_second_user_after_a_root_run_gets_the_fix_or_its_own_root() {
+    if !root_or_skip("a second user after a root run") || !tool_or_skip("setpriv", "a second user")
+    {
+        return;
+    }
+    let dir = temp("second-user");
+    copy_bins(&dir);
+    // A root run with a private iceoryx2 root leaves it root-owned, 0750.
+    let shared = dir.join("shared-root");
+    let cfg = dir.join("iceoryx2.toml");
+    std::fs::write(
+        &cfg,
+        format!("[global]\nroot-path = \"{}/\"\n", shared.display()),
+    )
+    .unwrap();
+    let _ = Command::new("chmod").args(["a+r"]).arg(&cfg).status();
+    let root_run = |role: &str| {
+        Command::new(dir.join(role))
+            .args([
+                "--quiet",
+                "--set",
+                &format!("services.iceoryx2-config={:?}", cfg.display().to_string()),
+                "--set",
+                "services.prefix=svc-root",
+                "--set",
+                "task.trials=1",
+                "--set",
+                "task.trial-seconds=0.3",
+            ])
+            .args(if role == "controller" {
+                vec![
+                    "--checkpoint".to_string(),
+                    dir.join("ck.json").display().to_string(),
+                ]
+            } else {
+                vec![]
+            })
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut p = root_run("plant");
+    std::thread::sleep(Duration::from_millis(300));
+    let mut c = root_run("controller");
+    assert!(p.wait().unwrap().success() && c.wait().unwrap().success());
+    std::fs::set_permissions(&shared, std::os::unix::fs::PermissionsExt::from_mode(0o750)).unwrap();
+    let as_nobody = |root_cfg: &Path, prefix: &str, role: &str| {
+        Command::new("setpriv")
+            .args(["--reuid=nobody", "--regid=nogroup", "--clear-groups", "--"])
+            .arg(dir.join(role))
+            .args([
+                "--set",
+                &format!(
+                    "services.iceoryx2-config={:?}",
+                    root_cfg.display().to_string()
+                ),
+                "--set",
+                &format!("services.prefix={prefix}"),
+                "--set",
+                "task.trials=1",
+                "--set",
+                "task.trial-seconds=0.3",
+                "--set",
+                "rt.lock-memory=false",
+                "--set",
+                "rt.dma-latency=false",
+                "--set",
+                "rt.plant-priority=0",
+                "--set",
+                "rt.controller-priority=0",
+                "--connect-timeout",
+                "5",
+            ])
+            .args(if role == "controller" {
+                vec![
+                    "--checkpoint".to_string(),
+                    format!("/tmp/svc-nobody-ck-{}.json", std::process::id()),
+                ]
+            } else {
+                vec![]
+            })
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let out = as_nobody(&cfg, "svc-second", "plant")
+        .wait_with_output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    for part in [
+        shared.display().to_string(),
+        "belongs to root (uid 0)".into(),
+        "mode 0750".into(),
+        "Fix:".into(),
+    ] {
+        assert!(err.contains(&part), "missing `{part}` in: {err}");
+    }
+    // With a root of its own (as /run/puma-ilc is for the service user), it works.
+    let own = dir.join("own-root");
+    std::fs::create_dir_all(&own).unwrap();
+    assert!(Command::new("chown")
+        .arg("nobody")
+        .arg(&own)
+        .status()
+        .unwrap()
+        .success());
+    let own_cfg = dir.join("own.toml");
+    std::fs::write(
+        &own_cfg,
+        format!(
+            "[global]\nroot-path = \"{}/\"\n",
+            own.join("iceoryx2").display()
+        ),
+    )
+    .unwrap();
+    let _ = Command::new("chmod").args(["a+r"]).arg(&own_cfg).status();
+    let p = as_nobody(&own_cfg, "svc-own", "plant");
+    std::thread::sleep(Duration::from_millis(300));
+    let c = as_nobody(&own_cfg, "svc-own", "controller");
+    let (po, co) = (p.wait_with_output().unwrap(), c.wait_with_output().unwrap());
+    assert!(
+        po.status.success() && co.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&po.stderr),
+        String::from_utf8_lossy(&co.stderr)
+    );
+    let _ = std::fs::remove_file(format!("/tmp/svc-nobody-ck-{}.json", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Children of `pid`, from /proc.
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) {
+            let rest = stat.rsplit_once(')').map(|x| x.1).unwrap_or("");
+            if rest
+                .split_whitespace()
+                .nth(1)
+                .and_then(|s| s.parse::<u32>().ok())
+                == Some(pid)
+            {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+/// Alive: exists and is not a zombie.
+fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        s.rsplit_once(')')
+            .and_then(|x| x.1.split_whitespace().next())
+            != Some("Z")
+    })
+}
+
+#[test]
+fn a_killed_bench_leaves_no_loop_behind() {
+    let dir = temp("kill9");
+    let bench = |trials: &str, out: &str| {
+        Command::new(bins().join("bench"))
+            .args([
+                "run",
+                "--set",
+                "services.prefix=svc-kill9",
+                "--set",
+                &format!("task.trials={trials}"),
+                "--set",
+                "task.trial-seconds=1",
+                "--no-plots",
+                "--out",
+            ])
+            .arg(dir.join(out))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut b = bench("30", "first");
+    let t = Instant::now();
+    let mut kids = Vec::new();
+    while kids.len() < 2 && t.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(100));
+        kids = children_of(b.id());
+    }
+    assert_eq!(kids.len(), 2, "plant and controller did not start");
+    std::thread::sleep(Duration::from_millis(1500)); // in a trial
+    b.kill().unwrap(); // SIGKILL
+    b.wait().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let left: Vec<u32> = kids.iter().copied().filter(|&p| alive(p)).collect();
+    assert!(
+        left.is_empty(),
+        "children alive 1 s after kill -9 of bench: {left:?}"
+    );
+    // The prefix is free: the next run starts and completes.
+    let st = bench("1", "second").wait().unwrap();
+    assert!(st.success(), "the next run on the prefix failed: {st}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn metrics_keep_bounds_the_trial_log_and_the_report() {
+    let dir = temp("keep");
+    let set = [
+        "--set",
+        "services.prefix=svc-keep",
+        "--set",
+        "task.trials=5",
+        "--set",
+        "task.trial-seconds=0.3",
+        "--quiet",
+    ];
+    let mut plant = Command::new(bins().join("plant"))
+        .args(set)
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let (log, report) = (dir.join("trials.jsonl"), dir.join("controller.json"));
+    let st = Command::new(bins().join("controller"))
+        .args(set)
+        .arg("--checkpoint")
+        .arg(dir.join("ck.json"))
+        .arg("--metrics-out")
+        .arg(&log)
+        .args(["--metrics-keep", "2", "--stats-out"])
+        .arg(&report)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success() && plant.wait().unwrap().success());
+    let lines = |p: &Path| std::fs::read_to_string(p).map_or(0, |t| t.lines().count());
+    // 5 trials, rotated every 2: trials 5 | 3, 4 (trials 1, 2 rotated away).
+    assert_eq!((lines(&log), lines(&dir.join("trials.jsonl.1"))), (1, 2));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let kept: Vec<u64> = r["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["trial"].as_u64().unwrap())
+        .collect();
+    assert_eq!(kept, [4, 5]);
+    assert_eq!(
+        (r["trials_elided"].as_u64(), r["metrics_rotations"].as_u64()),
+        (Some(3), Some(2))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,0 +1,222 @@
+//! The health thread of a plant or controller process: a housekeeping
+//! thread (SCHED_OTHER, off the real-time core) that
+//!
+//! - keeps systemd's watchdog fed (`WATCHDOG=1`), but only while the
+//!   real-time thread makes progress: it watches the [`Heartbeat`] that
+//!   thread bumps once per cycle, and stops pinging when it stands still;
+//! - prints the status lines the process hands it (one per trial) and
+//!   sends each as `STATUS=` too, so `systemctl status` shows the last one.
+//!
+//! The real-time thread only stores a counter; everything else happens here.
+
+use crate::sdnotify::SdNotify;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// A cycle counter bumped by the real-time thread (one relaxed store per cycle).
+#[derive(Debug, Clone, Default)]
+pub struct Heartbeat(Arc<AtomicU64>);
+
+impl Heartbeat {
+    /// One more cycle.
+    #[inline]
+    pub fn beat(&self) {
+        self.0.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Cycles so far.
+    pub fn count(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// Where status lines go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StatusOut {
+    /// Nowhere (`--quiet`).
+    Off,
+    /// Standard output (the journal, under systemd).
+    Stdout,
+    /// Standard error (standard output carries a report).
+    Stderr,
+}
+
+/// What the health thread did (for the process's report).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct HealthCounts {
+    /// `WATCHDOG=1` messages sent.
+    pub watchdog_pings: u64,
+    /// Pings withheld because the real-time thread had not moved.
+    pub watchdog_withheld: u64,
+    /// Status lines printed.
+    pub status_lines: u64,
+}
+
+/// The running health thread; [`HealthThread::stop`] ends and joins it.
+pub struct HealthThread {
+    stop: Arc<AtomicBool>,
+    handle: Option<std::thread::JoinHandle<HealthCounts>>,
+}
+
+/// How often the thread looks at the heartbeat and the status source.
+const POLL: Duration = Duration::from_millis(50);
+
+impl HealthThread {
+    /// Starts the thread on `cpus`. `status` is polled every 50 ms and
+    /// returns the next status line, if any. `watchdog` is systemd's
+    /// interval (`WATCHDOG_USEC`); pings go out at half of it.
+    pub fn spawn(
+        name: &str,
+        cpus: Vec<usize>,
+        heartbeat: Heartbeat,
+        notify: Option<SdNotify>,
+        watchdog: Option<Duration>,
+        out: StatusOut,
+        mut status: impl FnMut() -> Option<String> + Send + 'static,
+    ) -> std::io::Result<Self> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let handle = crate::rt::spawn_housekeeping(name, cpus, move || {
+            let mut counts = HealthCounts::default();
+            let mut seen = heartbeat.count();
+            let mut last_ping = Instant::now();
+            let send = |m: &str| {
+                if let Some(n) = &notify {
+                    let _ = n.send(m);
+                }
+            };
+            loop {
+                let stopping = flag.load(Ordering::Relaxed);
+                while let Some(line) = status() {
+                    match out {
+                        StatusOut::Off => {}
+                        StatusOut::Stdout => println!("{line}"),
+                        StatusOut::Stderr => eprintln!("{line}"),
+                    }
+                    send(&format!("STATUS={line}"));
+                    counts.status_lines += 1;
+                }
+                if stopping {
+                    return counts;
+                }
+                if let Some(w) = watchdog {
+                    if last_ping.elapsed() >= w / 2 {
+                        let now = heartbeat.count();
+                        if now != seen {
+                            send("WATCHDOG=1");
+                            counts.watchdog_pings += 1;
+                            seen = now;
+                            last_ping = Instant::now();
+                        } else {
+                            counts.watchdog_withheld += 1;
+                        }
+                    }
+                }
+                std::thread::sleep(POLL);
+            }
+        })?;
+        Ok(HealthThread {
+            stop,
+            handle: Some(handle),
+        })
+    }
+
+    /// Prints what is left, stops the thread and returns its counts.
+    pub fn stop(mut self) -> HealthCounts {
+        self.stop.store(true, Ordering::Relaxed);
+        self.handle
+            .take()
+            .and_then(|h| h.join().ok())
+            .unwrap_or_default()
+    }
+}
+
+impl Drop for HealthThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// Tells systemd the process is ready (after its real-time setup); a no-op
+/// outside a `Type=notify` unit. Returns the connection for the health thread.
+pub fn notify_ready(who: &str) -> Option<SdNotify> {
+    match SdNotify::from_env() {
+        Ok(Some(n)) => {
+            if let Err(e) = n.send("READY=1") {
+                eprintln!("{who}: warning: cannot notify systemd (NOTIFY_SOCKET): {e}");
+            }
+            Some(n)
+        }
+        Ok(None) => None,
+        Err(e) => {
+            eprintln!("{who}: warning: NOTIFY_SOCKET is unusable: {e}");
+            None
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::net::UnixDatagram;
+
+    fn socket(tag: &str) -> (UnixDatagram, std::path::PathBuf) {
+        let p = std::env::temp_dir().join(format!("health-{tag}-{}.sock", std::process::id()));
+        let _ = std::fs::remove_file(&p);
+        let s = UnixDatagram::bind(&p).unwrap();
+        s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        (s, p)
+    }
+
+    fn drain(s: &UnixDatagram) -> Vec<String> {
+        let mut out = Vec::new();
+        let mut buf = [0u8; 512];
+        while let Ok(n) = s.recv(&mut buf) {
+            out.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+        }
+        out
+    }
+
+    #[test]
+    fn pings_only_while_the_heartbeat_moves_and_forwards_status_lines() {
+        let (server, path) = socket("wd");
+        let hb = Heartbeat::default();
+        let mut lines = vec!["trial 2".to_string(), "trial 1".to_string()];
+        let t = HealthThread::spawn(
+            "test-health",
+            Vec::new(),
+            hb.clone(),
+            Some(SdNotify::to(path.to_str().unwrap()).unwrap()),
+            Some(Duration::from_millis(100)),
+            StatusOut::Off,
+            move || lines.pop(),
+        )
+        .unwrap();
+        // Moving: pings arrive.
+        for _ in 0..30 {
+            hb.beat();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let moving = drain(&server);
+        // Standing still for 400 ms (8 intervals of 50 ms): no ping at all.
+        std::thread::sleep(Duration::from_millis(400));
+        let still = drain(&server);
+        let counts = t.stop();
+        let pings = |v: &[String]| v.iter().filter(|m| *m == "WATCHDOG=1").count();
+        assert!(pings(&moving) >= 2, "{moving:?}");
+        assert!(moving.contains(&"STATUS=trial 1".to_string()), "{moving:?}");
+        assert!(moving.contains(&"STATUS=trial 2".to_string()), "{moving:?}");
+        assert_eq!(
+            pings(&still),
+            0,
+            "pinged while the heartbeat stood still: {still:?}"
+        );
+        assert!(counts.watchdog_withheld >= 2, "{counts:?}");
+        assert_eq!(counts.status_lines, 2);
+        std::fs::remove_file(&path).unwrap();
+    }
+}
