@@ -31,15 +31,16 @@ impl Heartbeat {
     }
 }
 
-/// Where status lines go.
+/// Where status lines go, and the label printed before each (`STATUS=`
+/// carries the bare line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StatusOut {
     /// Nowhere (`--quiet`).
     Off,
     /// Standard output (the journal, under systemd).
-    Stdout,
+    Stdout(&'static str),
     /// Standard error (standard output carries a report).
-    Stderr,
+    Stderr(&'static str),
 }
 
 /// What the health thread did (for the process's report).
@@ -91,8 +92,8 @@ impl HealthThread {
                 while let Some(line) = status() {
                     match out {
                         StatusOut::Off => {}
-                        StatusOut::Stdout => println!("{line}"),
-                        StatusOut::Stderr => eprintln!("{line}"),
+                        StatusOut::Stdout(label) => println!("{label}{line}"),
+                        StatusOut::Stderr(label) => eprintln!("{label}{line}"),
                     }
                     send(&format!("STATUS={line}"));
                     counts.status_lines += 1;

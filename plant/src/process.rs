@@ -468,11 +468,14 @@ fn status_out(args: &PlantArgs) -> StatusOut {
     if args.quiet {
         StatusOut::Off
     } else if args.stats_out.as_deref() == Some(std::path::Path::new("-")) {
-        StatusOut::Stderr
+        StatusOut::Stderr(STATUS_LABEL)
     } else {
-        StatusOut::Stdout
+        StatusOut::Stdout(STATUS_LABEL)
     }
 }
+
+/// What the journal shows before each status line.
+const STATUS_LABEL: &str = "plant: status: ";
 
 /// Capacity of the ring of per-trial status records (the health thread
 /// drains it every 50 ms; a trial lasts seconds).
@@ -535,7 +538,7 @@ pub fn format_status(st: &TrialStatus, before: &MissCauses) -> String {
         format!("{:.1} us", s as f64 / 1e3)
     });
     format!(
-        "plant: status: trial {} done: max|e| {:.3e} rad; misses {}{}; worst wake {:.1} us; lowest slack {}; restarts {}",
+        "trial {} done: max|e| {:.3e} rad; misses {}{}; worst wake {:.1} us; lowest slack {}; restarts {}",
         st.trial,
         st.max_abs_e,
         total,
