@@ -16,11 +16,12 @@
 //! emulated: they are listed in [`Unit::not_emulated`], and scored by
 //! `systemd-analyze security --offline=true` instead.
 //!
-//! Paths: the units are staged under a root (`DESTDIR`). An absolute path in
-//! `ExecStart=` or `WorkingDirectory=` whose parent exists under the root is
-//! taken from the root; `StateDirectory=` is created under the root;
-//! `RuntimeDirectory=` is the real `/run/<name>`, as the shipped iceoryx2
-//! configuration names it.
+//! Paths: the units are staged under a root (`DESTDIR`; `/` for a real
+//! install). An absolute path in `ExecStart=` or `WorkingDirectory=` whose
+//! parent exists under the root is taken from the root. `StateDirectory=`
+//! and `RuntimeDirectory=` are created under the root (`<root>/var/lib/<name>`,
+//! `<root>/run/<name>`), so a staged test never touches a deployed loop's
+//! `/run/puma-ilc`; point the staged iceoryx2 configuration there.
 
 use std::collections::BTreeMap;
 use std::os::unix::net::UnixDatagram;
@@ -591,7 +592,7 @@ impl UnitRunner {
         dirs.extend(
             u.runtime_directories
                 .iter()
-                .map(|d| Path::new("/run").join(d)),
+                .map(|d| self.root.join("run").join(d)),
         );
         Ok(dirs)
     }

@@ -65,7 +65,8 @@ fn tool_or_skip(tool: &str, what: &str) -> bool {
 }
 
 fn temp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("puma-svc-{tag}-{}", std::process::id()));
+    // Short: iceoryx2's socket paths under it must fit in 108 bytes.
+    let d = std::env::temp_dir().join(format!("pz-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -156,8 +157,15 @@ fn edit_config(dest: &Path, edits: &[(&str, &str)]) {
 }
 
 fn runner(dest: &Path, journal: &Path) -> UnitRunner {
-    // A fresh /run, as after boot.
-    let _ = std::fs::remove_dir_all("/run/puma-ilc");
+    // A fresh /run, as after boot; under the root, so that a loop deployed on
+    // this machine is never touched: the staged iceoryx2 configuration is
+    // pointed there, as an operator would point it at another /run.
+    let run = dest.join("run/puma-ilc");
+    let _ = std::fs::remove_dir_all(&run);
+    let ice = dest.join("etc/puma-ilc/iceoryx2.toml");
+    let text = std::fs::read_to_string(repo().join("deploy/config/iceoryx2.toml")).unwrap();
+    let staged = format!("{}/iceoryx2/", run.display());
+    std::fs::write(&ice, text.replace("/run/puma-ilc/iceoryx2/", &staged)).unwrap();
     UnitRunner::new(
         dest,
         &dest.join("opt/puma/lib/systemd/system"),
@@ -281,8 +289,8 @@ fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
         .unwrap();
     assert_ne!(owner, 0, "the checkpoint was written as root");
     assert!(
-        Path::new("/run/puma-ilc/iceoryx2/nodes").exists(),
-        "iceoryx2's files are not under /run/puma-ilc"
+        dest.join("run/puma-ilc/iceoryx2/nodes").exists(),
+        "iceoryx2's files are not in the RuntimeDirectory"
     );
 
     // Until stopped: SIGTERM stops both cleanly, and neither is restarted.
