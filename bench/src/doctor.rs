@@ -78,20 +78,9 @@ fn v(check: &str, status: Status, found: impl Into<String>, fix: impl Into<Strin
     }
 }
 
-/// Parses a kernel CPU list (`1,3-5`).
-pub fn parse_cpu_list(s: &str) -> Vec<usize> {
-    let mut out = Vec::new();
-    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        let part = part.split(':').next().unwrap_or(part); // isolcpus=1-3:2 strides are rare; ignore
-        if let Some((a, b)) = part.split_once('-') {
-            if let (Ok(a), Ok(b)) = (a.parse::<usize>(), b.parse::<usize>()) {
-                out.extend(a..=b);
-            }
-        } else if let Ok(x) = part.parse() {
-            out.push(x);
-        }
-    }
-    out
+/// Parses a kernel CPU list (`1,3-5`); what does not parse counts as none.
+fn parse_cpu_list(s: &str) -> Vec<usize> {
+    common::config::parse_cpu_list(s).unwrap_or_default()
 }
 
 /// The value of `key=` on a kernel command line (isolcpus may carry flags: `isolcpus=domain,managed_irq,1`).

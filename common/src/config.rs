@@ -843,10 +843,17 @@ pub fn online_cpus() -> Vec<usize> {
         .unwrap_or_else(|| (0..available_cpus()).collect())
 }
 
-/// Parses a kernel CPU list (`0-3,5,7-8`); None when malformed.
+/// Parses a kernel CPU list (`0-3,5,7-8`; the stride suffix of an
+/// `isolcpus=` range, `1-7:2`, is ignored); None when malformed.
 pub fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
     let mut out = Vec::new();
-    for part in text.trim().split(',').filter(|p| !p.is_empty()) {
+    for part in text
+        .trim()
+        .split(',')
+        .map(str::trim)
+        .filter(|p| !p.is_empty())
+    {
+        let part = part.split(':').next().unwrap_or(part);
         match part.split_once('-') {
             Some((a, b)) => {
                 let (a, b): (usize, usize) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
@@ -1237,6 +1244,21 @@ mod tests {
             &["services.iceoryx2-config", "/nonexistent", "existing"],
         ),
     ];
+
+    #[test]
+    fn cpu_lists_parse_and_print_the_kernel_way() {
+        assert_eq!(
+            parse_cpu_list("0-3,5,7-8\n"),
+            Some(vec![0, 1, 2, 3, 5, 7, 8])
+        );
+        assert_eq!(parse_cpu_list("1-3:2, 6"), Some(vec![1, 2, 3, 6]));
+        assert_eq!(parse_cpu_list(""), Some(vec![]));
+        assert_eq!(parse_cpu_list("3-1"), None);
+        assert_eq!(parse_cpu_list("a"), None);
+        assert_eq!(cpu_list(&[0, 1, 2, 3, 5, 7, 8]), "0-3,5,7-8");
+        assert_eq!(cpu_list(&[1]), "1");
+        assert!(online_cpus().contains(&0));
+    }
 
     #[test]
     fn every_bad_value_gets_its_own_clear_error() {
