@@ -238,10 +238,12 @@ impl Unit {
 
     /// Applies one `[Service]` key; returns a scheduling policy when it is one.
     fn apply(&mut self, key: &str, value: &str) -> Result<Option<String>, UnitError> {
+        if self.apply_lifecycle(key, value)? {
+            return Ok(None);
+        }
         let words = || value.split_whitespace().map(String::from);
         match key {
             "ExecStart" => self.exec_start = words().collect(),
-            "Type" => self.notify = value == "notify",
             "User" => self.user = Some(value.into()),
             "Group" => self.group = Some(value.into()),
             "AmbientCapabilities" => self.ambient_caps.extend(Self::caps(value)),
@@ -269,6 +271,21 @@ impl Unit {
             }
             "StateDirectory" => self.state_directories.extend(words()),
             "RuntimeDirectory" => self.runtime_directories.extend(words()),
+            k if k.starts_with("Limit") => {
+                let opt = k.trim_start_matches("Limit").to_ascii_lowercase();
+                self.limits.push((opt, value.to_string()));
+            }
+            "NotifyAccess" | "RuntimeDirectoryPreserve" | "RemoveIPC" => {}
+            other => self.not_emulated.push(other.to_string()),
+        }
+        Ok(None)
+    }
+
+    /// The keys of start-up and supervision (`Type=`, the watchdog,
+    /// `Restart*=`); false when `key` is not one of them.
+    fn apply_lifecycle(&mut self, key: &str, value: &str) -> Result<bool, UnitError> {
+        match key {
+            "Type" => self.notify = value == "notify",
             "WatchdogSec" => {
                 self.watchdog = Some(
                     parse_seconds(value)
@@ -295,14 +312,9 @@ impl Unit {
                     self.restart_prevent.push(code);
                 }
             }
-            k if k.starts_with("Limit") => {
-                let opt = k.trim_start_matches("Limit").to_ascii_lowercase();
-                self.limits.push((opt, value.to_string()));
-            }
-            "NotifyAccess" | "RuntimeDirectoryPreserve" | "RemoveIPC" => {}
-            other => self.not_emulated.push(other.to_string()),
+            _ => return Ok(false),
         }
-        Ok(None)
+        Ok(true)
     }
 
     /// The command systemd would run, wrapped in prlimit, taskset, chrt and
@@ -681,62 +693,80 @@ impl UnitRunner {
 
     /// Reads notify messages, reaps exits, enforces watchdogs, restarts.
     pub fn pump(&mut self) -> Result<(), UnitError> {
-        let mut buf = [0u8; 4096];
         for i in 0..self.units.len() {
-            let name = self.units[i].unit.name.clone();
-            while let Ok(n) = self.units[i].socket.recv(&mut buf) {
-                let msg = String::from_utf8_lossy(&buf[..n]).into_owned();
-                for line in msg.lines() {
-                    let kind = match line {
-                        "READY=1" => EventKind::Ready,
-                        "WATCHDOG=1" => {
-                            self.units[i].last_ping = Instant::now();
-                            EventKind::Watchdog
-                        }
-                        l => match l.strip_prefix("STATUS=") {
-                            Some(s) => EventKind::Status(s.to_string()),
-                            None => continue,
-                        },
-                    };
-                    self.event(&name, kind);
-                }
-            }
-            let r = &mut self.units[i];
-            if let (Some(w), Some(child)) = (r.unit.watchdog, r.child.as_ref()) {
-                if r.last_ping.elapsed() > w {
-                    // SAFETY: plain kill of our own child.
-                    unsafe { libc::kill(child.id() as i32, libc::SIGABRT) };
-                    r.last_ping = Instant::now();
-                    self.event(&name, EventKind::WatchdogExpired);
-                }
-            }
-            let r = &mut self.units[i];
-            let status = match r.child.as_mut().map(Child::try_wait) {
-                Some(Ok(Some(st))) => st,
-                _ => {
-                    if r.child.is_none() && r.restart_at.is_some_and(|t| Instant::now() >= t) {
-                        self.spawn(i)?;
+            self.read_notify(i);
+            self.check_watchdog(i);
+            self.reap(i)?;
+        }
+        Ok(())
+    }
+
+    /// The notify messages of unit `i`, as events.
+    fn read_notify(&mut self, i: usize) {
+        let mut buf = [0u8; 4096];
+        let name = self.units[i].unit.name.clone();
+        while let Ok(n) = self.units[i].socket.recv(&mut buf) {
+            let msg = String::from_utf8_lossy(&buf[..n]).into_owned();
+            for line in msg.lines() {
+                let kind = match line {
+                    "READY=1" => EventKind::Ready,
+                    "WATCHDOG=1" => {
+                        self.units[i].last_ping = Instant::now();
+                        EventKind::Watchdog
                     }
-                    continue;
-                }
-            };
-            r.child = None;
-            let (code, signal) = (status.code(), status.signal());
-            let failed = signal.is_some() || code != Some(0);
-            let prevented = code.is_some_and(|c| r.unit.restart_prevent.contains(&c));
-            let restart = !prevented
-                && match r.unit.restart {
-                    Restart::No => false,
-                    Restart::OnFailure => failed,
-                    Restart::Always => true,
+                    l => match l.strip_prefix("STATUS=") {
+                        Some(s) => EventKind::Status(s.to_string()),
+                        None => continue,
+                    },
                 };
-            if restart {
-                r.restart_at = Some(Instant::now() + r.unit.restart_sec);
+                self.event(&name, kind);
             }
-            self.event(&name, EventKind::Exited { code, signal });
-            if restart {
-                self.event(&name, EventKind::Restarting);
+        }
+    }
+
+    /// `WatchdogSec=` without a ping: SIGABRT, as systemd sends.
+    fn check_watchdog(&mut self, i: usize) {
+        let r = &mut self.units[i];
+        if let (Some(w), Some(child)) = (r.unit.watchdog, r.child.as_ref()) {
+            if r.last_ping.elapsed() > w {
+                // SAFETY: plain kill of our own child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGABRT) };
+                r.last_ping = Instant::now();
+                let name = r.unit.name.clone();
+                self.event(&name, EventKind::WatchdogExpired);
             }
+        }
+    }
+
+    /// Reaps unit `i`'s exit and applies `Restart=`; starts a due restart.
+    fn reap(&mut self, i: usize) -> Result<(), UnitError> {
+        let r = &mut self.units[i];
+        let status = match r.child.as_mut().map(Child::try_wait) {
+            Some(Ok(Some(st))) => st,
+            _ => {
+                if r.child.is_none() && r.restart_at.is_some_and(|t| Instant::now() >= t) {
+                    self.spawn(i)?;
+                }
+                return Ok(());
+            }
+        };
+        r.child = None;
+        let (code, signal) = (status.code(), status.signal());
+        let failed = signal.is_some() || code != Some(0);
+        let prevented = code.is_some_and(|c| r.unit.restart_prevent.contains(&c));
+        let restart = !prevented
+            && match r.unit.restart {
+                Restart::No => false,
+                Restart::OnFailure => failed,
+                Restart::Always => true,
+            };
+        if restart {
+            r.restart_at = Some(Instant::now() + r.unit.restart_sec);
+        }
+        let name = r.unit.name.clone();
+        self.event(&name, EventKind::Exited { code, signal });
+        if restart {
+            self.event(&name, EventKind::Restarting);
         }
         Ok(())
     }

@@ -123,6 +123,28 @@ impl HealthThread {
         })
     }
 
+    /// The health thread of a plant or controller process: READY sent now
+    /// (after the real-time setup), the watchdog interval from the
+    /// environment, the thread on `rt.housekeeping-cpus`.
+    pub fn for_process(
+        who: &str,
+        thread_name: &str,
+        rt: &crate::config::RtConfig,
+        heartbeat: Heartbeat,
+        out: StatusOut,
+        status: impl FnMut() -> Option<String> + Send + 'static,
+    ) -> std::io::Result<Self> {
+        Self::spawn(
+            thread_name,
+            rt.housekeeping(),
+            heartbeat,
+            notify_ready(who),
+            crate::sdnotify::watchdog_interval(),
+            out,
+            status,
+        )
+    }
+
     /// Prints what is left, stops the thread and returns its counts.
     pub fn stop(mut self) -> HealthCounts {
         self.stop.store(true, Ordering::Relaxed);

@@ -22,10 +22,9 @@ use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{LearningMode, WaitStrategy};
 use common::exit::ProcessError;
-use common::health::{self, HealthCounts, HealthThread, Heartbeat, StatusOut};
+use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::rt::{self, RtReport, RtRequest};
-use common::sdnotify;
 use common::spsc;
 use common::stats::{LatencyHistogram, StoredHistogram};
 use common::wire::*;
@@ -840,12 +839,11 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         log(args.quiet, format!("rt: {line}"));
     }
     let heartbeat = Heartbeat::default();
-    let health = HealthThread::spawn(
+    let health = HealthThread::for_process(
+        "controller",
         "ilc-health",
-        cfg.rt.housekeeping(),
+        &cfg.rt,
         heartbeat.clone(),
-        health::notify_ready("controller"),
-        sdnotify::watchdog_interval(),
         StatusOut::Off,
         || None,
     )

@@ -15,12 +15,12 @@ use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
-use common::health::{self, HealthCounts, HealthThread, Heartbeat, StatusOut};
+use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
+use common::spsc;
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
 use common::wire::*;
-use common::{sdnotify, spsc};
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -390,12 +390,11 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     }
     let heartbeat = Heartbeat::default();
     let (status_tx, status_rx) = spsc::ring::<TrialStatus>(STATUS_RING);
-    let health = HealthThread::spawn(
+    let health = HealthThread::for_process(
+        "plant",
         "plant-health",
-        cfg.rt.housekeeping(),
+        &cfg.rt,
         heartbeat.clone(),
-        health::notify_ready("plant"),
-        sdnotify::watchdog_interval(),
         status_out(args),
         status_lines(status_rx),
     )
@@ -1031,6 +1030,37 @@ pub fn main_with(args: &PlantArgs) -> std::process::ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_status_line_counts_misses_by_cause_since_the_previous_line() {
+        let before = MissCauses {
+            plant_woke_late: 3,
+            unanswered: 1,
+            ..Default::default()
+        };
+        let st = TrialStatus {
+            trial: 12,
+            max_abs_e: 2.443e-1,
+            causes: MissCauses {
+                plant_woke_late: 4,
+                unanswered: 3,
+                ..before
+            },
+            worst_wake_ns: 1_319_700,
+            lowest_slack_ns: Some(543_400),
+            restarts: 0,
+        };
+        assert_eq!(
+            format_status(&st, &before),
+            "trial 12 done: max|e| 2.443e-1 rad; misses 3 (plant-woke-late 1, unanswered 2); worst wake 1319.7 us; lowest slack 543.4 us; restarts 0"
+        );
+        let quiet = TrialStatus {
+            lowest_slack_ns: None,
+            ..st
+        };
+        assert!(format_status(&quiet, &st.causes)
+            .contains("misses 0; worst wake 1319.7 us; lowest slack none answered"));
+    }
 
     #[test]
     fn fallback_holds_for_the_configured_misses_then_brakes_until_an_answer() {
