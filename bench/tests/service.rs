@@ -838,3 +838,47 @@ fn metrics_keep_bounds_the_trial_log_and_the_report() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bench_units_runs_a_staged_deployment_to_its_end() {
+    if !root_or_skip("bench units") {
+        return;
+    }
+    let _one = SERVICE.lock().unwrap_or_else(|e| e.into_inner());
+    let dest = stage("cli");
+    provision(&dest);
+    edit_config(
+        &dest,
+        &[
+            ("\ntrials = 0", "\ntrials = 2"),
+            ("trial-seconds = 3.0", "trial-seconds = 1.0"),
+            ("prefix = \"puma-ilc\"", "prefix = \"svc-cli\""),
+        ],
+    );
+    drop(runner(&dest, &dest.join("journal"))); // stages /run and iceoryx2.toml
+    let out = Command::new(bins().join("bench"))
+        .args(["units", "--root"])
+        .arg(&dest)
+        .arg("--unit-dir")
+        .arg(dest.join("opt/puma/lib/systemd/system"))
+        .arg("--journal")
+        .arg(dest.join("journal"))
+        .args(["--duration", "60"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for u in [PLANT, CONTROLLER] {
+        let says = |what: &str| text.lines().any(|l| l.contains(u) && l.contains(what));
+        assert!(
+            says("READY") && says("exited with 0") && !says("restarting"),
+            "{u}: {text}"
+        );
+    }
+    assert!(text.contains("status: trial 2 done"), "{text}");
+    let _ = std::fs::remove_dir_all(&dest);
+}
