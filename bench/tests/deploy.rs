@@ -2,15 +2,11 @@
 //! file (binaries, config, units, docs), uninstall removes them all, and the
 //! units pass `systemd-analyze verify` when it is available.
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
+use support::{install_into, repo};
 
 /// The folder with the release (or debug) binaries this test run built.
 fn bin_dir() -> Option<PathBuf> {
@@ -41,18 +37,17 @@ fn files_under(root: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn install_into_destdir_then_uninstall() {
-    let Some(bins) = bin_dir() else {
+    let Some(_bins) = bin_dir() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must build the plant and controller binaries (cargo test --workspace)"
+        );
         eprintln!("SKIP: plant/controller binaries not built; run `cargo test --workspace`");
         return;
     };
     let dest = std::env::temp_dir().join(format!("puma-destdir-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dest);
-    let out = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .args(["--prefix", "/opt/puma", "--bin-dir", bins.to_str().unwrap()])
-        .env("DESTDIR", &dest)
-        .output()
-        .unwrap();
+    let out = install_into(&dest);
     assert!(
         out.status.success(),
         "{}",
@@ -146,12 +141,7 @@ fn install_into_destdir_then_uninstall() {
     // A second install keeps the edited config.
     std::fs::write(dest.join("etc/puma-ilc/loop.toml"), "[task]\ntrials = 3\n").unwrap();
     std::fs::write(dest.join("etc/puma-ilc/iceoryx2.toml"), "[global]\n").unwrap();
-    let out = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .args(["--prefix", "/opt/puma", "--bin-dir", bins.to_str().unwrap()])
-        .env("DESTDIR", &dest)
-        .output()
-        .unwrap();
+    let out = install_into(&dest);
     assert!(out.status.success());
     assert_eq!(
         std::fs::read_to_string(dest.join("etc/puma-ilc/loop.toml")).unwrap(),
@@ -199,6 +189,10 @@ fn install_into_destdir_then_uninstall() {
             "systemd-analyze verify: {err}"
         );
     } else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must verify the units: install systemd (systemd-analyze)"
+        );
         eprintln!("SKIP: systemd-analyze is not installed; unit files not verified");
     }
 

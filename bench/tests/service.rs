@@ -7,11 +7,14 @@
 //! Most of these need root (a service user, SCHED_FIFO, setpriv). Run as
 //! another user they say SKIP loudly; under CI (`CI` set) they fail instead.
 
+mod support;
+
 use bench::unitrun::{EventKind, UnitRunner};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
+use support::{bins, install_into, repo};
 
 /// The tests that use the service user, /run/puma-ilc and
 /// /dev/cpu_dma_latency run one at a time.
@@ -19,20 +22,6 @@ static SERVICE: Mutex<()> = Mutex::new(());
 
 const PLANT: &str = "puma-ilc-plant.service";
 const CONTROLLER: &str = "puma-ilc-controller.service";
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
-fn bins() -> PathBuf {
-    Path::new(env!("CARGO_BIN_EXE_bench"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
 
 /// True as root; otherwise SKIP (or, in CI, a failure).
 fn root_or_skip(what: &str) -> bool {
@@ -75,17 +64,7 @@ fn temp(tag: &str) -> PathBuf {
 /// Stages the deployment under a fresh DESTDIR with install.sh.
 fn stage(tag: &str) -> PathBuf {
     let dest = temp(tag);
-    let out = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .args([
-            "--prefix",
-            "/opt/puma",
-            "--bin-dir",
-            bins().to_str().unwrap(),
-        ])
-        .env("DESTDIR", &dest)
-        .output()
-        .unwrap();
+    let out = install_into(&dest);
     assert!(
         out.status.success(),
         "{}",
