@@ -559,13 +559,7 @@ impl Config {
                 "must be at most 1000000 (1 s)",
             );
         }
-        if !(t.trial_seconds.is_finite() && t.trial_seconds > 0.0) {
-            bad(
-                "task.trial-seconds",
-                fmt_f(t.trial_seconds),
-                "must be a finite number > 0",
-            );
-        } else if period_ok {
+        if finite_above(&mut bad, "task.trial-seconds", t.trial_seconds, 0.0) && period_ok {
             let ticks = t.trial_seconds * 1e6 / t.period_us as f64;
             if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
                 bad(
@@ -605,13 +599,12 @@ impl Config {
         finite_vec(&mut bad, "model.coulomb", &m.coulomb, true);
         finite_vec(&mut bad, "model.viscous", &m.viscous, true);
         finite_vec(&mut bad, "model.stiction-limit", &m.stiction_limit, true);
-        if !(m.stiction_velocity.is_finite() && m.stiction_velocity > 0.0) {
-            bad(
-                "model.stiction-velocity",
-                fmt_f(m.stiction_velocity),
-                "must be a finite number > 0",
-            );
-        }
+        finite_above(
+            &mut bad,
+            "model.stiction-velocity",
+            m.stiction_velocity,
+            0.0,
+        );
         if m.substeps == 0 {
             bad("model.substeps", "0".into(), "must be at least 1");
         } else if m.substeps > 10_000 {
@@ -774,13 +767,8 @@ fn validate_learning(
         );
     }
     let f = c.q_filter_cutoff_hz;
-    if !(f.is_finite() && f > 0.0) {
-        bad(
-            "controller.q-filter-cutoff-hz",
-            fmt_f(f),
-            "must be a finite number > 0",
-        );
-    } else if let Some(p) = period_us {
+    let nyquist_check = finite_above(bad, "controller.q-filter-cutoff-hz", f, 0.0);
+    if let Some(p) = period_us.filter(|_| nyquist_check) {
         let nyquist = 0.5e6 / p as f64;
         if f >= nyquist {
             bad(
@@ -799,13 +787,12 @@ fn validate_learning(
             "must be in (0, 1] (1 = no forgetting)",
         );
     }
-    if !(c.supervisor_factor.is_finite() && c.supervisor_factor > 1.0) {
-        bad(
-            "controller.supervisor-factor",
-            fmt_f(c.supervisor_factor),
-            "must be a finite number > 1",
-        );
-    }
+    finite_above(
+        bad,
+        "controller.supervisor-factor",
+        c.supervisor_factor,
+        1.0,
+    );
     if c.supervisor_trials == 0 {
         bad(
             "controller.supervisor-trials",
@@ -813,6 +800,15 @@ fn validate_learning(
             "must be at least 1",
         );
     }
+}
+
+/// Reports `key` unless `x` is finite and above `floor`; true when it is.
+fn finite_above(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, floor: f64) -> bool {
+    let ok = x.is_finite() && x > floor;
+    if !ok {
+        bad(key, fmt_f(x), &format!("must be a finite number > {floor}"));
+    }
+    ok
 }
 
 fn finite_vec(
