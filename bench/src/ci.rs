@@ -1,33 +1,38 @@
-//! `bench ci`: a short real run that fails on a real regression and passes
-//! on a noisy shared VM. It gates only on what is stable there:
+//! `bench ci`: the CI gate. It measures and decides; [`crate::gate`] holds
+//! the rules and [`crate::gate_output`] the JUnit and Markdown writers.
 //!
-//! - compute-time percentiles (controller compute, plant cycle execution)
-//!   against a committed baseline, with a generous tolerance: they are CPU
-//!   work, not scheduling luck;
-//! - zero misses caused by controller compute;
-//! - latency as ratios to the floors measured in the same run (the VM's
-//!   noise moves both), never as absolute figures: the plant's wake median
-//!   against the floor's catches a lateness on every tick; its wake tail is
-//!   compared window by window (the median second's p99), so that a few
-//!   seconds of VM stall during the loop but not during the floors cannot
-//!   fail it;
-//! - the run completed and equals its offline replay to the last bit.
+//! One gate run:
+//! 1. reads the committed baseline (missing or damaged: exit 2);
+//! 2. compares this machine's fingerprint with the baseline's: on another
+//!    machine the timing checks are reported but not judged, unless
+//!    `--any-machine`;
+//! 3. counts instructions per controller and plant step under valgrind
+//!    (deterministic, once);
+//! 4. runs the loop beside its floors (`bench jitter`'s measurement), and
+//!    judges hygiene, timing and outcome;
+//! 5. measures again while only noise-sensitive checks failed and attempts
+//!    remain: a real regression fails every attempt.
 //!
-//! Checks that VM noise can still move (the p99s, the ratios, misses blamed
-//! on compute) fail the gate only when they fail in every attempt (default
-//! 3): a real regression fails them every time. A stable check (the compute
-//! p50s, the exit codes, the replay) fails the gate at once.
+//! Exit codes: 0 pass, 1 regression, 2 the gate could not judge.
 
 use crate::cli::ConfigArgs;
+use crate::gate::{self, Baseline, BaselineFigure, Check, HygieneFigure, Limits, Process, Verdict};
+use crate::gate_output::{self, GateSummary};
+use crate::icount::{self, StepInstructions, StepKind};
 use crate::jitter::{self, JitterReport, JitterSettings, Placement};
 use crate::load::LoadKind;
+use crate::machine::{Fingerprint, GIT_DESCRIBE};
 use crate::report;
-use common::stats::us;
+use anyhow::Context;
+use controller::hygiene_fault::HygieneFault;
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Default baseline file (relative to the repository root).
 pub const DEFAULT_BASELINE: &str = "bench/ci-baseline.json";
+
+/// Exit code when the gate could not judge (usage, a missing or damaged baseline, a missing tool).
+pub const EXIT_TOOL_ERROR: u8 = 2;
 
 /// Arguments of `bench ci`.
 #[derive(Debug, Clone, clap::Args)]
@@ -38,7 +43,7 @@ pub struct CiArgs {
     /// Baseline to gate against.
     #[arg(long, default_value = DEFAULT_BASELINE, value_name = "FILE")]
     pub baseline: PathBuf,
-    /// Measure and write the baseline instead of gating (see the README).
+    /// Measure and write the baseline instead of gating (docs/ci-gate.md).
     #[arg(long)]
     pub write_baseline: bool,
     /// Loop time (s).
@@ -53,60 +58,33 @@ pub struct CiArgs {
     /// Output folder (default: out/ci-<UTC time>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Also write the verdict as JUnit XML (one test case per check).
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<PathBuf>,
+    /// Also write the verdict as a Markdown table (PR comment, job summary).
+    #[arg(long, value_name = "FILE")]
+    pub summary_md: Option<PathBuf>,
+    /// Skip the instruction-count gate (no valgrind). Said loudly in the verdict.
+    #[arg(long)]
+    pub no_icount: bool,
+    /// Judge the timing checks even when this machine differs from the baseline's.
+    #[arg(long)]
+    pub any_machine: bool,
+    /// Background load during the loop (`stalls` is the stall generator the limits were measured under).
+    #[arg(long, value_enum, default_value_t = LoadKind::None)]
+    pub load: LoadKind,
     /// FAULT INJECTION (to show the gate works): busy-wait this long (us) in every controller cycle.
     #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
     pub fault_busy_us: u64,
     /// FAULT INJECTION (to show the latency gate works): the plant wakes this long (us) after each tick.
     #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
     pub fault_wake_late_us: u64,
-}
-
-/// A compute-time figure in the baseline.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "kebab-case")]
-pub struct BaselineFigure {
-    /// Histogram name.
-    pub name: String,
-    /// Median (ns).
-    pub p50_ns: u64,
-    /// 99th percentile (ns).
-    pub p99_ns: u64,
-}
-
-/// The committed baseline and the gate's limits.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, rename_all = "kebab-case")]
-pub struct Baseline {
-    /// How it was made.
-    pub note: String,
-    /// Compute-time figures.
-    pub compute: Vec<BaselineFigure>,
-    /// Allowed: baseline × factor + slack.
-    pub factor: f64,
-    /// Allowed absolute slack (us) on top of the factor.
-    pub slack_us: f64,
-    /// Limit of the plant's wake p50 / the floor's wake p50 (a lateness on
-    /// every tick: stalls cannot move a median).
-    pub max_plant_wake_p50_over_floor: f64,
-    /// Limit of the median window's plant wake p99 / the median window's floor p99.
-    pub max_plant_wake_window_p99_over_floor: f64,
-    /// Limit of state-to-torque p50 / ping-pong p50.
-    pub max_state_to_torque_p50_over_pingpong: f64,
-}
-
-/// One gate check.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Check {
-    /// What is checked.
-    pub what: String,
-    /// Measured.
-    pub value: String,
-    /// Limit.
-    pub limit: String,
-    /// Passed?
-    pub pass: bool,
-    /// Can VM noise alone fail it? (Then only a failure in every attempt fails the gate.)
-    pub noise_sensitive: bool,
+    /// FAULT INJECTION (to show the hygiene gate works): one allocation, write, contended lock or fresh page per controller cycle.
+    #[arg(long, hide = true, value_enum, value_name = "KIND")]
+    pub fault_hygiene: Option<HygieneFault>,
+    /// FAULT INJECTION (to show the instruction gate works): this many percent more arithmetic per counted step.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "P")]
+    pub fault_extra_percent: u32,
 }
 
 /// One attempt's measurement and verdicts, as written to `gate.json`.
@@ -120,155 +98,39 @@ pub struct Attempt {
     pub checks: Vec<Check>,
 }
 
-/// What the attempts so far mean.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Verdict {
-    /// The last attempt passed every check.
-    Pass,
-    /// A stable check failed, or every attempt failed: a regression.
-    Fail,
-    /// Only noise-sensitive checks failed and attempts remain: measure again.
-    MeasureAgain,
-}
-
-/// Decides after an attempt: pass when every check passed; fail at once on
-/// a stable check; otherwise measure again while attempts remain.
-pub fn verdict(checks: &[Check], attempt: u32, attempts: u32) -> Verdict {
-    if checks.iter().all(|c| c.pass) {
-        Verdict::Pass
-    } else if checks.iter().any(|c| !c.pass && !c.noise_sensitive) || attempt >= attempts {
-        Verdict::Fail
-    } else {
-        Verdict::MeasureAgain
-    }
-}
-
-/// Evaluates the gate on one measurement.
-pub fn gate(r: &JitterReport, b: &Baseline) -> Vec<Check> {
-    let mut checks = Vec::new();
-    let hists = crate::run::histograms(&r.run);
-    for f in &b.compute {
-        let Some(h) = hists.iter().find(|h| h.name == f.name) else {
-            checks.push(Check {
-                what: format!("{} present", f.name),
-                value: "missing".into(),
-                limit: "present".into(),
-                pass: false,
-                noise_sensitive: false,
-            });
-            continue;
-        };
-        for (label, base, got) in [
-            ("p50", f.p50_ns, h.summary.p50_ns),
-            ("p99", f.p99_ns, h.summary.p99_ns),
-        ] {
-            let limit = base as f64 * b.factor + b.slack_us * 1000.0;
-            checks.push(Check {
-                what: format!("{} {label}", f.name),
-                value: format!("{} us", us(got)),
-                limit: format!(
-                    "{:.1} us (baseline {} us x {} + {} us)",
-                    limit / 1000.0,
-                    us(base),
-                    b.factor,
-                    b.slack_us
-                ),
-                pass: (got as f64) <= limit,
-                // A median of CPU work does not move with a few stalls; a p99 can.
-                noise_sensitive: label != "p50",
-            });
-        }
-    }
-    checks.push(Check {
-        what: "misses caused by controller compute".into(),
-        value: r.compute_misses().to_string(),
-        limit: "0".into(),
-        pass: r.compute_misses() == 0,
-        // A VM stall between receive and send is blamed on compute.
-        noise_sensitive: true,
-    });
-    for (what, v, limit) in [
-        (
-            "plant wake p50 / floor p50 (same run)",
-            r.ratios.plant_wake_p50_over_floor,
-            b.max_plant_wake_p50_over_floor,
-        ),
-        (
-            "plant wake p99 / floor p99, median 1000-tick window",
-            r.ratios.plant_wake_window_p99_over_floor,
-            b.max_plant_wake_window_p99_over_floor,
-        ),
-        (
-            "state-to-torque p50 / ping-pong p50 (same run)",
-            r.ratios.state_to_torque_p50_over_pingpong,
-            b.max_state_to_torque_p50_over_pingpong,
-        ),
-    ] {
-        checks.push(Check {
-            what: what.into(),
-            value: format!("{v:.2}"),
-            limit: format!("{limit:.2}"),
-            pass: v.is_finite() && v <= limit,
-            noise_sensitive: true,
-        });
-    }
-    let completed = r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0);
-    checks.push(Check {
-        what: "run completed (exit codes plant, controller)".into(),
-        value: {
-            let code = |c: Option<i32>| c.map_or("killed".to_string(), |c| c.to_string());
-            format!(
-                "{}, {}",
-                code(r.run.exit_codes.plant),
-                code(r.run.exit_codes.controller)
-            )
-        },
-        limit: "0, 0".into(),
-        pass: completed,
-        noise_sensitive: false,
-    });
-    let replay = r.run.replay.as_ref().map(|x| x.identical).unwrap_or(false);
-    checks.push(Check {
-        what: "run equals its offline replay".into(),
-        value: if replay {
-            "identical".into()
-        } else {
-            "differs or not replayable".into()
-        },
-        limit: "identical".into(),
-        pass: replay,
-        noise_sensitive: false,
-    });
-    checks
-}
-
-/// Runs `bench ci`; 0 when every check passes, 1 otherwise.
-pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
-    let cfg = args.config.load(&[])?;
-    let dir = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("ci")),
-    )?;
-    common::signals::install_stop_handlers()?;
-    let baseline: Option<Baseline> = if args.write_baseline {
-        None
-    } else {
-        let text = std::fs::read_to_string(&args.baseline)
-            .map_err(|e| anyhow::anyhow!("cannot read the baseline {}: {e} (run from the repository root, or pass --baseline)", args.baseline.display()))?;
-        Some(
-            serde_json::from_str(&text).map_err(|e| {
-                anyhow::anyhow!("baseline {} is invalid: {e}", args.baseline.display())
-            })?,
+/// Reads and parses the baseline; a missing or damaged file is an error (exit 2).
+pub fn read_baseline(path: &Path) -> anyhow::Result<Baseline> {
+    let text = std::fs::read_to_string(path).with_context(|| {
+        format!(
+            "cannot read the baseline {} (run from the repository root, pass --baseline, or write one with --write-baseline)",
+            path.display()
         )
-    };
+    })?;
+    serde_json::from_str(&text).with_context(|| {
+        format!(
+            "the baseline {} is damaged or from another version; write it again with --write-baseline",
+            path.display()
+        )
+    })
+}
+
+/// The loop settings of the gate: the controller's strategy, both on one core.
+fn settings(args: &CiArgs, strategy: common::config::WaitStrategy) -> JitterSettings {
     let mut extras = crate::run::ChildExtras::default();
     if args.fault_busy_us > 0 {
         extras.controller = vec!["--fault-busy-us".into(), args.fault_busy_us.to_string()];
         eprintln!(
             "bench ci: FAULT INJECTION: {} us busy wait in every controller cycle",
             args.fault_busy_us
+        );
+    }
+    if let Some(k) = args.fault_hygiene {
+        extras
+            .controller
+            .extend(["--fault-hygiene".to_string(), k.name().to_string()]);
+        eprintln!(
+            "bench ci: FAULT INJECTION: one {} regression in every controller cycle",
+            k.name()
         );
     }
     if args.fault_wake_late_us > 0 {
@@ -281,19 +143,68 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             args.fault_wake_late_us
         );
     }
-    let s = JitterSettings {
+    JitterSettings {
         duration_s: args.duration,
         floor_s: args.floor_seconds,
-        strategy: cfg.controller.wait,
+        strategy,
         placement: Placement::SameCore,
-        load: LoadKind::None,
+        load: args.load,
         load_cpus: Vec::new(),
         cyclictest: false,
         observer: true,
         extras,
         progress: true,
+    }
+}
+
+/// Counts instructions per step, or None with --no-icount.
+fn count_instructions(args: &CiArgs, dir: &Path) -> anyhow::Result<Option<Vec<StepInstructions>>> {
+    if args.no_icount {
+        eprintln!("bench ci: WARNING: --no-icount: the instruction-count gate is SKIPPED");
+        return Ok(None);
+    }
+    if args.fault_extra_percent > 0 {
+        eprintln!(
+            "bench ci: FAULT INJECTION: {} % more arithmetic per counted step",
+            args.fault_extra_percent
+        );
+    }
+    eprintln!(
+        "instruction counts under valgrind: {} steps of each kind",
+        icount::DEFAULT_STEPS
+    );
+    let counts = StepKind::ALL
+        .iter()
+        .map(|&k| icount::measure(k, icount::DEFAULT_STEPS, args.fault_extra_percent, dir))
+        .collect::<Result<Vec<_>, _>>()?;
+    report::write_atomic(
+        &dir.join("icount.json"),
+        serde_json::to_string_pretty(&counts)?.as_bytes(),
+    )?;
+    Ok(Some(counts))
+}
+
+/// Runs `bench ci`: 0 pass, 1 regression; an error means exit 2.
+pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
+    let cfg = args.config.load(&[])?;
+    let baseline = if args.write_baseline {
+        None
+    } else {
+        Some(read_baseline(&args.baseline)?)
     };
-    let measure = |dir: &std::path::Path| -> anyhow::Result<JitterReport> {
+    let dir = report::prepare_out_dir(
+        &args
+            .out
+            .clone()
+            .unwrap_or_else(|| report::default_out_dir("ci")),
+    )?;
+    common::signals::install_stop_handlers()?;
+    if let Err(why) = common::hygiene::ensure_tracefs() {
+        eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
+    }
+    let counts = count_instructions(args, &dir)?;
+    let s = settings(args, cfg.controller.wait);
+    let measure = |dir: &Path| -> anyhow::Result<JitterReport> {
         let r = jitter::measure(&cfg, &args.config, &s, dir)?;
         print!("{}", jitter::summary_text(&r));
         let problems = jitter::write_cell(dir, &r);
@@ -302,40 +213,19 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         }
         Ok(r)
     };
-    if args.write_baseline {
-        let r = measure(&dir)?;
-        let hists = crate::run::histograms(&r.run);
-        let fig = |name: &str| -> anyhow::Result<BaselineFigure> {
-            let h = hists
-                .iter()
-                .find(|h| h.name == name)
-                .ok_or_else(|| anyhow::anyhow!("{name} missing from the run"))?;
-            Ok(BaselineFigure {
-                name: name.into(),
-                p50_ns: h.summary.p50_ns,
-                p99_ns: h.summary.p99_ns,
-            })
-        };
-        let b = Baseline {
-            note: format!(
-                "written by `bench ci --write-baseline --duration {}` ({} trials of {} s); refresh after a deliberate change of the compute path",
-                args.duration, r.run.config.task.trials, r.run.config.task.trial_seconds
-            ),
-            compute: vec![fig(controller::process::hist::COMPUTE)?, fig(plant::process::hist::CYCLE_EXEC)?],
-            factor: 3.0,
-            slack_us: 50.0,
-            max_plant_wake_p50_over_floor: 3.0,
-            max_plant_wake_window_p99_over_floor: 4.0,
-            max_state_to_torque_p50_over_pingpong: 3.0,
-        };
-        report::write_atomic(
-            &args.baseline,
-            format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
-        )?;
-        println!("baseline written to {}", args.baseline.display());
-        return Ok(0);
+    let Some(b) = baseline else {
+        return write_baseline(args, &measure(&dir)?, counts.unwrap_or_default());
+    };
+    let mut notes = machine_notes(&b, args);
+    if counts.is_none() {
+        notes.push("instruction-count gate SKIPPED (--no-icount)".into());
+    } else if b.instructions.is_empty() {
+        anyhow::bail!("the baseline {} has no instruction counts (written with --no-icount); write it again, or pass --no-icount", args.baseline.display());
     }
-    let b = baseline.expect("read above");
+    let timing_gated = notes.iter().all(|n| !n.starts_with("other machine")) || args.any_machine;
+    let icount_checks = counts
+        .as_ref()
+        .map_or(Vec::new(), |c| gate::instruction_checks(c, &b));
     let mut attempts: Vec<Attempt> = Vec::new();
     let verdict = loop {
         let n = attempts.len() as u32 + 1;
@@ -348,10 +238,13 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             eprintln!("== attempt {n} of at most {}", args.attempts);
         }
         let r = measure(&attempt_dir)?;
-        let checks = gate(&r, &b);
+        let mut checks = icount_checks.clone();
+        checks.extend(gate::hygiene_checks(&r, &b));
+        checks.extend(gate::timing_checks(&r, &b, timing_gated));
+        checks.extend(gate::outcome_checks(&r));
         print_checks(&checks);
         println!("report: {}", attempt_dir.display());
-        let v = verdict(&checks, n, args.attempts);
+        let v = gate::verdict(&checks, n, args.attempts);
         attempts.push(Attempt {
             attempt: n,
             dir: attempt_dir,
@@ -360,11 +253,12 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         if v != Verdict::MeasureAgain {
             break v;
         }
-        let noisy: Vec<String> = attempts[attempts.len() - 1]
+        let failed = attempts[attempts.len() - 1]
             .checks
             .iter()
-            .filter(|c| !c.pass)
-            .map(|c| format!("{} = {} (limit {})", c.what, c.value, c.limit))
+            .filter(|c| c.failed());
+        let noisy: Vec<String> = failed
+            .map(|c| format!("{} = {} (limit {})", c.what, c.value_text(), c.limit_text()))
             .collect();
         eprintln!(
             "bench ci: attempt {n} failed only noise-sensitive checks ({}); measuring again",
@@ -374,62 +268,190 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             break Verdict::Fail;
         }
     };
+    finish(args, &dir, &attempts, verdict == Verdict::Pass, &notes)
+}
+
+/// Why the timing checks may not be judged, and other notes for the verdict.
+fn machine_notes(b: &Baseline, args: &CiArgs) -> Vec<String> {
+    let here = Fingerprint::of(Path::new("/"));
+    let diff = here.differences(&b.fingerprint);
+    if diff.is_empty() {
+        return Vec::new();
+    }
+    let what = if args.any_machine {
+        "judged anyway (--any-machine)"
+    } else {
+        "reported, not judged (pass --any-machine to judge them)"
+    };
+    let note = format!("other machine than the baseline's ({}): timing checks {what}; deterministic checks are judged", diff.join("; "));
+    eprintln!("bench ci: NOTE: {note}");
+    vec![note]
+}
+
+/// Writes gate.json, JUnit and Markdown, prints the verdict; returns the exit code.
+fn finish(
+    args: &CiArgs,
+    dir: &Path,
+    attempts: &[Attempt],
+    pass: bool,
+    notes: &[String],
+) -> anyhow::Result<u8> {
     report::write_atomic(
         &dir.join("gate.json"),
-        serde_json::to_string_pretty(&attempts)?.as_bytes(),
+        serde_json::to_string_pretty(attempts)?.as_bytes(),
     )?;
     let last = attempts.last().expect("one attempt at least");
-    if verdict == Verdict::Pass {
+    let summary = GateSummary {
+        checks: &last.checks,
+        attempt: last.attempt,
+        attempts: args.attempts,
+        pass,
+        notes,
+        build: GIT_DESCRIBE,
+    };
+    if let Some(p) = &args.junit {
+        report::write_atomic(p, gate_output::junit_xml(&summary).as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(p) = &args.summary_md {
+        report::write_atomic(p, gate_output::summary_markdown(&summary).as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    for n in notes {
+        println!("note: {n}");
+    }
+    if pass {
         println!(
             "bench ci: PASS ({} checks, attempt {} of at most {})",
             last.checks.len(),
             last.attempt,
             args.attempts
         );
-        Ok(0)
-    } else {
-        for c in last.checks.iter().filter(|c| !c.pass) {
-            eprintln!(
-                "bench ci: FAIL: {} = {} exceeds {}",
-                c.what, c.value, c.limit
-            );
-        }
-        if last.checks.iter().all(|c| c.pass || c.noise_sensitive) {
-            eprintln!(
-                "bench ci: noise-sensitive checks failed in every one of {} attempts: a regression, not luck",
-                last.attempt
-            );
-        }
-        Ok(1)
+        return Ok(0);
+    }
+    for c in last.checks.iter().filter(|c| c.failed()) {
+        eprintln!(
+            "bench ci: FAIL: {} = {} exceeds {} ({})",
+            c.what,
+            c.value_text(),
+            c.limit_text(),
+            c.basis
+        );
+    }
+    if last.checks.iter().all(|c| !c.failed() || c.noise_sensitive) {
+        eprintln!("bench ci: noise-sensitive checks failed in every one of {} attempts: a regression, not luck", last.attempt);
+    }
+    Ok(1)
+}
+
+/// The limits the committed baseline carries (docs/ci-gate.md: how they were set).
+pub fn default_limits() -> Limits {
+    Limits {
+        compute_factor: 2.0,
+        compute_slack_us: 3.0,
+        instructions_tolerance_percent: 2.0,
+        ipc_allocations_margin_per_cycle: 0.1,
+        switches_margin_per_cycle: 0.1,
+        syscalls_margin_per_cycle: 0.5,
+        max_plant_wake_p50_over_floor: 1.5,
+        max_plant_wake_window_p99_over_floor: 5.0,
+        max_state_to_torque_p50_over_pingpong: 1.4,
     }
 }
 
-fn print_checks(checks: &[Check]) {
-    let width = |f: fn(&Check) -> &str, min: usize| {
-        checks
+fn write_baseline(
+    args: &CiArgs,
+    r: &JitterReport,
+    instructions: Vec<StepInstructions>,
+) -> anyhow::Result<u8> {
+    let hists = crate::run::histograms(&r.run);
+    let fig = |name: &str| -> anyhow::Result<BaselineFigure> {
+        let h = hists
             .iter()
-            .map(|c| f(c).len())
-            .max()
-            .unwrap_or(0)
-            .max(min)
+            .find(|h| h.name == name)
+            .ok_or_else(|| anyhow::anyhow!("{name} missing from the run"))?;
+        Ok(BaselineFigure {
+            name: name.into(),
+            p50_ns: h.summary.p50_ns,
+            p99_ns: h.summary.p99_ns,
+        })
     };
-    let (w1, w2, w3) = (
-        width(|c| &c.what, 4),
-        width(|c| &c.value, 8),
-        width(|c| &c.limit, 5),
+    let hygiene = Process::ALL
+        .iter()
+        .map(|&p| hygiene_figure(r, p))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let b = Baseline {
+        note: format!(
+            "written by `bench ci --write-baseline --duration {}` ({} trials of {} s); refresh after a deliberate change of the real-time path",
+            args.duration, r.run.config.task.trials, r.run.config.task.trial_seconds
+        ),
+        build: GIT_DESCRIBE.into(),
+        fingerprint: Fingerprint::of(Path::new("/")),
+        strategy: r.strategy,
+        compute: vec![fig(controller::process::hist::COMPUTE)?, fig(plant::process::hist::CYCLE_EXEC)?],
+        instructions,
+        hygiene,
+        limits: default_limits(),
+    };
+    report::write_atomic(
+        &args.baseline,
+        format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
+    )?;
+    println!("baseline written to {}", args.baseline.display());
+    Ok(0)
+}
+
+fn hygiene_figure(r: &JitterReport, p: Process) -> anyhow::Result<HygieneFigure> {
+    let (h, a) = match p {
+        Process::Plant => r.run.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
+        Process::Controller => r
+            .run
+            .controller
+            .as_ref()
+            .map(|x| (&x.hygiene, &x.allocations)),
+    }
+    .ok_or_else(|| anyhow::anyhow!("the {} report is missing", p.name()))?;
+    anyhow::ensure!(
+        h.cycles > 0 && a.cycles > 0,
+        "the {} counted no cycle after its warm-up",
+        p.name()
     );
+    Ok(HygieneFigure {
+        process: p,
+        ipc_allocations_per_cycle: a.ipc_count as f64 / a.cycles as f64,
+        syscalls_per_cycle: h.syscalls.map(|n| h.per_cycle(n)),
+        read_write_syscalls_per_cycle: h
+            .per_cycle(h.read_syscalls.unwrap_or(0) + h.write_syscalls.unwrap_or(0)),
+    })
+}
+
+fn print_checks(checks: &[Check]) {
+    let rows: Vec<[String; 4]> = checks
+        .iter()
+        .map(|c| {
+            let v = if !c.gated {
+                "not judged"
+            } else if c.pass {
+                "pass"
+            } else {
+                "FAIL"
+            };
+            [
+                c.what.clone(),
+                c.value_text(),
+                c.limit_text(),
+                v.to_string(),
+            ]
+        })
+        .collect();
+    let w = |i: usize, min: usize| rows.iter().map(|r| r[i].len()).max().unwrap_or(0).max(min);
+    let (w0, w1, w2) = (w(0, 4), w(1, 8), w(2, 5));
     println!(
-        "{:<w1$} {:>w2$}  {:<w3$} verdict",
+        "{:<w0$} {:>w1$}  {:>w2$}  verdict",
         "gate", "measured", "limit"
     );
-    for c in checks {
-        println!(
-            "{:<w1$} {:>w2$}  {:<w3$} {}",
-            c.what,
-            c.value,
-            c.limit,
-            if c.pass { "pass" } else { "FAIL" }
-        );
+    for r in rows {
+        println!("{:<w0$} {:>w1$}  {:>w2$}  {}", r[0], r[1], r[2], r[3]);
     }
 }
 
@@ -437,39 +459,34 @@ fn print_checks(checks: &[Check]) {
 mod tests {
     use super::*;
 
-    fn check(pass: bool, noise_sensitive: bool) -> Check {
-        Check {
-            what: "x".into(),
-            value: "1".into(),
-            limit: "0".into(),
-            pass,
-            noise_sensitive,
-        }
-    }
-
     #[test]
-    fn stable_failures_fail_at_once_noisy_ones_only_in_every_attempt() {
-        let all_pass = [check(true, false), check(true, true)];
-        assert_eq!(verdict(&all_pass, 1, 3), Verdict::Pass);
-        let stable_fails = [check(false, false), check(true, true)];
-        assert_eq!(verdict(&stable_fails, 1, 3), Verdict::Fail);
-        let both_fail = [check(false, false), check(false, true)];
-        assert_eq!(verdict(&both_fail, 1, 3), Verdict::Fail);
-        let noisy_fails = [check(true, false), check(false, true)];
-        assert_eq!(verdict(&noisy_fails, 1, 3), Verdict::MeasureAgain);
-        assert_eq!(verdict(&noisy_fails, 2, 3), Verdict::MeasureAgain);
-        assert_eq!(verdict(&noisy_fails, 3, 3), Verdict::Fail);
-        assert_eq!(verdict(&noisy_fails, 1, 1), Verdict::Fail);
-    }
-
-    #[test]
-    fn committed_baseline_parses() {
-        let text =
-            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json"))
-                .unwrap();
-        let b: Baseline = serde_json::from_str(&text).unwrap();
+    fn committed_baseline_parses_and_carries_every_family() {
+        let b = read_baseline(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/ci-baseline.json"
+        )))
+        .unwrap();
         assert_eq!(b.compute.len(), 2);
-        assert!(b.max_plant_wake_p50_over_floor > 1.0);
-        assert!(b.max_plant_wake_window_p99_over_floor > 1.0);
+        assert_eq!(b.instructions.len(), 2);
+        assert_eq!(b.hygiene.len(), 2);
+        assert_eq!(
+            b.limits,
+            default_limits(),
+            "the committed limits are the documented ones"
+        );
+    }
+
+    #[test]
+    fn missing_and_damaged_baselines_are_errors() {
+        let d = std::env::temp_dir().join(format!("ci-baseline-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let e = read_baseline(&d.join("none.json")).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("cannot read the baseline"),
+            "{e:#}"
+        );
+        std::fs::write(d.join("bad.json"), "{\"note\": 1").unwrap();
+        let e = read_baseline(&d.join("bad.json")).unwrap_err();
+        assert!(format!("{e:#}").contains("damaged"), "{e:#}");
     }
 }

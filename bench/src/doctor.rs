@@ -4,6 +4,7 @@
 //! Every check reads files under a root path (`/` by default), so tests point
 //! it at fake /proc and /sys trees and every verdict is tested on any machine.
 
+use crate::machine::Preemption;
 use common::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -121,30 +122,21 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
     let kconfig = p
         .read(&format!("boot/config-{release}"))
         .unwrap_or_default();
-    let realtime = p.read("sys/kernel/realtime").as_deref() == Some("1");
-    let preempt = if realtime
-        || version.contains("PREEMPT_RT")
-        || kconfig.contains("CONFIG_PREEMPT_RT=y")
-    {
-        v("kernel preemption", Status::Pass, "PREEMPT_RT", "")
-    } else if cmdline.split_whitespace().any(|w| w == "preempt=full")
-        || (version.contains("PREEMPT ") && !version.contains("PREEMPT_DYNAMIC"))
-    {
-        v(
+    let preempt = match crate::machine::preemption(root) {
+        Preemption::Rt => v("kernel preemption", Status::Pass, "PREEMPT_RT", ""),
+        Preemption::Full => v(
             "kernel preemption",
             Status::Warn,
             "fully preemptible, not PREEMPT_RT",
             "install a PREEMPT_RT kernel (Debian: apt-get install linux-image-rt-amd64)",
-        )
-    } else if version.contains("PREEMPT_DYNAMIC") {
-        v(
+        ),
+        Preemption::Dynamic => v(
             "kernel preemption",
             Status::Warn,
             "PREEMPT_DYNAMIC (voluntary unless preempt=full)",
             "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64), or at least boot with preempt=full",
-        )
-    } else {
-        v(
+        ),
+        Preemption::None => v(
             "kernel preemption",
             Status::Warn,
             format!(
@@ -152,7 +144,7 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
                 version.split('#').nth(1).unwrap_or("?").trim()
             ),
             "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64)",
-        )
+        ),
     };
     out.push(preempt);
 

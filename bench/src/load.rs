@@ -23,19 +23,23 @@ pub enum LoadKind {
     Syscalls,
     /// `stress-ng --cpu N --vm 1 --io 1` when installed.
     StressNg,
+    /// Stall generator: one SCHED_FIFO 99 thread per load core that spins
+    /// 2 ms every 250 ms, preempting the loop as a VM's stolen time does.
+    Stalls,
     /// `hackbench` (scheduler and IPC load) when installed.
     Hackbench,
 }
 
 impl LoadKind {
     /// Every kind, for matrix sweeps.
-    pub const ALL: [LoadKind; 6] = [
+    pub const ALL: [LoadKind; 7] = [
         Self::None,
         Self::Cpu,
         Self::Memory,
         Self::Syscalls,
         Self::StressNg,
         Self::Hackbench,
+        Self::Stalls,
     ];
 
     /// Name as on the command line.
@@ -47,6 +51,7 @@ impl LoadKind {
             Self::Syscalls => "syscalls",
             Self::StressNg => "stress-ng",
             Self::Hackbench => "hackbench",
+            Self::Stalls => "stalls",
         }
     }
 }
@@ -104,7 +109,7 @@ impl RunningLoad {
             .join(",");
         match kind {
             LoadKind::None => report.detail = "no load".into(),
-            LoadKind::Cpu | LoadKind::Memory | LoadKind::Syscalls => {
+            LoadKind::Cpu | LoadKind::Memory | LoadKind::Syscalls | LoadKind::Stalls => {
                 for &cpu in cpus {
                     let (stop, work) = (stop.clone(), work.clone());
                     threads.push(std::thread::spawn(move || {
@@ -253,7 +258,29 @@ fn run_builtin(kind: LoadKind, stop: &AtomicBool, work: &AtomicU64) {
                 work.fetch_add(300, Ordering::Relaxed);
             }
         }
+        LoadKind::Stalls => run_stalls(stop, work),
         _ => {}
+    }
+}
+
+/// Length and period of one generated stall.
+const STALL: std::time::Duration = std::time::Duration::from_millis(2);
+const STALL_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+fn run_stalls(stop: &AtomicBool, work: &AtomicU64) {
+    let param = libc::sched_param { sched_priority: 99 };
+    // SAFETY: sets this thread's own policy; failure leaves it SCHED_OTHER.
+    let rt = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0;
+    if !rt {
+        eprintln!("load stalls: warning: SCHED_FIFO 99 refused; the stalls run as SCHED_OTHER and cannot preempt the loop");
+    }
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(STALL_EVERY);
+        let t = std::time::Instant::now();
+        while t.elapsed() < STALL {
+            std::hint::spin_loop();
+        }
+        work.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -263,9 +290,14 @@ mod tests {
 
     #[test]
     fn builtin_loads_do_work_and_stop() {
-        for kind in [LoadKind::Cpu, LoadKind::Memory, LoadKind::Syscalls] {
+        for kind in [
+            LoadKind::Cpu,
+            LoadKind::Memory,
+            LoadKind::Syscalls,
+            LoadKind::Stalls,
+        ] {
             let l = RunningLoad::start(kind, &[0]);
-            std::thread::sleep(std::time::Duration::from_millis(200));
+            std::thread::sleep(std::time::Duration::from_millis(300));
             let r = l.stop();
             assert!(r.ran && r.work > 0, "{kind:?}: {r:?}");
         }

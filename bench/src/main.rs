@@ -41,6 +41,12 @@ enum Command {
     Controller(controller::process::ControllerArgs),
     /// Micro-benchmark one controller step and one plant step.
     Steps(bench::steps::StepsArgs),
+    /// The distribution of every gate check over a set of `bench ci` runs (the evidence behind the limits).
+    GateStats(bench::gate_stats::GateStatsArgs),
+    /// Instructions per controller step and per plant step, under valgrind (deterministic).
+    Icount(bench::icount::IcountArgs),
+    /// p50/p99 and the deterministic counters of a set of reports, per commit, as a table and a PNG.
+    Trend(bench::trend::TrendArgs),
     /// The platform's floor: a cyclictest-style absolute-sleep loop, like the plant's but with no IPC.
     Floor(bench::floor::FloorArgs),
     /// The transport's floor: a bare iceoryx2 publish+notify ping-pong between two processes.
@@ -70,7 +76,14 @@ fn main() -> ExitCode {
         Command::Run(a) => exit_for(bench::run::run(a)),
         Command::Jitter(a) => exit_for(bench::jitter::run(a)),
         Command::Compare(a) => exit_for(bench::compare::run(a)),
-        Command::Ci(a) => exit_for(bench::ci::run(a)),
+        // 0 pass, 1 regression, 2 anything that kept the gate from judging.
+        Command::Ci(a) => match bench::ci::run(a) {
+            Ok(code) => ExitCode::from(code),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(bench::ci::EXIT_TOOL_ERROR)
+            }
+        },
         Command::Doctor(a) => exit_for(bench::doctor::run(a)),
         Command::Units(a) => exit_for(bench::unitrun::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
@@ -78,6 +91,9 @@ fn main() -> ExitCode {
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),
         Command::Steps(a) => exit_for(bench::steps::run(a).map(|_| 0)),
+        Command::Icount(a) => exit_for(bench::icount::run(a)),
+        Command::GateStats(a) => exit_for(bench::gate_stats::run(a)),
+        Command::Trend(a) => exit_for(bench::trend::run(a)),
         Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
         Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
         Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),

@@ -150,6 +150,13 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
                     filled: false,
                     stroke_width: 2,
                 };
+                // Few points (a trend over runs): mark each, so that a lone one shows.
+                if s.points.len() <= 30 {
+                    let pts = s.points.iter().copied().filter(keep);
+                    chart
+                        .draw_series(pts.map(|(x, y)| Circle::new((x, y), 3, color.filled())))
+                        .map_err(|e| e.to_string())?;
+                }
                 let anno = if s.dashed {
                     chart
                         .draw_series(DashedLineSeries::new(pts, 6, 4, style))

@@ -58,6 +58,12 @@ pub struct RunReport {
     pub command: String,
     /// Version of this program.
     pub version: String,
+    /// `git describe` of the build that measured it.
+    #[serde(default)]
+    pub build: String,
+    /// When the run started (Unix time, ms): `bench trend` orders by it.
+    #[serde(default)]
+    pub started_unix_ms: u64,
     /// The configuration used (every key).
     pub config: Config,
     /// Exit codes of plant and controller.
@@ -77,6 +83,14 @@ pub struct RunReport {
     pub load: Option<crate::load::LoadReport>,
     /// The run replayed offline with its own faults: must be identical.
     pub replay: Option<ReplayCheck>,
+}
+
+/// Unix time (ms) of the moment `ago` before now.
+fn started_unix_ms(ago: std::time::Duration) -> u64 {
+    std::time::SystemTime::now()
+        .checked_sub(ago)
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_millis() as u64)
 }
 
 /// Result of replaying a run offline with the same faults (design §3: the
@@ -482,6 +496,8 @@ pub fn run_loop_processes(
     let report = RunReport {
         command: "run".into(),
         version: env!("CARGO_PKG_VERSION").into(),
+        build: crate::machine::GIT_DESCRIBE.into(),
+        started_unix_ms: started_unix_ms(t_start.elapsed()),
         config: cfg.clone(),
         exit_codes: ChildExits {
             plant: plant_code,

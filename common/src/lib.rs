@@ -10,6 +10,7 @@ pub mod config;
 pub mod exit;
 pub mod fsutil;
 pub mod health;
+pub mod hygiene;
 pub mod ipc;
 pub mod rt;
 pub mod schedule;

@@ -5,6 +5,7 @@
 pub mod checkpoint;
 pub mod conditions;
 pub mod frequency;
+pub mod hygiene_fault;
 pub mod law;
 pub mod learning;
 pub mod lockstep;

@@ -13,6 +13,7 @@
 //! starts trial k from its reset state.
 
 use crate::checkpoint;
+use crate::hygiene_fault::{HygieneFault, Injector};
 use crate::law::{DoIlc, LearningMemory};
 use crate::learning::{LearningPolicy, TrialVerdict};
 use crate::lockstep::Resume;
@@ -23,6 +24,7 @@ use common::clock::{self, Wake};
 use common::config::{LearningMode, WaitStrategy};
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
+use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
@@ -84,6 +86,10 @@ pub struct ControllerArgs {
     /// answer carries a bad torque (NaN, +inf, then 1e9 N m, in turn).
     #[arg(long, hide = true, default_value_t = 0, value_name = "N")]
     pub fault_bad_torque_every: u64,
+    /// FAULT INJECTION, for testing the CI gate's hygiene checks: one
+    /// allocation, file write, contended lock or fresh page in every cycle.
+    #[arg(long, hide = true, value_enum, value_name = "KIND")]
+    pub fault_hygiene: Option<HygieneFault>,
 }
 
 /// `--wait` values.
@@ -174,6 +180,13 @@ pub struct ControllerReport {
     pub fault_busy_us: u64,
     /// Bad torque injected every N answers; non-zero only in fault-injection runs.
     pub fault_bad_torque_every: u64,
+    /// The injected hygiene regression, if any (`--fault-hygiene`).
+    #[serde(default)]
+    pub fault_hygiene: Option<HygieneFault>,
+    /// Page faults, context switches and system calls of the real-time
+    /// thread after its warm-up.
+    #[serde(default)]
+    pub hygiene: CycleHygiene,
     /// What the health thread did (watchdog pings).
     #[serde(default)]
     pub health: HealthCounts,
@@ -861,9 +874,16 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         );
     }
     let law = DoIlc::with_memory(&cfg, memory);
+    if let Some(k) = args.fault_hygiene {
+        eprintln!(
+            "controller: FAULT INJECTION: one {} regression in every cycle",
+            k.name()
+        );
+    }
     let faults = Faults {
         busy_ns: args.fault_busy_us * 1000,
         bad_torque_every: args.fault_bad_torque_every,
+        hygiene: args.fault_hygiene,
     };
     let mail = RtMail {
         from_reporter,
@@ -897,6 +917,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     report.health = health_counts;
     report.fault_busy_us = args.fault_busy_us;
     report.fault_bad_torque_every = args.fault_bad_torque_every;
+    report.fault_hygiene = args.fault_hygiene;
     drop(ports);
     drop(services);
     drop(node);
@@ -938,6 +959,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
 struct Faults {
     busy_ns: u64,
     bad_torque_every: u64,
+    hygiene: Option<HygieneFault>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -988,6 +1010,14 @@ fn run_loop(
     let mut give_up_at = clock::now_ns() + (connect_timeout_s * 1e9) as u64;
     let mut expected_at: Option<u64> = None;
     let mut last_seq = 0u64;
+    let mut injector = match faults.hygiene {
+        Some(k) => Some(
+            Injector::new(k, cfg.rt.housekeeping())
+                .map_err(|e| ProcessError::Other(format!("cannot set up --fault-hygiene: {e}")))?,
+        ),
+        None => None,
+    };
+    let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
     let copies_start = crate::law::memory_copies_on_this_thread();
@@ -1095,6 +1125,9 @@ fn run_loop(
                 std::hint::spin_loop();
             }
         }
+        if let Some(inj) = injector.as_mut() {
+            inj.cycle();
+        }
         let mut tau: [f64; 3] = out.tau.into();
         if faults.bad_torque_every > 0 && (answered + 1).is_multiple_of(faults.bad_torque_every) {
             let k = (answered + 1) / faults.bad_torque_every;
@@ -1124,6 +1157,7 @@ fn run_loop(
         wake.record_diff(t_receive, state.t_publish_ns);
         compute.record_diff(t_send, t_receive);
         answered += 1;
+        meter.at_cycle(answered);
         saturated += u64::from(out.saturated);
         if state.flags & FLAG_TRIAL_END != 0 {
             // O(1): paper mode learns on in the same memory; robust mode
@@ -1141,6 +1175,8 @@ fn run_loop(
     let allocations = CycleAllocations::since(answered, alloc_start, ipc_start);
     let memory_copies_on_rt_thread = crate::law::memory_copies_on_this_thread() - copies_start;
     drop(armed);
+    let hygiene = meter.finish(answered);
+    drop(injector);
     if exit == ControllerExit::StoppedBySignal {
         // Tell the plant we are leaving.
         let now = clock::now_ns();
@@ -1180,6 +1216,8 @@ fn run_loop(
         ],
         fault_busy_us: 0,
         fault_bad_torque_every: 0,
+        fault_hygiene: None,
+        hygiene,
         health: HealthCounts::default(),
         metrics_rotations: 0,
         trials_elided: 0,

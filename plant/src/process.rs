@@ -16,6 +16,7 @@ use common::clock::{self, Wake};
 use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
+use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
@@ -174,6 +175,10 @@ pub struct PlantReport {
     pub missed_in_abandoned_attempts: u64,
     /// Allocations in the real-time cycles.
     pub allocations: CycleAllocations,
+    /// Page faults, context switches and system calls of the real-time
+    /// thread after its warm-up.
+    #[serde(default)]
+    pub hygiene: CycleHygiene,
     /// wake latency, cycle execution, state-to-torque latency, slack.
     pub histograms: Vec<StoredHistogram>,
     /// Wake latency's 1 % tail in each window of the run (what `bench ci`
@@ -664,6 +669,7 @@ fn run_loop(
 
     // Start on a period boundary a few periods from now, so setup jitter is gone.
     let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
+    let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
     let armed = alloc_count::ArmedScope::new();
@@ -864,6 +870,7 @@ fn run_loop(
             .exec
             .record((t_published - t_wake) + (t_end - t_resume));
         seq += 1;
+        meter.at_cycle(seq);
         // 5. What next.
         match mode {
             Mode::Hold { .. } => {
@@ -923,6 +930,7 @@ fn run_loop(
     }
     let allocations = CycleAllocations::since(seq, alloc_start, ipc_start);
     drop(armed);
+    let hygiene = meter.finish(seq);
     stats.settle_pending();
     // Tell the peer: run complete, or shutting down.
     let last_flags = if exit == PlantExit::Completed {
@@ -964,6 +972,7 @@ fn run_loop(
         missed_ticks_truncated: stats.truncated,
         missed_in_abandoned_attempts: missed_abandoned,
         allocations,
+        hygiene,
         histograms: vec![
             StoredHistogram::new(hist::WAKE_LATENCY, &stats.wake),
             StoredHistogram::new(hist::CYCLE_EXEC, &stats.exec),

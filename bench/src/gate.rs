@@ -1,0 +1,602 @@
+//! The CI gate's checks: pure functions from measurements and a baseline
+//! to verdicts. `bench ci` ([`crate::ci`]) measures and decides; this
+//! module only judges, so every rule is unit-tested without a run.
+//!
+//! Three families:
+//! - **deterministic** counters, gated on any machine: instructions per
+//!   step (valgrind), allocations, page faults, context switches and
+//!   system calls per real-time cycle;
+//! - **timing**, gated only on the baseline's machine (see
+//!   [`crate::machine::Fingerprint`]): compute percentiles against the
+//!   baseline, latency as ratios to floors measured in the same run;
+//! - **the run itself**: it completed and equals its offline replay.
+
+use crate::icount::StepInstructions;
+use crate::jitter::{JitterReport, Placement};
+use crate::machine::Fingerprint;
+use common::alloc_count::CycleAllocations;
+use common::config::WaitStrategy;
+use common::hygiene::{CycleHygiene, SyscallCounter};
+use serde::{Deserialize, Serialize};
+
+/// A compute-time figure in the baseline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct BaselineFigure {
+    /// Histogram name.
+    pub name: String,
+    /// Median (ns).
+    pub p50_ns: u64,
+    /// 99th percentile (ns).
+    pub p99_ns: u64,
+}
+
+/// One process's hygiene figures in the baseline (per real-time cycle).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct HygieneFigure {
+    /// Which process.
+    pub process: Process,
+    /// Allocations inside iceoryx2 calls per cycle.
+    pub ipc_allocations_per_cycle: f64,
+    /// Every system call per cycle (None: no tracepoint counter when written).
+    pub syscalls_per_cycle: Option<f64>,
+    /// Read- and write-family system calls per cycle.
+    pub read_write_syscalls_per_cycle: f64,
+}
+
+/// The gate's limits (written with the baseline, set from measured distributions).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Limits {
+    /// Compute percentile limit: baseline × factor + slack.
+    pub compute_factor: f64,
+    /// Compute percentile slack (us).
+    pub compute_slack_us: f64,
+    /// Instructions per step may exceed the baseline by this much (%).
+    pub instructions_tolerance_percent: f64,
+    /// iceoryx2 allocations per cycle may exceed the baseline by this much.
+    pub ipc_allocations_margin_per_cycle: f64,
+    /// Context switches per cycle may exceed what the strategy implies by this much.
+    pub switches_margin_per_cycle: f64,
+    /// System calls per cycle may exceed the baseline by this much.
+    pub syscalls_margin_per_cycle: f64,
+    /// Limit of plant wake p50 / floor p50.
+    pub max_plant_wake_p50_over_floor: f64,
+    /// Limit of the median window's plant wake p99 / floor p99.
+    pub max_plant_wake_window_p99_over_floor: f64,
+    /// Limit of state-to-torque p50 / ping-pong p50.
+    pub max_state_to_torque_p50_over_pingpong: f64,
+}
+
+/// The committed baseline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Baseline {
+    /// How it was made.
+    pub note: String,
+    /// `git describe` of the build that wrote it.
+    pub build: String,
+    /// The machine it was measured on.
+    pub fingerprint: Fingerprint,
+    /// The wait strategy it was measured with.
+    pub strategy: WaitStrategy,
+    /// Compute-time figures.
+    pub compute: Vec<BaselineFigure>,
+    /// Instructions per step (empty: written with --no-icount).
+    pub instructions: Vec<StepInstructions>,
+    /// Hygiene figures of both processes.
+    pub hygiene: Vec<HygieneFigure>,
+    /// The limits.
+    pub limits: Limits,
+}
+
+/// plant or controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Process {
+    /// The plant process.
+    Plant,
+    /// The controller process.
+    Controller,
+}
+
+impl Process {
+    /// Both, in report order.
+    pub const ALL: [Process; 2] = [Process::Plant, Process::Controller];
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Plant => "plant",
+            Self::Controller => "controller",
+        }
+    }
+}
+
+/// Which family a check belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CheckKind {
+    /// A count that does not depend on timing: gated on any machine.
+    Deterministic,
+    /// A timing figure: gated only on the baseline's machine.
+    Timing,
+    /// The run's outcome (exit codes, replay).
+    Outcome,
+}
+
+/// One gate check.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    /// What is checked.
+    pub what: String,
+    /// Its family.
+    pub kind: CheckKind,
+    /// Measured.
+    pub value: f64,
+    /// The largest passing value.
+    pub limit: f64,
+    /// Unit of value and limit ("" for a ratio or count).
+    pub unit: String,
+    /// How the limit was formed.
+    pub basis: String,
+    /// value <= limit.
+    pub pass: bool,
+    /// Can VM noise alone fail it? Then only a failure in every attempt fails the gate.
+    pub noise_sensitive: bool,
+    /// False when the check is reported but not judged (timing on another machine).
+    pub gated: bool,
+}
+
+impl Check {
+    /// A judged check that passes when `value <= limit` (a NaN fails).
+    pub fn new(what: impl Into<String>, kind: CheckKind, value: f64, limit: f64) -> Self {
+        Check {
+            what: what.into(),
+            kind,
+            value,
+            limit,
+            unit: String::new(),
+            basis: String::new(),
+            pass: value.is_finite() && value <= limit,
+            noise_sensitive: false,
+            gated: true,
+        }
+    }
+    /// With a unit.
+    pub fn unit(mut self, u: &str) -> Self {
+        self.unit = u.into();
+        self
+    }
+    /// With how its limit was formed.
+    pub fn basis(mut self, b: impl Into<String>) -> Self {
+        self.basis = b.into();
+        self
+    }
+    /// Marked noise-sensitive.
+    pub fn noisy(mut self) -> Self {
+        self.noise_sensitive = true;
+        self
+    }
+
+    /// Failed and judged.
+    pub fn failed(&self) -> bool {
+        self.gated && !self.pass
+    }
+
+    /// The measured value with its unit, for tables.
+    pub fn value_text(&self) -> String {
+        fmt_value(self.value, &self.unit)
+    }
+
+    /// The limit with its unit, for tables.
+    pub fn limit_text(&self) -> String {
+        fmt_value(self.limit, &self.unit)
+    }
+}
+
+fn fmt_value(v: f64, unit: &str) -> String {
+    let digits = if v != 0.0 && v.abs() < 10.0 { 3 } else { 1 };
+    if unit.is_empty() {
+        format!("{v:.digits$}")
+    } else {
+        format!("{v:.digits$} {unit}")
+    }
+}
+
+/// What the attempts so far mean.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The last attempt passed every judged check.
+    Pass,
+    /// A stable check failed, or every attempt failed: a regression.
+    Fail,
+    /// Only noise-sensitive checks failed and attempts remain: measure again.
+    MeasureAgain,
+}
+
+/// Decides after an attempt: pass when every judged check passed; fail at
+/// once on a stable check; otherwise measure again while attempts remain.
+pub fn verdict(checks: &[Check], attempt: u32, attempts: u32) -> Verdict {
+    if !checks.iter().any(Check::failed) {
+        Verdict::Pass
+    } else if checks.iter().any(|c| c.failed() && !c.noise_sensitive) || attempt >= attempts {
+        Verdict::Fail
+    } else {
+        Verdict::MeasureAgain
+    }
+}
+
+/// Instructions per step against the baseline (deterministic, stable).
+pub fn instruction_checks(counts: &[StepInstructions], b: &Baseline) -> Vec<Check> {
+    let tol = b.limits.instructions_tolerance_percent;
+    b.instructions
+        .iter()
+        .map(|base| {
+            let got = counts
+                .iter()
+                .find(|c| c.kind == base.kind)
+                .map_or(f64::NAN, |c| c.per_step);
+            Check::new(
+                format!("{} instructions per step", base.kind.name()),
+                CheckKind::Deterministic,
+                got,
+                base.per_step * (1.0 + tol / 100.0),
+            )
+            .basis(format!("baseline {:.1} + {tol} %", base.per_step))
+        })
+        .collect()
+}
+
+/// Voluntary and involuntary context switches per cycle that `process`'s
+/// loop implies, for the controller's wait strategy and the placement.
+///
+/// - The plant blocks twice per cycle: its absolute sleep to the tick, and
+///   its wait for the torque.
+/// - The controller blocks once when it waits on the event or sleeps
+///   before polling (hybrid), never when it spins.
+/// - On one core, the plant wakes on the controller's notify and preempts
+///   it: one involuntary switch of the controller per cycle.
+pub fn implied_switches(
+    process: Process,
+    strategy: WaitStrategy,
+    placement: Placement,
+) -> (f64, f64) {
+    match process {
+        Process::Plant => (2.0, 0.0),
+        Process::Controller => {
+            let voluntary = if strategy == WaitStrategy::Spin {
+                0.0
+            } else {
+                1.0
+            };
+            let involuntary = if placement == Placement::SameCore {
+                1.0
+            } else {
+                0.0
+            };
+            (voluntary, involuntary)
+        }
+    }
+}
+
+fn hygiene_of(r: &JitterReport, p: Process) -> Option<(&CycleHygiene, &CycleAllocations)> {
+    match p {
+        Process::Plant => r.run.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
+        Process::Controller => r
+            .run
+            .controller
+            .as_ref()
+            .map(|x| (&x.hygiene, &x.allocations)),
+    }
+}
+
+/// Real-time hygiene of both processes' real-time threads.
+pub fn hygiene_checks(r: &JitterReport, b: &Baseline) -> Vec<Check> {
+    let mut out = Vec::new();
+    for base in &b.hygiene {
+        let name = base.process.name();
+        let Some((h, a)) = hygiene_of(r, base.process) else {
+            out.push(Check::new(
+                format!("{name} report missing"),
+                CheckKind::Outcome,
+                1.0,
+                0.0,
+            ));
+            continue;
+        };
+        let ipc_per_cycle = if a.cycles == 0 {
+            f64::NAN
+        } else {
+            a.ipc_count as f64 / a.cycles as f64
+        };
+        out.push(
+            Check::new(
+                format!("{name} allocations by project code"),
+                CheckKind::Deterministic,
+                a.project_count as f64,
+                0.0,
+            )
+            .basis("exactly 0"),
+        );
+        let m = b.limits.ipc_allocations_margin_per_cycle;
+        out.push(
+            Check::new(
+                format!("{name} iceoryx2 allocations per cycle"),
+                CheckKind::Deterministic,
+                ipc_per_cycle,
+                base.ipc_allocations_per_cycle + m,
+            )
+            .basis(format!(
+                "baseline {:.3} + {m}",
+                base.ipc_allocations_per_cycle
+            )),
+        );
+        out.extend(counter_checks(name, h, base, r, b));
+    }
+    out
+}
+
+fn counter_checks(
+    name: &str,
+    h: &CycleHygiene,
+    base: &HygieneFigure,
+    r: &JitterReport,
+    b: &Baseline,
+) -> Vec<Check> {
+    let per = |n: u64| {
+        if h.cycles == 0 {
+            f64::NAN
+        } else {
+            h.per_cycle(n)
+        }
+    };
+    let warm = format!("after {} warm-up cycles", h.warmup_cycles);
+    let (vol, invol) = implied_switches(base.process, r.strategy, r.placement);
+    let sm = b.limits.switches_margin_per_cycle;
+    let cm = b.limits.syscalls_margin_per_cycle;
+    let mut v = vec![
+        Check::new(
+            format!("{name} page faults"),
+            CheckKind::Deterministic,
+            (h.minor_faults + h.major_faults) as f64,
+            0.0,
+        )
+        .basis(format!("0 {warm}"))
+        .noisy(),
+        Check::new(
+            format!("{name} voluntary switches per cycle"),
+            CheckKind::Deterministic,
+            per(h.voluntary_switches),
+            vol + sm,
+        )
+        .basis(format!("{vol} implied by {} + {sm}", r.strategy.name()))
+        .noisy(),
+        Check::new(
+            format!("{name} involuntary switches per cycle"),
+            CheckKind::Deterministic,
+            per(h.involuntary_switches),
+            invol + sm,
+        )
+        .basis(format!("{invol} implied by {} + {sm}", r.placement.name()))
+        .noisy(),
+    ];
+    let (got, limit, basis) = match (h.syscall_counter, h.syscalls, base.syscalls_per_cycle) {
+        (SyscallCounter::Tracepoint, Some(n), Some(bs)) => (
+            per(n),
+            bs + cm,
+            format!("baseline {bs:.3} + {cm} (every call, tracepoint)"),
+        ),
+        _ => {
+            let rw = h.read_syscalls.unwrap_or(0) + h.write_syscalls.unwrap_or(0);
+            let bs = base.read_write_syscalls_per_cycle;
+            (
+                per(rw),
+                bs + cm,
+                format!("baseline {bs:.3} + {cm} (read/write family only: no tracepoint counter)"),
+            )
+        }
+    };
+    v.push(
+        Check::new(
+            format!("{name} system calls per cycle"),
+            CheckKind::Deterministic,
+            got,
+            limit,
+        )
+        .basis(basis)
+        .noisy(),
+    );
+    v
+}
+
+/// Timing checks: compute percentiles against the baseline and latency
+/// ratios to the same run's floors. `gated` false reports them unjudged.
+pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> {
+    let mut checks = Vec::new();
+    let hists = crate::run::histograms(&r.run);
+    let l = &b.limits;
+    for f in &b.compute {
+        let h = hists.iter().find(|h| h.name == f.name);
+        for (label, base) in [("p50", f.p50_ns), ("p99", f.p99_ns)] {
+            let got = h.map_or(f64::NAN, |h| {
+                let s = &h.summary;
+                if label == "p50" {
+                    s.p50_ns
+                } else {
+                    s.p99_ns
+                }
+            } as f64);
+            let limit_us = base as f64 / 1000.0 * l.compute_factor + l.compute_slack_us;
+            checks.push(
+                Check::new(
+                    format!("{} {label}", f.name),
+                    CheckKind::Timing,
+                    got / 1000.0,
+                    limit_us,
+                )
+                .unit("us")
+                .basis(format!(
+                    "baseline {:.2} us x {} + {} us",
+                    base as f64 / 1000.0,
+                    l.compute_factor,
+                    l.compute_slack_us
+                )),
+            );
+            // Noise-sensitive, the medians too: on a shared runner, a
+            // neighbour's load moves them by microseconds for a whole attempt.
+            checks.last_mut().expect("just pushed").noise_sensitive = true;
+        }
+    }
+    checks.push(
+        Check::new(
+            "misses caused by controller compute",
+            CheckKind::Timing,
+            r.compute_misses() as f64,
+            0.0,
+        )
+        .basis("0 (a VM stall between receive and send is blamed on compute)")
+        .noisy(),
+    );
+    for (what, v, limit) in [
+        (
+            "plant wake p50 / floor p50 (same run)",
+            r.ratios.plant_wake_p50_over_floor,
+            l.max_plant_wake_p50_over_floor,
+        ),
+        (
+            "plant wake p99 / floor p99, median 1000-tick window",
+            r.ratios.plant_wake_window_p99_over_floor,
+            l.max_plant_wake_window_p99_over_floor,
+        ),
+        (
+            "state-to-torque p50 / ping-pong p50 (same run)",
+            r.ratios.state_to_torque_p50_over_pingpong,
+            l.max_state_to_torque_p50_over_pingpong,
+        ),
+    ] {
+        checks.push(
+            Check::new(what, CheckKind::Timing, v, limit)
+                .basis("limit set from 40 measured runs (docs/ci-gate.md)")
+                .noisy(),
+        );
+    }
+    for c in &mut checks {
+        c.gated = gated;
+    }
+    checks
+}
+
+/// The run completed and equals its offline replay (stable).
+pub fn outcome_checks(r: &JitterReport) -> Vec<Check> {
+    let code = |c: Option<i32>| c.map_or(-1.0, f64::from);
+    let (p, c) = (
+        code(r.run.exit_codes.plant),
+        code(r.run.exit_codes.controller),
+    );
+    let replay = r.run.replay.as_ref().is_some_and(|x| x.identical);
+    vec![
+        Check::new("plant exit code", CheckKind::Outcome, p, 0.0).basis("0 (-1: killed)"),
+        Check::new("controller exit code", CheckKind::Outcome, c, 0.0).basis("0 (-1: killed)"),
+        Check::new(
+            "run differs from its offline replay",
+            CheckKind::Outcome,
+            if replay { 0.0 } else { 1.0 },
+            0.0,
+        )
+        .basis("0: identical to the last bit (1: differs or not replayable)"),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check(pass: bool, noise_sensitive: bool) -> Check {
+        let mut c = Check::new("x", CheckKind::Timing, if pass { 0.0 } else { 1.0 }, 0.5);
+        c.noise_sensitive = noise_sensitive;
+        c
+    }
+
+    #[test]
+    fn stable_failures_fail_at_once_noisy_ones_only_in_every_attempt() {
+        let all_pass = [check(true, false), check(true, true)];
+        assert_eq!(verdict(&all_pass, 1, 3), Verdict::Pass);
+        let stable_fails = [check(false, false), check(true, true)];
+        assert_eq!(verdict(&stable_fails, 1, 3), Verdict::Fail);
+        let both_fail = [check(false, false), check(false, true)];
+        assert_eq!(verdict(&both_fail, 1, 3), Verdict::Fail);
+        let noisy_fails = [check(true, false), check(false, true)];
+        assert_eq!(verdict(&noisy_fails, 1, 3), Verdict::MeasureAgain);
+        assert_eq!(verdict(&noisy_fails, 2, 3), Verdict::MeasureAgain);
+        assert_eq!(verdict(&noisy_fails, 3, 3), Verdict::Fail);
+        assert_eq!(verdict(&noisy_fails, 1, 1), Verdict::Fail);
+    }
+
+    #[test]
+    fn an_ungated_failure_does_not_fail_the_gate() {
+        let mut c = check(false, false);
+        c.gated = false;
+        assert_eq!(verdict(&[c], 1, 3), Verdict::Pass);
+    }
+
+    #[test]
+    fn a_missing_figure_fails() {
+        let c = Check::new("x", CheckKind::Deterministic, f64::NAN, 1.0);
+        assert!(!c.pass);
+    }
+
+    #[test]
+    fn switches_implied_by_strategy_and_placement() {
+        use Placement::*;
+        use WaitStrategy::*;
+        assert_eq!(
+            implied_switches(Process::Plant, Event, SameCore),
+            (2.0, 0.0)
+        );
+        assert_eq!(
+            implied_switches(Process::Controller, Event, SameCore),
+            (1.0, 1.0)
+        );
+        assert_eq!(
+            implied_switches(Process::Controller, Event, Split),
+            (1.0, 0.0)
+        );
+        assert_eq!(
+            implied_switches(Process::Controller, Spin, Split),
+            (0.0, 0.0)
+        );
+        assert_eq!(
+            implied_switches(Process::Controller, Hybrid, Split),
+            (1.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn instruction_check_holds_the_tolerance() {
+        use crate::icount::StepKind;
+        let b: Baseline = serde_json::from_str(
+            &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json"))
+                .unwrap(),
+        )
+        .unwrap();
+        let base = b.instructions[0];
+        let at = |f: f64| StepInstructions {
+            per_step: base.per_step * f,
+            ..base
+        };
+        let tol = 1.0 + b.limits.instructions_tolerance_percent / 100.0;
+        assert!(instruction_checks(&[at(1.0)], &b)[0].pass);
+        assert!(instruction_checks(&[at(tol * 0.999)], &b)[0].pass);
+        assert!(
+            !instruction_checks(&[at(1.05)], &b)[0].pass,
+            "5 % more must fail"
+        );
+        assert!(
+            !instruction_checks(&[], &b)[0].pass,
+            "a missing count fails"
+        );
+        assert_eq!(base.kind, StepKind::Controller);
+    }
+}

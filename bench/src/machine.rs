@@ -1,0 +1,179 @@
+//! What machine a figure was measured on: the preemption model (shared
+//! with `bench doctor`) and the fingerprint that `bench ci` baselines carry.
+//!
+//! Everything reads files under a root path (`/` normally), so tests use
+//! fake /proc and /sys trees.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The kernel's preemption model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preemption {
+    /// PREEMPT_RT.
+    Rt,
+    /// Fully preemptible (PREEMPT, or PREEMPT_DYNAMIC booted with preempt=full).
+    Full,
+    /// PREEMPT_DYNAMIC in its default (voluntary) mode.
+    Dynamic,
+    /// Voluntary or no preemption.
+    None,
+}
+
+impl Preemption {
+    /// A short name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rt => "PREEMPT_RT",
+            Self::Full => "full",
+            Self::Dynamic => "dynamic",
+            Self::None => "none",
+        }
+    }
+}
+
+fn read(root: &Path, rel: &str) -> Option<String> {
+    std::fs::read_to_string(root.join(rel))
+        .ok()
+        .map(|s| s.trim().to_string())
+}
+
+/// The preemption model from /proc/version, /proc/cmdline,
+/// /sys/kernel/realtime and /boot/config-<release> under `root`.
+pub fn preemption(root: &Path) -> Preemption {
+    let version = read(root, "proc/version").unwrap_or_default();
+    let cmdline = read(root, "proc/cmdline").unwrap_or_default();
+    let release = version.split_whitespace().nth(2).unwrap_or("");
+    let kconfig = read(root, &format!("boot/config-{release}")).unwrap_or_default();
+    let realtime = read(root, "sys/kernel/realtime").as_deref() == Some("1");
+    if realtime || version.contains("PREEMPT_RT") || kconfig.contains("CONFIG_PREEMPT_RT=y") {
+        Preemption::Rt
+    } else if cmdline.split_whitespace().any(|w| w == "preempt=full")
+        || (version.contains("PREEMPT ") && !version.contains("PREEMPT_DYNAMIC"))
+    {
+        Preemption::Full
+    } else if version.contains("PREEMPT_DYNAMIC") {
+        Preemption::Dynamic
+    } else {
+        Preemption::None
+    }
+}
+
+/// What a timing figure depends on, beyond the code: recorded in the CI
+/// baseline and compared before timing checks are gated.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct Fingerprint {
+    /// /proc/cpuinfo's first `model name`.
+    pub cpu_model: String,
+    /// Online CPUs.
+    pub cpus: usize,
+    /// Kernel release (`uname -r`).
+    pub kernel: String,
+    /// Preemption model.
+    pub preemption: Preemption,
+    /// /sys/devices/system/cpu/isolated, as the kernel prints it ("" = none).
+    pub isolated_cpus: String,
+}
+
+impl Fingerprint {
+    /// This machine's (files under `root`).
+    pub fn of(root: &Path) -> Self {
+        let cpuinfo = read(root, "proc/cpuinfo").unwrap_or_default();
+        let cpu_model = cpuinfo
+            .lines()
+            .find_map(|l| l.strip_prefix("model name"))
+            .and_then(|l| l.split_once(':'))
+            .map_or("unknown".to_string(), |(_, m)| m.trim().to_string());
+        let cpus = read(root, "sys/devices/system/cpu/online")
+            .and_then(|s| common::config::parse_cpu_list(&s))
+            .map_or(0, |v| v.len());
+        let version = read(root, "proc/version").unwrap_or_default();
+        Fingerprint {
+            cpu_model,
+            cpus,
+            kernel: version.split_whitespace().nth(2).unwrap_or("?").to_string(),
+            preemption: preemption(root),
+            isolated_cpus: read(root, "sys/devices/system/cpu/isolated").unwrap_or_default(),
+        }
+    }
+
+    /// The fields that differ from `other`, as `field: ours vs theirs`.
+    pub fn differences(&self, other: &Fingerprint) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut cmp = |what: &str, a: String, b: String| {
+            if a != b {
+                d.push(format!("{what}: {a:?} here, {b:?} in the baseline"));
+            }
+        };
+        cmp("cpu model", self.cpu_model.clone(), other.cpu_model.clone());
+        cmp("cpus", self.cpus.to_string(), other.cpus.to_string());
+        cmp("kernel", self.kernel.clone(), other.kernel.clone());
+        cmp(
+            "preemption",
+            self.preemption.name().into(),
+            other.preemption.name().into(),
+        );
+        cmp(
+            "isolated cpus",
+            self.isolated_cpus.clone(),
+            other.isolated_cpus.clone(),
+        );
+        d
+    }
+}
+
+/// `git describe --always --dirty --tags` of the build, embedded by build.rs.
+pub const GIT_DESCRIBE: &str = env!("PUMA_GIT_DESCRIBE");
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tree(files: &[(&str, &str)]) -> std::path::PathBuf {
+        let root =
+            std::env::temp_dir().join(format!("machine-{}-{}", std::process::id(), files.len()));
+        let _ = std::fs::remove_dir_all(&root);
+        for (rel, text) in files {
+            let p = root.join(rel);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, text).unwrap();
+        }
+        root
+    }
+
+    #[test]
+    fn fingerprint_reads_the_machine_and_names_differences() {
+        let root = tree(&[
+            (
+                "proc/cpuinfo",
+                "processor\t: 0\nmodel name\t: Test CPU 9000\n",
+            ),
+            ("sys/devices/system/cpu/online", "0-3\n"),
+            ("sys/devices/system/cpu/isolated", "2-3\n"),
+            (
+                "proc/version",
+                "Linux version 6.1.0-rt #1 SMP PREEMPT_RT x\n",
+            ),
+        ]);
+        let f = Fingerprint::of(&root);
+        assert_eq!(f.cpu_model, "Test CPU 9000");
+        assert_eq!(f.cpus, 4);
+        assert_eq!(f.kernel, "6.1.0-rt");
+        assert_eq!(f.preemption, Preemption::Rt);
+        assert_eq!(f.isolated_cpus, "2-3");
+        assert!(f.differences(&f).is_empty());
+        let mut other = f.clone();
+        other.kernel = "6.18".into();
+        other.isolated_cpus = String::new();
+        let d = f.differences(&other);
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!(d[0].starts_with("kernel: \"6.1.0-rt\""), "{d:?}");
+    }
+
+    #[test]
+    fn git_describe_is_embedded() {
+        assert!(!GIT_DESCRIBE.is_empty());
+    }
+}

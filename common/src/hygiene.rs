@@ -1,0 +1,429 @@
+//! Real-time hygiene counters of one thread: page faults, context switches
+//! and system calls over the cycles of a real-time loop, after a warm-up.
+//!
+//! These are deterministic where timing is not: a cycle that touches a
+//! fresh page adds a minor fault, one that blocks on a contended lock adds
+//! a voluntary context switch, one that writes to a file adds a system call,
+//! on any machine and under any load. `bench ci` gates on them.
+//!
+//! Sources, all read by the thread itself:
+//! - `getrusage(RUSAGE_THREAD)`: minor and major faults, voluntary and
+//!   involuntary context switches;
+//! - `/proc/thread-self/io`: `syscr` and `syscw`, the read- and write-family
+//!   system calls (task I/O accounting, free: the kernel counts them anyway);
+//! - a `perf_event_open` counter on the `raw_syscalls:sys_enter` tracepoint,
+//!   bound to this thread: every system call. It needs tracefs (for the
+//!   tracepoint's id) and perf rights (root, or `perf_event_paranoid` ≤ -1);
+//!   without them the total is `None` and the report says why.
+//!
+//! The loop calls [`HygieneMeter::at_cycle`] once per cycle (a compare);
+//! at the warm-up's end it takes one snapshot: `getrusage`, one `pread` of
+//! the already open io file and one `read` of the counter. [`HygieneMeter::finish`]
+//! takes the second after the loop and subtracts the snapshots' own calls.
+
+use serde::{Deserialize, Serialize};
+use std::fs::File;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::unix::fs::FileExt;
+
+/// Cycles a loop runs before the counters start (page-ins, first wake-ups).
+pub const DEFAULT_WARMUP_CYCLES: u64 = 1000;
+
+/// System calls that one snapshot pair adds to the tracepoint count: the
+/// end snapshot's `getrusage`, `pread` and `read` (the start read counts itself).
+const SNAPSHOT_SYSCALLS: u64 = 3;
+/// Read-family calls the snapshot pair adds to `syscr`: the start snapshot's
+/// `read` of the counter and its own `pread` (each file read reports the
+/// count before itself).
+const SNAPSHOT_READS_WITH_COUNTER: u64 = 2;
+
+/// How the total of system calls was counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SyscallCounter {
+    /// A per-thread perf counter on `raw_syscalls:sys_enter`: every call.
+    Tracepoint,
+    /// Not available (no tracefs, no perf rights): only `syscr` + `syscw`.
+    #[default]
+    Unavailable,
+}
+
+/// Raw counter values of one thread at one moment.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ThreadCounters {
+    /// Minor page faults (a page mapped without I/O: a fresh page).
+    pub minor_faults: u64,
+    /// Major page faults (a page read from disk).
+    pub major_faults: u64,
+    /// Voluntary context switches (the thread blocked).
+    pub voluntary_switches: u64,
+    /// Involuntary context switches (the thread was preempted).
+    pub involuntary_switches: u64,
+    /// Read-family system calls (`syscr`), when task I/O accounting exists.
+    pub read_syscalls: Option<u64>,
+    /// Write-family system calls (`syscw`), when task I/O accounting exists.
+    pub write_syscalls: Option<u64>,
+    /// Every system call, when the tracepoint counter is open.
+    pub syscalls: Option<u64>,
+}
+
+/// What a real-time loop's thread did after its warm-up: the deltas the
+/// CI gate reads, per cycle.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CycleHygiene {
+    /// Cycles counted (after the warm-up).
+    pub cycles: u64,
+    /// Cycles left out before the counters started.
+    pub warmup_cycles: u64,
+    /// Minor page faults in the counted cycles.
+    pub minor_faults: u64,
+    /// Major page faults in the counted cycles.
+    pub major_faults: u64,
+    /// Voluntary context switches in the counted cycles.
+    pub voluntary_switches: u64,
+    /// Involuntary context switches in the counted cycles.
+    pub involuntary_switches: u64,
+    /// Read-family system calls in the counted cycles (None: not counted).
+    pub read_syscalls: Option<u64>,
+    /// Write-family system calls in the counted cycles (None: not counted).
+    pub write_syscalls: Option<u64>,
+    /// Every system call in the counted cycles (None: no tracepoint counter).
+    pub syscalls: Option<u64>,
+    /// How [`CycleHygiene::syscalls`] was counted.
+    pub syscall_counter: SyscallCounter,
+    /// Why the tracepoint counter is not available, if it is not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub syscall_counter_note: Option<String>,
+}
+
+impl CycleHygiene {
+    /// `count` per counted cycle (0 when no cycle was counted).
+    pub fn per_cycle(&self, count: u64) -> f64 {
+        if self.cycles == 0 {
+            0.0
+        } else {
+            count as f64 / self.cycles as f64
+        }
+    }
+}
+
+/// Counts one thread's hygiene over a loop; create it on that thread.
+#[derive(Debug)]
+pub struct HygieneMeter {
+    warmup_cycles: u64,
+    io: Option<File>,
+    counter: Option<OwnedFd>,
+    counter_note: Option<String>,
+    start: Option<(u64, ThreadCounters)>,
+}
+
+impl HygieneMeter {
+    /// Opens the io file and the system-call counter for the calling
+    /// thread (before its loop: this allocates and opens files).
+    pub fn new(warmup_cycles: u64) -> Self {
+        let io = File::open("/proc/thread-self/io").ok();
+        let (counter, counter_note) = match open_syscall_counter() {
+            Ok(fd) => (Some(fd), None),
+            Err(why) => (None, Some(why)),
+        };
+        HygieneMeter {
+            warmup_cycles,
+            io,
+            counter,
+            counter_note,
+            start: None,
+        }
+    }
+
+    /// Call once per cycle with the cycles done so far; takes the start
+    /// snapshot when the warm-up ends (a compare otherwise).
+    #[inline]
+    pub fn at_cycle(&mut self, cycles_done: u64) {
+        if cycles_done == self.warmup_cycles && self.start.is_none() {
+            self.start = Some((cycles_done, self.snapshot()));
+        }
+    }
+
+    /// The counts since the warm-up's end (all zero when the loop never got there).
+    pub fn finish(&mut self, cycles_done: u64) -> CycleHygiene {
+        let note = self.counter_note.clone();
+        let kind = if self.counter.is_some() {
+            SyscallCounter::Tracepoint
+        } else {
+            SyscallCounter::Unavailable
+        };
+        let Some((from, a)) = self.start else {
+            return CycleHygiene {
+                warmup_cycles: self.warmup_cycles,
+                syscall_counter: kind,
+                syscall_counter_note: note,
+                ..CycleHygiene::default()
+            };
+        };
+        let b = self.snapshot();
+        let reads_added = if self.counter.is_some() {
+            SNAPSHOT_READS_WITH_COUNTER
+        } else {
+            1
+        };
+        let delta = |x: Option<u64>, y: Option<u64>, own: u64| {
+            Some(y?.saturating_sub(x?).saturating_sub(own))
+        };
+        CycleHygiene {
+            cycles: cycles_done - from,
+            warmup_cycles: from,
+            minor_faults: b.minor_faults - a.minor_faults,
+            major_faults: b.major_faults - a.major_faults,
+            voluntary_switches: b.voluntary_switches - a.voluntary_switches,
+            involuntary_switches: b.involuntary_switches - a.involuntary_switches,
+            read_syscalls: delta(a.read_syscalls, b.read_syscalls, reads_added),
+            write_syscalls: delta(a.write_syscalls, b.write_syscalls, 0),
+            syscalls: delta(a.syscalls, b.syscalls, SNAPSHOT_SYSCALLS),
+            syscall_counter: kind,
+            syscall_counter_note: note,
+        }
+    }
+
+    /// Reads every counter of the calling thread (no allocation).
+    pub fn snapshot(&self) -> ThreadCounters {
+        let ru = thread_rusage();
+        let (read_syscalls, write_syscalls) = self.io.as_ref().map_or((None, None), read_io);
+        let syscalls = self.counter.as_ref().and_then(read_counter);
+        ThreadCounters {
+            minor_faults: ru.ru_minflt as u64,
+            major_faults: ru.ru_majflt as u64,
+            voluntary_switches: ru.ru_nvcsw as u64,
+            involuntary_switches: ru.ru_nivcsw as u64,
+            read_syscalls,
+            write_syscalls,
+            syscalls,
+        }
+    }
+}
+
+fn thread_rusage() -> libc::rusage {
+    // SAFETY: rusage is plain data; getrusage fills it and cannot fail for RUSAGE_THREAD.
+    unsafe {
+        let mut ru: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_THREAD, &mut ru);
+        ru
+    }
+}
+
+/// `syscr` and `syscw` from an open `/proc/thread-self/io`, into a stack buffer.
+fn read_io(f: &File) -> (Option<u64>, Option<u64>) {
+    let mut buf = [0u8; 512];
+    let Ok(n) = f.read_at(&mut buf, 0) else {
+        return (None, None);
+    };
+    let text = std::str::from_utf8(&buf[..n]).unwrap_or("");
+    let field = |key: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().parse().ok())
+    };
+    (field("syscr:"), field("syscw:"))
+}
+
+fn read_counter(fd: &OwnedFd) -> Option<u64> {
+    let mut v = 0u64;
+    // SAFETY: reads 8 bytes into a u64 this function owns.
+    let n = unsafe { libc::read(fd.as_raw_fd(), (&raw mut v).cast(), 8) };
+    (n == 8).then_some(v)
+}
+
+/// Where tracefs may be mounted.
+const TRACEFS: [&str; 2] = ["/sys/kernel/tracing", "/sys/kernel/debug/tracing"];
+
+/// Mounts tracefs at /sys/kernel/tracing when it is not mounted and this
+/// process may (root); the error says why the tracepoint counter stays off.
+pub fn ensure_tracefs() -> Result<(), String> {
+    if sys_enter_id().is_ok() {
+        return Ok(());
+    }
+    let (src, target, fs) = (c"nodev", c"/sys/kernel/tracing", c"tracefs");
+    // SAFETY: mount(2) with NUL-terminated constant strings and no data.
+    let rc = unsafe {
+        libc::mount(
+            src.as_ptr(),
+            target.as_ptr(),
+            fs.as_ptr(),
+            0,
+            std::ptr::null(),
+        )
+    };
+    if rc != 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(format!(
+            "tracefs is not mounted and mounting it failed: {e}"
+        ));
+    }
+    sys_enter_id().map(|_| ())
+}
+
+/// The id of `raw_syscalls:sys_enter`, or why it cannot be read.
+fn sys_enter_id() -> Result<u64, String> {
+    for root in TRACEFS {
+        let p = format!("{root}/events/raw_syscalls/sys_enter/id");
+        if let Ok(t) = std::fs::read_to_string(&p) {
+            return t
+                .trim()
+                .parse()
+                .map_err(|e| format!("{p} holds {t:?}: {e}"));
+        }
+    }
+    Err("tracefs is not mounted (mount -t tracefs nodev /sys/kernel/tracing)".into())
+}
+
+/// A counting perf event on `raw_syscalls:sys_enter` for the calling thread.
+fn open_syscall_counter() -> Result<OwnedFd, String> {
+    let id = sys_enter_id()?;
+    // SAFETY: perf_event_attr is plain data; zero is a valid start.
+    let mut attr: PerfEventAttr = unsafe { std::mem::zeroed() };
+    attr.kind = PERF_TYPE_TRACEPOINT;
+    attr.size = std::mem::size_of::<PerfEventAttr>() as u32;
+    attr.config = id;
+    // exclude_kernel is not set: the tracepoint fires in the kernel.
+    // SAFETY: a plain system call with a valid attribute block; pid 0 is
+    // this thread, cpu -1 any cpu, no group, no flags.
+    let fd = unsafe {
+        libc::syscall(
+            libc::SYS_perf_event_open,
+            &raw const attr,
+            0,
+            -1,
+            -1,
+            PERF_FLAG_FD_CLOEXEC,
+        )
+    };
+    if fd < 0 {
+        let e = std::io::Error::last_os_error();
+        return Err(format!(
+            "perf_event_open(raw_syscalls:sys_enter) refused: {e} (needs root or kernel.perf_event_paranoid <= -1)"
+        ));
+    }
+    // SAFETY: the kernel just returned this descriptor; nothing else owns it.
+    Ok(unsafe { OwnedFd::from_raw_fd(fd as i32) })
+}
+
+const PERF_TYPE_TRACEPOINT: u32 = 2;
+const PERF_FLAG_FD_CLOEXEC: libc::c_ulong = 8;
+
+/// The leading part of the kernel's `struct perf_event_attr` (version 0
+/// layout, 64 bytes; the kernel accepts any published size).
+#[repr(C)]
+struct PerfEventAttr {
+    kind: u32,
+    size: u32,
+    config: u64,
+    sample_period: u64,
+    sample_type: u64,
+    read_format: u64,
+    flags: u64,
+    wakeup_events: u32,
+    bp_type: u32,
+    config1: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    #[test]
+    fn counts_exactly_the_calls_and_faults_between_snapshots() {
+        // On a thread of its own, so that the test harness's threads do not count.
+        let h = std::thread::spawn(|| {
+            let mut f = tempfile();
+            let mut m = HygieneMeter::new(2);
+            m.at_cycle(1);
+            m.at_cycle(2); // the start snapshot
+            for _ in 0..7 {
+                f.write_all(b"x").unwrap();
+            }
+            let mut buf = [0u8; 1];
+            for _ in 0..3 {
+                let _ = f.read_at(&mut buf, 0).unwrap();
+            }
+            let pages = FreshPages::touch(5); // one mmap, five first touches
+            let h = m.finish(12);
+            drop(pages);
+            h
+        });
+        let h = h.join().unwrap();
+        assert_eq!((h.cycles, h.warmup_cycles), (10, 2));
+        assert_eq!(h.write_syscalls, Some(7), "{h:?}");
+        assert_eq!(h.read_syscalls, Some(3), "{h:?}");
+        assert!(h.minor_faults >= 5, "{h:?}");
+        assert_eq!(h.major_faults, 0);
+        match h.syscall_counter {
+            // 7 writes + 3 preads + 1 mmap, the snapshots' own calls taken out.
+            SyscallCounter::Tracepoint => assert_eq!(h.syscalls, Some(11), "{h:?}"),
+            SyscallCounter::Unavailable => {
+                eprintln!(
+                    "NOTE: SKIPPED the tracepoint count: {:?}",
+                    h.syscall_counter_note
+                );
+                assert!(
+                    std::env::var_os("CI").is_none(),
+                    "CI runs as root with tracefs: the counter must open"
+                );
+                assert_eq!(h.syscalls, None);
+            }
+        }
+    }
+
+    #[test]
+    fn no_start_before_the_warmup_ends() {
+        let mut m = HygieneMeter::new(100);
+        m.at_cycle(99);
+        let h = m.finish(99);
+        assert_eq!(h.cycles, 0);
+        assert_eq!(h.per_cycle(5), 0.0);
+    }
+
+    fn tempfile() -> File {
+        let p = std::env::temp_dir().join(format!("hygiene-{}", std::process::id()));
+        let f = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(true)
+            .read(true)
+            .write(true)
+            .open(&p)
+            .unwrap();
+        let _ = std::fs::remove_file(&p);
+        f
+    }
+
+    /// An anonymous mapping whose pages were each touched once.
+    struct FreshPages(*mut libc::c_void, usize);
+
+    impl FreshPages {
+        fn touch(n: usize) -> Self {
+            let len = n * 4096;
+            // SAFETY: a fresh private anonymous mapping; written only inside its length.
+            unsafe {
+                let p = libc::mmap(
+                    std::ptr::null_mut(),
+                    len,
+                    libc::PROT_READ | libc::PROT_WRITE,
+                    libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+                    -1,
+                    0,
+                );
+                assert_ne!(p, libc::MAP_FAILED);
+                for i in 0..n {
+                    p.cast::<u8>().add(i * 4096).write_volatile(1);
+                }
+                FreshPages(p, len)
+            }
+        }
+    }
+
+    impl Drop for FreshPages {
+        fn drop(&mut self) {
+            // SAFETY: unmaps exactly the mapping made in touch.
+            unsafe { libc::munmap(self.0, self.1) };
+        }
+    }
+}

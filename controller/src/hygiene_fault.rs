@@ -1,0 +1,195 @@
+//! FAULT INJECTION for the CI gate's hygiene checks: one regression per
+//! cycle of the kind people actually make in a real-time loop. Each one
+//! moves exactly one deterministic counter of [`common::hygiene`]:
+//!
+//! | fault | what the cycle does | counter it moves |
+//! | --- | --- | --- |
+//! | `alloc` | `Box::new` (one heap allocation) | project allocations |
+//! | `write` | `pwrite(2)` of one byte to a file | write system calls |
+//! | `lock` | locks a mutex that another thread holds most of the time | voluntary context switches |
+//! | `page` | drops a page (`MADV_DONTNEED`) and touches it again | minor page faults |
+
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// One kind of injected hygiene regression (`--fault-hygiene`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum HygieneFault {
+    /// One heap allocation per cycle.
+    Alloc,
+    /// One `write(2)`-family call to a file per cycle.
+    Write,
+    /// One contended mutex per cycle.
+    Lock,
+    /// One fresh page touched per cycle.
+    Page,
+}
+
+impl HygieneFault {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Alloc => "alloc",
+            Self::Write => "write",
+            Self::Lock => "lock",
+            Self::Page => "page",
+        }
+    }
+}
+
+/// Holds what a fault needs, set up before the loop; [`Injector::cycle`]
+/// runs once per cycle.
+#[derive(Debug)]
+pub struct Injector {
+    kind: HygieneFault,
+    file: Option<File>,
+    lock: Option<ContendedLock>,
+    page: Option<Page>,
+    cycles: u64,
+}
+
+impl Injector {
+    /// Prepares `kind` (opens the file, starts the lock holder, maps the page).
+    pub fn new(kind: HygieneFault, holder_cpus: Vec<usize>) -> std::io::Result<Self> {
+        let mut inj = Injector {
+            kind,
+            file: None,
+            lock: None,
+            page: None,
+            cycles: 0,
+        };
+        match kind {
+            HygieneFault::Alloc => {}
+            HygieneFault::Write => inj.file = Some(unlinked_file()?),
+            HygieneFault::Lock => inj.lock = Some(ContendedLock::start(holder_cpus)?),
+            HygieneFault::Page => inj.page = Some(Page::map()?),
+        }
+        Ok(inj)
+    }
+
+    /// The fault, once.
+    #[inline(never)]
+    pub fn cycle(&mut self) {
+        self.cycles += 1;
+        match self.kind {
+            HygieneFault::Alloc => drop(std::hint::black_box(Box::new(self.cycles))),
+            HygieneFault::Write => {
+                if let Some(f) = &self.file {
+                    let _ = f.write_at(&self.cycles.to_le_bytes()[..1], 0);
+                }
+            }
+            HygieneFault::Lock => {
+                if let Some(l) = &self.lock {
+                    drop(l.mutex.lock());
+                }
+            }
+            HygieneFault::Page => {
+                if let Some(p) = &self.page {
+                    p.refault();
+                }
+            }
+        }
+    }
+}
+
+fn unlinked_file() -> std::io::Result<File> {
+    let p = std::env::temp_dir().join(format!("puma-fault-write-{}", std::process::id()));
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(true)
+        .write(true)
+        .open(&p)?;
+    std::fs::remove_file(&p)?;
+    Ok(f)
+}
+
+/// A mutex held by a housekeeping thread 300 us out of every 400 us.
+#[derive(Debug)]
+struct ContendedLock {
+    mutex: Arc<Mutex<()>>,
+    stop: Arc<AtomicBool>,
+    holder: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ContendedLock {
+    fn start(cpus: Vec<usize>) -> std::io::Result<Self> {
+        let mutex = Arc::new(Mutex::new(()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (m, s) = (mutex.clone(), stop.clone());
+        let holder = common::rt::spawn_housekeeping("fault-lock", cpus, move || {
+            while !s.load(Ordering::Relaxed) {
+                let g = m.lock();
+                std::thread::sleep(Duration::from_micros(300));
+                drop(g);
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        })?;
+        Ok(ContendedLock {
+            mutex,
+            stop,
+            holder: Some(holder),
+        })
+    }
+}
+
+impl Drop for ContendedLock {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.holder.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// One anonymous page, not locked, that each cycle drops and touches again.
+#[derive(Debug)]
+struct Page(*mut u8);
+
+// SAFETY: the page is only ever touched by the thread that owns the injector.
+unsafe impl Send for Page {}
+
+const PAGE: usize = 4096;
+
+impl Page {
+    fn map() -> std::io::Result<Self> {
+        // SAFETY: a fresh private anonymous mapping of one page; munlock
+        // undoes mlockall(MCL_FUTURE) for it, so that it can be dropped.
+        unsafe {
+            let p = libc::mmap(
+                std::ptr::null_mut(),
+                PAGE,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+                -1,
+                0,
+            );
+            if p == libc::MAP_FAILED {
+                return Err(std::io::Error::last_os_error());
+            }
+            libc::munlock(p, PAGE);
+            Ok(Page(p.cast()))
+        }
+    }
+
+    fn refault(&self) {
+        // SAFETY: the page is this mapping's; MADV_DONTNEED drops it and the
+        // write maps a fresh zero page (one minor fault).
+        unsafe {
+            libc::madvise(self.0.cast(), PAGE, libc::MADV_DONTNEED);
+            self.0.write_volatile(1);
+        }
+    }
+}
+
+impl Drop for Page {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the page mapped in `map`.
+        unsafe { libc::munmap(self.0.cast(), PAGE) };
+    }
+}
