@@ -133,9 +133,11 @@ pub struct Check {
     pub what: String,
     /// Its family.
     pub kind: CheckKind,
-    /// Measured.
+    /// Measured (NaN: not measured; null in JSON).
+    #[serde(with = "non_finite_as_null")]
     pub value: f64,
     /// The largest passing value.
+    #[serde(with = "non_finite_as_null")]
     pub limit: f64,
     /// Unit of value and limit ("" for a ratio or count).
     pub unit: String,
@@ -202,6 +204,23 @@ fn fmt_value(v: f64, unit: &str) -> String {
         format!("{v:.digits$}")
     } else {
         format!("{v:.digits$} {unit}")
+    }
+}
+
+/// JSON has no NaN or infinity: they are written as null and read back as NaN.
+mod non_finite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
     }
 }
 
@@ -542,9 +561,18 @@ mod tests {
     }
 
     #[test]
-    fn a_missing_figure_fails() {
-        let c = Check::new("x", CheckKind::Deterministic, f64::NAN, 1.0);
+    fn a_missing_figure_fails_and_round_trips_through_json() {
+        let c = Check::new("x", CheckKind::Deterministic, f64::NAN, f64::INFINITY);
         assert!(!c.pass);
+        let text = serde_json::to_string(&c).unwrap();
+        assert!(text.contains("\"value\":null,\"limit\":null"), "{text}");
+        let back: Check = serde_json::from_str(&text).unwrap();
+        assert!(back.value.is_nan() && back.limit.is_nan() && !back.pass);
+        let ok = Check::new("y", CheckKind::Timing, 1.5, 2.0);
+        assert_eq!(
+            serde_json::from_str::<Check>(&serde_json::to_string(&ok).unwrap()).unwrap(),
+            ok
+        );
     }
 
     #[test]
