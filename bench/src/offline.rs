@@ -68,6 +68,7 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let rep = OfflineReport {
         command: "offline".into(),
         version: env!("CARGO_PKG_VERSION").into(),
+        build: crate::machine::GIT_DESCRIBE.into(),
         config: cfg.clone(),
         conditions,
         trials: result.metrics.clone(),

@@ -47,6 +47,9 @@ pub struct OfflineReport {
     pub command: String,
     /// Version of this program.
     pub version: String,
+    /// `git describe` of the build that produced it.
+    #[serde(default)]
+    pub build: String,
     /// The configuration used (every key).
     pub config: common::Config,
     /// The theorem's conditions.

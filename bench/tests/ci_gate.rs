@@ -29,12 +29,19 @@ fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
     ci_run(name, &args)
 }
 
-/// `bench ci` against the committed baseline, on its own service prefix.
+/// `bench ci` against the committed baseline (unless `args` names
+/// another), on its own service prefix.
 fn ci_run(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
-    let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
+    let committed = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
+    let baseline = if args.contains(&"--baseline") {
+        vec![]
+    } else {
+        vec!["--baseline", committed]
+    };
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
-        .args(["ci", "--baseline", baseline, "--out", dir.to_str().unwrap()])
+        .args(["ci", "--out", dir.to_str().unwrap()])
+        .args(baseline)
         .args([
             "--set",
             &format!("services.prefix=ci-{}-{name}", std::process::id()),
@@ -407,4 +414,62 @@ fn trend_reads_three_stored_reports_in_time_order() {
     distinct.dedup();
     assert_eq!(commits.len(), distinct.len());
     assert_eq!(commits.iter().map(|p| p.runs).sum::<usize>(), 3);
+}
+
+#[test]
+fn on_another_machine_only_the_deterministic_checks_are_judged() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tmp("other-machine");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut b = bench::ci::read_baseline(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/ci-baseline.json"
+    )))
+    .unwrap();
+    b.fingerprint.kernel = "0.0.0-another-kernel".into();
+    let other = dir.join("baseline.json");
+    std::fs::write(&other, serde_json::to_string(&b).unwrap()).unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let mut args = vec![
+            "--baseline",
+            other.to_str().unwrap(),
+            "--fault-busy-us",
+            "10",
+            "--no-icount",
+            "--attempts",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        ci(name, &args)
+    };
+    // 10 us of busy wait is a timing regression: reported, not judged here.
+    let (out, out_dir) = run("other-machine-run", &[]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("note: other machine than the baseline's (kernel:"),
+        "{text}"
+    );
+    let checks = gate_checks(&out_dir);
+    let compute = checks
+        .iter()
+        .find(|c| c.what == "controller_compute p50")
+        .unwrap();
+    assert!(!compute.gated && !compute.pass, "{compute:?}");
+    assert!(checks
+        .iter()
+        .filter(|c| c.kind == bench::gate::CheckKind::Deterministic)
+        .all(|c| c.gated));
+    // --any-machine judges them.
+    let (out, _) = run("other-machine-any", &["--any-machine"]);
+    assert_gate_failed_on(
+        &out,
+        "controller_compute p50",
+        "10 us on another machine with --any-machine",
+    );
 }
