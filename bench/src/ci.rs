@@ -402,15 +402,8 @@ fn write_baseline(
 }
 
 fn hygiene_figure(r: &JitterReport, p: Process) -> anyhow::Result<HygieneFigure> {
-    let (h, a) = match p {
-        Process::Plant => r.run.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
-        Process::Controller => r
-            .run
-            .controller
-            .as_ref()
-            .map(|x| (&x.hygiene, &x.allocations)),
-    }
-    .ok_or_else(|| anyhow::anyhow!("the {} report is missing", p.name()))?;
+    let (h, a) = gate::hygiene_of(r, p)
+        .ok_or_else(|| anyhow::anyhow!("the {} report is missing", p.name()))?;
     anyhow::ensure!(
         h.cycles > 0 && a.cycles > 0,
         "the {} counted no cycle after its warm-up",
@@ -419,9 +412,9 @@ fn hygiene_figure(r: &JitterReport, p: Process) -> anyhow::Result<HygieneFigure>
     Ok(HygieneFigure {
         process: p,
         ipc_allocations_per_cycle: a.ipc_count as f64 / a.cycles as f64,
-        syscalls_per_cycle: h.syscalls.map(|n| h.per_cycle(n)),
+        syscalls_per_cycle: h.counts.syscalls.map(|n| h.per_cycle(n)),
         read_write_syscalls_per_cycle: h
-            .per_cycle(h.read_syscalls.unwrap_or(0) + h.write_syscalls.unwrap_or(0)),
+            .per_cycle(h.counts.read_syscalls.unwrap_or(0) + h.counts.write_syscalls.unwrap_or(0)),
     })
 }
 

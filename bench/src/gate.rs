@@ -300,7 +300,8 @@ pub fn implied_switches(
     }
 }
 
-fn hygiene_of(r: &JitterReport, p: Process) -> Option<(&CycleHygiene, &CycleAllocations)> {
+/// The hygiene and allocation figures of `p`'s real-time thread, if its report is there.
+pub fn hygiene_of(r: &JitterReport, p: Process) -> Option<(&CycleHygiene, &CycleAllocations)> {
     match p {
         Process::Plant => r.run.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
         Process::Controller => r
@@ -379,7 +380,7 @@ fn counter_checks(
         Check::new(
             format!("{name} page faults"),
             CheckKind::Deterministic,
-            (h.minor_faults + h.major_faults) as f64,
+            (h.counts.minor_faults + h.counts.major_faults) as f64,
             0.0,
         )
         .basis(format!("0 {warm}"))
@@ -387,7 +388,7 @@ fn counter_checks(
         Check::new(
             format!("{name} voluntary switches per cycle"),
             CheckKind::Deterministic,
-            per(h.voluntary_switches),
+            per(h.counts.voluntary_switches),
             vol + sm,
         )
         .basis(format!("{vol} implied by {} + {sm}", r.strategy.name()))
@@ -395,20 +396,24 @@ fn counter_checks(
         Check::new(
             format!("{name} involuntary switches per cycle"),
             CheckKind::Deterministic,
-            per(h.involuntary_switches),
+            per(h.counts.involuntary_switches),
             invol + sm,
         )
         .basis(format!("{invol} implied by {} + {sm}", r.placement.name()))
         .noisy(),
     ];
-    let (got, limit, basis) = match (h.syscall_counter, h.syscalls, base.syscalls_per_cycle) {
+    let (got, limit, basis) = match (
+        h.syscall_counter,
+        h.counts.syscalls,
+        base.syscalls_per_cycle,
+    ) {
         (SyscallCounter::Tracepoint, Some(n), Some(bs)) => (
             per(n),
             bs + cm,
             format!("baseline {bs:.3} + {cm} (every call, tracepoint)"),
         ),
         _ => {
-            let rw = h.read_syscalls.unwrap_or(0) + h.write_syscalls.unwrap_or(0);
+            let rw = h.counts.read_syscalls.unwrap_or(0) + h.counts.write_syscalls.unwrap_or(0);
             let bs = base.read_write_syscalls_per_cycle;
             (
                 per(rw),

@@ -18,7 +18,6 @@
 //! matching version, which a fresh clone does not have.
 
 use anyhow::Context;
-use common::{Config, Trajectory};
 use controller::DoIlc;
 use nalgebra::Vector3;
 use plant::Plant;
@@ -176,12 +175,14 @@ pub fn totals(callgrind_out: &str) -> Option<u64> {
 
 /// The probe: one warm-up trial, then `steps` counted steps of `kind`.
 pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Result<()> {
-    let cfg = Config::default();
-    let mut law = DoIlc::new(&cfg);
-    let mut plant = Plant::new(&cfg.model);
-    let traj = Trajectory::new(&cfg.trajectory);
-    let ticks = cfg.ticks_per_trial() as u64;
-    let period = cfg.period_s();
+    let crate::steps::StepRig {
+        mut law,
+        mut plant,
+        traj,
+        ticks,
+        period,
+        ..
+    } = crate::steps::StepRig::new();
     let every = match fault_extra_percent {
         0 => 0,
         p => (100 / u64::from(p)).max(1),

@@ -33,15 +33,56 @@ fn figures(h: &Histogram<u64>) -> StepFigures {
     }
 }
 
+/// The real law and the real plant on the real trajectory, under the
+/// default configuration: what `bench steps` times and `bench icount` counts.
+#[derive(Debug, Clone)]
+pub struct StepRig {
+    /// The configuration (defaults).
+    pub cfg: Config,
+    /// The controller's law.
+    pub law: DoIlc,
+    /// The plant.
+    pub plant: Plant,
+    /// The desired trajectory.
+    pub traj: Trajectory,
+    /// Ticks per trial.
+    pub ticks: u64,
+    /// Control period (s).
+    pub period: f64,
+}
+
+impl StepRig {
+    /// Law and plant under the default configuration, the plant at rest.
+    pub fn new() -> Self {
+        let cfg = Config::default();
+        StepRig {
+            law: DoIlc::new(&cfg),
+            plant: Plant::new(&cfg.model),
+            traj: Trajectory::new(&cfg.trajectory),
+            ticks: cfg.ticks_per_trial() as u64,
+            period: cfg.period_s(),
+            cfg,
+        }
+    }
+}
+
+impl Default for StepRig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Times the controller step (law + learning update) and the plant step
 /// (all RK4 sub-steps) on the real trajectory, each call on its own.
 pub fn run(args: &StepsArgs) -> anyhow::Result<(StepFigures, StepFigures)> {
-    let cfg = Config::default();
-    let mut law = DoIlc::new(&cfg);
-    let mut plant = Plant::new(&cfg.model);
-    let traj = Trajectory::new(&cfg.trajectory);
-    let ticks = cfg.ticks_per_trial() as u64;
-    let period = cfg.period_s();
+    let StepRig {
+        cfg,
+        mut law,
+        mut plant,
+        traj,
+        ticks,
+        period,
+    } = StepRig::new();
     let mut hc = Histogram::<u64>::new_with_bounds(1, 1_000_000_000, 3)?;
     let mut hp = hc.clone();
     for i in 0..args.iterations {

@@ -127,14 +127,21 @@ fn point_of(run: &RunReport, icount: &[StepInstructions]) -> TrendPoint {
         started_unix_ms: run.started_unix_ms,
         runs: 1,
         latency_us,
-        syscalls_per_cycle: (rate(ph, |h| h.syscalls), rate(ch, |h| h.syscalls)),
+        syscalls_per_cycle: (
+            rate(ph, |h| h.counts.syscalls),
+            rate(ch, |h| h.counts.syscalls),
+        ),
         voluntary_per_cycle: (
-            rate(ph, |h| Some(h.voluntary_switches)),
-            rate(ch, |h| Some(h.voluntary_switches)),
+            rate(ph, |h| Some(h.counts.voluntary_switches)),
+            rate(ch, |h| Some(h.counts.voluntary_switches)),
         ),
         page_faults: [ph, ch]
             .iter()
-            .map(|h| h.map_or(nan, |h| (h.minor_faults + h.major_faults) as f64))
+            .map(|h| {
+                h.map_or(nan, |h| {
+                    (h.counts.minor_faults + h.counts.major_faults) as f64
+                })
+            })
             .sum(),
         instructions_per_step: (
             step(crate::icount::StepKind::Controller),

@@ -52,6 +52,19 @@ fn ci_run(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
     (out, dir)
 }
 
+/// The gate exited 0 and said PASS; returns its stdout.
+fn assert_gate_passed(out: &std::process::Output, on: &str) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "gate failed on {on}:\n{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("bench ci: PASS"), "{text}");
+    text
+}
+
 /// The gate exited 1 and named `check` among its failures.
 fn assert_gate_failed_on(out: &std::process::Output, check: &str, fault: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
@@ -82,14 +95,7 @@ fn gate_passes_on_baseline_and_fails_with_10_us_of_busy_wait() {
             md.to_str().unwrap(),
         ],
     );
-    let text = String::from_utf8_lossy(&ok.stdout);
-    assert_eq!(
-        ok.status.code(),
-        Some(0),
-        "gate failed on the baseline:\n{text}\n{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
-    assert!(text.contains("bench ci: PASS"), "{text}");
+    assert_gate_passed(&ok, "the baseline");
     let checks = gate_checks(&ok_dir);
     assert_junit_shape(&std::fs::read_to_string(&junit).unwrap(), &checks);
     let md = std::fs::read_to_string(&md).unwrap();
@@ -444,13 +450,7 @@ fn on_another_machine_only_the_deterministic_checks_are_judged() {
     };
     // 10 us of busy wait is a timing regression: reported, not judged here.
     let (out, out_dir) = run("other-machine-run", &[]);
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = assert_gate_passed(&out, "another machine (timing not judged)");
     assert!(
         text.contains("note: other machine than the baseline's (kernel:"),
         "{text}"

@@ -48,8 +48,8 @@ pub enum SyscallCounter {
     Unavailable,
 }
 
-/// Raw counter values of one thread at one moment.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// Counter values of one thread: at one moment, or the change between two.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ThreadCounters {
     /// Minor page faults (a page mapped without I/O: a fresh page).
     pub minor_faults: u64,
@@ -75,21 +75,10 @@ pub struct CycleHygiene {
     pub cycles: u64,
     /// Cycles left out before the counters started.
     pub warmup_cycles: u64,
-    /// Minor page faults in the counted cycles.
-    pub minor_faults: u64,
-    /// Major page faults in the counted cycles.
-    pub major_faults: u64,
-    /// Voluntary context switches in the counted cycles.
-    pub voluntary_switches: u64,
-    /// Involuntary context switches in the counted cycles.
-    pub involuntary_switches: u64,
-    /// Read-family system calls in the counted cycles (None: not counted).
-    pub read_syscalls: Option<u64>,
-    /// Write-family system calls in the counted cycles (None: not counted).
-    pub write_syscalls: Option<u64>,
-    /// Every system call in the counted cycles (None: no tracepoint counter).
-    pub syscalls: Option<u64>,
-    /// How [`CycleHygiene::syscalls`] was counted.
+    /// What the counters moved by in the counted cycles (`None`: not counted).
+    #[serde(flatten)]
+    pub counts: ThreadCounters,
+    /// How `counts.syscalls` was counted.
     pub syscall_counter: SyscallCounter,
     /// Why the tracepoint counter is not available, if it is not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -172,13 +161,15 @@ impl HygieneMeter {
         CycleHygiene {
             cycles: cycles_done - from,
             warmup_cycles: from,
-            minor_faults: b.minor_faults - a.minor_faults,
-            major_faults: b.major_faults - a.major_faults,
-            voluntary_switches: b.voluntary_switches - a.voluntary_switches,
-            involuntary_switches: b.involuntary_switches - a.involuntary_switches,
-            read_syscalls: delta(a.read_syscalls, b.read_syscalls, reads_added),
-            write_syscalls: delta(a.write_syscalls, b.write_syscalls, 0),
-            syscalls: delta(a.syscalls, b.syscalls, SNAPSHOT_SYSCALLS),
+            counts: ThreadCounters {
+                minor_faults: b.minor_faults - a.minor_faults,
+                major_faults: b.major_faults - a.major_faults,
+                voluntary_switches: b.voluntary_switches - a.voluntary_switches,
+                involuntary_switches: b.involuntary_switches - a.involuntary_switches,
+                read_syscalls: delta(a.read_syscalls, b.read_syscalls, reads_added),
+                write_syscalls: delta(a.write_syscalls, b.write_syscalls, 0),
+                syscalls: delta(a.syscalls, b.syscalls, SNAPSHOT_SYSCALLS),
+            },
             syscall_counter: kind,
             syscall_counter_note: note,
         }
@@ -352,13 +343,13 @@ mod tests {
         });
         let h = h.join().unwrap();
         assert_eq!((h.cycles, h.warmup_cycles), (10, 2));
-        assert_eq!(h.write_syscalls, Some(7), "{h:?}");
-        assert_eq!(h.read_syscalls, Some(3), "{h:?}");
-        assert!(h.minor_faults >= 5, "{h:?}");
-        assert_eq!(h.major_faults, 0);
+        assert_eq!(h.counts.write_syscalls, Some(7), "{h:?}");
+        assert_eq!(h.counts.read_syscalls, Some(3), "{h:?}");
+        assert!(h.counts.minor_faults >= 5, "{h:?}");
+        assert_eq!(h.counts.major_faults, 0);
         match h.syscall_counter {
             // 7 writes + 3 preads + 1 mmap, the snapshots' own calls taken out.
-            SyscallCounter::Tracepoint => assert_eq!(h.syscalls, Some(11), "{h:?}"),
+            SyscallCounter::Tracepoint => assert_eq!(h.counts.syscalls, Some(11), "{h:?}"),
             SyscallCounter::Unavailable => {
                 eprintln!(
                     "NOTE: SKIPPED the tracepoint count: {:?}",
@@ -368,7 +359,7 @@ mod tests {
                     std::env::var_os("CI").is_none(),
                     "CI runs as root with tracefs: the counter must open"
                 );
-                assert_eq!(h.syscalls, None);
+                assert_eq!(h.counts.syscalls, None);
             }
         }
     }
