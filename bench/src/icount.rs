@@ -18,9 +18,9 @@
 //! matching version, which a fresh clone does not have.
 
 use anyhow::Context;
+use arm::Plant;
 use controller::DoIlc;
 use nalgebra::Vector3;
-use plant::Plant;
 use std::path::Path;
 use std::process::Command;
 
@@ -242,7 +242,7 @@ fn icount_plant_step(
     shadow: Option<&mut Plant>,
     tau: &Vector3<f64>,
     period: f64,
-) -> Result<(), plant::sim::PlantError> {
+) -> Result<(), arm::PlantError> {
     if let Some(s) = shadow {
         *s = plant.clone();
         std::hint::black_box(s.step(tau, period))?;

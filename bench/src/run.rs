@@ -109,24 +109,41 @@ pub struct ReplayCheck {
     pub first_difference: Option<String>,
 }
 
+/// Why a run cannot be replayed offline, or None when it can.
+pub fn replay_blocker(cfg: &Config, r: &RunReport) -> Option<String> {
+    let (Some(p), Some(c)) = (r.plant.as_ref(), r.controller.as_ref()) else {
+        return Some("a process report is missing".into());
+    };
+    // A run until stopped ends by a signal: its completed trials are replayed.
+    let until_stopped =
+        cfg.task.trials == 0 && p.exit == plant::process::PlantExit::StoppedBySignal;
+    Some(
+        if p.exit != plant::process::PlantExit::Completed && !until_stopped {
+            "the run did not complete".into()
+        } else if r.trials.is_empty() {
+            "no trial was reported".into()
+        } else if p.restarts > 0 {
+            format!("the plant restarted a trial {} time(s)", p.restarts)
+        } else if c.first_trial != 1 {
+            format!("the controller started at trial {}", c.first_trial)
+        } else if p.missed_ticks_truncated || c.skipped_ticks_truncated {
+            "more faults than the recorded lists hold".into()
+        } else {
+            return None;
+        },
+    )
+}
+
 /// Replays a completed run offline with its faults and compares the trial
 /// metrics bit for bit. None when the run cannot be replayed (it did not
 /// complete, or recorded more faults than it could list).
 pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
-    let p = r.plant.as_ref()?;
-    let c = r.controller.as_ref()?;
-    // A run until stopped ends by a signal: its completed trials are replayed.
-    let until_stopped =
-        cfg.task.trials == 0 && p.exit == plant::process::PlantExit::StoppedBySignal;
-    if (p.exit != plant::process::PlantExit::Completed && !until_stopped)
-        || r.trials.is_empty()
-        || p.restarts > 0
-        || c.first_trial != 1
-        || p.missed_ticks_truncated
-        || c.skipped_ticks_truncated
-    {
+    if replay_blocker(cfg, r).is_some() {
         return None;
     }
+    let (p, c) = (r.plant.as_ref()?, r.controller.as_ref()?);
+    let until_stopped =
+        cfg.task.trials == 0 && p.exit == plant::process::PlantExit::StoppedBySignal;
     let faults = controller::FaultPattern {
         missed: p.missed_ticks.iter().copied().collect(),
         skipped: c.skipped_ticks.iter().copied().collect(),
@@ -598,7 +615,10 @@ pub fn counts_summary(r: &RunReport) -> String {
             "offline replay DIFFERS: {}\n",
             rc.first_difference.clone().unwrap_or_default()
         )),
-        None => s.push_str("offline replay: not possible (the run did not complete)\n"),
+        None => s.push_str(&format!(
+            "offline replay: not possible ({})\n",
+            replay_blocker(&r.config, r).unwrap_or_else(|| "not attempted".into())
+        )),
     }
     s
 }

@@ -1,9 +1,9 @@
 //! `bench steps`: micro-benchmark of one controller step and one plant step.
 
+use arm::Plant;
 use common::{Config, Trajectory};
 use controller::DoIlc;
 use hdrhistogram::Histogram;
-use plant::Plant;
 use std::time::Instant;
 
 /// Arguments of `bench steps`.

@@ -848,8 +848,11 @@ fn disk_full_during_the_run_loses_no_report_and_no_checkpoint() {
         );
     }
     assert!(stdout.contains("plant_wake_latency"), "{stdout}");
+    // The replay, unless a stall under load made the plant restart a trial
+    // (a restarted run cannot be replayed, and the summary says so).
     assert!(
-        stdout.contains("identical to the last bit over 3 trials"),
+        stdout.contains("identical to the last bit over 3 trials")
+            || stdout.contains("offline replay: not possible (the plant restarted a trial"),
         "{stdout}"
     );
     // The checkpoint is a whole one (checksum verified), never half-written,

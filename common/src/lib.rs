@@ -12,6 +12,7 @@ pub mod fsutil;
 pub mod health;
 pub mod hygiene;
 pub mod ipc;
+pub mod replay;
 pub mod rt;
 pub mod schedule;
 pub mod sdnotify;

@@ -4,10 +4,10 @@
 //! The scheme is never made to depend on them.
 
 use crate::frequency::{frequency_condition, FrequencyCondition};
+use arm::model::{gravity, gravity_jacobian, mass_matrix, mass_matrix_partials, Trig};
+use arm::Friction;
 use common::{Config, Trajectory};
 use nalgebra::Vector3;
-use plant::model::{gravity, gravity_jacobian, mass_matrix, mass_matrix_partials, Trig};
-use plant::Friction;
 use serde::{Deserialize, Serialize};
 
 /// Bounds of the model over q2, q3 in [-π, π] (q1 does not enter).

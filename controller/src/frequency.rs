@@ -16,10 +16,10 @@
 //! the frozen times.
 
 use crate::learning::QFilter;
+use arm::model::{gravity, mass_matrix, Trig};
 use common::config::LearningMode;
 use common::{Config, Trajectory};
 use nalgebra::{Complex, Matrix3, Matrix6, SMatrix, Vector3};
-use plant::model::{gravity, mass_matrix, Trig};
 use serde::{Deserialize, Serialize};
 
 type C64 = Complex<f64>;

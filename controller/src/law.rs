@@ -1,10 +1,10 @@
 //! The DO-ILC law (spec §2-§3): computed torque without gravity
 //! compensation plus the learned disturbance term, and the learning memory.
 
+use arm::model::{coriolis, mass_matrix, Trig};
 use common::config::ControllerConfig;
 use common::{Config, Trajectory};
 use nalgebra::Vector3;
-use plant::model::{coriolis, mass_matrix, Trig};
 
 /// Gains of the law.
 #[derive(Debug, Clone, Copy, PartialEq)]

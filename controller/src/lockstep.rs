@@ -6,11 +6,11 @@
 use crate::law::{DoIlc, LearningMemory};
 use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use arm::{Plant, PlantError};
 use common::config::LearningMode;
+use common::replay::MissFallback;
 use common::{Config, TickId, Trajectory, TrialSchedule};
 use nalgebra::Vector3;
-use plant::process::MissFallback;
-use plant::{Plant, PlantError};
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 

@@ -989,7 +989,7 @@ fn run_loop(
     let mut abandoned = 0u32;
     let mut skipped = Skipped {
         count: 0,
-        ticks: Vec::with_capacity(plant::process::MAX_RECORDED_TICKS),
+        ticks: Vec::with_capacity(common::replay::MAX_RECORDED_TICKS),
         truncated: false,
         next_seq: 0,
         next_tick: None,

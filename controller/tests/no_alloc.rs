@@ -1,9 +1,9 @@
 //! One controller step and one plant step allocate nothing.
 
+use arm::Plant;
 use common::alloc_count::{count_allocations, CountingAllocator};
 use common::{Config, Trajectory};
 use controller::{DoIlc, MetricsAccumulator};
-use plant::Plant;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;

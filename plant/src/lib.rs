@@ -1,11 +1,6 @@
-//! The plant: a PUMA 560's first three joints (rigid-body dynamics with
-//! Coulomb and viscous friction), integrated one control period at a time.
+//! The plant process: it owns the 1 ms clock, integrates the arm (crate
+//! `arm`) one control period at a time, publishes the state and applies the
+//! controller's torque, over iceoryx2.
 #![deny(missing_docs)]
 
-pub mod friction;
-pub mod model;
 pub mod process;
-pub mod sim;
-
-pub use friction::Friction;
-pub use sim::{ArmDynamics, ArmState, Plant, PlantError};
