@@ -512,24 +512,52 @@ pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> 
     checks
 }
 
-/// The run completed and equals its offline replay (stable).
+/// The run completed and equals its offline replay.
+///
+/// Stable, except for what a VM stall alone can cause: a peer declared
+/// lost (exit 3, a stall longer than the watchdog), and a run that cannot
+/// be replayed because a stall made the plant restart a trial. Those fail
+/// the gate only when they happen in every attempt; a crash, a kill, any
+/// other exit code, or a replay that differs fails it at once.
 pub fn outcome_checks(r: &JitterReport) -> Vec<Check> {
-    let code = |c: Option<i32>| c.map_or(-1.0, f64::from);
-    let (p, c) = (
-        code(r.run.exit_codes.plant),
-        code(r.run.exit_codes.controller),
-    );
-    let replay = r.run.replay.as_ref().is_some_and(|x| x.identical);
-    vec![
-        Check::new("plant exit code", CheckKind::Outcome, p, 0.0).basis("0 (-1: killed)"),
-        Check::new("controller exit code", CheckKind::Outcome, c, 0.0).basis("0 (-1: killed)"),
-        Check::new(
+    let exit = |what: &str, c: Option<i32>| {
+        // Killed by a signal has no exit code: 256, above every real one.
+        let value = c.map_or(256.0, |c| f64::from(c).abs());
+        let check = Check::new(what, CheckKind::Outcome, value, 0.0)
+            .basis("0 (256: killed by a signal; 3, peer lost, can be a VM stall)");
+        if c == Some(i32::from(common::exit::PEER_LOST)) {
+            check.noisy()
+        } else {
+            check
+        }
+    };
+    let replay = match &r.run.replay {
+        Some(x) => Check::new(
             "run differs from its offline replay",
             CheckKind::Outcome,
-            if replay { 0.0 } else { 1.0 },
+            if x.identical { 0.0 } else { 1.0 },
             0.0,
         )
-        .basis("0: identical to the last bit (1: differs or not replayable)"),
+        .basis("0: identical to the last bit"),
+        None => {
+            let why = crate::run::replay_blocker(&r.run.config, &r.run)
+                .unwrap_or_else(|| "not attempted".into());
+            Check::new(
+                "run differs from its offline replay",
+                CheckKind::Outcome,
+                1.0,
+                0.0,
+            )
+            .basis(format!(
+                "0: identical to the last bit (not replayable: {why})"
+            ))
+            .noisy()
+        }
+    };
+    vec![
+        exit("plant exit code", r.run.exit_codes.plant),
+        exit("controller exit code", r.run.exit_codes.controller),
+        replay,
     ]
 }
 
@@ -578,6 +606,47 @@ mod tests {
             serde_json::from_str::<Check>(&serde_json::to_string(&ok).unwrap()).unwrap(),
             ok
         );
+    }
+
+    #[test]
+    fn only_what_a_stall_can_cause_is_retried_among_outcomes() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/data/trend/a/report.json"
+        ))
+        .unwrap();
+        let clean: JitterReport = serde_json::from_str(&text).unwrap();
+        let checks = outcome_checks(&clean);
+        assert!(
+            checks.iter().all(|c| c.pass && !c.noise_sensitive),
+            "{checks:?}"
+        );
+        let with = |f: &dyn Fn(&mut JitterReport)| {
+            let mut r = clean.clone();
+            f(&mut r);
+            outcome_checks(&r)
+        };
+        // Peer lost: retried. A failure or a kill: at once.
+        let lost = with(&|r| r.run.exit_codes.controller = Some(3));
+        assert!(!lost[1].pass && lost[1].noise_sensitive);
+        let failed = with(&|r| r.run.exit_codes.controller = Some(1));
+        assert!(!failed[1].pass && !failed[1].noise_sensitive);
+        let killed = with(&|r| r.run.exit_codes.plant = None);
+        assert!(!killed[0].pass && !killed[0].noise_sensitive);
+        // A restart makes the run unreplayable: retried, and the basis says why.
+        let restarted = with(&|r| {
+            r.run.replay = None;
+            r.run.plant.as_mut().unwrap().restarts = 1;
+        });
+        assert!(!restarted[2].pass && restarted[2].noise_sensitive);
+        assert!(
+            restarted[2].basis.contains("restarted a trial 1 time"),
+            "{:?}",
+            restarted[2]
+        );
+        // A replay that differs: at once.
+        let differs = with(&|r| r.run.replay.as_mut().unwrap().identical = false);
+        assert!(!differs[2].pass && !differs[2].noise_sensitive);
     }
 
     #[test]
