@@ -192,12 +192,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     } else {
         Some(read_baseline(&args.baseline)?)
     };
-    let dir = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("ci")),
-    )?;
+    let dir = report::out_dir(args.out.as_deref(), "ci")?;
     common::signals::install_stop_handlers()?;
     if let Err(why) = common::hygiene::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");

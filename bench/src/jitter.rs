@@ -468,12 +468,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     let cfg = args.config.load(&extra)?;
     let mut base_args = args.config.clone();
     base_args.set.extend(extra);
-    let dir = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("jitter")),
-    )?;
+    let dir = report::out_dir(args.out.as_deref(), "jitter")?;
     common::signals::install_stop_handlers()?;
     let strategy = args
         .strategy

@@ -32,12 +32,7 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
             "bench offline needs a finite task.trials (0 means run until stopped, which only a real-time run can do): give --trials N"
         );
     }
-    let out = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("offline")),
-    )?;
+    let out = report::out_dir(args.out.as_deref(), "offline")?;
     let conditions = conditions_report(&cfg);
     for line in conditions.lines() {
         println!("{line}");

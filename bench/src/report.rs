@@ -76,6 +76,15 @@ pub fn prepare_out_dir(dir: &Path) -> anyhow::Result<PathBuf> {
 
 pub use common::fsutil::write_atomic;
 
+/// The output folder of `command`: `given`, or `out/<command>-<UTC time>`;
+/// created and checked writable ([`prepare_out_dir`]).
+pub fn out_dir(given: Option<&Path>, command: &str) -> anyhow::Result<PathBuf> {
+    match given {
+        Some(d) => prepare_out_dir(d),
+        None => prepare_out_dir(&default_out_dir(command)),
+    }
+}
+
 /// Default output folder `out/<command>-<UTC timestamp>`, so runs never
 /// overwrite each other.
 pub fn default_out_dir(command: &str) -> PathBuf {

@@ -636,12 +636,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         extra.push("rt.strict=true".into());
     }
     let cfg = args.config.load(&extra)?;
-    let dir = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("run")),
-    )?;
+    let dir = report::out_dir(args.out.as_deref(), "run")?;
     common::signals::install_stop_handlers()?;
     let trials = match cfg.task.trials {
         0 => "trials until stopped (SIGINT/SIGTERM),".to_string(),

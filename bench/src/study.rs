@@ -169,12 +169,7 @@ pub fn markdown_table(results: &[CaseResult]) -> String {
 
 /// Runs `bench study`.
 pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
-    let out = report::prepare_out_dir(
-        &args
-            .out
-            .clone()
-            .unwrap_or_else(|| report::default_out_dir("study")),
-    )?;
+    let out = report::out_dir(args.out.as_deref(), "study")?;
     let mut cases: Vec<(String, Config)> = vec![("paper".into(), case_config(args, None)?)];
     for &fc in &args.cutoffs {
         cases.push((format!("robust {fc} Hz"), case_config(args, Some(fc))?));
