@@ -27,7 +27,9 @@ pub fn histograms_in(v: &Value) -> Vec<StoredHistogram> {
     fn walk(v: &Value, out: &mut Vec<StoredHistogram>) {
         match v {
             Value::Object(m) => {
-                if m.contains_key("hdr_v2_base64") && m.contains_key("name") {
+                if (m.contains_key("hdr_v2_compressed_base64") || m.contains_key("hdr_v2_base64"))
+                    && m.contains_key("name")
+                {
                     if let Ok(h) = serde_json::from_value::<StoredHistogram>(v.clone()) {
                         out.retain(|x| x.name != h.name);
                         out.push(h);
@@ -94,6 +96,36 @@ pub fn compare(
     out
 }
 
+/// The provenance of a report (`bench run`, `bench offline`, or the run
+/// inside `bench jitter`).
+fn provenance_of(v: &Value) -> Option<crate::machine::Provenance> {
+    let p = v
+        .get("provenance")
+        .or_else(|| v.pointer("/run/provenance"))?;
+    serde_json::from_value(p.clone()).ok()
+}
+
+/// Why two reports' timing figures may not be comparable: they come from
+/// different machines or kernels, or one does not say where it came from.
+pub fn provenance_warnings(a: &Value, b: &Value) -> Vec<String> {
+    match (provenance_of(a), provenance_of(b)) {
+        (Some(pa), Some(pb)) => {
+            let d = pa.machine_differences(&pb);
+            if d.is_empty() {
+                vec![]
+            } else {
+                vec![format!(
+                    "A and B were measured on different machines or kernels ({}): timing differences may be the machine's, not the code's",
+                    d.join("; ")
+                )]
+            }
+        }
+        (None, None) => vec!["neither report says where it was measured (no provenance)".into()],
+        (None, _) => vec!["report A does not say where it was measured (no provenance)".into()],
+        (_, None) => vec!["report B does not say where it was measured (no provenance)".into()],
+    }
+}
+
 /// Runs `bench compare`; exit code 0 (within tolerance) or 1 (regression).
 pub fn run(args: &CompareArgs) -> anyhow::Result<u8> {
     let read = |p: &PathBuf| -> anyhow::Result<Value> {
@@ -113,6 +145,9 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<u8> {
                 args.b.display()
             }
         );
+    }
+    for w in provenance_warnings(&va, &vb) {
+        eprintln!("warning: {w}");
     }
     let deltas = compare(&ha, &hb, args.tolerance, args.slack_us);
     println!(
@@ -191,6 +226,31 @@ mod tests {
         let p50 = d.iter().find(|d| d.what == "p50").unwrap();
         assert!(p50.regression);
         assert!((p50.a as f64 - 10_000.0).abs() < 20.0 && (p50.b as f64 - 20_000.0).abs() < 30.0);
+    }
+
+    #[test]
+    fn reports_from_different_machines_are_flagged() {
+        let p = crate::machine::Provenance::of(
+            std::path::Path::new("/"),
+            &common::Config::default(),
+            0,
+        );
+        let a = serde_json::json!({ "provenance": p });
+        let mut q = p.clone();
+        q.kernel_release = "0.0-other".into();
+        let b = serde_json::json!({ "run": { "provenance": q } });
+        assert!(provenance_warnings(&a, &a).is_empty());
+        let w = provenance_warnings(&a, &b);
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("kernel release") && w[0].contains("0.0-other"),
+            "{w:?}"
+        );
+        let w = provenance_warnings(&a, &serde_json::json!({}));
+        assert_eq!(
+            w,
+            vec!["report B does not say where it was measured (no provenance)"]
+        );
     }
 
     #[test]

@@ -124,6 +124,103 @@ impl Fingerprint {
     }
 }
 
+/// Where and how a report was measured: enough to tell two reports from
+/// different machines, kernels, boots or builds apart.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Host name.
+    pub host: String,
+    /// Kernel release (`uname -r`).
+    pub kernel_release: String,
+    /// Kernel version string (`uname -v`: build number, preemption, date).
+    pub kernel_version: String,
+    /// The kernel command line (/proc/cmdline).
+    pub kernel_cmdline: String,
+    /// CPU model and online CPUs.
+    pub cpu_model: String,
+    /// Online CPUs.
+    pub cpus: usize,
+    /// Preemption model.
+    pub preemption: Preemption,
+    /// Isolated CPUs ("" = none).
+    pub isolated_cpus: String,
+    /// nohz_full CPUs ("" = none).
+    pub nohz_full_cpus: String,
+    /// `git describe` of the build that measured it.
+    pub build: String,
+    /// When the measurement started (ISO 8601, UTC).
+    pub started_utc: String,
+    /// The full command line of the measuring process.
+    pub command_line: Vec<String>,
+    /// `bench doctor`'s verdicts on this machine, for this configuration.
+    pub doctor: Vec<crate::doctor::Verdict>,
+}
+
+impl Provenance {
+    /// This machine's (files under `root`), for a run of `cfg` that started
+    /// at `started_unix_s`.
+    pub fn of(root: &Path, cfg: &common::Config, started_unix_s: u64) -> Self {
+        let f = Fingerprint::of(root);
+        let nohz = read(root, "sys/devices/system/cpu/nohz_full").unwrap_or_default();
+        Provenance {
+            host: read(root, "proc/sys/kernel/hostname").unwrap_or_default(),
+            kernel_release: read(root, "proc/sys/kernel/osrelease").unwrap_or(f.kernel),
+            kernel_version: read(root, "proc/sys/kernel/version").unwrap_or_default(),
+            kernel_cmdline: read(root, "proc/cmdline").unwrap_or_default(),
+            cpu_model: f.cpu_model,
+            cpus: f.cpus,
+            preemption: f.preemption,
+            isolated_cpus: f.isolated_cpus,
+            // The kernel prints "(null)" when nohz_full is not set.
+            nohz_full_cpus: if nohz == "(null)" {
+                String::new()
+            } else {
+                nohz
+            },
+            build: GIT_DESCRIBE.into(),
+            started_utc: crate::report::utc_iso(started_unix_s),
+            command_line: std::env::args().collect(),
+            doctor: crate::doctor::diagnose(root, cfg),
+        }
+    }
+
+    /// What differs in a way that makes timing figures incomparable (host,
+    /// kernel, CPU, preemption, isolation), as `field: A vs B`.
+    pub fn machine_differences(&self, other: &Provenance) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut cmp = |what: &str, a: &str, b: &str| {
+            if a != b {
+                d.push(format!("{what}: {a:?} vs {b:?}"));
+            }
+        };
+        cmp("host", &self.host, &other.host);
+        cmp(
+            "kernel release",
+            &self.kernel_release,
+            &other.kernel_release,
+        );
+        cmp(
+            "kernel version",
+            &self.kernel_version,
+            &other.kernel_version,
+        );
+        cmp("cpu model", &self.cpu_model, &other.cpu_model);
+        cmp("cpus", &self.cpus.to_string(), &other.cpus.to_string());
+        cmp(
+            "preemption",
+            self.preemption.name(),
+            other.preemption.name(),
+        );
+        cmp("isolated cpus", &self.isolated_cpus, &other.isolated_cpus);
+        cmp(
+            "nohz_full cpus",
+            &self.nohz_full_cpus,
+            &other.nohz_full_cpus,
+        );
+        d
+    }
+}
+
 /// `git describe --always --dirty --tags` of the build, embedded by build.rs.
 pub const GIT_DESCRIBE: &str = env!("PUMA_GIT_DESCRIBE");
 
@@ -170,6 +267,40 @@ mod tests {
         let d = f.differences(&other);
         assert_eq!(d.len(), 2, "{d:?}");
         assert!(d[0].starts_with("kernel: \"6.1.0-rt\""), "{d:?}");
+    }
+
+    #[test]
+    fn provenance_reads_the_machine_and_names_machine_differences() {
+        let root = tree(&[
+            ("proc/cpuinfo", "model name\t: Box 1\n"),
+            ("sys/devices/system/cpu/online", "0-1\n"),
+            ("sys/devices/system/cpu/nohz_full", "(null)\n"),
+            ("proc/sys/kernel/hostname", "rig-7\n"),
+            ("proc/sys/kernel/osrelease", "6.12.0\n"),
+            ("proc/sys/kernel/version", "#1 SMP PREEMPT_DYNAMIC\n"),
+            ("proc/cmdline", "quiet isolcpus=1\n"),
+            (
+                "proc/version",
+                "Linux version 6.12.0 (x) #1 SMP PREEMPT_DYNAMIC\n",
+            ),
+        ]);
+        let p = Provenance::of(&root, &common::Config::default(), 1_797_113_045);
+        assert_eq!(p.host, "rig-7");
+        assert_eq!(p.kernel_release, "6.12.0");
+        assert_eq!(p.kernel_cmdline, "quiet isolcpus=1");
+        assert_eq!(p.nohz_full_cpus, "");
+        assert_eq!(p.started_utc, "2026-12-12T22:04:05Z");
+        assert_eq!(p.preemption, Preemption::Dynamic);
+        assert!(!p.doctor.is_empty());
+        assert!(p.machine_differences(&p).is_empty());
+        let other = Provenance {
+            host: "rig-8".into(),
+            ..p.clone()
+        };
+        assert_eq!(
+            p.machine_differences(&other),
+            vec!["host: \"rig-7\" vs \"rig-8\""]
+        );
     }
 
     #[test]

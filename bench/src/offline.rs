@@ -64,6 +64,14 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
         command: "offline".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         build: crate::machine::GIT_DESCRIBE.into(),
+        provenance: Some(crate::machine::Provenance::of(
+            std::path::Path::new("/"),
+            &cfg,
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs())
+                .saturating_sub(wall as u64),
+        )),
         config: cfg.clone(),
         conditions,
         trials: result.metrics.clone(),

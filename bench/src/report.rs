@@ -60,6 +60,9 @@ pub struct OfflineReport {
     pub max_abs_tau: [f64; 3],
     /// Timings.
     pub timings: OfflineTimings,
+    /// Where, on what and by what it was measured.
+    #[serde(default)]
+    pub provenance: Option<crate::machine::Provenance>,
 }
 
 /// Creates (if needed) and checks an output folder before any work starts,
@@ -97,6 +100,18 @@ pub fn default_out_dir(command: &str) -> PathBuf {
 
 /// `YYYYMMDD-HHMMSS` in UTC for a Unix time.
 pub fn utc_stamp(secs: u64) -> String {
+    let (y, m, d, hh, mm, ss) = civil_utc(secs);
+    format!("{y:04}{m:02}{d:02}-{hh:02}{mm:02}{ss:02}")
+}
+
+/// ISO 8601 in UTC for a Unix time: `2026-12-14T16:05:09Z`.
+pub fn utc_iso(secs: u64) -> String {
+    let (y, m, d, hh, mm, ss) = civil_utc(secs);
+    format!("{y:04}-{m:02}-{d:02}T{hh:02}:{mm:02}:{ss:02}Z")
+}
+
+/// Year, month, day, hour, minute and second in UTC of a Unix time.
+fn civil_utc(secs: u64) -> (i64, i64, i64, u64, u64, u64) {
     let days = (secs / 86_400) as i64;
     let rem = secs % 86_400;
     // Civil-from-days (Howard Hinnant's algorithm).
@@ -109,12 +124,7 @@ pub fn utc_stamp(secs: u64) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
+    (y, m, d, rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
 /// One line on what the robust law's policy did over the trials (None in
@@ -273,6 +283,7 @@ mod tests {
         assert_eq!(utc_stamp(0), "19700101-000000");
         assert_eq!(utc_stamp(951_782_400), "20000229-000000");
         assert_eq!(utc_stamp(1_797_113_045), "20261212-220405");
+        assert_eq!(utc_iso(1_797_113_045), "2026-12-12T22:04:05Z");
     }
 
     #[test]

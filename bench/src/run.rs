@@ -83,6 +83,9 @@ pub struct RunReport {
     pub load: Option<crate::load::LoadReport>,
     /// The run replayed offline with its own faults: must be identical.
     pub replay: Option<ReplayCheck>,
+    /// Where, on what and by what it was measured.
+    #[serde(default)]
+    pub provenance: Option<crate::machine::Provenance>,
 }
 
 /// Unix time (ms) of the moment `ago` before now.
@@ -282,6 +285,10 @@ pub const SAMPLE_LOG_BYTES_PER_TICK: u64 = 300;
 /// reports and logs (about 2 MB measured, doubled).
 pub const REPORT_BYTES: u64 = 4 << 20;
 
+/// Bytes the interval log takes per second (six histograms, about 300 B
+/// each, rounded up).
+pub const HLOG_BYTES_PER_SECOND: u64 = 4096;
+
 /// What a run will write into its output folder, about (bytes).
 pub fn bytes_needed(cfg: &Config, with_observer: bool) -> u64 {
     let per_trial = cfg.ticks_per_trial() as u64;
@@ -294,7 +301,10 @@ pub fn bytes_needed(cfg: &Config, with_observer: bool) -> u64 {
     };
     // The checkpoint is about 60 B per tick of a trial; a new one is written
     // beside the old one before it replaces it, and one backup is kept.
+    // The interval log: six histograms a second, about 300 B each.
+    let seconds = (cfg.task.trials as u64).saturating_mul(cfg.task.trial_seconds.ceil() as u64 + 1);
     logs.saturating_add(REPORT_BYTES)
+        .saturating_add(seconds.saturating_mul(HLOG_BYTES_PER_SECOND))
         .saturating_add(per_trial.saturating_mul(3 * 60))
 }
 
@@ -364,7 +374,14 @@ pub fn run_loop_processes(
     for f in ["plant.json", "controller.json", "trials.jsonl"] {
         let _ = std::fs::remove_file(dir.join(f));
     }
-    let mut plant = spawn_child("plant", cfg_args, &extras.plant, dir)?;
+    let plant_extra: Vec<String> = [
+        "--hlog".to_string(),
+        dir.join(PLANT_HLOG).display().to_string(),
+    ]
+    .into_iter()
+    .chain(extras.plant.iter().cloned())
+    .collect();
+    let mut plant = spawn_child("plant", cfg_args, &plant_extra, dir)?;
     let mut observer_thread = None;
     let stop = Arc::new(AtomicBool::new(false));
     let progress = Arc::new(Progress::default());
@@ -395,6 +412,8 @@ pub fn run_loop_processes(
             dir.join("trials.jsonl").display().to_string(),
             "--checkpoint".into(),
             dir.join("checkpoint.json").display().to_string(),
+            "--hlog".into(),
+            dir.join(CONTROLLER_HLOG).display().to_string(),
         ]
         .into_iter()
         .chain(extras.controller.iter().cloned())
@@ -527,15 +546,64 @@ pub fn run_loop_processes(
         wall_s: t_start.elapsed().as_secs_f64(),
         load: None,
         replay: None,
+        provenance: Some(crate::machine::Provenance::of(
+            Path::new("/"),
+            cfg,
+            started_unix_ms(t_start.elapsed()) / 1000,
+        )),
     };
     let mut report = report;
     report.replay = replay_check(cfg, &report);
+    write_histogram_files(dir, &report, &mut problems);
     Ok(LoopRun {
         report,
         dir: dir.to_path_buf(),
         observed,
         problems,
     })
+}
+
+/// The part logs the processes write (merged into [`RUN_HLOG`]).
+pub const PLANT_HLOG: &str = "plant.hlog";
+/// The controller's part log.
+pub const CONTROLLER_HLOG: &str = "controller.hlog";
+/// The run's interval log: both processes, one interval per second per histogram.
+pub const RUN_HLOG: &str = "latency.hlog";
+
+/// Writes the run's interval log (the part logs merged, times relative to
+/// the first interval) and one `.hgrm` percentile distribution per histogram.
+fn write_histogram_files(dir: &Path, r: &RunReport, problems: &mut Vec<String>) {
+    let parts: Vec<String> = [PLANT_HLOG, CONTROLLER_HLOG]
+        .iter()
+        .filter_map(|f| std::fs::read_to_string(dir.join(f)).ok())
+        .collect();
+    let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+    if let Some(text) = common::intervals::merge_hlogs(
+        &parts,
+        "bench run: one interval per second per histogram, values in ns",
+    ) {
+        match report::write_atomic(&dir.join(RUN_HLOG), text.as_bytes()) {
+            Ok(()) => {
+                for f in [PLANT_HLOG, CONTROLLER_HLOG] {
+                    let _ = std::fs::remove_file(dir.join(f));
+                }
+            }
+            Err(e) => problems.push(format!("could not write {RUN_HLOG}: {e}")),
+        }
+    }
+    for h in histograms(r) {
+        let name = format!("{}.hgrm", h.name);
+        let text = match h.decode() {
+            Ok(d) => d.percentile_distribution(),
+            Err(e) => {
+                problems.push(format!("could not decode {}: {e}", h.name));
+                continue;
+            }
+        };
+        if let Err(e) = report::write_atomic(&dir.join(&name), text.as_bytes()) {
+            problems.push(format!("could not write {name}: {e}"));
+        }
+    }
 }
 
 /// All histograms of a run: plant's then controller's.

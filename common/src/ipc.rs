@@ -2,7 +2,9 @@
 //! cleanup), the four services and their ports, and the loop contract that
 //! both peers must agree on before the clock starts.
 
-use crate::wire::{JointState, ServiceNames, TorqueCommand, WIRE_LAYOUT_VERSION};
+use crate::wire::{
+    JointState, ServiceNames, TelemetrySnapshot, TorqueCommand, WIRE_LAYOUT_VERSION,
+};
 use crate::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -611,6 +613,95 @@ impl ObserverPorts {
                 .create()
                 .map_err(iox("observer torque subscriber"))?,
         })
+    }
+}
+
+/// Watchers a loop's telemetry service admits at once.
+pub const MAX_WATCHERS: usize = 4;
+
+/// The telemetry service of a prefix (opened, or created by the first
+/// side to come): one publisher (the plant's housekeeping thread), a few
+/// watchers, the newest snapshot kept for a watcher that attaches late,
+/// safe overflow so that a stalled watcher never holds the publisher.
+pub fn telemetry_service(
+    node: &Node<Svc>,
+    prefix: &str,
+) -> Result<ps::PortFactory<Svc, TelemetrySnapshot, ()>, IpcError> {
+    node.service_builder(&service_name(&ServiceNames::new(prefix).telemetry)?)
+        .publish_subscribe::<TelemetrySnapshot>()
+        .max_publishers(1)
+        .max_subscribers(MAX_WATCHERS)
+        .history_size(1)
+        .subscriber_max_buffer_size(4)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(iox("open or create the telemetry service"))
+}
+
+/// The plant's telemetry publisher, with the node it lives on (both stay
+/// on the housekeeping thread that made them).
+pub struct TelemetryPublisher {
+    _node: Node<Svc>,
+    _service: ps::PortFactory<Svc, TelemetrySnapshot, ()>,
+    publisher: Publisher<Svc, TelemetrySnapshot, ()>,
+}
+
+impl TelemetryPublisher {
+    /// Opens (or creates) the telemetry service of the configured prefix.
+    pub fn open(cfg: &Config) -> Result<Self, IpcError> {
+        let (node, _) = create_node(&cfg.services, "plant-telemetry")?;
+        let service = telemetry_service(&node, &cfg.services.prefix)?;
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(iox("telemetry publisher"))?;
+        Ok(TelemetryPublisher {
+            _node: node,
+            _service: service,
+            publisher,
+        })
+    }
+
+    /// Publishes one snapshot (a full watcher's oldest one is overwritten).
+    pub fn publish(&self, s: &TelemetrySnapshot) -> Result<(), IpcError> {
+        publish(&self.publisher, *s)
+    }
+}
+
+/// A watcher of a loop's telemetry (`bench watch`).
+pub struct TelemetryWatcher {
+    _node: Node<Svc>,
+    _service: ps::PortFactory<Svc, TelemetrySnapshot, ()>,
+    subscriber: Subscriber<Svc, TelemetrySnapshot, ()>,
+}
+
+impl TelemetryWatcher {
+    /// Attaches to the telemetry of the configured prefix.
+    pub fn attach(cfg: &Config) -> Result<Self, IpcError> {
+        let (node, _) = create_node(&cfg.services, "bench-watch")?;
+        let service = telemetry_service(&node, &cfg.services.prefix)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(iox("telemetry subscriber"))?;
+        Ok(TelemetryWatcher {
+            _node: node,
+            _service: service,
+            subscriber,
+        })
+    }
+
+    /// The newest snapshot received since the last call, if any.
+    pub fn newest(&self) -> Result<Option<TelemetrySnapshot>, IpcError> {
+        let mut newest = None;
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(iox("receive telemetry"))?
+        {
+            newest = Some(*s);
+        }
+        Ok(newest)
     }
 }
 

@@ -11,6 +11,7 @@ pub mod exit;
 pub mod fsutil;
 pub mod health;
 pub mod hygiene;
+pub mod intervals;
 pub mod ipc;
 pub mod replay;
 pub mod rt;

@@ -3,7 +3,7 @@
 //! the base64 V2 encoding used in reports so that runs can be merged later.
 
 use base64::Engine;
-use hdrhistogram::serialization::{Deserializer, Serializer, V2Serializer};
+use hdrhistogram::serialization::{Deserializer, Serializer, V2DeflateSerializer};
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
@@ -63,21 +63,28 @@ impl LatencyHistogram {
         self.hist.is_empty()
     }
 
+    /// Empties it, keeping its counts array (no allocation).
+    pub fn clear(&mut self) {
+        self.hist.reset();
+    }
+
     /// Adds another histogram's counts.
     pub fn merge(&mut self, other: &LatencyHistogram) {
         self.hist.add(&other.hist).expect("same bounds");
     }
 
-    /// Encodes as hdrhistogram V2, base64.
+    /// Encodes as compressed hdrhistogram V2 (deflate), base64: the
+    /// encoding HdrHistogram's own tools (Java, Python `hdrh`, the log
+    /// analyzers) read.
     pub fn to_base64(&self) -> String {
         let mut buf = Vec::new();
-        V2Serializer::new()
+        V2DeflateSerializer::new()
             .serialize(&self.hist, &mut buf)
             .expect("serialize to memory");
         base64::engine::general_purpose::STANDARD.encode(buf)
     }
 
-    /// Decodes hdrhistogram V2 base64.
+    /// Decodes hdrhistogram V2, compressed or not, from base64.
     pub fn from_base64(text: &str) -> Result<Self, String> {
         let bytes = base64::engine::general_purpose::STANDARD
             .decode(text.trim())
@@ -88,6 +95,44 @@ impl LatencyHistogram {
         let mut out = Self::new();
         out.hist.add(&h).map_err(|e| format!("{e:?}"))?;
         Ok(out)
+    }
+
+    /// The percentile distribution as HdrHistogram's
+    /// `outputPercentileDistribution` prints it (a `.hgrm` file, which the
+    /// HdrHistogram plotter reads), values in microseconds, 5 steps per
+    /// halving of the remaining tail.
+    pub fn percentile_distribution(&self) -> String {
+        let h = &self.hist;
+        let mut s = format!(
+            "{:>12} {:>14} {:>10} {:>14}\n\n",
+            "Value", "Percentile", "TotalCount", "1/(1-Percentile)"
+        );
+        let mut total = 0u64;
+        if !h.is_empty() {
+            for v in h.iter_quantiles(5) {
+                total += v.count_since_last_iteration();
+                let value = h.highest_equivalent(v.value_iterated_to()) as f64 / 1e3;
+                let q = v.quantile_iterated_to();
+                if q < 1.0 {
+                    let inv = 1.0 / (1.0 - q);
+                    s.push_str(&format!("{value:12.3} {q:2.12} {total:10} {inv:14.2}\n"));
+                } else {
+                    s.push_str(&format!("{value:12.3} {q:2.12} {total:10}\n"));
+                }
+            }
+        }
+        let (mean, sd, max) = if h.is_empty() {
+            (0.0, 0.0, 0.0)
+        } else {
+            (h.mean() / 1e3, h.stdev() / 1e3, h.max() as f64 / 1e3)
+        };
+        s.push_str(&format!(
+            "#[Mean    = {mean:12.3}, StdDeviation   = {sd:12.3}]\n#[Max     = {max:12.3}, Total count    = {:12}]\n#[Buckets = {:12}, SubBuckets     = {:12}]\n",
+            h.len(),
+            h.buckets(),
+            sub_buckets(h.sigfig())
+        ));
+        s
     }
 
     /// The percentile summary.
@@ -128,6 +173,12 @@ impl LatencyHistogram {
     }
 }
 
+/// Sub-buckets per bucket of a histogram with `sigfig` significant digits
+/// (the smallest power of two at or above 2 × 10^sigfig).
+fn sub_buckets(sigfig: u8) -> u64 {
+    (2 * 10u64.pow(u32::from(sigfig))).next_power_of_two()
+}
+
 /// Percentiles of one histogram (ns).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -162,8 +213,10 @@ pub struct StoredHistogram {
     pub name: String,
     /// Percentiles.
     pub summary: Summary,
-    /// hdrhistogram V2, base64.
-    pub hdr_v2_base64: String,
+    /// Compressed hdrhistogram V2, base64 (reports before it was compressed
+    /// called it `hdr_v2_base64` and held plain V2; both decode).
+    #[serde(alias = "hdr_v2_base64")]
+    pub hdr_v2_compressed_base64: String,
 }
 
 impl StoredHistogram {
@@ -172,13 +225,13 @@ impl StoredHistogram {
         StoredHistogram {
             name: name.into(),
             summary: h.summary(),
-            hdr_v2_base64: h.to_base64(),
+            hdr_v2_compressed_base64: h.to_base64(),
         }
     }
 
     /// Decodes the histogram.
     pub fn decode(&self) -> Result<LatencyHistogram, String> {
-        LatencyHistogram::from_base64(&self.hdr_v2_base64)
+        LatencyHistogram::from_base64(&self.hdr_v2_compressed_base64)
     }
 }
 
@@ -380,6 +433,58 @@ mod tests {
         assert_eq!(back.inner(), h.inner());
         assert!(back.summary().max_ns >= MAX_TRACKABLE_NS - MAX_TRACKABLE_NS / 1000);
         assert!(LatencyHistogram::from_base64("not base64!").is_err());
+    }
+
+    #[test]
+    fn reports_carry_the_compressed_encoding_and_still_read_the_plain_one() {
+        use base64::Engine;
+        let mut h = LatencyHistogram::new();
+        for v in [1_000, 20_000, 20_000, 3_000_000] {
+            h.record(v);
+        }
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(h.to_base64())
+            .unwrap();
+        // The V2 compressed cookie, which Python's hdrh and the Java tools expect.
+        assert_eq!(bytes[..4], [0x1c, 0x84, 0x93, 0x14]);
+        let mut plain = Vec::new();
+        hdrhistogram::serialization::V2Serializer::new()
+            .serialize(h.inner(), &mut plain)
+            .unwrap();
+        let old = base64::engine::general_purpose::STANDARD.encode(plain);
+        assert_eq!(
+            LatencyHistogram::from_base64(&old).unwrap().inner(),
+            h.inner()
+        );
+        // A report written before the rename still loads.
+        let stored: StoredHistogram = serde_json::from_str(&format!(
+            r#"{{"name":"x","summary":{},"hdr_v2_base64":"{old}"}}"#,
+            serde_json::to_string(&h.summary()).unwrap()
+        ))
+        .unwrap();
+        assert_eq!(stored.decode().unwrap().inner(), h.inner());
+    }
+
+    #[test]
+    fn the_percentile_distribution_has_hdrhistograms_layout() {
+        let mut h = LatencyHistogram::new();
+        for v in 1..=1000u64 {
+            h.record(v * 1_000);
+        }
+        let text = h.percentile_distribution();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(lines[0].trim_start().starts_with("Value"));
+        assert_eq!(lines[1], "");
+        let first: Vec<&str> = lines[2].split_whitespace().collect();
+        assert_eq!(first[0], "1.000");
+        assert_eq!(first[2], "1");
+        let rows: Vec<&&str> = lines.iter().filter(|l| !l.starts_with('#')).collect();
+        let last: Vec<&str> = rows.last().unwrap().split_whitespace().collect();
+        assert_eq!(last[1], "1.000000000000");
+        assert_eq!(last[2], "1000");
+        assert!(text.contains("Total count    =         1000]"), "{text}");
+        assert!(text.contains("SubBuckets     =         2048]"), "{text}");
+        assert_eq!(sub_buckets(2), 256);
     }
 
     #[test]

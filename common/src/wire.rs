@@ -82,6 +82,69 @@ pub struct TorqueCommand {
     pub t_send_ns: u64,
 }
 
+/// Completed trials whose max |e| a [`TelemetrySnapshot`] carries.
+pub const TELEMETRY_TRIALS: usize = 64;
+
+/// Once per second of the loop, the plant's housekeeping thread publishes
+/// what the last second looked like (for `bench watch`; never on the
+/// real-time thread). Latencies in ns, 0 when none was measured.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("puma_ilc::TelemetrySnapshot::v1")]
+#[repr(C)]
+pub struct TelemetrySnapshot {
+    /// Snapshots published so far, from 1.
+    pub number: u64,
+    /// Start of the second (CLOCK_MONOTONIC, ns).
+    pub window_start_ns: u64,
+    /// Ticks in the second.
+    pub ticks: u64,
+    /// Plant wake latency p50, p99 and max over the second.
+    pub wake_ns: [u64; 3],
+    /// State-to-torque latency p50, p99 and max over the second's answered ticks.
+    pub state_to_torque_ns: [u64; 3],
+    /// Answered ticks in the second.
+    pub answered: u64,
+    /// Misses since the start of the run, by cause: plant woke late,
+    /// controller woke late, controller computed late, delivery late,
+    /// unanswered, rejected torque.
+    pub misses_by_cause: [u64; 6],
+    /// Records the real-time thread could not hand over (ring full).
+    pub records_dropped: u64,
+    /// The trial in progress (0 while holding before the first).
+    pub trial: u32,
+    /// Its tick.
+    pub index: u32,
+    /// Largest |q_d − q| of the trial in progress so far (rad).
+    pub trial_max_abs_e: f64,
+    /// Number of the first trial in `recent_max_abs_e`.
+    pub recent_first_trial: u32,
+    /// Completed trials in `recent_max_abs_e` (at most [`TELEMETRY_TRIALS`]).
+    pub recent_count: u32,
+    /// Largest |e| of the most recent completed trials, oldest first.
+    pub recent_max_abs_e: [f64; TELEMETRY_TRIALS],
+}
+
+impl Default for TelemetrySnapshot {
+    fn default() -> Self {
+        TelemetrySnapshot {
+            number: 0,
+            window_start_ns: 0,
+            ticks: 0,
+            wake_ns: [0; 3],
+            state_to_torque_ns: [0; 3],
+            answered: 0,
+            misses_by_cause: [0; 6],
+            records_dropped: 0,
+            trial: 0,
+            index: 0,
+            trial_max_abs_e: 0.0,
+            recent_first_trial: 0,
+            recent_count: 0,
+            recent_max_abs_e: [0.0; TELEMETRY_TRIALS],
+        }
+    }
+}
+
 const _: () = assert!(core::mem::size_of::<JointState>() == 96);
 const _: () = assert!(core::mem::align_of::<JointState>() == 8);
 const _: () = assert!(core::mem::size_of::<TorqueCommand>() == 56);
@@ -98,6 +161,8 @@ pub struct ServiceNames {
     pub torque: String,
     /// Event: controller notifies a new torque.
     pub torque_event: String,
+    /// Publish-subscribe: plant's housekeeping → watchers, `TelemetrySnapshot`.
+    pub telemetry: String,
 }
 
 impl ServiceNames {
@@ -109,6 +174,7 @@ impl ServiceNames {
             state_event: format!("{base}/state/event"),
             torque: format!("{base}/torque"),
             torque_event: format!("{base}/torque/event"),
+            telemetry: format!("{base}/telemetry"),
         }
     }
 }

@@ -25,6 +25,7 @@ use common::config::{LearningMode, WaitStrategy};
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
+use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
@@ -72,6 +73,10 @@ pub struct ControllerArgs {
     /// Fail if any real-time setting is refused (overrides rt.strict).
     #[arg(long)]
     pub strict: bool,
+    /// Write one-second interval histograms here (HdrHistogram interval
+    /// log, `.hlog`), from the reporter thread.
+    #[arg(long, value_name = "FILE")]
+    pub hlog: Option<PathBuf>,
     /// How long to wait for the plant to appear and start its clock (s).
     #[arg(long, default_value_t = 30.0, value_name = "S")]
     pub connect_timeout: f64,
@@ -197,6 +202,9 @@ pub struct ControllerReport {
     /// keeps the last N).
     #[serde(default)]
     pub trials_elided: u64,
+    /// What the reporter wrote to the interval log (`--hlog`).
+    #[serde(default)]
+    pub interval_log: HlogCounts,
 }
 
 /// Names of the controller's histograms.
@@ -231,7 +239,14 @@ struct TickRecord {
     e: Vector3<f64>,
     ed: Vector3<f64>,
     z: Vector3<f64>,
+    /// The state's scheduled tick (the interval clock; 0 in a marker).
+    t_ns: u64,
+    /// Wake latency and compute time (ns), in [`SERIES`] order.
+    timings: [u64; 2],
 }
+
+/// The histograms of the controller's interval log, in `TickRecord::timings` order.
+const SERIES: [&str; 2] = [hist::WAKE_LATENCY, hist::COMPUTE];
 
 impl TickRecord {
     /// A record that carries no sample (`RECORD_*` flags).
@@ -244,6 +259,8 @@ impl TickRecord {
             e: Vector3::zeros(),
             ed: Vector3::zeros(),
             z: Vector3::zeros(),
+            t_ns: 0,
+            timings: [NONE; 2],
         }
     }
 }
@@ -446,6 +463,7 @@ struct ReporterResult {
     metrics_lines_not_written: u64,
     metrics_rotations: u32,
     trials_elided: u64,
+    interval_log: HlogCounts,
 }
 
 /// Where the reporter prints a row per completed trial.
@@ -659,6 +677,7 @@ fn reporter(
     (metrics_out, metrics_keep): (Option<PathBuf>, u64),
     checkpoint_path: PathBuf,
     rows: TrialRows,
+    hlog: Option<PathBuf>,
 ) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
     // A housekeeping thread: SCHED_OTHER off the real-time core, whatever
     // policy the process was started with.
@@ -671,6 +690,9 @@ fn reporter(
             ),
             None => None,
         };
+        let period_ns = cfg.period_ns();
+        let mut intervals = HlogSink::new(SERIES, hlog.as_deref(), "controller")
+            .map_err(|e| format!("cannot create the interval log: {e}"))?;
         let mut policy = LearningPolicy::for_config(&cfg);
         policy.restore(start.supervisor, start.best_memory.as_deref());
         let mut rep = Reporter {
@@ -693,6 +715,7 @@ fn reporter(
                 metrics_lines_not_written: 0,
                 metrics_rotations: 0,
                 trials_elided: 0,
+                interval_log: HlogCounts::default(),
             },
             keep: metrics_keep as usize,
         };
@@ -700,11 +723,15 @@ fn reporter(
             let Some(r) = rx.pop() else {
                 if rx.producer_gone() {
                     // A trial cut short at shutdown is neither reported nor checkpointed.
+                    rep.out.interval_log = intervals.finish(period_ns, &mut |_| {});
                     return Ok(rep.out);
                 }
                 std::thread::sleep(Duration::from_millis(2));
                 continue;
             };
+            if r.t_ns != 0 {
+                intervals.record(r.t_ns, &r.timings, &mut |_| {});
+            }
             rep.handle(r, rx.dropped())?;
         }
     })
@@ -837,6 +864,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         } else {
             TrialRows::Stdout
         },
+        args.hlog.clone(),
     );
     let mut request = RtRequest::from_config(&cfg.rt, false);
     if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() {
@@ -913,6 +941,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     report.metrics_lines_not_written = rep.metrics_lines_not_written;
     report.metrics_rotations = rep.metrics_rotations;
     report.trials_elided = rep.trials_elided;
+    report.interval_log = rep.interval_log;
     report.rt = guard.report.clone();
     report.health = health_counts;
     report.fault_busy_us = args.fault_busy_us;
@@ -1153,6 +1182,11 @@ fn run_loop(
             e: out.e,
             ed: out.ed,
             z: out.z,
+            t_ns: state.t_sched_ns,
+            timings: [
+                t_receive.saturating_sub(state.t_publish_ns),
+                t_send.saturating_sub(t_receive),
+            ],
         });
         wake.record_diff(t_receive, state.t_publish_ns);
         compute.record_diff(t_send, t_receive);
@@ -1221,6 +1255,7 @@ fn run_loop(
         health: HealthCounts::default(),
         metrics_rotations: 0,
         trials_elided: 0,
+        interval_log: HlogCounts::default(),
     })
 }
 

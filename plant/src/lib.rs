@@ -4,3 +4,4 @@
 #![deny(missing_docs)]
 
 pub mod process;
+pub mod telemetry;

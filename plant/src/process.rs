@@ -9,6 +9,7 @@
 //! The cycle allocates nothing, takes no lock, does no I/O: figures go into
 //! preallocated histograms and counters and are reported after the run.
 
+use crate::telemetry::{PlantTelemetry, PlantTick, TelemetryCounts};
 use arm::Plant;
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
@@ -17,6 +18,7 @@ use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
+use common::intervals::{DrainThread, NONE};
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::replay::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
 use common::rt::{self, RtReport, RtRequest};
@@ -48,6 +50,10 @@ pub struct PlantArgs {
     /// How long to wait for a controller before the clock starts (s).
     #[arg(long, default_value_t = 30.0, value_name = "S")]
     pub connect_timeout: f64,
+    /// Write one-second interval histograms here (HdrHistogram interval
+    /// log, `.hlog`), from the housekeeping thread.
+    #[arg(long, value_name = "FILE")]
+    pub hlog: Option<PathBuf>,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
@@ -198,6 +204,13 @@ pub struct PlantReport {
     /// What the health thread did (watchdog pings, status lines).
     #[serde(default)]
     pub health: HealthCounts,
+    /// Tick records the telemetry thread did not get (its ring was full):
+    /// the interval log and the watchers miss them, the report does not.
+    #[serde(default)]
+    pub telemetry_records_dropped: u64,
+    /// What the telemetry thread wrote and published.
+    #[serde(default)]
+    pub telemetry: TelemetryCounts,
 }
 
 /// Names of the plant's histograms in its report.
@@ -343,6 +356,15 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         log(args.quiet, format!("rt: {line}"));
     }
     let heartbeat = Heartbeat::default();
+    let (ticks_tx, ticks_rx) = spsc::ring::<PlantTick>(common::intervals::RING_RECORDS);
+    let (tcfg, hlog) = (cfg.clone(), args.hlog.clone());
+    let telemetry_thread = DrainThread::spawn(
+        "plant-telemetry",
+        cfg.rt.housekeeping(),
+        ticks_rx,
+        move || PlantTelemetry::new(&tcfg, hlog.as_deref()),
+    )
+    .map_err(|e| ProcessError::Other(format!("cannot start the telemetry thread: {e}")))?;
     let (status_tx, status_rx) = spsc::ring::<TrialStatus>(STATUS_RING);
     let health = HealthThread::for_process(
         "plant",
@@ -378,11 +400,14 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     let telemetry = Telemetry {
         heartbeat,
         status: status_tx,
+        ticks: ticks_tx,
     };
     let result = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults, telemetry);
     let health_counts = health.stop();
+    let telemetry_counts = telemetry_thread.stop().unwrap_or_default();
     let mut report = result?;
     report.health = health_counts;
+    report.telemetry = telemetry_counts;
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -511,6 +536,7 @@ pub fn format_status(st: &TrialStatus, before: &MissCauses) -> String {
 struct Telemetry {
     heartbeat: Heartbeat,
     status: spsc::Producer<TrialStatus>,
+    ticks: spsc::Producer<PlantTick>,
 }
 
 /// Waits until a controller has a torque publisher and a state subscriber.
@@ -688,9 +714,10 @@ fn run_loop(
             }
         };
         let s = *plant.state();
-        if let Mode::Run { index, .. } = mode {
-            window.track_error(&reference[index as usize], &s.q);
-        }
+        let tick_abs_e = match mode {
+            Mode::Run { index, .. } => window.track_error(&reference[index as usize], &s.q),
+            Mode::Hold { .. } => 0.0,
+        };
         let t_publish = clock::now_ns();
         let state = JointState {
             seq,
@@ -765,6 +792,7 @@ fn run_loop(
             }
         }
         let t_resume = clock::now_ns();
+        let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
         // 4. Accept or fall back, then integrate.
         let tau = match mode {
             Mode::Hold { .. } => {
@@ -779,6 +807,8 @@ fn run_loop(
                         stats.answered += 1;
                         stats.latency.record_diff(arrival, t_publish);
                         stats.slack.record(deadline - arrival);
+                        (s2t_ns, slack_ns) =
+                            (arrival.saturating_sub(t_publish), deadline - arrival);
                         window.lowest_slack_ns = window.lowest_slack_ns.min(deadline - arrival);
                         consecutive_misses = 0;
                         stats.settle_pending();
@@ -815,9 +845,19 @@ fn run_loop(
             )));
         }
         let t_end = clock::now_ns();
-        stats
-            .exec
-            .record((t_published - t_wake) + (t_end - t_resume));
+        let exec_ns = (t_published - t_wake) + (t_end - t_resume);
+        stats.exec.record(exec_ns);
+        // Wait-free, never blocks: a full ring drops the record and counts it.
+        telemetry.ticks.push(PlantTick {
+            t_sched_ns: t_sched,
+            values: [t_wake.saturating_sub(t_sched), exec_ns, s2t_ns, slack_ns],
+            trial,
+            index,
+            running: matches!(mode, Mode::Run { .. }),
+            trial_end: matches!(mode, Mode::Run { .. }) && index + 1 == ticks_per_trial,
+            abs_e: tick_abs_e,
+            causes: stats.causes,
+        });
         seq += 1;
         meter.at_cycle(seq);
         // 5. What next.
@@ -932,6 +972,8 @@ fn run_loop(
         fault_wake_late_us: faults.wake_late_us,
         fault_stall: faults.stall,
         status_records_dropped: telemetry.status.dropped(),
+        telemetry_records_dropped: telemetry.ticks.dropped(),
+        telemetry: TelemetryCounts::default(),
         health: HealthCounts::default(),
     })
 }
@@ -952,11 +994,15 @@ impl StatusWindow {
         }
     }
 
+    /// Tracks the trial's max |e|; returns this tick's, over the joints.
     #[inline]
-    fn track_error(&mut self, desired: &[f64; 3], q: &Vector3<f64>) {
+    fn track_error(&mut self, desired: &[f64; 3], q: &Vector3<f64>) -> f64 {
+        let mut tick = 0.0f64;
         for i in 0..3 {
-            self.max_abs_e = self.max_abs_e.max((desired[i] - q[i]).abs());
+            tick = tick.max((desired[i] - q[i]).abs());
         }
+        self.max_abs_e = self.max_abs_e.max(tick);
+        tick
     }
 
     /// The record of the trial that just completed; starts a new window.
