@@ -319,7 +319,17 @@ pub fn measure(
         s.placement.name(),
         s.load.name()
     ));
-    let lr = run::run_loop_processes(&cfg, &cfg_args, dir, s.observer, s.progress, &s.extras)?;
+    // The jitter figures were measured with the CSV observer: kept, so that
+    // figures stay comparable across versions.
+    let record = [crate::recording::RecordFormat::Csv];
+    let lr = run::run_loop_processes(
+        &cfg,
+        &cfg_args,
+        dir,
+        s.observer.then_some(record.as_slice()),
+        s.progress,
+        &s.extras,
+    )?;
     say(&format!("floor (after): {:.0} s", s.floor_s));
     let after = floor::measure_floor(&cfg, s.floor_s)?;
     let load = load.stop();

@@ -18,6 +18,7 @@ pub mod machine;
 pub mod observer;
 pub mod offline;
 pub mod plots;
+pub mod recording;
 pub mod report;
 pub mod run;
 pub mod steps;

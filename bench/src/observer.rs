@@ -1,25 +1,19 @@
-//! The bench's observer: an extra subscriber on both streams that logs every
-//! sample to CSV and keeps the first and last trial for the plots.
+//! The bench's observer: an extra subscriber on both streams that records
+//! every sample (MCAP and/or CSV, [`crate::recording`]) and keeps the first
+//! and last trial for the plots.
 //!
 //! It can never stall the loop: its subscribers have a bounded buffer with
 //! safe overflow (the publisher overwrites the oldest sample and never
 //! waits), and every sample lost that way is counted from the seq gaps.
 
+use crate::recording::{MissEvent, SampleSink};
 use common::ipc::{LoopServices, ObserverPorts};
 use common::wire::{JointState, TorqueCommand};
 use controller::TrialTrace;
 use serde::{Deserialize, Serialize};
-use std::io::{BufWriter, Write};
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-
-/// Header of `samples-state.csv`.
-pub const STATE_CSV_HEADER: &str =
-    "seq,trial,index,t_sched_ns,t_wake_ns,t_publish_ns,q1,q2,q3,qd1,qd2,qd3,flags,misses";
-/// Header of `samples-torque.csv`.
-pub const TORQUE_CSV_HEADER: &str = "seq,trial,tau1,tau2,tau3,t_receive_ns,t_send_ns,flags";
 
 /// What the observer saw.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -33,6 +27,9 @@ pub struct ObserverStats {
     pub states_lost: u64,
     /// Torques lost: torques the controller sent minus torques logged.
     pub torques_lost: u64,
+    /// Rises of the plant's miss counter seen (the `/plant/misses` messages).
+    #[serde(default)]
+    pub miss_events: u64,
 }
 
 /// Live figures for the progress line.
@@ -44,6 +41,8 @@ pub struct Progress {
     pub misses: AtomicU32,
     /// Newest seq seen.
     pub seq: AtomicU64,
+    /// The observer's subscribers exist: samples published from now on reach it.
+    pub subscribed: AtomicBool,
 }
 
 /// What the observer hands back at the end.
@@ -56,25 +55,18 @@ pub struct ObserverResult {
     pub last: TrialTrace,
 }
 
-/// Runs the observer until `stop` is set, then drains once more.
+/// Runs the observer until `stop` is set, then drains once more; every
+/// sample goes to each of `sinks`.
 pub fn observe(
     services: &LoopServices,
-    dir: &Path,
+    mut sinks: Vec<Box<dyn SampleSink + Send>>,
     last_trial: u32,
     stop: Arc<AtomicBool>,
     progress: Arc<Progress>,
 ) -> std::io::Result<ObserverResult> {
     let ports = ObserverPorts::new(services).map_err(std::io::Error::other)?;
-    let mut sf = BufWriter::with_capacity(
-        1 << 20,
-        std::fs::File::create(dir.join("samples-state.csv"))?,
-    );
-    let mut tf = BufWriter::with_capacity(
-        1 << 20,
-        std::fs::File::create(dir.join("samples-torque.csv"))?,
-    );
-    writeln!(sf, "{STATE_CSV_HEADER}")?;
-    writeln!(tf, "{TORQUE_CSV_HEADER}")?;
+    progress.subscribed.store(true, Ordering::SeqCst);
+    let mut misses_seen = 0u32;
     let mut stats = ObserverStats::default();
     let mut first = TrialTrace {
         trial: 1,
@@ -100,24 +92,24 @@ pub fn observe(
                 continue; // not a trial tick
             }
             stats.states_logged += 1;
-            writeln!(
-                sf,
-                "{},{},{},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{},{}",
-                s.seq,
-                s.trial,
-                s.index,
-                s.t_sched_ns,
-                s.t_wake_ns,
-                s.t_publish_ns,
-                s.q[0],
-                s.q[1],
-                s.q[2],
-                s.qd[0],
-                s.qd[1],
-                s.qd[2],
-                s.flags,
-                s.misses
-            )?;
+            for sink in &mut sinks {
+                sink.state(&s)?;
+            }
+            if s.misses > misses_seen {
+                let m = MissEvent {
+                    seq: s.seq,
+                    trial: s.trial,
+                    index: s.index,
+                    misses_total: s.misses,
+                    new_misses: s.misses - misses_seen,
+                    t_publish_ns: s.t_publish_ns,
+                };
+                misses_seen = s.misses;
+                stats.miss_events += 1;
+                for sink in &mut sinks {
+                    sink.miss(&m)?;
+                }
+            }
             progress.trial.store(s.trial, Ordering::Relaxed);
             progress.misses.store(s.misses, Ordering::Relaxed);
             progress.seq.store(s.seq, Ordering::Relaxed);
@@ -142,11 +134,9 @@ pub fn observe(
                 continue; // not an answer to a trial tick
             }
             stats.torques_logged += 1;
-            writeln!(
-                tf,
-                "{},{},{:?},{:?},{:?},{},{},{}",
-                t.seq, t.trial, t.tau[0], t.tau[1], t.tau[2], t.t_receive_ns, t.t_send_ns, t.flags
-            )?;
+            for sink in &mut sinks {
+                sink.torque(&t)?;
+            }
             if t.trial == 1 || t.trial == last_trial {
                 pending_tau.insert(t.seq, t.tau);
             }
@@ -156,8 +146,9 @@ pub fn observe(
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    sf.flush()?;
-    tf.flush()?;
+    for sink in sinks {
+        sink.finish()?;
+    }
     for (trial, seq) in traced_seqs {
         let tau = pending_tau.get(&seq).copied().unwrap_or([f64::NAN; 3]);
         if trial == 1 {

@@ -4,6 +4,7 @@
 
 use crate::cli::{ConfigArgs, TaskArgs};
 use crate::observer::{self, ObserverResult, ObserverStats, Progress};
+use crate::recording::{self, RecordFormat};
 use crate::report;
 use anyhow::Context;
 use common::stats::StoredHistogram;
@@ -37,6 +38,10 @@ pub struct RunArgs {
     /// Do not subscribe to the streams nor log them (to measure the observer's cost).
     #[arg(long)]
     pub no_observer: bool,
+    /// How the observer records both streams: mcap (samples.mcap, for
+    /// Foxglove and PlotJuggler), csv, both (`mcap,csv`) or none.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "mcap")]
+    pub record: Vec<RecordFormat>,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -278,9 +283,15 @@ fn trials_so_far(path: &Path) -> Vec<TrialMetrics> {
         .unwrap_or_default()
 }
 
-/// Bytes the observer's sample logs take per tick (both CSV files; about
-/// 265 B measured, rounded up).
-pub const SAMPLE_LOG_BYTES_PER_TICK: u64 = 300;
+/// Bytes the observer's sample logs take per tick in `format` (both
+/// streams: CSV about 265 B measured, MCAP about 100 B; rounded up).
+pub fn sample_bytes_per_tick(format: RecordFormat) -> u64 {
+    match format {
+        RecordFormat::Csv => 300,
+        RecordFormat::Mcap => 250,
+        RecordFormat::None => 0,
+    }
+}
 /// Bytes a run writes besides the sample logs and the checkpoint: plots,
 /// reports and logs (about 2 MB measured, doubled).
 pub const REPORT_BYTES: u64 = 4 << 20;
@@ -290,15 +301,12 @@ pub const REPORT_BYTES: u64 = 4 << 20;
 pub const HLOG_BYTES_PER_SECOND: u64 = 4096;
 
 /// What a run will write into its output folder, about (bytes).
-pub fn bytes_needed(cfg: &Config, with_observer: bool) -> u64 {
+pub fn bytes_needed(cfg: &Config, recording: &[RecordFormat]) -> u64 {
     let per_trial = cfg.ticks_per_trial() as u64;
-    let logs = if with_observer {
-        (cfg.task.trials as u64)
-            .saturating_mul(per_trial)
-            .saturating_mul(SAMPLE_LOG_BYTES_PER_TICK)
-    } else {
-        0
-    };
+    let per_tick: u64 = recording.iter().map(|f| sample_bytes_per_tick(*f)).sum();
+    let logs = (cfg.task.trials as u64)
+        .saturating_mul(per_trial)
+        .saturating_mul(per_tick);
     // The checkpoint is about 60 B per tick of a trial; a new one is written
     // beside the old one before it replaces it, and one backup is kept.
     // The interval log: six histograms a second, about 300 B each.
@@ -321,26 +329,31 @@ pub fn human_bytes(b: u64) -> String {
 }
 
 /// Refuses to start a run whose output cannot fit in the folder's free space.
-pub fn check_free_space(dir: &Path, cfg: &Config, with_observer: bool) -> anyhow::Result<()> {
-    let need = bytes_needed(cfg, with_observer);
+pub fn check_free_space(
+    dir: &Path,
+    cfg: &Config,
+    recording: &[RecordFormat],
+) -> anyhow::Result<()> {
+    let need = bytes_needed(cfg, recording);
+    let per_tick: u64 = recording.iter().map(|f| sample_bytes_per_tick(*f)).sum();
     let free = common::fsutil::free_bytes(dir)
         .map_err(|e| anyhow::anyhow!("cannot read the free space of {}: {e}", dir.display()))?;
     if free < need {
+        let logs = if per_tick > 0 {
+            format!(
+                " (sample logs {} at {per_tick} B per tick)",
+                human_bytes(need - bytes_needed(cfg, &[]))
+            )
+        } else {
+            String::new()
+        };
         anyhow::bail!(
-            "output folder {} has {} free, but this run writes about {}{}: free some space or choose another --out{}",
+            "output folder {} has {} free, but this run writes about {}{logs}: free some space or choose another --out{}",
             dir.display(),
             human_bytes(free),
             human_bytes(need),
-            if with_observer {
-                format!(
-                    " (sample logs {} at {SAMPLE_LOG_BYTES_PER_TICK} B per tick)",
-                    human_bytes(need - bytes_needed(cfg, false))
-                )
-            } else {
-                String::new()
-            },
-            if with_observer {
-                ", or leave out the sample logs with --no-observer"
+            if per_tick > 0 {
+                ", or leave out the sample logs with --record none"
             } else {
                 ""
             }
@@ -364,11 +377,12 @@ pub fn run_loop_processes(
     cfg: &Config,
     cfg_args: &[String],
     dir: &Path,
-    with_observer: bool,
+    observer: Option<&[RecordFormat]>,
     show_progress: bool,
     extras: &ChildExtras,
 ) -> anyhow::Result<LoopRun> {
-    check_free_space(dir, cfg, with_observer)?;
+    check_free_space(dir, cfg, observer.unwrap_or(&[]))?;
+    let with_observer = observer.is_some();
     let t_start = Instant::now();
     // Files of an earlier run in the same folder must not be mistaken for this one's.
     for f in ["plant.json", "controller.json", "trials.jsonl"] {
@@ -387,8 +401,9 @@ pub fn run_loop_processes(
     let progress = Arc::new(Progress::default());
     if with_observer {
         let cfg2 = cfg.clone();
-        let dir2 = dir.to_path_buf();
         let (stop2, prog2) = (stop.clone(), progress.clone());
+        let sinks = recording::open_sinks(observer.unwrap_or(&[]), dir, cfg)
+            .context("creating the sample recordings")?;
         observer_thread = Some(std::thread::spawn(
             move || -> anyhow::Result<ObserverResult> {
                 let (node, _) = common::ipc::create_node(&cfg2.services, "bench-observer")?;
@@ -396,13 +411,23 @@ pub fn run_loop_processes(
                     common::ipc::LoopServices::open(&node, &cfg2, Duration::from_secs(30), false)?;
                 Ok(observer::observe(
                     &services,
-                    &dir2,
+                    sinks,
                     cfg2.task.trials,
                     stop2,
                     prog2,
                 )?)
             },
         ));
+    }
+    // The controller starts the trials: the observer subscribes first, so
+    // that it sees the first trial from its first tick.
+    let t_wait = Instant::now();
+    while with_observer
+        && !progress.subscribed.load(Ordering::SeqCst)
+        && !observer_thread.as_ref().is_some_and(|t| t.is_finished())
+        && t_wait.elapsed() < Duration::from_secs(30)
+    {
+        std::thread::sleep(Duration::from_millis(2));
     }
     let mut controller = spawn_child(
         "controller",
@@ -720,10 +745,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         cfg.services.prefix,
         dir.display()
     );
-    if cfg.task.trials == 0 && !args.no_observer {
+    let per_tick: u64 = args.record.iter().map(|f| sample_bytes_per_tick(*f)).sum();
+    if cfg.task.trials == 0 && !args.no_observer && per_tick > 0 {
         eprintln!(
-            "note: a run until stopped logs every sample (about {} per hour); --no-observer leaves them out",
-            human_bytes(3_600_000_000 / cfg.task.period_us.max(1) * SAMPLE_LOG_BYTES_PER_TICK)
+            "note: a run until stopped logs every sample (about {} per hour); --record none leaves them out",
+            human_bytes(3_600_000_000 / cfg.task.period_us.max(1) * per_tick)
         );
     }
     let cfg_args = args.config.to_args(&extra);
@@ -738,7 +764,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         &cfg,
         &cfg_args,
         &dir,
-        !args.no_observer,
+        (!args.no_observer).then_some(args.record.as_slice()),
         true,
         &ChildExtras::default(),
     );

@@ -38,6 +38,8 @@ fn run_loop(name: &str, extra: &[&str]) -> (PathBuf, Value, std::process::Output
         .args(SHORT)
         .args([
             "--no-plots",
+            "--record",
+            "mcap,csv",
             "--out",
             dir.to_str().unwrap(),
             "--set",

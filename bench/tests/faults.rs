@@ -721,7 +721,7 @@ fn stalled_across_a_trial_boundary(c: Case) {
 #[test]
 fn output_that_cannot_fit_is_refused_before_the_run() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    // 4e9 trials of 3 s log about 3.6 PB of samples: no disk holds that.
+    // 4e9 trials of 3 s record about 3 PB of samples (MCAP): no disk holds that.
     let dir = std::env::temp_dir().join(format!("puma-too-big-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let t = Instant::now();
@@ -742,10 +742,12 @@ fn output_that_cannot_fit_is_refused_before_the_run() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
-        err.contains("free, but this run writes about 3.6 PB"),
+        err.contains(
+            "free, but this run writes about 3.1 PB (sample logs 3.0 PB at 250 B per tick)"
+        ),
         "{err}"
     );
-    assert!(err.contains("--no-observer"), "says what to do: {err}");
+    assert!(err.contains("--record none"), "says what to do: {err}");
     assert!(
         t.elapsed() < Duration::from_secs(10),
         "refused before the run"

@@ -667,6 +667,17 @@ impl ReporterOutputs {
     }
 }
 
+/// The files the reporter writes.
+struct ReporterFiles {
+    /// `--metrics-out`, rotated at `--metrics-keep` lines.
+    metrics_out: Option<PathBuf>,
+    metrics_keep: u64,
+    /// The checkpoint.
+    checkpoint: PathBuf,
+    /// `--hlog`.
+    hlog: Option<PathBuf>,
+}
+
 /// The reporter thread: trial metrics, the learning policy and the
 /// checkpoint, outside the real-time path.
 fn reporter(
@@ -674,11 +685,15 @@ fn reporter(
     cfg: Config,
     start: Resume,
     mail: ReporterMail,
-    (metrics_out, metrics_keep): (Option<PathBuf>, u64),
-    checkpoint_path: PathBuf,
+    files: ReporterFiles,
     rows: TrialRows,
-    hlog: Option<PathBuf>,
 ) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
+    let ReporterFiles {
+        metrics_out,
+        metrics_keep,
+        checkpoint: checkpoint_path,
+        hlog,
+    } = files;
     // A housekeeping thread: SCHED_OTHER off the real-time core, whatever
     // policy the process was started with.
     let cpus = cfg.rt.housekeeping();
@@ -691,8 +706,12 @@ fn reporter(
             None => None,
         };
         let period_ns = cfg.period_ns();
-        let mut intervals = HlogSink::new(SERIES, hlog.as_deref(), "controller")
-            .map_err(|e| format!("cannot create the interval log: {e}"))?;
+        // The interval log is a by-product: without it the run goes on.
+        let mut intervals =
+            HlogSink::new(SERIES, hlog.as_deref(), "controller").unwrap_or_else(|e| {
+                eprintln!("controller: warning: cannot create the interval log: {e}");
+                HlogSink::new(SERIES, None, "controller").expect("no file to create")
+            });
         let mut policy = LearningPolicy::for_config(&cfg);
         policy.restore(start.supervisor, start.best_memory.as_deref());
         let mut rep = Reporter {
@@ -855,8 +874,12 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
             to_rt,
             back: returned,
         },
-        (args.metrics_out.clone(), args.metrics_keep),
-        ck_path.clone(),
+        ReporterFiles {
+            metrics_out: args.metrics_out.clone(),
+            metrics_keep: args.metrics_keep,
+            checkpoint: ck_path.clone(),
+            hlog: args.hlog.clone(),
+        },
         if args.quiet {
             TrialRows::Off
         } else if args.stats_out.as_deref() == Some(std::path::Path::new("-")) {
@@ -864,7 +887,6 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         } else {
             TrialRows::Stdout
         },
-        args.hlog.clone(),
     );
     let mut request = RtRequest::from_config(&cfg.rt, false);
     if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() {

@@ -1,0 +1,172 @@
+//! The outputs other tools read, read by those tools: the HDR histograms and
+//! the interval log by HdrHistogram's Python package (`hdrh`), the MCAP
+//! recording by the `mcap` package, the live view by a script, the trace
+//! of a late tick by a reader of ftrace's text.
+//!
+//! The Python packages come from PyPI (`.ci/run` installs them). Without
+//! them a test says SKIP loudly; under CI (`CI` set) it fails instead.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn bench() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bench"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("puma-out-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn prefix(name: &str) -> String {
+    format!("out-{}-{name}", std::process::id())
+}
+
+fn script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/py")
+        .join(name)
+}
+
+/// True when `python3` can import `module`; otherwise SKIP (CI: fail).
+fn python_with(module: &str, package: &str) -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "python3 cannot import {module}: CI must install it (pip install {package}, as .ci/run does)"
+        );
+        eprintln!("SKIP: python3 cannot import {module} (pip install {package}); not checked");
+    }
+    ok
+}
+
+fn run_python(script_name: &str, dir: &Path) {
+    let o = Command::new("python3")
+        .arg(script(script_name))
+        .arg(dir)
+        .output()
+        .expect("python3 starts");
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{script_name}:\n{text}");
+    eprintln!("{text}");
+}
+
+/// A short real run (2 trials of 0.5 s) into `dir`, recorded both ways.
+fn short_run(name: &str, extra: &[&str]) -> (PathBuf, Value) {
+    let dir = tmp(name);
+    let o = bench()
+        .args([
+            "run",
+            "--trials",
+            "2",
+            "--trial-seconds",
+            "0.5",
+            "--no-plots",
+        ])
+        .args(["--record", "mcap,csv", "--out", dir.to_str().unwrap()])
+        .args(["--set", &format!("services.prefix={}", prefix(name))])
+        .args(extra)
+        .output()
+        .expect("bench run starts");
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report = serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    (dir, report)
+}
+
+#[test]
+fn hdr_histograms_and_the_interval_log_read_in_hdrh_with_the_reports_percentiles() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, report) = short_run("hdr", &[]);
+    // Every histogram has its percentile distribution beside the report.
+    for side in ["plant", "controller"] {
+        for h in report[side]["histograms"].as_array().unwrap() {
+            let name = h["name"].as_str().unwrap();
+            let text = std::fs::read_to_string(dir.join(format!("{name}.hgrm"))).unwrap();
+            let total = format!(
+                "Total count    = {:>12}]",
+                h["summary"]["count"].as_u64().unwrap()
+            );
+            assert!(text.contains(&total), "{name}.hgrm: {text}");
+        }
+    }
+    assert!(dir.join("latency.hlog").exists());
+    assert!(
+        !dir.join("plant.hlog").exists(),
+        "part logs are merged, then removed"
+    );
+    if python_with("hdrh", "hdrhistogram") {
+        run_python("hdr_interop.py", &dir);
+    }
+}
+
+#[test]
+fn the_mcap_recording_reads_back_with_the_observers_counts_and_the_csvs_samples() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (dir, report) = short_run("mcap", &[]);
+    assert!(report["observer"]["states_logged"].as_u64().unwrap() > 0);
+    if python_with("mcap", "mcap") {
+        run_python("mcap_readback.py", &dir);
+    }
+}
+
+#[test]
+fn every_report_says_where_and_by_what_it_was_measured() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (_, report) = short_run("provenance", &[]);
+    let p = &report["provenance"];
+    for key in [
+        "host",
+        "kernel_release",
+        "kernel_version",
+        "kernel_cmdline",
+        "cpu_model",
+        "preemption",
+        "build",
+        "started_utc",
+    ] {
+        let v = p[key].as_str().unwrap_or_default();
+        assert!(!v.is_empty(), "provenance.{key} is empty: {p}");
+    }
+    assert!(p["cpus"].as_u64().unwrap() >= 1);
+    let cmd: Vec<&str> = p["command_line"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(cmd.contains(&"run") && cmd.contains(&"--record"), "{cmd:?}");
+    assert!(!p["doctor"].as_array().unwrap().is_empty());
+    // isolated and nohz_full are present (empty when the kernel has none).
+    assert!(p["isolated_cpus"].is_string() && p["nohz_full_cpus"].is_string());
+    let offline = tmp("provenance-offline");
+    let o = bench()
+        .args([
+            "offline",
+            "--trials",
+            "1",
+            "--trial-seconds",
+            "0.2",
+            "--no-plots",
+        ])
+        .args(["--out", offline.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let r: Value =
+        serde_json::from_slice(&std::fs::read(offline.join("report.json")).unwrap()).unwrap();
+    assert!(!r["provenance"]["host"].as_str().unwrap().is_empty());
+}
