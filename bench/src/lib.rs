@@ -25,3 +25,5 @@ pub mod steps;
 pub mod study;
 pub mod trend;
 pub mod unitrun;
+pub mod watch;
+pub mod watch_tui;

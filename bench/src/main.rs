@@ -27,6 +27,8 @@ enum Command {
     Compare(bench::compare::CompareArgs),
     /// The CI jitter gate: a short run judged against a committed baseline and the same-run floor.
     Ci(bench::ci::CiArgs),
+    /// Live view of a running loop (its own or a systemd unit's): latency, misses, trials; --once --json for scripts.
+    Watch(bench::watch::WatchArgs),
     /// Check this machine's real-time readiness: pass / warn / fail with a fix for each.
     Doctor(bench::doctor::DoctorArgs),
     /// Run installed systemd units the way systemd would, without systemd (deployment tests).
@@ -85,6 +87,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Doctor(a) => exit_for(bench::doctor::run(a)),
+        Command::Watch(a) => exit_for(bench::watch::run(a)),
         Command::Units(a) => exit_for(bench::unitrun::run(a)),
         Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
         Command::Study(a) => exit_for(bench::study::run(a).map(|_| 0)),

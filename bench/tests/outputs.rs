@@ -170,3 +170,78 @@ fn every_report_says_where_and_by_what_it_was_measured() {
         serde_json::from_slice(&std::fs::read(offline.join("report.json")).unwrap()).unwrap();
     assert!(!r["provenance"]["host"].as_str().unwrap().is_empty());
 }
+
+/// A run of 3 trials of 1 s into `dir`, started in the background.
+fn spawn_run(name: &str, dir: &Path) -> std::process::Child {
+    bench()
+        .args(["run", "--trials", "3", "--trial-seconds", "1", "--no-plots"])
+        .args(["--record", "none", "--out", dir.to_str().unwrap()])
+        .args(["--set", &format!("services.prefix={}", prefix(name))])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("bench run starts")
+}
+
+fn read_report(dir: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn watch_once_json_reads_a_running_loop_without_changing_its_results() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tmp("watched");
+    let mut run = spawn_run("watched", &dir);
+    let mut views = Vec::new();
+    // Attach, read one snapshot, detach: three times over the run.
+    for _ in 0..3 {
+        let o = bench()
+            .args(["watch", "--prefix", &prefix("watched"), "--once", "--json"])
+            .args(["--timeout", "20"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        views.push(serde_json::from_slice::<Value>(&o.stdout).unwrap());
+        std::thread::sleep(std::time::Duration::from_millis(700));
+    }
+    assert!(run.wait().unwrap().success());
+    let watched = read_report(&dir);
+    let misses_at_end = watched["plant"]["missed"].as_u64().unwrap();
+    for v in &views {
+        let n = |k: &str| v[k].as_u64().unwrap();
+        assert!(n("snapshot") >= 1, "{v}");
+        // One second of a 1 kHz loop: at most 1000 ticks, at most as many answered.
+        assert!((1..=1000).contains(&n("ticks")), "{v}");
+        assert!(n("answered") <= n("ticks"), "{v}");
+        for l in ["wake", "state_to_torque"] {
+            let f = |k: &str| v[l][k].as_f64().unwrap();
+            assert!(
+                f("p50_us") <= f("p99_us") && f("p99_us") <= f("max_us"),
+                "{v}"
+            );
+        }
+        assert!(v["wake"]["p50_us"].as_f64().unwrap() > 0.0, "{v}");
+        assert!(n("misses") <= misses_at_end, "{v}");
+        assert!(n("trial") <= 3, "{v}");
+    }
+    // The same run without a watcher.
+    let alone_dir = tmp("alone");
+    assert!(spawn_run("alone", &alone_dir).wait().unwrap().success());
+    let alone = read_report(&alone_dir);
+    for r in [&watched, &alone] {
+        assert_eq!(r["replay"]["identical"], true, "{}", r["replay"]);
+    }
+    let csv = |d: &Path| std::fs::read_to_string(d.join("metrics.csv")).unwrap();
+    if misses_at_end == 0 && alone["plant"]["missed"] == 0 {
+        assert_eq!(
+            csv(&dir),
+            csv(&alone_dir),
+            "same results with and without a watcher"
+        );
+    } else {
+        eprintln!(
+            "note: misses ({misses_at_end} watched, {} alone) make the two runs' metrics differ by design; each equals its own replay",
+            alone["plant"]["missed"]
+        );
+    }
+}
