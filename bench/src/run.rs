@@ -54,6 +54,14 @@ pub struct RunArgs {
     /// Cores the load runs on (default: every core).
     #[arg(long, value_delimiter = ',', value_name = "LIST")]
     pub load_cpus: Vec<usize>,
+    /// Trace a late tick: when a tick's wake or state-to-torque latency
+    /// passes N us, the plant marks ftrace and stops it; the trace and a
+    /// summary of what ran before it are saved in the run folder.
+    #[arg(long, value_name = "N")]
+    pub break_us: Option<u64>,
+    /// FAULT INJECTION (tests): the plant stalls MS ms before tick INDEX of trial TRIAL.
+    #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS")]
+    pub fault_stall: Option<String>,
 }
 
 /// `report.json` of `bench run`.
@@ -91,6 +99,9 @@ pub struct RunReport {
     /// Where, on what and by what it was measured.
     #[serde(default)]
     pub provenance: Option<crate::machine::Provenance>,
+    /// What `--break-us` traced.
+    #[serde(default)]
+    pub trace: Option<crate::breaktrace::TraceOutcome>,
 }
 
 /// Unix time (ms) of the moment `ago` before now.
@@ -571,6 +582,7 @@ pub fn run_loop_processes(
         wall_s: t_start.elapsed().as_secs_f64(),
         load: None,
         replay: None,
+        trace: None,
         provenance: Some(crate::machine::Provenance::of(
             Path::new("/"),
             cfg,
@@ -760,17 +772,28 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     };
     let load = (args.load != crate::load::LoadKind::None)
         .then(|| crate::load::RunningLoad::start(args.load, &load_cpus));
+    let brk = args.break_us.map(crate::breaktrace::PreparedBreak::start);
+    let mut extras = ChildExtras::default();
+    if let Some(b) = &brk {
+        extras.plant.extend(b.plant_args());
+    }
+    if let Some(st) = &args.fault_stall {
+        extras
+            .plant
+            .extend(["--fault-stall".to_string(), st.clone()]);
+    }
     let lr = run_loop_processes(
         &cfg,
         &cfg_args,
         &dir,
         (!args.no_observer).then_some(args.record.as_slice()),
         true,
-        &ChildExtras::default(),
+        &extras,
     );
     let load = load.map(|l| l.stop());
     let mut lr = lr?;
     lr.report.load = load;
+    lr.report.trace = brk.map(|b| b.finish(lr.report.plant.as_ref(), &dir));
     let r = &lr.report;
     println!("{}", report::trial_header());
     for m in &r.trials {
@@ -792,6 +815,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         );
     }
     print!("{}", timing_summary(r));
+    if let Some(t) = &r.trace {
+        print!("{}", crate::breaktrace::summary_text(t));
+    }
     let mut problems = lr.problems.clone();
     let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
         if let Err(e) = report::write_atomic(&dir.join(name), bytes) {

@@ -245,3 +245,39 @@ fn watch_once_json_reads_a_running_loop_without_changing_its_results() {
         );
     }
 }
+
+#[test]
+fn break_us_traces_an_injected_late_wake_and_names_what_ran_before() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if let Err(why) = common::ftrace::tracefs_root() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI runs as root, where tracefs is available: {why}"
+        );
+        eprintln!("SKIP: --break-us not checked: {why}");
+        return;
+    }
+    // A 5 ms stall before tick 200 of trial 1: at least that tick passes 2 ms.
+    let (dir, report) = short_run("break", &["--break-us", "2000", "--fault-stall", "1:200:5"]);
+    let t = &report["trace"];
+    assert_eq!(t["limit_us"], 2000, "{t}");
+    let hit = &report["plant"]["break_trace"]["hit"];
+    assert!(hit["value_ns"].as_u64().unwrap() > 2_000_000, "{hit}");
+    let trace = std::fs::read_to_string(dir.join("trace.txt")).unwrap();
+    let mark = format!("puma-ilc break: seq {} ", hit["seq"]);
+    assert!(trace.contains(&mark), "the mark {mark:?} is in the trace");
+    assert!(trace.contains("sched_switch:"), "scheduler events were on");
+    let s = &t["summary"];
+    assert!(s["mark"].as_str().unwrap().contains(&mark), "{s}");
+    assert!(!s["last_switches"].as_array().unwrap().is_empty(), "{s}");
+    let text = std::fs::read_to_string(dir.join("trace-summary.txt")).unwrap();
+    assert!(text.contains("the task that had the core before"), "{text}");
+    // The private ftrace instance is gone.
+    let instances = common::ftrace::tracefs_root().unwrap().join("instances");
+    let left: Vec<_> = std::fs::read_dir(instances)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("puma-ilc-"))
+        .collect();
+    assert!(left.is_empty(), "instances left: {left:?}");
+}

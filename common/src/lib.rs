@@ -9,6 +9,7 @@ pub mod clock;
 pub mod config;
 pub mod exit;
 pub mod fsutil;
+pub mod ftrace;
 pub mod health;
 pub mod hygiene;
 pub mod intervals;

@@ -16,6 +16,7 @@ use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{Fallback, LearningMode, OnControllerLoss};
 use common::exit::ProcessError;
+use common::ftrace::{BreakHit, BreakKind, TraceBreak};
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::{DrainThread, NONE};
@@ -66,6 +67,55 @@ pub struct PlantArgs {
     /// as a hypervisor that deschedules the plant's vCPU would.
     #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS", value_parser = parse_stall)]
     pub fault_stall: Option<Stall>,
+    /// When a tick's wake latency or state-to-torque latency passes N us,
+    /// write a mark to ftrace's trace_marker and stop tracing (as
+    /// cyclictest -b), so the trace ends with what delayed that tick.
+    #[arg(long, value_name = "N")]
+    pub break_us: Option<u64>,
+    /// The ftrace instance for --break-us (default: tracefs's top level).
+    #[arg(long, value_name = "DIR", requires = "break_us")]
+    pub trace_instance: Option<PathBuf>,
+}
+
+/// What `--break-us` did.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BreakReport {
+    /// The limit (us).
+    pub limit_us: u64,
+    /// The tick that passed it, if one did.
+    pub hit: Option<BreakHit>,
+    /// Why no trace could be marked (tracefs missing, no permission).
+    pub problem: Option<String>,
+}
+
+/// Opens the trace break of `--break-us`; a failure is reported, not fatal.
+fn open_break(args: &PlantArgs) -> (Option<TraceBreak>, Option<BreakReport>) {
+    let Some(limit_us) = args.break_us else {
+        return (None, None);
+    };
+    let dir = match &args.trace_instance {
+        Some(d) => Ok(d.clone()),
+        None => common::ftrace::tracefs_root(),
+    };
+    let opened = dir.and_then(|d| {
+        TraceBreak::open(&d, limit_us)
+            .map_err(|e| format!("cannot open {}/trace_marker: {e}", d.display()))
+    });
+    let report = |problem| BreakReport {
+        limit_us,
+        hit: None,
+        problem,
+    };
+    match opened {
+        Ok(b) => (Some(b), Some(report(None))),
+        Err(e) => {
+            log(
+                args.quiet,
+                format!("--break-us: {e}; going on without a trace"),
+            );
+            (None, Some(report(Some(e))))
+        }
+    }
 }
 
 /// An injected stall of the plant (`--fault-stall`).
@@ -211,6 +261,9 @@ pub struct PlantReport {
     /// What the telemetry thread wrote and published.
     #[serde(default)]
     pub telemetry: TelemetryCounts,
+    /// What `--break-us` did (None without it).
+    #[serde(default)]
+    pub break_trace: Option<BreakReport>,
 }
 
 /// Names of the plant's histograms in its report.
@@ -393,9 +446,11 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
             st.ms, st.at.index, st.at.trial
         );
     }
+    let (trace_break, break_report) = open_break(args);
     let faults = Faults {
         wake_late_us: args.fault_wake_late_us,
         stall: args.fault_stall,
+        trace_break,
     };
     let telemetry = Telemetry {
         heartbeat,
@@ -408,6 +463,10 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     let mut report = result?;
     report.health = health_counts;
     report.telemetry = telemetry_counts;
+    // The loop reports an open break; one that could not be opened says why.
+    if report.break_trace.is_none() {
+        report.break_trace = break_report;
+    }
     report.rt = guard.report.clone();
     report.dead_nodes_cleaned = cleaned;
     drop(ports);
@@ -576,13 +635,15 @@ enum Mode {
     Run { trial: u32, index: u32 },
 }
 
-/// Injected faults (none in normal runs), as given on the command line.
-#[derive(Debug, Clone, Copy)]
+/// Injected faults (none in normal runs), as given on the command line,
+/// and the trace break of `--break-us`.
 struct Faults {
     /// `--fault-wake-late-us`.
     wake_late_us: u64,
     /// `--fault-stall`.
     stall: Option<Stall>,
+    /// `--break-us`, when the trace could be opened.
+    trace_break: Option<TraceBreak>,
 }
 
 /// The real-time loop. Everything it touches is allocated before the first tick.
@@ -597,7 +658,7 @@ fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
     hold_limit_ticks: u64,
-    faults: Faults,
+    mut faults: Faults,
     mut telemetry: Telemetry,
 ) -> Result<PlantReport, ProcessError> {
     let wake_late_ns = faults.wake_late_us * 1000;
@@ -642,12 +703,15 @@ fn run_loop(
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
     ipc::drain_listener(&ports.torque_listener);
 
-    // Start on a period boundary a few periods from now, so setup jitter is gone.
-    let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
     let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
     let armed = alloc_count::ArmedScope::new();
+    // Start on a period boundary a few periods from now, so setup jitter is
+    // gone: after the meter's setup, which opens a perf counter and reads
+    // tracefs (milliseconds; a trace of `--break-us` showed the first tick
+    // 9 ms late when the clock started before it).
+    let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
     let mut seq = 0u64;
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
@@ -675,6 +739,9 @@ fn run_loop(
         window.worst_wake_ns = window.worst_wake_ns.max(t_wake.saturating_sub(t_sched));
         stats.wake.record_diff(t_wake, t_sched);
         stats.wake_tail.record_diff(t_wake, t_sched);
+        if let Some(b) = faults.trace_break.as_mut() {
+            b.check(BreakKind::WakeLatency, seq, t_wake.saturating_sub(t_sched));
+        }
         if let Some(k) = start_next.take() {
             if let Mode::Run { index, .. } = mode {
                 if index > 0 {
@@ -809,6 +876,9 @@ fn run_loop(
                         stats.slack.record(deadline - arrival);
                         (s2t_ns, slack_ns) =
                             (arrival.saturating_sub(t_publish), deadline - arrival);
+                        if let Some(b) = faults.trace_break.as_mut() {
+                            b.check(BreakKind::StateToTorque, seq, s2t_ns);
+                        }
                         window.lowest_slack_ns = window.lowest_slack_ns.min(deadline - arrival);
                         consecutive_misses = 0;
                         stats.settle_pending();
@@ -974,6 +1044,11 @@ fn run_loop(
         status_records_dropped: telemetry.status.dropped(),
         telemetry_records_dropped: telemetry.ticks.dropped(),
         telemetry: TelemetryCounts::default(),
+        break_trace: faults.trace_break.as_ref().map(|b| BreakReport {
+            limit_us: b.limit_us(),
+            hit: b.hit,
+            problem: None,
+        }),
         health: HealthCounts::default(),
     })
 }
