@@ -107,9 +107,9 @@ impl TraceBreak {
     fn fire(&mut self, hit: BreakHit) {
         let mut buf = [0u8; 160];
         let mut cur = std::io::Cursor::new(&mut buf[..]);
-        let _ = write!(
+        let _ = writeln!(
             cur,
-            "{MARK_PREFIX} seq {} {} {} us > {} us\n",
+            "{MARK_PREFIX} seq {} {} {} us > {} us",
             hit.seq,
             hit.kind.name(),
             hit.value_ns / 1000,
