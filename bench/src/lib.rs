@@ -19,6 +19,7 @@ pub mod machine;
 pub mod observer;
 pub mod offline;
 pub mod plots;
+pub mod progress;
 pub mod recording;
 pub mod report;
 pub mod run;

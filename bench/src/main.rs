@@ -15,6 +15,9 @@ static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::Coun
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Plots as PNG, SVG or both (every command that draws).
+    #[arg(long, global = true, value_enum, default_value = "png")]
+    plot_format: bench::plots::PlotFormat,
 }
 
 #[derive(Subcommand)]
@@ -74,6 +77,7 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    bench::plots::set_format(cli.plot_format);
     match &cli.command {
         Command::Run(a) => exit_for(bench::run::run(a)),
         Command::Jitter(a) => exit_for(bench::jitter::run(a)),

@@ -1,4 +1,6 @@
-//! PNG plots with plotters and a bundled font (no system fontconfig).
+//! Plots with plotters: PNG with a bundled font (no system fontconfig),
+//! SVG beside it or instead of it (`--plot-format`), so that plots scale in
+//! reports and web pages.
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -18,6 +20,35 @@ fn register_font() {
             .map_err(|_| ())
             .expect("bundled font is a valid TrueType font");
     });
+}
+
+/// Which files a plot becomes (`--plot-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum PlotFormat {
+    /// PNG only.
+    #[default]
+    Png,
+    /// SVG only (`.svg` where the PNG would be).
+    Svg,
+    /// Both, side by side.
+    Both,
+}
+
+/// The format of this process's plots: set once from the command line.
+static FORMAT: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// Sets the format of every plot this process draws from now on.
+pub fn set_format(f: PlotFormat) {
+    FORMAT.store(f as u8, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The format set by [`set_format`] (PNG by default).
+pub fn format() -> PlotFormat {
+    match FORMAT.load(std::sync::atomic::Ordering::Relaxed) {
+        1 => PlotFormat::Svg,
+        2 => PlotFormat::Both,
+        _ => PlotFormat::Png,
+    }
 }
 
 /// A plotting failure (file or drawing).
@@ -202,7 +233,8 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> R
     Ok(())
 }
 
-/// Draws `panels` in a grid of `rows × cols` into a PNG of the given size.
+/// Draws `panels` in a grid of `rows × cols` at the given size, into the
+/// PNG `path` and/or the SVG beside it, as [`format`] says.
 pub fn draw_grid(
     path: &Path,
     size: (u32, u32),
@@ -211,22 +243,52 @@ pub fn draw_grid(
     panels: &[Panel],
 ) -> Result<(), PlotError> {
     register_font();
-    let err = |message: String| PlotError {
+    let err = |path: &Path, message: String| PlotError {
         path: path.display().to_string(),
         message,
     };
-    // Drawn into a temporary beside the target and renamed over it, so a full
-    // disk never leaves a truncated PNG.
-    common::fsutil::replace_atomic(path, "tmp.png", |tmp| {
-        let root = BitMapBackend::new(tmp, size).into_drawing_area();
-        root.fill(&WHITE).map_err(std::io::Error::other)?;
+    fn draw<DB: DrawingBackend>(
+        root: DrawingArea<DB, Shift>,
+        rows: usize,
+        cols: usize,
+        panels: &[Panel],
+    ) -> std::io::Result<()> {
+        root.fill(&WHITE)
+            .map_err(|e| std::io::Error::other(e.to_string()))?;
         let areas = root.split_evenly((rows, cols));
         for (area, panel) in areas.iter().zip(panels) {
             draw_panel(area, panel).map_err(std::io::Error::other)?;
         }
-        root.present().map_err(std::io::Error::other)
-    })
-    .map_err(|e| err(e.to_string()))
+        root.present()
+            .map_err(|e| std::io::Error::other(e.to_string()))
+    }
+    let f = format();
+    // Drawn into a temporary beside the target and renamed over it, so a full
+    // disk never leaves a truncated file.
+    if f != PlotFormat::Svg {
+        common::fsutil::replace_atomic(path, "tmp.png", |tmp| {
+            draw(
+                BitMapBackend::new(tmp, size).into_drawing_area(),
+                rows,
+                cols,
+                panels,
+            )
+        })
+        .map_err(|e| err(path, e.to_string()))?;
+    }
+    if f != PlotFormat::Png {
+        let svg = path.with_extension("svg");
+        common::fsutil::replace_atomic(&svg, "tmp.svg", |tmp| {
+            draw(
+                SVGBackend::new(tmp, size).into_drawing_area(),
+                rows,
+                cols,
+                panels,
+            )
+        })
+        .map_err(|e| err(&svg, e.to_string()))?;
+    }
+    Ok(())
 }
 
 /// The trial-to-trial gain per frequency of both learning laws, with the
@@ -508,4 +570,47 @@ pub fn write_latency_histograms(
             series,
         }],
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_formats_draw_the_same_panel_and_the_svg_is_well_formed() {
+        let dir = std::env::temp_dir().join(format!("plots-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("p.png");
+        let pts: Points = (1..50).map(|i| (i as f64, (i * i) as f64)).collect();
+        let panel = Panel {
+            title: "squares",
+            x_label: "n",
+            y_label: "n^2",
+            log_y: true,
+            log_x: false,
+            series: vec![Series {
+                label: "n^2",
+                color: PALETTE[0],
+                points: &pts,
+                dashed: false,
+            }],
+        };
+        set_format(PlotFormat::Both);
+        let drawn = draw_grid(&path, (400, 300), 1, 1, &[panel]);
+        set_format(PlotFormat::Png);
+        drawn.unwrap();
+        assert_eq!(&std::fs::read(&path).unwrap()[1..4], b"PNG");
+        let svg = std::fs::read_to_string(dir.join("p.svg")).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap();
+        assert_eq!(doc.root_element().tag_name().name(), "svg");
+        assert_eq!(doc.root_element().attribute("width"), Some("400"));
+        let texts: Vec<&str> = doc
+            .descendants()
+            .filter(|n| n.has_tag_name("text"))
+            .filter_map(|n| n.text())
+            .map(str::trim)
+            .collect();
+        assert!(texts.contains(&"squares"), "{texts:?}");
+        assert!(doc.descendants().any(|n| n.has_tag_name("polyline")));
+    }
 }

@@ -13,7 +13,6 @@ use controller::process::ControllerReport;
 use controller::TrialMetrics;
 use plant::process::PlantReport;
 use serde::{Deserialize, Serialize};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -456,11 +455,9 @@ pub fn run_loop_processes(
         .collect::<Vec<_>>(),
         dir,
     )?;
-    let total_trials = cfg.task.trials;
-    let tty = std::io::stderr().is_terminal();
+    let mut bar = show_progress.then(|| crate::progress::RunProgress::new(cfg.task.trials));
     let (mut plant_code, mut ctrl_code) = (None, None);
     let (mut plant_done, mut ctrl_done) = (false, false);
-    let mut shown = 0usize;
     let mut forwarded = false;
     while !(plant_done && ctrl_done) {
         if common::signals::stop_requested() && !forwarded {
@@ -482,54 +479,14 @@ pub fn run_loop_processes(
                 ctrl_done = true;
             }
         }
-        if show_progress {
+        if let Some(b) = bar.as_mut() {
             let done = trials_so_far(&dir.join("trials.jsonl"));
-            let misses = progress.misses.load(Ordering::Relaxed);
-            let last = done.last().map(|m| {
-                format!(
-                    "{:.2e}/{:.2e}/{:.2e}",
-                    m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2]
-                )
-            });
-            let last = last.unwrap_or_else(|| "-".into());
-            if tty && total_trials == 0 {
-                eprint!(
-                    "\rtrial {} (until stopped: Ctrl-C)  last max|e| {}  misses {}   ",
-                    done.len() + 1,
-                    last,
-                    misses
-                );
-            } else if tty {
-                let width = 30usize;
-                let filled = (done.len() * width) / total_trials.max(1) as usize;
-                eprint!(
-                    "\r[{}{}] trial {}/{}  last max|e| {}  misses {}   ",
-                    "#".repeat(filled),
-                    "-".repeat(width - filled),
-                    (done.len() + 1).min(total_trials as usize),
-                    total_trials,
-                    last,
-                    misses
-                );
-            } else {
-                let of = if total_trials == 0 {
-                    String::new()
-                } else {
-                    format!("/{total_trials}")
-                };
-                for m in done.iter().skip(shown) {
-                    eprintln!(
-                        "trial {}{of} done: max|e| {:.3e} {:.3e} {:.3e}, plant misses so far {}",
-                        m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], misses
-                    );
-                }
-            }
-            shown = done.len();
+            b.update(&done, progress.misses.load(Ordering::Relaxed));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    if show_progress && tty {
-        eprintln!();
+    if let Some(b) = bar {
+        b.finish();
     }
     stop.store(true, Ordering::SeqCst);
     let mut problems = Vec::new();
