@@ -145,6 +145,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<u8> {
         .map(|p| format!("services.prefix={p:?}"))
         .collect();
     let cfg = args.config.load(&extra)?;
+    common::ipc::check_same_owner(&cfg.services)?;
     let watcher = TelemetryWatcher::attach(&cfg)?;
     if args.once {
         let view = first_view(&watcher, Duration::from_secs_f64(args.timeout), &cfg)?;

@@ -206,6 +206,41 @@ fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
             .unwrap(),
         "no status line"
     );
+    // As root, `bench watch` would attach and receive nothing: it says so.
+    let as_root = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .args(["watch", "--once", "--json", "--timeout", "3", "--config"])
+        .arg(dest.join("etc/puma-ilc/loop.toml"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&as_root.stderr);
+    assert_eq!(as_root.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("belong to puma-ilc") && err.contains("sudo -u puma-ilc bench watch"),
+        "{err}"
+    );
+    // `bench watch` attaches to the units' loop from outside, as the
+    // service user (iceoryx2's publisher must reach the watcher's buffers)
+    // and with the units' configuration.
+    let watch = Command::new("setpriv")
+        .args([
+            "--reuid=puma-ilc",
+            "--regid=puma-ilc",
+            "--clear-groups",
+            "--",
+        ])
+        .arg(dest.join("opt/puma/bin/bench"))
+        .args(["watch", "--once", "--json", "--timeout", "10", "--config"])
+        .arg(dest.join("etc/puma-ilc/loop.toml"))
+        .output()
+        .unwrap();
+    assert!(
+        watch.status.success(),
+        "{}",
+        String::from_utf8_lossy(&watch.stderr)
+    );
+    let view: serde_json::Value = serde_json::from_slice(&watch.stdout).unwrap();
+    assert!(view["ticks"].as_u64().unwrap() > 0, "{view}");
+    assert!(view["trial"].as_u64().unwrap() >= 1, "{view}");
     r.kill(CONTROLLER, libc::SIGKILL);
     // Restarted (Restart=on-failure), it resumes; the run completes (exit 0
     // for both) and nothing is restarted after that.

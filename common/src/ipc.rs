@@ -79,6 +79,18 @@ pub enum IpcError {
         /// What is wrong with it.
         rule: String,
     },
+    /// A watcher of another user than the loop's (see [`check_same_owner`]).
+    #[error("the loop's iceoryx2 files under {path} belong to {owner} (uid {uid}), this process runs as uid {euid}: iceoryx2's publisher cannot reach another user's subscriber, so nothing would arrive. Run it as that user: sudo -u {owner} bench watch ...")]
+    OtherUsersLoop {
+        /// iceoryx2's root directory.
+        path: String,
+        /// Its owner's name (or uid).
+        owner: String,
+        /// Its owner's uid.
+        uid: u32,
+        /// This process's effective uid.
+        euid: u32,
+    },
     /// iceoryx2's root directory (or one below it) belongs to someone else
     /// and this user may not create files in it (typically: left by a root run).
     #[error("iceoryx2's directory {path} belongs to {owner} (uid {uid}) with mode {mode:04o}, and this user (uid {euid}) cannot create files in it. Fix: run as {owner}; or, when no loop runs, remove it (sudo rm -rf {path}); or give this user a root of its own with services.iceoryx2-config (deploy/config/iceoryx2.toml puts it under /run/puma-ilc)")]
@@ -172,6 +184,29 @@ pub fn check_root_access(config: &iceoryx2::config::Config) -> Result<(), IpcErr
         });
     }
     Ok(())
+}
+
+/// Refuses to watch a loop whose iceoryx2 files belong to another user:
+/// its publisher could not reach this process's buffers, so a watcher would
+/// attach without error and never receive a sample.
+pub fn check_same_owner(services: &crate::config::ServicesConfig) -> Result<(), IpcError> {
+    use std::os::unix::fs::MetadataExt;
+    let config = iceoryx2_config(services)?;
+    let root = config.global.root_path().to_string();
+    let Ok(meta) = std::fs::metadata(&root) else {
+        return Ok(()); // no loop has run under this root yet
+    };
+    // SAFETY: geteuid cannot fail.
+    let euid = unsafe { libc::geteuid() };
+    if meta.uid() == euid {
+        return Ok(());
+    }
+    Err(IpcError::OtherUsersLoop {
+        owner: user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+        uid: meta.uid(),
+        euid,
+        path: root,
+    })
 }
 
 /// The name of user `uid`, from the password database.
