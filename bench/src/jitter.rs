@@ -430,7 +430,7 @@ pub fn summary_text(r: &JitterReport) -> String {
 }
 
 /// Writes a cell's files: report.json, histogram.txt (cyclictest format),
-/// latency.png. Returns every file of the cell that could not be written
+/// the floors' `.hgrm` files, latency.png. Returns every file of the cell that could not be written
 /// (the loop run's too).
 pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
     let mut problems = r.problems.clone();
@@ -452,6 +452,13 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
         "histogram.txt",
         cyclictest::to_cyclictest_text(&cols, 2000).as_bytes(),
     );
+    // The floors' percentile distributions beside the loop's (`floor.hgrm`, ...).
+    let floors: Vec<_> = [&r.floor, &r.pingpong]
+        .into_iter()
+        .chain(r.cyclictest.as_ref())
+        .cloned()
+        .collect();
+    run::write_hgrms(dir, &floors, &mut problems);
     let loop_hists = run::latency_histograms(&r.run);
     if let Err(e) = crate::plots::write_latency_histograms(
         &dir.join("latency.png"),

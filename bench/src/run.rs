@@ -585,7 +585,12 @@ fn write_histogram_files(dir: &Path, r: &RunReport, problems: &mut Vec<String>) 
             Err(e) => problems.push(format!("could not write {RUN_HLOG}: {e}")),
         }
     }
-    for h in histograms(r) {
+    write_hgrms(dir, &histograms(r), problems);
+}
+
+/// Writes `<name>.hgrm`, the percentile distribution, of each histogram.
+pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<String>) {
+    for h in hists {
         let name = format!("{}.hgrm", h.name);
         let text = match h.decode() {
             Ok(d) => d.percentile_distribution(),
