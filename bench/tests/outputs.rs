@@ -207,6 +207,20 @@ fn watch_once_json_reads_a_running_loop_without_changing_its_results() {
     assert!(run.wait().unwrap().success());
     let watched = read_report(&dir);
     let misses_at_end = watched["plant"]["missed"].as_u64().unwrap();
+    // The report's histograms hold every value the snapshots summarized.
+    let summary = |name: &str| {
+        watched["plant"]["histograms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|h| h["name"] == name)
+            .unwrap()["summary"]
+            .clone()
+    };
+    let (wake_all, s2t_all) = (
+        summary("plant_wake_latency"),
+        summary("state_to_torque_latency"),
+    );
     for v in &views {
         let n = |k: &str| v[k].as_u64().unwrap();
         assert!(n("snapshot") >= 1, "{v}");
@@ -221,6 +235,17 @@ fn watch_once_json_reads_a_running_loop_without_changing_its_results() {
             );
         }
         assert!(v["wake"]["p50_us"].as_f64().unwrap() > 0.0, "{v}");
+        for (l, all) in [("wake", &wake_all), ("state_to_torque", &s2t_all)] {
+            let ns = |k: &str| (v[l][k].as_f64().unwrap() * 1e3).round() as u64;
+            let (min, max) = (
+                all["min_ns"].as_u64().unwrap(),
+                all["max_ns"].as_u64().unwrap(),
+            );
+            assert!(
+                ns("max_us") <= max && ns("p50_us") >= min,
+                "{l}: {v} vs the run's {all}"
+            );
+        }
         assert!(n("misses") <= misses_at_end, "{v}");
         assert!(n("trial") <= 3, "{v}");
     }

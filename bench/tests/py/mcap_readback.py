@@ -5,6 +5,7 @@ run's report and CSV files:
 - the file is indexed (a summary with statistics and chunk indexes, which
   Foxglove uses to seek) and every channel has a JSON Schema;
 - message counts per topic equal the observer's counts in report.json;
+- the first state is trial 1's first tick (the observer was there from the start);
 - the first and last state equal the first and last rows of
   samples-state.csv, field by field and float by float (bit for bit).
 
@@ -55,6 +56,8 @@ def main(run_dir):
     for topic, n in want.items():
         if counts.get(topic, 0) != n:
             fail(f"{topic}: {counts.get(topic, 0)} messages, the observer counted {n}")
+    if (first["trial"], first["index"]) != (1, 0):
+        fail(f"the first state recorded is trial {first['trial']} tick {first['index']}: the observer missed the start")
     rows = list(csv.DictReader(open(f"{run_dir}/samples-state.csv")))
     for name, msg, row in (("first", first, rows[0]), ("last", last, rows[-1])):
         for key in ("seq", "trial", "index", "t_sched_ns", "t_wake_ns", "t_publish_ns", "flags", "misses"):
