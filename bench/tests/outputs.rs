@@ -49,7 +49,12 @@ fn python_with(module: &str, package: &str) -> bool {
     ok
 }
 
-fn run_python(script_name: &str, dir: &Path) {
+/// Runs a reader script of `tests/py` on a run folder, when python3 has
+/// `module` (else SKIP, or in CI a failure); the script's FAIL fails the test.
+fn check_with_python(module: &str, package: &str, script_name: &str, dir: &Path) {
+    if !python_with(module, package) {
+        return;
+    }
     let o = Command::new("python3")
         .arg(script(script_name))
         .arg(dir)
@@ -96,11 +101,21 @@ fn hdr_histograms_and_the_interval_log_read_in_hdrh_with_the_reports_percentiles
         for h in report[side]["histograms"].as_array().unwrap() {
             let name = h["name"].as_str().unwrap();
             let text = std::fs::read_to_string(dir.join(format!("{name}.hgrm"))).unwrap();
-            let total = format!(
-                "Total count    = {:>12}]",
-                h["summary"]["count"].as_u64().unwrap()
-            );
+            let count = h["summary"]["count"].as_u64().unwrap();
+            let total = format!("Total count    = {count:>12}]");
             assert!(text.contains(&total), "{name}.hgrm: {text}");
+            // The last row is the maximum (us), at percentile 1, with every value counted.
+            let last: Vec<&str> = text
+                .lines()
+                .rev()
+                .find(|l| !l.starts_with('#') && !l.trim().is_empty())
+                .unwrap()
+                .split_whitespace()
+                .collect();
+            let max_us = h["summary"]["max_ns"].as_u64().unwrap() as f64 / 1e3;
+            assert_eq!(last[0], format!("{max_us:.3}"), "{name}.hgrm: {text}");
+            assert_eq!(last[1], "1.000000000000", "{name}.hgrm: {text}");
+            assert_eq!(last[2], count.to_string(), "{name}.hgrm: {text}");
         }
     }
     assert!(dir.join("latency.hlog").exists());
@@ -108,9 +123,7 @@ fn hdr_histograms_and_the_interval_log_read_in_hdrh_with_the_reports_percentiles
         !dir.join("plant.hlog").exists(),
         "part logs are merged, then removed"
     );
-    if python_with("hdrh", "hdrhistogram") {
-        run_python("hdr_interop.py", &dir);
-    }
+    check_with_python("hdrh", "hdrhistogram", "hdr_interop.py", &dir);
 }
 
 #[test]
@@ -118,9 +131,7 @@ fn the_mcap_recording_reads_back_with_the_observers_counts_and_the_csvs_samples(
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (dir, report) = short_run("mcap", &[]);
     assert!(report["observer"]["states_logged"].as_u64().unwrap() > 0);
-    if python_with("mcap", "mcap") {
-        run_python("mcap_readback.py", &dir);
-    }
+    check_with_python("mcap", "mcap", "mcap_readback.py", &dir);
 }
 
 #[test]

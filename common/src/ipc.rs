@@ -673,67 +673,68 @@ pub fn telemetry_service(
         .map_err(iox("open or create the telemetry service"))
 }
 
-/// The plant's telemetry publisher, with the node it lives on (both stay
-/// on the housekeeping thread that made them).
-pub struct TelemetryPublisher {
+/// One end of a loop's telemetry: its port, with the node and the service
+/// it lives on (all three stay on the thread that made them).
+pub struct TelemetryEnd<P> {
     _node: Node<Svc>,
     _service: ps::PortFactory<Svc, TelemetrySnapshot, ()>,
-    publisher: Publisher<Svc, TelemetrySnapshot, ()>,
+    port: P,
+}
+
+/// The plant's end (its housekeeping thread).
+pub type TelemetryPublisher = TelemetryEnd<Publisher<Svc, TelemetrySnapshot, ()>>;
+/// A watcher's end (`bench watch`).
+pub type TelemetryWatcher = TelemetryEnd<Subscriber<Svc, TelemetrySnapshot, ()>>;
+
+impl<P> TelemetryEnd<P> {
+    /// A node named for `role`, the telemetry service of the configured
+    /// prefix (opened, or created), and the port `make` builds on it.
+    fn connect(
+        cfg: &Config,
+        role: &str,
+        make: impl FnOnce(&ps::PortFactory<Svc, TelemetrySnapshot, ()>) -> Result<P, IpcError>,
+    ) -> Result<Self, IpcError> {
+        let (node, _) = create_node(&cfg.services, role)?;
+        let service = telemetry_service(&node, &cfg.services.prefix)?;
+        let port = make(&service)?;
+        Ok(TelemetryEnd {
+            _node: node,
+            _service: service,
+            port,
+        })
+    }
 }
 
 impl TelemetryPublisher {
     /// Opens (or creates) the telemetry service of the configured prefix.
     pub fn open(cfg: &Config) -> Result<Self, IpcError> {
-        let (node, _) = create_node(&cfg.services, "plant-telemetry")?;
-        let service = telemetry_service(&node, &cfg.services.prefix)?;
-        let publisher = service
-            .publisher_builder()
-            .create()
-            .map_err(iox("telemetry publisher"))?;
-        Ok(TelemetryPublisher {
-            _node: node,
-            _service: service,
-            publisher,
+        Self::connect(cfg, "plant-telemetry", |s| {
+            s.publisher_builder()
+                .create()
+                .map_err(iox("telemetry publisher"))
         })
     }
 
     /// Publishes one snapshot (a full watcher's oldest one is overwritten).
     pub fn publish(&self, s: &TelemetrySnapshot) -> Result<(), IpcError> {
-        publish(&self.publisher, *s)
+        publish(&self.port, *s)
     }
-}
-
-/// A watcher of a loop's telemetry (`bench watch`).
-pub struct TelemetryWatcher {
-    _node: Node<Svc>,
-    _service: ps::PortFactory<Svc, TelemetrySnapshot, ()>,
-    subscriber: Subscriber<Svc, TelemetrySnapshot, ()>,
 }
 
 impl TelemetryWatcher {
     /// Attaches to the telemetry of the configured prefix.
     pub fn attach(cfg: &Config) -> Result<Self, IpcError> {
-        let (node, _) = create_node(&cfg.services, "bench-watch")?;
-        let service = telemetry_service(&node, &cfg.services.prefix)?;
-        let subscriber = service
-            .subscriber_builder()
-            .create()
-            .map_err(iox("telemetry subscriber"))?;
-        Ok(TelemetryWatcher {
-            _node: node,
-            _service: service,
-            subscriber,
+        Self::connect(cfg, "bench-watch", |s| {
+            s.subscriber_builder()
+                .create()
+                .map_err(iox("telemetry subscriber"))
         })
     }
 
     /// The newest snapshot received since the last call, if any.
     pub fn newest(&self) -> Result<Option<TelemetrySnapshot>, IpcError> {
         let mut newest = None;
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(iox("receive telemetry"))?
-        {
+        while let Some(s) = self.port.receive().map_err(iox("receive telemetry"))? {
             newest = Some(*s);
         }
         Ok(newest)
