@@ -22,9 +22,14 @@ pub const NONE: u64 = u64::MAX;
 /// Length of one interval of the log: one second of the loop's clock.
 pub const INTERVAL_NS: u64 = 1_000_000_000;
 
-/// Records per ring between a real-time thread and its drain thread
-/// (about 8 s at 1 kHz: the drain thread wakes every 20 ms).
-pub const RING_RECORDS: usize = 8192;
+/// Records per ring between a real-time thread and its drain thread: about
+/// 4 s at 1 kHz, while the drain thread wakes every 50 ms ([`DRAIN_POLL`]).
+/// Small on purpose: the real-time thread streams through the ring, so its
+/// size is cache the loop's own data loses.
+pub const RING_RECORDS: usize = 4096;
+
+/// How often a [`DrainThread`] wakes.
+pub const DRAIN_POLL: Duration = Duration::from_millis(50);
 
 /// `N` named histograms over one window of the loop's clock.
 pub struct IntervalSet<const N: usize> {
@@ -329,7 +334,7 @@ pub trait RecordSink: 'static {
     type Report: Send + 'static;
     /// One record, in order.
     fn take(&mut self, r: Self::Record);
-    /// Called every poll (about 20 ms), after the records of that poll,
+    /// Called every poll ([`DRAIN_POLL`]), after the records of that poll,
     /// with the records the real-time thread dropped so far (ring full).
     fn idle(&mut self, _dropped: u64) {}
     /// The thread is stopping and every record is taken: close what is open.
@@ -365,7 +370,7 @@ impl<R: Send + 'static> DrainThread<R> {
                 if stopping {
                     break;
                 }
-                std::thread::sleep(Duration::from_millis(20));
+                std::thread::sleep(DRAIN_POLL);
             }
             Some(sink.finish())
         })?;
