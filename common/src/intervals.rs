@@ -362,7 +362,8 @@ impl<R: Send + 'static> DrainThread<R> {
         let handle = crate::rt::spawn_housekeeping(name, cpus, move || {
             let mut sink = make();
             loop {
-                let stopping = flag.load(Ordering::Relaxed);
+                // Acquire: the records pushed before `stop` are visible below.
+                let stopping = flag.load(Ordering::Acquire);
                 while let Some(r) = rx.pop() {
                     sink.take(r);
                 }
@@ -382,14 +383,14 @@ impl<R: Send + 'static> DrainThread<R> {
 
     /// Drains what is left, finishes the sink and returns its report.
     pub fn stop(mut self) -> Option<R> {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.store(true, Ordering::Release);
         self.handle.take().and_then(|h| h.join().ok().flatten())
     }
 }
 
 impl<R: Send + 'static> Drop for DrainThread<R> {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
+        self.stop.store(true, Ordering::Release);
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }

@@ -126,9 +126,15 @@ impl<T: Send> Consumer<T> {
         self.shared.dropped.load(Ordering::Relaxed)
     }
 
-    /// True when the producer half is gone.
+    /// True when the producer half is gone; every item it pushed is then
+    /// visible to [`Consumer::pop`].
     pub fn producer_gone(&self) -> bool {
-        Arc::strong_count(&self.shared) == 1
+        let gone = Arc::strong_count(&self.shared) == 1;
+        if gone {
+            // Pairs with the release of the producer's drop of its Arc.
+            std::sync::atomic::fence(Ordering::Acquire);
+        }
+        gone
     }
 }
 

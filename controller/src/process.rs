@@ -739,14 +739,22 @@ fn reporter(
             keep: metrics_keep as usize,
         };
         loop {
-            let Some(r) = rx.pop() else {
-                if rx.producer_gone() {
-                    // A trial cut short at shutdown is neither reported nor checkpointed.
-                    rep.out.interval_log = intervals.finish(period_ns, &mut |_| {});
-                    return Ok(rep.out);
+            let r = match rx.pop() {
+                Some(r) => r,
+                None if !rx.producer_gone() => {
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
                 }
-                std::thread::sleep(Duration::from_millis(2));
-                continue;
+                // Gone: what it pushed between the pop above and leaving is
+                // visible now, and must not be lost.
+                None => match rx.pop() {
+                    Some(r) => r,
+                    None => {
+                        // A trial cut short at shutdown is neither reported nor checkpointed.
+                        rep.out.interval_log = intervals.finish(period_ns, &mut |_| {});
+                        return Ok(rep.out);
+                    }
+                },
             };
             if r.t_ns != 0 {
                 intervals.record(r.t_ns, &r.timings, &mut |_| {});
