@@ -149,6 +149,8 @@ const _: () = assert!(core::mem::size_of::<JointState>() == 96);
 const _: () = assert!(core::mem::align_of::<JointState>() == 8);
 const _: () = assert!(core::mem::size_of::<TorqueCommand>() == 56);
 const _: () = assert!(core::mem::align_of::<TorqueCommand>() == 8);
+const _: () = assert!(core::mem::size_of::<TelemetrySnapshot>() == 672);
+const _: () = assert!(core::mem::align_of::<TelemetrySnapshot>() == 8);
 
 /// The names of the iceoryx2 services of one loop, derived from the prefix.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -197,6 +199,10 @@ mod tests {
         unsafe {
             assert_eq!(JointState::type_name(), "puma_ilc::JointState::v2");
             assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v2");
+            assert_eq!(
+                TelemetrySnapshot::type_name(),
+                "puma_ilc::TelemetrySnapshot::v1"
+            );
         }
     }
 }
