@@ -3,12 +3,16 @@
 use common::config::ModelConfig;
 use nalgebra::Vector3;
 
+/// (q' / v_s)² past which the stiction term exp(−(q'/v_s)²) is negligible.
+const STICTION_NEGLIGIBLE_X2: f64 = 50.0;
+
 /// Friction parameters per joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Friction {
     coulomb: [f64; 3],
     viscous: [f64; 3],
-    stiction_velocity: f64,
+    /// 1 / stiction_velocity, so that each evaluation multiplies.
+    inv_stiction_velocity: f64,
     stiction_limit: [f64; 3],
 }
 
@@ -18,7 +22,7 @@ impl Friction {
         Friction {
             coulomb: cfg.coulomb,
             viscous: cfg.viscous,
-            stiction_velocity: cfg.stiction_velocity,
+            inv_stiction_velocity: 1.0 / cfg.stiction_velocity,
             stiction_limit: cfg.stiction_limit,
         }
     }
@@ -28,7 +32,7 @@ impl Friction {
         Friction {
             coulomb: [0.0; 3],
             viscous: [0.0; 3],
-            stiction_velocity: 0.1,
+            inv_stiction_velocity: 10.0,
             stiction_limit: [0.0; 3],
         }
     }
@@ -57,8 +61,15 @@ impl Friction {
             let d = self.classical(i, v);
             let k = self.stiction_limit[i];
             let ts = tau[i].clamp(-k, k);
-            let x = v / self.stiction_velocity;
-            out[i] = d + (ts - d) * (-(x * x)).exp();
+            let x = v * self.inv_stiction_velocity;
+            let x2 = x * x;
+            // Beyond x² = 50 the stiction term is below 2e-22 (ts − d): it
+            // vanishes in the sum with d (|d| ≥ Coulomb level), so skip exp.
+            out[i] = if x2 > STICTION_NEGLIGIBLE_X2 {
+                d
+            } else {
+                d + (ts - d) * (-x2).exp()
+            };
         }
         out
     }

@@ -20,21 +20,63 @@ pub struct Trig {
 }
 
 impl Trig {
-    /// Evaluates the trigonometric terms at `q`.
+    /// Evaluates the trigonometric terms at `q`: two `sin_cos`, and the sum
+    /// angle q2 + q3 from them by the addition formulas.
     #[inline]
     pub fn new(q: &Vector3<f64>) -> Self {
         let (s2, c2) = q[1].sin_cos();
         let (s3, c3) = q[2].sin_cos();
-        let (s23, c23) = (q[1] + q[2]).sin_cos();
+        Self::from_sin_cos(s2, c2, s3, c3)
+    }
+
+    #[inline]
+    fn from_sin_cos(s2: f64, c2: f64, s3: f64, c3: f64) -> Self {
         Trig {
             s2,
             c2,
             s3,
             c3,
-            s23,
-            c23,
+            s23: s2 * c3 + c2 * s3,
+            c23: c2 * c3 - s2 * s3,
         }
     }
+
+    /// The terms at q + (·, d2, d3), rotated from these ones. The RK4
+    /// stages lie within one sub-step of the state they start from, so the
+    /// offsets are tiny: sin and cos of an offset below [`Trig::SMALL`]
+    /// come from their Taylor series to the 9th order (truncation below
+    /// 1e-20), with no library call; a larger offset (never in a sane run)
+    /// takes `sin_cos`.
+    #[inline]
+    pub fn rotated(&self, d2: f64, d3: f64) -> Self {
+        let (sd2, cd2) = small_sin_cos(d2);
+        let (sd3, cd3) = small_sin_cos(d3);
+        Self::from_sin_cos(
+            self.s2 * cd2 + self.c2 * sd2,
+            self.c2 * cd2 - self.s2 * sd2,
+            self.s3 * cd3 + self.c3 * sd3,
+            self.c3 * cd3 - self.s3 * sd3,
+        )
+    }
+
+    /// Largest offset [`Trig::rotated`] expands in series (rad).
+    pub const SMALL: f64 = 0.01;
+}
+
+/// (sin x, cos x): Taylor series for |x| < [`Trig::SMALL`], else `sin_cos`.
+#[inline]
+fn small_sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() >= Trig::SMALL {
+        return x.sin_cos();
+    }
+    // Horner form with the coefficients 1/n! as constants (no division).
+    // |x| < 0.01: the first omitted terms are below x^10/10! < 3e-27.
+    const S: [f64; 4] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0];
+    const C: [f64; 4] = [-1.0 / 2.0, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0];
+    let x2 = x * x;
+    let s = x * (1.0 + x2 * (S[0] + x2 * (S[1] + x2 * (S[2] + x2 * S[3]))));
+    let c = 1.0 + x2 * (C[0] + x2 * (C[1] + x2 * (C[2] + x2 * C[3])));
+    (s, c)
 }
 
 /// Inertia matrix M(q) (symmetric, positive definite).
@@ -114,6 +156,57 @@ pub fn gravity(t: &Trig) -> Vector3<f64> {
         -37.2 * c2 - 8.4 * s23 + 1.02 * s2,
         -8.4 * s23 + 0.25 * c23,
     )
+}
+
+/// The Coriolis and centrifugal torque C(q, q') q', without forming C:
+/// Σ_jk Γ_ijk q'_j q'_k = (Ṁ q')_i − ½ q'ᵀ (∂M/∂q_i) q', with
+/// Ṁ = Σ_k ∂M/∂q_k q'_k (∂M/∂q1 = 0). Equal to `coriolis(t, qd) * qd`
+/// up to rounding, for a quarter of the work.
+#[inline]
+pub fn coriolis_torque(t: &Trig, qd: &Vector3<f64>) -> Vector3<f64> {
+    let [_, d2, d3] = mass_matrix_partials(t);
+    let (v1, v2, v3) = (qd[0], qd[1], qd[2]);
+    // Ṁ, symmetric: entries of d2 and d3 weighted by q'2 and q'3.
+    let md = |i: usize, j: usize| d2[(i, j)] * v2 + d3[(i, j)] * v3;
+    let quad = |d: &Matrix3<f64>| {
+        d[(0, 0)] * v1 * v1
+            + d[(1, 1)] * v2 * v2
+            + d[(2, 2)] * v3 * v3
+            + 2.0 * (d[(0, 1)] * v1 * v2 + d[(0, 2)] * v1 * v3 + d[(1, 2)] * v2 * v3)
+    };
+    Vector3::new(
+        md(0, 0) * v1 + md(0, 1) * v2 + md(0, 2) * v3,
+        md(1, 0) * v1 + md(1, 1) * v2 + md(1, 2) * v3 - 0.5 * quad(&d2),
+        md(2, 0) * v1 + md(2, 1) * v2 + md(2, 2) * v3 - 0.5 * quad(&d3),
+    )
+}
+
+/// Solves M x = b for a symmetric positive definite 3×3 M by its adjugate
+/// (one division, and independent products instead of a chain of pivots);
+/// `None` unless M passes Sylvester's test (positive leading minors). M of
+/// this arm has a condition number below 8, so the adjugate loses nothing
+/// measurable against a factorisation (the test compares with Cholesky).
+#[inline]
+pub fn solve_spd3(m: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let (a, b_, c) = (m[(0, 0)], m[(0, 1)], m[(0, 2)]);
+    let (d, e, f) = (m[(1, 1)], m[(1, 2)], m[(2, 2)]);
+    // Cofactors of the symmetric matrix [a b c; b d e; c e f].
+    let c11 = d * f - e * e;
+    let c12 = c * e - b_ * f;
+    let c13 = b_ * e - c * d;
+    let c22 = a * f - c * c;
+    let c23 = b_ * c - a * e;
+    let c33 = a * d - b_ * b_;
+    let det = a * c11 + b_ * c12 + c * c13;
+    if !(a > 0.0 && c33 > 0.0 && det > 0.0) {
+        return None;
+    }
+    let inv = 1.0 / det;
+    Some(Vector3::new(
+        (c11 * b[0] + c12 * b[1] + c13 * b[2]) * inv,
+        (c12 * b[0] + c22 * b[1] + c23 * b[2]) * inv,
+        (c13 * b[0] + c23 * b[1] + c33 * b[2]) * inv,
+    ))
 }
 
 /// Jacobian ∂G/∂q (used to bound the gravity term in the stability report).
@@ -211,6 +304,65 @@ mod tests {
             let d = mass_matrix_partials(&t);
             let n = (d[0] * qd[0] + d[1] * qd[1] + d[2] * qd[2]) - 2.0 * coriolis(&t, &qd);
             proptest::prop_assert!((n + n.transpose()).abs().max() < 1e-11);
+        }
+    }
+
+    #[test]
+    fn coriolis_torque_equals_the_matrix_times_the_velocity() {
+        let vels = [
+            Vector3::new(1.0, -2.0, 0.5),
+            Vector3::new(-3.0, 0.7, 4.0),
+            Vector3::new(12.0, 1.2, 4.9),
+        ];
+        for q in grid().step_by(3) {
+            let t = Trig::new(&q);
+            for qd in &vels {
+                let want = coriolis(&t, qd) * qd;
+                let got = coriolis_torque(&t, qd);
+                let err = (got - want).abs().max() / want.abs().max().max(1.0);
+                assert!(err < 1e-13, "C q' at {q:?}, {qd:?}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn direct_solve_equals_cholesky_and_refuses_an_indefinite_matrix() {
+        let b = Vector3::new(3.0, -1.0, 7.5);
+        for q in grid().step_by(5) {
+            let m = mass_matrix(&Trig::new(&q));
+            let want = m.cholesky().unwrap().solve(&b);
+            let got = solve_spd3(&m, &b).unwrap();
+            assert!(
+                (got - want).abs().max() < 1e-13 * want.abs().max(),
+                "{got} vs {want}"
+            );
+        }
+        let mut m = mass_matrix(&Trig::new(&Vector3::new(0.0, 0.3, 0.2)));
+        m[(2, 2)] = -1.0;
+        assert_eq!(solve_spd3(&m, &b), None);
+        m[(0, 0)] = f64::NAN;
+        assert_eq!(solve_spd3(&m, &b), None);
+    }
+
+    #[test]
+    fn rotated_trig_equals_direct_evaluation() {
+        for q in grid().step_by(4) {
+            let base = Trig::new(&q);
+            for (d2, d3) in [(1e-4, -3e-4), (-0.009, 0.0099), (0.0, 0.0), (0.5, -2.0)] {
+                let got = base.rotated(d2, d3);
+                let want = Trig::new(&Vector3::new(q[0], q[1] + d2, q[2] + d3));
+                let pairs = [
+                    (got.s2, want.s2),
+                    (got.c2, want.c2),
+                    (got.s3, want.s3),
+                    (got.c3, want.c3),
+                    (got.s23, want.s23),
+                    (got.c23, want.c23),
+                ];
+                for (g, w) in pairs {
+                    assert!((g - w).abs() < 1e-15, "{g} vs {w} at {q:?} + ({d2}, {d3})");
+                }
+            }
         }
     }
 

@@ -3,7 +3,7 @@
 //! evaluated at each stage's velocity).
 
 use crate::friction::Friction;
-use crate::model::{coriolis, gravity, mass_matrix, Trig};
+use crate::model::{coriolis_torque, gravity, mass_matrix, solve_spd3, Trig};
 use common::config::ModelConfig;
 use common::DesiredSample;
 use nalgebra::Vector3;
@@ -73,25 +73,36 @@ impl ArmDynamics {
         s: &ArmState,
         tau: &Vector3<f64>,
     ) -> Result<Vector3<f64>, PlantError> {
+        self.acceleration_at(&Trig::new(&s.q), s, tau)
+    }
+
+    /// [`ArmDynamics::acceleration`] with the trigonometry of `s.q` given:
+    /// M, C q' and G all read the one `Trig`, and the 3×3 system is solved
+    /// directly ([`solve_spd3`]).
+    #[inline]
+    fn acceleration_at(
+        &self,
+        t: &Trig,
+        s: &ArmState,
+        tau: &Vector3<f64>,
+    ) -> Result<Vector3<f64>, PlantError> {
         if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
             return Err(PlantError::NonFiniteState {
                 q: s.q.into(),
                 qd: s.qd.into(),
             });
         }
-        let t = Trig::new(&s.q);
-        let m = mass_matrix(&t);
-        let mut rhs = tau - coriolis(&t, &s.qd) * s.qd - self.friction.revised(&s.qd, tau);
+        let mut rhs = tau - coriolis_torque(t, &s.qd) - self.friction.revised(&s.qd, tau);
         if self.gravity {
-            rhs -= gravity(&t);
+            rhs -= gravity(t);
         }
-        let chol = m
-            .cholesky()
-            .ok_or(PlantError::MassMatrixNotPositiveDefinite { q: s.q.into() })?;
-        Ok(chol.solve(&rhs))
+        solve_spd3(&mass_matrix(t), &rhs)
+            .ok_or(PlantError::MassMatrixNotPositiveDefinite { q: s.q.into() })
     }
 
-    /// One classical RK4 step of length `h` with the torque held.
+    /// One classical RK4 step of length `h` with the torque held. The
+    /// trigonometry is evaluated once, at the step's start; each later
+    /// stage rotates it by its small offset ([`Trig::rotated`]).
     #[inline]
     pub fn rk4_step(
         &self,
@@ -99,26 +110,25 @@ impl ArmDynamics {
         tau: &Vector3<f64>,
         h: f64,
     ) -> Result<ArmState, PlantError> {
+        let t1 = Trig::new(&s.q);
+        let stage = |dq: Vector3<f64>, dqd: Vector3<f64>| {
+            let st = ArmState {
+                q: s.q + dq,
+                qd: s.qd + dqd,
+            };
+            (t1.rotated(dq[1], dq[2]), st)
+        };
         let k1v = s.qd;
-        let k1a = self.acceleration(s, tau)?;
-        let s2 = ArmState {
-            q: s.q + k1v * (h / 2.0),
-            qd: s.qd + k1a * (h / 2.0),
-        };
+        let k1a = self.acceleration_at(&t1, s, tau)?;
+        let (t2, s2) = stage(k1v * (h / 2.0), k1a * (h / 2.0));
         let k2v = s2.qd;
-        let k2a = self.acceleration(&s2, tau)?;
-        let s3 = ArmState {
-            q: s.q + k2v * (h / 2.0),
-            qd: s.qd + k2a * (h / 2.0),
-        };
+        let k2a = self.acceleration_at(&t2, &s2, tau)?;
+        let (t3, s3) = stage(k2v * (h / 2.0), k2a * (h / 2.0));
         let k3v = s3.qd;
-        let k3a = self.acceleration(&s3, tau)?;
-        let s4 = ArmState {
-            q: s.q + k3v * h,
-            qd: s.qd + k3a * h,
-        };
+        let k3a = self.acceleration_at(&t3, &s3, tau)?;
+        let (t4, s4) = stage(k3v * h, k3a * h);
         let k4v = s4.qd;
-        let k4a = self.acceleration(&s4, tau)?;
+        let k4a = self.acceleration_at(&t4, &s4, tau)?;
         Ok(ArmState {
             q: s.q + (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (h / 6.0),
             qd: s.qd + (k1a + k2a * 2.0 + k3a * 2.0 + k4a) * (h / 6.0),

@@ -10,6 +10,7 @@
 use crate::cli::ConfigArgs;
 use anyhow::Context;
 use common::clock::{self, Wake};
+use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
@@ -107,6 +108,13 @@ pub struct PingPongArgs {
     /// How long to measure (s).
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub duration: f64,
+    /// Measure the minimal program instead: raw iceoryx2 only, none of the
+    /// project's IPC code (the honest transport floor).
+    #[arg(long)]
+    pub minimal: bool,
+    /// With `--minimal`: how it waits.
+    #[arg(long, value_enum, default_value = "timed-wait", requires = "minimal")]
+    pub minimal_wait: crate::minimal::MinimalWait,
 }
 
 /// Arguments of the hidden `bench pingpong-peer`.
@@ -163,8 +171,10 @@ pub fn measure_pingpong(
             let period = pp.period_ns();
             let ticks = ((duration_s * 1e9) as u64 / period).max(1);
             let fd = ipc::listener_fd(&ports.torque_listener);
+            let mut timer = DeadlineTimer::new()?;
             let mut h = LatencyHistogram::new();
             let t0 = (clock::now_ns() / period + 5) * period;
+            timer.arm_periodic(t0 + period, period)?; // as the plant arms it
             for seq in 0..ticks {
                 let t = t0 + seq * period;
                 while clock::now_ns() < t {
@@ -174,6 +184,8 @@ pub fn measure_pingpong(
                         break;
                     }
                 }
+                let deadline = t + period;
+                timer.clear_expired();
                 let t_pub = clock::now_ns();
                 ipc::send(
                     &ports.state_pub,
@@ -184,7 +196,6 @@ pub fn measure_pingpong(
                         ..Default::default()
                     },
                 )?;
-                let deadline = t + period;
                 'wait: loop {
                     while let Ok(Some(c)) = ports.torque_sub.receive() {
                         if c.seq == seq {
@@ -196,8 +207,10 @@ pub fn measure_pingpong(
                     if now >= deadline {
                         break;
                     }
-                    if clock::wait_readable(fd, deadline - now) == Wake::Ready {
-                        ipc::drain_listener(&ports.torque_listener);
+                    match timer.wait_readable(fd) {
+                        Wake::Ready => ipc::drain_listener(&ports.torque_listener),
+                        Wake::TimedOut => _ = timer.clear_expired(),
+                        Wake::Interrupted => {}
                     }
                 }
             }
@@ -228,8 +241,11 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
     let fd = ipc::listener_fd(&ports.state_listener);
+    let mut timer = DeadlineTimer::new()?;
     loop {
-        if clock::wait_readable(fd, 2_000_000_000) == Wake::TimedOut {
+        // Armed after the answer, as the controller arms it.
+        timer.arm_at(clock::now_ns() + 2_000_000_000);
+        if timer.wait_readable(fd) == Wake::TimedOut {
             anyhow::bail!("no ping for 2 s");
         }
         ipc::drain_listener(&ports.state_listener);
@@ -255,11 +271,24 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
 /// Runs `bench pingpong`.
 pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
     let cfg = args.config.load(&[])?;
+    let what = if args.minimal {
+        format!(
+            "minimal raw iceoryx2 program, wait {}",
+            args.minimal_wait.name()
+        )
+    } else {
+        "the project's services and ports".to_string()
+    };
     println!(
-        "pingpong: iceoryx2 publish+notify round trip between two processes, period {} us, cpus {}/{}, {} s",
+        "pingpong: iceoryx2 publish+notify round trip between two processes ({what}), period {} us, cpus {}/{}, {} s",
         cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.controller_cpu, args.duration
     );
-    let h = measure_pingpong(&cfg, &args.config.to_args(&[]), args.duration)?;
+    let cfg_args = args.config.to_args(&[]);
+    let h = if args.minimal {
+        crate::minimal::measure_minimal(&cfg, &cfg_args, args.duration, args.minimal_wait)?
+    } else {
+        measure_pingpong(&cfg, &cfg_args, args.duration)?
+    };
     print!("{}", crate::report::histogram_table(&[h], None));
     Ok(())
 }

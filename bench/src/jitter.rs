@@ -122,6 +122,18 @@ pub struct Ratios {
     pub state_to_torque_p50_over_pingpong: f64,
     /// state-to-torque p99 / ping-pong p99.
     pub state_to_torque_p99_over_pingpong: f64,
+    /// state-to-torque p99.9 / ping-pong p99.9.
+    #[serde(default)]
+    pub state_to_torque_p999_over_pingpong: f64,
+    /// state-to-torque p50 / minimal ping-pong p50 (`bench pingpong --minimal`).
+    #[serde(default)]
+    pub state_to_torque_p50_over_minimal: f64,
+    /// state-to-torque p99 / minimal ping-pong p99.
+    #[serde(default)]
+    pub state_to_torque_p99_over_minimal: f64,
+    /// state-to-torque p99.9 / minimal ping-pong p99.9.
+    #[serde(default)]
+    pub state_to_torque_p999_over_minimal: f64,
 }
 
 /// Counts over thresholds, per histogram.
@@ -157,8 +169,13 @@ pub struct JitterReport {
     /// Both floors' wake-latency tails per window (before, then after).
     #[serde(default)]
     pub floor_tails: WindowTails,
-    /// iceoryx2 ping-pong round trip (transport floor).
+    /// iceoryx2 ping-pong round trip through the project's services, ports and wait.
     pub pingpong: StoredHistogram,
+    /// The minimal raw iceoryx2 ping-pong's round trip (`bench pingpong
+    /// --minimal`): the honest transport floor. Absent from reports made
+    /// before it existed.
+    #[serde(default)]
+    pub minimal_pingpong: Option<StoredHistogram>,
     /// The real cyclictest, when asked for and installed.
     pub cyclictest: Option<StoredHistogram>,
     /// Why cyclictest did not run, when asked for.
@@ -178,6 +195,7 @@ impl JitterReport {
     /// Every histogram of the report (floors first).
     pub fn histograms(&self) -> Vec<StoredHistogram> {
         let mut v = vec![self.floor.clone(), self.pingpong.clone()];
+        v.extend(self.minimal_pingpong.clone());
         v.extend(self.cyclictest.clone());
         v.extend(run::histograms(&self.run));
         v
@@ -302,6 +320,13 @@ pub fn measure(
     let before = floor::measure_floor(&cfg, s.floor_s)?;
     say(&format!("ping-pong: {:.0} s", s.floor_s));
     let pingpong = floor::measure_pingpong(&cfg, &cfg_args, s.floor_s)?;
+    say(&format!("minimal ping-pong: {:.0} s", s.floor_s));
+    let minimal = crate::minimal::measure_minimal(
+        &cfg,
+        &cfg_args,
+        s.floor_s,
+        crate::minimal::MinimalWait::TimedWait,
+    )?;
     let (cyclictest, cyclictest_note) = if s.cyclictest {
         say(&format!("cyclictest: {:.0} s", s.floor_s));
         match cyclictest::run_cyclictest(&cfg, s.floor_s) {
@@ -352,9 +377,13 @@ pub fn measure(
         plant_wake_window_p99_over_floor: window_ratio(&lr.report, &floor_tails),
         state_to_torque_p50_over_pingpong: ratio(s2t.p50_ns, pingpong.summary.p50_ns),
         state_to_torque_p99_over_pingpong: ratio(s2t.p99_ns, pingpong.summary.p99_ns),
+        state_to_torque_p999_over_pingpong: ratio(s2t.p999_ns, pingpong.summary.p999_ns),
+        state_to_torque_p50_over_minimal: ratio(s2t.p50_ns, minimal.summary.p50_ns),
+        state_to_torque_p99_over_minimal: ratio(s2t.p99_ns, minimal.summary.p99_ns),
+        state_to_torque_p999_over_minimal: ratio(s2t.p999_ns, minimal.summary.p999_ns),
     };
     let deadline_ns = cfg.plant.deadline_us * 1000;
-    let mut all = vec![floor.clone(), pingpong.clone()];
+    let mut all = vec![floor.clone(), pingpong.clone(), minimal.clone()];
     all.extend(cyclictest.clone());
     all.extend(hists.iter().cloned());
     let thresholds = all
@@ -380,6 +409,7 @@ pub fn measure(
         floor,
         floor_tails,
         pingpong,
+        minimal_pingpong: Some(minimal),
         cyclictest,
         cyclictest_note,
         run: lr.report,
@@ -400,6 +430,7 @@ pub fn summary_text(r: &JitterReport) -> String {
         r.load.detail
     ));
     let mut rows = vec![r.pingpong.clone()];
+    rows.extend(r.minimal_pingpong.clone());
     rows.extend(r.cyclictest.clone());
     rows.extend(run::histograms(&r.run));
     s.push_str(&report::histogram_table(&rows, Some(&r.floor)));
@@ -415,6 +446,15 @@ pub fn summary_text(r: &JitterReport) -> String {
         r.ratios.state_to_torque_p50_over_pingpong,
         r.ratios.state_to_torque_p99_over_pingpong
     ));
+    if r.minimal_pingpong.is_some() {
+        s.push_str(&format!(
+            "state-to-torque p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x the minimal iceoryx2 ping-pong (p99.9 {:.2}x the project's)\n",
+            r.ratios.state_to_torque_p50_over_minimal,
+            r.ratios.state_to_torque_p99_over_minimal,
+            r.ratios.state_to_torque_p999_over_minimal,
+            r.ratios.state_to_torque_p999_over_pingpong,
+        ));
+    }
     s.push_str(&format!(
         "{:<26} {:>8} {:>8} {:>10}\n",
         "over thresholds", ">100us", ">500us", ">deadline"
@@ -443,6 +483,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
         serde_json::to_string_pretty(r).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"));
     put("report.json", json.as_bytes());
     let mut cols = vec![r.floor.clone(), r.pingpong.clone()];
+    cols.extend(r.minimal_pingpong.clone());
     cols.extend(
         run::histograms(&r.run)
             .into_iter()
@@ -455,6 +496,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
     // The floors' percentile distributions beside the loop's (`floor.hgrm`, ...).
     let floors: Vec<_> = [&r.floor, &r.pingpong]
         .into_iter()
+        .chain(r.minimal_pingpong.as_ref())
         .chain(r.cyclictest.as_ref())
         .cloned()
         .collect();

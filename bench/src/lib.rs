@@ -16,6 +16,7 @@ pub mod icount;
 pub mod jitter;
 pub mod load;
 pub mod machine;
+pub mod minimal;
 pub mod observer;
 pub mod offline;
 pub mod plots;

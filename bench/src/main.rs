@@ -59,6 +59,9 @@ enum Command {
     /// The ping-pong's peer process (started by `bench pingpong`).
     #[command(hide = true)]
     PingpongPeer(bench::floor::PeerArgs),
+    /// The minimal ping-pong's peer process (started by `bench pingpong --minimal`).
+    #[command(hide = true)]
+    PingpongMinimalPeer(bench::minimal::MinimalPeerArgs),
 }
 
 fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
@@ -104,5 +107,6 @@ fn main() -> ExitCode {
         Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
         Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
         Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),
+        Command::PingpongMinimalPeer(a) => exit_for(bench::minimal::run_minimal_peer(a).map(|_| 0)),
     }
 }

@@ -16,7 +16,7 @@ pub fn now_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-fn timespec(ns: u64) -> libc::timespec {
+pub(crate) fn timespec(ns: u64) -> libc::timespec {
     libc::timespec {
         tv_sec: (ns / 1_000_000_000) as libc::time_t,
         tv_nsec: (ns % 1_000_000_000) as libc::c_long,
@@ -52,26 +52,6 @@ pub fn sleep_until(deadline_ns: u64) -> Wake {
         Wake::Interrupted
     } else {
         Wake::Ready
-    }
-}
-
-/// Waits until `fd` is readable or `timeout_ns` passes, with `ppoll`, whose
-/// timeout has nanosecond resolution (iceoryx2's `timed_wait` rounds to the
-/// scheduler tick).
-#[inline]
-pub fn wait_readable(fd: i32, timeout_ns: u64) -> Wake {
-    let mut pfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    let ts = timespec(timeout_ns);
-    // SAFETY: one valid pollfd; valid timespec; no signal mask change.
-    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    match rc {
-        r if r > 0 => Wake::Ready,
-        0 => Wake::TimedOut,
-        _ => Wake::Interrupted,
     }
 }
 

@@ -227,6 +227,10 @@ pub enum OnControllerLoss {
 pub struct PlantConfig {
     /// Deadline D after the tick (us), at most the period.
     pub deadline_us: u64,
+    /// Polls for the torque this long after publishing before blocking (us,
+    /// below the deadline), when plant and controller are pinned to
+    /// different cores ([`Config::plant_poll_ns`]).
+    pub poll_us: u64,
     /// Fallback torque on a miss.
     pub fallback: Fallback,
     /// Misses in a row that get `fallback`; after them the brake takes over
@@ -393,7 +397,7 @@ raw_mirror!(RawController => ControllerConfig {
     hybrid_early_us: u64, watchdog_ms: u64,
 });
 raw_mirror!(RawPlant => PlantConfig {
-    deadline_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
+    deadline_us: u64, poll_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
     torque_limit: JointVec, peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
 });
 raw_mirror!(RawRt => RtConfig {
@@ -533,6 +537,19 @@ impl Config {
         self.task.period_us * 1000
     }
 
+    /// How long the plant polls for the torque before it blocks (ns):
+    /// `plant.poll-us`, but only when plant and controller are pinned to
+    /// different cores. On a shared core the plant, at the higher priority,
+    /// would spin while the controller waits for the core.
+    pub fn plant_poll_ns(&self) -> u64 {
+        let (p, c) = (self.rt.plant_cpu, self.rt.controller_cpu);
+        if p >= 0 && c >= 0 && p != c {
+            self.plant.poll_us * 1000
+        } else {
+            0
+        }
+    }
+
     /// Checks every rule; returns all violations at once.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let mut errs = Vec::new();
@@ -650,6 +667,13 @@ impl Config {
                 "plant.deadline-us",
                 p.deadline_us.to_string(),
                 &format!("must not exceed task.period-us ({})", t.period_us),
+            );
+        }
+        if p.deadline_us > 0 && p.poll_us > 0 && p.poll_us >= p.deadline_us {
+            bad(
+                "plant.poll-us",
+                p.poll_us.to_string(),
+                &format!("must be below plant.deadline-us ({})", p.deadline_us),
             );
         }
         finite_vec(&mut bad, "plant.brake-gain", &p.brake_gain, true);
@@ -1183,6 +1207,14 @@ mod tests {
             &["controller.watchdog-ms", "longer than task.period-us"],
         ),
         ("plant.deadline-us=0", &["plant.deadline-us", "at least 1"]),
+        (
+            "plant.poll-us=1000",
+            &[
+                "plant.poll-us",
+                "1000",
+                "must be below plant.deadline-us (1000)",
+            ],
+        ),
         (
             "plant.deadline-us=1500",
             &["plant.deadline-us", "must not exceed task.period-us (1000)"],

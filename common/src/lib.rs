@@ -7,6 +7,7 @@ pub mod alloc_count;
 pub mod cli;
 pub mod clock;
 pub mod config;
+pub mod deadline;
 pub mod exit;
 pub mod fsutil;
 pub mod ftrace;

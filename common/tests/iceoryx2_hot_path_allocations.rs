@@ -27,6 +27,7 @@ fn hot_path_calls_measured() {
     let plant = PlantPorts::new(&services).unwrap();
     let ctrl = ControllerPorts::new(&services, &cfg.services.prefix).unwrap();
     let n = 1000u64;
+    let mut timer = common::deadline::DeadlineTimer::new().unwrap();
     let mut totals = [0u64; 6];
     for i in 0..n {
         let (_, a) = count_allocations(|| {
@@ -40,11 +41,9 @@ fn hot_path_calls_measured() {
             .unwrap()
         });
         let (_, b) = count_allocations(|| plant.state_notifier.notify().unwrap());
+        timer.arm_at(common::clock::now_ns() + 1_000_000);
         let (_, c) = count_allocations(|| {
-            std::hint::black_box(common::clock::wait_readable(
-                ipc::listener_fd(&ctrl.state_listener),
-                1_000_000,
-            ));
+            std::hint::black_box(timer.wait_readable(ipc::listener_fd(&ctrl.state_listener)));
             ipc::drain_listener(&ctrl.state_listener)
         });
         let (got, d) = count_allocations(|| ctrl.state_sub.receive().unwrap().map(|s| *s));

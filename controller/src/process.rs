@@ -22,6 +22,7 @@ use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::config::{LearningMode, WaitStrategy};
+use common::deadline::DeadlineTimer;
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
@@ -394,13 +395,21 @@ struct Waiter {
     fd: i32,
     early_ns: u64,
     period_ns: u64,
+    /// The event wait's deadline (common::deadline): no timer on the wake path.
+    timer: DeadlineTimer,
 }
 
 impl Waiter {
+    /// The event wait's deadline from `now`: `give_up_at`, capped so that a
+    /// signal that raced the wait is seen within 10 periods.
+    fn event_deadline(&self, now: u64, give_up_at: u64) -> u64 {
+        give_up_at.min(now + 10 * self.period_ns.max(1_000_000))
+    }
+
     /// Waits for the next state until `give_up_at` (CLOCK_MONOTONIC ns).
     #[inline]
     fn wait(
-        &self,
+        &mut self,
         ports: &ControllerPorts,
         give_up_at: u64,
         expected_at: Option<u64>,
@@ -413,6 +422,11 @@ impl Waiter {
                     let _ = clock::sleep_until(wake);
                 }
             }
+        }
+        if self.strategy == WaitStrategy::Event {
+            // Armed now, while the peer computes: off the latency path.
+            let until = self.event_deadline(clock::now_ns(), give_up_at);
+            self.timer.arm_at(until);
         }
         let mut polls = 0u32;
         loop {
@@ -428,9 +442,11 @@ impl Waiter {
                     if now >= give_up_at {
                         return Waited::Lost;
                     }
-                    // ppoll's timeout is exact; cap it so that signals are seen promptly.
-                    let timeout = (give_up_at - now).min(10 * self.period_ns.max(1_000_000));
-                    if clock::wait_readable(self.fd, timeout) == Wake::Ready {
+                    if self.timer.armed_at().is_none_or(|a| a <= now) {
+                        let until = self.event_deadline(now, give_up_at);
+                        self.timer.arm_at(until);
+                    }
+                    if self.timer.wait_readable(self.fd) == Wake::Ready {
                         alloc_count::in_ipc(|| ipc::drain_listener(&ports.state_listener));
                     }
                 }
@@ -1036,11 +1052,14 @@ fn run_loop(
     let ticks = cfg.ticks_per_trial() as u32;
     let watchdog_ns = cfg.controller.watchdog_ms * 1_000_000;
     let period_ns = cfg.period_ns();
-    let waiter = Waiter {
+    let mut waiter = Waiter {
         strategy: cfg.controller.wait,
         fd: ipc::listener_fd(&ports.state_listener),
         early_ns: cfg.controller.hybrid_early_us * 1000,
         period_ns,
+        timer: DeadlineTimer::new().map_err(|e| {
+            ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
+        })?,
     };
     let mut wake = LatencyHistogram::new();
     let mut compute = LatencyHistogram::new();

@@ -672,6 +672,7 @@ fn run_loop(
     let period_ns = cfg.period_ns();
     let period_s = cfg.period_s();
     let deadline_ns = cfg.plant.deadline_us * 1000;
+    let poll_ns = cfg.plant_poll_ns();
     let traj = Trajectory::new(&cfg.trajectory);
     let start = traj.at(0.0);
     let mut plant = Plant::new(&cfg.model);
@@ -683,6 +684,8 @@ fn run_loop(
     let mut window = StatusWindow::new();
     let mut stats = CycleStats::new();
     let torque_fd = ipc::listener_fd(&ports.torque_listener);
+    let mut deadline_timer = common::deadline::DeadlineTimer::new()
+        .map_err(|e| ProcessError::Other(format!("creating the deadline timer (timerfd): {e}")))?;
     let limit = cfg.plant.torque_limit;
     let brake = cfg.plant.brake_gain;
     let wait_policy = cfg.plant.on_controller_loss == OnControllerLoss::Wait;
@@ -712,6 +715,10 @@ fn run_loop(
     // tracefs (milliseconds; a trace of `--break-us` showed the first tick
     // 9 ms late when the clock started before it).
     let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
+    // The torque wait's deadline, on the ticks' grid (common::deadline).
+    deadline_timer
+        .arm_periodic(t0 + deadline_ns, period_ns)
+        .map_err(|e| ProcessError::Other(format!("arming the deadline timer: {e}")))?;
     let mut seq = 0u64;
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
@@ -798,10 +805,13 @@ fn run_loop(
             flags,
             misses: stats.missed.min(u32::MAX as u64) as u32,
         };
+        // The last tick's deadline expiry (at this tick's wake-up by default).
+        deadline_timer.clear_expired();
         // 2. Publish and notify.
         ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
         let deadline = t_sched + deadline_ns;
+        let poll_until = t_published + poll_ns;
 
         // 3. Wait for the answer to this seq until the deadline.
         let mut accepted: Option<(TorqueCommand, u64)> = None;
@@ -853,8 +863,18 @@ fn run_loop(
                 if now >= deadline || peer_left || (holding && start_next.is_some()) {
                     break;
                 }
-                if clock::wait_readable(torque_fd, deadline - now) == Wake::Ready {
-                    alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener));
+                if now < poll_until {
+                    // plant.poll-us: the answer may come before a wake-up would.
+                    std::hint::spin_loop();
+                    continue;
+                }
+                match deadline_timer.wait_readable(torque_fd) {
+                    Wake::Ready => {
+                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener))
+                    }
+                    // An earlier tick's expiry, seen late: forget it, wait on.
+                    Wake::TimedOut => _ = deadline_timer.clear_expired(),
+                    Wake::Interrupted => {}
                 }
             }
         }

@@ -1,0 +1,374 @@
+//! `bench pingpong --minimal`: the honest transport floor. Two processes,
+//! raw iceoryx2 only: one publish-subscribe and one event service per
+//! direction, created with iceoryx2's defaults; each side sends with
+//! `loan_uninit` → `write_payload` → `send` → `notify` and waits with
+//! `Listener::timed_wait`, then `Subscriber::receive`. None of the project's
+//! IPC code (services, ports, waits) is on this path; only the thread's
+//! real-time setup is shared, so that both sides run exactly as plant and
+//! controller do (core, SCHED_FIFO priority, locked memory, DMA latency).
+//!
+//! `--minimal-wait` swaps the wait, an ablation inside one program:
+//! - `ppoll`: `ppoll` with a timeout on the listener's descriptor, then
+//!   `try_wait` (the loop's wait before issue 14);
+//! - `ppoll-no-timeout`: the same with no timeout (no deadline at all);
+//! - `deadline-timer`: the loop's wait today (`common::deadline`).
+
+use anyhow::Context;
+use common::clock::{self, Wake};
+use common::deadline::DeadlineTimer;
+use common::rt::{self, RtRequest};
+use common::stats::{LatencyHistogram, StoredHistogram};
+use common::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// Name of the minimal ping-pong's round-trip histogram.
+pub const MINIMAL_RTT: &str = "minimal_pingpong_round_trip";
+
+/// The ping: the size of the loop's `JointState` (96 bytes).
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("puma_ilc::MinimalPing::v1")]
+#[repr(C)]
+pub struct MinimalPing {
+    /// Round-trip number.
+    pub seq: u64,
+    /// Padding to the loop's state size.
+    pub pad: [u64; 11],
+}
+
+/// The pong: the size of the loop's `TorqueCommand` (56 bytes).
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[type_name("puma_ilc::MinimalPong::v1")]
+#[repr(C)]
+pub struct MinimalPong {
+    /// The ping's round-trip number.
+    pub seq: u64,
+    /// Padding to the loop's torque size.
+    pub pad: [u64; 6],
+}
+
+const _: () = assert!(core::mem::size_of::<MinimalPing>() == 96);
+const _: () = assert!(core::mem::size_of::<MinimalPong>() == 56);
+
+/// The ping's sequence number that ends the run.
+const LAST: u64 = u64::MAX;
+
+/// How the minimal program waits for its peer's notification.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum MinimalWait {
+    /// `Listener::timed_wait` (the reference; its timeout is rounded to the
+    /// scheduler tick).
+    #[default]
+    TimedWait,
+    /// `ppoll` on the listener's descriptor, then `Listener::try_wait`.
+    Ppoll,
+    /// `ppoll` with no timeout, then `Listener::try_wait` (an ablation: no
+    /// deadline at all).
+    PpollNoTimeout,
+    /// The loop's wait: `ppoll` on the listener and a `timerfd` armed at the
+    /// deadline beforehand (`common::deadline`).
+    DeadlineTimer,
+}
+
+impl MinimalWait {
+    /// Its command-line spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            MinimalWait::TimedWait => "timed-wait",
+            MinimalWait::Ppoll => "ppoll",
+            MinimalWait::PpollNoTimeout => "ppoll-no-timeout",
+            MinimalWait::DeadlineTimer => "deadline-timer",
+        }
+    }
+}
+
+/// Arguments of the hidden `bench pingpong-minimal-peer`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct MinimalPeerArgs {
+    #[command(flatten)]
+    /// Same configuration as the pinger (controller core and priority).
+    pub config: crate::cli::ConfigArgs,
+    /// Service-name prefix of this ping-pong.
+    #[arg(long)]
+    pub name: String,
+    /// How to wait.
+    #[arg(long, value_enum, default_value = "timed-wait")]
+    pub minimal_wait: MinimalWait,
+}
+
+/// One direction: a publish-subscribe service and its event service.
+struct Direction {
+    pubsub_name: ServiceName,
+    event_name: ServiceName,
+}
+
+fn direction(name: &str, which: &str) -> anyhow::Result<Direction> {
+    let s = |suffix: &str| -> anyhow::Result<ServiceName> {
+        let n = format!("{name}/{which}/{suffix}");
+        ServiceName::new(&n).map_err(|e| anyhow::anyhow!("service name {n}: {e:?}"))
+    };
+    Ok(Direction {
+        pubsub_name: s("data")?,
+        event_name: s("event")?,
+    })
+}
+
+/// Wraps an iceoryx2 error with what was being done.
+fn raw<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
+    move |e| anyhow::anyhow!("{what}: {e:?}")
+}
+
+/// Waits for one notification until `deadline` (CLOCK_MONOTONIC ns).
+fn wait(l: &Listener<ipc::Service>, how: MinimalWait, deadline: u64, timer: &mut DeadlineTimer) {
+    let now = clock::now_ns();
+    if now >= deadline {
+        return;
+    }
+    // SAFETY: the descriptor stays owned by the listener, which outlives the wait.
+    let fd = unsafe { l.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: ((deadline - now) / 1_000_000_000) as libc::time_t,
+        tv_nsec: ((deadline - now) % 1_000_000_000) as libc::c_long,
+    };
+    let ready = match how {
+        MinimalWait::TimedWait => {
+            let _ = l.timed_wait(|_| {}, Duration::from_nanos(deadline - now));
+            return;
+        }
+        // SAFETY: one valid pollfd, a valid timespec, no mask change.
+        MinimalWait::Ppoll => unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) > 0 },
+        // SAFETY: one valid pollfd, no timeout, no mask change.
+        MinimalWait::PpollNoTimeout => unsafe {
+            libc::ppoll(&mut pfd, 1, std::ptr::null(), std::ptr::null()) > 0
+        },
+        MinimalWait::DeadlineTimer => match timer.wait_readable(fd) {
+            Wake::Ready => true,
+            Wake::TimedOut => {
+                timer.clear_expired();
+                false
+            }
+            Wake::Interrupted => false,
+        },
+    };
+    if ready {
+        let _ = l.try_wait(|_| {});
+    }
+}
+
+/// Measures the minimal ping-pong for `duration_s`: this process pings once
+/// per period from a thread set up like the plant's, a child pongs from a
+/// thread set up like the controller's. Returns publish → answer arrival.
+pub fn measure_minimal(
+    cfg: &Config,
+    cfg_args: &[String],
+    duration_s: f64,
+    how: MinimalWait,
+) -> anyhow::Result<StoredHistogram> {
+    let name = format!("puma-ilc-minimal-{}", std::process::id());
+    let period = cfg.period_ns();
+    let ticks = ((duration_s * 1e9) as u64 / period).max(1);
+    let req = RtRequest::from_config(&cfg.rt, true);
+    let cfg_args = cfg_args.to_vec();
+    // iceoryx2 ports are !Send: everything lives on the ping thread.
+    let h = std::thread::Builder::new().name("ping".into()).spawn(
+        move || -> anyhow::Result<LatencyHistogram> {
+            let node = NodeBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(raw("iceoryx2 node"))?;
+            let (ping, pong) = (direction(&name, "ping")?, direction(&name, "pong")?);
+            let ping_ps = node
+                .service_builder(&ping.pubsub_name)
+                .publish_subscribe::<MinimalPing>()
+                .create()
+                .map_err(raw("ping service"))?;
+            let pong_ps = node
+                .service_builder(&pong.pubsub_name)
+                .publish_subscribe::<MinimalPong>()
+                .create()
+                .map_err(raw("pong service"))?;
+            let ping_ev = node
+                .service_builder(&ping.event_name)
+                .event()
+                .create()
+                .map_err(raw("ping event"))?;
+            let pong_ev = node
+                .service_builder(&pong.event_name)
+                .event()
+                .create()
+                .map_err(raw("pong event"))?;
+            let publisher = ping_ps
+                .publisher_builder()
+                .create()
+                .map_err(raw("publisher"))?;
+            let notifier = ping_ev
+                .notifier_builder()
+                .create()
+                .map_err(raw("notifier"))?;
+            let subscriber = pong_ps
+                .subscriber_builder()
+                .create()
+                .map_err(raw("subscriber"))?;
+            let listener = pong_ev
+                .listener_builder()
+                .create()
+                .map_err(raw("listener"))?;
+            let exe = std::env::current_exe()?;
+            let mut child = crate::child::tie_to_this_process(&mut Command::new(exe))
+                .arg("pingpong-minimal-peer")
+                .args(&cfg_args)
+                .args(["--name", &name, "--minimal-wait", how.name()])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .spawn()
+                .context("starting the minimal ping-pong's peer")?;
+            let start = std::time::Instant::now();
+            while pong_ps.dynamic_config().number_of_publishers() == 0
+                || ping_ps.dynamic_config().number_of_subscribers() == 0
+            {
+                if start.elapsed() > Duration::from_secs(20) {
+                    let _ = child.kill();
+                    anyhow::bail!("the minimal ping-pong's peer did not connect within 20 s");
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            let mut timer = DeadlineTimer::new()?;
+            let _guard = rt::apply(&req)?;
+            let mut h = LatencyHistogram::new();
+            let t0 = (clock::now_ns() / period + 5) * period;
+            if how == MinimalWait::DeadlineTimer {
+                timer.arm_periodic(t0 + period, period)?; // as the plant arms it
+            }
+            for seq in 0..ticks {
+                let t = t0 + seq * period;
+                while clock::now_ns() < t {
+                    if clock::sleep_until(t) == Wake::Interrupted
+                        && common::signals::stop_requested()
+                    {
+                        break;
+                    }
+                }
+                let deadline = t + period;
+                if how == MinimalWait::DeadlineTimer {
+                    timer.clear_expired(); // before the ping, as the plant does
+                }
+                let t_pub = clock::now_ns();
+                let sample = publisher.loan_uninit().map_err(raw("loan"))?;
+                let ping = MinimalPing { seq, pad: [0; 11] };
+                sample.write_payload(ping).send().map_err(raw("send"))?;
+                notifier.notify().map_err(raw("notify"))?;
+                'answer: while clock::now_ns() < deadline {
+                    wait(&listener, how, deadline, &mut timer);
+                    while let Ok(Some(pong)) = subscriber.receive() {
+                        if pong.seq == seq {
+                            h.record_diff(clock::now_ns(), t_pub);
+                            break 'answer;
+                        }
+                    }
+                }
+            }
+            if let Ok(sample) = publisher.loan_uninit() {
+                let _ = sample
+                    .write_payload(MinimalPing {
+                        seq: LAST,
+                        pad: [0; 11],
+                    })
+                    .send();
+                let _ = notifier.notify();
+            }
+            let _ = child.wait();
+            Ok(h)
+        },
+    )?;
+    let h = h
+        .join()
+        .map_err(|_| anyhow::anyhow!("minimal ping thread panicked"))??;
+    Ok(StoredHistogram::new(MINIMAL_RTT, &h))
+}
+
+/// The minimal ping-pong's peer: answers every ping at once.
+pub fn run_minimal_peer(args: &MinimalPeerArgs) -> anyhow::Result<()> {
+    let cfg = args.config.load(&[])?;
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(raw("iceoryx2 node"))?;
+    let (ping, pong) = (
+        direction(&args.name, "ping")?,
+        direction(&args.name, "pong")?,
+    );
+    let ping_ps = node
+        .service_builder(&ping.pubsub_name)
+        .publish_subscribe::<MinimalPing>()
+        .open()
+        .map_err(raw("opening the pinger's services"))?;
+    let pong_ps = node
+        .service_builder(&pong.pubsub_name)
+        .publish_subscribe::<MinimalPong>()
+        .open()
+        .map_err(raw("opening the pinger's services"))?;
+    let ping_ev = node
+        .service_builder(&ping.event_name)
+        .event()
+        .open()
+        .map_err(raw("opening the pinger's services"))?;
+    let pong_ev = node
+        .service_builder(&pong.event_name)
+        .event()
+        .open()
+        .map_err(raw("opening the pinger's services"))?;
+    let subscriber = ping_ps
+        .subscriber_builder()
+        .create()
+        .map_err(raw("opening the pinger's services"))?;
+    let listener = ping_ev
+        .listener_builder()
+        .create()
+        .map_err(raw("opening the pinger's services"))?;
+    let publisher = pong_ps
+        .publisher_builder()
+        .create()
+        .map_err(raw("opening the pinger's services"))?;
+    let notifier = pong_ev
+        .notifier_builder()
+        .create()
+        .map_err(raw("opening the pinger's services"))?;
+    let mut timer = DeadlineTimer::new()?;
+    let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
+    let mut last_ping = clock::now_ns();
+    loop {
+        let until = clock::now_ns() + 100_000_000;
+        if args.minimal_wait == MinimalWait::DeadlineTimer {
+            timer.arm_at(until); // after the answer, as the controller arms it
+        }
+        wait(&listener, args.minimal_wait, until, &mut timer);
+        while let Ok(Some(ping)) = subscriber.receive() {
+            last_ping = clock::now_ns();
+            if ping.seq == LAST {
+                return Ok(());
+            }
+            let sample = publisher
+                .loan_uninit()
+                .map_err(raw("opening the pinger's services"))?;
+            let pong = MinimalPong {
+                seq: ping.seq,
+                pad: [0; 6],
+            };
+            sample
+                .write_payload(pong)
+                .send()
+                .map_err(raw("opening the pinger's services"))?;
+            notifier
+                .notify()
+                .map_err(raw("opening the pinger's services"))?;
+        }
+        if clock::now_ns() - last_ping > 2_000_000_000 {
+            anyhow::bail!("no ping for 2 s");
+        }
+    }
+}

@@ -1,0 +1,229 @@
+//! Waiting for a peer's notification until an exact deadline, without a
+//! kernel timer on the wake-up path.
+//!
+//! A `ppoll` with a timeout arms a high-resolution timer when it goes to
+//! sleep and cancels it when the notification wakes it. On a virtual machine
+//! each of those reprograms the CPU's timer, a trap to the hypervisor: on the
+//! 2-vCPU VM this project is measured on, they cost about 8 µs per side, 16 µs
+//! per round trip (`bench pingpong --minimal --minimal-wait ppoll` against
+//! `timed-wait`; `docs/latency.md` has the breakdown). iceoryx2's own
+//! `Listener::timed_wait` avoids that cost but rounds its timeout to the
+//! scheduler tick (4 ms here), which no deadline of a 1 ms loop survives.
+//!
+//! A [`DeadlineTimer`] is a `timerfd` armed at the absolute deadline
+//! *before* the wait, off the latency path; the wait is a `ppoll` on the
+//! listener's descriptor and the timer's, with no timeout of its own. A
+//! notification returns at once and cancels nothing.
+//!
+//! - A loop on a fixed grid (the plant, the ping-pongs' pingers) arms it
+//!   once, periodic ([`DeadlineTimer::arm_periodic`]): the kernel moves it
+//!   on at each expiry, which with the default deadline (one period) falls
+//!   in the same timer interrupt as the next tick's wake-up. Each cycle
+//!   forgets the last expiry with one `read` before it publishes.
+//! - A wait with a moving deadline (the controller's watchdog) arms it
+//!   before each wait ([`DeadlineTimer::arm_at`]); that deadline lies far
+//!   ahead, so moving it reprograms nothing while the loop keeps up.
+
+use crate::clock::Wake;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+
+/// An absolute CLOCK_MONOTONIC deadline as a pollable descriptor.
+#[derive(Debug)]
+pub struct DeadlineTimer {
+    fd: OwnedFd,
+    armed_at: Option<u64>,
+}
+
+impl DeadlineTimer {
+    /// Creates the timer, disarmed. Call before the loop: it allocates a descriptor.
+    pub fn new() -> std::io::Result<Self> {
+        // SAFETY: plain syscall; the result is checked.
+        let fd = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        if fd < 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        // SAFETY: fd is a fresh descriptor that nothing else owns.
+        let fd = unsafe { OwnedFd::from_raw_fd(fd) };
+        Ok(DeadlineTimer { fd, armed_at: None })
+    }
+
+    /// Arms the timer to expire at `deadline_ns` (CLOCK_MONOTONIC), unless it
+    /// already is: the system call is made only when the deadline moves.
+    /// A deadline in the past expires at once.
+    #[inline]
+    pub fn arm_at(&mut self, deadline_ns: u64) {
+        if self.armed_at == Some(deadline_ns) {
+            return;
+        }
+        let spec = libc::itimerspec {
+            it_interval: libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            },
+            // A zero it_value would disarm: keep at least 1 ns.
+            it_value: crate::clock::timespec(deadline_ns.max(1)),
+        };
+        // SAFETY: valid descriptor and itimerspec; the old value is not wanted.
+        let rc = unsafe {
+            libc::timerfd_settime(
+                self.fd.as_raw_fd(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec,
+                std::ptr::null_mut(),
+            )
+        };
+        // It cannot fail with a valid descriptor and timespec; if it did,
+        // forget the deadline so the next call retries.
+        self.armed_at = (rc == 0).then_some(deadline_ns);
+    }
+
+    /// Arms the timer to expire at `first_ns`, then every `period_ns`: a
+    /// loop on a fixed grid never re-arms it (no system call and no timer
+    /// reprogramming per cycle). Each cycle calls
+    /// [`DeadlineTimer::clear_expired`] before it waits, to forget the
+    /// previous cycle's expiry.
+    pub fn arm_periodic(&mut self, first_ns: u64, period_ns: u64) -> std::io::Result<()> {
+        let spec = libc::itimerspec {
+            it_interval: crate::clock::timespec(period_ns.max(1)),
+            it_value: crate::clock::timespec(first_ns.max(1)),
+        };
+        // SAFETY: valid descriptor and itimerspec; the old value is not wanted.
+        let rc = unsafe {
+            libc::timerfd_settime(
+                self.fd.as_raw_fd(),
+                libc::TFD_TIMER_ABSTIME,
+                &spec,
+                std::ptr::null_mut(),
+            )
+        };
+        if rc != 0 {
+            return Err(std::io::Error::last_os_error());
+        }
+        self.armed_at = None;
+        Ok(())
+    }
+
+    /// Forgets the expiries so far (one non-blocking `read`, no timer
+    /// operation); returns how many there were.
+    #[inline]
+    pub fn clear_expired(&self) -> u64 {
+        let mut n = 0u64;
+        // SAFETY: reads 8 bytes into a u64 from a valid non-blocking descriptor.
+        let rc = unsafe { libc::read(self.fd.as_raw_fd(), (&mut n as *mut u64).cast(), 8) };
+        if rc == 8 {
+            n
+        } else {
+            0
+        }
+    }
+
+    /// The deadline the timer is armed at, if any.
+    pub fn armed_at(&self) -> Option<u64> {
+        self.armed_at
+    }
+
+    /// Waits until `fd` is readable ([`Wake::Ready`]), the armed deadline
+    /// passes ([`Wake::TimedOut`]) or a signal arrives
+    /// ([`Wake::Interrupted`]). Readiness of `fd` wins over an expiry seen
+    /// at the same time.
+    #[inline]
+    pub fn wait_readable(&self, fd: i32) -> Wake {
+        let mut pfd = [
+            libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            },
+            libc::pollfd {
+                fd: self.fd.as_raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
+        ];
+        // SAFETY: two valid pollfds; no timeout (the timer is the timeout);
+        // no signal mask change.
+        let rc = unsafe { libc::ppoll(pfd.as_mut_ptr(), 2, std::ptr::null(), std::ptr::null()) };
+        if rc < 0 {
+            Wake::Interrupted
+        } else if pfd[0].revents != 0 {
+            Wake::Ready
+        } else {
+            Wake::TimedOut
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::now_ns;
+
+    fn pipe() -> (OwnedFd, OwnedFd) {
+        let mut fds = [0; 2];
+        // SAFETY: valid array of two ints.
+        assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
+        // SAFETY: fresh descriptors owned by nobody else.
+        unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) }
+    }
+
+    #[test]
+    fn times_out_at_the_deadline_never_before() {
+        let (r, _w) = pipe();
+        let mut t = DeadlineTimer::new().unwrap();
+        let deadline = now_ns() + 3_000_000;
+        t.arm_at(deadline);
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert!(now_ns() >= deadline);
+        // Expired and not re-armed: stays expired.
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+    }
+
+    #[test]
+    fn a_periodic_timer_expires_on_its_grid_and_clears_with_one_read() {
+        let (r, _w) = pipe();
+        let mut t = DeadlineTimer::new().unwrap();
+        let first = now_ns() + 1_000_000;
+        t.arm_periodic(first, 1_000_000).unwrap();
+        assert_eq!(t.clear_expired(), 0);
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert!(now_ns() >= first);
+        // Still readable until cleared; cleared, the next wait lasts until
+        // the next grid point.
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert!(t.clear_expired() >= 1);
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert!(now_ns() >= first + 1_000_000);
+    }
+
+    #[test]
+    fn a_readable_descriptor_wins_and_rearming_clears_an_old_expiry() {
+        let (r, w) = pipe();
+        let mut t = DeadlineTimer::new().unwrap();
+        t.arm_at(now_ns()); // already passed
+                            // SAFETY: one byte from a valid buffer to a valid descriptor.
+        assert_eq!(
+            unsafe { libc::write(w.as_raw_fd(), [1u8].as_ptr().cast(), 1) },
+            1
+        );
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
+        // Re-armed in the future, the old expiry is gone: the pipe still wins,
+        // and once drained the wait lasts until the new deadline.
+        let later = now_ns() + 2_000_000;
+        t.arm_at(later);
+        assert_eq!(t.armed_at(), Some(later));
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
+        let mut b = [0u8; 1];
+        // SAFETY: one byte into a valid buffer.
+        assert_eq!(
+            unsafe { libc::read(r.as_raw_fd(), b.as_mut_ptr().cast(), 1) },
+            1
+        );
+        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert!(now_ns() >= later);
+    }
+}
