@@ -635,6 +635,46 @@ pub fn timing_summary(r: &RunReport) -> String {
     s
 }
 
+/// The real-time pools' line: what reached the system allocator on the
+/// real-time threads, and each pool's high-water mark.
+pub fn pool_summary(r: &RunReport) -> String {
+    let sides: Vec<(&str, &common::alloc_count::CycleAllocations)> = [
+        r.plant.as_ref().map(|p| ("plant", &p.allocations)),
+        r.controller
+            .as_ref()
+            .map(|c| ("controller", &c.allocations)),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    if sides.is_empty() {
+        return String::new();
+    }
+    let system: u64 = sides.iter().map(|(_, a)| a.system_count).sum();
+    let pools: Vec<String> = sides
+        .iter()
+        .map(|(who, a)| {
+            let mut t = format!(
+                "{who} pool high-water {} B of {} KiB, served {}",
+                a.pool.high_water_bytes,
+                a.pool.bytes / 1024,
+                a.pool.served
+            );
+            if a.pool.exhausted > 0 {
+                t.push_str(&format!(
+                    ", EXHAUSTED {} times (fell back to the system allocator)",
+                    a.pool.exhausted
+                ));
+            }
+            t
+        })
+        .collect();
+    format!(
+        "{system} allocations reached the system allocator on real-time threads ({})\n",
+        pools.join("; ")
+    )
+}
+
 /// The counts part of the summary: misses by cause, allocations, observer, replay.
 pub fn counts_summary(r: &RunReport) -> String {
     let mut s = String::new();
@@ -657,6 +697,9 @@ pub fn counts_summary(r: &RunReport) -> String {
             c.allocations.ipc_bytes,
             c.allocations.cycles
         ));
+    }
+    s.push_str(&pool_summary(r));
+    if let Some(c) = &r.controller {
         s.push_str(&format!(
             "controller: wait {}, answered {}, skipped {}, saturated at plant.torque-limit {}; learning memories copied on the real-time thread {} (received {})\n",
             c.wait.name(),

@@ -203,15 +203,58 @@ fn no_allocation_by_project_code_in_real_time_cycles() {
             0,
             "{role}: the project's code allocated in the real-time cycle: {a}"
         );
-        // iceoryx2's own allocations are measured and reported (documented in the README).
-        let _ = u(&a["ipc_count"]);
+        // iceoryx2's own allocations are measured, and served by the
+        // real-time pool: none reaches the system allocator.
+        let ipc = u(&a["ipc_count"]);
+        assert!(
+            ipc >= cycles,
+            "{role}: iceoryx2 loans a handle per sample: {a}"
+        );
+        assert_eq!(
+            u(&a["system_count"]),
+            0,
+            "{role}: allocations of the real-time cycles reached the system allocator: {a}"
+        );
+        let pool = &a["pool"];
+        assert!(
+            u(&pool["served"]) >= ipc,
+            "{role}: the pool served them: {a}"
+        );
+        assert!(u(&pool["high_water_bytes"]) > 0, "{role}: {a}");
+        assert_eq!(u(&pool["exhausted"]), 0, "{role}: {a}");
     }
     let summary = String::from_utf8_lossy(&out.stdout);
     assert!(
         summary.contains("inside iceoryx2"),
         "the summary reports iceoryx2's allocations"
     );
+    assert!(
+        summary.contains("0 allocations reached the system allocator on real-time threads"),
+        "{summary}"
+    );
     let _ = dir;
+}
+
+#[test]
+fn minimal_pingpong_measures_the_raw_iceoryx2_round_trip() {
+    // A short run of the honest floor: two processes, raw iceoryx2.
+    let out = bench()
+        .args(["pingpong", "--minimal", "--duration", "1"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("minimal_pingpong_round_trip"))
+        .unwrap_or_else(|| panic!("no minimal row in:\n{text}"));
+    let count: u64 = row.split_whitespace().nth(1).unwrap().parse().unwrap();
+    // 1 s at 1 kHz: nearly every ping answered (a VM stall may cost a few).
+    assert!((900..=1000).contains(&count), "{row}");
 }
 
 #[test]

@@ -16,9 +16,13 @@ thread_local! {
     static IN_IPC: Cell<bool> = const { Cell::new(false) };
     static IPC_COUNT: Cell<u64> = const { Cell::new(0) };
     static IPC_BYTES: Cell<u64> = const { Cell::new(0) };
+    static SYSTEM_COUNT: Cell<u64> = const { Cell::new(0) };
 }
 
-/// The system allocator with per-thread counting of allocations made while armed.
+/// The process's global allocator: the system allocator, except on a
+/// thread that holds the real-time pool ([`crate::rt_pool`]), with
+/// per-thread counting of allocations made while armed (and of those of
+/// them that reached the system allocator).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct CountingAllocator;
 
@@ -37,26 +41,79 @@ fn note(size: usize) {
     });
 }
 
-// SAFETY: forwards every call to the system allocator unchanged; the counting
-// touches only const-initialised thread-locals, which never allocate.
+#[inline]
+fn note_system() {
+    let _ = ARMED.try_with(|armed| {
+        if armed.get() {
+            let _ = SYSTEM_COUNT.try_with(|c| c.set(c.get() + 1));
+        }
+    });
+}
+
+// SAFETY: every block comes either from the system allocator or from the
+// real-time pool (crate::rt_pool), and goes back to the one it came from
+// (`rt_pool::owns` tells them apart by address); the counting touches only
+// const-initialised thread-locals, which never allocate.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         note(layout.size());
+        if let Some(p) = crate::rt_pool::alloc(layout) {
+            return p;
+        }
+        note_system();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         note(layout.size());
+        if let Some(p) = crate::rt_pool::alloc(layout) {
+            // SAFETY: the pool block holds layout.size() writable bytes.
+            unsafe { std::ptr::write_bytes(p, 0, layout.size()) };
+            return p;
+        }
+        note_system();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note(new_size);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
+        if !crate::rt_pool::owns(ptr) {
+            if let Some(p) = Layout::from_size_align(new_size, layout.align())
+                .ok()
+                .and_then(crate::rt_pool::alloc)
+            {
+                // A system block grown on the pool's owner: move it into the pool.
+                // SAFETY: both blocks hold at least min(old, new) bytes.
+                unsafe {
+                    std::ptr::copy_nonoverlapping(ptr, p, layout.size().min(new_size));
+                    System.dealloc(ptr, layout);
+                }
+                note(new_size);
+                return p;
+            }
+            note(new_size);
+            note_system();
+            // SAFETY: same contract as the caller's; the block is the system's.
+            return unsafe { System.realloc(ptr, layout, new_size) };
+        }
+        // A pool block: allocate anew (pool or system), copy, free the old one.
+        let Ok(new_layout) = Layout::from_size_align(new_size, layout.align()) else {
+            return std::ptr::null_mut();
+        };
+        // SAFETY: non-zero size per GlobalAlloc::realloc's contract.
+        let p = unsafe { self.alloc(new_layout) };
+        if !p.is_null() {
+            // SAFETY: both blocks hold at least min(old, new) bytes.
+            unsafe { std::ptr::copy_nonoverlapping(ptr, p, layout.size().min(new_size)) };
+            crate::rt_pool::free(ptr, layout);
+        }
+        p
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
+        if crate::rt_pool::owns(ptr) {
+            crate::rt_pool::free(ptr, layout);
+            return;
+        }
+        // SAFETY: same contract as the caller's; the block is the system's.
         unsafe { System.dealloc(ptr, layout) }
     }
 }
@@ -144,11 +201,25 @@ pub fn thread_ipc_stats() -> AllocStats {
     }
 }
 
+/// Allocations counted on this thread so far that reached the system
+/// allocator (only while armed): on a thread holding the real-time pool,
+/// the ones the pool could not serve.
+pub fn thread_system_count() -> u64 {
+    SYSTEM_COUNT.with(|c| c.get())
+}
+
 /// Allocation figures of a real-time loop, split by who allocated.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CycleAllocations {
     /// Cycles counted.
     pub cycles: u64,
+    /// Allocations in those cycles that reached the system allocator (0
+    /// while the real-time pool serves the thread).
+    #[serde(default)]
+    pub system_count: u64,
+    /// The real-time pool's figures at the end of the loop.
+    #[serde(default)]
+    pub pool: crate::rt_pool::PoolStats,
     /// Allocations made by the project's own code in those cycles (must be 0).
     pub project_count: u64,
     /// Allocations made inside iceoryx2 calls in those cycles.
@@ -160,13 +231,15 @@ pub struct CycleAllocations {
 }
 
 impl CycleAllocations {
-    /// Figures of this thread since `start`/`ipc_start` were taken.
-    pub fn since(cycles: u64, start: AllocStats, ipc_start: AllocStats) -> Self {
+    /// Figures of this thread since `start`/`ipc_start`/`system_start` were taken.
+    pub fn since(cycles: u64, start: AllocStats, ipc_start: AllocStats, system_start: u64) -> Self {
         let (now, ipc) = (thread_stats(), thread_ipc_stats());
         let total = now.count - start.count;
         let ipc_count = ipc.count - ipc_start.count;
         CycleAllocations {
             cycles,
+            system_count: thread_system_count() - system_start,
+            pool: crate::rt_pool::stats(),
             project_count: total - ipc_count,
             ipc_count,
             ipc_bytes: ipc.bytes - ipc_start.bytes,

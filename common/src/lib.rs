@@ -17,6 +17,7 @@ pub mod intervals;
 pub mod ipc;
 pub mod replay;
 pub mod rt;
+pub mod rt_pool;
 pub mod schedule;
 pub mod sdnotify;
 pub mod signals;

@@ -172,6 +172,22 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
             },
         );
     }
+    // glibc for every other thread: never give memory back to the system
+    // (no trim), and never serve a large block by its own mmap, so that a
+    // free or an allocation cannot become a system call and a page fault.
+    // SAFETY: plain library calls with documented parameters.
+    let trim = unsafe { libc::mallopt(libc::M_TRIM_THRESHOLD, -1) };
+    // SAFETY: as above.
+    let mmap = unsafe { libc::mallopt(libc::M_MMAP_MAX, 0) };
+    push(
+        "malloc",
+        "M_TRIM_THRESHOLD -1, M_MMAP_MAX 0".into(),
+        if trim == 1 && mmap == 1 {
+            Ok(String::new())
+        } else {
+            Err(format!("mallopt returned {trim} and {mmap}"))
+        },
+    );
     // SAFETY: plain prctl; 1 ns slack.
     let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
     push(

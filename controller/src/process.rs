@@ -1096,8 +1096,13 @@ fn run_loop(
         None => None,
     };
     let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
+    // From here to the loop's end this thread's allocations (iceoryx2's
+    // per-loan handles) come from the real-time pool, none from the system.
+    let pool = common::rt_pool::install()
+        .map_err(|e| ProcessError::Other(format!("real-time pool: {e}")))?;
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
+    let system_start = alloc_count::thread_system_count();
     let copies_start = crate::law::memory_copies_on_this_thread();
     let armed = alloc_count::ArmedScope::new();
     let exit = loop {
@@ -1255,9 +1260,10 @@ fn run_loop(
             }
         }
     };
-    let allocations = CycleAllocations::since(answered, alloc_start, ipc_start);
+    let allocations = CycleAllocations::since(answered, alloc_start, ipc_start, system_start);
     let memory_copies_on_rt_thread = crate::law::memory_copies_on_this_thread() - copies_start;
     drop(armed);
+    drop(pool);
     let hygiene = meter.finish(answered);
     drop(injector);
     if exit == ControllerExit::StoppedBySignal {

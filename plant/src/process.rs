@@ -707,8 +707,13 @@ fn run_loop(
     ipc::drain_listener(&ports.torque_listener);
 
     let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
+    // From here to the loop's end this thread's allocations (iceoryx2's
+    // per-loan handles) come from the real-time pool, none from the system.
+    let pool = common::rt_pool::install()
+        .map_err(|e| ProcessError::Other(format!("real-time pool: {e}")))?;
     let alloc_start = alloc_count::thread_stats();
     let ipc_start = alloc_count::thread_ipc_stats();
+    let system_start = alloc_count::thread_system_count();
     let armed = alloc_count::ArmedScope::new();
     // Start on a period boundary a few periods from now, so setup jitter is
     // gone: after the meter's setup, which opens a perf counter and reads
@@ -1007,8 +1012,9 @@ fn run_loop(
             }
         }
     }
-    let allocations = CycleAllocations::since(seq, alloc_start, ipc_start);
+    let allocations = CycleAllocations::since(seq, alloc_start, ipc_start, system_start);
     drop(armed);
+    drop(pool);
     let hygiene = meter.finish(seq);
     stats.settle_pending();
     // Tell the peer: run complete, or shutting down.

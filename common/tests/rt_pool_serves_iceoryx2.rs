@@ -1,0 +1,93 @@
+//! The real-time pool serves every allocation of a full cycle through the
+//! real iceoryx2 calls (loan, send, notify, wait, receive, both directions):
+//! 0 reach the system allocator. The same cycles without the pool reach it
+//! about once per loan, which shows the count can fail.
+
+use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
+use common::deadline::DeadlineTimer;
+use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
+use common::wire::{JointState, TorqueCommand};
+use common::Config;
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator;
+
+/// One round trip; returns (allocations, of which reached the system allocator).
+fn cycle(
+    plant: &PlantPorts,
+    ctrl: &ControllerPorts,
+    timer: &mut DeadlineTimer,
+    i: u64,
+) -> (u64, u64) {
+    let system = thread_system_count();
+    let (_, a) = count_allocations(|| {
+        let state = JointState {
+            seq: i,
+            ..Default::default()
+        };
+        ipc::send(&plant.state_pub, &plant.state_notifier, state).unwrap();
+        timer.arm_at(common::clock::now_ns() + 1_000_000);
+        timer.wait_readable(ipc::listener_fd(&ctrl.state_listener));
+        ipc::drain_listener(&ctrl.state_listener);
+        let got = ctrl.state_sub.receive().unwrap().map(|s| s.seq);
+        assert_eq!(got, Some(i));
+        let torque = TorqueCommand {
+            seq: i,
+            ..Default::default()
+        };
+        ipc::send(&ctrl.torque_pub, &ctrl.torque_notifier, torque).unwrap();
+        while let Ok(Some(_)) = plant.torque_sub.receive() {}
+        ipc::drain_listener(&plant.torque_listener);
+    });
+    // The armed scope counted the system-bound ones too.
+    (a.count, thread_system_count() - system)
+}
+
+#[test]
+fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
+    let mut cfg = Config::default();
+    cfg.services.prefix = format!("pool-probe-{}", std::process::id());
+    let (node, _) = ipc::create_node(&cfg.services, "probe").unwrap();
+    let services = LoopServices::create(&node, &cfg).unwrap();
+    let plant = PlantPorts::new(&services).unwrap();
+    let ctrl = ControllerPorts::new(&services, &cfg.services.prefix).unwrap();
+    let mut timer = DeadlineTimer::new().unwrap();
+    let n = 2000u64;
+
+    let pool = common::rt_pool::install().unwrap();
+    let before = common::rt_pool::stats();
+    let (mut total, mut system_cycles) = (0u64, 0u64);
+    for i in 0..n {
+        let (all, system) = cycle(&plant, &ctrl, &mut timer, i);
+        total += all;
+        if system > 0 {
+            system_cycles += 1;
+        }
+    }
+    let after = common::rt_pool::stats();
+    drop(pool);
+    println!(
+        "with the pool: {total} allocations in {n} cycles, {system_cycles} cycles reached the system allocator; pool served {}, high-water {} B of {} B, exhausted {}",
+        after.served - before.served,
+        after.high_water_bytes,
+        after.bytes,
+        after.exhausted
+    );
+    assert!(
+        total >= 2 * n,
+        "iceoryx2 loans one handle per sample: {total} in {n} cycles"
+    );
+    assert_eq!(system_cycles, 0, "cycles that reached the system allocator");
+    assert!(after.served - before.served >= total);
+    assert!(after.high_water_bytes > 0 && after.high_water_bytes < after.bytes);
+    assert_eq!(after.exhausted, 0);
+
+    // The same cycles without the pool: every loan reaches the system allocator.
+    let mut system = 0;
+    for i in n..n + 200 {
+        system += cycle(&plant, &ctrl, &mut timer, i).1;
+    }
+    println!("without the pool: {system} system allocations in 200 cycles");
+    assert!(system >= 400, "{system}");
+    drop((plant, ctrl, services, node));
+}
