@@ -115,6 +115,9 @@ pub struct PingPongArgs {
     /// With `--minimal`: how it waits.
     #[arg(long, value_enum, default_value = "timed-wait", requires = "minimal")]
     pub minimal_wait: crate::minimal::MinimalWait,
+    /// With `--minimal`: time each step of the round trip in place, and print them.
+    #[arg(long, requires = "minimal")]
+    pub breakdown: bool,
 }
 
 /// Arguments of the hidden `bench pingpong-peer`.
@@ -284,11 +287,21 @@ pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
         cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.controller_cpu, args.duration
     );
     let cfg_args = args.config.to_args(&[]);
-    let h = if args.minimal {
-        crate::minimal::measure_minimal(&cfg, &cfg_args, args.duration, args.minimal_wait)?
+    let (h, steps) = if args.minimal {
+        crate::minimal::measure_minimal(
+            &cfg,
+            &cfg_args,
+            args.duration,
+            args.minimal_wait,
+            args.breakdown,
+        )?
     } else {
-        measure_pingpong(&cfg, &cfg_args, args.duration)?
+        (measure_pingpong(&cfg, &cfg_args, args.duration)?, Vec::new())
     };
+    if !steps.is_empty() {
+        println!("steps of one round trip, timed in place:");
+        print!("{}", crate::report::histogram_table(&steps, None));
+    }
     print!("{}", crate::report::histogram_table(&[h], None));
     Ok(())
 }

@@ -326,7 +326,9 @@ pub fn measure(
         &cfg_args,
         s.floor_s,
         crate::minimal::MinimalWait::TimedWait,
-    )?;
+        false,
+    )?
+    .0;
     let (cyclictest, cyclictest_note) = if s.cyclictest {
         say(&format!("cyclictest: {:.0} s", s.floor_s));
         match cyclictest::run_cyclictest(&cfg, s.floor_s) {

@@ -96,6 +96,9 @@ pub struct MinimalPeerArgs {
     /// How to wait.
     #[arg(long, value_enum, default_value = "timed-wait")]
     pub minimal_wait: MinimalWait,
+    /// Stamp each step into the pong.
+    #[arg(long)]
+    pub breakdown: bool,
 }
 
 /// One direction: a publish-subscribe service and its event service.
@@ -162,15 +165,61 @@ fn wait(l: &Listener<ipc::Service>, how: MinimalWait, deadline: u64, timer: &mut
     }
 }
 
+/// The steps of one round trip, timed in place (`--breakdown`), in order.
+/// Step 3 runs from the ping's notify returning to the pong's wait
+/// returning; step 6 from the pong's write to the ping's wait returning.
+pub const STEPS: [&str; 7] = [
+    "1 ping loan+write+send",
+    "2 ping notify",
+    "3 pong woken",
+    "4 pong receive",
+    "5 pong loan+write",
+    "6 pong send+notify,ping woken",
+    "7 ping receive",
+];
+
+/// Per-step timing of the round trips (one histogram per [`STEPS`] entry).
+struct Steps {
+    hists: Vec<LatencyHistogram>,
+}
+
+impl Steps {
+    fn new() -> Self {
+        Steps {
+            hists: STEPS.iter().map(|_| LatencyHistogram::new()).collect(),
+        }
+    }
+
+    /// Records one round trip from its eight instants (CLOCK_MONOTONIC ns,
+    /// both processes share the clock); a step that overlapped its
+    /// predecessor counts as 0.
+    fn record(&mut self, t: &[u64; 8]) {
+        for (i, h) in self.hists.iter_mut().enumerate() {
+            h.record_diff(t[i + 1], t[i]);
+        }
+    }
+
+    fn stored(&self) -> Vec<StoredHistogram> {
+        STEPS
+            .iter()
+            .zip(&self.hists)
+            .map(|(n, h)| StoredHistogram::new(n, h))
+            .collect()
+    }
+}
+
 /// Measures the minimal ping-pong for `duration_s`: this process pings once
 /// per period from a thread set up like the plant's, a child pongs from a
-/// thread set up like the controller's. Returns publish → answer arrival.
+/// thread set up like the controller's. Returns publish → answer arrival,
+/// and with `breakdown` each step's time (the peer stamps its steps into
+/// the pong; the extra clock reads cost about 0.1 µs per round trip).
 pub fn measure_minimal(
     cfg: &Config,
     cfg_args: &[String],
     duration_s: f64,
     how: MinimalWait,
-) -> anyhow::Result<StoredHistogram> {
+    breakdown: bool,
+) -> anyhow::Result<(StoredHistogram, Vec<StoredHistogram>)> {
     let name = format!("puma-ilc-minimal-{}", std::process::id());
     let period = cfg.period_ns();
     let ticks = ((duration_s * 1e9) as u64 / period).max(1);
@@ -178,7 +227,7 @@ pub fn measure_minimal(
     let cfg_args = cfg_args.to_vec();
     // iceoryx2 ports are !Send: everything lives on the ping thread.
     let h = std::thread::Builder::new().name("ping".into()).spawn(
-        move || -> anyhow::Result<LatencyHistogram> {
+        move || -> anyhow::Result<(LatencyHistogram, Steps)> {
             let node = NodeBuilder::new()
                 .create::<ipc::Service>()
                 .map_err(raw("iceoryx2 node"))?;
@@ -224,6 +273,7 @@ pub fn measure_minimal(
                 .arg("pingpong-minimal-peer")
                 .args(&cfg_args)
                 .args(["--name", &name, "--minimal-wait", how.name()])
+                .args(breakdown.then_some("--breakdown"))
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .spawn()
@@ -241,6 +291,8 @@ pub fn measure_minimal(
             let mut timer = DeadlineTimer::new()?;
             let _guard = rt::apply(&req)?;
             let mut h = LatencyHistogram::new();
+            let mut steps = Steps::new();
+            let stamp = |on: bool| if on { clock::now_ns() } else { 0 };
             let t0 = (clock::now_ns() / period + 5) * period;
             if how == MinimalWait::DeadlineTimer {
                 timer.arm_periodic(t0 + period, period)?; // as the plant arms it
@@ -262,12 +314,22 @@ pub fn measure_minimal(
                 let sample = publisher.loan_uninit().map_err(raw("loan"))?;
                 let ping = MinimalPing { seq, pad: [0; 11] };
                 sample.write_payload(ping).send().map_err(raw("send"))?;
+                let t_sent = stamp(breakdown);
                 notifier.notify().map_err(raw("notify"))?;
+                let t_notified = stamp(breakdown);
                 'answer: while clock::now_ns() < deadline {
                     wait(&listener, how, deadline, &mut timer);
+                    let t_woke = stamp(breakdown);
                     while let Ok(Some(pong)) = subscriber.receive() {
                         if pong.seq == seq {
-                            h.record_diff(clock::now_ns(), t_pub);
+                            let t_received = clock::now_ns();
+                            h.record_diff(t_received, t_pub);
+                            if breakdown {
+                                let [d, e, f, ..] = pong.pad;
+                                steps.record(&[
+                                    t_pub, t_sent, t_notified, d, e, f, t_woke, t_received,
+                                ]);
+                            }
                             break 'answer;
                         }
                     }
@@ -283,13 +345,14 @@ pub fn measure_minimal(
                 let _ = notifier.notify();
             }
             let _ = child.wait();
-            Ok(h)
+            Ok((h, steps))
         },
     )?;
-    let h = h
+    let (h, steps) = h
         .join()
         .map_err(|_| anyhow::anyhow!("minimal ping thread panicked"))??;
-    Ok(StoredHistogram::new(MINIMAL_RTT, &h))
+    let steps = if breakdown { steps.stored() } else { Vec::new() };
+    Ok((StoredHistogram::new(MINIMAL_RTT, &h), steps))
 }
 
 /// The minimal ping-pong's peer: answers every ping at once.
@@ -306,40 +369,41 @@ pub fn run_minimal_peer(args: &MinimalPeerArgs) -> anyhow::Result<()> {
         .service_builder(&ping.pubsub_name)
         .publish_subscribe::<MinimalPing>()
         .open()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let pong_ps = node
         .service_builder(&pong.pubsub_name)
         .publish_subscribe::<MinimalPong>()
         .open()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let ping_ev = node
         .service_builder(&ping.event_name)
         .event()
         .open()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let pong_ev = node
         .service_builder(&pong.event_name)
         .event()
         .open()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let subscriber = ping_ps
         .subscriber_builder()
         .create()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let listener = ping_ev
         .listener_builder()
         .create()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let publisher = pong_ps
         .publisher_builder()
         .create()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let notifier = pong_ev
         .notifier_builder()
         .create()
-        .map_err(raw("opening the pinger's services"))?;
+        .map_err(raw("opening the pinger's ports"))?;
     let mut timer = DeadlineTimer::new()?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
+    let stamp = || if args.breakdown { clock::now_ns() } else { 0 };
     let mut last_ping = clock::now_ns();
     loop {
         let until = clock::now_ns() + 100_000_000;
@@ -347,25 +411,21 @@ pub fn run_minimal_peer(args: &MinimalPeerArgs) -> anyhow::Result<()> {
             timer.arm_at(until); // after the answer, as the controller arms it
         }
         wait(&listener, args.minimal_wait, until, &mut timer);
+        let t_woke = stamp();
         while let Ok(Some(ping)) = subscriber.receive() {
+            let t_received = stamp();
             last_ping = clock::now_ns();
             if ping.seq == LAST {
                 return Ok(());
             }
-            let sample = publisher
-                .loan_uninit()
-                .map_err(raw("opening the pinger's services"))?;
-            let pong = MinimalPong {
+            let sample = publisher.loan_uninit().map_err(raw("loan"))?;
+            let mut pong = MinimalPong {
                 seq: ping.seq,
-                pad: [0; 6],
+                pad: [t_woke, t_received, 0, 0, 0, 0],
             };
-            sample
-                .write_payload(pong)
-                .send()
-                .map_err(raw("opening the pinger's services"))?;
-            notifier
-                .notify()
-                .map_err(raw("opening the pinger's services"))?;
+            pong.pad[2] = stamp();
+            sample.write_payload(pong).send().map_err(raw("send"))?;
+            notifier.notify().map_err(raw("notify"))?;
         }
         if clock::now_ns() - last_ping > 2_000_000_000 {
             anyhow::bail!("no ping for 2 s");
