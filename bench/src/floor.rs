@@ -296,7 +296,10 @@ pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
             args.breakdown,
         )?
     } else {
-        (measure_pingpong(&cfg, &cfg_args, args.duration)?, Vec::new())
+        (
+            measure_pingpong(&cfg, &cfg_args, args.duration)?,
+            Vec::new(),
+        )
     };
     if !steps.is_empty() {
         println!("steps of one round trip, timed in place:");

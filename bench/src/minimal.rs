@@ -220,6 +220,8 @@ pub fn measure_minimal(
     how: MinimalWait,
     breakdown: bool,
 ) -> anyhow::Result<(StoredHistogram, Vec<StoredHistogram>)> {
+    // iceoryx2 warns that no config file was loaded: its defaults are the point.
+    set_log_level_from_env_or(LogLevel::Error);
     let name = format!("puma-ilc-minimal-{}", std::process::id());
     let period = cfg.period_ns();
     let ticks = ((duration_s * 1e9) as u64 / period).max(1);
@@ -351,12 +353,17 @@ pub fn measure_minimal(
     let (h, steps) = h
         .join()
         .map_err(|_| anyhow::anyhow!("minimal ping thread panicked"))??;
-    let steps = if breakdown { steps.stored() } else { Vec::new() };
+    let steps = if breakdown {
+        steps.stored()
+    } else {
+        Vec::new()
+    };
     Ok((StoredHistogram::new(MINIMAL_RTT, &h), steps))
 }
 
 /// The minimal ping-pong's peer: answers every ping at once.
 pub fn run_minimal_peer(args: &MinimalPeerArgs) -> anyhow::Result<()> {
+    set_log_level_from_env_or(LogLevel::Error);
     let cfg = args.config.load(&[])?;
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
