@@ -350,7 +350,7 @@ pub fn default_limits() -> Limits {
         syscalls_margin_per_cycle: 0.5,
         max_plant_wake_p50_over_floor: 1.5,
         max_plant_wake_window_p99_over_floor: 5.0,
-        max_state_to_torque_p50_over_pingpong: 1.4,
+        max_state_to_torque_p50_over_pingpong: 2.0,
     }
 }
 

@@ -177,7 +177,7 @@ pub fn measure_pingpong(
             let mut timer = DeadlineTimer::new()?;
             let mut h = LatencyHistogram::new();
             let t0 = (clock::now_ns() / period + 5) * period;
-            timer.arm_periodic(t0 + period, period)?; // as the plant arms it
+            timer.arm_at(t0 + period); // then at the end of each round trip, as the plant
             for seq in 0..ticks {
                 let t = t0 + seq * period;
                 while clock::now_ns() < t {
@@ -188,7 +188,6 @@ pub fn measure_pingpong(
                     }
                 }
                 let deadline = t + period;
-                timer.clear_expired();
                 let t_pub = clock::now_ns();
                 ipc::send(
                     &ports.state_pub,
@@ -210,12 +209,11 @@ pub fn measure_pingpong(
                     if now >= deadline {
                         break;
                     }
-                    match timer.wait_readable(fd) {
-                        Wake::Ready => ipc::drain_listener(&ports.torque_listener),
-                        Wake::TimedOut => _ = timer.clear_expired(),
-                        Wake::Interrupted => {}
+                    if timer.wait_readable(fd) == Wake::Ready {
+                        ipc::drain_listener(&ports.torque_listener);
                     }
                 }
+                timer.arm_at(deadline + period); // the next round trip's, as the plant
             }
             let _ = ipc::send(
                 &ports.state_pub,

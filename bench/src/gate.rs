@@ -502,7 +502,7 @@ pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> 
     ] {
         checks.push(
             Check::new(what, CheckKind::Timing, v, limit)
-                .basis("limit set from 40 measured runs (docs/ci-gate.md)")
+                .basis("limit set from measured clean runs (docs/ci-gate.md)")
                 .noisy(),
         );
     }

@@ -11,7 +11,6 @@ use crate::run::{self, RunReport};
 use common::config::WaitStrategy;
 use common::stats::{us, StoredHistogram, WindowTails};
 use common::Config;
-use controller::process::WaitArg;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -52,7 +51,7 @@ pub struct JitterArgs {
     pub deadline: Option<u64>,
     /// Controller wait strategy.
     #[arg(long, value_enum)]
-    pub strategy: Option<WaitArg>,
+    pub strategy: Option<WaitStrategy>,
     /// Plant and controller on one core or on two.
     #[arg(long, value_enum, default_value = "same-core")]
     pub placement: Placement,
@@ -531,10 +530,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     base_args.set.extend(extra);
     let dir = report::out_dir(args.out.as_deref(), "jitter")?;
     common::signals::install_stop_handlers()?;
-    let strategy = args
-        .strategy
-        .map(wait_strategy)
-        .unwrap_or(cfg.controller.wait);
+    let strategy = args.strategy.unwrap_or(cfg.controller.wait);
     if !args.matrix {
         let s = JitterSettings {
             duration_s: args.duration,
@@ -635,14 +631,6 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
         return Ok(1);
     }
     Ok(0)
-}
-
-fn wait_strategy(w: WaitArg) -> WaitStrategy {
-    match w {
-        WaitArg::Event => WaitStrategy::Event,
-        WaitArg::Spin => WaitStrategy::Spin,
-        WaitArg::Hybrid => WaitStrategy::Hybrid,
-    }
 }
 
 /// One row per cell: the figures that choose a layout.

@@ -151,14 +151,7 @@ fn wait(l: &Listener<ipc::Service>, how: MinimalWait, deadline: u64, timer: &mut
         MinimalWait::PpollNoTimeout => unsafe {
             libc::ppoll(&mut pfd, 1, std::ptr::null(), std::ptr::null()) > 0
         },
-        MinimalWait::DeadlineTimer => match timer.wait_readable(fd) {
-            Wake::Ready => true,
-            Wake::TimedOut => {
-                timer.clear_expired();
-                false
-            }
-            Wake::Interrupted => false,
-        },
+        MinimalWait::DeadlineTimer => timer.wait_readable(fd) == Wake::Ready,
     };
     if ready {
         let _ = l.try_wait(|_| {});
@@ -297,7 +290,7 @@ pub fn measure_minimal(
             let stamp = |on: bool| if on { clock::now_ns() } else { 0 };
             let t0 = (clock::now_ns() / period + 5) * period;
             if how == MinimalWait::DeadlineTimer {
-                timer.arm_periodic(t0 + period, period)?; // as the plant arms it
+                timer.arm_at(t0 + period); // then after each round trip, as the plant
             }
             for seq in 0..ticks {
                 let t = t0 + seq * period;
@@ -309,9 +302,6 @@ pub fn measure_minimal(
                     }
                 }
                 let deadline = t + period;
-                if how == MinimalWait::DeadlineTimer {
-                    timer.clear_expired(); // before the ping, as the plant does
-                }
                 let t_pub = clock::now_ns();
                 let sample = publisher.loan_uninit().map_err(raw("loan"))?;
                 let ping = MinimalPing { seq, pad: [0; 11] };
@@ -335,6 +325,9 @@ pub fn measure_minimal(
                             break 'answer;
                         }
                     }
+                }
+                if how == MinimalWait::DeadlineTimer {
+                    timer.arm_at(deadline + period); // the next one's, as the plant
                 }
             }
             if let Ok(sample) = publisher.loan_uninit() {

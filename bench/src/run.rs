@@ -33,7 +33,7 @@ pub struct RunArgs {
     pub out: Option<PathBuf>,
     /// Controller wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
-    pub wait: Option<controller::process::WaitArg>,
+    pub wait: Option<common::config::WaitStrategy>,
     /// Do not subscribe to the streams nor log them (to measure the observer's cost).
     #[arg(long)]
     pub no_observer: bool,

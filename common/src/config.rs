@@ -114,8 +114,10 @@ pub struct ModelConfig {
     pub substeps: u32,
 }
 
-/// How the controller waits for the next state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// How the controller waits for the next state: the one type of the
+/// config key `controller.wait`, the `--wait`/`--strategy` flags and the
+/// reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Block on the iceoryx2 event listener (no core burnt).

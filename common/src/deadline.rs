@@ -2,24 +2,30 @@
 //! kernel timer on the wake-up path.
 //!
 //! A `ppoll` with a timeout arms a high-resolution timer when it goes to
-//! sleep and cancels it when the notification wakes it. On a virtual machine
-//! each of those reprograms the CPU's timer, a trap to the hypervisor: on the
-//! 2-vCPU VM this project is measured on, they cost about 8 µs per side, 16 µs
-//! per round trip (`bench pingpong --minimal --minimal-wait ppoll` against
-//! `timed-wait`; `docs/latency.md` has the breakdown). iceoryx2's own
-//! `Listener::timed_wait` avoids that cost but rounds its timeout to the
-//! scheduler tick (4 ms here), which no deadline of a 1 ms loop survives.
+//! sleep and cancels it when the notification wakes it. When that timer is
+//! the CPU's next timer event (a deadline within the period is), the cancel
+//! reprograms the CPU's timer on the wake-up path, and on a virtual machine
+//! that is a trap to the hypervisor: on the 2-vCPU VM this project is
+//! measured on, the waker's wake-up took 17.4 µs instead of 8.6 (`bench
+//! pingpong --minimal --breakdown`, `--minimal-wait ppoll` against
+//! `timed-wait`; `docs/latency.md`). iceoryx2's own `Listener::timed_wait`
+//! avoids that cost but rounds its timeout to the scheduler tick (4 ms here),
+//! which no deadline of a 1 ms loop survives.
 //!
 //! A [`DeadlineTimer`] is a `timerfd` armed at the absolute deadline
 //! *before* the wait, off the latency path; the wait is a `ppoll` on the
 //! listener's descriptor and the timer's, with no timeout of its own. A
 //! notification returns at once and cancels nothing.
 //!
-//! - A loop on a fixed grid (the plant, the ping-pongs' pingers) arms it
-//!   once, periodic ([`DeadlineTimer::arm_periodic`]): the kernel moves it
-//!   on at each expiry, which with the default deadline (one period) falls
-//!   in the same timer interrupt as the next tick's wake-up. Each cycle
-//!   forgets the last expiry with one `read` before it publishes.
+//! - A loop on a fixed grid (the plant, the ping-pongs' pingers) arms the
+//!   next tick's deadline at the end of each tick, after its answer came
+//!   and before it sleeps. Moving a timer that is the CPU's next event is
+//!   itself a trap on a VM (about 9 µs here), so it must happen where
+//!   nothing waits: not between the wake-up and the publish (it would delay
+//!   every state), not in the round trip.
+//!   A periodic `timerfd` is no cheaper: the kernel re-arms it inside the
+//!   `read` that clears its expiry, and that `read` must come before the
+//!   next wait (tried: it put the trap between wake-up and publish).
 //! - A wait with a moving deadline (the controller's watchdog) arms it
 //!   before each wait ([`DeadlineTimer::arm_at`]); that deadline lies far
 //!   ahead, so moving it reprograms nothing while the loop keeps up.
@@ -82,44 +88,11 @@ impl DeadlineTimer {
         self.armed_at = (rc == 0).then_some(deadline_ns);
     }
 
-    /// Arms the timer to expire at `first_ns`, then every `period_ns`: a
-    /// loop on a fixed grid never re-arms it (no system call and no timer
-    /// reprogramming per cycle). Each cycle calls
-    /// [`DeadlineTimer::clear_expired`] before it waits, to forget the
-    /// previous cycle's expiry.
-    pub fn arm_periodic(&mut self, first_ns: u64, period_ns: u64) -> std::io::Result<()> {
-        let spec = libc::itimerspec {
-            it_interval: crate::clock::timespec(period_ns.max(1)),
-            it_value: crate::clock::timespec(first_ns.max(1)),
-        };
-        // SAFETY: valid descriptor and itimerspec; the old value is not wanted.
-        let rc = unsafe {
-            libc::timerfd_settime(
-                self.fd.as_raw_fd(),
-                libc::TFD_TIMER_ABSTIME,
-                &spec,
-                std::ptr::null_mut(),
-            )
-        };
-        if rc != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
+    /// Arms the timer at `deadline_ns` even if [`DeadlineTimer::arm_at`]
+    /// believes it armed there (after an expiry it did not expect).
+    pub fn rearm_at(&mut self, deadline_ns: u64) {
         self.armed_at = None;
-        Ok(())
-    }
-
-    /// Forgets the expiries so far (one non-blocking `read`, no timer
-    /// operation); returns how many there were.
-    #[inline]
-    pub fn clear_expired(&self) -> u64 {
-        let mut n = 0u64;
-        // SAFETY: reads 8 bytes into a u64 from a valid non-blocking descriptor.
-        let rc = unsafe { libc::read(self.fd.as_raw_fd(), (&mut n as *mut u64).cast(), 8) };
-        if rc == 8 {
-            n
-        } else {
-            0
-        }
+        self.arm_at(deadline_ns);
     }
 
     /// The deadline the timer is armed at, if any.
@@ -181,23 +154,6 @@ mod tests {
         assert!(now_ns() >= deadline);
         // Expired and not re-armed: stays expired.
         assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
-    }
-
-    #[test]
-    fn a_periodic_timer_expires_on_its_grid_and_clears_with_one_read() {
-        let (r, _w) = pipe();
-        let mut t = DeadlineTimer::new().unwrap();
-        let first = now_ns() + 1_000_000;
-        t.arm_periodic(first, 1_000_000).unwrap();
-        assert_eq!(t.clear_expired(), 0);
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
-        assert!(now_ns() >= first);
-        // Still readable until cleared; cleared, the next wait lasts until
-        // the next grid point.
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
-        assert!(t.clear_expired() >= 1);
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
-        assert!(now_ns() >= first + 1_000_000);
     }
 
     #[test]

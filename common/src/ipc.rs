@@ -8,11 +8,15 @@ use crate::wire::{
 use crate::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeSet, AttributeSpecifier};
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError,
+};
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use std::time::{Duration, Instant};
 
@@ -365,26 +369,15 @@ impl LoopServices {
     pub fn create(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
         let names = ServiceNames::new(&cfg.services.prefix);
         let spec = specifier(cfg)?;
-        let refuse = |what: &str, e: &dyn std::fmt::Debug| {
-            if format!("{e:?}").contains("AlreadyExists") {
-                IpcError::PlantAlreadyRunning {
-                    prefix: cfg.services.prefix.clone(),
-                }
-            } else {
-                IpcError::Iceoryx {
-                    what: what.into(),
-                    detail: format!("{e:?}"),
-                }
-            }
-        };
+        let prefix = cfg.services.prefix.as_str();
         // One publisher, a few subscribers (controller, observer), no history;
         // subscribers' buffers overflow safely (oldest overwritten): the
-        // publisher never waits.
+        // publisher never waits. `AlreadyExists`: a live plant owns them.
         fn pubsub<T: std::fmt::Debug + ZeroCopySend>(
             node: &Node<Svc>,
             name: &str,
             spec: &AttributeSpecifier,
-            refuse: &dyn Fn(&str, &dyn std::fmt::Debug) -> IpcError,
+            prefix: &str,
         ) -> Result<ps::PortFactory<Svc, T, ()>, IpcError> {
             node.service_builder(&service_name(name)?)
                 .publish_subscribe::<T>()
@@ -394,26 +387,36 @@ impl LoopServices {
                 .subscriber_max_buffer_size(OBSERVER_BUFFER)
                 .enable_safe_overflow(true)
                 .create_with_attributes(spec)
-                .map_err(|e| refuse("create publish-subscribe service", &e))
+                .map_err(|e| match e {
+                    PublishSubscribeCreateError::AlreadyExists => IpcError::PlantAlreadyRunning {
+                        prefix: prefix.into(),
+                    },
+                    e => iox::<_>("create publish-subscribe service")(e),
+                })
         }
         fn event(
             node: &Node<Svc>,
             name: &str,
             listeners: usize,
             spec: &AttributeSpecifier,
-            refuse: &dyn Fn(&str, &dyn std::fmt::Debug) -> IpcError,
+            prefix: &str,
         ) -> Result<ev::PortFactory<Svc>, IpcError> {
             node.service_builder(&service_name(name)?)
                 .event()
                 .max_notifiers(1)
                 .max_listeners(listeners)
                 .create_with_attributes(spec)
-                .map_err(|e| refuse("create event service", &e))
+                .map_err(|e| match e {
+                    EventCreateError::AlreadyExists => IpcError::PlantAlreadyRunning {
+                        prefix: prefix.into(),
+                    },
+                    e => iox::<_>("create event service")(e),
+                })
         }
-        let state = pubsub::<JointState>(node, &names.state, &spec, &refuse)?;
-        let torque = pubsub::<TorqueCommand>(node, &names.torque, &spec, &refuse)?;
-        let state_event = event(node, &names.state_event, 4, &spec, &refuse)?;
-        let torque_event = event(node, &names.torque_event, 2, &spec, &refuse)?;
+        let state = pubsub::<JointState>(node, &names.state, &spec, prefix)?;
+        let torque = pubsub::<TorqueCommand>(node, &names.torque, &spec, prefix)?;
+        let state_event = event(node, &names.state_event, 4, &spec, prefix)?;
+        let torque_event = event(node, &names.torque_event, 2, &spec, prefix)?;
         Ok(LoopServices {
             state,
             state_event,
@@ -441,17 +444,8 @@ impl LoopServices {
                 .open()
             {
                 Ok(s) => break s,
-                Err(e) => {
-                    let text = format!("{e:?}");
-                    if !(text.contains("DoesNotExist")
-                        || text.contains("InProgress")
-                        || text.contains("NotInitialized"))
-                    {
-                        return Err(IpcError::Iceoryx {
-                            what: "open state service".into(),
-                            detail: text,
-                        });
-                    }
+                // Not there yet: wait for it. Anything else is an answer.
+                Err(PublishSubscribeOpenError::DoesNotExist) => {
                     if crate::signals::stop_requested() {
                         return Err(IpcError::Interrupted);
                     }
@@ -470,50 +464,48 @@ impl LoopServices {
                     }
                     std::thread::sleep(Duration::from_millis(10));
                 }
+                Err(e) => return Err(iox::<_>("open state service")(e)),
             }
         };
         if check_contract_too {
             use iceoryx2::service::port_factory::PortFactory;
             check_contract(prefix, state.attributes(), cfg)?;
         }
-        // The other three are created right after the state service; give them a moment.
+        // The other three are created right after the state service; give
+        // them a moment while they do not exist yet.
         fn retry<T, E: std::fmt::Debug>(
             deadline: Instant,
+            not_yet: impl Fn(&E) -> bool,
             mut open: impl FnMut() -> Result<T, E>,
         ) -> Result<T, IpcError> {
             loop {
                 match open() {
                     Ok(v) => return Ok(v),
-                    Err(e)
-                        if Instant::now() < deadline
-                            && format!("{e:?}").contains("DoesNotExist") =>
-                    {
+                    Err(e) if Instant::now() < deadline && not_yet(&e) => {
                         std::thread::sleep(Duration::from_millis(5))
                     }
-                    Err(e) => {
-                        return Err(IpcError::Iceoryx {
-                            what: "open loop services".into(),
-                            detail: format!("{e:?}"),
-                        })
-                    }
+                    Err(e) => return Err(iox::<_>("open loop services")(e)),
                 }
             }
         }
+        let ps_not_yet =
+            |e: &PublishSubscribeOpenError| *e == PublishSubscribeOpenError::DoesNotExist;
+        let ev_not_yet = |e: &EventOpenError| *e == EventOpenError::DoesNotExist;
         let deadline = start + wait + Duration::from_secs(2);
         let (torque_name, state_ev_name, torque_ev_name) = (
             service_name(&names.torque)?,
             service_name(&names.state_event)?,
             service_name(&names.torque_event)?,
         );
-        let torque = retry(deadline, || {
+        let torque = retry(deadline, ps_not_yet, || {
             node.service_builder(&torque_name)
                 .publish_subscribe::<TorqueCommand>()
                 .open()
         })?;
-        let state_event = retry(deadline, || {
+        let state_event = retry(deadline, ev_not_yet, || {
             node.service_builder(&state_ev_name).event().open()
         })?;
-        let torque_event = retry(deadline, || {
+        let torque_event = retry(deadline, ev_not_yet, || {
             node.service_builder(&torque_ev_name).event().open()
         })?;
         Ok(LoopServices {
@@ -595,24 +587,26 @@ impl ControllerPorts {
             .publisher_builder()
             .max_loaned_samples(2)
             .create()
-            .map_err(|e| {
-                if format!("{e:?}").contains("ExceedsMaxSupportedPublishers") {
+            .map_err(|e| match e {
+                PublisherCreateError::ExceedsMaxSupportedPublishers => {
                     IpcError::ControllerAlreadyRunning {
                         prefix: prefix.into(),
                     }
-                } else {
-                    iox::<_>("torque publisher")(e)
                 }
+                e => iox::<_>("torque publisher")(e),
             })?;
-        let torque_notifier = s.torque_event.notifier_builder().create().map_err(|e| {
-            if format!("{e:?}").contains("ExceedsMaxSupportedNotifiers") {
-                IpcError::ControllerAlreadyRunning {
-                    prefix: prefix.into(),
+        let torque_notifier = s
+            .torque_event
+            .notifier_builder()
+            .create()
+            .map_err(|e| match e {
+                NotifierCreateError::ExceedsMaxSupportedNotifiers => {
+                    IpcError::ControllerAlreadyRunning {
+                        prefix: prefix.into(),
+                    }
                 }
-            } else {
-                iox::<_>("torque notifier")(e)
-            }
-        })?;
+                e => iox::<_>("torque notifier")(e),
+            })?;
         Ok(ControllerPorts {
             torque_pub,
             torque_notifier,

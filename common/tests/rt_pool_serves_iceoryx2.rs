@@ -1,7 +1,8 @@
 //! The real-time pool serves every allocation of a full cycle through the
 //! real iceoryx2 calls (loan, send, notify, wait, receive, both directions):
-//! 0 reach the system allocator. The same cycles without the pool reach it
-//! about once per loan, which shows the count can fail.
+//! 0 reach the system allocator. A block the pool cannot hold falls back,
+//! counted. The same cycles without the pool reach the system allocator
+//! once per loan, which shows the count can fail.
 
 use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
 use common::deadline::DeadlineTimer;
@@ -65,6 +66,18 @@ fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
         }
     }
     let after = common::rt_pool::stats();
+    // A block bigger than the pool falls back to the system allocator,
+    // counted, and works.
+    let system = thread_system_count();
+    let (big, big_count) = count_allocations(|| vec![7u8; 2 * common::rt_pool::RT_POOL_BYTES]);
+    assert_eq!(
+        big.iter().map(|&b| b as u64).sum::<u64>(),
+        14 * common::rt_pool::RT_POOL_BYTES as u64
+    );
+    assert_eq!(big_count.count, 1);
+    assert_eq!(thread_system_count() - system, 1, "the fallback is counted");
+    assert_eq!(common::rt_pool::stats().exhausted - after.exhausted, 1);
+    drop(big);
     drop(pool);
     println!(
         "with the pool: {total} allocations in {n} cycles, {system_cycles} cycles reached the system allocator; pool served {}, high-water {} B of {} B, exhausted {}",
@@ -80,7 +93,7 @@ fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
     assert_eq!(system_cycles, 0, "cycles that reached the system allocator");
     assert!(after.served - before.served >= total);
     assert!(after.high_water_bytes > 0 && after.high_water_bytes < after.bytes);
-    assert_eq!(after.exhausted, 0);
+    assert_eq!(after.exhausted, 0, "no fallback in the cycles");
 
     // The same cycles without the pool: every loan reaches the system allocator.
     let mut system = 0;

@@ -70,7 +70,7 @@ pub struct ControllerArgs {
     pub resume_if_present: bool,
     /// Wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
-    pub wait: Option<WaitArg>,
+    pub wait: Option<WaitStrategy>,
     /// Fail if any real-time setting is refused (overrides rt.strict).
     #[arg(long)]
     pub strict: bool,
@@ -96,27 +96,6 @@ pub struct ControllerArgs {
     /// allocation, file write, contended lock or fresh page in every cycle.
     #[arg(long, hide = true, value_enum, value_name = "KIND")]
     pub fault_hygiene: Option<HygieneFault>,
-}
-
-/// `--wait` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum WaitArg {
-    /// Block on the iceoryx2 listener.
-    Event,
-    /// Busy-poll the subscriber.
-    Spin,
-    /// Sleep until shortly before the expected tick, then poll.
-    Hybrid,
-}
-
-impl WaitArg {
-    fn name(self) -> &'static str {
-        match self {
-            WaitArg::Event => "event",
-            WaitArg::Spin => "spin",
-            WaitArg::Hybrid => "hybrid",
-        }
-    }
 }
 
 /// How the controller's run ended.

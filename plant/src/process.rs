@@ -720,10 +720,9 @@ fn run_loop(
     // tracefs (milliseconds; a trace of `--break-us` showed the first tick
     // 9 ms late when the clock started before it).
     let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
-    // The torque wait's deadline, on the ticks' grid (common::deadline).
-    deadline_timer
-        .arm_periodic(t0 + deadline_ns, period_ns)
-        .map_err(|e| ProcessError::Other(format!("arming the deadline timer: {e}")))?;
+    // The torque wait's deadline (common::deadline), armed for each tick at
+    // the end of the one before.
+    deadline_timer.arm_at(t0 + deadline_ns);
     let mut seq = 0u64;
     'ticks: loop {
         let t_sched = t0 + seq * period_ns;
@@ -810,8 +809,6 @@ fn run_loop(
             flags,
             misses: stats.missed.min(u32::MAX as u64) as u32,
         };
-        // The last tick's deadline expiry (at this tick's wake-up by default).
-        deadline_timer.clear_expired();
         // 2. Publish and notify.
         ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
@@ -873,13 +870,17 @@ fn run_loop(
                     std::hint::spin_loop();
                     continue;
                 }
+                deadline_timer.arm_at(deadline); // armed last tick: no system call
                 match deadline_timer.wait_readable(torque_fd) {
                     Wake::Ready => {
                         alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener))
                     }
-                    // An earlier tick's expiry, seen late: forget it, wait on.
-                    Wake::TimedOut => _ = deadline_timer.clear_expired(),
-                    Wake::Interrupted => {}
+                    // Expired before the deadline it was armed for cannot
+                    // be; re-arm rather than spin if it ever is.
+                    Wake::TimedOut if clock::now_ns() < deadline => {
+                        deadline_timer.rearm_at(deadline)
+                    }
+                    Wake::TimedOut | Wake::Interrupted => {}
                 }
             }
         }
@@ -955,6 +956,10 @@ fn run_loop(
         });
         seq += 1;
         meter.at_cycle(seq);
+        // The next tick's deadline, armed now: after this tick's answer and
+        // before the sleep, so that moving the timer (a trap on a VM) delays
+        // neither the next state nor its round trip (docs/latency.md).
+        deadline_timer.arm_at(t0 + seq * period_ns + deadline_ns);
         // 5. What next.
         match mode {
             Mode::Hold { .. } => {
