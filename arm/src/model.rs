@@ -44,8 +44,8 @@ impl Trig {
     /// The terms at q + (·, d2, d3), rotated from these ones. The RK4
     /// stages lie within one sub-step of the state they start from, so the
     /// offsets are tiny: sin and cos of an offset below [`Trig::SMALL`]
-    /// come from their Taylor series to the 9th order (truncation below
-    /// 1e-20), with no library call; a larger offset (never in a sane run)
+    /// come from their Taylor series (to x^5 and x^6: truncation below
+    /// 2e-18), with no library call; a larger offset (never in a sane run)
     /// takes `sin_cos`.
     #[inline]
     pub fn rotated(&self, d2: f64, d3: f64) -> Self {
@@ -69,13 +69,14 @@ fn small_sin_cos(x: f64) -> (f64, f64) {
     if x.abs() >= Trig::SMALL {
         return x.sin_cos();
     }
-    // Horner form with the coefficients 1/n! as constants (no division).
-    // |x| < 0.01: the first omitted terms are below x^10/10! < 3e-27.
-    const S: [f64; 4] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0];
-    const C: [f64; 4] = [-1.0 / 2.0, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0];
+    // Horner form with the coefficients 1/n! as constants (no division),
+    // to the last term that can move an f64 result: for |x| < 0.01 the
+    // first omitted ones, x^7/7! and x^8/8!, are below 2e-18 and 3e-21.
+    const S: [f64; 2] = [-1.0 / 6.0, 1.0 / 120.0];
+    const C: [f64; 3] = [-1.0 / 2.0, 1.0 / 24.0, -1.0 / 720.0];
     let x2 = x * x;
-    let s = x * (1.0 + x2 * (S[0] + x2 * (S[1] + x2 * (S[2] + x2 * S[3]))));
-    let c = 1.0 + x2 * (C[0] + x2 * (C[1] + x2 * (C[2] + x2 * C[3])));
+    let s = x * (1.0 + x2 * (S[0] + x2 * S[1]));
+    let c = 1.0 + x2 * (C[0] + x2 * (C[1] + x2 * C[2]));
     (s, c)
 }
 
