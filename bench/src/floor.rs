@@ -60,12 +60,8 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
             let t0 = (clock::now_ns() / period + 5) * period;
             for n in 0..ticks {
                 let t = t0 + n * period;
-                while clock::now_ns() < t {
-                    if clock::sleep_until(t) == Wake::Interrupted
-                        && common::signals::stop_requested()
-                    {
-                        return Ok((h, tail, guard.report.clone()));
-                    }
+                if !clock::sleep_to_tick(t) {
+                    return Ok((h, tail, guard.report.clone()));
                 }
                 let now = clock::now_ns();
                 h.record_diff(now, t);
@@ -180,13 +176,7 @@ pub fn measure_pingpong(
             timer.arm_at(t0 + period); // then at the end of each round trip, as the plant
             for seq in 0..ticks {
                 let t = t0 + seq * period;
-                while clock::now_ns() < t {
-                    if clock::sleep_until(t) == Wake::Interrupted
-                        && common::signals::stop_requested()
-                    {
-                        break;
-                    }
-                }
+                let _ = clock::sleep_to_tick(t);
                 let deadline = t + period;
                 let t_pub = clock::now_ns();
                 ipc::send(

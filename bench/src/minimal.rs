@@ -294,13 +294,7 @@ pub fn measure_minimal(
             }
             for seq in 0..ticks {
                 let t = t0 + seq * period;
-                while clock::now_ns() < t {
-                    if clock::sleep_until(t) == Wake::Interrupted
-                        && common::signals::stop_requested()
-                    {
-                        break;
-                    }
-                }
+                let _ = clock::sleep_to_tick(t);
                 let deadline = t + period;
                 let t_pub = clock::now_ns();
                 let sample = publisher.loan_uninit().map_err(raw("loan"))?;

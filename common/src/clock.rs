@@ -55,6 +55,19 @@ pub fn sleep_until(deadline_ns: u64) -> Wake {
     }
 }
 
+/// Sleeps until the absolute tick `t_ns`, again after a signal unless a
+/// stop was requested: `true` once the tick is reached, `false` when
+/// stopping. The sleep of every periodic loop (plant, floor, ping-pongs).
+#[inline]
+pub fn sleep_to_tick(t_ns: u64) -> bool {
+    while now_ns() < t_ns {
+        if sleep_until(t_ns) == Wake::Interrupted && crate::signals::stop_requested() {
+            return false;
+        }
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

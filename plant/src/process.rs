@@ -734,13 +734,7 @@ fn run_loop(
                 pending_stall = None;
             }
         }
-        while clock::now_ns() < t_target {
-            if clock::sleep_until(t_target) == Wake::Interrupted
-                && common::signals::stop_requested()
-            {
-                break;
-            }
-        }
+        let _ = clock::sleep_to_tick(t_target); // a stop is handled just below
         if common::signals::stop_requested() {
             exit = PlantExit::StoppedBySignal;
             break;
