@@ -6,26 +6,35 @@
 //!   `ArcThreadSafetyPolicy::new`); the payload itself lives in shared memory;
 //! - `notify` allocates occasionally.
 //!
-//! If an iceoryx2 upgrade changes this, this test fails: update the README's
-//! "Allocations on the real-time path" section with the new figures.
+//! If an iceoryx2 upgrade changes this, this test fails: update
+//! docs/rt-setup.md, "Allocations on the real-time path", with the new
+//! figures. The second test proves that the real-time pool serves all of it.
 
-use common::alloc_count::{count_allocations, CountingAllocator};
+use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
+use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use common::wire::{JointState, TorqueCommand};
 use common::Config;
+use iceoryx2::prelude::Node;
 use std::time::Duration;
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator;
 
-#[test]
-fn hot_path_calls_measured() {
+/// Both ends of a loop in this process: node, services, plant and controller ports.
+fn loopback(name: &str) -> (Node<ipc::Svc>, LoopServices, PlantPorts, ControllerPorts) {
     let mut cfg = Config::default();
-    cfg.services.prefix = format!("alloc-probe-{}", std::process::id());
+    cfg.services.prefix = format!("{name}-{}", std::process::id());
     let (node, _) = ipc::create_node(&cfg.services, "probe").unwrap();
     let services = LoopServices::create(&node, &cfg).unwrap();
     let plant = PlantPorts::new(&services).unwrap();
     let ctrl = ControllerPorts::new(&services, &cfg.services.prefix).unwrap();
+    (node, services, plant, ctrl)
+}
+
+#[test]
+fn hot_path_calls_measured() {
+    let (node, services, plant, ctrl) = loopback("alloc-probe");
     let n = 1000u64;
     let mut timer = common::deadline::DeadlineTimer::new().unwrap();
     let mut totals = [0u64; 6];
@@ -98,4 +107,97 @@ fn hot_path_calls_measured() {
     );
     drop((plant, ctrl, services, node));
     std::thread::sleep(Duration::from_millis(1));
+}
+
+// The real-time pool serves every allocation of a full cycle through the
+// real iceoryx2 calls (loan, send, notify, wait, receive, both directions):
+// 0 reach the system allocator. A block the pool cannot hold falls back,
+// counted. The same cycles without the pool reach the system allocator
+// once per loan, which shows the count can fail.
+
+/// One round trip; returns (allocations, of which reached the system allocator).
+fn cycle(
+    plant: &PlantPorts,
+    ctrl: &ControllerPorts,
+    timer: &mut DeadlineTimer,
+    i: u64,
+) -> (u64, u64) {
+    let system = thread_system_count();
+    let (_, a) = count_allocations(|| {
+        let state = JointState {
+            seq: i,
+            ..Default::default()
+        };
+        ipc::send(&plant.state_pub, &plant.state_notifier, state).unwrap();
+        timer.arm_at(common::clock::now_ns() + 1_000_000);
+        timer.wait_readable(ipc::listener_fd(&ctrl.state_listener));
+        ipc::drain_listener(&ctrl.state_listener);
+        let got = ctrl.state_sub.receive().unwrap().map(|s| s.seq);
+        assert_eq!(got, Some(i));
+        let torque = TorqueCommand {
+            seq: i,
+            ..Default::default()
+        };
+        ipc::send(&ctrl.torque_pub, &ctrl.torque_notifier, torque).unwrap();
+        while let Ok(Some(_)) = plant.torque_sub.receive() {}
+        ipc::drain_listener(&plant.torque_listener);
+    });
+    // The armed scope counted the system-bound ones too.
+    (a.count, thread_system_count() - system)
+}
+
+#[test]
+fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
+    let (node, services, plant, ctrl) = loopback("pool-probe");
+    let mut timer = DeadlineTimer::new().unwrap();
+    let n = 2000u64;
+
+    let pool = common::rt_pool::install().unwrap();
+    let before = common::rt_pool::stats();
+    let (mut total, mut system_cycles) = (0u64, 0u64);
+    for i in 0..n {
+        let (all, system) = cycle(&plant, &ctrl, &mut timer, i);
+        total += all;
+        if system > 0 {
+            system_cycles += 1;
+        }
+    }
+    let after = common::rt_pool::stats();
+    // A block bigger than the pool falls back to the system allocator,
+    // counted, and works.
+    let system = thread_system_count();
+    let (big, big_count) = count_allocations(|| vec![7u8; 2 * common::rt_pool::RT_POOL_BYTES]);
+    assert_eq!(
+        big.iter().map(|&b| b as u64).sum::<u64>(),
+        14 * common::rt_pool::RT_POOL_BYTES as u64
+    );
+    assert_eq!(big_count.count, 1);
+    assert_eq!(thread_system_count() - system, 1, "the fallback is counted");
+    assert_eq!(common::rt_pool::stats().exhausted - after.exhausted, 1);
+    drop(big);
+    drop(pool);
+    println!(
+        "with the pool: {total} allocations in {n} cycles, {system_cycles} cycles reached the system allocator; pool served {}, high-water {} B of {} B, exhausted {}",
+        after.served - before.served,
+        after.high_water_bytes,
+        after.bytes,
+        after.exhausted
+    );
+    assert!(
+        total >= 2 * n,
+        "iceoryx2 loans one handle per sample: {total} in {n} cycles"
+    );
+    assert_eq!(system_cycles, 0, "cycles that reached the system allocator");
+    assert!(after.served - before.served >= total);
+    assert!(after.high_water_bytes > 0 && after.high_water_bytes < after.bytes);
+    assert_eq!(after.exhausted, 0, "no fallback in the cycles");
+
+    // The same cycles without the pool: every loan reaches the system allocator.
+    let mut system = 0;
+    for i in n..n + 200 {
+        system += cycle(&plant, &ctrl, &mut timer, i).1;
+    }
+    println!("without the pool: {system} system allocations in 200 cycles");
+    assert!(system >= 400, "{system}");
+    drop((plant, ctrl, services, node));
 }
