@@ -574,8 +574,9 @@ fn shm_verdict(p: &Probe) -> Verdict {
     }
     let path =
         std::ffi::CString::new(p.path("dev/shm").to_string_lossy().as_bytes()).unwrap_or_default();
-    // SAFETY: valid C string and a zeroed statvfs to fill.
+    // SAFETY: statvfs is plain old data; all zeroes is a valid value.
     let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: a valid C string, and a statvfs we own to fill.
     let rc = unsafe { libc::statvfs(path.as_ptr(), &mut st) };
     let size_from_mounts = p.read("proc/mounts").and_then(|m| {
         m.lines()

@@ -12,9 +12,10 @@ use anyhow::Context;
 use common::clock::{self, Wake};
 use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
+use common::protocol::{self, StateKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
-use common::wire::{JointState, TorqueCommand, FLAG_RUN_COMPLETE};
+use common::wire::{JointState, TorqueCommand};
 use common::Config;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -208,11 +209,7 @@ pub fn measure_pingpong(
             let _ = ipc::send(
                 &ports.state_pub,
                 &ports.state_notifier,
-                JointState {
-                    seq: ticks,
-                    flags: FLAG_RUN_COMPLETE,
-                    ..Default::default()
-                },
+                protocol::state(StateKind::RunComplete, ticks, [0; 3], [0.0; 3], [0.0; 3], 0),
             );
             let _ = child.wait();
             Ok(h)
@@ -241,7 +238,7 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
         }
         ipc::drain_listener(&ports.state_listener);
         while let Ok(Some(s)) = ports.state_sub.receive() {
-            if s.flags & FLAG_RUN_COMPLETE != 0 {
+            if StateKind::of(&s) == StateKind::RunComplete {
                 return Ok(());
             }
             let now = clock::now_ns();

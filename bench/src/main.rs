@@ -1,4 +1,5 @@
 //! `bench`: the harness's command line. The logic lives in the library.
+#![forbid(unsafe_code)]
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -8,6 +8,7 @@
 
 use crate::recording::{MissEvent, SampleSink};
 use common::ipc::{LoopServices, ObserverPorts};
+use common::protocol::{ReplyKind, StateKind};
 use common::wire::{JointState, TorqueCommand};
 use controller::TrialTrace;
 use serde::{Deserialize, Serialize};
@@ -83,12 +84,7 @@ pub fn observe(
         let stopping = stop.load(Ordering::SeqCst);
         while let Ok(Some(s)) = ports.state_sub.receive() {
             let s: JointState = *s;
-            if s.flags
-                & (common::wire::FLAG_RUN_COMPLETE
-                    | common::wire::FLAG_SHUTDOWN
-                    | common::wire::FLAG_HOLD)
-                != 0
-            {
+            if StateKind::of(&s).tick().is_none() {
                 continue; // not a trial tick
             }
             stats.states_logged += 1;
@@ -130,7 +126,7 @@ pub fn observe(
         }
         while let Ok(Some(t)) = ports.torque_sub.receive() {
             let t: TorqueCommand = *t;
-            if t.flags & (common::wire::FLAG_SHUTDOWN | common::wire::FLAG_READY) != 0 {
+            if !matches!(ReplyKind::of(&t), ReplyKind::Torque { .. }) {
                 continue; // not an answer to a trial tick
             }
             stats.torques_logged += 1;

@@ -214,7 +214,9 @@ fn latency_gate_fails_when_every_wake_is_late() {
     let window = check("plant wake p99 / floor p99, median 1000-tick window");
     assert_eq!(window.pass, window.value <= window.limit, "{window:?}");
     let floor_window = r.floor_tails.median_ns().unwrap();
-    if floor_window < 150_000.0 {
+    // Every plant window is at least 600 us: the ratio passes the limit
+    // for sure only when the floor's window is below 600 us / limit.
+    if floor_window < 600_000.0 / window.limit {
         assert!(!window.pass, "floor window {floor_window} ns: {window:?}");
     }
     // The compute checks are unaffected by a late wake.

@@ -162,10 +162,8 @@ mod tests {
         let mut t = DeadlineTimer::new().unwrap();
         t.arm_at(now_ns()); // already passed
                             // SAFETY: one byte from a valid buffer to a valid descriptor.
-        assert_eq!(
-            unsafe { libc::write(w.as_raw_fd(), [1u8].as_ptr().cast(), 1) },
-            1
-        );
+        let written = unsafe { libc::write(w.as_raw_fd(), [1u8].as_ptr().cast(), 1) };
+        assert_eq!(written, 1);
         assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
         // Re-armed in the future, the old expiry is gone: the pipe still wins,
         // and once drained the wait lasts until the new deadline.
@@ -175,10 +173,8 @@ mod tests {
         assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
         let mut b = [0u8; 1];
         // SAFETY: one byte into a valid buffer.
-        assert_eq!(
-            unsafe { libc::read(r.as_raw_fd(), b.as_mut_ptr().cast(), 1) },
-            1
-        );
+        let read = unsafe { libc::read(r.as_raw_fd(), b.as_mut_ptr().cast(), 1) };
+        assert_eq!(read, 1);
         assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
         assert!(now_ns() >= later);
     }

@@ -4,6 +4,7 @@
 //! experiment, which must give the same errors to the last bit.
 //!
 //! `cargo run --release -p controller --example one_trial`
+#![forbid(unsafe_code)]
 
 use arm::Plant;
 use common::{Config, Trajectory};

@@ -8,6 +8,7 @@
 //! | `write` | `pwrite(2)` of one byte to a file | write system calls |
 //! | `lock` | locks a mutex that another thread holds most of the time | voluntary context switches |
 //! | `page` | drops a page (`MADV_DONTNEED`) and touches it again | minor page faults |
+#![allow(unsafe_code)] // libc calls that make the regressions it injects
 
 use std::fs::File;
 use std::os::unix::fs::FileExt;

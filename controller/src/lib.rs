@@ -1,6 +1,8 @@
 //! The DO-ILC controller: law and learning memory, per-trial metrics, the
 //! theorem's conditions, and the offline lockstep experiment.
 #![deny(missing_docs)]
+// Only the hygiene fault injector (`hygiene_fault`) needs unsafe (libc).
+#![deny(unsafe_code)]
 
 pub mod checkpoint;
 pub mod conditions;
@@ -11,6 +13,8 @@ pub mod learning;
 pub mod lockstep;
 pub mod metrics;
 pub mod process;
+mod reporter;
+mod wait;
 
 pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
 pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};

@@ -8,8 +8,10 @@ use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use arm::{Plant, PlantError};
 use common::config::LearningMode;
-use common::replay::MissFallback;
-use common::{Config, TickId, Trajectory, TrialSchedule};
+use common::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, Step};
+use common::protocol::{self, ReplyKind, StateKind};
+use common::wire::{JointState, TorqueCommand};
+use common::{Config, DesiredSample, TickId, Trajectory};
 use nalgebra::Vector3;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -144,108 +146,242 @@ pub fn run_lockstep_from(
     cfg: &Config,
     resume: Resume,
     faults: &FaultPattern,
-    mut on_trial: impl FnMut(&TrialMetrics),
+    on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, PlantError> {
     let first_trial = resume.first_trial;
-    let mut policy = LearningPolicy::for_config(cfg);
-    policy.restore(resume.supervisor, resume.best_memory.as_deref());
-    let memory = resume.memory;
-    let mut at_start = memory.clone();
-    let mut next = memory.clone();
-    let schedule = TrialSchedule::new(cfg);
-    let n = schedule.ticks_per_trial as usize;
-    let period = cfg.period_s();
-    let trajectory = Trajectory::new(&cfg.trajectory);
-    let start = trajectory.at(0.0);
-    let mut plant = Plant::new(&cfg.model);
-    let mut law = DoIlc::with_memory(cfg, memory);
-    let mut acc = MetricsAccumulator::new();
-    let mut metrics = Vec::with_capacity(cfg.task.trials as usize);
     let last_trial = cfg.task.trials;
-    let mut first = TrialTrace::with_capacity(first_trial, n);
-    let mut last = TrialTrace::with_capacity(last_trial, n);
-    let mut max_abs_tau = [0.0f64; 3];
-    let mut saturated = 0u64;
-    let mut last_tau = Vector3::zeros();
-    let mut miss_fallback = MissFallback::default();
+    let trials = u64::from((last_trial + 1).saturating_sub(first_trial));
+    let mut run = Lockstep::new(cfg, resume, faults, on_trial);
     let t0 = Instant::now();
-    let total = n as u64 * u64::from(last_trial.saturating_sub(first_trial) + 1);
-    for seq in 0..total {
-        let place = schedule.place(seq, first_trial);
-        if place.trial_start {
-            plant.reset(&start);
-            miss_fallback.clear();
-        }
-        let s = *plant.state();
-        let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
-        let tick = TickId {
-            trial: place.trial,
-            index: place.index,
-        };
-        let answer = if faults.skipped.contains(&tick) {
-            None
-        } else {
-            let out = law.compute(place.index as usize, &q, &qd);
-            law.learn(place.index as usize, &out.z);
-            acc.push(&out.e, &out.ed);
-            saturated += u64::from(out.saturated);
-            Some(out.tau)
-        };
-        let tau = match answer {
-            Some(t) if !faults.missed.contains(&tick) => {
-                last_tau = t;
-                miss_fallback.clear();
-                t
-            }
-            _ => miss_fallback.torque(&cfg.plant, &last_tau, &s.qd),
-        };
-        for i in 0..3 {
-            max_abs_tau[i] = max_abs_tau[i].max(tau[i].abs());
-        }
-        for trace in [&mut first, &mut last] {
-            if trace.trial == place.trial {
-                trace.q.push(q);
-                trace.qd.push(qd);
-                trace.tau.push(tau.into());
-            }
-        }
-        plant.step(&tau, period)?;
-        if place.trial_end {
-            let mut m = acc.finish(place.trial);
-            let verdict = policy.end_trial(
-                &m,
-                faults.misses_in_trial(place.trial),
-                at_start.sums(),
-                law.memory().sums(),
-                next.sums_mut(),
-            );
-            law.swap_memory(&mut next);
-            at_start.copy_from(law.memory());
-            if policy.mode() == LearningMode::Robust {
-                m.learning = Some(verdict);
-            }
-            on_trial(&m);
-            metrics.push(m);
-        }
-    }
+    let seq = run.all_trials(trials, cfg.ticks_per_trial() as u64)?;
+    run.finish(seq);
     let wall = t0.elapsed();
-    let state = policy.state();
+    let state = run.learner.policy.state();
     let next = Resume {
         first_trial: last_trial + 1,
-        memory: law.memory().clone(),
+        memory: run.law.memory().clone(),
         supervisor: state,
-        best_memory: state.best.map(|_| policy.best_memory().to_vec()),
+        best_memory: state
+            .best
+            .map(|_| run.learner.policy.best_memory().to_vec()),
     };
     Ok(LockstepResult {
         next,
-        metrics,
-        first,
-        last,
-        max_abs_tau,
-        saturated,
+        metrics: run.learner.metrics,
+        first: run.first,
+        last: run.last,
+        max_abs_tau: run.max_abs_tau,
+        saturated: run.saturated,
         wall,
-        ticks: total,
+        ticks: run.plant_cycle.counts().trial_ticks,
     })
+}
+
+/// One lockstep run: the arm, the two cycles, the law and what is recorded.
+struct Lockstep<'a, F> {
+    faults: &'a FaultPattern,
+    start: DesiredSample,
+    period: f64,
+    plant: Plant,
+    plant_cycle: PlantCycle,
+    controller_cycle: ControllerCycle,
+    law: DoIlc,
+    learner: Learner<F>,
+    first: TrialTrace,
+    last: TrialTrace,
+    max_abs_tau: [f64; 3],
+    saturated: u64,
+}
+
+impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
+    fn new(cfg: &Config, resume: Resume, faults: &'a FaultPattern, on_trial: F) -> Self {
+        let (first_trial, n) = (resume.first_trial, cfg.ticks_per_trial());
+        // The plant never declares its controller lost: a replayed outage is
+        // applied as recorded, and a real-time run's abandoned attempts are
+        // not in its fault lists.
+        let mut rules = CycleRules::of(cfg, u64::MAX);
+        rules.plant.peer_lost_misses = u32::MAX;
+        let robust = cfg.controller.learning == LearningMode::Robust;
+        let law = DoIlc::with_memory(cfg, resume.memory.clone());
+        Lockstep {
+            faults,
+            start: Trajectory::new(&cfg.trajectory).at(0.0),
+            period: cfg.period_s(),
+            plant: Plant::new(&cfg.model),
+            plant_cycle: PlantCycle::new(rules),
+            controller_cycle: ControllerCycle::new(n as u32, robust, first_trial),
+            law,
+            learner: Learner::new(cfg, resume, on_trial),
+            first: TrialTrace::with_capacity(first_trial, n),
+            last: TrialTrace::with_capacity(cfg.task.trials, n),
+            max_abs_tau: [0.0; 3],
+            saturated: 0,
+        }
+    }
+
+    /// Runs ticks until the last of `trials` trials is complete; returns
+    /// the number of ticks (holds included).
+    fn all_trials(&mut self, trials: u64, ticks_per_trial: u64) -> Result<u64, PlantError> {
+        if trials == 0 {
+            return Ok(0);
+        }
+        // Every trial, and one hold before each: a bound no correct run reaches.
+        let max_ticks = trials * (ticks_per_trial + 2) + 2;
+        for seq in 0..max_ticks {
+            match self.tick(seq)? {
+                Advance::TrialComplete { last: true, .. } => return Ok(seq + 1),
+                Advance::Exit(e) => unreachable!("the lockstep plant never gives up: {e:?}"),
+                Advance::Next | Advance::Abandoned | Advance::TrialComplete { .. } => {}
+            }
+        }
+        panic!("lockstep: the cycles made no progress in {max_ticks} ticks")
+    }
+
+    /// Tick `seq`: the plant publishes, the transport delivers (or drops),
+    /// the controller answers, the plant integrates the cycle's torque.
+    fn tick(&mut self, seq: u64) -> Result<Advance, PlantError> {
+        let kind = self.plant_cycle.begin_tick(seq);
+        if let StateKind::Tick { start: true, .. } = kind {
+            self.plant.reset(&self.start);
+        }
+        let s = *self.plant.state();
+        let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
+        let state = protocol::state(kind, seq, [seq; 3], q, qd, self.misses());
+        self.plant_cycle.published(seq, seq + 1);
+        // A skipped state never reaches the controller.
+        let tick = kind.tick();
+        let reply = match tick.is_some_and(|t| self.faults.skipped.contains(&t)) {
+            true => None,
+            false => self.controller(&state),
+        };
+        let pc = &mut self.plant_cycle;
+        let answer = reply.and_then(|r| pc.on_reply(&r, seq).map(|tau| (tau, seq)));
+        let tau = pc.torque(answer, false, &s.qd).tau;
+        if let Some(t) = tick {
+            self.record(t.trial, q, qd, &tau);
+        }
+        self.plant.step(&tau, self.period)?;
+        Ok(self.plant_cycle.advance())
+    }
+
+    /// The controller's side of one delivered state: its answer, if any.
+    /// The torque of a missed tick is computed and learned from, but
+    /// reaches the plant too late.
+    fn controller(&mut self, state: &JointState) -> Option<TorqueCommand> {
+        let cc = &mut self.controller_cycle;
+        let mut latest = None;
+        cc.skips.offer(&mut latest, *state);
+        if let Some(c) = cc.trial_over(state) {
+            self.learner.close(c.trial, c.misses, &mut self.law);
+        }
+        let (index, end) = match self.controller_cycle.step(state, || true) {
+            Step::SendReady { trial } => {
+                let ready = ReplyKind::Ready { trial };
+                return Some(protocol::reply(ready, state.seq, [0.0; 3], [state.seq; 2]));
+            }
+            Step::Compute { index, end } => (index, end),
+            _ => return None,
+        };
+        let out = self.law.compute(index as usize, &state.q, &state.qd);
+        self.law.learn(index as usize, &out.z);
+        self.learner.acc.push(&out.e, &out.ed);
+        self.saturated += u64::from(out.saturated);
+        self.controller_cycle.answered(state);
+        if end && !self.learner.robust() {
+            self.learner.close(state.trial, 0, &mut self.law);
+        }
+        let tick = TickId {
+            trial: state.trial,
+            index,
+        };
+        let torque = ReplyKind::Torque {
+            seq: state.seq,
+            trial: state.trial,
+        };
+        let times = [state.seq; 2];
+        (!self.faults.missed.contains(&tick))
+            .then(|| protocol::reply(torque, state.seq, out.tau.into(), times))
+    }
+
+    /// Records a trial tick's applied torque and, for the traced trials, all.
+    fn record(&mut self, trial: u32, q: [f64; 3], qd: [f64; 3], tau: &Vector3<f64>) {
+        for i in 0..3 {
+            self.max_abs_tau[i] = self.max_abs_tau[i].max(tau[i].abs());
+        }
+        for trace in [&mut self.first, &mut self.last] {
+            if trace.trial == trial {
+                trace.q.push(q);
+                trace.qd.push(qd);
+                trace.tau.push((*tau).into());
+            }
+        }
+    }
+
+    /// The plant's last state closes the trial robust learning holds open.
+    fn finish(&mut self, seq: u64) {
+        let complete = StateKind::RunComplete;
+        let end = protocol::state(complete, seq, [seq; 3], [0.0; 3], [0.0; 3], self.misses());
+        if let Some(c) = self.controller_cycle.trial_over(&end) {
+            self.learner.close(c.trial, c.misses, &mut self.law);
+        }
+    }
+
+    /// The plant's miss counter, as its states carry it.
+    fn misses(&self) -> u32 {
+        self.plant_cycle.misses.missed.min(u32::MAX as u64) as u32
+    }
+}
+
+/// What the reporter does in a real-time run, in line: each trial's
+/// metrics, and the learning policy's next memory between trials.
+struct Learner<F> {
+    policy: LearningPolicy,
+    /// The memory the trial in progress started from.
+    at_start: LearningMemory,
+    /// The buffer the next memory is written into.
+    next: LearningMemory,
+    acc: MetricsAccumulator,
+    metrics: Vec<TrialMetrics>,
+    on_trial: F,
+}
+
+impl<F: FnMut(&TrialMetrics)> Learner<F> {
+    fn new(cfg: &Config, resume: Resume, on_trial: F) -> Self {
+        let mut policy = LearningPolicy::for_config(cfg);
+        policy.restore(resume.supervisor, resume.best_memory.as_deref());
+        Learner {
+            policy,
+            next: resume.memory.clone(),
+            at_start: resume.memory,
+            acc: MetricsAccumulator::new(),
+            metrics: Vec::with_capacity(cfg.task.trials as usize),
+            on_trial,
+        }
+    }
+
+    fn robust(&self) -> bool {
+        self.policy.mode() == LearningMode::Robust
+    }
+
+    /// Closes `trial` (with the plant's `misses` in it): its metrics, the
+    /// policy's verdict, the next memory swapped into the law.
+    fn close(&mut self, trial: u32, misses: u32, law: &mut DoIlc) {
+        let mut m = self.acc.finish(trial);
+        let verdict = self.policy.end_trial(
+            &m,
+            u64::from(misses),
+            self.at_start.sums(),
+            law.memory().sums(),
+            self.next.sums_mut(),
+        );
+        law.swap_memory(&mut self.next);
+        self.at_start.copy_from(law.memory());
+        if self.robust() {
+            m.learning = Some(verdict);
+        }
+        (self.on_trial)(&m);
+        self.metrics.push(m);
+    }
 }
 
 /// Convenience: the error vectors of a trace against the desired trajectory.

@@ -1,4 +1,5 @@
 //! `controller`: the DO-ILC controller process on its own (same as `bench controller`).
+#![forbid(unsafe_code)]
 
 use clap::Parser;
 

@@ -2,6 +2,8 @@
 //! `arm`) one control period at a time, publishes the state and applies the
 //! controller's torque, over iceoryx2.
 #![deny(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod process;
 pub mod telemetry;
+pub mod wait;

@@ -1,4 +1,5 @@
 //! `plant`: the plant process on its own (same as `bench plant`).
+#![forbid(unsafe_code)]
 
 use clap::Parser;
 

@@ -10,22 +10,23 @@
 //! preallocated histograms and counters and are reported after the run.
 
 use crate::telemetry::{PlantTelemetry, PlantTick, TelemetryCounts};
+use crate::wait::AnswerWait;
 use arm::Plant;
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
-use common::clock::{self, Wake};
-use common::config::{Fallback, LearningMode, OnControllerLoss};
+use common::clock;
+pub use common::cycle::{torque_acceptable, MissCauses, PlantExit};
+use common::cycle::{Advance, CycleRules, PlantCycle};
 use common::exit::ProcessError;
 use common::ftrace::{BreakHit, BreakKind, TraceBreak};
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::{DrainThread, NONE};
 use common::ipc::{self, LoopServices, PlantPorts};
-use common::replay::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
+use common::protocol::{self, StateKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
-use common::wire::*;
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -148,49 +149,6 @@ fn parse_stall(s: &str) -> Result<Stall, String> {
     })
 }
 
-/// Deadline misses, by cause (design §3).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MissCauses {
-    /// The plant itself woke so late that the deadline had passed.
-    pub plant_woke_late: u64,
-    /// The controller woke late (t_receive − t_publish was the largest share).
-    pub controller_woke_late: u64,
-    /// The controller computed late (t_send − t_receive was the largest share).
-    pub controller_computed_late: u64,
-    /// Delivery was late (arrival − t_send was the largest share).
-    pub delivery_late: u64,
-    /// No answer ever arrived for that tick (controller absent, hung or skipping).
-    pub unanswered: u64,
-    /// An answer arrived in time but was rejected (NaN, infinite or over the torque limit).
-    pub rejected_torque: u64,
-}
-
-impl MissCauses {
-    /// Sum over causes.
-    pub fn total(&self) -> u64 {
-        self.plant_woke_late
-            + self.controller_woke_late
-            + self.controller_computed_late
-            + self.delivery_late
-            + self.unanswered
-            + self.rejected_torque
-    }
-}
-
-/// How the plant's run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PlantExit {
-    /// Every trial ran.
-    Completed,
-    /// SIGINT/SIGTERM: finished the tick and stopped.
-    StoppedBySignal,
-    /// The controller was lost (too many consecutive misses) under the `stop` policy.
-    ControllerLost,
-    /// The controller announced its shutdown before the run was complete.
-    ControllerLeft,
-}
-
 /// The plant's statistics, written at exit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlantReport {
@@ -222,7 +180,7 @@ pub struct PlantReport {
     pub rejected_torques: u64,
     /// First missed tick, if any.
     pub first_miss: Option<TickId>,
-    /// Every tick at which the fallback was applied (up to [`MAX_RECORDED_TICKS`]),
+    /// Every tick at which the fallback was applied (up to [`common::replay::MAX_RECORDED_TICKS`]),
     /// so the run can be replayed offline bit for bit.
     pub missed_ticks: Vec<TickId>,
     /// True when more misses happened than `missed_ticks` holds.
@@ -278,29 +236,14 @@ pub mod hist {
     pub const SLACK: &str = "slack";
 }
 
-/// A miss whose cause is known only if (and when) the late answer arrives.
-#[derive(Debug, Clone, Copy)]
-struct PendingMiss {
-    seq: u64,
-    t_publish: u64,
-}
-
-/// Per-run counters and histograms of the cycle (preallocated).
+/// The cycle's timing histograms (preallocated); the miss accounting is
+/// the state machine's (`cycle::MissLedger`).
 struct CycleStats {
     wake: LatencyHistogram,
     wake_tail: WindowedTail,
     exec: LatencyHistogram,
     latency: LatencyHistogram,
     slack: LatencyHistogram,
-    answered: u64,
-    missed: u64,
-    causes: MissCauses,
-    stale: u64,
-    rejected: u64,
-    first_miss: Option<TickId>,
-    pending: Option<PendingMiss>,
-    missed_ticks: Vec<TickId>,
-    truncated: bool,
 }
 
 impl CycleStats {
@@ -311,63 +254,8 @@ impl CycleStats {
             exec: LatencyHistogram::new(),
             latency: LatencyHistogram::new(),
             slack: LatencyHistogram::new(),
-            answered: 0,
-            missed: 0,
-            causes: MissCauses::default(),
-            stale: 0,
-            rejected: 0,
-            first_miss: None,
-            pending: None,
-            missed_ticks: Vec::with_capacity(MAX_RECORDED_TICKS),
-            truncated: false,
         }
     }
-
-    fn miss(&mut self, tick: TickId) {
-        self.missed += 1;
-        self.first_miss.get_or_insert(tick);
-        // Preallocated: push never reallocates below capacity.
-        if self.missed_ticks.len() < self.missed_ticks.capacity() {
-            self.missed_ticks.push(tick);
-        } else {
-            self.truncated = true;
-        }
-    }
-
-    /// A late answer arrived: attribute the pending miss it belongs to.
-    fn late_answer(&mut self, cmd: &TorqueCommand, arrival: u64) {
-        self.stale += 1;
-        if let Some(p) = self.pending {
-            if p.seq == cmd.seq {
-                let ctrl_wake = cmd.t_receive_ns.saturating_sub(p.t_publish);
-                let compute = cmd.t_send_ns.saturating_sub(cmd.t_receive_ns);
-                let delivery = arrival.saturating_sub(cmd.t_send_ns);
-                if ctrl_wake >= compute && ctrl_wake >= delivery {
-                    self.causes.controller_woke_late += 1;
-                } else if compute >= delivery {
-                    self.causes.controller_computed_late += 1;
-                } else {
-                    self.causes.delivery_late += 1;
-                }
-                self.pending = None;
-            }
-        }
-    }
-
-    /// A pending miss that will never be answered.
-    fn settle_pending(&mut self) {
-        if self.pending.take().is_some() {
-            self.causes.unanswered += 1;
-        }
-    }
-}
-
-/// True when the torque may be integrated: finite and within the limit.
-#[inline]
-pub fn torque_acceptable(tau: &[f64; 3], limit: &[f64; 3]) -> bool {
-    tau.iter()
-        .zip(limit)
-        .all(|(t, l)| t.is_finite() && t.abs() <= *l)
 }
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
@@ -624,17 +512,6 @@ fn wait_for_controller(
     }
 }
 
-/// What the plant is doing.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Mode {
-    /// Holding the safe state (brake), waiting for a controller's READY;
-    /// `after` is the trial just completed when the hold is the robust
-    /// law's wait between trials (not a restart).
-    Hold { after: Option<u32> },
-    /// Running a trial.
-    Run { trial: u32, index: u32 },
-}
-
 /// Injected faults (none in normal runs), as given on the command line,
 /// and the trace break of `--break-us`.
 struct Faults {
@@ -646,14 +523,11 @@ struct Faults {
     trace_break: Option<TraceBreak>,
 }
 
-/// The real-time loop. Everything it touches is allocated before the first tick.
-///
-/// The plant starts in `Hold`: it publishes hold states each tick until a
-/// controller answers READY(k); it then runs trial k from its start. When
-/// the controller is lost (or leaves) mid-trial, the `stop` policy ends the
-/// run; the `wait` policy returns to `Hold`, and the next READY restarts a
-/// trial from its start. A READY received mid-trial while answers are
-/// missing (a replacement controller) restarts at once.
+/// The real-time loop: the shell around [`PlantCycle`], which holds every
+/// rule of the protocol. Each tick: sleep to it, ask the cycle what to
+/// publish, publish, wait for the answer (`wait::answer`), integrate the
+/// cycle's torque, record, and let the cycle say what follows. Everything
+/// it touches is allocated before the first tick.
 fn run_loop(
     cfg: &Config,
     ports: &mut PlantPorts,
@@ -664,11 +538,6 @@ fn run_loop(
     let wake_late_ns = faults.wake_late_us * 1000;
     // Taken (once) when it fires; the report records `faults` as given.
     let mut pending_stall = faults.stall;
-    let ticks_per_trial = cfg.ticks_per_trial() as u32;
-    let trials = cfg.task.trials;
-    // Robust learning filters the memory between trials: the plant holds
-    // after each trial until the controller is READY for the next one.
-    let hold_between_trials = cfg.controller.learning == LearningMode::Robust;
     let period_ns = cfg.period_ns();
     let period_s = cfg.period_s();
     let deadline_ns = cfg.plant.deadline_us * 1000;
@@ -678,29 +547,14 @@ fn run_loop(
     let mut plant = Plant::new(&cfg.model);
     plant.reset(&start);
     // q_d of every tick of a trial, for the status line's max |e|.
-    let reference: Vec<[f64; 3]> = (0..ticks_per_trial as usize)
+    let reference: Vec<[f64; 3]> = (0..cfg.ticks_per_trial())
         .map(|n| traj.at_tick(n, period_s).q)
         .collect();
+    let mut cycle = PlantCycle::new(CycleRules::of(cfg, hold_limit_ticks));
     let mut window = StatusWindow::new();
     let mut stats = CycleStats::new();
-    let torque_fd = ipc::listener_fd(&ports.torque_listener);
-    let mut deadline_timer = common::deadline::DeadlineTimer::new()
-        .map_err(|e| ProcessError::Other(format!("creating the deadline timer (timerfd): {e}")))?;
-    let limit = cfg.plant.torque_limit;
-    let brake = cfg.plant.brake_gain;
-    let wait_policy = cfg.plant.on_controller_loss == OnControllerLoss::Wait;
-    let mut last_tau = Vector3::zeros();
-    let mut miss_fallback = MissFallback::default();
-    let mut consecutive_misses = 0u32;
+    let mut waiter = AnswerWait::new(ports, poll_ns)?;
     let mut exit = PlantExit::Completed;
-    let mut mode = Mode::Hold { after: None };
-    let mut start_next: Option<u32> = None;
-    let (mut trial_ticks, mut hold_ticks, mut held_in_a_row) = (0u64, 0u64, 0u64);
-    let (mut restarts, mut losses) = (0u32, 0u32);
-    let mut ran_before = false;
-    // Length of the missed list when the trial attempt in progress began.
-    let mut attempt_start_len = 0usize;
-    let mut missed_abandoned = 0u64;
 
     // Drop anything a previous controller instance left in the buffer.
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
@@ -720,19 +574,16 @@ fn run_loop(
     // tracefs (milliseconds; a trace of `--break-us` showed the first tick
     // 9 ms late when the clock started before it).
     let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
-    // The torque wait's deadline (common::deadline), armed for each tick at
-    // the end of the one before.
-    deadline_timer.arm_at(t0 + deadline_ns);
+    // The torque wait's deadline, armed for each tick at the end of the one before.
+    waiter.arm_next(t0 + deadline_ns);
     let mut seq = 0u64;
-    'ticks: loop {
+    loop {
         let t_sched = t0 + seq * period_ns;
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
         let mut t_target = t_sched + wake_late_ns;
-        if let (Some(st), Mode::Run { trial, index }) = (pending_stall, mode) {
-            if st.at == (TickId { trial, index }) && start_next.is_none() {
-                t_target += st.ms * 1_000_000;
-                pending_stall = None;
-            }
+        if let Some(st) = pending_stall.filter(|st| cycle.upcoming() == Some(st.at)) {
+            t_target += st.ms * 1_000_000;
+            pending_stall = None;
         }
         let _ = clock::sleep_to_tick(t_target); // a stop is handled just below
         if common::signals::stop_requested() {
@@ -747,188 +598,45 @@ fn run_loop(
         if let Some(b) = faults.trace_break.as_mut() {
             b.check(BreakKind::WakeLatency, seq, t_wake.saturating_sub(t_sched));
         }
-        if let Some(k) = start_next.take() {
-            if let Mode::Run { index, .. } = mode {
-                if index > 0 {
-                    // A replacement controller restarts the attempt in progress.
-                    missed_abandoned += (stats.missed_ticks.len() - attempt_start_len) as u64;
-                    stats.missed_ticks.truncate(attempt_start_len);
-                }
-            }
-            let goes_on = mode == Mode::Hold { after: Some(k - 1) };
-            if ran_before && !goes_on {
-                restarts += 1;
-                // `hold-last` holds this attempt's last torque: the abandoned
-                // attempt's must not carry over (as in a replay from a checkpoint).
-                last_tau = Vector3::zeros();
-            }
-            ran_before = true;
-            mode = Mode::Run { trial: k, index: 0 };
-            consecutive_misses = 0;
-            held_in_a_row = 0;
+        // 2. What to publish; a new attempt starts from the trajectory's start.
+        let kind = cycle.begin_tick(seq);
+        if let StateKind::Tick { start: true, .. } = kind {
+            plant.reset(&start);
+            window.max_abs_e = 0.0;
         }
-        let (trial, index, flags) = match mode {
-            Mode::Hold { after: None } => (0, 0, FLAG_HOLD),
-            Mode::Hold { after: Some(k) } => (k, 0, FLAG_HOLD | FLAG_BETWEEN_TRIALS),
-            Mode::Run { trial, index } => {
-                let mut f = 0;
-                if index == 0 {
-                    attempt_start_len = stats.missed_ticks.len();
-                    plant.reset(&start);
-                    miss_fallback.clear();
-                    window.max_abs_e = 0.0;
-                    f |= FLAG_TRIAL_START | FLAG_RESET;
-                }
-                if index + 1 == ticks_per_trial {
-                    f |= FLAG_TRIAL_END;
-                }
-                (trial, index, f)
-            }
-        };
         let s = *plant.state();
-        let tick_abs_e = match mode {
-            Mode::Run { index, .. } => window.track_error(&reference[index as usize], &s.q),
-            Mode::Hold { .. } => 0.0,
-        };
+        let tick = kind.tick();
+        let tick_abs_e = tick.map_or(0.0, |t| {
+            window.track_error(&reference[t.index as usize], &s.q)
+        });
         let t_publish = clock::now_ns();
-        let state = JointState {
-            seq,
-            trial,
-            index,
-            t_sched_ns: t_sched,
-            t_wake_ns: t_wake,
-            t_publish_ns: t_publish,
-            q: s.q.into(),
-            qd: s.qd.into(),
-            flags,
-            misses: stats.missed.min(u32::MAX as u64) as u32,
-        };
-        // 2. Publish and notify.
+        let misses = cycle.misses.missed.min(u32::MAX as u64) as u32;
+        let times = [t_sched, t_wake, t_publish];
+        let state = protocol::state(kind, seq, times, s.q.into(), s.qd.into(), misses);
         ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
         let deadline = t_sched + deadline_ns;
-        let poll_until = t_published + poll_ns;
-
+        cycle.published(t_publish, deadline);
         // 3. Wait for the answer to this seq until the deadline.
-        let mut accepted: Option<(TorqueCommand, u64)> = None;
-        let mut peer_left = false;
-        let mut classified = false;
         let late_wake = t_published >= deadline;
-        if !late_wake {
-            'wait: loop {
-                while let Some(cmd) = alloc_count::in_ipc(|| ports.torque_sub.receive())
-                    .ok()
-                    .flatten()
-                    .map(|s| *s)
-                {
-                    let arrival = clock::now_ns();
-                    if cmd.flags & FLAG_SHUTDOWN != 0 {
-                        peer_left = true;
-                        continue;
-                    }
-                    if cmd.flags & FLAG_READY != 0 {
-                        // A controller ready to run trial k from its start: taken in a
-                        // hold, or mid-trial when the current controller is not answering.
-                        let valid = cmd.trial >= 1 && (trials == 0 || cmd.trial <= trials);
-                        let holding = matches!(mode, Mode::Hold { .. });
-                        if valid && (holding || consecutive_misses > 0 || peer_left) {
-                            start_next = Some(cmd.trial);
-                        }
-                        continue;
-                    }
-                    if matches!(mode, Mode::Hold { .. }) {
-                        continue;
-                    }
-                    if cmd.seq == seq {
-                        if arrival <= deadline {
-                            accepted = Some((cmd, arrival));
-                            break 'wait;
-                        }
-                        // This tick's answer, just too late: its cause is known now.
-                        stats.settle_pending();
-                        stats.pending = Some(PendingMiss { seq, t_publish });
-                        stats.late_answer(&cmd, arrival);
-                        classified = true;
-                    } else if cmd.seq < seq {
-                        stats.late_answer(&cmd, arrival);
-                    }
-                    // cmd.seq > seq cannot answer a state not yet published: ignored.
-                }
-                let now = clock::now_ns();
-                let holding = matches!(mode, Mode::Hold { .. });
-                if now >= deadline || peer_left || (holding && start_next.is_some()) {
-                    break;
-                }
-                if now < poll_until {
-                    // plant.poll-us: the answer may come before a wake-up would.
-                    std::hint::spin_loop();
-                    continue;
-                }
-                deadline_timer.arm_at(deadline); // armed last tick: no system call
-                match deadline_timer.wait_readable(torque_fd) {
-                    Wake::Ready => {
-                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener))
-                    }
-                    // Expired before the deadline it was armed for cannot
-                    // be; re-arm rather than spin if it ever is.
-                    Wake::TimedOut if clock::now_ns() < deadline => {
-                        deadline_timer.rearm_at(deadline)
-                    }
-                    Wake::TimedOut | Wake::Interrupted => {}
-                }
-            }
-        }
-        let t_resume = clock::now_ns();
-        let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
-        // 4. Accept or fall back, then integrate.
-        let tau = match mode {
-            Mode::Hold { .. } => {
-                hold_ticks += 1;
-                held_in_a_row += 1;
-                fallback_torque(Fallback::Brake, &last_tau, &s.qd, &brake)
-            }
-            Mode::Run { trial, index } => {
-                trial_ticks += 1;
-                match accepted {
-                    Some((cmd, arrival)) if torque_acceptable(&cmd.tau, &limit) => {
-                        stats.answered += 1;
-                        stats.latency.record_diff(arrival, t_publish);
-                        stats.slack.record(deadline - arrival);
-                        (s2t_ns, slack_ns) =
-                            (arrival.saturating_sub(t_publish), deadline - arrival);
-                        if let Some(b) = faults.trace_break.as_mut() {
-                            b.check(BreakKind::StateToTorque, seq, s2t_ns);
-                        }
-                        window.lowest_slack_ns = window.lowest_slack_ns.min(deadline - arrival);
-                        consecutive_misses = 0;
-                        stats.settle_pending();
-                        last_tau = Vector3::from(cmd.tau);
-                        miss_fallback.clear();
-                        last_tau
-                    }
-                    other => {
-                        if other.is_some() {
-                            stats.rejected += 1;
-                            stats.causes.rejected_torque += 1;
-                        } else if late_wake {
-                            stats.causes.plant_woke_late += 1;
-                        } else if !classified {
-                            // Cause decided later if the answer turns up; else unanswered.
-                            stats.settle_pending();
-                            stats.pending = Some(PendingMiss { seq, t_publish });
-                        }
-                        stats.miss(TickId { trial, index });
-                        // Only a tick the plant waited on without an answer counts
-                        // against the controller; the plant's own late wake-ups do not.
-                        if !late_wake {
-                            consecutive_misses += 1;
-                        }
-                        miss_fallback.torque(&cfg.plant, &last_tau, &s.qd)
-                    }
-                }
-            }
+        let answer = match late_wake {
+            true => None,
+            false => waiter.answer(&mut cycle, ports, t_published, deadline),
         };
-        if let Err(e) = plant.step(&tau, period_s) {
+        let t_resume = clock::now_ns();
+        // 4. The cycle's torque (answer, fallback or brake); integrate it.
+        let applied = cycle.torque(answer, late_wake, &s.qd);
+        let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
+        if let Some(arrival) = applied.answered_at {
+            stats.latency.record_diff(arrival, t_publish);
+            stats.slack.record(deadline - arrival);
+            (s2t_ns, slack_ns) = (arrival.saturating_sub(t_publish), deadline - arrival);
+            if let Some(b) = faults.trace_break.as_mut() {
+                b.check(BreakKind::StateToTorque, seq, s2t_ns);
+            }
+            window.lowest_slack_ns = window.lowest_slack_ns.min(slack_ns);
+        }
+        if let Err(e) = plant.step(&applied.tau, period_s) {
             drop(armed);
             return Err(ProcessError::Other(format!(
                 "integration refused at seq {seq}: {e}"
@@ -941,73 +649,35 @@ fn run_loop(
         telemetry.ticks.push(PlantTick {
             t_sched_ns: t_sched,
             values: [t_wake.saturating_sub(t_sched), exec_ns, s2t_ns, slack_ns],
-            trial,
-            index,
-            running: matches!(mode, Mode::Run { .. }),
-            trial_end: matches!(mode, Mode::Run { .. }) && index + 1 == ticks_per_trial,
+            trial: state.trial,
+            index: state.index,
+            running: tick.is_some(),
+            trial_end: matches!(kind, StateKind::Tick { end: true, .. }),
             abs_e: tick_abs_e,
-            causes: stats.causes,
+            causes: cycle.misses.causes,
         });
         seq += 1;
         meter.at_cycle(seq);
         // The next tick's deadline, armed now: after this tick's answer and
         // before the sleep, so that moving the timer (a trap on a VM) delays
         // neither the next state nor its round trip (docs/latency.md).
-        deadline_timer.arm_at(t0 + seq * period_ns + deadline_ns);
+        waiter.arm_next(t0 + seq * period_ns + deadline_ns);
         // 5. What next.
-        match mode {
-            Mode::Hold { .. } => {
-                if start_next.is_none() && !wait_policy && held_in_a_row >= hold_limit_ticks {
-                    exit = PlantExit::ControllerLost;
-                    break 'ticks;
+        match cycle.advance() {
+            Advance::Next | Advance::Abandoned => {}
+            Advance::TrialComplete { trial, last } => {
+                // Its status line (dropped, never waited for, if the health
+                // thread fell behind).
+                let causes = cycle.misses.causes;
+                let restarts = cycle.counts().restarts;
+                telemetry.status.push(window.close(trial, causes, restarts));
+                if last {
+                    break; // every trial done
                 }
             }
-            Mode::Run { trial, index } => {
-                let lost = peer_left || consecutive_misses >= cfg.plant.peer_lost_misses;
-                if lost && start_next.is_none() {
-                    losses += 1;
-                    stats.settle_pending();
-                    if wait_policy {
-                        // The attempt is abandoned; it will be run again from its start.
-                        missed_abandoned += (stats.missed_ticks.len() - attempt_start_len) as u64;
-                        stats.missed_ticks.truncate(attempt_start_len);
-                        mode = Mode::Hold { after: None };
-                        held_in_a_row = 0;
-                        continue 'ticks;
-                    }
-                    exit = if peer_left {
-                        PlantExit::ControllerLeft
-                    } else {
-                        PlantExit::ControllerLost
-                    };
-                    break 'ticks;
-                }
-                if start_next.is_some() {
-                    continue 'ticks; // restart at the next tick
-                }
-                if index + 1 < ticks_per_trial {
-                    mode = Mode::Run {
-                        trial,
-                        index: index + 1,
-                    };
-                    continue 'ticks;
-                }
-                // The trial is complete: its status line (dropped, never
-                // waited for, if the health thread fell behind).
-                telemetry
-                    .status
-                    .push(window.close(trial, stats.causes, restarts));
-                if trials != 0 && trial >= trials {
-                    break 'ticks; // every trial done
-                } else if hold_between_trials {
-                    mode = Mode::Hold { after: Some(trial) };
-                    held_in_a_row = 0;
-                } else {
-                    mode = Mode::Run {
-                        trial: trial + 1,
-                        index: 0,
-                    };
-                }
+            Advance::Exit(e) => {
+                exit = e;
+                break;
             }
         }
     }
@@ -1015,46 +685,66 @@ fn run_loop(
     drop(armed);
     drop(pool);
     let hygiene = meter.finish(seq);
-    stats.settle_pending();
-    // Tell the peer: run complete, or shutting down.
-    let last_flags = if exit == PlantExit::Completed {
-        FLAG_RUN_COMPLETE
-    } else {
-        FLAG_SHUTDOWN
+    cycle.misses.settle_pending();
+    say_goodbye(ports, exit, seq, cycle.misses.missed);
+    Ok(plant_report(
+        exit,
+        seq,
+        cycle,
+        stats,
+        faults,
+        telemetry,
+        allocations,
+        hygiene,
+    ))
+}
+
+/// Tells the peer the run is complete, or that the plant is shutting down,
+/// and gives it a moment to read that before the ports go away.
+fn say_goodbye(ports: &PlantPorts, exit: PlantExit, seq: u64, missed: u64) {
+    let kind = match exit {
+        PlantExit::Completed => StateKind::RunComplete,
+        _ => StateKind::Shutdown,
     };
     let now = clock::now_ns();
-    let goodbye = JointState {
-        seq,
-        trial: 0,
-        index: 0,
-        t_sched_ns: now,
-        t_wake_ns: now,
-        t_publish_ns: now,
-        flags: last_flags,
-        misses: stats.missed.min(u32::MAX as u64) as u32,
-        ..Default::default()
-    };
+    let misses = missed.min(u32::MAX as u64) as u32;
+    let goodbye = protocol::state(kind, seq, [now; 3], [0.0; 3], [0.0; 3], misses);
     let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
-    // Give the controller a moment to read it before the ports go away.
     std::thread::sleep(Duration::from_millis(20));
-    Ok(PlantReport {
+}
+
+/// The report of a finished loop.
+#[allow(clippy::too_many_arguments)]
+fn plant_report(
+    exit: PlantExit,
+    ticks: u64,
+    cycle: PlantCycle,
+    stats: CycleStats,
+    faults: Faults,
+    telemetry: Telemetry,
+    allocations: CycleAllocations,
+    hygiene: CycleHygiene,
+) -> PlantReport {
+    let counts = cycle.counts();
+    let m = cycle.misses;
+    PlantReport {
         exit,
         rt: RtReport::default(),
         dead_nodes_cleaned: 0,
-        ticks: seq,
-        trial_ticks,
-        hold_ticks,
-        restarts,
-        controller_losses: losses,
-        answered: stats.answered,
-        missed: stats.missed,
-        misses_by_cause: stats.causes,
-        stale_torques: stats.stale,
-        rejected_torques: stats.rejected,
-        first_miss: stats.first_miss,
-        missed_ticks: stats.missed_ticks,
-        missed_ticks_truncated: stats.truncated,
-        missed_in_abandoned_attempts: missed_abandoned,
+        ticks,
+        trial_ticks: counts.trial_ticks,
+        hold_ticks: counts.hold_ticks,
+        restarts: counts.restarts,
+        controller_losses: counts.controller_losses,
+        answered: m.answered,
+        missed: m.missed,
+        misses_by_cause: m.causes,
+        stale_torques: m.stale,
+        rejected_torques: m.rejected,
+        first_miss: m.first_miss,
+        missed_ticks: m.missed_ticks,
+        missed_ticks_truncated: m.truncated,
+        missed_in_abandoned_attempts: m.missed_in_abandoned_attempts,
         allocations,
         hygiene,
         histograms: vec![
@@ -1075,7 +765,7 @@ fn run_loop(
             problem: None,
         }),
         health: HealthCounts::default(),
-    })
+    }
 }
 
 /// The status figures gathered between two status lines.

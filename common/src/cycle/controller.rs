@@ -1,0 +1,563 @@
+//! The controller's side of the cycle protocol (`common::protocol`) as a
+//! pure state machine: no clock, no IPC, no allocation after construction.
+//!
+//! The shell (`controller::process::run_loop`) hands every state it receives to
+//! [`ControllerCycle::trial_over`] (a trial to close: tell the reporter),
+//! then to [`ControllerCycle::step`], and does what the [`Step`] says: exit,
+//! wait for the next memory, answer READY, abandon the trial, or compute
+//! and send the torque, after which it calls [`ControllerCycle::answered`].
+//! The rules:
+//!
+//! - a controller joins a trial at its start; one that has been running
+//!   trials may also go straight on into its next trial when it missed that
+//!   trial's first states (they count as skipped);
+//! - to a hold, or to a trial it may not join, it answers READY(k), k the
+//!   trial it will run next;
+//! - when the plant gives up on the trial it was running (a hold, or
+//!   another trial, arrives), the trial is abandoned: its learning is
+//!   forgotten and it will run again from its start;
+//! - a trial whose end went by unseen is closed as its last tick would
+//!   have closed it (paper learning); robust learning closes every trial
+//!   when the plant's hold after it says how many misses it had.
+
+use crate::protocol::StateKind;
+use crate::replay::MAX_RECORDED_TICKS;
+use crate::wire::JointState;
+use crate::TickId;
+use serde::{Deserialize, Serialize};
+
+/// How the controller's run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerExit {
+    /// The plant announced the end of the run.
+    RunComplete,
+    /// The plant announced its shutdown.
+    PlantStopped,
+    /// SIGINT/SIGTERM.
+    StoppedBySignal,
+    /// No state within the watchdog period.
+    PlantLost,
+}
+
+/// Trial states the controller skipped (preallocated record): older states
+/// it found queued behind a newer one, and states that never reached it
+/// (overwritten while it was descheduled), seen as gaps in seq.
+#[derive(Debug, Clone)]
+pub struct SkipLedger {
+    /// States skipped.
+    pub count: u64,
+    /// The skipped trial ticks (up to [`MAX_RECORDED_TICKS`]).
+    pub ticks: Vec<TickId>,
+    /// More skips than `ticks` holds.
+    pub truncated: bool,
+    next_seq: u64,
+    /// The trial tick expected with `next_seq`, when inside a trial.
+    next_tick: Option<TickId>,
+    ticks_per_trial: u32,
+}
+
+impl SkipLedger {
+    fn new(ticks_per_trial: u32) -> SkipLedger {
+        SkipLedger {
+            count: 0,
+            ticks: Vec::with_capacity(MAX_RECORDED_TICKS),
+            truncated: false,
+            next_seq: 0,
+            next_tick: None,
+            ticks_per_trial,
+        }
+    }
+
+    #[inline]
+    fn note(&mut self, t: TickId) {
+        self.count += 1;
+        if self.ticks.len() < self.ticks.capacity() {
+            self.ticks.push(t);
+        } else {
+            self.truncated = true;
+        }
+    }
+
+    /// Forgets the skips noted since the list had `len` entries (states of a
+    /// trial attempt this controller did not run, or abandoned).
+    fn forget_since(&mut self, len: usize) {
+        if len < self.ticks.len() {
+            self.count -= (self.ticks.len() - len) as u64;
+            self.ticks.truncate(len);
+        }
+    }
+
+    /// One state received in a batch, whose newest so far is `latest`: a
+    /// duplicate (or a state of an earlier plant instance) is dropped; a
+    /// newer state replaces `latest`, which is skipped if it was a trial tick.
+    #[inline]
+    pub fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
+        if s.seq < self.next_seq {
+            return;
+        }
+        if let Some(t) = latest.as_ref().and_then(|old| StateKind::of(old).tick()) {
+            self.note(t);
+        }
+        self.saw(&s);
+        *latest = Some(s);
+    }
+
+    /// Accounts for a received state: notes the trial ticks between the
+    /// expected one and it (lost states), then expects its successor.
+    #[inline]
+    fn saw(&mut self, s: &JointState) {
+        let here = StateKind::of(s).tick();
+        if let Some(mut t) = self.next_tick {
+            // Bounded: at most the seq gap.
+            for _ in self.next_seq..s.seq {
+                if here.is_some_and(|h| (t.trial, t.index) >= (h.trial, h.index)) {
+                    break;
+                }
+                if here.is_none() && t.index == 0 {
+                    break; // the trial had ended; what followed were holds
+                }
+                self.note(t);
+                t = t.next(self.ticks_per_trial);
+            }
+        }
+        self.next_seq = s.seq + 1;
+        self.next_tick = here.map(|h| h.next(self.ticks_per_trial));
+    }
+}
+
+/// A trial the reporter must close now.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Close {
+    /// The trial.
+    pub trial: u32,
+    /// Its misses as the plant counted them (robust learning; 0 otherwise).
+    pub misses: u32,
+    /// The next trial waits for the reporter's filtered memory.
+    pub awaits_memory: bool,
+}
+
+/// What the shell does with one state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    /// The run is over.
+    Exit(ControllerExit),
+    /// The next memory has not arrived: send nothing (the plant holds).
+    AwaitMemory,
+    /// Answer READY(trial).
+    SendReady {
+        /// The trial the controller will run next.
+        trial: u32,
+    },
+    /// The plant gave up on `trial`: tell the reporter (it sends the trial's
+    /// starting memory back, which the next READY waits for). Send nothing.
+    Abandon {
+        /// The abandoned trial.
+        trial: u32,
+    },
+    /// Compute the torque of tick `index` of the state's trial and send it.
+    Compute {
+        /// Tick within the trial.
+        index: u32,
+        /// The trial's last tick.
+        end: bool,
+    },
+    /// Nothing to do (a tick beyond the memory; cannot happen with a
+    /// matching configuration).
+    Ignore,
+}
+
+/// Counts the report carries.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct CycleCounts {
+    /// Torques sent.
+    pub answered: u64,
+    /// READY answers sent.
+    pub ready_answers: u64,
+    /// Trials abandoned.
+    pub abandoned: u32,
+}
+
+/// The controller's cycle state machine (see the module documentation).
+#[derive(Debug, Clone)]
+pub struct ControllerCycle {
+    ticks_per_trial: u32,
+    robust: bool,
+    next_trial: u32,
+    joined: Option<u32>,
+    /// Robust: the trial whose last tick was answered, until the plant says
+    /// how many misses it had (its first hold after it, or the run's end).
+    pending_close: Option<u32>,
+    /// The plant's miss counter when the trial in progress started.
+    misses_base: u32,
+    /// Length of the skipped list at the end of the last trial this
+    /// controller completed: later skips count only once it runs a trial.
+    committed_skips: usize,
+    has_run: bool,
+    counts: CycleCounts,
+    /// Every skipped state.
+    pub skips: SkipLedger,
+}
+
+impl ControllerCycle {
+    /// A controller that will run `first_trial` next (1, or a checkpoint's
+    /// next trial), in trials of `ticks_per_trial`, learning robustly or not.
+    pub fn new(ticks_per_trial: u32, robust: bool, first_trial: u32) -> ControllerCycle {
+        ControllerCycle {
+            ticks_per_trial,
+            robust,
+            next_trial: first_trial,
+            joined: None,
+            pending_close: None,
+            misses_base: 0,
+            committed_skips: 0,
+            has_run: false,
+            counts: CycleCounts::default(),
+            skips: SkipLedger::new(ticks_per_trial),
+        }
+    }
+
+    /// First half of a state: the trial it shows to be over, which the
+    /// reporter must close before anything else happens.
+    pub fn trial_over(&mut self, state: &JointState) -> Option<Close> {
+        self.close_if_over(state, StateKind::of(state))
+    }
+
+    /// Second half: what to do with `state`. `memory_ready` is asked only
+    /// for a state that is not the run's last; it says whether the memory
+    /// awaited from the reporter (if any) has arrived.
+    pub fn step(&mut self, state: &JointState, memory_ready: impl FnOnce() -> bool) -> Step {
+        match StateKind::of(state) {
+            StateKind::RunComplete => Step::Exit(ControllerExit::RunComplete),
+            StateKind::Shutdown => Step::Exit(ControllerExit::PlantStopped),
+            _ if !memory_ready() => Step::AwaitMemory,
+            StateKind::Hold { .. } => self.not_ours(state),
+            StateKind::Tick {
+                trial, index, end, ..
+            } => self.tick(state, trial, index, end),
+        }
+    }
+
+    /// The torque of a [`Step::Compute`] went out.
+    pub fn answered(&mut self, state: &JointState) {
+        self.counts.answered += 1;
+        if let StateKind::Tick {
+            trial, end: true, ..
+        } = StateKind::of(state)
+        {
+            // Paper learning goes on in the same memory; robust learning
+            // waits for the plant's word on the trial's misses.
+            self.joined = None;
+            if self.robust {
+                self.pending_close = Some(trial);
+            } else {
+                self.next_trial = trial + 1;
+                self.committed_skips = self.skips.ticks.len();
+            }
+        }
+    }
+
+    /// The counts so far.
+    pub fn counts(&self) -> CycleCounts {
+        self.counts
+    }
+
+    /// Closes the trial this state shows to be over, if any.
+    fn close_if_over(&mut self, state: &JointState, kind: StateKind) -> Option<Close> {
+        let complete = kind == StateKind::RunComplete;
+        let shutdown = kind == StateKind::Shutdown;
+        if self.robust {
+            let over = |k: u32| match kind {
+                StateKind::Hold { after } => after == Some(k),
+                StateKind::RunComplete => true,
+                StateKind::Shutdown => self.pending_close == Some(k),
+                StateKind::Tick { .. } => false,
+            };
+            let k = self.pending_close.or(self.joined).filter(|&k| over(k))?;
+            // Trial k is over (its end seen or not): the reporter closes it
+            // with its misses and prepares the next trial's memory.
+            let misses = state.misses.saturating_sub(self.misses_base);
+            (self.next_trial, self.joined, self.pending_close) = (k + 1, None, None);
+            self.committed_skips = self.skips.ticks.len();
+            let awaits_memory = !(complete || shutdown);
+            return Some(Close {
+                trial: k,
+                misses,
+                awaits_memory,
+            });
+        }
+        let k = self.joined?;
+        let later = matches!(kind, StateKind::Tick { trial, .. } if trial > k);
+        if !(later || complete) {
+            return None;
+        }
+        // The end of trial k went by unseen (its last states were skipped):
+        // close it as its last tick would have, then go on.
+        (self.next_trial, self.joined) = (k + 1, None);
+        self.committed_skips = self.skips.ticks.len();
+        Some(Close {
+            trial: k,
+            misses: 0,
+            awaits_memory: false,
+        })
+    }
+
+    /// A trial tick: join it, go straight on into it, or refuse it.
+    fn tick(&mut self, state: &JointState, trial: u32, index: u32, end: bool) -> Step {
+        let starts_ours = index == 0 && trial == self.next_trial;
+        let continues = self.has_run && self.joined.is_none() && trial == self.next_trial;
+        if self.joined != Some(trial) && !starts_ours && !continues {
+            return self.not_ours(state);
+        }
+        if self.joined != Some(trial) {
+            self.joined = Some(trial);
+            if index == 0 {
+                self.misses_base = state.misses;
+            }
+            if !self.has_run {
+                // What it saw before its first trial were another run's states.
+                self.skips.forget_since(self.committed_skips);
+            }
+            self.has_run = true;
+        }
+        if index >= self.ticks_per_trial {
+            return Step::Ignore; // never index out of the memory
+        }
+        Step::Compute { index, end }
+    }
+
+    /// A hold, or a trial this controller may not join: abandon the trial
+    /// it was running, or ask for its next trial.
+    fn not_ours(&mut self, state: &JointState) -> Step {
+        if let Some(k) = self.joined.take().or(self.pending_close.take()) {
+            // The plant gave up on the trial we were running: forget what
+            // this trial taught; it will run again from its start.
+            self.skips.forget_since(self.committed_skips);
+            self.counts.abandoned += 1;
+            return Step::Abandon { trial: k };
+        }
+        self.misses_base = state.misses;
+        self.counts.ready_answers += 1;
+        Step::SendReady {
+            trial: self.next_trial,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::protocol::state as wire_state;
+
+    const TICKS: u32 = 4;
+
+    fn hold(seq: u64, after: Option<u32>, misses: u32) -> JointState {
+        wire_state(
+            StateKind::Hold { after },
+            seq,
+            [0; 3],
+            [0.0; 3],
+            [0.0; 3],
+            misses,
+        )
+    }
+
+    fn tick(seq: u64, trial: u32, index: u32) -> JointState {
+        let kind = StateKind::Tick {
+            trial,
+            index,
+            start: index == 0,
+            end: index + 1 == TICKS,
+        };
+        wire_state(kind, seq, [0; 3], [0.0; 3], [0.0; 3], 0)
+    }
+
+    fn last(kind: StateKind, seq: u64) -> JointState {
+        wire_state(kind, seq, [0; 3], [0.0; 3], [0.0; 3], 0)
+    }
+
+    /// Receives `s` alone, closes what it closes, decides (memory ready),
+    /// and answers a Compute.
+    fn feed(c: &mut ControllerCycle, s: JointState) -> (Option<Close>, Step) {
+        let mut latest = None;
+        c.skips.offer(&mut latest, s);
+        let close = c.trial_over(&s);
+        let step = c.step(&s, || true);
+        if let Step::Compute { .. } = step {
+            c.answered(&s);
+        }
+        (close, step)
+    }
+
+    fn compute(index: u32) -> Step {
+        Step::Compute {
+            index,
+            end: index + 1 == TICKS,
+        }
+    }
+
+    /// Runs trial `trial` from tick `from`, seqs from `seq`; returns the next seq.
+    fn run_trial(c: &mut ControllerCycle, seq: u64, trial: u32, from: u32) -> u64 {
+        for (i, index) in (from..TICKS).enumerate() {
+            assert_eq!(
+                feed(c, tick(seq + i as u64, trial, index)),
+                (None, compute(index))
+            );
+        }
+        seq + u64::from(TICKS - from)
+    }
+
+    #[test]
+    fn answers_a_hold_with_ready_then_joins_at_the_start_and_goes_straight_on() {
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        assert_eq!(
+            feed(&mut c, hold(0, None, 0)),
+            (None, Step::SendReady { trial: 1 })
+        );
+        assert_eq!(
+            feed(&mut c, hold(1, None, 0)),
+            (None, Step::SendReady { trial: 1 })
+        );
+        let seq = run_trial(&mut c, 2, 1, 0);
+        let seq = run_trial(&mut c, seq, 2, 0);
+        assert_eq!(
+            feed(&mut c, last(StateKind::RunComplete, seq)).1,
+            Step::Exit(ControllerExit::RunComplete)
+        );
+        let n = c.counts();
+        assert_eq!(
+            (n.answered, n.ready_answers, n.abandoned, c.skips.count),
+            (8, 2, 0, 0)
+        );
+    }
+
+    #[test]
+    fn a_controller_new_to_the_run_never_joins_mid_trial() {
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        assert_eq!(
+            feed(&mut c, tick(10, 1, 2)),
+            (None, Step::SendReady { trial: 1 })
+        );
+        assert_eq!(
+            feed(&mut c, tick(11, 1, 3)),
+            (None, Step::SendReady { trial: 1 })
+        );
+        // A checkpoint's next trial: trial 1 is not ours even at its start.
+        let mut c = ControllerCycle::new(TICKS, false, 5);
+        assert_eq!(feed(&mut c, tick(0, 1, 0)).1, Step::SendReady { trial: 5 });
+        run_trial(&mut c, 1, 5, 0);
+        assert_eq!(
+            c.skips.count, 0,
+            "states before its first trial are another run's"
+        );
+    }
+
+    #[test]
+    fn a_trial_end_gone_unseen_is_closed_and_the_next_trial_goes_straight_on() {
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        feed(&mut c, hold(0, None, 0));
+        assert_eq!(feed(&mut c, tick(1, 1, 0)).1, compute(0));
+        assert_eq!(feed(&mut c, tick(2, 1, 1)).1, compute(1));
+        // Ticks 2 and 3 of trial 1 and tick 0 of trial 2 never arrived.
+        let (close, step) = feed(&mut c, tick(6, 2, 1));
+        let want = Close {
+            trial: 1,
+            misses: 0,
+            awaits_memory: false,
+        };
+        assert_eq!((close, step), (Some(want), compute(1)));
+        assert_eq!(c.skips.count, 3);
+        let lost = [(1, 2), (1, 3), (2, 0)].map(|(trial, index)| TickId { trial, index });
+        assert_eq!(c.skips.ticks, lost);
+    }
+
+    #[test]
+    fn a_trial_the_plant_gave_up_is_abandoned_then_asked_for_again() {
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        feed(&mut c, hold(0, None, 0));
+        feed(&mut c, tick(1, 1, 0));
+        feed(&mut c, tick(3, 1, 2)); // tick 1 lost: skipped
+        assert_eq!(c.skips.count, 1);
+        assert_eq!(
+            feed(&mut c, hold(4, None, 0)),
+            (None, Step::Abandon { trial: 1 })
+        );
+        assert_eq!(c.skips.count, 0, "the abandoned attempt's skips go with it");
+        assert_eq!(
+            feed(&mut c, hold(5, None, 0)).1,
+            Step::SendReady { trial: 1 }
+        );
+        run_trial(&mut c, 6, 1, 0);
+        assert_eq!((c.counts().abandoned, c.counts().answered), (1, 6));
+    }
+
+    #[test]
+    fn a_replacement_plant_trial_restarts_the_attempt() {
+        // Mid-trial, the plant restarts trial 1 for another controller.
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        feed(&mut c, hold(0, None, 0));
+        feed(&mut c, tick(1, 1, 0));
+        feed(&mut c, tick(2, 1, 1));
+        // Trial 1 from its start again, joined again as ours.
+        assert_eq!(feed(&mut c, tick(3, 1, 0)).1, compute(0));
+    }
+
+    #[test]
+    fn robust_learning_closes_each_trial_with_its_misses_and_waits_for_the_memory() {
+        let mut c = ControllerCycle::new(TICKS, true, 1);
+        feed(&mut c, hold(0, None, 1));
+        run_trial(&mut c, 1, 1, 0);
+        let s = hold(5, Some(1), 4);
+        let close = c.trial_over(&s);
+        // The plant's counter at the hold less its counter at the trial's start.
+        assert_eq!(
+            close,
+            Some(Close {
+                trial: 1,
+                misses: 4,
+                awaits_memory: true
+            })
+        );
+        assert_eq!(c.step(&s, || false), Step::AwaitMemory);
+        let s = hold(6, Some(1), 4);
+        assert_eq!(c.trial_over(&s), None, "closed once");
+        assert_eq!(c.step(&s, || true), Step::SendReady { trial: 2 });
+        run_trial(&mut c, 7, 2, 0);
+        // The run's end closes the last trial, and needs no memory.
+        let s = last(StateKind::RunComplete, 11);
+        let close = c.trial_over(&s).expect("trial 2 closed");
+        assert_eq!((close.trial, close.awaits_memory), (2, false));
+        let step = c.step(&s, || panic!("no memory is asked for at the end"));
+        assert_eq!(step, Step::Exit(ControllerExit::RunComplete));
+    }
+
+    #[test]
+    fn a_plant_shutdown_ends_the_run() {
+        let mut c = ControllerCycle::new(TICKS, true, 1);
+        feed(&mut c, hold(0, None, 0));
+        feed(&mut c, tick(1, 1, 0));
+        let (close, step) = feed(&mut c, last(StateKind::Shutdown, 2));
+        assert_eq!(close, None, "a trial cut short is not closed");
+        assert_eq!(step, Step::Exit(ControllerExit::PlantStopped));
+    }
+
+    #[test]
+    fn skips_count_states_queued_behind_newer_ones_and_gaps_in_seq() {
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut latest = None;
+        for s in [tick(0, 1, 0), tick(1, 1, 1), tick(1, 1, 1), tick(2, 1, 2)] {
+            c.skips.offer(&mut latest, s);
+        }
+        assert_eq!(latest.map(|s| s.seq), Some(2), "the newest is kept");
+        assert_eq!(c.skips.count, 2, "the duplicate is not a skip");
+        // Holds are not skipped, and a gap ending in a hold stops at the trial's end.
+        let mut latest = None;
+        c.skips.offer(&mut latest, hold(9, None, 0));
+        assert_eq!(c.skips.count, 3, "tick 3 of trial 1 was lost");
+        c.skips.offer(&mut latest, hold(10, None, 0));
+        assert_eq!(c.skips.count, 3);
+        // An older state (an earlier plant instance) is dropped.
+        c.skips.offer(&mut latest, tick(4, 1, 0));
+        assert_eq!(latest.map(|s| s.seq), Some(10));
+    }
+}

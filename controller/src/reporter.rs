@@ -1,0 +1,416 @@
+//! The controller's reporter: a normal-priority housekeeping thread that
+//! turns the real-time thread's tick records into trial metrics, keeps a
+//! shadow of the learning memory (the same additions in the same order, so
+//! the same bits), runs the learning policy between trials and writes the
+//! checkpoint, the metrics lines and the interval log. The real-time thread
+//! and the reporter talk through wait-free rings only ([`TickRecord`]s one
+//! way, learning memories both ways), so nothing on the real-time path
+//! allocates, locks or does I/O.
+
+use crate::checkpoint;
+use crate::law::{DoIlc, LearningMemory};
+use crate::learning::{LearningPolicy, TrialVerdict};
+use crate::lockstep::Resume;
+use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use crate::process::hist;
+use common::config::LearningMode;
+use common::intervals::{HlogCounts, HlogSink, NONE};
+use common::spsc;
+use common::Config;
+use nalgebra::Vector3;
+use std::path::PathBuf;
+use std::time::Duration;
+
+/// What a [`TickRecord`] tells the reporter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum RecordKind {
+    /// One answered tick's errors and z; `end` on the trial's last tick.
+    Sample { end: bool },
+    /// The trial in progress was abandoned: discard its partial sums.
+    Abandon,
+    /// Close the trial now. Carries no sample. Paper mode sends it when the
+    /// trial ended without its last tick reaching the controller; robust
+    /// mode sends it for every trial, once the plant has said how many
+    /// misses the trial had, and waits for the next memory.
+    Close { misses: u32 },
+}
+
+/// Memories travelling between the real-time thread and the reporter, in
+/// rings that never allocate: a few buffers circulate, none is freed on the
+/// real-time thread.
+pub(crate) const MEMORY_RING: usize = 4;
+
+/// What the real-time cycle hands the reporter, per tick.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct TickRecord {
+    pub(crate) trial: u32,
+    pub(crate) index: u32,
+    pub(crate) kind: RecordKind,
+    pub(crate) e: Vector3<f64>,
+    pub(crate) ed: Vector3<f64>,
+    pub(crate) z: Vector3<f64>,
+    /// The state's scheduled tick (the interval clock; 0 in a marker).
+    pub(crate) t_ns: u64,
+    /// Wake latency and compute time (ns), in [`SERIES`] order.
+    pub(crate) timings: [u64; 2],
+}
+
+/// The histograms of the controller's interval log, in `TickRecord::timings` order.
+pub(crate) const SERIES: [&str; 2] = [hist::WAKE_LATENCY, hist::COMPUTE];
+
+impl TickRecord {
+    /// A record that carries no sample (an abandon or a close).
+    pub(crate) fn marker(trial: u32, kind: RecordKind) -> Self {
+        TickRecord {
+            trial,
+            index: 0,
+            kind,
+            e: Vector3::zeros(),
+            ed: Vector3::zeros(),
+            z: Vector3::zeros(),
+            t_ns: 0,
+            timings: [NONE; 2],
+        }
+    }
+}
+
+/// The real-time thread's halves of the memory rings.
+pub(crate) struct RtMail {
+    pub(crate) from_reporter: spsc::Consumer<LearningMemory>,
+    pub(crate) back: spsc::Producer<LearningMemory>,
+    /// A memory is due from the reporter before the next trial may start.
+    pub(crate) awaiting: bool,
+    /// Memories received.
+    pub(crate) received: u64,
+}
+
+impl RtMail {
+    /// True when no memory is awaited; otherwise takes the awaited memory
+    /// if it has arrived, swaps it into the law (O(1)) and hands the old
+    /// buffer back, so nothing is freed on the real-time thread.
+    #[inline]
+    pub(crate) fn collect(&mut self, law: &mut DoIlc) -> bool {
+        if !self.awaiting {
+            return true;
+        }
+        let Some(mut m) = self.from_reporter.pop() else {
+            return false;
+        };
+        law.swap_memory(&mut m);
+        if let Err(m) = self.back.try_push(m) {
+            // Cannot happen (fewer buffers circulate than the ring holds);
+            // never free on the real-time thread.
+            std::mem::forget(m);
+        }
+        self.awaiting = false;
+        self.received += 1;
+        true
+    }
+}
+
+/// What the reporter produced.
+pub(crate) struct ReporterResult {
+    pub(crate) trials: Vec<TrialMetrics>,
+    pub(crate) checkpoints: u32,
+    pub(crate) metrics_lines_not_written: u64,
+    pub(crate) metrics_rotations: u32,
+    pub(crate) trials_elided: u64,
+    pub(crate) interval_log: HlogCounts,
+}
+
+/// Where the reporter prints a row per completed trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum TrialRows {
+    /// Nowhere (`--quiet`).
+    Off,
+    /// Standard output.
+    Stdout,
+    /// Standard error (standard output carries the report: `--stats-out -`).
+    Stderr,
+}
+
+/// The reporter's two memory rings (its halves).
+pub(crate) struct ReporterMail {
+    pub(crate) to_rt: spsc::Producer<LearningMemory>,
+    pub(crate) back: spsc::Consumer<LearningMemory>,
+}
+
+/// Where the reporter writes: the checkpoint, the trial lines, the rows.
+struct ReporterOutputs {
+    cfg: Config,
+    checkpoint: PathBuf,
+    metrics: Option<common::fsutil::RotatingLines>,
+    rows: TrialRows,
+}
+
+/// The reporter's state: it mirrors the real-time thread's learning memory
+/// (the same additions in the same order, so the same bits), closes trials
+/// (metrics, learning policy, checkpoint, output) and hands the real-time
+/// thread the memories it waits for.
+struct Reporter {
+    io: ReporterOutputs,
+    policy: LearningPolicy,
+    mail: ReporterMail,
+    /// Buffers for the next memory (returned by the real-time thread).
+    spares: Vec<LearningMemory>,
+    /// The real-time thread's memory, as it learns during the trial.
+    shadow: LearningMemory,
+    /// The memory the trial in progress started from.
+    committed: LearningMemory,
+    acc: MetricsAccumulator,
+    current: Option<u32>,
+    out: ReporterResult,
+    /// Trials the report keeps (0: all; `--metrics-keep`).
+    keep: usize,
+}
+
+impl Reporter {
+    fn robust(&self) -> bool {
+        self.policy.mode() == LearningMode::Robust
+    }
+
+    /// One record from the real-time thread (`dropped`: records lost so far).
+    fn handle(&mut self, r: TickRecord, dropped: u64) -> Result<(), String> {
+        let closing = matches!(r.kind, RecordKind::Close { .. });
+        if r.kind == RecordKind::Abandon {
+            // The trial is run again from its start: forget it, send its
+            // starting memory back.
+            self.shadow.copy_from(&self.committed);
+            let _ = self.acc.finish(0);
+            self.current = None;
+            return self.send_committed();
+        }
+        if let (true, RecordKind::Close { misses }) = (self.robust(), r.kind) {
+            // Robust: every trial is closed here, with its misses.
+            return self.close(r.trial, u64::from(misses), dropped);
+        }
+        if let Some(c) = self.current.filter(|&c| c != r.trial || closing) {
+            // Trial c ended without its last tick reaching us: close it now.
+            self.close(c, 0, dropped)?;
+        }
+        if closing {
+            return Ok(());
+        }
+        self.current = Some(r.trial);
+        self.acc.push(&r.e, &r.ed);
+        self.shadow.add(r.index as usize, &r.z);
+        if !self.robust() && r.kind == (RecordKind::Sample { end: true }) {
+            self.close(r.trial, 0, dropped)?;
+        }
+        Ok(())
+    }
+
+    /// Hands the real-time thread a copy of `committed`, in a spare buffer.
+    fn send_committed(&mut self) -> Result<(), String> {
+        while let Some(b) = self.mail.back.pop() {
+            self.spares.push(b);
+        }
+        let mut m = self.spares.pop().unwrap_or_else(|| self.committed.clone());
+        m.copy_from(&self.committed);
+        self.mail
+            .to_rt
+            .try_push(m)
+            .map_err(|_| "the memory ring to the real-time thread is full".to_string())
+    }
+
+    /// Ends trial `trial`: metrics, the learning policy's verdict, the next
+    /// memory (sent to the real-time thread in robust mode), the outputs.
+    fn close(&mut self, trial: u32, misses: u64, dropped: u64) -> Result<(), String> {
+        let mut m = self.acc.finish(trial);
+        self.current = None;
+        let robust = self.robust();
+        let mut next = self.spares.pop().unwrap_or_else(|| self.committed.clone());
+        let verdict = if dropped > 0 && robust {
+            // The shadow misses records: learning from it would corrupt the memory.
+            next.copy_from(&self.committed);
+            TrialVerdict::Discarded { misses }
+        } else {
+            let (start, learned) = (self.committed.sums(), self.shadow.sums());
+            self.policy
+                .end_trial(&m, misses, start, learned, next.sums_mut())
+        };
+        self.committed.copy_from(&next);
+        self.shadow.copy_from(&next);
+        self.spares.push(next);
+        if robust {
+            m.learning = Some(verdict);
+            self.send_committed()?;
+            say_verdict(&self.io.cfg, trial, verdict);
+        }
+        self.io
+            .write(&m, &self.committed, &self.policy, dropped, &mut self.out)?;
+        self.out.trials.push(m);
+        if self.keep > 0 && self.out.trials.len() > self.keep {
+            // A run until stopped: the report keeps the last `keep` trials.
+            let extra = self.out.trials.len() - self.keep;
+            self.out.trials.drain(..extra);
+            self.out.trials_elided += extra as u64;
+        }
+        self.out.metrics_rotations = self.io.metrics.as_ref().map_or(0, |f| f.rotations());
+        Ok(())
+    }
+}
+
+/// The robust law's log line for a trial not learned from as usual.
+fn say_verdict(cfg: &Config, trial: u32, verdict: TrialVerdict) {
+    let c = &cfg.controller;
+    match verdict {
+        TrialVerdict::Learned => {}
+        TrialVerdict::Discarded { misses } => eprintln!(
+            "controller: learning: trial {trial} had {misses} misses (more than controller.learn-max-misses = {}); its update is discarded, trial {} starts from trial {trial}'s memory",
+            c.learn_max_misses,
+            trial + 1
+        ),
+        TrialVerdict::RestoredBest { best_trial } => eprintln!(
+            "controller: learning: max |e| stayed above {} x the best trial's for {} trials; restored the memory of trial {best_trial}",
+            c.supervisor_factor, c.supervisor_trials
+        ),
+    }
+}
+
+impl ReporterOutputs {
+    /// The checkpoint (unless records were lost), the trial line, the row.
+    fn write(
+        &mut self,
+        m: &TrialMetrics,
+        memory: &LearningMemory,
+        policy: &LearningPolicy,
+        dropped: u64,
+        out: &mut ReporterResult,
+    ) -> Result<(), String> {
+        if dropped == 0 {
+            let payload = checkpoint::payload(&self.cfg, m.trial, memory.sums())
+                .with_supervisor(policy.state(), policy.best_memory());
+            match checkpoint::save(&self.checkpoint, &payload) {
+                Ok(()) => out.checkpoints += 1,
+                Err(e) => eprintln!(
+                    "controller: warning: cannot write the checkpoint {}: {e}",
+                    self.checkpoint.display()
+                ),
+            }
+        } else {
+            eprintln!("controller: warning: the reporter fell behind; the checkpoint is not written (its memory would be incomplete)");
+        }
+        if let Some(f) = self.metrics.as_mut() {
+            let line = serde_json::to_string(m).map_err(|e| e.to_string())?;
+            // A metrics file that cannot be written (disk full) must not stop
+            // the checkpoints: say it once, count the lines, go on.
+            if let Err(e) = f.append(&line) {
+                if out.metrics_lines_not_written == 0 {
+                    eprintln!("controller: warning: cannot append to the metrics file: {e} (the trials stay in the report)");
+                }
+                out.metrics_lines_not_written += 1;
+            }
+        }
+        if self.rows != TrialRows::Off {
+            let row = format!(
+                "trial {:>3}: max|e| = {:.3e} {:.3e} {:.3e} rad, rms e = {:.3e} {:.3e} {:.3e} rad ({} samples)",
+                m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
+            );
+            if self.rows == TrialRows::Stderr {
+                eprintln!("{row}");
+            } else {
+                println!("{row}");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The files the reporter writes.
+pub(crate) struct ReporterFiles {
+    /// `--metrics-out`, rotated at `--metrics-keep` lines.
+    pub(crate) metrics_out: Option<PathBuf>,
+    pub(crate) metrics_keep: u64,
+    /// The checkpoint.
+    pub(crate) checkpoint: PathBuf,
+    /// `--hlog`.
+    pub(crate) hlog: Option<PathBuf>,
+}
+
+/// The reporter thread: trial metrics, the learning policy and the
+/// checkpoint, outside the real-time path.
+pub(crate) fn reporter(
+    mut rx: spsc::Consumer<TickRecord>,
+    cfg: Config,
+    start: Resume,
+    mail: ReporterMail,
+    files: ReporterFiles,
+    rows: TrialRows,
+) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
+    let ReporterFiles {
+        metrics_out,
+        metrics_keep,
+        checkpoint: checkpoint_path,
+        hlog,
+    } = files;
+    // A housekeeping thread: SCHED_OTHER off the real-time core, whatever
+    // policy the process was started with.
+    let cpus = cfg.rt.housekeeping();
+    common::rt::spawn_housekeeping("ilc-reporter", cpus, move || {
+        let metrics = match &metrics_out {
+            Some(p) => Some(
+                common::fsutil::RotatingLines::open(p, metrics_keep)
+                    .map_err(|e| format!("cannot open {}: {e}", p.display()))?,
+            ),
+            None => None,
+        };
+        let period_ns = cfg.period_ns();
+        // The interval log is a by-product: without it the run goes on.
+        let mut intervals =
+            HlogSink::new(SERIES, hlog.as_deref(), "controller").unwrap_or_else(|e| {
+                eprintln!("controller: warning: cannot create the interval log: {e}");
+                HlogSink::new(SERIES, None, "controller").expect("no file to create")
+            });
+        let mut policy = LearningPolicy::for_config(&cfg);
+        policy.restore(start.supervisor, start.best_memory.as_deref());
+        let mut rep = Reporter {
+            io: ReporterOutputs {
+                cfg,
+                checkpoint: checkpoint_path,
+                metrics,
+                rows,
+            },
+            policy,
+            mail,
+            spares: vec![start.memory.clone(), start.memory.clone()],
+            shadow: start.memory.clone(),
+            committed: start.memory,
+            acc: MetricsAccumulator::new(),
+            current: None,
+            out: ReporterResult {
+                trials: Vec::new(),
+                checkpoints: 0,
+                metrics_lines_not_written: 0,
+                metrics_rotations: 0,
+                trials_elided: 0,
+                interval_log: HlogCounts::default(),
+            },
+            keep: metrics_keep as usize,
+        };
+        loop {
+            let r = match rx.pop() {
+                Some(r) => r,
+                None if !rx.producer_gone() => {
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
+                }
+                // Gone: what it pushed between the pop above and leaving is
+                // visible now, and must not be lost.
+                None => match rx.pop() {
+                    Some(r) => r,
+                    None => {
+                        // A trial cut short at shutdown is neither reported nor checkpointed.
+                        rep.out.interval_log = intervals.finish(period_ns, &mut |_| {});
+                        return Ok(rep.out);
+                    }
+                },
+            };
+            if r.t_ns != 0 {
+                intervals.record(r.t_ns, &r.timings, &mut |_| {});
+            }
+            rep.handle(r, rx.dropped())?;
+        }
+    })
+    .expect("spawn reporter thread")
+}

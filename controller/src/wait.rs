@@ -1,0 +1,130 @@
+//! The controller's wait for the next state, by `controller.wait` strategy:
+//! `event` blocks on the state listener and a deadline timer together (the
+//! timer armed while the plant computes, off the latency path); `spin`
+//! polls; `hybrid` sleeps until shortly before the state is due, then polls.
+
+use common::alloc_count;
+use common::clock::{self, Wake};
+use common::config::WaitStrategy;
+use common::cycle::SkipLedger;
+use common::deadline::DeadlineTimer;
+use common::exit::ProcessError;
+use common::ipc::{self, ControllerPorts};
+use common::wire::JointState;
+
+/// Outcome of one wait.
+pub(crate) enum Waited {
+    /// The newest state that arrived.
+    State(JointState),
+    /// No state until the give-up time: the plant is lost.
+    Lost,
+    /// A stop was requested (SIGINT/SIGTERM).
+    Stop,
+}
+
+/// Receives everything waiting and keeps the newest; records the others as skipped.
+#[inline]
+fn receive_latest(ports: &ControllerPorts, skips: &mut SkipLedger) -> Option<JointState> {
+    let mut latest: Option<JointState> = None;
+    while let Ok(Some(sample)) = alloc_count::in_ipc(|| ports.state_sub.receive()) {
+        skips.offer(&mut latest, *sample);
+    }
+    latest
+}
+
+/// The controller's state wait (see the module documentation).
+pub(crate) struct Waiter {
+    strategy: WaitStrategy,
+    fd: i32,
+    early_ns: u64,
+    period_ns: u64,
+    /// The event wait's deadline (common::deadline): no timer on the wake path.
+    timer: DeadlineTimer,
+}
+
+impl Waiter {
+    /// A wait by `strategy` on `ports`' state listener; `hybrid` wakes
+    /// `early_ns` before a state is due, states come every `period_ns`.
+    pub(crate) fn new(
+        strategy: WaitStrategy,
+        ports: &ControllerPorts,
+        early_ns: u64,
+        period_ns: u64,
+    ) -> Result<Waiter, ProcessError> {
+        let timer = DeadlineTimer::new().map_err(|e| {
+            ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
+        })?;
+        Ok(Waiter {
+            strategy,
+            fd: ipc::listener_fd(&ports.state_listener),
+            early_ns,
+            period_ns,
+            timer,
+        })
+    }
+
+    /// The event wait's deadline from `now`: `give_up_at`, capped so that a
+    /// signal that raced the wait is seen within 10 periods.
+    fn event_deadline(&self, now: u64, give_up_at: u64) -> u64 {
+        give_up_at.min(now + 10 * self.period_ns.max(1_000_000))
+    }
+
+    /// Waits for the next state until `give_up_at` (CLOCK_MONOTONIC ns).
+    #[inline]
+    pub(crate) fn wait(
+        &mut self,
+        ports: &ControllerPorts,
+        give_up_at: u64,
+        expected_at: Option<u64>,
+        skips: &mut SkipLedger,
+    ) -> Waited {
+        if self.strategy == WaitStrategy::Hybrid {
+            if let Some(t) = expected_at {
+                let wake = t.saturating_sub(self.early_ns);
+                if wake > clock::now_ns() && wake < give_up_at {
+                    let _ = clock::sleep_until(wake);
+                }
+            }
+        }
+        if self.strategy == WaitStrategy::Event {
+            // Armed now, while the peer computes: off the latency path.
+            let until = self.event_deadline(clock::now_ns(), give_up_at);
+            self.timer.arm_at(until);
+        }
+        let mut polls = 0u32;
+        loop {
+            if let Some(s) = receive_latest(ports, skips) {
+                return Waited::State(s);
+            }
+            if common::signals::stop_requested() {
+                return Waited::Stop;
+            }
+            match self.strategy {
+                WaitStrategy::Event => {
+                    let now = clock::now_ns();
+                    if now >= give_up_at {
+                        return Waited::Lost;
+                    }
+                    if self.timer.armed_at().is_none_or(|a| a <= now) {
+                        let until = self.event_deadline(now, give_up_at);
+                        self.timer.arm_at(until);
+                    }
+                    if self.timer.wait_readable(self.fd) == Wake::Ready {
+                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.state_listener));
+                    }
+                }
+                WaitStrategy::Spin | WaitStrategy::Hybrid => {
+                    polls = polls.wrapping_add(1);
+                    if polls.is_multiple_of(256) {
+                        if clock::now_ns() >= give_up_at {
+                            return Waited::Lost;
+                        }
+                        // Keep the event queue from filling while we poll.
+                        alloc_count::in_ipc(|| ipc::drain_listener(&ports.state_listener));
+                    }
+                    std::hint::spin_loop();
+                }
+            }
+        }
+    }
+}

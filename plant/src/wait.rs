@@ -1,0 +1,82 @@
+//! The plant's wait for a tick's answer: poll for `plant.poll-us` after the
+//! state went out (when plant and controller have cores of their own), then
+//! block on the torque listener and the deadline timer together.
+//!
+//! The deadline timer (`common::deadline`) is armed for each tick at the end
+//! of the tick before, where moving it delays nothing (docs/latency.md), so
+//! the wait itself makes no timer system call.
+
+use common::alloc_count;
+use common::clock::{self, Wake};
+use common::cycle::PlantCycle;
+use common::deadline::DeadlineTimer;
+use common::exit::ProcessError;
+use common::ipc::{self, PlantPorts};
+
+/// The plant's answer wait (see the module documentation).
+pub struct AnswerWait {
+    timer: DeadlineTimer,
+    fd: i32,
+    poll_ns: u64,
+}
+
+impl AnswerWait {
+    /// A wait on `ports`' torque listener that polls for `poll_ns` first.
+    pub fn new(ports: &PlantPorts, poll_ns: u64) -> Result<AnswerWait, ProcessError> {
+        let timer = DeadlineTimer::new().map_err(|e| {
+            ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
+        })?;
+        Ok(AnswerWait {
+            timer,
+            fd: ipc::listener_fd(&ports.torque_listener),
+            poll_ns,
+        })
+    }
+
+    /// Arms the deadline of the next tick (outside the round trip).
+    pub fn arm_next(&mut self, deadline_ns: u64) {
+        self.timer.arm_at(deadline_ns);
+    }
+
+    /// Feeds every answer to `cycle` until it accepts this tick's answer in
+    /// time (returned with its arrival), the deadline passes, or the cycle
+    /// has no reason to wait longer.
+    pub fn answer(
+        &mut self,
+        cycle: &mut PlantCycle,
+        ports: &PlantPorts,
+        t_published: u64,
+        deadline: u64,
+    ) -> Option<([f64; 3], u64)> {
+        let poll_until = t_published + self.poll_ns;
+        loop {
+            while let Some(cmd) = alloc_count::in_ipc(|| ports.torque_sub.receive())
+                .ok()
+                .flatten()
+                .map(|s| *s)
+            {
+                let arrival = clock::now_ns();
+                if let Some(tau) = cycle.on_reply(&cmd, arrival) {
+                    return Some((tau, arrival));
+                }
+            }
+            let now = clock::now_ns();
+            if now >= deadline || cycle.stop_waiting() {
+                return None;
+            }
+            if now < poll_until {
+                // plant.poll-us: the answer may come before a wake-up would.
+                std::hint::spin_loop();
+                continue;
+            }
+            self.timer.arm_at(deadline); // armed last tick: no system call
+            match self.timer.wait_readable(self.fd) {
+                Wake::Ready => alloc_count::in_ipc(|| ipc::drain_listener(&ports.torque_listener)),
+                // Expired before the deadline it was armed for cannot be;
+                // re-arm rather than spin if it ever is.
+                Wake::TimedOut if clock::now_ns() < deadline => self.timer.rearm_at(deadline),
+                Wake::TimedOut | Wake::Interrupted => {}
+            }
+        }
+    }
+}
