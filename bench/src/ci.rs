@@ -200,7 +200,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     let counts = count_instructions(args, &dir)?;
     let s = settings(args, cfg.controller.wait);
     let measure = |dir: &Path| -> anyhow::Result<JitterReport> {
-        let r = jitter::measure(&cfg, &args.config, &s, dir)?;
+        let r = jitter::measure(&cfg, &s, dir)?;
         print!("{}", jitter::summary_text(&r));
         let problems = jitter::write_cell(dir, &r);
         if !problems.is_empty() {

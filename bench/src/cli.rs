@@ -15,15 +15,13 @@ pub struct TaskArgs {
 }
 
 impl TaskArgs {
-    /// The flags as `--set` overrides.
-    pub fn overrides(&self) -> Vec<String> {
-        let mut v = Vec::new();
+    /// Sets the flags given into `cfg` (validate it afterwards).
+    pub fn apply(&self, cfg: &mut common::Config) {
         if let Some(n) = self.trials {
-            v.push(format!("task.trials={n}"));
+            cfg.task.trials = n;
         }
         if let Some(s) = self.trial_seconds {
-            v.push(format!("task.trial-seconds={s:?}"));
+            cfg.task.trial_seconds = s;
         }
-        v
     }
 }

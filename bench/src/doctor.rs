@@ -99,29 +99,85 @@ fn cmdline_cpus(cmdline: &str, key: &str) -> Option<Vec<usize>> {
         })
 }
 
+/// What every check reads: the files under the root, the configuration,
+/// and the real-time cores it asks for.
+struct Machine<'a> {
+    p: Probe<'a>,
+    root: &'a Path,
+    cfg: &'a Config,
+    rt_cpus: Vec<usize>,
+    cpus_text: String,
+    cmdline: String,
+    kconfig: String,
+}
+
+impl<'a> Machine<'a> {
+    fn new(root: &'a Path, cfg: &'a Config) -> Self {
+        let p = Probe { root };
+        let mut rt_cpus: Vec<usize> = [cfg.rt.plant_cpu, cfg.rt.controller_cpu]
+            .iter()
+            .filter_map(|c| usize::try_from(*c).ok())
+            .collect();
+        rt_cpus.sort_unstable();
+        rt_cpus.dedup();
+        let cpus_text = rt_cpus
+            .iter()
+            .map(|c| c.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        let version = p.read("proc/version").unwrap_or_default();
+        let release = version.split_whitespace().nth(2).unwrap_or("").to_string();
+        Machine {
+            cmdline: p.read("proc/cmdline").unwrap_or_default(),
+            kconfig: p
+                .read(&format!("boot/config-{release}"))
+                .unwrap_or_default(),
+            p,
+            root,
+            cfg,
+            rt_cpus,
+            cpus_text,
+        }
+    }
+}
+
+/// One check: its verdicts on a machine.
+type Check = fn(&Machine) -> Vec<Verdict>;
+
+/// Every check, in the order of the table.
+const CHECKS: [Check; 13] = [
+    preemption,
+    core_isolation,
+    frequency_governor,
+    limits,
+    rt_throttling,
+    shm,
+    timer_migration,
+    interrupts,
+    huge_pages,
+    clocksource,
+    virtual_machine,
+    dma_latency,
+    service,
+];
+
 /// Runs every check for the cores and priorities of `cfg`.
 pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
-    let p = Probe { root };
-    let mut out = Vec::new();
-    let mut rt_cpus: Vec<usize> = [cfg.rt.plant_cpu, cfg.rt.controller_cpu]
-        .iter()
-        .filter_map(|c| usize::try_from(*c).ok())
-        .collect();
-    rt_cpus.sort_unstable();
-    rt_cpus.dedup();
-    let cpus_text = rt_cpus
-        .iter()
-        .map(|c| c.to_string())
-        .collect::<Vec<_>>()
-        .join(",");
-    let cmdline = p.read("proc/cmdline").unwrap_or_default();
+    let m = Machine::new(root, cfg);
+    CHECKS.iter().flat_map(|check| check(&m)).collect()
+}
 
-    // 1. Preemption model.
+/// Checks 13 to 17: what the systemd service needs.
+fn service(m: &Machine) -> Vec<Verdict> {
+    service_checks(&m.p, &m.rt_cpus, &m.kconfig)
+}
+
+/// Check 1: preemption model.
+fn preemption(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let root = m.root;
+    let mut out = Vec::new();
     let version = p.read("proc/version").unwrap_or_default();
-    let release = version.split_whitespace().nth(2).unwrap_or("").to_string();
-    let kconfig = p
-        .read(&format!("boot/config-{release}"))
-        .unwrap_or_default();
     let preempt = match crate::machine::preemption(root) {
         Preemption::Rt => v("kernel preemption", Status::Pass, "PREEMPT_RT", ""),
         Preemption::Full => v(
@@ -147,10 +203,18 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
         ),
     };
     out.push(preempt);
+    out
+}
 
-    // 2. Core isolation of the real-time cores.
+/// Check 2: core isolation of the real-time cores.
+fn core_isolation(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let rt_cpus = &m.rt_cpus;
+    let cpus_text = &m.cpus_text;
+    let cmdline = &m.cmdline;
+    let mut out = Vec::new();
     for key in ["isolcpus", "nohz_full", "rcu_nocbs"] {
-        let mut listed = cmdline_cpus(&cmdline, key).unwrap_or_default();
+        let mut listed = cmdline_cpus(cmdline, key).unwrap_or_default();
         if key == "isolcpus" {
             if let Some(iso) = p.read("sys/devices/system/cpu/isolated") {
                 listed.extend(parse_cpu_list(&iso));
@@ -174,10 +238,17 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             )
         });
     }
+    out
+}
 
-    // 3. CPU frequency governor.
+/// Check 3: CPU frequency governor.
+fn frequency_governor(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let rt_cpus = &m.rt_cpus;
+    let cpus_text = &m.cpus_text;
+    let mut out = Vec::new();
     let mut govs = Vec::new();
-    for c in &rt_cpus {
+    for c in rt_cpus {
         if let Some(g) = p.read(&format!(
             "sys/devices/system/cpu/cpu{c}/cpufreq/scaling_governor"
         )) {
@@ -192,8 +263,14 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
         let slow: Vec<String> = govs.iter().filter(|(_, g)| g != "performance").map(|(c, g)| format!("cpu{c}: {g}")).collect();
         v("cpu frequency governor", Status::Warn, slow.join(", "), format!("echo performance | tee /sys/devices/system/cpu/cpu{{{cpus_text}}}/cpufreq/scaling_governor"))
     });
+    out
+}
 
-    // 4. Limits and capabilities of this process.
+/// Check 4: limits and capabilities of this process.
+fn limits(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let cfg = m.cfg;
+    let mut out = Vec::new();
     let limits = p.read("proc/self/limits").unwrap_or_default();
     let limit = |name: &str| -> Option<String> {
         limits.lines().find(|l| l.starts_with(name)).and_then(|l| {
@@ -245,8 +322,13 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "LimitMEMLOCK=infinity in the unit, or `@realtime - memlock unlimited` in /etc/security/limits.d",
         )
     });
+    out
+}
 
-    // 5. Real-time throttling.
+/// Check 5: real-time throttling.
+fn rt_throttling(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     let runtime = p
         .read("proc/sys/kernel/sched_rt_runtime_us")
         .and_then(|x| x.parse::<i64>().ok());
@@ -260,11 +342,18 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
         Some(r) => v("sched_rt_runtime_us", Status::Warn, format!("{r} per {period} us: real-time tasks throttled early"), "sysctl kernel.sched_rt_runtime_us=950000"),
         None => v("sched_rt_runtime_us", Status::Warn, "unreadable", "check /proc/sys/kernel/sched_rt_runtime_us"),
     });
+    out
+}
 
-    // 6. /dev/shm.
-    out.push(shm_verdict(&p));
+/// Check 6: /dev/shm.
+fn shm(m: &Machine) -> Vec<Verdict> {
+    vec![shm_verdict(&m.p)]
+}
 
-    // 7. Timer migration.
+/// Check 7: timer migration.
+fn timer_migration(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     out.push(match p.read("proc/sys/kernel/timer_migration").as_deref() {
         Some("0") => v("timer_migration", Status::Pass, "0", ""),
         Some(x) => v(
@@ -280,8 +369,15 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "",
         ),
     });
+    out
+}
 
-    // 8. irqbalance and the IRQ affinity of the real-time cores.
+/// Check 8: irqbalance and the IRQ affinity of the real-time cores.
+fn interrupts(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let rt_cpus = &m.rt_cpus;
+    let cpus_text = &m.cpus_text;
+    let mut out = Vec::new();
     let irqbalance = std::fs::read_dir(p.path("proc"))
         .map(|d| {
             d.filter_map(|e| e.ok()).any(|e| {
@@ -323,8 +419,13 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "write the housekeeping cores to /proc/irq/*/smp_affinity_list (deploy/README.md), or boot with isolcpus=managed_irq,...",
         )
     });
+    out
+}
 
-    // 9. Transparent huge pages.
+/// Check 9: transparent huge pages.
+fn huge_pages(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     let thp = p
         .read("sys/kernel/mm/transparent_hugepage/enabled")
         .unwrap_or_default();
@@ -335,8 +436,13 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
     } else {
         v("transparent huge pages", Status::Pass, thp.clone(), "")
     });
+    out
+}
 
-    // 10. Clocksource.
+/// Check 10: clocksource.
+fn clocksource(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     let cs = p
         .read("sys/devices/system/clocksource/clocksource0/current_clocksource")
         .unwrap_or_default();
@@ -355,8 +461,13 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "boot with clocksource=tsc if the TSC is stable (tsc=reliable)",
         ),
     });
+    out
+}
 
-    // 11. Virtual machine.
+/// Check 11: virtual machine.
+fn virtual_machine(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     let cpuinfo = p.read("proc/cpuinfo").unwrap_or_default();
     let vendor = p.read("sys/class/dmi/id/sys_vendor").unwrap_or_default();
     let product = p.read("sys/class/dmi/id/product_name").unwrap_or_default();
@@ -387,8 +498,13 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
     } else {
         v("virtual machine", Status::Pass, "bare metal", "")
     });
+    out
+}
 
-    // 12. /dev/cpu_dma_latency.
+/// Check 12: /dev/cpu_dma_latency.
+fn dma_latency(m: &Machine) -> Vec<Verdict> {
+    let p = &m.p;
+    let mut out = Vec::new();
     let dma = p.path("dev/cpu_dma_latency");
     out.push(if !p.exists("dev/cpu_dma_latency") {
         v(
@@ -412,7 +528,6 @@ pub fn diagnose(root: &Path, cfg: &Config) -> Vec<Verdict> {
             "run as root, or a udev rule granting the service user write access",
         )
     });
-    out.extend(service_checks(&p, &rt_cpus, &kconfig));
     out
 }
 

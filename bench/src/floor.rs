@@ -58,10 +58,10 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
             let guard = rt::apply(&req)?;
             let mut h = LatencyHistogram::new();
             let mut tail = WindowedTail::new();
-            let t0 = (clock::now_ns() / period + 5) * period;
+            let ticker = clock::Ticker::start(period);
             for n in 0..ticks {
-                let t = t0 + n * period;
-                if !clock::sleep_to_tick(t) {
+                let t = ticker.at(n);
+                if !ticker.sleep_to(n, 0) {
                     return Ok((h, tail, guard.report.clone()));
                 }
                 let now = clock::now_ns();
@@ -173,11 +173,11 @@ pub fn measure_pingpong(
             let fd = ipc::listener_fd(&ports.torque_listener);
             let mut timer = DeadlineTimer::new()?;
             let mut h = LatencyHistogram::new();
-            let t0 = (clock::now_ns() / period + 5) * period;
-            timer.arm_at(t0 + period); // then at the end of each round trip, as the plant
+            let ticker = clock::Ticker::start(period);
+            timer.arm_at(ticker.at(1)); // then at the end of each round trip, as the plant
             for seq in 0..ticks {
-                let t = t0 + seq * period;
-                let _ = clock::sleep_to_tick(t);
+                let t = ticker.at(seq);
+                let _ = ticker.sleep_to(seq, 0);
                 let deadline = t + period;
                 let t_pub = clock::now_ns();
                 ipc::send(

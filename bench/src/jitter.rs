@@ -267,14 +267,12 @@ fn window_tails_line(r: &JitterReport) -> String {
 }
 
 /// Applies strategy, placement and duration to a configuration.
-pub fn cell_config(base: &Config, s: &JitterSettings) -> (Config, Vec<String>) {
+pub fn cell_config(base: &Config, s: &JitterSettings) -> Config {
     let mut cfg = base.clone();
-    let mut extra = Vec::new();
     cfg.controller.wait = s.strategy;
-    extra.push(format!("controller.wait=\"{}\"", s.strategy.name()));
     let ncpu = common::config::available_cpus();
     let plant_cpu = cfg.rt.plant_cpu.max(0);
-    let ctrl_cpu = match s.placement {
+    cfg.rt.controller_cpu = match s.placement {
         Placement::SameCore => plant_cpu,
         Placement::Split if ncpu >= 2 => {
             if plant_cpu == 0 {
@@ -285,25 +283,17 @@ pub fn cell_config(base: &Config, s: &JitterSettings) -> (Config, Vec<String>) {
         }
         Placement::Split => plant_cpu,
     };
-    cfg.rt.controller_cpu = ctrl_cpu;
-    extra.push(format!("rt.controller-cpu={ctrl_cpu}"));
-    let trials = (s.duration_s / cfg.task.trial_seconds).ceil().max(1.0) as u32;
-    cfg.task.trials = trials;
-    extra.push(format!("task.trials={trials}"));
-    (cfg, extra)
+    cfg.task.trials = (s.duration_s / cfg.task.trial_seconds).ceil().max(1.0) as u32;
+    cfg
 }
 
 /// Measures one cell: floor, ping-pong, (cyclictest), loop, floor again, all
 /// under the same load.
-pub fn measure(
-    base: &Config,
-    base_args: &ConfigArgs,
-    s: &JitterSettings,
-    dir: &Path,
-) -> anyhow::Result<JitterReport> {
-    let (cfg, extra) = cell_config(base, s);
+pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<JitterReport> {
+    let cfg = cell_config(base, s);
     cfg.validate()?;
-    let cfg_args = base_args.to_args(&extra);
+    // The floors' peers and the loop's processes load the cell's file.
+    let cfg_args = run::child_config(dir, &cfg)?;
     let load_cpus = if s.load_cpus.is_empty() {
         (0..common::config::available_cpus()).collect()
     } else {
@@ -350,7 +340,6 @@ pub fn measure(
     let record = [crate::recording::RecordFormat::Csv];
     let lr = run::run_loop_processes(
         &cfg,
-        &cfg_args,
         dir,
         s.observer.then_some(record.as_slice()),
         s.progress,
@@ -515,19 +504,15 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
 
 /// Runs `bench jitter` (or the matrix); returns the exit code.
 pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
-    let mut extra = Vec::new();
+    let mut cfg = args.config.load(&[])?;
     if let Some(p) = args.period {
-        extra.push(format!("task.period-us={p}"));
-        if args.deadline.is_none() {
-            extra.push(format!("plant.deadline-us={p}"));
-        }
+        cfg.task.period_us = p;
+        cfg.plant.deadline_us = p;
     }
     if let Some(d) = args.deadline {
-        extra.push(format!("plant.deadline-us={d}"));
+        cfg.plant.deadline_us = d;
     }
-    let cfg = args.config.load(&extra)?;
-    let mut base_args = args.config.clone();
-    base_args.set.extend(extra);
+    cfg.validate()?;
     let dir = report::out_dir(args.out.as_deref(), "jitter")?;
     common::signals::install_stop_handlers()?;
     let strategy = args.strategy.unwrap_or(cfg.controller.wait);
@@ -544,7 +529,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             extras: Default::default(),
             progress: true,
         };
-        let r = measure(&cfg, &base_args, &s, &dir)?;
+        let r = measure(&cfg, &s, &dir)?;
         print!("{}", summary_text(&r));
         let problems = write_cell(&dir, &r);
         for p in &problems {
@@ -615,7 +600,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             extras: Default::default(),
             progress: false,
         };
-        let r = measure(&cfg, &base_args, &s, &cell_dir)?;
+        let r = measure(&cfg, &s, &cell_dir)?;
         for p in write_cell(&cell_dir, &r) {
             eprintln!("warning: {}: {p}", cell_dir.display());
             incomplete += 1;

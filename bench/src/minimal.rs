@@ -288,13 +288,13 @@ pub fn measure_minimal(
             let mut h = LatencyHistogram::new();
             let mut steps = Steps::new();
             let stamp = |on: bool| if on { clock::now_ns() } else { 0 };
-            let t0 = (clock::now_ns() / period + 5) * period;
+            let ticker = clock::Ticker::start(period);
             if how == MinimalWait::DeadlineTimer {
-                timer.arm_at(t0 + period); // then after each round trip, as the plant
+                timer.arm_at(ticker.at(1)); // then after each round trip, as the plant
             }
             for seq in 0..ticks {
-                let t = t0 + seq * period;
-                let _ = clock::sleep_to_tick(t);
+                let t = ticker.at(seq);
+                let _ = ticker.sleep_to(seq, 0);
                 let deadline = t + period;
                 let t_pub = clock::now_ns();
                 let sample = publisher.loan_uninit().map_err(raw("loan"))?;

@@ -26,7 +26,9 @@ pub struct OfflineArgs {
 
 /// Runs `bench offline`.
 pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
-    let cfg = args.config.load(&args.task.overrides())?;
+    let mut cfg = args.config.load(&[])?;
+    args.task.apply(&mut cfg);
+    cfg.validate()?;
     if cfg.task.trials == 0 {
         anyhow::bail!(
             "bench offline needs a finite task.trials (0 means run until stopped, which only a real-time run can do): give --trials N"

@@ -223,6 +223,23 @@ pub struct LoopRun {
     pub problems: Vec<String>,
 }
 
+/// The file in a run's folder that holds its resolved configuration.
+pub const CONFIG_FILE: &str = "config.toml";
+
+/// Writes `cfg` (every key, resolved) to `<dir>/config.toml` and returns
+/// the arguments that make a child process load exactly it: the children
+/// of a run get one file, never override strings.
+pub fn child_config(dir: &Path, cfg: &Config) -> anyhow::Result<Vec<String>> {
+    let path = dir.join(CONFIG_FILE);
+    let text = format!(
+        "# The resolved configuration of this run (every key), as bench handed it to its processes.\n{}",
+        cfg.to_toml_string()
+    );
+    report::write_atomic(&path, text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(vec!["--config".into(), path.display().to_string()])
+}
+
 /// A child process whose report (`--stats-out -`) arrives through a pipe on
 /// its standard output, so that a full output disk cannot lose it; its
 /// standard error goes to `<role>.log`.
@@ -385,133 +402,177 @@ pub struct ChildExtras {
 /// end, and collects everything. Shared by `bench run` and `bench jitter`.
 pub fn run_loop_processes(
     cfg: &Config,
-    cfg_args: &[String],
     dir: &Path,
     observer: Option<&[RecordFormat]>,
     show_progress: bool,
     extras: &ChildExtras,
 ) -> anyhow::Result<LoopRun> {
     check_free_space(dir, cfg, observer.unwrap_or(&[]))?;
-    let with_observer = observer.is_some();
     let t_start = Instant::now();
+    let mut children = spawn_loop(cfg, dir, observer, extras)?;
+    let exits = watch_loop(&mut children, cfg, dir, show_progress)?;
+    Ok(collect_loop(cfg, dir, children, exits, t_start))
+}
+
+/// The processes of one loop, and the observer beside them.
+struct LoopChildren {
+    plant: ReportingChild,
+    controller: ReportingChild,
+    observer: Option<std::thread::JoinHandle<anyhow::Result<ObserverResult>>>,
+    /// Tells the observer to stop.
+    stop: Arc<AtomicBool>,
+    progress: Arc<Progress>,
+}
+
+/// Starts the plant, the observer (when asked) and the controller, all
+/// with the run's `config.toml`. The controller starts the trials, so it
+/// comes last: the observer then sees the first trial from its first tick.
+fn spawn_loop(
+    cfg: &Config,
+    dir: &Path,
+    observer: Option<&[RecordFormat]>,
+    extras: &ChildExtras,
+) -> anyhow::Result<LoopChildren> {
+    let cfg_args = &child_config(dir, cfg)?;
     // Files of an earlier run in the same folder must not be mistaken for this one's.
     for f in ["plant.json", "controller.json", "trials.jsonl"] {
         let _ = std::fs::remove_file(dir.join(f));
     }
-    let plant_extra: Vec<String> = [
-        "--hlog".to_string(),
-        dir.join(PLANT_HLOG).display().to_string(),
-    ]
-    .into_iter()
-    .chain(extras.plant.iter().cloned())
-    .collect();
-    let mut plant = spawn_child("plant", cfg_args, &plant_extra, dir)?;
-    let mut observer_thread = None;
+    let hlog = |f: &str| ["--hlog".to_string(), dir.join(f).display().to_string()];
+    let plant_extra: Vec<String> = hlog(PLANT_HLOG)
+        .into_iter()
+        .chain(extras.plant.iter().cloned())
+        .collect();
+    let plant = spawn_child("plant", cfg_args, &plant_extra, dir)?;
     let stop = Arc::new(AtomicBool::new(false));
     let progress = Arc::new(Progress::default());
-    if with_observer {
-        let cfg2 = cfg.clone();
-        let (stop2, prog2) = (stop.clone(), progress.clone());
-        let sinks = recording::open_sinks(observer.unwrap_or(&[]), dir, cfg)
-            .context("creating the sample recordings")?;
-        observer_thread = Some(std::thread::spawn(
-            move || -> anyhow::Result<ObserverResult> {
-                let (node, _) = common::ipc::create_node(&cfg2.services, "bench-observer")?;
-                let services =
-                    common::ipc::LoopServices::open(&node, &cfg2, Duration::from_secs(30), false)?;
-                Ok(observer::observe(
-                    &services,
-                    sinks,
-                    cfg2.task.trials,
-                    stop2,
-                    prog2,
-                )?)
-            },
-        ));
-    }
-    // The controller starts the trials: the observer subscribes first, so
-    // that it sees the first trial from its first tick.
+    let observer = match observer {
+        Some(formats) => Some(start_observer(cfg, dir, formats, &stop, &progress)?),
+        None => None,
+    };
     let t_wait = Instant::now();
-    while with_observer
+    while observer.as_ref().is_some_and(|t| !t.is_finished())
         && !progress.subscribed.load(Ordering::SeqCst)
-        && !observer_thread.as_ref().is_some_and(|t| t.is_finished())
         && t_wait.elapsed() < Duration::from_secs(30)
     {
         std::thread::sleep(Duration::from_millis(2));
     }
-    let mut controller = spawn_child(
-        "controller",
-        cfg_args,
-        &[
-            "--metrics-out".into(),
-            dir.join("trials.jsonl").display().to_string(),
-            "--checkpoint".into(),
-            dir.join("checkpoint.json").display().to_string(),
-            "--hlog".into(),
-            dir.join(CONTROLLER_HLOG).display().to_string(),
-        ]
-        .into_iter()
-        .chain(extras.controller.iter().cloned())
-        .collect::<Vec<_>>(),
-        dir,
-    )?;
+    let path = |f: &str| dir.join(f).display().to_string();
+    let controller_extra: Vec<String> = [
+        "--metrics-out".into(),
+        path("trials.jsonl"),
+        "--checkpoint".into(),
+        path("checkpoint.json"),
+    ]
+    .into_iter()
+    .chain(hlog(CONTROLLER_HLOG))
+    .chain(extras.controller.iter().cloned())
+    .collect();
+    let controller = spawn_child("controller", cfg_args, &controller_extra, dir)?;
+    Ok(LoopChildren {
+        plant,
+        controller,
+        observer,
+        stop,
+        progress,
+    })
+}
+
+/// The observer thread: it subscribes to both streams and records them.
+fn start_observer(
+    cfg: &Config,
+    dir: &Path,
+    formats: &[RecordFormat],
+    stop: &Arc<AtomicBool>,
+    progress: &Arc<Progress>,
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<ObserverResult>>> {
+    let sinks =
+        recording::open_sinks(formats, dir, cfg).context("creating the sample recordings")?;
+    let cfg = cfg.clone();
+    let (stop, progress) = (stop.clone(), progress.clone());
+    Ok(std::thread::spawn(move || {
+        let (node, _) = common::ipc::create_node(&cfg.services, "bench-observer")?;
+        let services =
+            common::ipc::LoopServices::open(&node, &cfg, Duration::from_secs(30), false)?;
+        let trials = cfg.task.trials;
+        Ok(observer::observe(&services, sinks, trials, stop, progress)?)
+    }))
+}
+
+/// Waits for both processes to exit, showing the progress (trials done,
+/// misses) and passing a SIGINT/SIGTERM on to them once.
+fn watch_loop(
+    children: &mut LoopChildren,
+    cfg: &Config,
+    dir: &Path,
+    show_progress: bool,
+) -> anyhow::Result<ChildExits> {
     let mut bar = show_progress.then(|| crate::progress::RunProgress::new(cfg.task.trials));
-    let (mut plant_code, mut ctrl_code) = (None, None);
-    let (mut plant_done, mut ctrl_done) = (false, false);
-    let mut forwarded = false;
+    let mut exits = ChildExits {
+        plant: None,
+        controller: None,
+    };
+    let (mut plant_done, mut ctrl_done, mut forwarded) = (false, false, false);
     while !(plant_done && ctrl_done) {
         if common::signals::stop_requested() && !forwarded {
-            for c in [&plant, &controller] {
+            for c in [&children.plant, &children.controller] {
                 // SAFETY: plain kill(2) on our own children.
                 unsafe { libc::kill(c.child.id() as i32, libc::SIGTERM) };
             }
             forwarded = true;
         }
         if !plant_done {
-            if let Some(s) = plant.child.try_wait()? {
-                plant_code = s.code();
-                plant_done = true;
+            if let Some(s) = children.plant.child.try_wait()? {
+                (exits.plant, plant_done) = (s.code(), true);
             }
         }
         if !ctrl_done {
-            if let Some(s) = controller.child.try_wait()? {
-                ctrl_code = s.code();
-                ctrl_done = true;
+            if let Some(s) = children.controller.child.try_wait()? {
+                (exits.controller, ctrl_done) = (s.code(), true);
             }
         }
         if let Some(b) = bar.as_mut() {
             let done = trials_so_far(&dir.join("trials.jsonl"));
-            b.update(&done, progress.misses.load(Ordering::Relaxed));
+            b.update(&done, children.progress.misses.load(Ordering::Relaxed));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
     if let Some(b) = bar {
         b.finish();
     }
-    stop.store(true, Ordering::SeqCst);
+    Ok(exits)
+}
+
+/// Collects the reports of the exited processes and the observer, and
+/// assembles the run's report (with its offline replay).
+fn collect_loop(
+    cfg: &Config,
+    dir: &Path,
+    children: LoopChildren,
+    exit_codes: ChildExits,
+    t_start: Instant,
+) -> LoopRun {
+    children.stop.store(true, Ordering::SeqCst);
     let mut problems = Vec::new();
-    let observed = match observer_thread {
-        Some(t) => match t.join() {
-            Ok(Ok(r)) => Some(r),
-            Ok(Err(e)) => {
-                eprintln!("warning: the observer failed: {e:#}");
-                problems.push(format!("the sample logs are incomplete: {e:#}"));
-                None
-            }
-            Err(_) => {
-                problems.push("the sample logs are incomplete: the observer panicked".into());
-                None
-            }
-        },
+    let mut observed = match children.observer.map(|t| t.join()) {
+        Some(Ok(Ok(r))) => Some(r),
+        Some(Ok(Err(e))) => {
+            eprintln!("warning: the observer failed: {e:#}");
+            problems.push(format!("the sample logs are incomplete: {e:#}"));
+            None
+        }
+        Some(Err(_)) => {
+            problems.push("the sample logs are incomplete: the observer panicked".into());
+            None
+        }
         None => None,
     };
-    let plant_report: Option<PlantReport> = plant.collect(dir, &mut problems);
-    let ctrl_report: Option<ControllerReport> = controller.collect(dir, &mut problems);
+    let plant_report: Option<PlantReport> = children.plant.collect(dir, &mut problems);
+    let ctrl_report: Option<ControllerReport> = children.controller.collect(dir, &mut problems);
     let trials = ctrl_report
         .as_ref()
         .map(|c| c.trials.clone())
         .unwrap_or_else(|| trials_so_far(&dir.join("trials.jsonl")));
-    let mut observed = observed;
     if let Some(o) = observed.as_mut() {
         // Lost = what the processes say they sent minus what the observer logged
         // (the controller sends no torque for a state it skipped: not a loss).
@@ -522,16 +583,14 @@ pub fn run_loop_processes(
             o.stats.torques_lost = c.answered.saturating_sub(o.stats.torques_logged);
         }
     }
-    let report = RunReport {
+    let started = started_unix_ms(t_start.elapsed());
+    let mut report = RunReport {
         command: "run".into(),
         version: env!("CARGO_PKG_VERSION").into(),
         build: crate::machine::GIT_DESCRIBE.into(),
-        started_unix_ms: started_unix_ms(t_start.elapsed()),
+        started_unix_ms: started,
         config: cfg.clone(),
-        exit_codes: ChildExits {
-            plant: plant_code,
-            controller: ctrl_code,
-        },
+        exit_codes,
         trials,
         plant: plant_report,
         controller: ctrl_report,
@@ -543,18 +602,17 @@ pub fn run_loop_processes(
         provenance: Some(crate::machine::Provenance::of(
             Path::new("/"),
             cfg,
-            started_unix_ms(t_start.elapsed()) / 1000,
+            started / 1000,
         )),
     };
-    let mut report = report;
     report.replay = replay_check(cfg, &report);
     write_histogram_files(dir, &report, &mut problems);
-    Ok(LoopRun {
+    LoopRun {
         report,
         dir: dir.to_path_buf(),
         observed,
         problems,
-    })
+    }
 }
 
 /// The part logs the processes write (merged into [`RUN_HLOG`]).
@@ -735,17 +793,15 @@ pub fn counts_summary(r: &RunReport) -> String {
 
 /// Runs `bench run`; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
-    let mut extra = args.task.overrides();
+    let mut cfg = args.config.load(&[])?;
+    args.task.apply(&mut cfg);
     if let Some(w) = args.wait {
-        extra.push(format!(
-            "controller.wait=\"{}\"",
-            format!("{w:?}").to_lowercase()
-        ));
+        cfg.controller.wait = w;
     }
     if args.strict {
-        extra.push("rt.strict=true".into());
+        cfg.rt.strict = true;
     }
-    let cfg = args.config.load(&extra)?;
+    cfg.validate()?;
     let dir = report::out_dir(args.out.as_deref(), "run")?;
     common::signals::install_stop_handlers()?;
     let trials = match cfg.task.trials {
@@ -769,7 +825,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
             human_bytes(3_600_000_000 / cfg.task.period_us.max(1) * per_tick)
         );
     }
-    let cfg_args = args.config.to_args(&extra);
     let load_cpus: Vec<usize> = if args.load_cpus.is_empty() {
         (0..common::config::available_cpus()).collect()
     } else {
@@ -789,7 +844,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     }
     let lr = run_loop_processes(
         &cfg,
-        &cfg_args,
         &dir,
         (!args.no_observer).then_some(args.record.as_slice()),
         true,

@@ -7,7 +7,8 @@
 //! resource cleanup. The tests of this file run one at a time (a noisy
 //! neighbour would only add misses, but one loop per core is the honest setup).
 
-use serde_json::Value;
+use bench::run::RunReport;
+use common::stats::StoredHistogram;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
@@ -30,7 +31,7 @@ fn prefix(name: &str) -> String {
 
 const SHORT: [&str; 4] = ["--trials", "2", "--trial-seconds", "0.5"];
 
-fn run_loop(name: &str, extra: &[&str]) -> (PathBuf, Value, std::process::Output) {
+fn run_loop(name: &str, extra: &[&str]) -> (PathBuf, RunReport, std::process::Output) {
     let dir = tmp(name);
     let pfx = prefix(name);
     let out = bench()
@@ -48,9 +49,16 @@ fn run_loop(name: &str, extra: &[&str]) -> (PathBuf, Value, std::process::Output
         .args(extra)
         .output()
         .expect("bench run starts");
-    let report: Value =
-        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap_or_default())
-            .unwrap_or(Value::Null);
+    let Some(report) = std::fs::read(dir.join("report.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<RunReport>(&b).ok())
+    else {
+        panic!(
+            "no readable report.json in {}: {}",
+            dir.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
     (dir, report, out)
 }
 
@@ -66,8 +74,12 @@ fn offline_metrics(name: &str) -> String {
     std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
 }
 
-fn u(v: &Value) -> u64 {
-    v.as_u64().unwrap_or_else(|| panic!("not a count: {v}"))
+/// The sample count of the histogram `name`.
+fn count(hists: &[StoredHistogram], name: &str) -> u64 {
+    let h = hists.iter().find(|h| h.name == name);
+    h.unwrap_or_else(|| panic!("no histogram {name}"))
+        .summary
+        .count
 }
 
 fn check_run(name: &str, strategy: &str) {
@@ -81,46 +93,42 @@ fn check_run(name: &str, strategy: &str) {
         std::fs::read_to_string(dir.join("plant.log")).unwrap_or_default(),
         std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default()
     );
-    assert_eq!(r["exit_codes"]["plant"], 0);
-    assert_eq!(r["exit_codes"]["controller"], 0);
-    let p = &r["plant"];
-    let c = &r["controller"];
-    assert_eq!(c["wait"], strategy);
+    assert_eq!(r.exit_codes.plant, Some(0));
+    assert_eq!(r.exit_codes.controller, Some(0));
+    // The processes loaded the run's resolved configuration, written beside it.
+    let written = common::Config::load(Some(&dir.join("config.toml")), &[]).unwrap();
+    assert_eq!(
+        written, r.config,
+        "config.toml is the configuration of the run"
+    );
+    let p = r.plant.as_ref().expect("plant report");
+    let c = r.controller.as_ref().expect("controller report");
+    assert_eq!(c.wait.name(), strategy);
     // Every trial tick is answered or counted as a miss.
-    let ticks = u(&p["trial_ticks"]);
+    let ticks = p.trial_ticks;
     assert_eq!(ticks, 1000);
-    assert_eq!(u(&p["answered"]) + u(&p["missed"]), ticks);
-    assert_eq!(u(&p["restarts"]), 0);
+    assert_eq!(p.answered + p.missed, ticks);
+    assert_eq!(p.restarts, 0);
     // Every miss has exactly one cause.
-    let causes: u64 = p["misses_by_cause"]
-        .as_object()
-        .unwrap()
-        .values()
-        .map(u)
-        .sum();
-    assert_eq!(causes, u(&p["missed"]));
+    assert_eq!(p.misses_by_cause.total(), p.missed);
     // The controller answered every trial state it did not skip.
     assert_eq!(
-        u(&c["answered"]) + u(&c["skipped"]),
+        c.answered + c.skipped,
         ticks,
         "controller answered + skipped = trial ticks"
     );
     assert!(
-        u(&c["ready_answers"]) >= 1,
+        c.ready_answers >= 1,
         "the plant started on the controller's READY"
     );
-    assert_eq!(
-        u(&c["checkpoints_written"]),
-        2,
-        "a checkpoint after each trial"
-    );
+    assert_eq!(c.checkpoints_written, 2, "a checkpoint after each trial");
     // The run equals its offline replay, faults included, to the last bit.
-    let replay = &r["replay"];
-    assert_eq!(replay["identical"], true, "replay: {replay}");
-    assert_eq!(u(&replay["trials_compared"]), 2);
+    let replay = r.replay.as_ref().expect("the run was replayed");
+    assert!(replay.identical, "replay: {replay:?}");
+    assert_eq!(replay.trials_compared, 2);
     // With zero misses it equals the plain offline experiment, file for file.
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    if u(&p["missed"]) == 0 && u(&c["skipped"]) == 0 {
+    if p.missed == 0 && c.skipped == 0 {
         assert_eq!(
             metrics,
             offline_metrics(name),
@@ -129,34 +137,25 @@ fn check_run(name: &str, strategy: &str) {
     } else {
         eprintln!(
             "{name}: {} misses (noisy machine); compared against the faulted replay only",
-            p["missed"]
+            p.missed
         );
     }
     // Histograms hold one sample per answered tick.
-    let hist = |v: &Value, n: &str| -> u64 {
-        let h = v["histograms"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|h| h["name"] == n)
-            .unwrap_or_else(|| panic!("{n}"));
-        u(&h["summary"]["count"])
-    };
     assert_eq!(
-        hist(p, "plant_wake_latency"),
-        u(&p["ticks"]),
+        count(&p.histograms, "plant_wake_latency"),
+        p.ticks,
         "one wake sample per tick, holds included"
     );
-    assert_eq!(hist(p, "state_to_torque_latency"), u(&p["answered"]));
-    assert_eq!(hist(c, "controller_compute"), u(&c["answered"]));
+    assert_eq!(count(&p.histograms, "state_to_torque_latency"), p.answered);
+    assert_eq!(count(&c.histograms, "controller_compute"), c.answered);
     // The observer logged both streams and counted what it lost.
-    let o = &r["observer"];
-    assert_eq!(u(&o["states_logged"]) + u(&o["states_lost"]), ticks);
+    let o = r.observer.as_ref().expect("observer counts");
+    assert_eq!(o.states_logged + o.states_lost, ticks);
     let lines = std::fs::read_to_string(dir.join("samples-state.csv"))
         .unwrap()
         .lines()
         .count() as u64;
-    assert_eq!(lines, 1 + u(&o["states_logged"]));
+    assert_eq!(lines, 1 + o.states_logged);
     // No iceoryx2 node of the run is left.
     let left = common::ipc::nodes_with_prefix(&prefix(name));
     assert!(left.is_empty(), "nodes left behind: {left:?}");
@@ -186,42 +185,36 @@ fn no_allocation_by_project_code_in_real_time_cycles() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    for role in ["plant", "controller"] {
-        let a = &r[role]["allocations"];
-        assert_eq!(
-            a["counter_installed"], true,
+    let (p, c) = (r.plant.as_ref().unwrap(), r.controller.as_ref().unwrap());
+    for (role, a, cycles) in [
+        ("plant", &p.allocations, p.ticks),
+        ("controller", &c.allocations, c.answered),
+    ] {
+        assert!(
+            a.counter_installed,
             "{role}: counting allocator must be installed"
         );
-        let cycles = if role == "plant" {
-            u(&r[role]["ticks"])
-        } else {
-            u(&r[role]["answered"])
-        };
-        assert_eq!(u(&a["cycles"]), cycles, "{role}: every cycle counted {a}");
+        assert_eq!(a.cycles, cycles, "{role}: every cycle counted {a:?}");
         assert_eq!(
-            u(&a["project_count"]),
-            0,
-            "{role}: the project's code allocated in the real-time cycle: {a}"
+            a.project_count, 0,
+            "{role}: the project's code allocated in the real-time cycle: {a:?}"
         );
         // iceoryx2's own allocations are measured, and served by the
         // real-time pool: none reaches the system allocator.
-        let ipc = u(&a["ipc_count"]);
         assert!(
-            ipc >= cycles,
-            "{role}: iceoryx2 loans a handle per sample: {a}"
+            a.ipc_count >= cycles,
+            "{role}: iceoryx2 loans a handle per sample: {a:?}"
         );
         assert_eq!(
-            u(&a["system_count"]),
-            0,
-            "{role}: allocations of the real-time cycles reached the system allocator: {a}"
+            a.system_count, 0,
+            "{role}: allocations of the real-time cycles reached the system allocator: {a:?}"
         );
-        let pool = &a["pool"];
         assert!(
-            u(&pool["served"]) >= ipc,
-            "{role}: the pool served them: {a}"
+            a.pool.served >= a.ipc_count,
+            "{role}: the pool served them: {a:?}"
         );
-        assert!(u(&pool["high_water_bytes"]) > 0, "{role}: {a}");
-        assert_eq!(u(&pool["exhausted"]), 0, "{role}: {a}");
+        assert!(a.pool.high_water_bytes > 0, "{role}: {a:?}");
+        assert_eq!(a.pool.exhausted, 0, "{role}: {a:?}");
     }
     let summary = String::from_utf8_lossy(&out.stdout);
     assert!(

@@ -68,6 +68,40 @@ pub fn sleep_to_tick(t_ns: u64) -> bool {
     true
 }
 
+/// The absolute-time grid of a periodic loop: tick n is due at
+/// t0 + n·period, t0 a period boundary five periods after the start (so
+/// that set-up jitter is gone). The plant, the floor and both ping-pongs
+/// run on it, so that a floor measures exactly the plant's sleep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ticker {
+    t0: u64,
+    period: u64,
+}
+
+impl Ticker {
+    /// A grid of `period_ns` starting five periods from now.
+    pub fn start(period_ns: u64) -> Ticker {
+        let period = period_ns.max(1);
+        Ticker {
+            t0: (now_ns() / period + 5) * period,
+            period,
+        }
+    }
+
+    /// When tick `n` is due (CLOCK_MONOTONIC, ns).
+    #[inline]
+    pub fn at(&self, n: u64) -> u64 {
+        self.t0 + n * self.period
+    }
+
+    /// Sleeps to tick `n`, `late_ns` past it (0 but for injected faults);
+    /// `false` when a stop was requested (see [`sleep_to_tick`]).
+    #[inline]
+    pub fn sleep_to(&self, n: u64, late_ns: u64) -> bool {
+        sleep_to_tick(self.at(n) + late_ns)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -80,5 +114,15 @@ mod tests {
         assert!(b >= a + 2_000_000, "woke {} ns early", a + 2_000_000 - b);
         // A deadline in the past returns at once.
         assert_eq!(sleep_until(a), Wake::Ready);
+    }
+
+    #[test]
+    fn a_ticker_starts_on_a_period_boundary_and_never_wakes_early() {
+        let t = Ticker::start(1_000_000);
+        assert_eq!(t.at(0) % 1_000_000, 0);
+        assert!(t.at(0) > now_ns(), "the first tick lies ahead");
+        assert_eq!(t.at(3) - t.at(1), 2_000_000);
+        assert!(t.sleep_to(1, 0));
+        assert!(now_ns() >= t.at(1));
     }
 }

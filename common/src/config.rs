@@ -552,7 +552,9 @@ impl Config {
         }
     }
 
-    /// Checks every rule; returns all violations at once.
+    /// Checks every rule; returns all violations at once. Each section
+    /// checks its own keys; rules that tie a key to the period get the
+    /// period only once the period itself is valid.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let mut errs = Vec::new();
         let mut bad = |key: &str, value: String, rule: &str| {
@@ -562,7 +564,30 @@ impl Config {
                 rule: rule.to_string(),
             })
         };
-        let t = &self.task;
+        let period = self.task.validate(self.controller.learning, &mut bad);
+        self.trajectory.validate(&mut bad);
+        self.model.validate(&mut bad);
+        self.controller.validate(period, &mut bad);
+        self.plant.validate(period, &mut bad);
+        self.rt.validate(&mut bad);
+        self.services.validate(&mut bad);
+        match errs.len() {
+            0 => Ok(()),
+            1 => Err(errs.pop().expect("one error")),
+            _ => Err(ConfigError::Many(errs)),
+        }
+    }
+}
+
+impl TaskConfig {
+    /// The `task` rules; returns the period when it is valid. Running
+    /// until stopped needs the robust `learning`.
+    fn validate(
+        &self,
+        learning: LearningMode,
+        bad: &mut impl FnMut(&str, String, &str),
+    ) -> Option<u64> {
+        let t = self;
         // Cross-key rules against the period only once the period itself is valid.
         let period_ok = (1..=1_000_000).contains(&t.period_us);
         if t.period_us == 0 {
@@ -578,7 +603,7 @@ impl Config {
                 "must be at most 1000000 (1 s)",
             );
         }
-        if finite_above(&mut bad, "task.trial-seconds", t.trial_seconds, 0.0) && period_ok {
+        if finite_above(bad, "task.trial-seconds", t.trial_seconds, 0.0) && period_ok {
             let ticks = t.trial_seconds * 1e6 / t.period_us as f64;
             if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
                 bad(
@@ -597,16 +622,23 @@ impl Config {
                 );
             }
         }
-        if t.trials == 0 && self.controller.learning == LearningMode::Paper {
+        if t.trials == 0 && learning == LearningMode::Paper {
             bad(
-                "task.trials",
-                "0".into(),
-                "0 (run until stopped) needs controller.learning = \"robust\": the paper's law diverges after about 600 trials (docs/learning.md)",
-            );
+            "task.trials",
+            "0".into(),
+            "0 (run until stopped) needs controller.learning = \"robust\": the paper's law diverges after about 600 trials (docs/learning.md)",
+        );
         }
-        let tr = &self.trajectory;
-        finite_vec(&mut bad, "trajectory.amplitude", &tr.amplitude, false);
-        finite_vec(&mut bad, "trajectory.offset", &tr.offset, false);
+        period_ok.then_some(t.period_us)
+    }
+}
+
+impl TrajectoryConfig {
+    /// The `trajectory` rules.
+    fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
+        let tr = self;
+        finite_vec(bad, "trajectory.amplitude", &tr.amplitude, false);
+        finite_vec(bad, "trajectory.offset", &tr.offset, false);
         if !(tr.frequency_hz.is_finite() && tr.frequency_hz >= 0.0) {
             bad(
                 "trajectory.frequency-hz",
@@ -614,16 +646,17 @@ impl Config {
                 "must be a finite number >= 0",
             );
         }
-        let m = &self.model;
-        finite_vec(&mut bad, "model.coulomb", &m.coulomb, true);
-        finite_vec(&mut bad, "model.viscous", &m.viscous, true);
-        finite_vec(&mut bad, "model.stiction-limit", &m.stiction_limit, true);
-        finite_above(
-            &mut bad,
-            "model.stiction-velocity",
-            m.stiction_velocity,
-            0.0,
-        );
+    }
+}
+
+impl ModelConfig {
+    /// The `model` rules.
+    fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
+        let m = self;
+        finite_vec(bad, "model.coulomb", &m.coulomb, true);
+        finite_vec(bad, "model.viscous", &m.viscous, true);
+        finite_vec(bad, "model.stiction-limit", &m.stiction_limit, true);
+        finite_above(bad, "model.stiction-velocity", m.stiction_velocity, 0.0);
         if m.substeps == 0 {
             bad("model.substeps", "0".into(), "must be at least 1");
         } else if m.substeps > 10_000 {
@@ -633,10 +666,16 @@ impl Config {
                 "must be at most 10000",
             );
         }
-        let c = &self.controller;
-        finite_vec(&mut bad, "controller.eta", &c.eta, true);
-        finite_vec(&mut bad, "controller.kv", &c.kv, true);
-        finite_vec(&mut bad, "controller.kp", &c.kp, true);
+    }
+}
+
+impl ControllerConfig {
+    /// The `controller` rules, against the period when it is valid.
+    fn validate(&self, period_us: Option<u64>, bad: &mut impl FnMut(&str, String, &str)) {
+        let c = self;
+        finite_vec(bad, "controller.eta", &c.eta, true);
+        finite_vec(bad, "controller.kv", &c.kv, true);
+        finite_vec(bad, "controller.kp", &c.kp, true);
         if !(c.alpha.is_finite() && c.alpha >= 0.0) {
             bad(
                 "controller.alpha",
@@ -644,31 +683,37 @@ impl Config {
                 "must be a finite number >= 0",
             );
         }
-        validate_learning(&mut bad, c, period_ok.then_some(t.period_us));
-        if period_ok && c.hybrid_early_us >= t.period_us {
+        validate_learning(bad, c, period_us);
+        if let Some(period) = period_us.filter(|&p| c.hybrid_early_us >= p) {
             bad(
                 "controller.hybrid-early-us",
                 c.hybrid_early_us.to_string(),
-                &format!("must be less than task.period-us ({})", t.period_us),
+                &format!("must be less than task.period-us ({period})"),
             );
         }
         if c.watchdog_ms == 0 {
             bad("controller.watchdog-ms", "0".into(), "must be at least 1");
-        } else if period_ok && c.watchdog_ms * 1000 <= t.period_us {
+        } else if let Some(period) = period_us.filter(|&p| c.watchdog_ms * 1000 <= p) {
             bad(
                 "controller.watchdog-ms",
                 c.watchdog_ms.to_string(),
-                &format!("must be longer than task.period-us ({} us)", t.period_us),
+                &format!("must be longer than task.period-us ({period} us)"),
             );
         }
-        let p = &self.plant;
+    }
+}
+
+impl PlantConfig {
+    /// The `plant` rules, against the period when it is valid.
+    fn validate(&self, period_us: Option<u64>, bad: &mut impl FnMut(&str, String, &str)) {
+        let p = self;
         if p.deadline_us == 0 {
             bad("plant.deadline-us", "0".into(), "must be at least 1");
-        } else if period_ok && p.deadline_us > t.period_us {
+        } else if let Some(period) = period_us.filter(|&t| p.deadline_us > t) {
             bad(
                 "plant.deadline-us",
                 p.deadline_us.to_string(),
-                &format!("must not exceed task.period-us ({})", t.period_us),
+                &format!("must not exceed task.period-us ({period})"),
             );
         }
         if p.deadline_us > 0 && p.poll_us > 0 && p.poll_us >= p.deadline_us {
@@ -678,7 +723,7 @@ impl Config {
                 &format!("must be below plant.deadline-us ({})", p.deadline_us),
             );
         }
-        finite_vec(&mut bad, "plant.brake-gain", &p.brake_gain, true);
+        finite_vec(bad, "plant.brake-gain", &p.brake_gain, true);
         for (i, v) in p.torque_limit.iter().enumerate() {
             if !(v.is_finite() && *v > 0.0) {
                 bad(
@@ -691,7 +736,13 @@ impl Config {
         if p.peer_lost_misses == 0 {
             bad("plant.peer-lost-misses", "0".into(), "must be at least 1");
         }
-        let r = &self.rt;
+    }
+}
+
+impl RtConfig {
+    /// The `rt` rules: cores that exist and are online, priorities.
+    fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
+        let r = self;
         // Cores that exist and are online, not the ones this process may use:
         // a unit's CPUAffinity= or a taskset narrows the latter (a warning).
         let online = online_cpus();
@@ -724,10 +775,10 @@ impl Config {
                 );
             } else if r.realtime_cpus().contains(c) {
                 bad(
-                    "rt.housekeeping-cpus",
-                    format!("{:?}", r.housekeeping_cpus),
-                    &format!("core {c} is a real-time core (rt.plant-cpu / rt.controller-cpu): housekeeping threads must stay off it"),
-                );
+                "rt.housekeeping-cpus",
+                format!("{:?}", r.housekeeping_cpus),
+                &format!("core {c} is a real-time core (rt.plant-cpu / rt.controller-cpu): housekeeping threads must stay off it"),
+            );
             }
         }
         for (key, prio) in [
@@ -742,14 +793,20 @@ impl Config {
                 );
             }
         }
-        let s = &self.services;
+    }
+}
+
+impl ServicesConfig {
+    /// The `services` rules.
+    fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
+        let s = self;
         let ice = &s.iceoryx2_config;
         if !ice.is_empty() && !Path::new(ice).is_file() {
             bad(
-                "services.iceoryx2-config",
-                format!("{ice:?}"),
-                "must name an existing iceoryx2 configuration file (a relative path is read beside this configuration file)",
-            );
+            "services.iceoryx2-config",
+            format!("{ice:?}"),
+            "must name an existing iceoryx2 configuration file (a relative path is read beside this configuration file)",
+        );
         }
         if s.prefix.is_empty()
             || s.prefix.len() > 64
@@ -763,11 +820,6 @@ impl Config {
                 format!("{:?}", s.prefix),
                 "must be 1..64 characters of [A-Za-z0-9_-]",
             );
-        }
-        match errs.len() {
-            0 => Ok(()),
-            1 => Err(errs.pop().expect("one error")),
-            _ => Err(ConfigError::Many(errs)),
         }
     }
 }

@@ -209,14 +209,13 @@ pub fn checkpoint_path(args: &ControllerArgs, cfg: &Config) -> PathBuf {
 
 /// Runs the controller process until the plant ends the run.
 pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
-    let mut overrides = Vec::new();
+    let mut cfg = args.config.load(&[])?;
     if args.strict {
-        overrides.push("rt.strict=true".to_string());
+        cfg.rt.strict = true;
     }
     if let Some(w) = args.wait {
-        overrides.push(format!("controller.wait=\"{}\"", w.name()));
+        cfg.controller.wait = w;
     }
-    let cfg = args.config.load(&overrides)?;
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
     for w in cfg.rt.affinity_warnings() {

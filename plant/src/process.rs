@@ -267,14 +267,13 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
 /// Runs the plant process to the end of the run. Returns its report (also
 /// written to `--stats-out`) and the exit code.
 pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
-    let mut overrides = Vec::new();
+    let mut cfg = args.config.load(&[])?;
     if args.strict {
-        overrides.push("rt.strict=true".to_string());
+        cfg.rt.strict = true;
     }
     if args.wait_for_controller {
-        overrides.push("plant.on-controller-loss=\"wait\"".to_string());
+        cfg.plant.on_controller_loss = common::config::OnControllerLoss::Wait;
     }
-    let cfg = args.config.load(&overrides)?;
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
     for w in cfg.rt.affinity_warnings() {
@@ -573,19 +572,19 @@ fn run_loop(
     // gone: after the meter's setup, which opens a perf counter and reads
     // tracefs (milliseconds; a trace of `--break-us` showed the first tick
     // 9 ms late when the clock started before it).
-    let t0 = (clock::now_ns() / period_ns + 5) * period_ns;
+    let ticker = clock::Ticker::start(period_ns);
     // The torque wait's deadline, armed for each tick at the end of the one before.
-    waiter.arm_next(t0 + deadline_ns);
+    waiter.arm_next(ticker.at(0) + deadline_ns);
     let mut seq = 0u64;
     loop {
-        let t_sched = t0 + seq * period_ns;
+        let t_sched = ticker.at(seq);
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
-        let mut t_target = t_sched + wake_late_ns;
+        let mut late_ns = wake_late_ns;
         if let Some(st) = pending_stall.filter(|st| cycle.upcoming() == Some(st.at)) {
-            t_target += st.ms * 1_000_000;
+            late_ns += st.ms * 1_000_000;
             pending_stall = None;
         }
-        let _ = clock::sleep_to_tick(t_target); // a stop is handled just below
+        let _ = ticker.sleep_to(seq, late_ns); // a stop is handled just below
         if common::signals::stop_requested() {
             exit = PlantExit::StoppedBySignal;
             break;
@@ -661,7 +660,7 @@ fn run_loop(
         // The next tick's deadline, armed now: after this tick's answer and
         // before the sleep, so that moving the timer (a trap on a VM) delays
         // neither the next state nor its round trip (docs/latency.md).
-        waiter.arm_next(t0 + seq * period_ns + deadline_ns);
+        waiter.arm_next(ticker.at(seq) + deadline_ns);
         // 5. What next.
         match cycle.advance() {
             Advance::Next | Advance::Abandoned => {}
