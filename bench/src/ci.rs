@@ -24,6 +24,7 @@ use crate::load::LoadKind;
 use crate::machine::{Fingerprint, GIT_DESCRIBE};
 use crate::report;
 use anyhow::Context;
+use common::stats::{self, Series};
 use controller::hygiene_fault::HygieneFault;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -360,10 +361,9 @@ fn write_baseline(
     instructions: Vec<StepInstructions>,
 ) -> anyhow::Result<u8> {
     let hists = crate::run::histograms(&r.run);
-    let fig = |name: &str| -> anyhow::Result<BaselineFigure> {
-        let h = hists
-            .iter()
-            .find(|h| h.name == name)
+    let fig = |series: Series| -> anyhow::Result<BaselineFigure> {
+        let name = series.name();
+        let h = stats::find(&hists, series)
             .ok_or_else(|| anyhow::anyhow!("{name} missing from the run"))?;
         Ok(BaselineFigure {
             name: name.into(),
@@ -383,7 +383,7 @@ fn write_baseline(
         build: GIT_DESCRIBE.into(),
         fingerprint: Fingerprint::of(Path::new("/")),
         strategy: r.strategy,
-        compute: vec![fig(controller::process::hist::COMPUTE)?, fig(plant::process::hist::CYCLE_EXEC)?],
+        compute: vec![fig(Series::ControllerCompute)?, fig(Series::PlantCycleExec)?],
         instructions,
         hygiene,
         limits: default_limits(),

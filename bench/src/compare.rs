@@ -1,7 +1,7 @@
 //! `bench compare A/report.json B/report.json`: the deltas between two runs'
 //! histograms, and a non-zero exit past a tolerance.
 
-use common::stats::{us, StoredHistogram};
+use common::stats::{us, Series, StoredHistogram};
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -83,7 +83,7 @@ pub fn compare(
         ] {
             let limit = x as f64 * (1.0 + tolerance) + slack_us * 1000.0;
             // Slack is not something that regresses by growing.
-            let regression = gated && ha.name != "slack" && y as f64 > limit;
+            let regression = gated && !ha.is(Series::Slack) && y as f64 > limit;
             out.push(Delta {
                 name: ha.name.clone(),
                 what,

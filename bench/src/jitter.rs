@@ -9,7 +9,7 @@ use crate::load::{LoadKind, LoadReport, RunningLoad};
 use crate::report;
 use crate::run::{self, RunReport};
 use common::config::WaitStrategy;
-use common::stats::{us, StoredHistogram, WindowTails};
+use common::stats::{us, Series, StoredHistogram, WindowTails};
 use common::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -215,8 +215,8 @@ impl JitterReport {
     }
 }
 
-fn find<'a>(hists: &'a [StoredHistogram], name: &str) -> Option<&'a StoredHistogram> {
-    hists.iter().find(|h| h.name == name)
+fn find(hists: &[StoredHistogram], series: Series) -> Option<&StoredHistogram> {
+    common::stats::find(hists, series)
 }
 
 fn ratio(a: u64, b: u64) -> f64 {
@@ -355,10 +355,10 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
     merged.merge(&floor_after.decode().map_err(anyhow::Error::msg)?);
     let floor = StoredHistogram::new(FLOOR_WAKE, &merged);
     let hists = run::histograms(&lr.report);
-    let wake = find(&hists, plant::process::hist::WAKE_LATENCY)
+    let wake = find(&hists, Series::PlantWakeLatency)
         .map(|h| h.summary)
         .unwrap_or_default();
-    let s2t = find(&hists, plant::process::hist::STATE_TO_TORQUE)
+    let s2t = find(&hists, Series::StateToTorque)
         .map(|h| h.summary)
         .unwrap_or_default();
     let ratios = Ratios {
@@ -378,7 +378,7 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
     all.extend(hists.iter().cloned());
     let thresholds = all
         .iter()
-        .filter(|h| h.name != plant::process::hist::SLACK)
+        .filter(|h| !h.is(Series::Slack))
         .map(|h| {
             let d = h.decode().unwrap_or_default();
             OverThresholds {
@@ -477,7 +477,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
     cols.extend(
         run::histograms(&r.run)
             .into_iter()
-            .filter(|h| h.name != plant::process::hist::SLACK),
+            .filter(|h| !h.is(Series::Slack)),
     );
     put(
         "histogram.txt",
@@ -636,10 +636,10 @@ pub fn matrix_table(rows: &[JitterReport]) -> String {
     );
     for r in rows {
         let h = run::histograms(&r.run);
-        let wake = find(&h, plant::process::hist::WAKE_LATENCY)
+        let wake = find(&h, Series::PlantWakeLatency)
             .map(|h| h.summary)
             .unwrap_or_default();
-        let s2t = find(&h, plant::process::hist::STATE_TO_TORQUE)
+        let s2t = find(&h, Series::StateToTorque)
             .map(|h| h.summary)
             .unwrap_or_default();
         s.push_str(&format!(

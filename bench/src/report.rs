@@ -1,5 +1,6 @@
 //! Report files: `metrics.csv`, `report.json`, the output folder.
 
+use common::stats::Series;
 use controller::conditions::ConditionsReport;
 use controller::TrialMetrics;
 use serde::{Deserialize, Serialize};
@@ -247,7 +248,7 @@ pub fn histogram_table(
             m.over_100us,
             m.over_500us
         ));
-        if let Some(f) = floor.filter(|_| h.name != "slack") {
+        if let Some(f) = floor.filter(|_| !h.is(Series::Slack)) {
             let r = |a: u64, b: u64| {
                 if b == 0 {
                     "-".to_string()

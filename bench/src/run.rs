@@ -7,7 +7,7 @@ use crate::observer::{self, ObserverResult, ObserverStats, Progress};
 use crate::recording::{self, RecordFormat};
 use crate::report;
 use anyhow::Context;
-use common::stats::StoredHistogram;
+use common::stats::{Series, StoredHistogram};
 use common::Config;
 use controller::process::ControllerReport;
 use controller::TrialMetrics;
@@ -680,9 +680,7 @@ pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
 pub fn latency_histograms(r: &RunReport) -> Vec<StoredHistogram> {
     histograms(r)
         .into_iter()
-        .filter(|h| {
-            h.name != plant::process::hist::SLACK && h.name != controller::process::hist::COMPUTE
-        })
+        .filter(|h| !h.is(Series::Slack) && !h.is(Series::ControllerCompute))
         .collect()
 }
 

@@ -14,10 +14,10 @@ use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 /// The latency histograms a trend shows.
-pub const HISTOGRAMS: [&str; 3] = [
-    plant::process::hist::WAKE_LATENCY,
-    plant::process::hist::STATE_TO_TORQUE,
-    controller::process::hist::COMPUTE,
+pub const HISTOGRAMS: [common::stats::Series; 3] = [
+    common::stats::Series::PlantWakeLatency,
+    common::stats::Series::StateToTorque,
+    common::stats::Series::ControllerCompute,
 ];
 
 /// Arguments of `bench trend`.
@@ -91,16 +91,13 @@ fn point_of(run: &RunReport, icount: &[StepInstructions]) -> TrendPoint {
     let hists = crate::run::histograms(run);
     let latency_us = HISTOGRAMS
         .iter()
-        .map(|name| {
-            hists
-                .iter()
-                .find(|h| h.name == *name)
-                .map_or((f64::NAN, f64::NAN), |h| {
-                    (
-                        h.summary.p50_ns as f64 / 1000.0,
-                        h.summary.p99_ns as f64 / 1000.0,
-                    )
-                })
+        .map(|&series| {
+            common::stats::find(&hists, series).map_or((f64::NAN, f64::NAN), |h| {
+                (
+                    h.summary.p50_ns as f64 / 1000.0,
+                    h.summary.p99_ns as f64 / 1000.0,
+                )
+            })
         })
         .collect();
     let nan = f64::NAN;

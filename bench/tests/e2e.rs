@@ -8,7 +8,7 @@
 //! neighbour would only add misses, but one loop per core is the honest setup).
 
 use bench::run::RunReport;
-use common::stats::StoredHistogram;
+use common::stats::{Series, StoredHistogram};
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
@@ -74,10 +74,10 @@ fn offline_metrics(name: &str) -> String {
     std::fs::read_to_string(dir.join("metrics.csv")).unwrap()
 }
 
-/// The sample count of the histogram `name`.
-fn count(hists: &[StoredHistogram], name: &str) -> u64 {
-    let h = hists.iter().find(|h| h.name == name);
-    h.unwrap_or_else(|| panic!("no histogram {name}"))
+/// The sample count of the histogram of `series`.
+fn count(hists: &[StoredHistogram], series: Series) -> u64 {
+    let h = common::stats::find(hists, series);
+    h.unwrap_or_else(|| panic!("no histogram {series}"))
         .summary
         .count
 }
@@ -142,12 +142,12 @@ fn check_run(name: &str, strategy: &str) {
     }
     // Histograms hold one sample per answered tick.
     assert_eq!(
-        count(&p.histograms, "plant_wake_latency"),
+        count(&p.histograms, Series::PlantWakeLatency),
         p.ticks,
         "one wake sample per tick, holds included"
     );
-    assert_eq!(count(&p.histograms, "state_to_torque_latency"), p.answered);
-    assert_eq!(count(&c.histograms, "controller_compute"), c.answered);
+    assert_eq!(count(&p.histograms, Series::StateToTorque), p.answered);
+    assert_eq!(count(&c.histograms, Series::ControllerCompute), c.answered);
     // The observer logged both streams and counted what it lost.
     let o = r.observer.as_ref().expect("observer counts");
     assert_eq!(o.states_logged + o.states_lost, ticks);

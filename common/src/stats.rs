@@ -219,7 +219,71 @@ pub struct StoredHistogram {
     pub hdr_v2_compressed_base64: String,
 }
 
+/// The loop's histograms, by what they measure. Reports store a histogram
+/// under its [`name`](Series::name), so files stay readable by other tools;
+/// code finds one by variant ([`find`]), never by a spelled-out name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Series {
+    /// Plant: t_wake − t_sched.
+    PlantWakeLatency,
+    /// Plant: time computing in a cycle (publish part + integration), waits excluded.
+    PlantCycleExec,
+    /// Plant: torque arrival − t_publish.
+    StateToTorque,
+    /// Plant: deadline − torque arrival (answered ticks only).
+    Slack,
+    /// Controller: t_receive − t_publish.
+    ControllerWakeLatency,
+    /// Controller: t_send − t_receive.
+    ControllerCompute,
+}
+
+impl Series {
+    /// The plant's histograms, in its report's and interval log's order.
+    pub const PLANT: [Series; 4] = [
+        Series::PlantWakeLatency,
+        Series::PlantCycleExec,
+        Series::StateToTorque,
+        Series::Slack,
+    ];
+    /// The controller's histograms, in its report's and interval log's order.
+    pub const CONTROLLER: [Series; 2] = [Series::ControllerWakeLatency, Series::ControllerCompute];
+
+    /// The name reports and interval logs carry.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Series::PlantWakeLatency => "plant_wake_latency",
+            Series::PlantCycleExec => "plant_cycle_exec",
+            Series::StateToTorque => "state_to_torque_latency",
+            Series::Slack => "slack",
+            Series::ControllerWakeLatency => "controller_wake_latency",
+            Series::ControllerCompute => "controller_compute",
+        }
+    }
+}
+
+impl std::fmt::Display for Series {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The histogram of `series` among `hists`, if present.
+pub fn find(hists: &[StoredHistogram], series: Series) -> Option<&StoredHistogram> {
+    hists.iter().find(|h| h.is(series))
+}
+
 impl StoredHistogram {
+    /// From a live histogram of one of the loop's series.
+    pub fn of(series: Series, h: &LatencyHistogram) -> Self {
+        Self::new(series.name(), h)
+    }
+
+    /// True when this is the histogram of `series`.
+    pub fn is(&self, series: Series) -> bool {
+        self.name == series.name()
+    }
+
     /// From a live histogram.
     pub fn new(name: &str, h: &LatencyHistogram) -> Self {
         StoredHistogram {
@@ -383,6 +447,25 @@ pub fn us(ns: u64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn series_keep_the_names_stored_reports_and_baselines_carry() {
+        let names = Series::PLANT.map(Series::name);
+        let want = [
+            "plant_wake_latency",
+            "plant_cycle_exec",
+            "state_to_torque_latency",
+            "slack",
+        ];
+        assert_eq!(names, want);
+        let names = Series::CONTROLLER.map(Series::name);
+        assert_eq!(names, ["controller_wake_latency", "controller_compute"]);
+        let mut h = LatencyHistogram::new();
+        h.record(1000);
+        let hists = [StoredHistogram::of(Series::Slack, &h)];
+        assert!(find(&hists, Series::Slack).is_some_and(|x| x.is(Series::Slack)));
+        assert!(find(&hists, Series::StateToTorque).is_none());
+    }
 
     #[test]
     fn percentiles_of_known_data() {

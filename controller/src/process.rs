@@ -35,7 +35,7 @@ use common::ipc::{self, ControllerPorts, LoopServices};
 use common::protocol::{self, ReplyKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
-use common::stats::{LatencyHistogram, StoredHistogram};
+use common::stats::{LatencyHistogram, Series, StoredHistogram};
 use common::{Config, TickId};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -174,14 +174,6 @@ pub struct ControllerReport {
     /// What the reporter wrote to the interval log (`--hlog`).
     #[serde(default)]
     pub interval_log: HlogCounts,
-}
-
-/// Names of the controller's histograms.
-pub mod hist {
-    /// t_receive − t_publish.
-    pub const WAKE_LATENCY: &str = "controller_wake_latency";
-    /// t_send − t_receive.
-    pub const COMPUTE: &str = "controller_compute";
 }
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
@@ -594,8 +586,8 @@ fn run_loop(
         memories_received: mail.received,
         trials: Vec::new(),
         histograms: vec![
-            StoredHistogram::new(hist::WAKE_LATENCY, &wake),
-            StoredHistogram::new(hist::COMPUTE, &compute),
+            StoredHistogram::of(Series::ControllerWakeLatency, &wake),
+            StoredHistogram::of(Series::ControllerCompute, &compute),
         ],
         fault_busy_us: 0,
         fault_bad_torque_every: 0,

@@ -12,10 +12,10 @@ use crate::law::{DoIlc, LearningMemory};
 use crate::learning::{LearningPolicy, TrialVerdict};
 use crate::lockstep::Resume;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use crate::process::hist;
 use common::config::LearningMode;
 use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::spsc;
+use common::stats::Series;
 use common::Config;
 use nalgebra::Vector3;
 use std::path::PathBuf;
@@ -56,7 +56,7 @@ pub(crate) struct TickRecord {
 }
 
 /// The histograms of the controller's interval log, in `TickRecord::timings` order.
-pub(crate) const SERIES: [&str; 2] = [hist::WAKE_LATENCY, hist::COMPUTE];
+pub(crate) const SERIES: [&str; 2] = [Series::CONTROLLER[0].name(), Series::CONTROLLER[1].name()];
 
 impl TickRecord {
     /// A record that carries no sample (an abandon or a close).

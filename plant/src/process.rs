@@ -26,7 +26,7 @@ use common::ipc::{self, LoopServices, PlantPorts};
 use common::protocol::{self, StateKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
-use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
+use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -222,18 +222,6 @@ pub struct PlantReport {
     /// What `--break-us` did (None without it).
     #[serde(default)]
     pub break_trace: Option<BreakReport>,
-}
-
-/// Names of the plant's histograms in its report.
-pub mod hist {
-    /// t_wake − t_sched.
-    pub const WAKE_LATENCY: &str = "plant_wake_latency";
-    /// Time spent computing in a cycle (publish part + integration), excluding waits.
-    pub const CYCLE_EXEC: &str = "plant_cycle_exec";
-    /// Torque arrival − t_publish.
-    pub const STATE_TO_TORQUE: &str = "state_to_torque_latency";
-    /// Deadline − torque arrival (answered ticks only).
-    pub const SLACK: &str = "slack";
 }
 
 /// The cycle's timing histograms (preallocated); the miss accounting is
@@ -747,10 +735,10 @@ fn plant_report(
         allocations,
         hygiene,
         histograms: vec![
-            StoredHistogram::new(hist::WAKE_LATENCY, &stats.wake),
-            StoredHistogram::new(hist::CYCLE_EXEC, &stats.exec),
-            StoredHistogram::new(hist::STATE_TO_TORQUE, &stats.latency),
-            StoredHistogram::new(hist::SLACK, &stats.slack),
+            StoredHistogram::of(Series::PlantWakeLatency, &stats.wake),
+            StoredHistogram::of(Series::PlantCycleExec, &stats.exec),
+            StoredHistogram::of(Series::StateToTorque, &stats.latency),
+            StoredHistogram::of(Series::Slack, &stats.slack),
         ],
         wake_latency_tails: stats.wake_tail.report(),
         fault_wake_late_us: faults.wake_late_us,

@@ -9,9 +9,10 @@
 //! Summed over the intervals, each histogram equals the report's of the
 //! same name: the loop pushes exactly the values it records.
 
-use crate::process::{hist, MissCauses};
+use crate::process::MissCauses;
 use common::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
 use common::ipc::TelemetryPublisher;
+use common::stats::Series;
 use common::wire::{TelemetrySnapshot, TELEMETRY_TRIALS};
 use std::collections::VecDeque;
 
@@ -39,10 +40,10 @@ pub struct PlantTick {
 
 /// The histograms of the interval log, in [`PlantTick::values`] order.
 pub const SERIES: [&str; 4] = [
-    hist::WAKE_LATENCY,
-    hist::CYCLE_EXEC,
-    hist::STATE_TO_TORQUE,
-    hist::SLACK,
+    Series::PLANT[0].name(),
+    Series::PLANT[1].name(),
+    Series::PLANT[2].name(),
+    Series::PLANT[3].name(),
 ];
 
 /// What the telemetry thread reports at the end.
