@@ -194,6 +194,8 @@ pub struct ControllerCycle {
     /// controller completed: later skips count only once it runs a trial.
     committed_skips: usize,
     has_run: bool,
+    /// The seq of the state its last READY answered.
+    ready_seq: Option<u64>,
     counts: CycleCounts,
     /// Every skipped state.
     pub skips: SkipLedger,
@@ -212,6 +214,7 @@ impl ControllerCycle {
             misses_base: 0,
             committed_skips: 0,
             has_run: false,
+            ready_seq: None,
             counts: CycleCounts::default(),
             skips: SkipLedger::new(ticks_per_trial),
         }
@@ -305,7 +308,12 @@ impl ControllerCycle {
     /// A trial tick: join it, go straight on into it, or refuse it.
     fn tick(&mut self, state: &JointState, trial: u32, index: u32, end: bool) -> Step {
         let starts_ours = index == 0 && trial == self.next_trial;
-        let continues = self.has_run && self.joined.is_none() && trial == self.next_trial;
+        // A controller that asked for this attempt (its READY came before
+        // the attempt's first tick) may go straight on into it as well.
+        let attempt_start = state.seq.saturating_sub(u64::from(index));
+        let asked = self.ready_seq.is_some_and(|r| attempt_start > r);
+        let continues =
+            (self.has_run || asked) && self.joined.is_none() && trial == self.next_trial;
         if self.joined != Some(trial) && !starts_ours && !continues {
             return self.not_ours(state);
         }
@@ -315,8 +323,13 @@ impl ControllerCycle {
                 self.misses_base = state.misses;
             }
             if !self.has_run {
-                // What it saw before its first trial were another run's states.
+                // What it saw before its first trial were another run's
+                // states; the first states of this attempt it never saw are
+                // skips of this run.
                 self.skips.forget_since(self.committed_skips);
+                for i in 0..index.min(self.ticks_per_trial) {
+                    self.skips.note(TickId { trial, index: i });
+                }
             }
             self.has_run = true;
         }
@@ -337,6 +350,7 @@ impl ControllerCycle {
             return Step::Abandon { trial: k };
         }
         self.misses_base = state.misses;
+        self.ready_seq = Some(state.seq);
         self.counts.ready_answers += 1;
         Step::SendReady {
             trial: self.next_trial,
@@ -450,6 +464,26 @@ mod tests {
             c.skips.count, 0,
             "states before its first trial are another run's"
         );
+    }
+
+    #[test]
+    fn a_controller_that_asked_for_the_trial_goes_straight_on_when_it_missed_its_start() {
+        // Starved after its READY, it first sees the trial's third tick.
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        assert_eq!(
+            feed(&mut c, hold(4, None, 0)).1,
+            Step::SendReady { trial: 1 }
+        );
+        assert_eq!(feed(&mut c, tick(7, 1, 2)), (None, compute(2)));
+        let lost = [0, 1].map(|index| TickId { trial: 1, index });
+        assert_eq!(
+            c.skips.ticks, lost,
+            "the attempt's first two ticks are skips"
+        );
+        // An attempt that began before its READY is not the one it asked for.
+        let mut c = ControllerCycle::new(TICKS, false, 1);
+        feed(&mut c, hold(4, None, 0));
+        assert_eq!(feed(&mut c, tick(6, 1, 2)).1, Step::SendReady { trial: 1 });
     }
 
     #[test]
