@@ -58,6 +58,7 @@ pub enum StateKind {
 impl StateKind {
     /// Decodes a state. A shutdown or completion flag wins over any other;
     /// a hold flag wins over trial flags.
+    #[inline]
     pub fn of(s: &JointState) -> StateKind {
         let f = s.flags;
         if f & FLAG_SHUTDOWN != 0 {
@@ -79,6 +80,7 @@ impl StateKind {
     }
 
     /// The `(trial, index, flags)` a state of this kind carries on the wire.
+    #[inline]
     pub fn encode(self) -> (u32, u32, u32) {
         match self {
             StateKind::Hold { after: None } => (0, 0, FLAG_HOLD),
@@ -104,6 +106,7 @@ impl StateKind {
     }
 
     /// The trial tick this state is, if it is one.
+    #[inline]
     pub fn tick(self) -> Option<crate::TickId> {
         match self {
             StateKind::Tick { trial, index, .. } => Some(crate::TickId { trial, index }),
@@ -138,6 +141,7 @@ pub enum ReplyKind {
 
 impl ReplyKind {
     /// Decodes an answer. A shutdown flag wins over a ready flag.
+    #[inline]
     pub fn of(c: &TorqueCommand) -> ReplyKind {
         if c.flags & FLAG_SHUTDOWN != 0 {
             ReplyKind::Shutdown
@@ -152,6 +156,7 @@ impl ReplyKind {
     }
 
     /// The flags an answer of this kind carries on the wire.
+    #[inline]
     pub fn flags(self) -> u32 {
         match self {
             ReplyKind::Torque { .. } => 0,
@@ -164,6 +169,7 @@ impl ReplyKind {
 /// A state of `kind` at tick `seq`, stamped with the given times (ns) and
 /// carrying the measured joint state and the plant's miss counter.
 #[allow(clippy::too_many_arguments)]
+#[inline]
 pub fn state(
     kind: StateKind,
     seq: u64,
@@ -189,6 +195,7 @@ pub fn state(
 
 /// An answer of `kind`, stamped with its receive and send times (ns).
 /// `seq` is the state it answers (for READY and shutdown: the last state seen).
+#[inline]
 pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: [u64; 2]) -> TorqueCommand {
     let trial = match kind {
         ReplyKind::Torque { trial, .. } | ReplyKind::Ready { trial } => trial,

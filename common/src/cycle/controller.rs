@@ -222,6 +222,7 @@ impl ControllerCycle {
 
     /// First half of a state: the trial it shows to be over, which the
     /// reporter must close before anything else happens.
+    #[inline]
     pub fn trial_over(&mut self, state: &JointState) -> Option<Close> {
         self.close_if_over(state, StateKind::of(state))
     }
@@ -229,6 +230,7 @@ impl ControllerCycle {
     /// Second half: what to do with `state`. `memory_ready` is asked only
     /// for a state that is not the run's last; it says whether the memory
     /// awaited from the reporter (if any) has arrived.
+    #[inline]
     pub fn step(&mut self, state: &JointState, memory_ready: impl FnOnce() -> bool) -> Step {
         match StateKind::of(state) {
             StateKind::RunComplete => Step::Exit(ControllerExit::RunComplete),
@@ -242,6 +244,7 @@ impl ControllerCycle {
     }
 
     /// The torque of a [`Step::Compute`] went out.
+    #[inline]
     pub fn answered(&mut self, state: &JointState) {
         self.counts.answered += 1;
         if let StateKind::Tick {
@@ -266,6 +269,7 @@ impl ControllerCycle {
     }
 
     /// Closes the trial this state shows to be over, if any.
+    #[inline]
     fn close_if_over(&mut self, state: &JointState, kind: StateKind) -> Option<Close> {
         let complete = kind == StateKind::RunComplete;
         let shutdown = kind == StateKind::Shutdown;
@@ -306,6 +310,7 @@ impl ControllerCycle {
     }
 
     /// A trial tick: join it, go straight on into it, or refuse it.
+    #[inline]
     fn tick(&mut self, state: &JointState, trial: u32, index: u32, end: bool) -> Step {
         let starts_ours = index == 0 && trial == self.next_trial;
         // A controller that asked for this attempt (its READY came before
@@ -341,6 +346,7 @@ impl ControllerCycle {
 
     /// A hold, or a trial this controller may not join: abandon the trial
     /// it was running, or ask for its next trial.
+    #[inline]
     fn not_ours(&mut self, state: &JointState) -> Step {
         if let Some(k) = self.joined.take().or(self.pending_close.take()) {
             // The plant gave up on the trial we were running: forget what

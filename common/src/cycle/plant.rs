@@ -134,6 +134,7 @@ impl MissLedger {
         }
     }
 
+    #[inline]
     fn miss(&mut self, tick: TickId) {
         self.missed += 1;
         self.first_miss.get_or_insert(tick);
@@ -147,6 +148,7 @@ impl MissLedger {
 
     /// A late answer arrived: attribute the pending miss it belongs to, by
     /// the largest share of its round trip.
+    #[inline]
     fn late_answer(&mut self, cmd: &TorqueCommand, arrival: u64) {
         self.stale += 1;
         let Some(p) = self.pending.filter(|p| p.seq == cmd.seq) else {
@@ -166,12 +168,14 @@ impl MissLedger {
     }
 
     /// A pending miss that will never be answered.
+    #[inline]
     pub fn settle_pending(&mut self) {
         if self.pending.take().is_some() {
             self.causes.unanswered += 1;
         }
     }
 
+    #[inline]
     fn pend(&mut self, seq: u64, t_publish: u64) {
         self.settle_pending();
         self.pending = Some(PendingMiss { seq, t_publish });
@@ -309,6 +313,7 @@ impl PlantCycle {
 
     /// The trial tick the next [`begin_tick`](Self::begin_tick) will run, if
     /// it is already decided (no READY pending); for faults aimed at a tick.
+    #[inline]
     pub fn upcoming(&self) -> Option<TickId> {
         match (self.mode, self.start_next) {
             (Mode::Run { trial, index }, None) => Some(TickId { trial, index }),
@@ -318,6 +323,7 @@ impl PlantCycle {
 
     /// Starts tick `seq`: takes a pending READY, and says what state to
     /// publish. A `Tick` with `start` means: reset the plant to the start.
+    #[inline]
     pub fn begin_tick(&mut self, seq: u64) -> StateKind {
         self.tick = TickContext {
             seq,
@@ -361,6 +367,7 @@ impl PlantCycle {
     }
 
     /// The state went out at `t_publish`; answers count until `deadline`.
+    #[inline]
     pub fn published(&mut self, t_publish: u64, deadline: u64) {
         self.tick.t_publish = t_publish;
         self.tick.deadline = deadline;
@@ -368,6 +375,7 @@ impl PlantCycle {
 
     /// An answer arrived at `arrival`. Returns its torque when it is this
     /// tick's answer in time (the wait is over); books everything else.
+    #[inline]
     pub fn on_reply(&mut self, cmd: &TorqueCommand, arrival: u64) -> Option<[f64; 3]> {
         let holding = matches!(self.mode, Mode::Hold { .. });
         match ReplyKind::of(cmd) {
@@ -404,6 +412,7 @@ impl PlantCycle {
 
     /// True when waiting longer is pointless: the controller left, or a
     /// hold got its READY.
+    #[inline]
     pub fn stop_waiting(&self) -> bool {
         self.tick.peer_left || (matches!(self.mode, Mode::Hold { .. }) && self.start_next.is_some())
     }
@@ -411,6 +420,7 @@ impl PlantCycle {
     /// The torque of this tick, from the answer [`on_reply`](Self::on_reply)
     /// accepted (if any); `plant_woke_late` when the deadline had passed
     /// before the state went out. `qd` is the measured velocity (brake).
+    #[inline]
     pub fn torque(
         &mut self,
         answer: Option<([f64; 3], u64)>,
@@ -467,6 +477,7 @@ impl PlantCycle {
     }
 
     /// Ends the tick: decides what the next one is.
+    #[inline]
     pub fn advance(&mut self) -> Advance {
         let (trial, index) = match self.mode {
             Mode::Hold { .. } => {
@@ -523,11 +534,13 @@ impl PlantCycle {
     }
 
     /// The counts so far.
+    #[inline]
     pub fn counts(&self) -> CycleCounts {
         self.counts
     }
 
     /// True while a trial runs (not holding).
+    #[inline]
     pub fn running(&self) -> bool {
         matches!(self.mode, Mode::Run { .. })
     }
