@@ -1,16 +1,15 @@
 //! The controller process: waits for each state, computes the DO-ILC torque,
 //! publishes it and notifies, then updates its learning memory (design §3).
 //!
+//! This is the real-time shell: set-up, the wait (`wait`), and the cycle
+//! state machine (`common::cycle::ControllerCycle`), which decides what each
+//! state calls for: READY, abandon, or a torque (docs/protocol.md).
+//!
 //! The real-time cycle allocates nothing, takes no lock and does no I/O. Per
-//! tick it pushes the errors and z into a wait-free ring; a normal-priority
-//! reporter thread turns them into trial metrics, keeps a shadow of the
+//! tick it pushes the errors and z into a wait-free ring; the reporter thread
+//! (`reporter`) turns them into trial metrics, keeps a shadow of the
 //! learning memory (the same additions in the same order, so the same bits)
 //! and writes the checkpoint after every completed trial.
-//!
-//! Joining: the controller only runs a trial it saw start. To a hold state
-//! (or mid-trial, when it did not see the start) it answers READY(k), k the
-//! trial it will run next (1, or the checkpoint's next trial); the plant then
-//! starts trial k from its reset state.
 
 use crate::checkpoint;
 use crate::hygiene_fault::{HygieneFault, Injector};

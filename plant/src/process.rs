@@ -6,6 +6,11 @@
 //! 3. wait for the torque answering seq n until the deadline t_n + D;
 //! 4. integrate x_{n+1} with that torque, or with the fallback on a miss.
 //!
+//! This is the real-time shell: set-up, the ticker, the answer wait
+//! (`wait`), and the cycle state machine (`common::cycle::PlantCycle`),
+//! which decides what to publish, which answer counts, which torque to
+//! integrate and what comes next (docs/protocol.md).
+//!
 //! The cycle allocates nothing, takes no lock, does no I/O: figures go into
 //! preallocated histograms and counters and are reported after the run.
 
