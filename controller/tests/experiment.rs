@@ -163,6 +163,35 @@ fn outage_in_mid_motion_is_recovered_with_saturated_torques() {
     }
 }
 
+/// A late answer (a miss the controller did not skip): the plant applies
+/// the fallback at that tick, and the controller still computed and learned
+/// from the state. A skipped state is neither.
+#[test]
+fn a_late_answer_is_learned_from_but_never_applied() {
+    let cfg = Config::load(None, &["task.trials=2".to_string()]).unwrap();
+    let clean = run_lockstep(&cfg, |_| {}).unwrap().metrics;
+    let mut late = FaultPattern::default();
+    late.missed
+        .extend((900..910).map(|index| TickId { trial: 1, index }));
+    let late = run_lockstep_with_faults(&cfg, &late, |_| {})
+        .unwrap()
+        .metrics;
+    let lost = run_lockstep_with_faults(&cfg, &outage(1, 900, 10), |_| {})
+        .unwrap()
+        .metrics;
+    // Applied: the fallback moved the arm off the clean run's path.
+    assert_ne!(
+        late[0].rms_e, clean[0].rms_e,
+        "the late torques were applied"
+    );
+    // Learned from: the late states count in the trial, the lost ones do not.
+    assert_eq!((late[0].samples, lost[0].samples), (3000, 2990));
+    assert_ne!(
+        late[1].rms_e, lost[1].rms_e,
+        "trial 2 learned from the late states"
+    );
+}
+
 /// Ticks `start..start + len` of `trial` missed by the plant and never seen
 /// by the controller: an outage.
 fn outage(trial: u32, start: u32, len: u32) -> FaultPattern {
