@@ -176,7 +176,6 @@ fn service(m: &Machine) -> Vec<Verdict> {
 fn preemption(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
     let root = m.root;
-    let mut out = Vec::new();
     let version = p.read("proc/version").unwrap_or_default();
     let preempt = match crate::machine::preemption(root) {
         Preemption::Rt => v("kernel preemption", Status::Pass, "PREEMPT_RT", ""),
@@ -202,8 +201,7 @@ fn preemption(m: &Machine) -> Vec<Verdict> {
             "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64)",
         ),
     };
-    out.push(preempt);
-    out
+    vec![preempt]
 }
 
 /// Check 2: core isolation of the real-time cores.
@@ -246,7 +244,6 @@ fn frequency_governor(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
     let rt_cpus = &m.rt_cpus;
     let cpus_text = &m.cpus_text;
-    let mut out = Vec::new();
     let mut govs = Vec::new();
     for c in rt_cpus {
         if let Some(g) = p.read(&format!(
@@ -255,15 +252,23 @@ fn frequency_governor(m: &Machine) -> Vec<Verdict> {
             govs.push((*c, g));
         }
     }
-    out.push(if govs.is_empty() {
-        v("cpu frequency governor", Status::Pass, "no frequency scaling exposed (fixed clock or VM)", "")
+    vec![if govs.is_empty() {
+        v(
+            "cpu frequency governor",
+            Status::Pass,
+            "no frequency scaling exposed (fixed clock or VM)",
+            "",
+        )
     } else if govs.iter().all(|(_, g)| g == "performance") {
         v("cpu frequency governor", Status::Pass, "performance", "")
     } else {
-        let slow: Vec<String> = govs.iter().filter(|(_, g)| g != "performance").map(|(c, g)| format!("cpu{c}: {g}")).collect();
+        let slow: Vec<String> = govs
+            .iter()
+            .filter(|(_, g)| g != "performance")
+            .map(|(c, g)| format!("cpu{c}: {g}"))
+            .collect();
         v("cpu frequency governor", Status::Warn, slow.join(", "), format!("echo performance | tee /sys/devices/system/cpu/cpu{{{cpus_text}}}/cpufreq/scaling_governor"))
-    });
-    out
+    }]
 }
 
 /// Check 4: limits and capabilities of this process.
@@ -328,7 +333,6 @@ fn limits(m: &Machine) -> Vec<Verdict> {
 /// Check 5: real-time throttling.
 fn rt_throttling(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
     let runtime = p
         .read("proc/sys/kernel/sched_rt_runtime_us")
         .and_then(|x| x.parse::<i64>().ok());
@@ -336,13 +340,12 @@ fn rt_throttling(m: &Machine) -> Vec<Verdict> {
         .read("proc/sys/kernel/sched_rt_period_us")
         .and_then(|x| x.parse::<i64>().ok())
         .unwrap_or(1_000_000);
-    out.push(match runtime {
+    vec![match runtime {
         Some(-1) => v("sched_rt_runtime_us", Status::Warn, "-1: no throttling; a runaway FIFO thread can hang the core", "keep the default 950000 unless you know why"),
         Some(r) if r * 100 >= period * 90 => v("sched_rt_runtime_us", Status::Pass, format!("{r} per {period} us (a busy-polling FIFO thread would be throttled: `spin` runs at SCHED_OTHER)"), ""),
         Some(r) => v("sched_rt_runtime_us", Status::Warn, format!("{r} per {period} us: real-time tasks throttled early"), "sysctl kernel.sched_rt_runtime_us=950000"),
         None => v("sched_rt_runtime_us", Status::Warn, "unreadable", "check /proc/sys/kernel/sched_rt_runtime_us"),
-    });
-    out
+    }]
 }
 
 /// Check 6: /dev/shm.
@@ -353,8 +356,7 @@ fn shm(m: &Machine) -> Vec<Verdict> {
 /// Check 7: timer migration.
 fn timer_migration(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
-    out.push(match p.read("proc/sys/kernel/timer_migration").as_deref() {
+    vec![match p.read("proc/sys/kernel/timer_migration").as_deref() {
         Some("0") => v("timer_migration", Status::Pass, "0", ""),
         Some(x) => v(
             "timer_migration",
@@ -368,8 +370,7 @@ fn timer_migration(m: &Machine) -> Vec<Verdict> {
             "not present on this kernel",
             "",
         ),
-    });
-    out
+    }]
 }
 
 /// Check 8: irqbalance and the IRQ affinity of the real-time cores.
@@ -425,28 +426,25 @@ fn interrupts(m: &Machine) -> Vec<Verdict> {
 /// Check 9: transparent huge pages.
 fn huge_pages(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
     let thp = p
         .read("sys/kernel/mm/transparent_hugepage/enabled")
         .unwrap_or_default();
-    out.push(if thp.contains("[always]") {
+    vec![if thp.contains("[always]") {
         v("transparent huge pages", Status::Warn, "always: compaction can stall the loop", "echo madvise > /sys/kernel/mm/transparent_hugepage/enabled (or transparent_hugepage=madvise)")
     } else if thp.is_empty() {
         v("transparent huge pages", Status::Pass, "not present", "")
     } else {
         v("transparent huge pages", Status::Pass, thp.clone(), "")
-    });
-    out
+    }]
 }
 
 /// Check 10: clocksource.
 fn clocksource(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
     let cs = p
         .read("sys/devices/system/clocksource/clocksource0/current_clocksource")
         .unwrap_or_default();
-    out.push(match cs.as_str() {
+    vec![match cs.as_str() {
         "tsc" | "kvm-clock" | "arch_sys_counter" => v("clocksource", Status::Pass, cs.clone(), ""),
         "" => v(
             "clocksource",
@@ -460,14 +458,12 @@ fn clocksource(m: &Machine) -> Vec<Verdict> {
             format!("{other}: slow clock reads"),
             "boot with clocksource=tsc if the TSC is stable (tsc=reliable)",
         ),
-    });
-    out
+    }]
 }
 
 /// Check 11: virtual machine.
 fn virtual_machine(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
     let cpuinfo = p.read("proc/cpuinfo").unwrap_or_default();
     let vendor = p.read("sys/class/dmi/id/sys_vendor").unwrap_or_default();
     let product = p.read("sys/class/dmi/id/product_name").unwrap_or_default();
@@ -488,7 +484,7 @@ fn virtual_machine(m: &Machine) -> Vec<Verdict> {
     let vm_dmi = vm_words
         .iter()
         .find(|w| vendor.contains(*w) || product.contains(*w));
-    out.push(if hypervisor_flag || vm_dmi.is_some() {
+    vec![if hypervisor_flag || vm_dmi.is_some() {
         v(
             "virtual machine",
             Status::Warn,
@@ -497,16 +493,14 @@ fn virtual_machine(m: &Machine) -> Vec<Verdict> {
         )
     } else {
         v("virtual machine", Status::Pass, "bare metal", "")
-    });
-    out
+    }]
 }
 
 /// Check 12: /dev/cpu_dma_latency.
 fn dma_latency(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let mut out = Vec::new();
     let dma = p.path("dev/cpu_dma_latency");
-    out.push(if !p.exists("dev/cpu_dma_latency") {
+    vec![if !p.exists("dev/cpu_dma_latency") {
         v(
             "/dev/cpu_dma_latency",
             Status::Warn,
@@ -527,8 +521,7 @@ fn dma_latency(m: &Machine) -> Vec<Verdict> {
             "not writable by this user: idle states stay deep (about +35 us per wake-up here)",
             "run as root, or a udev rule granting the service user write access",
         )
-    });
-    out
+    }]
 }
 
 /// The user the shipped units run as (deploy/sysusers.d/puma-ilc.conf).

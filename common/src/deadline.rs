@@ -41,6 +41,14 @@ pub struct DeadlineTimer {
 }
 
 impl DeadlineTimer {
+    /// [`DeadlineTimer::new`] for a process's real-time loop, with an error
+    /// that says what could not be created.
+    pub fn for_loop() -> Result<Self, crate::exit::ProcessError> {
+        Self::new().map_err(|e| {
+            crate::exit::ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
+        })
+    }
+
     /// Creates the timer, disarmed. Call before the loop: it allocates a descriptor.
     pub fn new() -> std::io::Result<Self> {
         // SAFETY: plain syscall; the result is checked.

@@ -51,9 +51,7 @@ impl Waiter {
         early_ns: u64,
         period_ns: u64,
     ) -> Result<Waiter, ProcessError> {
-        let timer = DeadlineTimer::new().map_err(|e| {
-            ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
-        })?;
+        let timer = DeadlineTimer::for_loop()?;
         Ok(Waiter {
             strategy,
             fd: ipc::listener_fd(&ports.state_listener),

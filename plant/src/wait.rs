@@ -23,9 +23,7 @@ pub struct AnswerWait {
 impl AnswerWait {
     /// A wait on `ports`' torque listener that polls for `poll_ns` first.
     pub fn new(ports: &PlantPorts, poll_ns: u64) -> Result<AnswerWait, ProcessError> {
-        let timer = DeadlineTimer::new().map_err(|e| {
-            ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
-        })?;
+        let timer = DeadlineTimer::for_loop()?;
         Ok(AnswerWait {
             timer,
             fd: ipc::listener_fd(&ports.torque_listener),
