@@ -2,6 +2,16 @@
 //! commit measured it (`bench trend` orders by it).
 
 fn main() {
+    println!("cargo:rerun-if-env-changed=PUMA_BUILD_ID");
+    // `bench ci --against` builds an exported tree, which has no .git: it
+    // names the commit itself.
+    if let Ok(id) = std::env::var("PUMA_BUILD_ID") {
+        println!(
+            "cargo:rustc-env=PUMA_GIT_DESCRIBE={}",
+            &id[..id.len().min(10)]
+        );
+        return;
+    }
     let describe = std::process::Command::new("git")
         .args(["describe", "--always", "--dirty", "--tags"])
         .output()

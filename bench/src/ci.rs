@@ -1,20 +1,27 @@
-//! `bench ci`: the CI gate. It measures and decides; [`crate::gate`] holds
-//! the rules and [`crate::gate_output`] the JUnit and Markdown writers.
+//! `bench ci`: the CI gate, in two modes. It measures and decides;
+//! [`crate::gate`] holds the stored-baseline rules, [`crate::ab`] the A/B
+//! comparison, and [`crate::gate_output`] the JUnit and Markdown writers.
 //!
-//! One gate run:
-//! 1. reads the committed baseline (missing or damaged: exit 2);
-//! 2. compares this machine's fingerprint with the baseline's: on another
-//!    machine the timing checks are reported but not judged, unless
-//!    `--any-machine`;
-//! 3. counts instructions per controller and plant step under valgrind
-//!    (deterministic, once);
-//! 4. runs the loop beside its floors (`bench jitter`'s measurement), and
-//!    judges hygiene, timing and outcome;
-//! 5. measures again while only noise-sensitive checks failed and attempts
+//! **A/B** (`--against REV`, for ephemeral runners): the base revision is
+//! built and run beside this build on the same machine, in the same job;
+//! every figure is judged by the difference between the two ([`crate::ab`]).
+//!
+//! **Stored baseline** (for a fixed runner):
+//! 1. picks this machine's baseline from `bench/baselines/` by fingerprint
+//!    (a damaged file: exit 2);
+//! 2. counts instructions per controller and plant step under valgrind;
+//! 3. runs the loop beside its floors (`bench jitter`'s measurement), and
+//!    judges hygiene, timing and outcome. With no baseline of this
+//!    machine, only the checks with absolute rules are judged (allocations
+//!    by project code, page faults, switches, the same-run floor ratios,
+//!    compute misses, the outcome); the ones that compare with stored
+//!    figures are reported as not judged, with how to get them judged;
+//! 4. measures again while only noise-sensitive checks failed and attempts
 //!    remain: a real regression fails every attempt.
 //!
 //! Exit codes: 0 pass, 1 regression, 2 the gate could not judge.
 
+use crate::ab::{self, side::SideFaults, AbMode};
 use crate::cli::ConfigArgs;
 use crate::gate::{self, Baseline, BaselineFigure, Check, HygieneFigure, Limits, Process, Verdict};
 use crate::gate_output::{self, GateSummary};
@@ -25,12 +32,11 @@ use crate::machine::{Fingerprint, GIT_DESCRIBE};
 use crate::report;
 use anyhow::Context;
 use common::stats::{self, Series};
-use controller::hygiene_fault::HygieneFault;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Default baseline file (relative to the repository root).
-pub const DEFAULT_BASELINE: &str = "bench/ci-baseline.json";
+/// Default baseline folder (relative to the repository root): one file per machine.
+pub const DEFAULT_BASELINE: &str = "bench/baselines";
 
 /// Exit code when the gate could not judge (usage, a missing or damaged baseline, a missing tool).
 pub const EXIT_TOOL_ERROR: u8 = 2;
@@ -41,10 +47,29 @@ pub struct CiArgs {
     #[command(flatten)]
     /// Configuration.
     pub config: ConfigArgs,
-    /// Baseline to gate against.
-    #[arg(long, default_value = DEFAULT_BASELINE, value_name = "FILE")]
+    /// A/B mode: judge this build against revision REV (a commit, a tag,
+    /// `HEAD~1`, `$(git merge-base HEAD origin/main)`), built and run here.
+    #[arg(long, value_name = "REV")]
+    pub against: Option<String>,
+    /// A/B mode: the candidate is revision REV instead of this build.
+    #[arg(long, value_name = "REV", requires = "against")]
+    pub candidate: Option<String>,
+    /// A/B mode: paired rounds.
+    #[arg(long, default_value_t = 10, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=200))]
+    pub rounds: u32,
+    /// A/B mode: loop time of each side in each round (s).
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub round_seconds: f64,
+    /// A/B mode: both loops at once on their own cores (duet), or one after the other.
+    #[arg(long, value_enum, default_value_t = AbMode::Duet)]
+    pub ab_mode: AbMode,
+    /// A/B mode: where revisions are built and cached (default: <repository>/target/ci-ab).
+    #[arg(long, value_name = "DIR")]
+    pub build_dir: Option<PathBuf>,
+    /// Baselines: a folder with one file per machine, chosen by fingerprint, or one file.
+    #[arg(long, default_value = DEFAULT_BASELINE, value_name = "PATH")]
     pub baseline: PathBuf,
-    /// Measure and write the baseline instead of gating (docs/ci-gate.md).
+    /// Measure and write this machine's baseline instead of gating (into the folder, or the file given).
     #[arg(long)]
     pub write_baseline: bool,
     /// Loop time (s).
@@ -68,21 +93,15 @@ pub struct CiArgs {
     /// Skip the instruction-count gate (no valgrind). Said loudly in the verdict.
     #[arg(long)]
     pub no_icount: bool,
-    /// Judge the timing checks even when this machine differs from the baseline's.
+    /// Judge every check against a baseline of another machine (one file, or a folder holding one).
     #[arg(long)]
     pub any_machine: bool,
     /// Background load during the loop (`stalls` is the stall generator the limits were measured under).
     #[arg(long, value_enum, default_value_t = LoadKind::None)]
     pub load: LoadKind,
-    /// FAULT INJECTION (to show the gate works): busy-wait this long (us) in every controller cycle.
-    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
-    pub fault_busy_us: u64,
-    /// FAULT INJECTION (to show the latency gate works): the plant wakes this long (us) after each tick.
-    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
-    pub fault_wake_late_us: u64,
-    /// FAULT INJECTION (to show the hygiene gate works): one allocation, write, contended lock or fresh page per controller cycle.
-    #[arg(long, hide = true, value_enum, value_name = "KIND")]
-    pub fault_hygiene: Option<HygieneFault>,
+    #[command(flatten)]
+    /// Faults (the candidate's only, in A/B mode).
+    pub faults: SideFaults,
     /// FAULT INJECTION (to show the instruction gate works): this many percent more arithmetic per counted step.
     #[arg(long, hide = true, default_value_t = 0, value_name = "P")]
     pub fault_extra_percent: u32,
@@ -115,34 +134,104 @@ pub fn read_baseline(path: &Path) -> anyhow::Result<Baseline> {
     })
 }
 
+/// The baselines at `path`: the file itself, or every `*.json` of the
+/// folder, in name order. A damaged file is an error that names it.
+pub fn read_baselines(path: &Path) -> anyhow::Result<Vec<(PathBuf, Baseline)>> {
+    if !path.is_dir() {
+        return Ok(vec![(path.to_path_buf(), read_baseline(path)?)]);
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("cannot read the baseline folder {}", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| read_baseline(&f).map(|b| (f, b)))
+        .collect()
+}
+
+/// The baselines committed with the project (`bench/baselines/`).
+pub fn committed_baselines() -> Vec<(PathBuf, Baseline)> {
+    read_baselines(&Path::new(env!("CARGO_MANIFEST_DIR")).join("baselines"))
+        .expect("the committed baselines parse")
+}
+
+/// What the gate judges against.
+#[derive(Debug, Clone)]
+pub struct Reference {
+    /// The baseline whose stored figures are judged against (None: no
+    /// baseline of this machine; only absolute rules are judged).
+    pub baseline: Option<(PathBuf, Baseline)>,
+    /// The limits in force.
+    pub limits: Limits,
+    /// What the verdict should say about the choice.
+    pub notes: Vec<String>,
+}
+
+/// Picks this machine's baseline from `path` by fingerprint. With none:
+/// no stored figures, and a note that says how to get them judged; with
+/// `any_machine`, the only baseline there, whatever its machine.
+pub fn choose_reference(
+    path: &Path,
+    here: &Fingerprint,
+    any_machine: bool,
+) -> anyhow::Result<Reference> {
+    let all = read_baselines(path)?;
+    if let Some(own) = all.iter().find(|(_, b)| b.fingerprint == *here) {
+        return Ok(Reference {
+            limits: own.1.limits.clone(),
+            baseline: Some(own.clone()),
+            notes: Vec::new(),
+        });
+    }
+    if any_machine {
+        let [one] = &all[..] else {
+            anyhow::bail!(
+                "--any-machine needs exactly one baseline, {} holds {}: pass --baseline FILE",
+                path.display(),
+                all.len()
+            );
+        };
+        let note = format!(
+            "baseline {} is of another machine ({}): judged anyway (--any-machine)",
+            one.0.display(),
+            here.differences(&one.1.fingerprint).join("; ")
+        );
+        return Ok(Reference {
+            limits: one.1.limits.clone(),
+            baseline: Some(one.clone()),
+            notes: vec![note],
+        });
+    }
+    let nearest = all
+        .iter()
+        .map(|(p, b)| (p, here.differences(&b.fingerprint)))
+        .min_by_key(|(_, d)| d.len())
+        .map(|(p, d)| format!("; nearest: {} ({})", p.display(), d.join("; ")))
+        .unwrap_or_default();
+    Ok(Reference {
+        baseline: None,
+        limits: default_limits(),
+        notes: vec![format!(
+            "no baseline of this machine ({}) in {}{nearest}. Not judged: instructions per step, \
+             iceoryx2 allocations and system calls per cycle, compute percentiles. Judged: \
+             allocations by project code, page faults, switches, the same-run floor ratios, \
+             compute misses, the outcome. To judge everything here: `bench ci --against REV` \
+             (A/B against a base revision, no stored figures), or write this machine's \
+             baseline with `bench ci --write-baseline`",
+            here.file_name().trim_end_matches(".json"),
+            path.display()
+        )],
+    })
+}
+
 /// The loop settings of the gate: the controller's strategy, both on one core.
 fn settings(args: &CiArgs, strategy: common::config::WaitStrategy) -> JitterSettings {
-    let mut extras = crate::run::ChildExtras::default();
-    if args.fault_busy_us > 0 {
-        extras.controller = vec!["--fault-busy-us".into(), args.fault_busy_us.to_string()];
-        eprintln!(
-            "bench ci: FAULT INJECTION: {} us busy wait in every controller cycle",
-            args.fault_busy_us
-        );
-    }
-    if let Some(k) = args.fault_hygiene {
-        extras
-            .controller
-            .extend(["--fault-hygiene".to_string(), k.name().to_string()]);
-        eprintln!(
-            "bench ci: FAULT INJECTION: one {} regression in every controller cycle",
-            k.name()
-        );
-    }
-    if args.fault_wake_late_us > 0 {
-        extras.plant = vec![
-            "--fault-wake-late-us".into(),
-            args.fault_wake_late_us.to_string(),
-        ];
-        eprintln!(
-            "bench ci: FAULT INJECTION: the plant wakes {} us after each tick",
-            args.fault_wake_late_us
-        );
+    let extras = args.faults.child_extras();
+    for f in args.faults.describe() {
+        eprintln!("bench ci: FAULT INJECTION: {f}");
     }
     JitterSettings {
         duration_s: args.duration,
@@ -187,11 +276,15 @@ fn count_instructions(args: &CiArgs, dir: &Path) -> anyhow::Result<Option<Vec<St
 
 /// Runs `bench ci`: 0 pass, 1 regression; an error means exit 2.
 pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
+    if let Some(against) = &args.against {
+        return run_against(args, against);
+    }
     let cfg = args.config.load(&[])?;
-    let baseline = if args.write_baseline {
+    let here = Fingerprint::of(Path::new("/"));
+    let reference = if args.write_baseline {
         None
     } else {
-        Some(read_baseline(&args.baseline)?)
+        Some(choose_reference(&args.baseline, &here, args.any_machine)?)
     };
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
     common::signals::install_stop_handlers()?;
@@ -209,19 +302,24 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         }
         Ok(r)
     };
-    let Some(b) = baseline else {
-        return write_baseline(args, &measure(&dir)?, counts.unwrap_or_default());
+    let Some(reference) = reference else {
+        return write_baseline(args, &here, &measure(&dir)?, counts.unwrap_or_default());
     };
-    let mut notes = machine_notes(&b, args);
+    let mut notes = reference.notes.clone();
+    for n in &notes {
+        eprintln!("bench ci: NOTE: {n}");
+    }
+    let b = reference.baseline.as_ref().map(|(_, b)| b);
     if counts.is_none() {
         notes.push("instruction-count gate SKIPPED (--no-icount)".into());
-    } else if b.instructions.is_empty() {
-        anyhow::bail!("the baseline {} has no instruction counts (written with --no-icount); write it again, or pass --no-icount", args.baseline.display());
+    } else if let Some((path, b)) = &reference.baseline {
+        if b.instructions.is_empty() {
+            anyhow::bail!("the baseline {} has no instruction counts (written with --no-icount); write it again, or pass --no-icount", path.display());
+        }
     }
-    let timing_gated = notes.iter().all(|n| !n.starts_with("other machine")) || args.any_machine;
     let icount_checks = counts
         .as_ref()
-        .map_or(Vec::new(), |c| gate::instruction_checks(c, &b));
+        .map_or(Vec::new(), |c| gate::instruction_checks(c, b));
     let mut attempts: Vec<Attempt> = Vec::new();
     let verdict = loop {
         let n = attempts.len() as u32 + 1;
@@ -235,8 +333,8 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         }
         let r = measure(&attempt_dir)?;
         let mut checks = icount_checks.clone();
-        checks.extend(gate::hygiene_checks(&r, &b));
-        checks.extend(gate::timing_checks(&r, &b, timing_gated));
+        checks.extend(gate::hygiene_checks(&r, b, &reference.limits));
+        checks.extend(gate::timing_checks(&r, b, &reference.limits));
         checks.extend(gate::outcome_checks(&r));
         print_checks(&checks);
         println!("report: {}", attempt_dir.display());
@@ -267,21 +365,35 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     finish(args, &dir, &attempts, verdict == Verdict::Pass, &notes)
 }
 
-/// Why the timing checks may not be judged, and other notes for the verdict.
-fn machine_notes(b: &Baseline, args: &CiArgs) -> Vec<String> {
-    let here = Fingerprint::of(Path::new("/"));
-    let diff = here.differences(&b.fingerprint);
-    if diff.is_empty() {
-        return Vec::new();
-    }
-    let what = if args.any_machine {
-        "judged anyway (--any-machine)"
-    } else {
-        "reported, not judged (pass --any-machine to judge them)"
+/// `bench ci --against REV`: the A/B gate.
+fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
+    anyhow::ensure!(
+        !args.write_baseline,
+        "--write-baseline stores figures, --against needs none: give one of them"
+    );
+    // The configuration must load here, so that a bad key is exit 2 before any build.
+    args.config.load(&[])?;
+    let settings = ab::AbSettings {
+        against: against.to_string(),
+        candidate: args.candidate.clone(),
+        build_dir: args.build_dir.clone(),
+        rounds: args.rounds,
+        round_seconds: args.round_seconds,
+        mode: args.ab_mode,
+        icount: !args.no_icount,
+        faults: args.faults.clone(),
+        fault_extra_percent: args.fault_extra_percent,
+        config_args: args.config.to_args(&[]),
     };
-    let note = format!("other machine than the baseline's ({}): timing checks {what}; deterministic checks are judged", diff.join("; "));
-    eprintln!("bench ci: NOTE: {note}");
-    vec![note]
+    let dir = report::out_dir(args.out.as_deref(), "ci")?;
+    if let Err(why) = common::hygiene::ensure_tracefs() {
+        eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
+    }
+    let files = ab::GateFiles {
+        junit: args.junit.clone(),
+        summary_md: args.summary_md.clone(),
+    };
+    ab::run(&settings, &dir, &files)
 }
 
 /// Writes gate.json, JUnit and Markdown, prints the verdict; returns the exit code.
@@ -355,8 +467,11 @@ pub fn default_limits() -> Limits {
     }
 }
 
+/// Writes this machine's baseline: into the folder `args.baseline` as
+/// `<fingerprint>.json` (replacing this machine's file), or to the file given.
 fn write_baseline(
     args: &CiArgs,
+    here: &Fingerprint,
     r: &JitterReport,
     instructions: Vec<StepInstructions>,
 ) -> anyhow::Result<u8> {
@@ -381,18 +496,26 @@ fn write_baseline(
             args.duration, r.run.config.task.trials, r.run.config.task.trial_seconds
         ),
         build: GIT_DESCRIBE.into(),
-        fingerprint: Fingerprint::of(Path::new("/")),
+        fingerprint: here.clone(),
         strategy: r.strategy,
         compute: vec![fig(Series::ControllerCompute)?, fig(Series::PlantCycleExec)?],
         instructions,
         hygiene,
         limits: default_limits(),
     };
+    let is_file = args.baseline.extension().is_some_and(|x| x == "json");
+    let path = if is_file {
+        args.baseline.clone()
+    } else {
+        std::fs::create_dir_all(&args.baseline)
+            .with_context(|| format!("creating {}", args.baseline.display()))?;
+        args.baseline.join(here.file_name())
+    };
     report::write_atomic(
-        &args.baseline,
+        &path,
         format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
     )?;
-    println!("baseline written to {}", args.baseline.display());
+    println!("baseline written to {}", path.display());
     Ok(0)
 }
 
@@ -448,20 +571,69 @@ mod tests {
     use super::*;
 
     #[test]
-    fn committed_baseline_parses_and_carries_every_family() {
-        let b = read_baseline(Path::new(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/ci-baseline.json"
-        )))
-        .unwrap();
-        assert_eq!(b.compute.len(), 2);
-        assert_eq!(b.instructions.len(), 2);
-        assert_eq!(b.hygiene.len(), 2);
-        assert_eq!(
-            b.limits,
-            default_limits(),
-            "the committed limits are the documented ones"
+    fn committed_baselines_parse_carry_every_family_and_are_named_by_their_machine() {
+        let all = committed_baselines();
+        assert!(!all.is_empty());
+        for (path, b) in all {
+            assert_eq!(b.compute.len(), 2);
+            assert_eq!(b.instructions.len(), 2);
+            assert_eq!(b.hygiene.len(), 2);
+            assert_eq!(
+                b.limits,
+                default_limits(),
+                "the committed limits are the documented ones"
+            );
+            let name = path.file_name().unwrap().to_str().unwrap();
+            assert_eq!(name, b.fingerprint.file_name(), "one file per fingerprint");
+        }
+    }
+
+    #[test]
+    fn this_machines_baseline_is_chosen_by_fingerprint_and_none_means_no_stored_figures() {
+        let d = std::env::temp_dir().join(format!("ci-choose-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let (_, mut b) = committed_baselines().remove(0);
+        let mut here = b.fingerprint.clone();
+        here.kernel = "9.9.9-here".into();
+        b.fingerprint.kernel = "1.1.1-other".into();
+        let write = |b: &Baseline| {
+            let text = serde_json::to_string(b).unwrap();
+            std::fs::write(d.join(b.fingerprint.file_name()), text).unwrap()
+        };
+        write(&b);
+        let r = choose_reference(&d, &here, false).unwrap();
+        assert!(r.baseline.is_none());
+        let note = &r.notes[0];
+        assert!(
+            note.contains("--against") && note.contains("--write-baseline"),
+            "{note}"
         );
+        assert!(
+            note.contains("kernel"),
+            "names the nearest one's differences: {note}"
+        );
+        // --any-machine takes the only one there.
+        assert!(choose_reference(&d, &here, true)
+            .unwrap()
+            .baseline
+            .is_some());
+        let mut own = b.clone();
+        own.fingerprint = here.clone();
+        own.compute[0].p50_ns = 4242;
+        write(&own);
+        let r = choose_reference(&d, &here, false).unwrap();
+        assert_eq!(r.baseline.unwrap().1.compute[0].p50_ns, 4242);
+        // Two foreign baselines and --any-machine: which one? An error (exit 2).
+        std::fs::remove_file(d.join(own.fingerprint.file_name())).unwrap();
+        b.fingerprint.cpus = 64;
+        write(&b);
+        let e = choose_reference(&d, &here, true).unwrap_err();
+        assert!(format!("{e:#}").contains("exactly one baseline"), "{e:#}");
+        // A damaged file is named.
+        std::fs::write(d.join("zz.json"), "{").unwrap();
+        let e = choose_reference(&d, &here, false).unwrap_err();
+        assert!(format!("{e:#}").contains("zz.json"), "{e:#}");
     }
 
     #[test]

@@ -17,6 +17,7 @@ use crate::machine::Fingerprint;
 use common::alloc_count::CycleAllocations;
 use common::config::WaitStrategy;
 use common::hygiene::{CycleHygiene, SyscallCounter};
+use common::stats::{self, Series};
 use serde::{Deserialize, Serialize};
 
 /// A compute-time figure in the baseline.
@@ -147,8 +148,26 @@ pub struct Check {
     pub pass: bool,
     /// Can VM noise alone fail it? Then only a failure in every attempt fails the gate.
     pub noise_sensitive: bool,
-    /// False when the check is reported but not judged (timing on another machine).
+    /// False when the check is reported but not judged (no figure of this machine to judge it by).
     pub gated: bool,
+    /// A/B checks (`bench ci --against`): the shift and both builds' medians.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub effect: Option<Effect>,
+}
+
+/// What an A/B check measured: the shift of candidate over base with its
+/// interval, and each build's median over the rounds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct Effect {
+    /// Candidate − base.
+    pub shift: crate::ab::shift::Shift,
+    /// The base's median.
+    #[serde(with = "non_finite_as_null")]
+    pub base: f64,
+    /// The candidate's median.
+    #[serde(with = "non_finite_as_null")]
+    pub candidate: f64,
 }
 
 impl Check {
@@ -164,6 +183,7 @@ impl Check {
             pass: value.is_finite() && value <= limit,
             noise_sensitive: false,
             gated: true,
+            effect: None,
         }
     }
     /// With a unit.
@@ -198,7 +218,8 @@ impl Check {
     }
 }
 
-fn fmt_value(v: f64, unit: &str) -> String {
+/// A value with its unit, 3 decimals below 10 and 1 above.
+pub fn fmt_value(v: f64, unit: &str) -> String {
     let digits = if v != 0.0 && v.abs() < 10.0 { 3 } else { 1 };
     if unit.is_empty() {
         format!("{v:.digits$}")
@@ -208,7 +229,7 @@ fn fmt_value(v: f64, unit: &str) -> String {
 }
 
 /// JSON has no NaN or infinity: they are written as null and read back as NaN.
-mod non_finite_as_null {
+pub(crate) mod non_finite_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
     pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
@@ -247,8 +268,32 @@ pub fn verdict(checks: &[Check], attempt: u32, attempts: u32) -> Verdict {
     }
 }
 
-/// Instructions per step against the baseline (deterministic, stable).
-pub fn instruction_checks(counts: &[StepInstructions], b: &Baseline) -> Vec<Check> {
+/// Why a check that compares with a stored figure is not judged here.
+pub const NEEDS_OWN_BASELINE: &str =
+    "not judged: no baseline of this machine (bench ci --against REV, or --write-baseline)";
+
+/// A check reported but not judged: its stored figure is not this machine's.
+fn unjudged(what: String, kind: CheckKind, value: f64, unit: &str) -> Check {
+    let mut c = Check::new(what, kind, value, f64::NAN)
+        .unit(unit)
+        .basis(NEEDS_OWN_BASELINE);
+    c.gated = false;
+    c
+}
+
+/// Instructions per step against the baseline (deterministic, stable); with
+/// no baseline of this machine, reported but not judged (the counts depend
+/// on the CPU's libm variant and on the compiler).
+pub fn instruction_checks(counts: &[StepInstructions], b: Option<&Baseline>) -> Vec<Check> {
+    let Some(b) = b else {
+        return counts
+            .iter()
+            .map(|c| {
+                let what = format!("{} instructions per step", c.kind.name());
+                unjudged(what, CheckKind::Deterministic, c.per_step, "")
+            })
+            .collect();
+    };
     let tol = b.limits.instructions_tolerance_percent;
     b.instructions
         .iter()
@@ -312,12 +357,16 @@ pub fn hygiene_of(r: &JitterReport, p: Process) -> Option<(&CycleHygiene, &Cycle
     }
 }
 
-/// Real-time hygiene of both processes' real-time threads.
-pub fn hygiene_checks(r: &JitterReport, b: &Baseline) -> Vec<Check> {
+/// Real-time hygiene of both processes' real-time threads. Allocations by
+/// project code, page faults and switches have absolute rules; iceoryx2
+/// allocations and system calls compare with `b`'s figures, and are not
+/// judged without a baseline of this machine.
+pub fn hygiene_checks(r: &JitterReport, b: Option<&Baseline>, limits: &Limits) -> Vec<Check> {
     let mut out = Vec::new();
-    for base in &b.hygiene {
-        let name = base.process.name();
-        let Some((h, a)) = hygiene_of(r, base.process) else {
+    for p in Process::ALL {
+        let name = p.name();
+        let base = b.and_then(|b| b.hygiene.iter().find(|h| h.process == p));
+        let Some((h, a)) = hygiene_of(r, p) else {
             out.push(Check::new(
                 format!("{name} report missing"),
                 CheckKind::Outcome,
@@ -340,10 +389,11 @@ pub fn hygiene_checks(r: &JitterReport, b: &Baseline) -> Vec<Check> {
             )
             .basis("exactly 0"),
         );
-        let m = b.limits.ipc_allocations_margin_per_cycle;
-        out.push(
-            Check::new(
-                format!("{name} iceoryx2 allocations per cycle"),
+        let m = limits.ipc_allocations_margin_per_cycle;
+        let what = format!("{name} iceoryx2 allocations per cycle");
+        out.push(match base {
+            Some(base) => Check::new(
+                what,
                 CheckKind::Deterministic,
                 ipc_per_cycle,
                 base.ipc_allocations_per_cycle + m,
@@ -352,19 +402,21 @@ pub fn hygiene_checks(r: &JitterReport, b: &Baseline) -> Vec<Check> {
                 "baseline {:.3} + {m}",
                 base.ipc_allocations_per_cycle
             )),
-        );
-        out.extend(counter_checks(name, h, base, r, b));
+            None => unjudged(what, CheckKind::Deterministic, ipc_per_cycle, ""),
+        });
+        out.extend(counter_checks(p, h, base, r, limits));
     }
     out
 }
 
 fn counter_checks(
-    name: &str,
+    process: Process,
     h: &CycleHygiene,
-    base: &HygieneFigure,
+    base: Option<&HygieneFigure>,
     r: &JitterReport,
-    b: &Baseline,
+    l: &Limits,
 ) -> Vec<Check> {
+    let name = process.name();
     let per = |n: u64| {
         if h.cycles == 0 {
             f64::NAN
@@ -373,9 +425,9 @@ fn counter_checks(
         }
     };
     let warm = format!("after {} warm-up cycles", h.warmup_cycles);
-    let (vol, invol) = implied_switches(base.process, r.strategy, r.placement);
-    let sm = b.limits.switches_margin_per_cycle;
-    let cm = b.limits.syscalls_margin_per_cycle;
+    let (vol, invol) = implied_switches(process, r.strategy, r.placement);
+    let sm = l.switches_margin_per_cycle;
+    let cm = l.syscalls_margin_per_cycle;
     let mut v = vec![
         Check::new(
             format!("{name} page faults"),
@@ -402,6 +454,12 @@ fn counter_checks(
         .basis(format!("{invol} implied by {} + {sm}", r.placement.name()))
         .noisy(),
     ];
+    let what = format!("{name} system calls per cycle");
+    let Some(base) = base else {
+        let n = h.counts.syscalls.unwrap_or(0);
+        v.push(unjudged(what, CheckKind::Deterministic, per(n), "").noisy());
+        return v;
+    };
     let (got, limit, basis) = match (
         h.syscall_counter,
         h.counts.syscalls,
@@ -423,25 +481,36 @@ fn counter_checks(
         }
     };
     v.push(
-        Check::new(
-            format!("{name} system calls per cycle"),
-            CheckKind::Deterministic,
-            got,
-            limit,
-        )
-        .basis(basis)
-        .noisy(),
+        Check::new(what, CheckKind::Deterministic, got, limit)
+            .basis(basis)
+            .noisy(),
     );
     v
 }
 
-/// Timing checks: compute percentiles against the baseline and latency
-/// ratios to the same run's floors. `gated` false reports them unjudged.
-pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> {
+/// The compute figures a baseline carries.
+pub const COMPUTE_SERIES: [Series; 2] = [Series::ControllerCompute, Series::PlantCycleExec];
+
+/// Timing checks: compute percentiles against `b` (not judged without a
+/// baseline of this machine), and latency as ratios to the same run's
+/// floors, which need no stored figure.
+pub fn timing_checks(r: &JitterReport, b: Option<&Baseline>, l: &Limits) -> Vec<Check> {
     let mut checks = Vec::new();
     let hists = crate::run::histograms(&r.run);
-    let l = &b.limits;
-    for f in &b.compute {
+    if b.is_none() {
+        for series in COMPUTE_SERIES {
+            let h = stats::find(&hists, series);
+            for label in ["p50", "p99"] {
+                let got = h.map_or(f64::NAN, |h| {
+                    let s = &h.summary;
+                    (if label == "p50" { s.p50_ns } else { s.p99_ns }) as f64
+                });
+                let what = format!("{} {label}", series.name());
+                checks.push(unjudged(what, CheckKind::Timing, got / 1000.0, "us").noisy());
+            }
+        }
+    }
+    for f in b.map_or(&[][..], |b| &b.compute[..]) {
         let h = hists.iter().find(|h| h.name == f.name);
         for (label, base) in [("p50", f.p50_ns), ("p99", f.p99_ns)] {
             let got = h.map_or(f64::NAN, |h| {
@@ -506,10 +575,20 @@ pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> 
                 .noisy(),
         );
     }
-    for c in &mut checks {
-        c.gated = gated;
-    }
     checks
+}
+
+/// A process's exit code must be 0; a kill counts as 256, above every
+/// real code. Peer lost (3) can be a VM stall: noise-sensitive.
+pub fn exit_check(what: &str, code: Option<i32>) -> Check {
+    let value = code.map_or(256.0, |c| f64::from(c).abs());
+    let check = Check::new(what, CheckKind::Outcome, value, 0.0)
+        .basis("0 (256: killed by a signal; 3, peer lost, can be a VM stall)");
+    if code == Some(i32::from(common::exit::PEER_LOST)) {
+        check.noisy()
+    } else {
+        check
+    }
 }
 
 /// The run completed and equals its offline replay.
@@ -520,17 +599,7 @@ pub fn timing_checks(r: &JitterReport, b: &Baseline, gated: bool) -> Vec<Check> 
 /// the gate only when they happen in every attempt; a crash, a kill, any
 /// other exit code, or a replay that differs fails it at once.
 pub fn outcome_checks(r: &JitterReport) -> Vec<Check> {
-    let exit = |what: &str, c: Option<i32>| {
-        // Killed by a signal has no exit code: 256, above every real one.
-        let value = c.map_or(256.0, |c| f64::from(c).abs());
-        let check = Check::new(what, CheckKind::Outcome, value, 0.0)
-            .basis("0 (256: killed by a signal; 3, peer lost, can be a VM stall)");
-        if c == Some(i32::from(common::exit::PEER_LOST)) {
-            check.noisy()
-        } else {
-            check
-        }
-    };
+    let exit = exit_check;
     let replay = match &r.run.replay {
         Some(x) => Check::new(
             "run differs from its offline replay",
@@ -678,27 +747,27 @@ mod tests {
     #[test]
     fn instruction_check_holds_the_tolerance() {
         use crate::icount::StepKind;
-        let b: Baseline = serde_json::from_str(
-            &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json"))
-                .unwrap(),
-        )
-        .unwrap();
+        let b = crate::ci::committed_baselines().remove(0).1;
         let base = b.instructions[0];
         let at = |f: f64| StepInstructions {
             per_step: base.per_step * f,
             ..base
         };
         let tol = 1.0 + b.limits.instructions_tolerance_percent / 100.0;
-        assert!(instruction_checks(&[at(1.0)], &b)[0].pass);
-        assert!(instruction_checks(&[at(tol * 0.999)], &b)[0].pass);
+        assert!(instruction_checks(&[at(1.0)], Some(&b))[0].pass);
+        assert!(instruction_checks(&[at(tol * 0.999)], Some(&b))[0].pass);
         assert!(
-            !instruction_checks(&[at(1.05)], &b)[0].pass,
+            !instruction_checks(&[at(1.05)], Some(&b))[0].pass,
             "5 % more must fail"
         );
         assert!(
-            !instruction_checks(&[], &b)[0].pass,
+            !instruction_checks(&[], Some(&b))[0].pass,
             "a missing count fails"
         );
         assert_eq!(base.kind, StepKind::Controller);
+        // Without a baseline of this machine: reported, never judged.
+        let unjudged = instruction_checks(&[at(1.05)], None);
+        assert!(!unjudged[0].gated && unjudged[0].basis.contains("--against"));
+        assert_eq!(verdict(&unjudged, 1, 3), Verdict::Pass);
     }
 }

@@ -155,11 +155,13 @@ pub fn rejudge(dir: &Path, b: &crate::gate::Baseline) -> anyhow::Result<Vec<Chec
     )
     .with_context(|| format!("{} is not a jitter report", p.display()))?;
     let mut checks = match std::fs::read(dir.join("icount.json")) {
-        Ok(bytes) => crate::gate::instruction_checks(&serde_json::from_slice::<Vec<_>>(&bytes)?, b),
+        Ok(bytes) => {
+            crate::gate::instruction_checks(&serde_json::from_slice::<Vec<_>>(&bytes)?, Some(b))
+        }
         Err(_) => Vec::new(),
     };
-    checks.extend(crate::gate::hygiene_checks(&r, b));
-    checks.extend(crate::gate::timing_checks(&r, b, true));
+    checks.extend(crate::gate::hygiene_checks(&r, Some(b), &b.limits));
+    checks.extend(crate::gate::timing_checks(&r, Some(b), &b.limits));
     checks.extend(crate::gate::outcome_checks(&r));
     Ok(checks)
 }

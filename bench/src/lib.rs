@@ -1,6 +1,7 @@
 //! The bench harness: the offline experiment, reports and plots.
 #![deny(missing_docs)]
 
+pub mod ab;
 pub mod breaktrace;
 pub mod child;
 pub mod ci;

@@ -99,6 +99,31 @@ impl Fingerprint {
         }
     }
 
+    /// A file name for this machine's baseline: CPU model, cores, kernel,
+    /// preemption and isolated cores, lower case, `[a-z0-9.-]` only.
+    pub fn file_name(&self) -> String {
+        let mut raw = format!(
+            "{}-{}cpu-{}-{}",
+            self.cpu_model,
+            self.cpus,
+            self.kernel,
+            self.preemption.name()
+        );
+        if !self.isolated_cpus.is_empty() {
+            raw.push_str(&format!("-isolated-{}", self.isolated_cpus));
+        }
+        let mut name = String::new();
+        for ch in raw.to_lowercase().chars() {
+            let keep = ch.is_ascii_alphanumeric() || ch == '.';
+            if keep {
+                name.push(ch);
+            } else if !name.ends_with('-') {
+                name.push('-');
+            }
+        }
+        format!("{}.json", name.trim_matches('-'))
+    }
+
     /// The fields that differ from `other`, as `field: ours vs theirs`.
     pub fn differences(&self, other: &Fingerprint) -> Vec<String> {
         let mut d = Vec::new();

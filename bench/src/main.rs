@@ -60,6 +60,9 @@ enum Command {
     /// The ping-pong's peer process (started by `bench pingpong`).
     #[command(hide = true)]
     PingpongPeer(bench::floor::PeerArgs),
+    /// One side of an A/B gate round (started by `bench ci --against`).
+    #[command(hide = true)]
+    GateSide(bench::ab::side::GateSideArgs),
     /// The minimal ping-pong's peer process (started by `bench pingpong --minimal`).
     #[command(hide = true)]
     PingpongMinimalPeer(bench::minimal::MinimalPeerArgs),
@@ -107,6 +110,7 @@ fn main() -> ExitCode {
         Command::Trend(a) => exit_for(bench::trend::run(a)),
         Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
         Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
+        Command::GateSide(a) => exit_for(bench::ab::side::run(a)),
         Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),
         Command::PingpongMinimalPeer(a) => exit_for(bench::minimal::run_minimal_peer(a).map(|_| 0)),
     }

@@ -1,16 +1,23 @@
-//! The CI gate on short real runs: it passes on the committed baseline and
-//! fails, naming the check, on each regression it guards against: 10 us of
-//! busy wait in every controller cycle, a late wake on every tick, one
+//! The CI gate on short real runs: it passes on this machine's baseline
+//! and fails, naming the check, on each regression it guards against: 10 us
+//! of busy wait in every controller cycle, a late wake on every tick, one
 //! allocation, one write(2), one contended lock or one fresh page per
-//! cycle, and 5 % more arithmetic per step. Also: JUnit and Markdown
-//! output, exit code 2 when it cannot judge, a jitter report round-trips
-//! through report.json, and `bench compare` flags the regression.
+//! cycle, and 5 % more arithmetic per step. With only baselines of other
+//! machines it judges what needs no stored figure and says how to get the
+//! rest judged. The A/B mode (`--against REV`) passes the same build
+//! against itself and fails a busy wait, a commit that allocates per tick,
+//! and an unknown or broken revision. Also: JUnit and Markdown output, exit
+//! code 2 when it cannot judge, a jitter report round-trips through
+//! report.json, and `bench compare` flags the regression.
+//!
+//! No test here reads a figure measured on another machine: each writes
+//! this machine's baseline into a temporary folder first.
 
 use bench::gate::Check;
 use bench::jitter::JitterReport;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -18,6 +25,46 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("puma-ci-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+/// A folder holding this machine's baseline, written once per test run by
+/// `bench ci --write-baseline` (a 3 s loop and the instruction counts).
+fn this_machine_baselines() -> PathBuf {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tmp("own-baselines");
+        let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+            .args([
+                "ci",
+                "--write-baseline",
+                "--baseline",
+                dir.to_str().unwrap(),
+            ])
+            .args(["--duration", "3", "--floor-seconds", "1"])
+            .args(["--out", tmp("own-baselines-run").to_str().unwrap()])
+            .args([
+                "--set",
+                &format!("services.prefix=ci-{}-own", std::process::id()),
+            ])
+            .output()
+            .unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(0),
+            "writing this machine's baseline failed:\n{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        dir
+    })
+    .clone()
 }
 
 /// A 3 s run with 1 s floors.
@@ -29,15 +76,15 @@ fn ci(name: &str, extra: &[&str]) -> (std::process::Output, PathBuf) {
     ci_run(name, &args)
 }
 
-/// `bench ci` against the committed baseline (unless `args` names
+/// `bench ci` against this machine's baseline (unless `args` names
 /// another), on its own service prefix.
 fn ci_run(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
-    let committed = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
-    let baseline = if args.contains(&"--baseline") {
+    let own = this_machine_baselines();
+    let baseline = if args.contains(&"--baseline") || args.contains(&"--against") {
         vec![]
     } else {
-        vec!["--baseline", committed]
+        vec!["--baseline".to_string(), own.display().to_string()]
     };
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args(["ci", "--out", dir.to_str().unwrap()])
@@ -354,7 +401,7 @@ fn exit_code_is_2_when_the_gate_cannot_judge() {
         assert!(err.contains(says), "{err}");
     }
     // valgrind missing: a tool error, not a regression.
-    let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/ci-baseline.json");
+    let baseline = concat!(env!("CARGO_MANIFEST_DIR"), "/baselines");
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .args([
             "ci",
@@ -424,54 +471,287 @@ fn trend_reads_three_stored_reports_in_time_order() {
     assert_eq!(commits.iter().map(|p| p.runs).sum::<usize>(), 3);
 }
 
-#[test]
-fn on_another_machine_only_the_deterministic_checks_are_judged() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tmp("other-machine");
+/// Copies the baselines of `from` into a new folder with every fingerprint
+/// rewritten to another CPU vendor and kernel build: what a new runner sees.
+fn foreign_copy(from: &Path, name: &str) -> PathBuf {
+    let dir = tmp(name);
     std::fs::create_dir_all(&dir).unwrap();
-    let mut b = bench::ci::read_baseline(std::path::Path::new(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/ci-baseline.json"
-    )))
-    .unwrap();
-    b.fingerprint.kernel = "0.0.0-another-kernel".into();
-    let other = dir.join("baseline.json");
-    std::fs::write(&other, serde_json::to_string(&b).unwrap()).unwrap();
-    let run = |name: &str, extra: &[&str]| {
-        let mut args = vec![
+    for (_, mut b) in bench::ci::read_baselines(from).unwrap() {
+        b.fingerprint.cpu_model = format!("Another Vendor {}", b.fingerprint.cpu_model);
+        b.fingerprint.kernel = format!("{}-another-build", b.fingerprint.kernel);
+        let path = dir.join(b.fingerprint.file_name());
+        std::fs::write(path, serde_json::to_string_pretty(&b).unwrap()).unwrap();
+    }
+    dir
+}
+
+#[test]
+fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figure() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // The committed baselines, every one made foreign: the gate must pass
+    // here whatever machine wrote them.
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("baselines");
+    let foreign = foreign_copy(&committed, "foreign-committed");
+    let (out, out_dir) = ci("foreign-run", &["--baseline", foreign.to_str().unwrap()]);
+    let text = assert_gate_passed(&out, "baselines of other machines only");
+    assert!(text.contains("note: no baseline of this machine"), "{text}");
+    assert!(
+        text.contains("bench ci --against REV") && text.contains("--write-baseline"),
+        "says how to get the rest judged: {text}"
+    );
+    let checks = gate_checks(&out_dir);
+    let by = |what: &str| checks.iter().find(|c| c.what == what).unwrap().clone();
+    for stored in [
+        "controller_compute p50",
+        "plant_cycle_exec p99",
+        "controller_step instructions per step",
+        "controller system calls per cycle",
+        "plant iceoryx2 allocations per cycle",
+    ] {
+        let c = by(stored);
+        assert!(!c.gated && c.basis.contains("--against"), "{c:?}");
+    }
+    for absolute in [
+        "controller allocations by project code",
+        "plant page faults",
+        "controller voluntary switches per cycle",
+        "state-to-torque p50 / ping-pong p50 (same run)",
+        "misses caused by controller compute",
+        "run differs from its offline replay",
+    ] {
+        assert!(by(absolute).gated, "{absolute} is judged anywhere");
+    }
+
+    // --any-machine judges the stored figures of the one baseline given:
+    // this machine's own figures under a foreign fingerprint, so that a
+    // 10 us busy wait must fail the compute check.
+    let own_foreign = foreign_copy(&this_machine_baselines(), "foreign-own");
+    let (out, _) = ci(
+        "foreign-any",
+        &[
             "--baseline",
-            other.to_str().unwrap(),
+            own_foreign.to_str().unwrap(),
+            "--any-machine",
             "--fault-busy-us",
             "10",
             "--no-icount",
             "--attempts",
             "1",
-        ];
-        args.extend_from_slice(extra);
-        ci(name, &args)
-    };
-    // 10 us of busy wait is a timing regression: reported, not judged here.
-    let (out, out_dir) = run("other-machine-run", &[]);
-    let text = assert_gate_passed(&out, "another machine (timing not judged)");
-    assert!(
-        text.contains("note: other machine than the baseline's (kernel:"),
-        "{text}"
+        ],
     );
-    let checks = gate_checks(&out_dir);
-    let compute = checks
+    assert_gate_failed_on(&out, "controller_compute p50", "10 us with --any-machine");
+}
+
+/// `bench ci --against ...` with the builds cached in the workspace's
+/// target folder, run from `cwd`.
+fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) {
+    let dir = tmp(name);
+    let build_dir = repo().join("target/ci-ab");
+    let out = Command::new(env!("CARGO_BIN_EXE_bench"))
+        .current_dir(cwd)
+        .args(["ci", "--out", dir.to_str().unwrap()])
+        .args(["--build-dir", build_dir.to_str().unwrap()])
+        .args(["--rounds", "8", "--round-seconds", "3"])
+        .args([
+            "--set",
+            &format!("services.prefix=ci{}{name}", std::process::id()),
+        ])
+        .args(args)
+        .output()
+        .unwrap();
+    (out, dir)
+}
+
+fn ab_report(dir: &Path) -> bench::ab::AbReport {
+    serde_json::from_slice(&std::fs::read(dir.join("gate.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // A/A: HEAD against HEAD, one cached build on both sides.
+    let (same, dir) = ab("aa", &repo(), &["--against", "HEAD", "--candidate", "HEAD"]);
+    let text = assert_gate_passed(&same, "A/A");
+    let r = ab_report(&dir);
+    assert_eq!(r.rounds.len(), 8);
+    assert!(r
+        .rounds
+        .iter()
+        .all(|x| x.base.is_some() && x.candidate.is_some()));
+    // The instruction counts of one binary are the same on both sides.
+    assert_eq!(r.instructions[0], r.instructions[1]);
+    assert!(text.contains("controller_compute p50 "), "{text}");
+    // Every figure is judged by its shift, with an interval and both medians.
+    let compute = r
+        .checks
         .iter()
         .find(|c| c.what == "controller_compute p50")
         .unwrap();
-    assert!(!compute.gated && !compute.pass, "{compute:?}");
-    assert!(checks
-        .iter()
-        .filter(|c| c.kind == bench::gate::CheckKind::Deterministic)
-        .all(|c| c.gated));
-    // --any-machine judges them.
-    let (out, _) = run("other-machine-any", &["--any-machine"]);
-    assert_gate_failed_on(
-        &out,
-        "controller_compute p50",
-        "10 us on another machine with --any-machine",
+    let e = compute.effect.unwrap();
+    assert!(compute.gated && e.shift.low <= e.shift.estimate && e.shift.estimate <= e.shift.high);
+
+    // The fault goes to the candidate only.
+    let (bad, dir) = ab(
+        "aa-busy",
+        &repo(),
+        &[
+            "--against",
+            "HEAD",
+            "--candidate",
+            "HEAD",
+            "--fault-busy-us",
+            "10",
+            "--no-icount",
+        ],
     );
+    assert_gate_failed_on(&bad, "controller_compute p50", "10 us in the candidate");
+    let r = ab_report(&dir);
+    let compute = r
+        .checks
+        .iter()
+        .find(|c| c.what == "controller_compute p50")
+        .unwrap();
+    let e = compute.effect.unwrap();
+    assert!(
+        e.shift.low > 8.0 && e.candidate > 10.0 && e.base < 5.0,
+        "{e:?}"
+    );
+}
+
+/// A clone of this repository at HEAD in a temporary folder.
+fn clone_head(name: &str) -> PathBuf {
+    let dir = tmp(name);
+    let st = Command::new("git")
+        .args([
+            "clone",
+            "--quiet",
+            "--shared",
+            repo().to_str().unwrap(),
+            dir.to_str().unwrap(),
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    dir
+}
+
+/// Commits every change in `dir` with `message`.
+fn commit_all(dir: &Path, message: &str) {
+    for args in [
+        vec!["add", "-A"],
+        vec![
+            "-c",
+            "user.name=test",
+            "-c",
+            "user.email=test@example.invalid",
+            "commit",
+            "-q",
+            "-m",
+            message,
+        ],
+    ] {
+        let st = Command::new("git")
+            .current_dir(dir)
+            .args(&args)
+            .status()
+            .unwrap();
+        assert!(st.success(), "git {args:?}");
+    }
+}
+
+/// The source file under `dir` that holds `needle`.
+fn file_holding(dir: &Path, needle: &str) -> PathBuf {
+    let out = Command::new("git")
+        .current_dir(dir)
+        .args(["grep", "-l", "-F", needle, "--", "*.rs"])
+        .output()
+        .unwrap();
+    let files = String::from_utf8_lossy(&out.stdout);
+    let first = files
+        .lines()
+        .next()
+        .unwrap_or_else(|| panic!("no file holds {needle:?}"));
+    dir.join(first)
+}
+
+#[test]
+fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instructions() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let clone = clone_head("alloc-clone");
+    let signature = "pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {";
+    let law = file_holding(&clone, signature);
+    let text = std::fs::read_to_string(&law).unwrap();
+    let regressed = text.replace(
+        signature,
+        &format!("{signature}\n        std::hint::black_box(Vec::<f64>::with_capacity(4));"),
+    );
+    std::fs::write(&law, regressed).unwrap();
+    commit_all(&clone, "One allocation per controller tick (a regression)");
+    let (bad, dir) = ab(
+        "alloc",
+        &clone,
+        &[
+            "--against",
+            "HEAD~1",
+            "--candidate",
+            "HEAD",
+            "--rounds",
+            "7",
+        ],
+    );
+    assert_gate_failed_on(
+        &bad,
+        "controller allocations by project code",
+        "an allocation per tick",
+    );
+    assert_gate_failed_on(
+        &bad,
+        "controller_step instructions per step",
+        "an allocation per tick",
+    );
+    let r = ab_report(&dir);
+    let allocs = r
+        .checks
+        .iter()
+        .find(|c| c.what == "controller allocations by project code")
+        .unwrap();
+    assert!(
+        allocs.value >= 7.0 * 1000.0,
+        "one per counted cycle in every round: {allocs:?}"
+    );
+    // The plant's code is untouched.
+    let plant = r
+        .checks
+        .iter()
+        .find(|c| c.what == "plant allocations by project code")
+        .unwrap();
+    assert!(plant.pass, "{plant:?}");
+}
+
+#[test]
+fn ab_gate_exits_2_on_an_unknown_or_broken_revision() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let expect_2 = |out: &std::process::Output, says: &str| {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(says), "{err}");
+    };
+    let (out, _) = ab(
+        "unknown",
+        &repo(),
+        &["--against", "no-such-revision-anywhere"],
+    );
+    expect_2(&out, "unknown revision \"no-such-revision-anywhere\"");
+    let (out, _) = ab("tree", &repo(), &["--against", "HEAD^{tree}"]);
+    expect_2(&out, "is a tree, not a commit");
+    let outside = tmp("not-a-repo");
+    std::fs::create_dir_all(&outside).unwrap();
+    let (out, _) = ab("no-repo", &outside, &["--against", "HEAD"]);
+    expect_2(&out, "needs a git repository");
+    // A commit whose workspace manifest is damaged does not build.
+    let clone = clone_head("broken-clone");
+    std::fs::write(clone.join("Cargo.toml"), "[workspace\nmembers = ").unwrap();
+    commit_all(&clone, "A damaged manifest");
+    let (out, _) = ab("broken", &clone, &["--against", "HEAD"]);
+    expect_2(&out, "does not build");
 }

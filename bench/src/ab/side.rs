@@ -1,0 +1,326 @@
+//! One side of an A/B round: `bench gate-side` (hidden) runs the real loop
+//! once on the cores it is given and writes `side.json`, a small summary
+//! that is the contract between two revisions of this program. The
+//! candidate's `bench ci --against` starts the base's `gate-side` and its
+//! own, and reads both files; nothing else of either build's reports has
+//! to agree across revisions.
+
+use crate::cli::ConfigArgs;
+use crate::gate::Process;
+use crate::run::{self, ChildExits, RunReport};
+use anyhow::Context;
+use common::stats::Series;
+use controller::hygiene_fault::HygieneFault;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Version of the `side.json` layout; a base that writes another is refused.
+pub const SIDE_SCHEMA: u32 = 1;
+
+/// The file a side writes into its output folder.
+pub const SIDE_FILE: &str = "side.json";
+
+/// Faults injected into one side (the candidate's, to show each check failing).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct SideFaults {
+    /// FAULT INJECTION (to show the gate works): busy-wait this long (us) in every controller cycle.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
+    pub fault_busy_us: u64,
+    /// FAULT INJECTION (to show the latency gate works): the plant wakes this long (us) after each tick.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "US")]
+    pub fault_wake_late_us: u64,
+    /// FAULT INJECTION (to show the hygiene gate works): one allocation, write, contended lock or fresh page per controller cycle.
+    #[arg(long, hide = true, value_enum, value_name = "KIND")]
+    pub fault_hygiene: Option<HygieneFault>,
+}
+
+impl SideFaults {
+    /// The children's extra arguments that inject these faults.
+    pub fn child_extras(&self) -> run::ChildExtras {
+        let mut extras = run::ChildExtras::default();
+        if self.fault_busy_us > 0 {
+            extras.controller = vec!["--fault-busy-us".into(), self.fault_busy_us.to_string()];
+        }
+        if let Some(k) = self.fault_hygiene {
+            extras
+                .controller
+                .extend(["--fault-hygiene".to_string(), k.name().to_string()]);
+        }
+        if self.fault_wake_late_us > 0 {
+            extras.plant = vec![
+                "--fault-wake-late-us".into(),
+                self.fault_wake_late_us.to_string(),
+            ];
+        }
+        extras
+    }
+
+    /// The same faults as `bench gate-side` arguments.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if self.fault_busy_us > 0 {
+            v.extend(["--fault-busy-us".into(), self.fault_busy_us.to_string()]);
+        }
+        if self.fault_wake_late_us > 0 {
+            v.extend([
+                "--fault-wake-late-us".into(),
+                self.fault_wake_late_us.to_string(),
+            ]);
+        }
+        if let Some(k) = self.fault_hygiene {
+            v.extend(["--fault-hygiene".into(), k.name().into()]);
+        }
+        v
+    }
+
+    /// One line per injected fault, for the log.
+    pub fn describe(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        if self.fault_busy_us > 0 {
+            v.push(format!(
+                "{} us busy wait in every controller cycle",
+                self.fault_busy_us
+            ));
+        }
+        if let Some(k) = self.fault_hygiene {
+            v.push(format!(
+                "one {} regression in every controller cycle",
+                k.name()
+            ));
+        }
+        if self.fault_wake_late_us > 0 {
+            v.push(format!(
+                "the plant wakes {} us after each tick",
+                self.fault_wake_late_us
+            ));
+        }
+        v
+    }
+}
+
+/// Arguments of `bench gate-side`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct GateSideArgs {
+    #[command(flatten)]
+    /// Configuration (the service prefix among it).
+    pub config: ConfigArgs,
+    /// Output folder (side.json and the run's files).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Loop time (s), rounded up to whole trials.
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    pub seconds: f64,
+    /// The plant's core.
+    #[arg(long, value_name = "CPU")]
+    pub plant_cpu: usize,
+    /// The controller's core.
+    #[arg(long, value_name = "CPU")]
+    pub controller_cpu: usize,
+    #[command(flatten)]
+    /// Faults (the candidate's side only).
+    pub faults: SideFaults,
+}
+
+/// One percentile set of one of the loop's histograms.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SideFigure {
+    /// The histogram's name (`common::stats::Series`).
+    pub name: String,
+    /// Samples.
+    pub count: u64,
+    /// Median (ns).
+    pub p50_ns: u64,
+    /// 99th percentile (ns).
+    pub p99_ns: u64,
+    /// 99.9th percentile (ns).
+    pub p999_ns: u64,
+}
+
+/// One real-time thread's hygiene over its counted cycles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SideHygiene {
+    /// Which process.
+    pub process: Process,
+    /// Cycles counted after the warm-up.
+    pub cycles: u64,
+    /// Allocations by the project's own code in those cycles.
+    pub project_allocations: u64,
+    /// Allocations inside iceoryx2 per cycle.
+    pub ipc_allocations_per_cycle: f64,
+    /// Every system call per cycle (None: no tracepoint counter).
+    pub syscalls_per_cycle: Option<f64>,
+    /// Read- and write-family system calls per cycle.
+    pub read_write_syscalls_per_cycle: f64,
+    /// Voluntary context switches per cycle.
+    pub voluntary_switches_per_cycle: f64,
+    /// Involuntary context switches per cycle.
+    pub involuntary_switches_per_cycle: f64,
+    /// Minor and major page faults in the counted cycles.
+    pub page_faults: u64,
+}
+
+/// What the round's run came to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SideOutcome {
+    /// Exit codes of plant and controller.
+    pub exit_codes: ChildExits,
+    /// Identical to its offline replay (None: not replayable).
+    pub replay_identical: Option<bool>,
+    /// Why it could not be replayed, or where it differed.
+    pub replay_note: Option<String>,
+    /// Misses blamed on the controller's compute.
+    pub compute_misses: u64,
+    /// All misses.
+    pub misses: u64,
+    /// Restarted trials (a VM stall can cause one).
+    pub restarts: u32,
+}
+
+/// `side.json`: one side's run, summarised.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SideReport {
+    /// Layout version ([`SIDE_SCHEMA`]).
+    pub schema: u32,
+    /// `git describe` of the build that ran.
+    pub build: String,
+    /// The plant's core.
+    pub plant_cpu: usize,
+    /// The controller's core.
+    pub controller_cpu: usize,
+    /// Percentiles of the loop's histograms.
+    pub figures: Vec<SideFigure>,
+    /// Both real-time threads' hygiene.
+    pub hygiene: Vec<SideHygiene>,
+    /// Exit codes, replay, misses.
+    pub outcome: SideOutcome,
+}
+
+impl SideReport {
+    /// The figure of `series`, if the run recorded it.
+    pub fn figure(&self, series: Series) -> Option<&SideFigure> {
+        self.figures.iter().find(|f| f.name == series.name())
+    }
+
+    /// The hygiene of `p`, if its report arrived.
+    pub fn hygiene_of(&self, p: Process) -> Option<&SideHygiene> {
+        self.hygiene.iter().find(|h| h.process == p)
+    }
+
+    /// Summarises a loop run.
+    pub fn of(r: &RunReport, plant_cpu: usize, controller_cpu: usize) -> Self {
+        let figures = run::histograms(r)
+            .iter()
+            .map(|h| SideFigure {
+                name: h.name.clone(),
+                count: h.summary.count,
+                p50_ns: h.summary.p50_ns,
+                p99_ns: h.summary.p99_ns,
+                p999_ns: h.summary.p999_ns,
+            })
+            .collect();
+        let hygiene = Process::ALL
+            .iter()
+            .filter_map(|&p| side_hygiene(r, p))
+            .collect();
+        let plant = r.plant.as_ref();
+        SideReport {
+            schema: SIDE_SCHEMA,
+            build: crate::machine::GIT_DESCRIBE.into(),
+            plant_cpu,
+            controller_cpu,
+            figures,
+            hygiene,
+            outcome: SideOutcome {
+                exit_codes: r.exit_codes,
+                replay_identical: r.replay.as_ref().map(|x| x.identical),
+                replay_note: match &r.replay {
+                    Some(x) => x.first_difference.clone(),
+                    None => run::replay_blocker(&r.config, r),
+                },
+                compute_misses: plant.map_or(0, |p| p.misses_by_cause.controller_computed_late),
+                misses: plant.map_or(0, |p| p.missed),
+                restarts: plant.map_or(0, |p| p.restarts),
+            },
+        }
+    }
+}
+
+fn side_hygiene(r: &RunReport, p: Process) -> Option<SideHygiene> {
+    let (h, a) = match p {
+        Process::Plant => r.plant.as_ref().map(|x| (&x.hygiene, &x.allocations))?,
+        Process::Controller => r
+            .controller
+            .as_ref()
+            .map(|x| (&x.hygiene, &x.allocations))?,
+    };
+    let per_alloc_cycle = |n: u64| {
+        if a.cycles == 0 {
+            f64::NAN
+        } else {
+            n as f64 / a.cycles as f64
+        }
+    };
+    let per = |n: u64| {
+        if h.cycles == 0 {
+            f64::NAN
+        } else {
+            h.per_cycle(n)
+        }
+    };
+    let c = &h.counts;
+    let tracepoint = h.syscall_counter == common::hygiene::SyscallCounter::Tracepoint;
+    Some(SideHygiene {
+        process: p,
+        cycles: h.cycles,
+        project_allocations: a.project_count,
+        ipc_allocations_per_cycle: per_alloc_cycle(a.ipc_count),
+        syscalls_per_cycle: c.syscalls.filter(|_| tracepoint).map(per),
+        read_write_syscalls_per_cycle: per(
+            c.read_syscalls.unwrap_or(0) + c.write_syscalls.unwrap_or(0)
+        ),
+        voluntary_switches_per_cycle: per(c.voluntary_switches),
+        involuntary_switches_per_cycle: per(c.involuntary_switches),
+        page_faults: c.minor_faults + c.major_faults,
+    })
+}
+
+/// Reads a side's `side.json`; another layout version is an error that names it.
+pub fn read_side(dir: &Path) -> anyhow::Result<SideReport> {
+    let path = dir.join(SIDE_FILE);
+    let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+    #[derive(Deserialize)]
+    struct Version {
+        schema: u32,
+    }
+    let v: Version = serde_json::from_slice(&bytes)
+        .with_context(|| format!("{} is not a side report", path.display()))?;
+    anyhow::ensure!(
+        v.schema == SIDE_SCHEMA,
+        "{} has side-report layout {}, this build reads {SIDE_SCHEMA}",
+        path.display(),
+        v.schema
+    );
+    serde_json::from_slice(&bytes).with_context(|| format!("{} is damaged", path.display()))
+}
+
+/// Runs `bench gate-side`: one loop on the given cores, then side.json.
+pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
+    let mut cfg = args.config.load(&[])?;
+    cfg.rt.plant_cpu = i32::try_from(args.plant_cpu).context("--plant-cpu")?;
+    cfg.rt.controller_cpu = i32::try_from(args.controller_cpu).context("--controller-cpu")?;
+    cfg.task.trials = (args.seconds / cfg.task.trial_seconds).ceil().max(1.0) as u32;
+    cfg.validate()?;
+    let dir = crate::report::prepare_out_dir(&args.out)?;
+    common::signals::install_stop_handlers()?;
+    let lr = run::run_loop_processes(&cfg, &dir, None, false, &args.faults.child_extras())?;
+    let side = SideReport::of(&lr.report, args.plant_cpu, args.controller_cpu);
+    crate::report::write_atomic(
+        &dir.join(SIDE_FILE),
+        serde_json::to_string_pretty(&side)?.as_bytes(),
+    )?;
+    Ok(0)
+}
