@@ -48,7 +48,7 @@ pub struct CiArgs {
     /// Configuration.
     pub config: ConfigArgs,
     /// A/B mode: judge this build against revision REV (a commit, a tag,
-    /// `HEAD~1`, `$(git merge-base HEAD origin/main)`), built and run here.
+    /// `HEAD~1`, `merge-base:origin/main` for where HEAD forked), built and run here.
     #[arg(long, value_name = "REV")]
     pub against: Option<String>,
     /// A/B mode: the candidate is revision REV instead of this build.

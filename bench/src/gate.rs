@@ -216,10 +216,49 @@ impl Check {
     pub fn limit_text(&self) -> String {
         fmt_value(self.limit, &self.unit)
     }
+
+    /// An A/B check's shift with its interval and both medians, e.g.
+    /// `+9.753 us [9.612, 9.799] (base 0.338, candidate 10.1)`; None for
+    /// a check without a shift.
+    pub fn effect_text(&self) -> Option<String> {
+        let e = self.effect?;
+        let u = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        };
+        let num = |v: f64| {
+            if !v.is_finite() {
+                "-".to_string()
+            } else if v.abs() >= 10.0 {
+                format!("{v:.1}")
+            } else {
+                format!("{v:.3}")
+            }
+        };
+        let sign = if e.shift.estimate >= 0.0 { "+" } else { "" };
+        Some(format!(
+            "{sign}{}{u} [{}, {}] (base {}, candidate {})",
+            num(e.shift.estimate),
+            num(e.shift.low),
+            num(e.shift.high),
+            num(e.base),
+            num(e.candidate)
+        ))
+    }
+
+    /// What was measured, for messages and tables: the shift for an A/B
+    /// check, else the value.
+    pub fn measured_text(&self) -> String {
+        self.effect_text().unwrap_or_else(|| self.value_text())
+    }
 }
 
 /// A value with its unit, 3 decimals below 10 and 1 above.
 pub fn fmt_value(v: f64, unit: &str) -> String {
+    if !v.is_finite() {
+        return "-".into();
+    }
     let digits = if v != 0.0 && v.abs() < 10.0 { 3 } else { 1 };
     if unit.is_empty() {
         format!("{v:.digits$}")

@@ -67,12 +67,19 @@ pub fn junit_xml(s: &GateSummary) -> String {
             class_of(c.kind),
             xml_escape(&c.what)
         ));
-        let msg = format!(
-            "{} exceeds {} ({})",
-            c.value_text(),
-            c.limit_text(),
-            c.basis
-        );
+        let msg = match c.effect_text() {
+            Some(e) => format!(
+                "shift {e}: lower bound exceeds {} ({})",
+                c.limit_text(),
+                c.basis
+            ),
+            None => format!(
+                "{} exceeds {} ({})",
+                c.value_text(),
+                c.limit_text(),
+                c.basis
+            ),
+        };
         if !c.gated {
             x.push_str(&format!(
                 "<skipped message=\"{}\"/>",
@@ -124,7 +131,7 @@ pub fn summary_markdown(s: &GateSummary) -> String {
         m.push_str(&format!(
             "| {} | {} | {} | {} | {verdict} |\n",
             c.what.replace('|', "\\|"),
-            c.value_text(),
+            c.measured_text(),
             c.limit_text(),
             c.basis.replace('|', "\\|")
         ));

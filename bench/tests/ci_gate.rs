@@ -618,6 +618,54 @@ fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
     );
 }
 
+#[test]
+fn ab_gate_fails_each_hygiene_fault_and_a_late_wake_in_the_candidate() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    for (fault, value, check) in [
+        (
+            "--fault-hygiene",
+            "write",
+            "controller system calls per cycle",
+        ),
+        (
+            "--fault-hygiene",
+            "lock",
+            "controller voluntary switches per cycle",
+        ),
+        (
+            "--fault-hygiene",
+            "page",
+            "controller page faults per round",
+        ),
+        ("--fault-wake-late-us", "600", "plant_wake_latency p50"),
+    ] {
+        let (bad, dir) = ab(
+            &format!("ab-{value}"),
+            &repo(),
+            &[
+                "--against",
+                "HEAD",
+                "--candidate",
+                "HEAD",
+                "--no-icount",
+                "--rounds",
+                "7",
+                fault,
+                value,
+            ],
+        );
+        assert_gate_failed_on(&bad, check, value);
+        // The base side ran clean: its figure is not the candidate's.
+        let r = ab_report(&dir);
+        let c = r.checks.iter().find(|c| c.what == check).unwrap();
+        let e = c.effect.unwrap();
+        assert!(
+            e.candidate > e.base && e.shift.low > c.limit,
+            "{value}: {c:?}"
+        );
+    }
+}
+
 /// A clone of this repository at HEAD in a temporary folder.
 fn clone_head(name: &str) -> PathBuf {
     let dir = tmp(name);

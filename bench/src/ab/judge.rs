@@ -69,7 +69,6 @@ const fn rule(series: Series, pct: Pct, abs_us: f64, rel: f64) -> TimingRule {
 #[derive(Debug, Clone, Copy)]
 struct CounterRule {
     what: &'static str,
-    unit: &'static str,
     margin: f64,
     get: fn(&SideHygiene) -> Option<f64>,
 }
@@ -77,31 +76,26 @@ struct CounterRule {
 const COUNTER_RULES: [CounterRule; 5] = [
     CounterRule {
         what: "voluntary switches per cycle",
-        unit: "",
         margin: 0.1,
         get: |h| Some(h.voluntary_switches_per_cycle),
     },
     CounterRule {
         what: "involuntary switches per cycle",
-        unit: "",
         margin: 0.1,
         get: |h| Some(h.involuntary_switches_per_cycle),
     },
     CounterRule {
         what: "system calls per cycle",
-        unit: "",
         margin: 0.5,
         get: |h| h.syscalls_per_cycle,
     },
     CounterRule {
         what: "iceoryx2 allocations per cycle",
-        unit: "",
         margin: 0.1,
         get: |h| Some(h.ipc_allocations_per_cycle),
     },
     CounterRule {
         what: "page faults per round",
-        unit: "",
         margin: 0.5,
         get: |h| Some(h.page_faults as f64),
     },
@@ -229,29 +223,22 @@ pub fn hygiene_checks(rounds: &[RoundPair]) -> Vec<Check> {
         );
         for rule in COUNTER_RULES {
             let get = |s: &SideReport| s.hygiene_of(p).and_then(rule.get).unwrap_or(f64::NAN);
-            let (mut b, c) = paired(rounds, get);
-            if rule.what == "system calls per cycle" && b.iter().chain(&c).any(|x| x.is_nan()) {
-                // No tracepoint counter on one side: the read/write family only.
+            let (mut b, mut c) = paired(rounds, get);
+            let mut what = format!("{name} {}", rule.what);
+            let no_tracepoint = b.iter().chain(&c).any(|x| x.is_nan());
+            if rule.what == "system calls per cycle" && no_tracepoint {
+                // A side without the tracepoint counter: the read/write family only.
                 let rw = |s: &SideReport| {
                     s.hygiene_of(p)
                         .map_or(f64::NAN, |h| h.read_write_syscalls_per_cycle)
                 };
-                let (b2, c2) = paired(rounds, rw);
-                b = b2;
-                out.push(shift_check(
-                    format!("{name} read/write system calls per cycle"),
-                    CheckKind::Deterministic,
-                    rule.unit,
-                    &b,
-                    &c2,
-                    rule.margin,
-                ));
-                continue;
+                (b, c) = paired(rounds, rw);
+                what = format!("{name} read/write system calls per cycle");
             }
             out.push(shift_check(
-                format!("{name} {}", rule.what),
+                what,
                 CheckKind::Deterministic,
-                rule.unit,
+                "",
                 &b,
                 &c,
                 rule.margin,

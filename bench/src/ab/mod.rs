@@ -400,7 +400,8 @@ fn round_line(rec: &RoundRecord, rounds: u32) -> String {
     )
 }
 
-/// One verdict line: `controller_compute p50 +9.8 us [9.6, 10.1] (base 0.8, candidate 10.6): FAIL`.
+/// One verdict line: `controller_compute p50 +9.8 us [9.6, 10.1] (base 0.8,
+/// candidate 10.6; fails above 0.5 us): FAIL`.
 pub fn check_line(c: &Check) -> String {
     let verdict = if !c.gated {
         "not judged"
@@ -409,45 +410,20 @@ pub fn check_line(c: &Check) -> String {
     } else {
         "FAIL"
     };
-    let Some(e) = c.effect else {
-        return format!(
+    match c.effect_text() {
+        Some(e) => format!(
+            "{} {}; fails above {}): {verdict}",
+            c.what,
+            e.trim_end_matches(')'),
+            c.limit_text()
+        ),
+        None => format!(
             "{} = {} (limit {}): {verdict}",
             c.what,
             c.value_text(),
             c.limit_text()
-        );
-    };
-    let u = if c.unit.is_empty() {
-        String::new()
-    } else {
-        format!(" {}", c.unit)
-    };
-    let num = |v: f64| {
-        if !v.is_finite() {
-            "-".to_string()
-        } else if v.abs() >= 10.0 {
-            format!("{v:.1}")
-        } else {
-            format!("{v:.3}")
-        }
-    };
-    let signed = |v: f64| {
-        if v >= 0.0 {
-            format!("+{}", num(v))
-        } else {
-            num(v)
-        }
-    };
-    format!(
-        "{} {}{u} [{}, {}] (base {}, candidate {}; fails above {}{u}): {verdict}",
-        c.what,
-        signed(e.shift.estimate),
-        num(e.shift.low),
-        num(e.shift.high),
-        num(e.base),
-        num(e.candidate),
-        num(c.limit),
-    )
+        ),
+    }
 }
 
 /// Runs the A/B gate: 0 pass, 1 regression; an error means exit 2.

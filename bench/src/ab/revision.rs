@@ -98,8 +98,21 @@ pub fn repository_of(dir: &Path) -> Result<PathBuf, RevisionError> {
         .map_err(RevisionError::NoRepository)
 }
 
-/// The commit id `name` stands for (a commit, a tag, `HEAD~1`, a merge base's id).
+/// The commit id `name` stands for: a commit, a tag, `HEAD~1`, anything
+/// `git rev-parse` takes, or `merge-base:REF` for `git merge-base HEAD REF`
+/// (where a branch forked from REF, e.g. `merge-base:origin/main`).
 pub fn resolve(repo: &Path, name: &str) -> Result<String, RevisionError> {
+    if let Some(other) = name
+        .strip_prefix("merge-base:")
+        .filter(|o| !o.starts_with('-'))
+    {
+        let id =
+            git(repo, &["merge-base", "HEAD", other]).map_err(|why| RevisionError::Unknown {
+                name: name.into(),
+                why: format!("git merge-base HEAD {other}: {why}"),
+            })?;
+        return resolve(repo, &id);
+    }
     let id = git(
         repo,
         &["rev-parse", "--verify", "--quiet", "--end-of-options", name],
@@ -130,6 +143,10 @@ pub fn resolve(repo: &Path, name: &str) -> Result<String, RevisionError> {
         }),
     }
 }
+
+/// Built revisions kept in the cache (the most recently used); each is
+/// about 75 MB.
+pub const CACHED_BUILDS: usize = 6;
 
 /// Where a built revision's executable is kept.
 pub fn cached_binary(build_dir: &Path, commit: &str) -> PathBuf {
@@ -193,7 +210,34 @@ pub fn build(repo: &Path, commit: &str, build_dir: &Path) -> Result<PathBuf, Rev
     let partial = parent.join("bench.partial");
     std::fs::copy(&built, &partial).map_err(io(&built))?;
     std::fs::rename(&partial, &bin).map_err(io(&bin))?;
+    touch(&bin);
+    prune(&build_dir.join("bin"), CACHED_BUILDS);
     Ok(bin)
+}
+
+/// Marks a cached build as just used (its modification time).
+fn touch(bin: &Path) {
+    if let Ok(f) = File::options().append(true).open(bin) {
+        let _ = f.set_modified(std::time::SystemTime::now());
+    }
+}
+
+/// Removes all but the `keep` most recently used builds under `bins`.
+pub fn prune(bins: &Path, keep: usize) {
+    let Ok(entries) = std::fs::read_dir(bins) else {
+        return;
+    };
+    let mut builds: Vec<(std::time::SystemTime, PathBuf)> = entries
+        .filter_map(|e| {
+            let dir = e.ok()?.path();
+            let used = std::fs::metadata(dir.join("bench")).ok()?.modified().ok()?;
+            Some((used, dir))
+        })
+        .collect();
+    builds.sort_by_key(|b| std::cmp::Reverse(b.0));
+    for (_, dir) in builds.into_iter().skip(keep) {
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }
 
 /// Replaces `src` with the tree of `commit`.
@@ -256,4 +300,51 @@ pub fn check_supports_ab(bin: &Path, commit: &str) -> Result<(), RevisionError> 
 /// The first 10 hex digits, for messages.
 pub fn short(commit: &str) -> &str {
     &commit[..commit.len().min(10)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn here() -> PathBuf {
+        repository_of(Path::new(env!("CARGO_MANIFEST_DIR"))).unwrap()
+    }
+
+    #[test]
+    fn names_resolve_to_commits_and_everything_else_is_refused_with_the_reason() {
+        let repo = here();
+        let head = resolve(&repo, "HEAD").unwrap();
+        assert_eq!(head.len(), 40);
+        assert_eq!(resolve(&repo, "merge-base:HEAD").unwrap(), head);
+        let e = resolve(&repo, "merge-base:no-such-ref").unwrap_err();
+        assert!(e.to_string().contains("unknown revision"), "{e}");
+        let e = resolve(&repo, "HEAD^{tree}").unwrap_err();
+        assert!(e.to_string().contains("is a tree, not a commit"), "{e}");
+        let e = resolve(&repo, "--all").unwrap_err();
+        assert!(e.to_string().contains("unknown revision"), "{e}");
+        let e = repository_of(&std::env::temp_dir()).unwrap_err();
+        assert!(e.to_string().contains("needs a git repository"), "{e}");
+    }
+
+    #[test]
+    fn the_cache_keeps_the_most_recently_used_builds() {
+        let bins = std::env::temp_dir().join(format!("ab-prune-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&bins);
+        let t0 = std::time::SystemTime::now() - std::time::Duration::from_secs(100);
+        for i in 0..5u64 {
+            let d = bins.join(format!("c{i}"));
+            std::fs::create_dir_all(&d).unwrap();
+            let f = File::create(d.join("bench")).unwrap();
+            f.set_modified(t0 + std::time::Duration::from_secs(i * 10))
+                .unwrap();
+        }
+        touch(&bins.join("c0/bench")); // used just now: the newest
+        prune(&bins, 3);
+        let mut left: Vec<String> = std::fs::read_dir(&bins)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        left.sort();
+        assert_eq!(left, ["c0", "c3", "c4"]);
+    }
 }
