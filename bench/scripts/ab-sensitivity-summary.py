@@ -51,3 +51,19 @@ for kind, runs in sorted(kinds.items(), key=lambda kv: (kv[0] != "aa", len(kv[0]
     what = ", ".join(f"{w} x{c}" for w, c in sorted(checks.items(), key=lambda x: -x[1]))
     print(f"{kind:<8} {n:>4} {k:>6} {k / n:>6.2f} [{lo:5.3f}, {hi:5.3f}]  "
           f"{shift:>+14.3f} us {low:>+8.3f} us {wall:>7.0f}  {what}")
+
+# How wide the A/A gates' intervals are: the noise each timing check sees,
+# beside the smallest shift that fails it.
+aa = [n for n in sorted(os.listdir(root)) if n.startswith("aa-") and os.path.isfile(os.path.join(root, n, "gate.json"))]
+if aa:
+    widths = {}
+    for n in aa:
+        for c in json.load(open(os.path.join(root, n, "gate.json")))["checks"]:
+            e = c.get("effect")
+            if e and c["kind"] == "timing" and e["shift"]["high"] is not None:
+                widths.setdefault(c["what"], []).append((e["shift"]["high"] - e["shift"]["low"], e["base"], c["limit"]))
+    print(f"\nA/A interval widths (98 %, median over {len(aa)} gates)")
+    print(f"{'check':<48} {'width':>8} {'base median':>12} {'fails above':>12}")
+    for what, v in widths.items():
+        med = lambda i: statistics.median(x[i] for x in v)
+        print(f"{what:<48} {med(0):>8.3f} {med(1):>12.3f} {med(2):>12.3f}")

@@ -24,7 +24,7 @@
 use crate::ab::{self, side::SideFaults, AbMode};
 use crate::cli::ConfigArgs;
 use crate::gate::{self, Baseline, BaselineFigure, Check, HygieneFigure, Limits, Process, Verdict};
-use crate::gate_output::{self, GateSummary};
+use crate::gate_output::{GateFiles, GateSummary};
 use crate::icount::{self, StepInstructions, StepKind};
 use crate::jitter::{self, JitterReport, JitterSettings, Placement};
 use crate::load::LoadKind;
@@ -389,11 +389,15 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
     if let Err(why) = common::hygiene::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
     }
-    let files = ab::GateFiles {
+    ab::run(&settings, &dir, &gate_files(args))
+}
+
+/// The JUnit and Markdown files asked for.
+fn gate_files(args: &CiArgs) -> GateFiles {
+    GateFiles {
         junit: args.junit.clone(),
         summary_md: args.summary_md.clone(),
-    };
-    ab::run(&settings, &dir, &files)
+    }
 }
 
 /// Writes gate.json, JUnit and Markdown, prints the verdict; returns the exit code.
@@ -417,14 +421,7 @@ fn finish(
         notes,
         build: GIT_DESCRIBE,
     };
-    if let Some(p) = &args.junit {
-        report::write_atomic(p, gate_output::junit_xml(&summary).as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
-    if let Some(p) = &args.summary_md {
-        report::write_atomic(p, gate_output::summary_markdown(&summary).as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
+    gate_files(args).write(&summary)?;
     for n in notes {
         println!("note: {n}");
     }

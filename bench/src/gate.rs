@@ -228,6 +228,7 @@ impl Check {
             format!(" {}", self.unit)
         };
         let num = |v: f64| {
+            let v = v + 0.0; // -0.0 prints as 0.000
             if !v.is_finite() {
                 "-".to_string()
             } else if v.abs() >= 10.0 {

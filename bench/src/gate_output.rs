@@ -21,6 +21,33 @@ pub struct GateSummary<'a> {
     pub build: &'a str,
 }
 
+/// Where a gate writes its verdict besides its folder.
+#[derive(Debug, Clone, Default)]
+pub struct GateFiles {
+    /// JUnit XML.
+    pub junit: Option<std::path::PathBuf>,
+    /// Markdown summary.
+    pub summary_md: Option<std::path::PathBuf>,
+}
+
+impl GateFiles {
+    /// Writes the JUnit and Markdown files that were asked for.
+    pub fn write(&self, s: &GateSummary) -> anyhow::Result<()> {
+        use anyhow::Context;
+        let outputs = [
+            (&self.junit, junit_xml as fn(&GateSummary) -> String),
+            (&self.summary_md, summary_markdown),
+        ];
+        for (path, render) in outputs {
+            if let Some(p) = path {
+                crate::report::write_atomic(p, render(s).as_bytes())
+                    .with_context(|| format!("cannot write {}", p.display()))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 fn xml_escape(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for ch in s.chars() {

@@ -547,11 +547,18 @@ fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figur
 fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
     let build_dir = repo().join("target/ci-ab");
+    // 8 rounds of 3 s unless the test gives its own count.
+    let rounds: &[&str] = if args.contains(&"--rounds") {
+        &[]
+    } else {
+        &["--rounds", "8"]
+    };
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .current_dir(cwd)
         .args(["ci", "--out", dir.to_str().unwrap()])
         .args(["--build-dir", build_dir.to_str().unwrap()])
-        .args(["--rounds", "8", "--round-seconds", "3"])
+        .args(rounds)
+        .args(["--round-seconds", "3"])
         .args([
             "--set",
             &format!("services.prefix=ci{}{name}", std::process::id()),
@@ -570,9 +577,33 @@ fn ab_report(dir: &Path) -> bench::ab::AbReport {
 fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // A/A: HEAD against HEAD, one cached build on both sides.
-    let (same, dir) = ab("aa", &repo(), &["--against", "HEAD", "--candidate", "HEAD"]);
+    let files = tmp("aa-files");
+    std::fs::create_dir_all(&files).unwrap();
+    let (junit, md) = (files.join("junit.xml"), files.join("summary.md"));
+    let (same, dir) = ab(
+        "aa",
+        &repo(),
+        &[
+            "--against",
+            "HEAD",
+            "--candidate",
+            "HEAD",
+            "--junit",
+            junit.to_str().unwrap(),
+            "--summary-md",
+            md.to_str().unwrap(),
+        ],
+    );
     let text = assert_gate_passed(&same, "A/A");
     let r = ab_report(&dir);
+    assert_junit_shape(&std::fs::read_to_string(&junit).unwrap(), &r.checks);
+    let md = std::fs::read_to_string(&md).unwrap();
+    assert!(md.starts_with("### bench ci: PASS"), "{md}");
+    // The Markdown table shows each shift with its interval.
+    assert!(
+        md.contains("| controller_compute p50 | +") || md.contains("| controller_compute p50 | -"),
+        "{md}"
+    );
     assert_eq!(r.rounds.len(), 8);
     assert!(r
         .rounds

@@ -22,7 +22,7 @@ pub mod shift;
 pub mod side;
 
 use crate::gate::{Check, Verdict};
-use crate::gate_output::{self, GateSummary};
+use crate::gate_output::{GateFiles, GateSummary};
 use crate::icount::StepInstructions;
 use crate::report;
 use anyhow::Context;
@@ -195,15 +195,6 @@ pub struct AbReport {
     pub wall_s: f64,
 }
 
-/// Outputs the gate writes besides its folder.
-#[derive(Debug, Clone, Default)]
-pub struct GateFiles {
-    /// JUnit XML.
-    pub junit: Option<PathBuf>,
-    /// Markdown summary.
-    pub summary_md: Option<PathBuf>,
-}
-
 /// Resolves and builds both sides (errors mean exit 2).
 fn prepare(s: &AbSettings) -> anyhow::Result<(BuildUnderTest, BuildUnderTest)> {
     let cwd = std::env::current_dir()?;
@@ -305,9 +296,27 @@ fn start_side(
         .with_context(|| format!("starting {} gate-side", b.bin.display()))
 }
 
-/// Waits for a side and reads its report (None, with a note, when it has none).
-fn finish_side(mut child: Child, dir: &Path, role: Role) -> Option<SideReport> {
-    let status = child.wait().ok()?;
+/// How long a side may take beyond its loop time before it is killed: its
+/// start-up, the replay, and a VM stall or two.
+pub const SIDE_GRACE_S: f64 = 60.0;
+
+/// Waits for a side, at most until `deadline` (then kills it), and reads
+/// its report (None, with a note, when it has none).
+fn finish_side(mut child: Child, dir: &Path, role: Role, deadline: Instant) -> Option<SideReport> {
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(st)) => break st.to_string(),
+            Ok(None) if Instant::now() < deadline => {
+                std::thread::sleep(std::time::Duration::from_millis(20))
+            }
+            Ok(None) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break format!("killed after {SIDE_GRACE_S} s past its loop time");
+            }
+            Err(e) => break format!("cannot wait for it: {e}"),
+        }
+    };
     match side::read_side(dir) {
         Ok(r) => Some(r),
         Err(e) => {
@@ -338,6 +347,7 @@ fn run_round(
     };
     let side_dir = |role: Role| round_dir.join(role.name());
     let prefix = |role: Role| format!("ab{}r{}{}", std::process::id(), r + 1, &role.name()[..1]);
+    let limit = std::time::Duration::from_secs_f64(s.round_seconds + SIDE_GRACE_S);
     match s.mode {
         AbMode::Duet => {
             let children: Vec<(Role, Child)> = plan
@@ -347,14 +357,16 @@ fn run_round(
                     c.map(|c| (p.role, c))
                 })
                 .collect::<anyhow::Result<_>>()?;
+            let deadline = Instant::now() + limit;
             for (role, child) in children {
-                got[role as usize] = finish_side(child, &side_dir(role), role);
+                got[role as usize] = finish_side(child, &side_dir(role), role, deadline);
             }
         }
         AbMode::Sequential => {
             for p in plan {
                 let child = start_side(s, build_of(p.role), p, &side_dir(p.role), &prefix(p.role))?;
-                got[p.role as usize] = finish_side(child, &side_dir(p.role), p.role);
+                let deadline = Instant::now() + limit;
+                got[p.role as usize] = finish_side(child, &side_dir(p.role), p.role, deadline);
             }
         }
     }
@@ -523,14 +535,7 @@ fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
         notes: &notes,
         build: crate::machine::GIT_DESCRIBE,
     };
-    if let Some(p) = &files.junit {
-        report::write_atomic(p, gate_output::junit_xml(&summary).as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
-    if let Some(p) = &files.summary_md {
-        report::write_atomic(p, gate_output::summary_markdown(&summary).as_bytes())
-            .with_context(|| format!("cannot write {}", p.display()))?;
-    }
+    files.write(&summary)?;
     for c in &r.checks {
         println!("{}", check_line(c));
     }
@@ -581,5 +586,20 @@ mod tests {
         assert!(round_plan(AbMode::Duet, 1, 1)
             .iter()
             .all(|p| p.plant_cpu == 0));
+    }
+
+    #[test]
+    fn a_side_that_hangs_is_killed_at_its_deadline_and_gives_no_report() {
+        let dir = std::env::temp_dir().join(format!("ab-hang-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let hung = Command::new("sleep").arg("30").spawn().unwrap();
+        let t0 = Instant::now();
+        let deadline = t0 + std::time::Duration::from_millis(200);
+        assert!(finish_side(hung, &dir, Role::Base, deadline).is_none());
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(5),
+            "{:?}",
+            t0.elapsed()
+        );
     }
 }
