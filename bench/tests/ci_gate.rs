@@ -738,11 +738,12 @@ fn commit_all(dir: &Path, message: &str) {
     }
 }
 
-/// The source file under `dir` that holds `needle`.
+/// The source file under `dir` that holds `needle` (tests left out: this
+/// file holds the needle too).
 fn file_holding(dir: &Path, needle: &str) -> PathBuf {
     let out = Command::new("git")
         .current_dir(dir)
-        .args(["grep", "-l", "-F", needle, "--", "*.rs"])
+        .args(["grep", "-l", "-F", needle, "--", "*.rs", ":!*/tests/*"])
         .output()
         .unwrap();
     let files = String::from_utf8_lossy(&out.stdout);
@@ -760,6 +761,11 @@ fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instru
     let signature = "pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {";
     let law = file_holding(&clone, signature);
     let text = std::fs::read_to_string(&law).unwrap();
+    assert!(
+        !law.starts_with(clone.join("bench/tests")),
+        "{}",
+        law.display()
+    );
     let regressed = text.replace(
         signature,
         &format!("{signature}\n        std::hint::black_box(Vec::<f64>::with_capacity(4));"),

@@ -240,7 +240,7 @@ pub fn prune(bins: &Path, keep: usize) {
     }
 }
 
-/// Replaces `src` with the tree of `commit`.
+/// Replaces `src` with the tree of `commit`, every file dated now.
 fn export(repo: &Path, commit: &str, src: &Path) -> Result<(), RevisionError> {
     let fail = |why: String| RevisionError::Export {
         commit: commit.into(),
@@ -258,8 +258,12 @@ fn export(repo: &Path, commit: &str, src: &Path) -> Result<(), RevisionError> {
         .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| fail(format!("cannot run git archive: {e}")))?;
+    // `-m`: the files get the time of extraction, not the commit's. With
+    // the commit's, a revision older than the last one built would look
+    // older than the artefacts already in the target folder, and cargo would
+    // keep the previous revision's build.
     let tar = Command::new("tar")
-        .arg("-x")
+        .args(["-x", "-m"])
         .arg("-C")
         .arg(src)
         .stdin(archive.stdout.take().expect("piped"))
