@@ -517,7 +517,7 @@ fn write_baseline(
 }
 
 fn hygiene_figure(r: &JitterReport, p: Process) -> anyhow::Result<HygieneFigure> {
-    let (h, a) = gate::hygiene_of(r, p)
+    let (h, a) = gate::hygiene_of(&r.run, p)
         .ok_or_else(|| anyhow::anyhow!("the {} report is missing", p.name()))?;
     anyhow::ensure!(
         h.cycles > 0 && a.cycles > 0,

@@ -14,6 +14,7 @@
 use crate::icount::StepInstructions;
 use crate::jitter::{JitterReport, Placement};
 use crate::machine::Fingerprint;
+use crate::run::RunReport;
 use common::alloc_count::CycleAllocations;
 use common::config::WaitStrategy;
 use common::hygiene::{CycleHygiene, SyscallCounter};
@@ -386,14 +387,10 @@ pub fn implied_switches(
 }
 
 /// The hygiene and allocation figures of `p`'s real-time thread, if its report is there.
-pub fn hygiene_of(r: &JitterReport, p: Process) -> Option<(&CycleHygiene, &CycleAllocations)> {
+pub fn hygiene_of(r: &RunReport, p: Process) -> Option<(&CycleHygiene, &CycleAllocations)> {
     match p {
-        Process::Plant => r.run.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
-        Process::Controller => r
-            .run
-            .controller
-            .as_ref()
-            .map(|x| (&x.hygiene, &x.allocations)),
+        Process::Plant => r.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
+        Process::Controller => r.controller.as_ref().map(|x| (&x.hygiene, &x.allocations)),
     }
 }
 
@@ -406,7 +403,7 @@ pub fn hygiene_checks(r: &JitterReport, b: Option<&Baseline>, limits: &Limits) -
     for p in Process::ALL {
         let name = p.name();
         let base = b.and_then(|b| b.hygiene.iter().find(|h| h.process == p));
-        let Some((h, a)) = hygiene_of(r, p) else {
+        let Some((h, a)) = hygiene_of(&r.run, p) else {
             out.push(Check::new(
                 format!("{name} report missing"),
                 CheckKind::Outcome,

@@ -250,13 +250,7 @@ impl SideReport {
 }
 
 fn side_hygiene(r: &RunReport, p: Process) -> Option<SideHygiene> {
-    let (h, a) = match p {
-        Process::Plant => r.plant.as_ref().map(|x| (&x.hygiene, &x.allocations))?,
-        Process::Controller => r
-            .controller
-            .as_ref()
-            .map(|x| (&x.hygiene, &x.allocations))?,
-    };
+    let (h, a) = crate::gate::hygiene_of(r, p)?;
     let per_alloc_cycle = |n: u64| {
         if a.cycles == 0 {
             f64::NAN
