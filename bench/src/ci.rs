@@ -26,6 +26,7 @@ use crate::cli::ConfigArgs;
 use crate::gate::{self, Baseline, BaselineFigure, Check, HygieneFigure, Limits, Process, Verdict};
 use crate::gate_output::{GateFiles, GateSummary};
 use crate::icount::{self, StepInstructions, StepKind};
+use crate::input::BadInput;
 use crate::jitter::{self, JitterReport, JitterSettings, Placement};
 use crate::load::LoadKind;
 use crate::machine::{Fingerprint, GIT_DESCRIBE};
@@ -120,17 +121,17 @@ pub struct Attempt {
 
 /// Reads and parses the baseline; a missing or damaged file is an error (exit 2).
 pub fn read_baseline(path: &Path) -> anyhow::Result<Baseline> {
-    let text = std::fs::read_to_string(path).with_context(|| {
-        format!(
-            "cannot read the baseline {} (run from the repository root, pass --baseline, or write one with --write-baseline)",
-            path.display()
-        )
+    let bytes = std::fs::read(path).map_err(|e| {
+        BadInput::new(path, format!(
+            "cannot read the baseline: {e} (run from the repository root, pass --baseline, or write one with --write-baseline)"
+        ))
     })?;
-    serde_json::from_str(&text).with_context(|| {
-        format!(
-            "the baseline {} is damaged or from another version; write it again with --write-baseline",
-            path.display()
+    crate::input::parse_json(path, &bytes, "a gate baseline").map_err(|e| {
+        BadInput::new(
+            path,
+            format!("the baseline is damaged or from another version ({}); write it again with --write-baseline", e.reason),
         )
+        .into()
     })
 }
 

@@ -126,25 +126,16 @@ pub fn provenance_warnings(a: &Value, b: &Value) -> Vec<String> {
     }
 }
 
-/// Runs `bench compare`; exit code 0 (within tolerance) or 1 (regression).
+/// Runs `bench compare`; exit code 0 (within tolerance) or 1 (regression);
+/// a report it cannot use is a [`crate::input::BadInput`] (exit 2).
 pub fn run(args: &CompareArgs) -> anyhow::Result<u8> {
-    let read = |p: &PathBuf| -> anyhow::Result<Value> {
-        let bytes =
-            std::fs::read(p).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", p.display()))?;
-        serde_json::from_slice(&bytes)
-            .map_err(|e| anyhow::anyhow!("{} is not a report: {e}", p.display()))
-    };
+    let read = |p: &PathBuf| crate::input::read_json::<Value>(p, "a JSON report");
     let (va, vb) = (read(&args.a)?, read(&args.b)?);
     let (ha, hb) = (histograms_in(&va), histograms_in(&vb));
     if ha.is_empty() || hb.is_empty() {
-        anyhow::bail!(
-            "no histograms found in {}",
-            if ha.is_empty() {
-                args.a.display()
-            } else {
-                args.b.display()
-            }
-        );
+        let empty = if ha.is_empty() { &args.a } else { &args.b };
+        let why = "it holds no histogram (not a run, jitter or ci report)";
+        return Err(crate::input::BadInput::new(empty, why).into());
     }
     for w in provenance_warnings(&va, &vb) {
         eprintln!("warning: {w}");

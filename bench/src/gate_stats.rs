@@ -17,7 +17,6 @@
 
 use crate::ci::Attempt;
 use crate::gate::Check;
-use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `bench gate-stats`.
@@ -135,10 +134,7 @@ pub fn stats(runs: &[Vec<Check>], attempts: u32) -> Vec<CheckStats> {
 /// The first attempt's checks of one `bench ci` output folder.
 pub fn read_run(dir: &Path) -> anyhow::Result<Vec<Check>> {
     let p = dir.join("gate.json");
-    let attempts: Vec<Attempt> = serde_json::from_slice(
-        &std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?,
-    )
-    .with_context(|| format!("{} is not a bench ci gate.json", p.display()))?;
+    let attempts: Vec<Attempt> = crate::input::read_json(&p, "a bench ci gate.json")?;
     Ok(attempts
         .into_iter()
         .next()
@@ -150,15 +146,14 @@ pub fn read_run(dir: &Path) -> anyhow::Result<Vec<Check>> {
 /// (the gate's rules are pure: the same report gives the same verdicts).
 pub fn rejudge(dir: &Path, b: &crate::gate::Baseline) -> anyhow::Result<Vec<Check>> {
     let p = dir.join("report.json");
-    let r: crate::jitter::JitterReport = serde_json::from_slice(
-        &std::fs::read(&p).with_context(|| format!("cannot read {}", p.display()))?,
-    )
-    .with_context(|| format!("{} is not a jitter report", p.display()))?;
-    let mut checks = match std::fs::read(dir.join("icount.json")) {
-        Ok(bytes) => {
-            crate::gate::instruction_checks(&serde_json::from_slice::<Vec<_>>(&bytes)?, Some(b))
+    let r: crate::jitter::JitterReport = crate::input::read_json(&p, "a jitter report")?;
+    let icount = dir.join("icount.json");
+    let mut checks = match icount.exists() {
+        true => {
+            let steps: Vec<_> = crate::input::read_json(&icount, "a bench icount report")?;
+            crate::gate::instruction_checks(&steps, Some(b))
         }
-        Err(_) => Vec::new(),
+        false => Vec::new(),
     };
     checks.extend(crate::gate::hygiene_checks(&r, Some(b), &b.limits));
     checks.extend(crate::gate::timing_checks(&r, Some(b), &b.limits));

@@ -63,6 +63,9 @@ enum Command {
     /// One side of an A/B gate round (started by `bench ci --against`).
     #[command(hide = true)]
     GateSide(bench::ab::side::GateSideArgs),
+    /// A peer with bugs, against a real plant or controller (fault tests).
+    #[command(hide = true)]
+    FuzzPeer(bench::fuzz_peer::FuzzPeerArgs),
     /// The minimal ping-pong's peer process (started by `bench pingpong --minimal`).
     #[command(hide = true)]
     PingpongMinimalPeer(bench::minimal::MinimalPeerArgs),
@@ -73,7 +76,8 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.downcast_ref::<common::ConfigError>().is_some() {
+            let bad_input = e.downcast_ref::<bench::input::BadInput>().is_some();
+            if e.downcast_ref::<common::ConfigError>().is_some() || bad_input {
                 ExitCode::from(common::exit::CONFIG)
             } else {
                 ExitCode::from(common::exit::FAILURE)
@@ -111,6 +115,7 @@ fn main() -> ExitCode {
         Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
         Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
         Command::GateSide(a) => exit_for(bench::ab::side::run(a)),
+        Command::FuzzPeer(a) => exit_for(bench::fuzz_peer::run(a)),
         Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),
         Command::PingpongMinimalPeer(a) => exit_for(bench::minimal::run_minimal_peer(a).map(|_| 0)),
     }

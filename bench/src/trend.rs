@@ -10,7 +10,6 @@ use crate::icount::StepInstructions;
 use crate::jitter::JitterReport;
 use crate::plots::{self, Panel, Series, PALETTE};
 use crate::run::RunReport;
-use anyhow::Context;
 use std::path::{Path, PathBuf};
 
 /// The latency histograms a trend shows.
@@ -74,11 +73,11 @@ pub fn read_point(path: &Path) -> anyhow::Result<TrendPoint> {
             path.parent().unwrap_or(Path::new(".")).to_path_buf(),
         )
     };
-    let bytes = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
+    let bytes = std::fs::read(&file)
+        .map_err(|e| crate::input::BadInput::new(&file, format!("cannot read it: {e}")))?;
     let run: RunReport = match serde_json::from_slice::<JitterReport>(&bytes) {
         Ok(j) => j.run,
-        Err(_) => serde_json::from_slice(&bytes)
-            .with_context(|| format!("{} is neither a run nor a jitter report", file.display()))?,
+        Err(_) => crate::input::parse_json(&file, &bytes, "a run or a jitter report")?,
     };
     let icount: Vec<StepInstructions> = std::fs::read(dir.join("icount.json"))
         .ok()

@@ -977,3 +977,121 @@ fn run_until_stopped_in_paper_mode_is_refused() {
         );
     }
 }
+
+impl Case {
+    /// `bench fuzz-peer --role ROLE` on this case's loop for `seconds`;
+    /// returns its summary.
+    fn fuzz_peer(&self, role: &str, seed: u64, seconds: f64) -> Value {
+        let out = self.path(&format!("fuzz-{role}.json"));
+        let o = bench()
+            .args(["fuzz-peer", "--role", role, "--seed", &seed.to_string()])
+            .args(["--seconds", &seconds.to_string()])
+            .args(["--out", out.to_str().unwrap()])
+            .args(self.set_args())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "fuzz-peer: {err}");
+        eprintln!("{}", err.trim_end());
+        serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap()
+    }
+}
+
+/// Every cause the fuzzing peer sent is booked by the process under test,
+/// never more often than sent (fewer only if samples were lost on the way);
+/// the causes it did not send are not booked at all.
+fn every_cause_booked(sent: &Value, booked: &Value, causes: &[&str]) {
+    for (cause, n) in sent.as_object().unwrap() {
+        let (n, got) = (u(n), u(&booked[cause]));
+        if causes.contains(&cause.as_str()) {
+            assert!(n >= 20, "{cause}: the fuzzing peer sent only {n}");
+            assert!(got > 0 && got <= n, "{cause}: {got} booked of {n} sent");
+        } else {
+            assert_eq!((n, got), (0, 0), "{cause}: not a cause of this side");
+        }
+    }
+}
+
+#[test]
+fn a_plant_with_bugs_is_refused_sample_by_sample_and_a_sane_run_follows() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("fuzz-plant", 3, 0.5);
+    let ctrl = c.controller("a", &[]);
+    let fuzz = c.fuzz_peer("plant", 7, 3.0);
+    let (cc, cerr) = finish(ctrl);
+    // The fuzzing plant leaves with a shutdown state: a documented exit.
+    assert_eq!(cc, Some(0), "{cerr}");
+    let k = c.json("controller-a.json");
+    assert_eq!(k["exit"], "plant-stopped", "{cerr}");
+    let causes = [
+        "unknown-flags",
+        "flags-disagree",
+        "trial-out-of-range",
+        "index-past-end",
+        "non-finite-state",
+    ];
+    every_cause_booked(&fuzz["must_reject"], &k["rejected_states"], &causes);
+    assert!(
+        u(&k["answered"]) > 100,
+        "the sane states in between were answered: {k}"
+    );
+    // What it learned from the sane states is a checkpoint that loads, finite.
+    if c.path("checkpoint.json").exists() {
+        let p = controller::checkpoint::load(&c.path("checkpoint.json"), &c.cfg()).unwrap();
+        assert!(
+            p.sums.iter().flatten().all(|x| x.is_finite()),
+            "learned data stayed finite"
+        );
+    }
+    // A sane plant on the same prefix: the loop runs and replays to the bit.
+    let plant = c.plant(&[]);
+    let ctrl = c.controller("b", &[]);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!((pc, cc), (Some(0), Some(0)), "{perr}\n{cerr}");
+    let (p, k) = (c.json("plant.json"), c.json("controller-b.json"));
+    assert_same_bits(&c.trials("b"), &replay(&c.cfg(), &p, &k));
+    no_nodes_left(&c.prefix);
+}
+
+#[test]
+fn a_controller_with_bugs_is_refused_and_a_sane_one_takes_over() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let c = Case::new("fuzz-ctl", 4, 0.25).with_set("plant.on-controller-loss=wait");
+    let plant = c.plant(&[]);
+    let fuzz = c.fuzz_peer("controller", 5, 3.0);
+    // The plant went on through all of it, holding when the peer left.
+    let ctrl = c.controller("b", &[]);
+    let (cc, cerr) = finish(ctrl);
+    let (pc, perr) = finish(plant);
+    assert_eq!(
+        (pc, cc),
+        (Some(0), Some(0)),
+        "a sane controller completes the run: {perr}\n{cerr}"
+    );
+    let p = c.json("plant.json");
+    assert_eq!(p["exit"], "completed");
+    let causes = [
+        "unknown-flags",
+        "flags-disagree",
+        "trial-out-of-range",
+        "wrong-trial",
+        "future-seq",
+    ];
+    every_cause_booked(&fuzz["must_reject"], &p["rejected_answers"], &causes);
+    let bad = u(&fuzz["bad_torques"]);
+    let rejected = u(&p["rejected_torques"]);
+    assert!(
+        rejected > 0 && rejected <= bad,
+        "{rejected} torques rejected of {bad} bad ones sent"
+    );
+    assert!(
+        u(&p["controller_losses"]) > 0,
+        "the peer's leaving was seen"
+    );
+    // The sane controller's trials equal their replay, to the bit.
+    let k = c.json("controller-b.json");
+    assert_eq!(c.trials("b").len(), 4);
+    assert_same_bits(&c.trials("b"), &replay(&c.cfg(), &p, &k));
+    no_nodes_left(&c.prefix);
+}

@@ -896,3 +896,219 @@ fn bench_units_runs_a_staged_deployment_to_its_end() {
     assert!(text.contains("status: trial 2 done"), "{text}");
     let _ = std::fs::remove_dir_all(&dest);
 }
+
+/// `setpriv` as `user` (its own group, no supplementary groups), with the
+/// units' umask 0027, running `argv`.
+fn as_user(user: &str, argv: &[String]) -> Command {
+    let mut c = Command::new("setpriv");
+    let group = if user == "nobody" { "nogroup" } else { user };
+    c.args([
+        &format!("--reuid={user}"),
+        &format!("--regid={group}"),
+        "--clear-groups",
+        "--",
+    ])
+    .args(["sh", "-c", "umask 0027; exec \"$@\"", "sh"])
+    .args(argv);
+    c
+}
+
+#[test]
+fn another_user_cannot_join_read_or_disturb_the_service_users_loop() {
+    let what = "another user beside the service user's loop";
+    if !root_or_skip(what) || !tool_or_skip("setpriv", what) {
+        return;
+    }
+    let _g = SERVICE.lock().unwrap_or_else(|e| e.into_inner());
+    // The loop runs as `daemon` (the service user here), its state
+    // directory 0755 as systemd's StateDirectory= makes it, its files
+    // created under the units' UMask=0027; `nobody` tries everything.
+    let dir = temp("other");
+    copy_bins(&dir);
+    std::fs::copy(bins().join("bench"), dir.join("bench")).unwrap();
+    let state = dir.join("state");
+    std::fs::create_dir_all(&state).unwrap();
+    let chown = |p: &Path| {
+        assert!(Command::new("chown")
+            .args(["daemon:daemon"])
+            .arg(p)
+            .status()
+            .unwrap()
+            .success())
+    };
+    chown(&state);
+    // As RuntimeDirectory= makes /run/puma-ilc: the service user's, 0755.
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    chown(&run);
+    let ice_root = run.join("iceoryx2");
+    let ice_cfg = dir.join("iceoryx2.toml");
+    std::fs::write(
+        &ice_cfg,
+        format!("[global]\nroot-path = \"{}/\"\n", ice_root.display()),
+    )
+    .unwrap();
+    let _ = Command::new("chmod")
+        .args(["a+rX"])
+        .arg(&dir)
+        .arg(&ice_cfg)
+        .status();
+    let prefix = format!("svc-other-{}", std::process::id());
+    let sets: Vec<String> = [
+        format!(
+            "services.iceoryx2-config={:?}",
+            ice_cfg.display().to_string()
+        ),
+        format!("services.prefix={prefix}"),
+        "task.trials=3".into(),
+        "task.trial-seconds=1.0".into(),
+        "rt.lock-memory=false".into(),
+        "rt.dma-latency=false".into(),
+        "rt.plant-priority=0".into(),
+        "rt.controller-priority=0".into(),
+    ]
+    .iter()
+    .flat_map(|s| ["--set".to_string(), s.clone()])
+    .collect();
+    let bin = |b: &str| dir.join(b).display().to_string();
+    let s = |p: &Path| p.display().to_string();
+    let ck = state.join("checkpoint.json");
+    let mut argv = vec![
+        bin("plant"),
+        "--quiet".into(),
+        "--stats-out".into(),
+        s(&state.join("plant.json")),
+    ];
+    argv.extend(sets.clone());
+    let plant = as_user("daemon", &argv)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut argv = vec![
+        bin("controller"),
+        "--quiet".into(),
+        "--checkpoint".into(),
+        s(&ck),
+    ];
+    argv.extend(["--stats-out".into(), s(&state.join("controller.json"))]);
+    argv.extend(sets.clone());
+    let ctrl = as_user("daemon", &argv)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t = Instant::now();
+    while !ck.exists() {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "no checkpoint after the first trial"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let nobody = |args: &[String]| {
+        let o = as_user("nobody", args).output().unwrap();
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let names = |err: &str, path: &Path, what: &str| {
+        for part in [s(path), "belongs to daemon (uid 1)".into()] {
+            assert!(
+                err.contains(&part),
+                "{what}: the message lacks `{part}`: {err}"
+            );
+        }
+    };
+    // Join: as a second plant or controller, on the same prefix and root.
+    for role in ["plant", "controller"] {
+        let mut argv = vec![bin(role), "--connect-timeout".into(), "2".into()];
+        if role == "controller" {
+            argv.extend(["--checkpoint".into(), "/tmp/other-user-ck.json".into()]);
+        }
+        argv.extend(sets.clone());
+        let (code, err) = nobody(&argv);
+        assert_eq!(code, Some(1), "{role} as nobody: {err}");
+        names(&err, &ice_root, role);
+    }
+    // Read: the live status (telemetry) and the shared-memory segments.
+    let mut argv = vec![
+        bin("bench"),
+        "watch".into(),
+        "--once".into(),
+        "--json".into(),
+    ];
+    argv.extend(sets.clone());
+    let (code, err) = nobody(&argv);
+    assert_eq!(code, Some(1), "watch as nobody: {err}");
+    assert!(
+        err.contains(&s(&ice_root)) && err.contains("belong to daemon (uid 1)"),
+        "watch: {err}"
+    );
+    let segments: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| std::os::unix::fs::MetadataExt::uid(&e.metadata().unwrap()) == 1)
+        .map(|e| e.path())
+        .collect();
+    assert!(
+        !segments.is_empty(),
+        "the loop's shared-memory segments belong to its user"
+    );
+    for seg in &segments {
+        let (code, err) = nobody(&["cat".into(), s(seg)]);
+        assert!(
+            code != Some(0) && err.contains("Permission denied"),
+            "{}: {err}",
+            seg.display()
+        );
+    }
+    // The learned data: read it, or start fresh over it (which moves it aside).
+    let (code, err) = nobody(&[
+        bin("controller"),
+        "--resume".into(),
+        "--checkpoint".into(),
+        s(&ck),
+    ]);
+    assert_eq!(code, Some(6), "resume as nobody: {err}");
+    names(&err, &ck, "the checkpoint");
+    let mut argv = vec![
+        bin("controller"),
+        "--checkpoint".into(),
+        s(&ck),
+        "--connect-timeout".into(),
+        "2".into(),
+    ];
+    argv.extend(["--set".into(), format!("services.prefix={prefix}-x")]);
+    let (code, err) = nobody(&argv);
+    assert_ne!(
+        code,
+        Some(0),
+        "a fresh start over the checkpoint as nobody: {err}"
+    );
+    names(&err, &state, "the state directory");
+    // Disturb: a signal to the loop's processes.
+    for pid in [plant.id(), ctrl.id()] {
+        let (code, err) = nobody(&["kill".into(), "-TERM".into(), pid.to_string()]);
+        assert!(code != Some(0), "kill as nobody: {err}");
+    }
+    // The loop never noticed.
+    let (p, c) = (
+        plant.wait_with_output().unwrap(),
+        ctrl.wait_with_output().unwrap(),
+    );
+    assert!(p.status.success(), "{}", String::from_utf8_lossy(&p.stderr));
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(state.join("plant.json")).unwrap()).unwrap();
+    assert_eq!(
+        (
+            report["restarts"].as_u64(),
+            report["controller_losses"].as_u64()
+        ),
+        (Some(0), Some(0))
+    );
+    assert!(ck.exists(), "the checkpoint is where it was");
+}

@@ -59,6 +59,15 @@ pub enum ConfigError {
         /// The rule it breaks.
         rule: String,
     },
+    /// A key of a configuration file is unknown, of the wrong type or
+    /// breaks a rule (`--set` overrides are applied to the file's keys).
+    #[error("config file {path}: {problem}")]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong in it.
+        problem: Box<ConfigError>,
+    },
     /// Several rule violations, all reported at once.
     #[error("{}", .0.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"))]
     Many(Vec<ConfigError>),
@@ -476,7 +485,14 @@ impl Config {
         for arg in overrides {
             apply_override(&mut table, arg)?;
         }
-        let mut cfg = Self::from_table(table)?;
+        let in_file = |e: ConfigError| match file {
+            Some(path) => ConfigError::InFile {
+                path: path.to_path_buf(),
+                problem: Box::new(e),
+            },
+            None => e,
+        };
+        let mut cfg = Self::from_table(table).map_err(in_file)?;
         // A relative iceoryx2 configuration sits beside the loop's own file.
         let ice = &mut cfg.services.iceoryx2_config;
         if let Some(dir) = file.and_then(Path::parent) {
@@ -484,7 +500,7 @@ impl Config {
                 *ice = dir.join(ice.as_str()).display().to_string();
             }
         }
-        cfg.validate()?;
+        cfg.validate().map_err(in_file)?;
         Ok(cfg)
     }
 
@@ -527,6 +543,14 @@ impl Config {
     /// Number of ticks in one trial.
     pub fn ticks_per_trial(&self) -> usize {
         (self.task.trial_seconds * 1e6 / self.task.period_us as f64).round() as usize
+    }
+
+    /// The run's shape: ticks per trial and trials, as samples carry them.
+    pub fn run_shape(&self) -> crate::protocol::RunShape {
+        crate::protocol::RunShape {
+            ticks_per_trial: self.ticks_per_trial() as u32,
+            trials: self.task.trials,
+        }
     }
 
     /// Control period in seconds.

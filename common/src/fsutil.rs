@@ -46,6 +46,31 @@ pub fn replace_atomic(
     Ok(())
 }
 
+/// What went wrong with `path`, for a message: the OS's words and, when it
+/// refused access, who owns the file (or, if it does not exist, its
+/// folder) and with which mode: another user's file says so.
+pub fn io_reason(path: &Path, e: &std::io::Error) -> String {
+    use std::os::unix::fs::MetadataExt;
+    if e.kind() != std::io::ErrorKind::PermissionDenied {
+        return e.to_string();
+    }
+    let owned = std::iter::once(path)
+        .chain(path.ancestors().skip(1))
+        .find_map(|p| std::fs::symlink_metadata(p).ok().map(|m| (p, m)));
+    match owned {
+        Some((p, m)) => {
+            let uid = m.uid();
+            let owner = crate::ipc::user_name(uid).unwrap_or_else(|| uid.to_string());
+            let mode = m.mode() & 0o7777;
+            format!(
+                "{e}: {} belongs to {owner} (uid {uid}), mode {mode:04o}",
+                p.display()
+            )
+        }
+        None => e.to_string(),
+    }
+}
+
 /// Writes a process's report: to standard output when `path` is `-` (how
 /// the bench harness collects it, through a pipe, so that a full disk cannot
 /// lose it), otherwise atomically to the file.

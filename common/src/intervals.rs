@@ -150,15 +150,26 @@ impl HlogLine {
         )
     }
 
-    /// Reads an interval line; None for a comment, the legend or a malformed line.
+    /// Reads an interval line; None for a comment, the legend or a
+    /// malformed line (a time or maximum that is not a finite, non-negative
+    /// number, or a histogram that is not base64 text).
     pub fn parse(line: &str) -> Option<Self> {
         let rest = line.strip_prefix("Tag=")?;
         let mut f = rest.splitn(5, ',');
         let tag = f.next()?.to_string();
-        let start_s = f.next()?.parse().ok()?;
-        let len_s = f.next()?.parse().ok()?;
-        let max_us = f.next()?.parse().ok()?;
+        let number = |s: Option<&str>| -> Option<f64> {
+            s?.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite() && *x >= 0.0)
+        };
+        let start_s = number(f.next())?;
+        let len_s = number(f.next())?;
+        let max_us = number(f.next())?;
         let histogram = f.next()?.trim().to_string();
+        let base64 = |c: char| c.is_ascii_alphanumeric() || "+/=".contains(c);
+        if tag.is_empty() || histogram.is_empty() || !histogram.chars().all(base64) {
+            return None;
+        }
         Some(HlogLine {
             tag,
             start_s,

@@ -23,6 +23,8 @@
 //!    or [`StateKind::Shutdown`] (stopped); a leaving controller sends
 //!    [`ReplyKind::Shutdown`].
 
+use serde::{Deserialize, Serialize};
+
 use crate::wire::{
     JointState, TorqueCommand, FLAG_BETWEEN_TRIALS, FLAG_HOLD, FLAG_READY, FLAG_RESET,
     FLAG_RUN_COMPLETE, FLAG_SHUTDOWN, FLAG_TRIAL_END, FLAG_TRIAL_START,
@@ -215,6 +217,177 @@ pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: [u64; 2]) -> Torqu
     }
 }
 
+/// Every flag bit the wire defines; any other bit marks a sample as foreign.
+pub const KNOWN_FLAGS: u32 = FLAG_TRIAL_START
+    | FLAG_TRIAL_END
+    | FLAG_RESET
+    | FLAG_SHUTDOWN
+    | FLAG_RUN_COMPLETE
+    | FLAG_HOLD
+    | FLAG_READY
+    | FLAG_BETWEEN_TRIALS;
+
+/// The shape of a run both sides agree on: what a well-formed sample may say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunShape {
+    /// Ticks per trial.
+    pub ticks_per_trial: u32,
+    /// Trials in the run (0 = until stopped).
+    pub trials: u32,
+}
+
+impl RunShape {
+    /// True when `trial` can be a trial of this run: from 1, at most the
+    /// run's last, and never `u32::MAX` (its successor must exist).
+    #[inline]
+    pub fn has_trial(self, trial: u32) -> bool {
+        (1..u32::MAX).contains(&trial) && (self.trials == 0 || trial <= self.trials)
+    }
+}
+
+/// Why a received sample was refused before it reached a cycle machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reject {
+    /// A flag bit the wire does not define.
+    UnknownFlags,
+    /// Flags that contradict each other or the index (a hold with trial
+    /// flags, a start flag off tick 0, an end flag off the last tick).
+    FlagsDisagree,
+    /// Trial 0, past the run's last trial, or `u32::MAX`.
+    TrialOutOfRange,
+    /// A tick index at or past the trial's length.
+    IndexPastEnd,
+    /// A NaN or infinite joint position or velocity.
+    NonFiniteState,
+    /// A torque naming another trial than the state it answers.
+    WrongTrial,
+    /// A torque for a state not yet published.
+    FutureSeq,
+    /// A second answer for a state already answered.
+    Duplicate,
+}
+
+/// Refused samples, by [`Reject`] cause.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct RejectCounts {
+    /// [`Reject::UnknownFlags`].
+    pub unknown_flags: u64,
+    /// [`Reject::FlagsDisagree`].
+    pub flags_disagree: u64,
+    /// [`Reject::TrialOutOfRange`].
+    pub trial_out_of_range: u64,
+    /// [`Reject::IndexPastEnd`].
+    pub index_past_end: u64,
+    /// [`Reject::NonFiniteState`].
+    pub non_finite_state: u64,
+    /// [`Reject::WrongTrial`].
+    pub wrong_trial: u64,
+    /// [`Reject::FutureSeq`].
+    pub future_seq: u64,
+    /// [`Reject::Duplicate`].
+    pub duplicate: u64,
+}
+
+impl RejectCounts {
+    /// Books one refused sample.
+    #[inline]
+    pub fn count(&mut self, r: Reject) {
+        let slot = match r {
+            Reject::UnknownFlags => &mut self.unknown_flags,
+            Reject::FlagsDisagree => &mut self.flags_disagree,
+            Reject::TrialOutOfRange => &mut self.trial_out_of_range,
+            Reject::IndexPastEnd => &mut self.index_past_end,
+            Reject::NonFiniteState => &mut self.non_finite_state,
+            Reject::WrongTrial => &mut self.wrong_trial,
+            Reject::FutureSeq => &mut self.future_seq,
+            Reject::Duplicate => &mut self.duplicate,
+        };
+        *slot += 1;
+    }
+
+    /// Every refused sample.
+    pub fn total(&self) -> u64 {
+        self.unknown_flags
+            + self.flags_disagree
+            + self.trial_out_of_range
+            + self.index_past_end
+            + self.non_finite_state
+            + self.wrong_trial
+            + self.future_seq
+            + self.duplicate
+    }
+}
+
+impl StateKind {
+    /// Decodes a state and checks it against the run's shape: the only way
+    /// a received state reaches the controller's cycle. A shutdown or a
+    /// completion is always taken (the plant is leaving either way).
+    #[inline]
+    pub fn admit(s: &JointState, shape: RunShape) -> Result<StateKind, Reject> {
+        if s.flags & !KNOWN_FLAGS != 0 {
+            return Err(Reject::UnknownFlags);
+        }
+        let kind = StateKind::of(s);
+        if kind.is_final() {
+            return Ok(kind);
+        }
+        if s.flags & FLAG_READY != 0 {
+            return Err(Reject::FlagsDisagree);
+        }
+        if !(s.q.iter().chain(&s.qd).all(|x| x.is_finite())) {
+            return Err(Reject::NonFiniteState);
+        }
+        let trial_flags = FLAG_TRIAL_START | FLAG_TRIAL_END | FLAG_RESET;
+        match kind {
+            StateKind::Hold { .. } if s.flags & trial_flags != 0 => Err(Reject::FlagsDisagree),
+            StateKind::Hold { after: Some(k) } if !shape.has_trial(k) => {
+                Err(Reject::TrialOutOfRange)
+            }
+            StateKind::Tick { trial, .. } if !shape.has_trial(trial) => {
+                Err(Reject::TrialOutOfRange)
+            }
+            StateKind::Tick { index, .. } if index >= shape.ticks_per_trial => {
+                Err(Reject::IndexPastEnd)
+            }
+            StateKind::Tick {
+                index, start, end, ..
+            } => {
+                let reset = s.flags & FLAG_RESET != 0;
+                let agrees = start == (index == 0)
+                    && reset == start
+                    && end == (index + 1 == shape.ticks_per_trial)
+                    && s.flags & FLAG_BETWEEN_TRIALS == 0;
+                if agrees {
+                    Ok(kind)
+                } else {
+                    Err(Reject::FlagsDisagree)
+                }
+            }
+            _ => Ok(kind),
+        }
+    }
+}
+
+impl ReplyKind {
+    /// Decodes an answer and checks what can be checked without the plant's
+    /// state: defined flags, and a READY for a trial of this run. A
+    /// shutdown is always taken.
+    #[inline]
+    pub fn admit(c: &TorqueCommand, shape: RunShape) -> Result<ReplyKind, Reject> {
+        if c.flags & !KNOWN_FLAGS != 0 {
+            return Err(Reject::UnknownFlags);
+        }
+        let kind = ReplyKind::of(c);
+        match kind {
+            ReplyKind::Shutdown => Ok(kind),
+            _ if c.flags & !(FLAG_READY | FLAG_SHUTDOWN) != 0 => Err(Reject::FlagsDisagree),
+            ReplyKind::Ready { trial } if !shape.has_trial(trial) => Err(Reject::TrialOutOfRange),
+            _ => Ok(kind),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,5 +467,111 @@ mod tests {
         c.flags |= FLAG_SHUTDOWN;
         assert_eq!(ReplyKind::of(&c), ReplyKind::Shutdown);
         assert!(StateKind::Shutdown.is_final() && !StateKind::Hold { after: None }.is_final());
+    }
+
+    const SHAPE: RunShape = RunShape {
+        ticks_per_trial: 5,
+        trials: 4,
+    };
+
+    fn tick_state(trial: u32, index: u32) -> JointState {
+        let kind = StateKind::Tick {
+            trial,
+            index,
+            start: index == 0,
+            end: index + 1 == SHAPE.ticks_per_trial,
+        };
+        state(kind, 9, [0; 3], [0.0; 3], [0.0; 3], 0)
+    }
+
+    #[test]
+    fn a_state_the_run_cannot_have_is_refused_with_its_cause() {
+        for k in every_state_kind()
+            .into_iter()
+            .filter(|k| k.tick().is_none())
+        {
+            let s = state(k, 1, [0; 3], [0.0; 3], [0.0; 3], 0);
+            let fits = !matches!(k, StateKind::Hold { after: Some(7) });
+            assert_eq!(StateKind::admit(&s, SHAPE).is_ok(), fits, "{k:?}");
+        }
+        assert_eq!(
+            StateKind::admit(&tick_state(2, 4), SHAPE),
+            Ok(StateKind::of(&tick_state(2, 4)))
+        );
+        let refused = |s: JointState| StateKind::admit(&s, SHAPE).unwrap_err();
+        let mut s = tick_state(2, 1);
+        s.flags |= 1 << 12;
+        assert_eq!(refused(s), Reject::UnknownFlags);
+        for (trial, index) in [(0, 1), (5, 1), (u32::MAX, 1)] {
+            assert_eq!(refused(tick_state(trial, index)), Reject::TrialOutOfRange);
+        }
+        assert_eq!(refused(tick_state(1, 5)), Reject::IndexPastEnd);
+        let mut s = tick_state(1, 2);
+        s.flags |= FLAG_TRIAL_END;
+        assert_eq!(
+            refused(s),
+            Reject::FlagsDisagree,
+            "an end flag off the last tick"
+        );
+        let mut s = tick_state(1, 0);
+        s.flags &= !FLAG_RESET;
+        assert_eq!(
+            refused(s),
+            Reject::FlagsDisagree,
+            "a start without its reset"
+        );
+        let mut s = state(
+            StateKind::Hold { after: None },
+            1,
+            [0; 3],
+            [0.0; 3],
+            [0.0; 3],
+            0,
+        );
+        s.flags |= FLAG_TRIAL_START;
+        assert_eq!(refused(s), Reject::FlagsDisagree, "a hold with trial flags");
+        for i in 0..6 {
+            let mut s = tick_state(1, 1);
+            let v = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY][i % 3];
+            if i < 3 {
+                s.q[i] = v
+            } else {
+                s.qd[i - 3] = v
+            }
+            assert_eq!(refused(s), Reject::NonFiniteState);
+        }
+    }
+
+    #[test]
+    fn an_answer_the_run_cannot_have_is_refused_with_its_cause() {
+        let ready = |trial| reply(ReplyKind::Ready { trial }, 3, [0.0; 3], [0, 0]);
+        assert_eq!(
+            ReplyKind::admit(&ready(4), SHAPE),
+            Ok(ReplyKind::Ready { trial: 4 })
+        );
+        for t in [0, 5, u32::MAX] {
+            assert_eq!(
+                ReplyKind::admit(&ready(t), SHAPE),
+                Err(Reject::TrialOutOfRange)
+            );
+        }
+        let mut c = ready(1);
+        c.flags |= FLAG_TRIAL_END;
+        assert_eq!(ReplyKind::admit(&c, SHAPE), Err(Reject::FlagsDisagree));
+        c.flags = 1 << 20;
+        assert_eq!(ReplyKind::admit(&c, SHAPE), Err(Reject::UnknownFlags));
+        c.flags = FLAG_SHUTDOWN | FLAG_READY;
+        assert_eq!(
+            ReplyKind::admit(&c, SHAPE),
+            Ok(ReplyKind::Shutdown),
+            "a leaving peer always gets through"
+        );
+        let mut counts = RejectCounts::default();
+        counts.count(Reject::Duplicate);
+        counts.count(Reject::FutureSeq);
+        assert_eq!(
+            (counts.total(), counts.duplicate, counts.future_seq),
+            (2, 1, 1)
+        );
     }
 }

@@ -279,7 +279,12 @@ pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
         path: path.to_path_buf(),
         why,
     };
-    let bytes = std::fs::read(path).map_err(|e| refuse(format!("cannot read it: {e}")))?;
+    let bytes = std::fs::read(path).map_err(|e| {
+        refuse(format!(
+            "cannot read it: {}",
+            common::fsutil::io_reason(path, &e)
+        ))
+    })?;
     let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
         refuse(format!(
             "it is not valid JSON (truncated or corrupted): {e}"

@@ -8,7 +8,7 @@ use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use arm::{Plant, PlantError};
 use common::config::LearningMode;
-use common::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, Step};
+use common::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
 use common::protocol::{self, ReplyKind, StateKind};
 use common::wire::{JointState, TorqueCommand};
 use common::{Config, DesiredSample, TickId, Trajectory};
@@ -201,7 +201,6 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
         // not in its fault lists.
         let mut rules = CycleRules::of(cfg, u64::MAX);
         rules.plant.peer_lost_misses = u32::MAX;
-        let robust = cfg.controller.learning == LearningMode::Robust;
         let law = DoIlc::with_memory(cfg, resume.memory.clone());
         Lockstep {
             faults,
@@ -209,7 +208,11 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
             period: cfg.period_s(),
             plant: Plant::new(&cfg.model),
             plant_cycle: PlantCycle::new(rules),
-            controller_cycle: ControllerCycle::new(n as u32, robust, first_trial),
+            controller_cycle: ControllerCycle::new(
+                cfg.run_shape(),
+                cfg.controller.learning,
+                first_trial,
+            ),
             law,
             learner: Learner::new(cfg, resume, on_trial),
             first: TrialTrace::with_capacity(first_trial, n),
@@ -247,7 +250,12 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
         let s = *self.plant.state();
         let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
         let state = protocol::state(kind, seq, [seq; 3], q, qd, self.misses());
-        self.plant_cycle.published(seq, seq + 1);
+        // Every answer arrives at `seq`, before the deadline `seq + 1`.
+        self.plant_cycle.published(PublishTimes {
+            publish_ns: seq,
+            sent_ns: seq,
+            deadline_ns: seq + 1,
+        });
         // A skipped state never reaches the controller.
         let tick = kind.tick();
         let reply = match tick.is_some_and(|t| self.faults.skipped.contains(&t)) {
@@ -256,7 +264,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
         };
         let pc = &mut self.plant_cycle;
         let answer = reply.and_then(|r| pc.on_reply(&r, seq).map(|tau| (tau, seq)));
-        let tau = pc.torque(answer, false, &s.qd).tau;
+        let tau = pc.torque(answer, &s.qd).tau;
         if let Some(t) = tick {
             self.record(t.trial, q, qd, &tau);
         }
@@ -270,7 +278,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
     fn controller(&mut self, state: &JointState) -> Option<TorqueCommand> {
         let cc = &mut self.controller_cycle;
         let mut latest = None;
-        cc.skips.offer(&mut latest, *state);
+        cc.offer(&mut latest, *state);
         if let Some(c) = cc.trial_over(state) {
             self.learner.close(c.trial, c.misses, &mut self.law);
         }
@@ -328,7 +336,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
 
     /// The plant's miss counter, as its states carry it.
     fn misses(&self) -> u32 {
-        self.plant_cycle.misses.missed.min(u32::MAX as u64) as u32
+        self.plant_cycle.misses().missed.min(u32::MAX as u64) as u32
     }
 }
 

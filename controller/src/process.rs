@@ -23,7 +23,7 @@ use crate::wait::{Waited, Waiter};
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock;
-use common::config::{LearningMode, WaitStrategy};
+use common::config::WaitStrategy;
 pub use common::cycle::ControllerExit;
 use common::cycle::{ControllerCycle, Step};
 use common::exit::ProcessError;
@@ -31,7 +31,7 @@ use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::HlogCounts;
 use common::ipc::{self, ControllerPorts, LoopServices};
-use common::protocol::{self, ReplyKind};
+use common::protocol::{self, RejectCounts, ReplyKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram};
@@ -116,6 +116,10 @@ pub struct ControllerReport {
     /// Trial states skipped: older ones queued behind a newer one, and ones
     /// that never arrived (overwritten while descheduled).
     pub skipped: u64,
+    /// States refused before they reached the cycle (a plant that breaks
+    /// the wire contract), by cause.
+    #[serde(default)]
+    pub rejected_states: RejectCounts,
     /// The skipped ticks (up to `MAX_RECORDED_TICKS`), for the offline replay.
     pub skipped_ticks: Vec<TickId>,
     /// True when more were skipped than `skipped_ticks` holds.
@@ -247,8 +251,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
             let aside = ck_path.with_extension(format!("json.{stamp}.bak"));
             std::fs::rename(&ck_path, &aside).map_err(|e| {
                 ProcessError::Other(format!(
-                    "cannot move the old checkpoint {} aside: {e}",
-                    ck_path.display()
+                    "cannot move the old checkpoint {} aside: {}",
+                    ck_path.display(),
+                    common::fsutil::io_reason(ck_path.parent().unwrap_or(&ck_path), &e)
                 ))
             })?;
             log(
@@ -404,10 +409,11 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     log(
         args.quiet,
         format!(
-            "{:?}: {} states answered, {} skipped, {} trials reported, {} checkpoints",
+            "{:?}: {} states answered, {} skipped, {} malformed states refused, {} trials reported, {} checkpoints",
             report.exit,
             report.answered,
             report.skipped,
+            report.rejected_states.total(),
             report.trials.len(),
             report.checkpoints_written
         ),
@@ -459,8 +465,7 @@ fn run_loop(
     let mut wake = LatencyHistogram::new();
     let mut compute = LatencyHistogram::new();
     let mut saturated = 0u64;
-    let robust = cfg.controller.learning == LearningMode::Robust;
-    let mut cycle = ControllerCycle::new(cfg.ticks_per_trial() as u32, robust, first_trial);
+    let mut cycle = ControllerCycle::new(cfg.run_shape(), cfg.controller.learning, first_trial);
     let mut give_up_at = clock::now_ns() + (connect_timeout_s * 1e9) as u64;
     let mut expected_at: Option<u64> = None;
     let mut last_seq = 0u64;
@@ -482,7 +487,7 @@ fn run_loop(
     let copies_start = crate::law::memory_copies_on_this_thread();
     let armed = alloc_count::ArmedScope::new();
     let exit = loop {
-        let state = match waiter.wait(ports, give_up_at, expected_at, &mut cycle.skips) {
+        let state = match waiter.wait(ports, give_up_at, expected_at, &mut cycle) {
             Waited::State(s) => s,
             Waited::Lost => break ControllerExit::PlantLost,
             Waited::Stop => break ControllerExit::StoppedBySignal,
@@ -564,7 +569,8 @@ fn run_loop(
     }
     let dropped = tx.dropped();
     drop(tx);
-    let skips = cycle.skips;
+    let rejected_states = cycle.rejects();
+    let skips = cycle.into_skips();
     Ok(ControllerReport {
         exit,
         wait: cfg.controller.wait,
@@ -572,6 +578,7 @@ fn run_loop(
         first_trial,
         answered: counts.answered,
         skipped: skips.count,
+        rejected_states,
         skipped_ticks: skips.ticks,
         skipped_ticks_truncated: skips.truncated,
         saturated,

@@ -6,7 +6,7 @@
 use common::alloc_count;
 use common::clock::{self, Wake};
 use common::config::WaitStrategy;
-use common::cycle::SkipLedger;
+use common::cycle::ControllerCycle;
 use common::deadline::DeadlineTimer;
 use common::exit::ProcessError;
 use common::ipc::{self, ControllerPorts};
@@ -24,10 +24,10 @@ pub(crate) enum Waited {
 
 /// Receives everything waiting and keeps the newest; records the others as skipped.
 #[inline]
-fn receive_latest(ports: &ControllerPorts, skips: &mut SkipLedger) -> Option<JointState> {
+fn receive_latest(ports: &ControllerPorts, cycle: &mut ControllerCycle) -> Option<JointState> {
     let mut latest: Option<JointState> = None;
     while let Ok(Some(sample)) = alloc_count::in_ipc(|| ports.state_sub.receive()) {
-        skips.offer(&mut latest, *sample);
+        cycle.offer(&mut latest, *sample);
     }
     latest
 }
@@ -74,7 +74,7 @@ impl Waiter {
         ports: &ControllerPorts,
         give_up_at: u64,
         expected_at: Option<u64>,
-        skips: &mut SkipLedger,
+        cycle: &mut ControllerCycle,
     ) -> Waited {
         if self.strategy == WaitStrategy::Hybrid {
             if let Some(t) = expected_at {
@@ -91,7 +91,7 @@ impl Waiter {
         }
         let mut polls = 0u32;
         loop {
-            if let Some(s) = receive_latest(ports, skips) {
+            if let Some(s) = receive_latest(ports, cycle) {
                 return Waited::State(s);
             }
             if common::signals::stop_requested() {

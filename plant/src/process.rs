@@ -21,14 +21,15 @@ use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock;
 pub use common::cycle::{torque_acceptable, MissCauses, PlantExit};
-use common::cycle::{Advance, CycleRules, PlantCycle};
+
+use common::cycle::{Advance, CycleRules, PlantCycle, PublishTimes};
 use common::exit::ProcessError;
 use common::ftrace::{BreakHit, BreakKind, TraceBreak};
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
 use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::{DrainThread, NONE};
 use common::ipc::{self, LoopServices, PlantPorts};
-use common::protocol::{self, StateKind};
+use common::protocol::{self, RejectCounts, StateKind};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
@@ -183,6 +184,10 @@ pub struct PlantReport {
     pub stale_torques: u64,
     /// Torques rejected as NaN, infinite or over the limit.
     pub rejected_torques: u64,
+    /// Answers refused before they reached the cycle (a controller that
+    /// breaks the wire contract), by cause.
+    #[serde(default)]
+    pub rejected_answers: RejectCounts,
     /// First missed tick, if any.
     pub first_miss: Option<TickId>,
     /// Every tick at which the fallback was applied (up to [`common::replay::MAX_RECORDED_TICKS`]),
@@ -365,7 +370,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     log(
         args.quiet,
         format!(
-            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts",
+            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts, {} malformed answers refused",
             report.exit,
             report.trial_ticks,
             report.answered,
@@ -373,7 +378,8 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
             report.misses_by_cause.unanswered,
             report.rejected_torques,
             report.hold_ticks,
-            report.restarts
+            report.restarts,
+            report.rejected_answers.total()
         ),
     );
     Ok((report, code))
@@ -602,22 +608,26 @@ fn run_loop(
             window.track_error(&reference[t.index as usize], &s.q)
         });
         let t_publish = clock::now_ns();
-        let misses = cycle.misses.missed.min(u32::MAX as u64) as u32;
+        let misses = cycle.misses().missed.min(u32::MAX as u64) as u32;
         let times = [t_sched, t_wake, t_publish];
         let state = protocol::state(kind, seq, times, s.q.into(), s.qd.into(), misses);
         ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
         let deadline = t_sched + deadline_ns;
-        cycle.published(t_publish, deadline);
-        // 3. Wait for the answer to this seq until the deadline.
-        let late_wake = t_published >= deadline;
-        let answer = match late_wake {
-            true => None,
-            false => waiter.answer(&mut cycle, ports, t_published, deadline),
+        let times = PublishTimes {
+            publish_ns: t_publish,
+            sent_ns: t_published,
+            deadline_ns: deadline,
+        };
+        // 3. Wait for the answer to this seq until the deadline (no wait
+        // when the plant itself woke past it).
+        let answer = match cycle.published(times) {
+            true => waiter.answer(&mut cycle, ports, t_published, deadline),
+            false => None,
         };
         let t_resume = clock::now_ns();
         // 4. The cycle's torque (answer, fallback or brake); integrate it.
-        let applied = cycle.torque(answer, late_wake, &s.qd);
+        let applied = cycle.torque(answer, &s.qd);
         let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
         if let Some(arrival) = applied.answered_at {
             stats.latency.record_diff(arrival, t_publish);
@@ -646,7 +656,7 @@ fn run_loop(
             running: tick.is_some(),
             trial_end: matches!(kind, StateKind::Tick { end: true, .. }),
             abs_e: tick_abs_e,
-            causes: cycle.misses.causes,
+            causes: cycle.misses().causes,
         });
         seq += 1;
         meter.at_cycle(seq);
@@ -660,7 +670,7 @@ fn run_loop(
             Advance::TrialComplete { trial, last } => {
                 // Its status line (dropped, never waited for, if the health
                 // thread fell behind).
-                let causes = cycle.misses.causes;
+                let causes = cycle.misses().causes;
                 let restarts = cycle.counts().restarts;
                 telemetry.status.push(window.close(trial, causes, restarts));
                 if last {
@@ -677,8 +687,8 @@ fn run_loop(
     drop(armed);
     drop(pool);
     let hygiene = meter.finish(seq);
-    cycle.misses.settle_pending();
-    say_goodbye(ports, exit, seq, cycle.misses.missed);
+    cycle.finish();
+    say_goodbye(ports, exit, seq, cycle.misses().missed);
     Ok(plant_report(
         exit,
         seq,
@@ -718,7 +728,8 @@ fn plant_report(
     hygiene: CycleHygiene,
 ) -> PlantReport {
     let counts = cycle.counts();
-    let m = cycle.misses;
+    let rejected_answers = cycle.rejects();
+    let m = cycle.misses().clone();
     PlantReport {
         exit,
         rt: RtReport::default(),
@@ -733,6 +744,7 @@ fn plant_report(
         misses_by_cause: m.causes,
         stale_torques: m.stale,
         rejected_torques: m.rejected,
+        rejected_answers,
         first_miss: m.first_miss,
         missed_ticks: m.missed_ticks,
         missed_ticks_truncated: m.truncated,

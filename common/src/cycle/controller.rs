@@ -20,7 +20,8 @@
 //!   have closed it (paper learning); robust learning closes every trial
 //!   when the plant's hold after it says how many misses it had.
 
-use crate::protocol::StateKind;
+use crate::config::LearningMode;
+use crate::protocol::{RejectCounts, RunShape, StateKind};
 use crate::replay::MAX_RECORDED_TICKS;
 use crate::wire::JointState;
 use crate::TickId;
@@ -88,11 +89,12 @@ impl SkipLedger {
         }
     }
 
-    /// One state received in a batch, whose newest so far is `latest`: a
-    /// duplicate (or a state of an earlier plant instance) is dropped; a
-    /// newer state replaces `latest`, which is skipped if it was a trial tick.
+    /// One admitted state received in a batch, whose newest so far is
+    /// `latest`: a duplicate (or a state of an earlier plant instance) is
+    /// dropped; a newer state replaces `latest`, which is skipped if it was
+    /// a trial tick.
     #[inline]
-    pub fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
+    fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
         if s.seq < self.next_seq {
             return;
         }
@@ -108,21 +110,41 @@ impl SkipLedger {
     #[inline]
     fn saw(&mut self, s: &JointState) {
         let here = StateKind::of(s).tick();
-        if let Some(mut t) = self.next_tick {
-            // Bounded: at most the seq gap.
-            for _ in self.next_seq..s.seq {
-                if here.is_some_and(|h| (t.trial, t.index) >= (h.trial, h.index)) {
-                    break;
-                }
-                if here.is_none() && t.index == 0 {
-                    break; // the trial had ended; what followed were holds
-                }
-                self.note(t);
-                t = t.next(self.ticks_per_trial);
-            }
+        if let Some(t) = self.next_tick {
+            let gap = s.seq.saturating_sub(self.next_seq);
+            let n = gap.min(self.ticks_between(t, here));
+            self.note_run(t, n);
         }
-        self.next_seq = s.seq + 1;
+        self.next_seq = s.seq.saturating_add(1);
         self.next_tick = here.map(|h| h.next(self.ticks_per_trial));
+    }
+
+    /// Trial ticks from `from` up to `to` (exclusive); with no `to` (a
+    /// hold), up to the end of `from`'s trial, none if `from` starts one.
+    #[inline]
+    fn ticks_between(&self, from: TickId, to: Option<TickId>) -> u64 {
+        let n = u64::from(self.ticks_per_trial);
+        let at = |t: TickId| u64::from(t.trial) * n + u64::from(t.index);
+        match to {
+            Some(h) => at(h).saturating_sub(at(from)),
+            None if from.index == 0 => 0,
+            None => n - u64::from(from.index),
+        }
+    }
+
+    /// Notes `n` skipped ticks from `from` on: all are counted, at most the
+    /// list's free room is listed, so a wild seq jump costs no more time
+    /// than [`MAX_RECORDED_TICKS`] notes over the whole run.
+    #[inline]
+    fn note_run(&mut self, from: TickId, n: u64) {
+        let room = (self.ticks.capacity() - self.ticks.len()) as u64;
+        let mut t = from;
+        for _ in 0..n.min(room) {
+            self.ticks.push(t);
+            t = t.next(self.ticks_per_trial);
+        }
+        self.count += n;
+        self.truncated |= n > room;
     }
 }
 
@@ -181,6 +203,7 @@ pub struct CycleCounts {
 /// The controller's cycle state machine (see the module documentation).
 #[derive(Debug, Clone)]
 pub struct ControllerCycle {
+    shape: RunShape,
     ticks_per_trial: u32,
     robust: bool,
     next_trial: u32,
@@ -194,30 +217,64 @@ pub struct ControllerCycle {
     /// controller completed: later skips count only once it runs a trial.
     committed_skips: usize,
     has_run: bool,
+    /// The last tick computed in the attempt it joined.
+    last_computed: Option<TickId>,
     /// The seq of the state its last READY answered.
     ready_seq: Option<u64>,
     counts: CycleCounts,
-    /// Every skipped state.
-    pub skips: SkipLedger,
+    skips: SkipLedger,
+    rejects: RejectCounts,
 }
 
 impl ControllerCycle {
     /// A controller that will run `first_trial` next (1, or a checkpoint's
-    /// next trial), in trials of `ticks_per_trial`, learning robustly or not.
-    pub fn new(ticks_per_trial: u32, robust: bool, first_trial: u32) -> ControllerCycle {
+    /// next trial), in a run of `shape`, learning by `learning`.
+    pub fn new(shape: RunShape, learning: LearningMode, first_trial: u32) -> ControllerCycle {
+        let ticks_per_trial = shape.ticks_per_trial;
         ControllerCycle {
+            shape,
             ticks_per_trial,
-            robust,
+            robust: learning == LearningMode::Robust,
             next_trial: first_trial,
             joined: None,
             pending_close: None,
             misses_base: 0,
             committed_skips: 0,
             has_run: false,
+            last_computed: None,
             ready_seq: None,
             counts: CycleCounts::default(),
             skips: SkipLedger::new(ticks_per_trial),
+            rejects: RejectCounts::default(),
         }
+    }
+
+    /// One state received in a batch, whose newest admitted one so far is
+    /// `latest`. A state the run's shape forbids is counted by cause and
+    /// dropped: it never reaches the law, the memory or the skip ledger.
+    #[inline]
+    pub fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
+        match StateKind::admit(&s, self.shape) {
+            Ok(_) => self.skips.offer(latest, s),
+            Err(why) => self.rejects.count(why),
+        }
+    }
+
+    /// The skipped states so far.
+    #[inline]
+    pub fn skips(&self) -> &SkipLedger {
+        &self.skips
+    }
+
+    /// States refused so far, by cause.
+    #[inline]
+    pub fn rejects(&self) -> RejectCounts {
+        self.rejects
+    }
+
+    /// Takes the skip ledger out at the run's end (for the report).
+    pub fn into_skips(self) -> SkipLedger {
+        self.skips
     }
 
     /// First half of a state: the trial it shows to be over, which the
@@ -237,9 +294,7 @@ impl ControllerCycle {
             StateKind::Shutdown => Step::Exit(ControllerExit::PlantStopped),
             _ if !memory_ready() => Step::AwaitMemory,
             StateKind::Hold { .. } => self.not_ours(state),
-            StateKind::Tick {
-                trial, index, end, ..
-            } => self.tick(state, trial, index, end),
+            StateKind::Tick { trial, index, .. } => self.tick(state, trial, index),
         }
     }
 
@@ -247,17 +302,19 @@ impl ControllerCycle {
     #[inline]
     pub fn answered(&mut self, state: &JointState) {
         self.counts.answered += 1;
-        if let StateKind::Tick {
-            trial, end: true, ..
-        } = StateKind::of(state)
-        {
+        let last = |index: u32| index + 1 == self.ticks_per_trial;
+        if let StateKind::Tick { trial, index, .. } = StateKind::of(state) {
+            self.last_computed = Some(TickId { trial, index });
+            if !last(index) {
+                return;
+            }
             // Paper learning goes on in the same memory; robust learning
             // waits for the plant's word on the trial's misses.
             self.joined = None;
             if self.robust {
                 self.pending_close = Some(trial);
             } else {
-                self.next_trial = trial + 1;
+                self.next_trial = trial.saturating_add(1);
                 self.committed_skips = self.skips.ticks.len();
             }
         }
@@ -284,7 +341,7 @@ impl ControllerCycle {
             // Trial k is over (its end seen or not): the reporter closes it
             // with its misses and prepares the next trial's memory.
             let misses = state.misses.saturating_sub(self.misses_base);
-            (self.next_trial, self.joined, self.pending_close) = (k + 1, None, None);
+            (self.next_trial, self.joined, self.pending_close) = (k.saturating_add(1), None, None);
             self.committed_skips = self.skips.ticks.len();
             let awaits_memory = !(complete || shutdown);
             return Some(Close {
@@ -300,7 +357,7 @@ impl ControllerCycle {
         }
         // The end of trial k went by unseen (its last states were skipped):
         // close it as its last tick would have, then go on.
-        (self.next_trial, self.joined) = (k + 1, None);
+        (self.next_trial, self.joined) = (k.saturating_add(1), None);
         self.committed_skips = self.skips.ticks.len();
         Some(Close {
             trial: k,
@@ -311,7 +368,7 @@ impl ControllerCycle {
 
     /// A trial tick: join it, go straight on into it, or refuse it.
     #[inline]
-    fn tick(&mut self, state: &JointState, trial: u32, index: u32, end: bool) -> Step {
+    fn tick(&mut self, state: &JointState, trial: u32, index: u32) -> Step {
         let starts_ours = index == 0 && trial == self.next_trial;
         // A controller that asked for this attempt (its READY came before
         // the attempt's first tick) may go straight on into it as well.
@@ -322,8 +379,17 @@ impl ControllerCycle {
         if self.joined != Some(trial) && !starts_ours && !continues {
             return self.not_ours(state);
         }
+        // A newer state at or before the last tick computed: the plant
+        // started the attempt again, and what this one learned is void.
+        let restarted = self
+            .last_computed
+            .is_some_and(|t| t.trial == trial && index <= t.index);
+        if self.joined == Some(trial) && restarted {
+            return self.not_ours(state);
+        }
         if self.joined != Some(trial) {
             self.joined = Some(trial);
+            self.last_computed = None;
             if index == 0 {
                 self.misses_base = state.misses;
             }
@@ -341,6 +407,8 @@ impl ControllerCycle {
         if index >= self.ticks_per_trial {
             return Step::Ignore; // never index out of the memory
         }
+        // The index, not the flag, says which tick ends the trial.
+        let end = index + 1 == self.ticks_per_trial;
         Step::Compute { index, end }
     }
 
@@ -370,6 +438,10 @@ mod tests {
     use crate::protocol::state as wire_state;
 
     const TICKS: u32 = 4;
+    const SHAPE: RunShape = RunShape {
+        ticks_per_trial: TICKS,
+        trials: 0,
+    };
 
     fn hold(seq: u64, after: Option<u32>, misses: u32) -> JointState {
         wire_state(
@@ -400,7 +472,7 @@ mod tests {
     /// and answers a Compute.
     fn feed(c: &mut ControllerCycle, s: JointState) -> (Option<Close>, Step) {
         let mut latest = None;
-        c.skips.offer(&mut latest, s);
+        c.offer(&mut latest, s);
         let close = c.trial_over(&s);
         let step = c.step(&s, || true);
         if let Step::Compute { .. } = step {
@@ -429,7 +501,7 @@ mod tests {
 
     #[test]
     fn answers_a_hold_with_ready_then_joins_at_the_start_and_goes_straight_on() {
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         assert_eq!(
             feed(&mut c, hold(0, None, 0)),
             (None, Step::SendReady { trial: 1 })
@@ -446,14 +518,14 @@ mod tests {
         );
         let n = c.counts();
         assert_eq!(
-            (n.answered, n.ready_answers, n.abandoned, c.skips.count),
+            (n.answered, n.ready_answers, n.abandoned, c.skips().count),
             (8, 2, 0, 0)
         );
     }
 
     #[test]
     fn a_controller_new_to_the_run_never_joins_mid_trial() {
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         assert_eq!(
             feed(&mut c, tick(10, 1, 2)),
             (None, Step::SendReady { trial: 1 })
@@ -463,11 +535,12 @@ mod tests {
             (None, Step::SendReady { trial: 1 })
         );
         // A checkpoint's next trial: trial 1 is not ours even at its start.
-        let mut c = ControllerCycle::new(TICKS, false, 5);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 5);
         assert_eq!(feed(&mut c, tick(0, 1, 0)).1, Step::SendReady { trial: 5 });
         run_trial(&mut c, 1, 5, 0);
         assert_eq!(
-            c.skips.count, 0,
+            c.skips().count,
+            0,
             "states before its first trial are another run's"
         );
     }
@@ -475,7 +548,7 @@ mod tests {
     #[test]
     fn a_controller_that_asked_for_the_trial_goes_straight_on_when_it_missed_its_start() {
         // Starved after its READY, it first sees the trial's third tick.
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         assert_eq!(
             feed(&mut c, hold(4, None, 0)).1,
             Step::SendReady { trial: 1 }
@@ -483,18 +556,19 @@ mod tests {
         assert_eq!(feed(&mut c, tick(7, 1, 2)), (None, compute(2)));
         let lost = [0, 1].map(|index| TickId { trial: 1, index });
         assert_eq!(
-            c.skips.ticks, lost,
+            c.skips().ticks,
+            lost,
             "the attempt's first two ticks are skips"
         );
         // An attempt that began before its READY is not the one it asked for.
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         feed(&mut c, hold(4, None, 0));
         assert_eq!(feed(&mut c, tick(6, 1, 2)).1, Step::SendReady { trial: 1 });
     }
 
     #[test]
     fn a_trial_end_gone_unseen_is_closed_and_the_next_trial_goes_straight_on() {
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         feed(&mut c, hold(0, None, 0));
         assert_eq!(feed(&mut c, tick(1, 1, 0)).1, compute(0));
         assert_eq!(feed(&mut c, tick(2, 1, 1)).1, compute(1));
@@ -506,23 +580,27 @@ mod tests {
             awaits_memory: false,
         };
         assert_eq!((close, step), (Some(want), compute(1)));
-        assert_eq!(c.skips.count, 3);
+        assert_eq!(c.skips().count, 3);
         let lost = [(1, 2), (1, 3), (2, 0)].map(|(trial, index)| TickId { trial, index });
-        assert_eq!(c.skips.ticks, lost);
+        assert_eq!(c.skips().ticks, lost);
     }
 
     #[test]
     fn a_trial_the_plant_gave_up_is_abandoned_then_asked_for_again() {
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         feed(&mut c, tick(3, 1, 2)); // tick 1 lost: skipped
-        assert_eq!(c.skips.count, 1);
+        assert_eq!(c.skips().count, 1);
         assert_eq!(
             feed(&mut c, hold(4, None, 0)),
             (None, Step::Abandon { trial: 1 })
         );
-        assert_eq!(c.skips.count, 0, "the abandoned attempt's skips go with it");
+        assert_eq!(
+            c.skips().count,
+            0,
+            "the abandoned attempt's skips go with it"
+        );
         assert_eq!(
             feed(&mut c, hold(5, None, 0)).1,
             Step::SendReady { trial: 1 }
@@ -532,19 +610,22 @@ mod tests {
     }
 
     #[test]
-    fn a_replacement_plant_trial_restarts_the_attempt() {
-        // Mid-trial, the plant restarts trial 1 for another controller.
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+    fn a_restart_of_the_running_trial_abandons_what_it_learned() {
+        // Mid-trial, the plant starts trial 1 again from its start.
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         feed(&mut c, tick(2, 1, 1));
-        // Trial 1 from its start again, joined again as ours.
-        assert_eq!(feed(&mut c, tick(3, 1, 0)).1, compute(0));
+        // What ticks 0 and 1 taught is void: the attempt is abandoned ...
+        assert_eq!(feed(&mut c, tick(3, 1, 0)).1, Step::Abandon { trial: 1 });
+        // ... and, its starting memory back, it goes straight on in the new one.
+        assert_eq!(feed(&mut c, tick(4, 1, 1)).1, compute(1));
+        assert_eq!(c.counts().abandoned, 1);
     }
 
     #[test]
     fn robust_learning_closes_each_trial_with_its_misses_and_waits_for_the_memory() {
-        let mut c = ControllerCycle::new(TICKS, true, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
         feed(&mut c, hold(0, None, 1));
         run_trial(&mut c, 1, 1, 0);
         let s = hold(5, Some(1), 4);
@@ -573,7 +654,7 @@ mod tests {
 
     #[test]
     fn a_plant_shutdown_ends_the_run() {
-        let mut c = ControllerCycle::new(TICKS, true, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         let (close, step) = feed(&mut c, last(StateKind::Shutdown, 2));
@@ -583,21 +664,21 @@ mod tests {
 
     #[test]
     fn skips_count_states_queued_behind_newer_ones_and_gaps_in_seq() {
-        let mut c = ControllerCycle::new(TICKS, false, 1);
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
         let mut latest = None;
         for s in [tick(0, 1, 0), tick(1, 1, 1), tick(1, 1, 1), tick(2, 1, 2)] {
-            c.skips.offer(&mut latest, s);
+            c.offer(&mut latest, s);
         }
         assert_eq!(latest.map(|s| s.seq), Some(2), "the newest is kept");
-        assert_eq!(c.skips.count, 2, "the duplicate is not a skip");
+        assert_eq!(c.skips().count, 2, "the duplicate is not a skip");
         // Holds are not skipped, and a gap ending in a hold stops at the trial's end.
         let mut latest = None;
-        c.skips.offer(&mut latest, hold(9, None, 0));
-        assert_eq!(c.skips.count, 3, "tick 3 of trial 1 was lost");
-        c.skips.offer(&mut latest, hold(10, None, 0));
-        assert_eq!(c.skips.count, 3);
+        c.offer(&mut latest, hold(9, None, 0));
+        assert_eq!(c.skips().count, 3, "tick 3 of trial 1 was lost");
+        c.offer(&mut latest, hold(10, None, 0));
+        assert_eq!(c.skips().count, 3);
         // An older state (an earlier plant instance) is dropped.
-        c.skips.offer(&mut latest, tick(4, 1, 0));
+        c.offer(&mut latest, tick(4, 1, 0));
         assert_eq!(latest.map(|s| s.seq), Some(10));
     }
 }

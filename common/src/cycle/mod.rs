@@ -16,5 +16,5 @@ pub mod plant;
 pub use controller::{Close, ControllerCycle, ControllerExit, SkipLedger, Step};
 pub use plant::{
     torque_acceptable, Advance, CycleRules, MissCauses, MissLedger, PlantCycle, PlantExit,
-    TickTorque,
+    PublishTimes, TickTorque,
 };

@@ -17,7 +17,7 @@
 //! every rule here is tested in microseconds without a process.
 
 use crate::config::{Fallback, LearningMode, OnControllerLoss, PlantConfig};
-use crate::protocol::{ReplyKind, StateKind};
+use crate::protocol::{Reject, RejectCounts, ReplyKind, RunShape, StateKind};
 use crate::replay::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
 use crate::wire::TorqueCommand;
 use crate::{Config, TickId};
@@ -169,7 +169,7 @@ impl MissLedger {
 
     /// A pending miss that will never be answered.
     #[inline]
-    pub fn settle_pending(&mut self) {
+    fn settle_pending(&mut self) {
         if self.pending.take().is_some() {
             self.causes.unanswered += 1;
         }
@@ -207,6 +207,15 @@ pub struct CycleRules {
 }
 
 impl CycleRules {
+    /// The run's shape: what a well-formed answer may name.
+    #[inline]
+    pub fn shape(&self) -> RunShape {
+        RunShape {
+            ticks_per_trial: self.ticks_per_trial,
+            trials: self.trials,
+        }
+    }
+
     /// The rules of `cfg`, giving up a hold after `hold_limit_ticks`.
     pub fn of(cfg: &Config, hold_limit_ticks: u64) -> CycleRules {
         CycleRules {
@@ -220,12 +229,29 @@ impl CycleRules {
     }
 }
 
+/// When one tick's state went out, as the shell read the clock (CLOCK_MONOTONIC ns).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PublishTimes {
+    /// Just before the state was published: the start of its round trip.
+    pub publish_ns: u64,
+    /// Just after the publish returned.
+    pub sent_ns: u64,
+    /// The tick's deadline: answers count until then.
+    pub deadline_ns: u64,
+}
+
 /// One tick's facts the shell learned from the clock.
 #[derive(Debug, Clone, Copy, Default)]
 struct TickContext {
     seq: u64,
+    /// The trial this tick runs (`None` in a hold).
+    trial: Option<u32>,
     t_publish: u64,
     deadline: u64,
+    /// The deadline had passed when the state went out: the plant's own miss.
+    woke_late: bool,
+    /// This tick's answer was taken.
+    answered: bool,
     /// This tick's late answer arrived and booked the miss's cause.
     classified: bool,
     /// The controller said it is leaving.
@@ -288,8 +314,8 @@ pub struct PlantCycle {
     fallback: MissFallback,
     tick: TickContext,
     counts: CycleCounts,
-    /// Every miss of the run.
-    pub misses: MissLedger,
+    misses: MissLedger,
+    rejects: RejectCounts,
 }
 
 impl PlantCycle {
@@ -308,6 +334,7 @@ impl PlantCycle {
             tick: TickContext::default(),
             counts: CycleCounts::default(),
             misses: MissLedger::new(),
+            rejects: RejectCounts::default(),
         }
     }
 
@@ -351,6 +378,7 @@ impl PlantCycle {
         match self.mode {
             Mode::Hold { after } => StateKind::Hold { after },
             Mode::Run { trial, index } => {
+                self.tick.trial = Some(trial);
                 if index == 0 {
                     self.attempt_start_seq = seq;
                     self.misses.attempt_start_len = self.misses.missed_ticks.len();
@@ -366,46 +394,77 @@ impl PlantCycle {
         }
     }
 
-    /// The state went out at `t_publish`; answers count until `deadline`.
+    /// The state went out at `times`. Returns whether to wait for its
+    /// answer: not when the deadline had passed by the time the publish
+    /// returned (the plant woke late; the tick is its own miss).
     #[inline]
-    pub fn published(&mut self, t_publish: u64, deadline: u64) {
-        self.tick.t_publish = t_publish;
-        self.tick.deadline = deadline;
+    pub fn published(&mut self, times: PublishTimes) -> bool {
+        self.tick.t_publish = times.publish_ns;
+        self.tick.deadline = times.deadline_ns;
+        self.tick.woke_late = times.sent_ns >= times.deadline_ns;
+        !self.tick.woke_late
     }
 
     /// An answer arrived at `arrival`. Returns its torque when it is this
     /// tick's answer in time (the wait is over); books everything else.
     #[inline]
     pub fn on_reply(&mut self, cmd: &TorqueCommand, arrival: u64) -> Option<[f64; 3]> {
+        let kind = match ReplyKind::admit(cmd, self.rules.shape()) {
+            Ok(kind) => kind,
+            Err(why) => {
+                self.rejects.count(why);
+                return None;
+            }
+        };
         let holding = matches!(self.mode, Mode::Hold { .. });
-        match ReplyKind::of(cmd) {
+        match kind {
             ReplyKind::Shutdown => self.tick.peer_left = true,
             ReplyKind::Ready { trial } => {
                 // Taken in a hold, or mid-trial when the current controller
                 // is not answering (a replacement). A READY that answers a
                 // state from before this attempt (a hold it has left) is stale.
-                let valid = trial >= 1 && (self.rules.trials == 0 || trial <= self.rules.trials);
                 let replacement = cmd.seq >= self.attempt_start_seq
                     && (self.consecutive_misses > 0 || self.tick.peer_left);
-                if valid && (holding || replacement) {
+                if holding || replacement {
                     self.start_next = Some(trial);
                 }
             }
             ReplyKind::Torque { .. } if holding => {}
-            ReplyKind::Torque { seq, .. } if seq == self.tick.seq => {
-                if arrival <= self.tick.deadline {
-                    return Some(cmd.tau);
-                }
-                // This tick's answer, just too late: its cause is known now.
-                self.misses.pend(self.tick.seq, self.tick.t_publish);
-                self.misses.late_answer(cmd, arrival);
-                self.tick.classified = true;
+            ReplyKind::Torque { seq, trial } if seq == self.tick.seq => {
+                return self.this_ticks_answer(cmd, trial, arrival)
             }
             ReplyKind::Torque { seq, .. } if seq < self.tick.seq => {
                 self.misses.late_answer(cmd, arrival)
             }
-            // An answer to a state not yet published: ignored.
-            ReplyKind::Torque { .. } => {}
+            ReplyKind::Torque { .. } => self.rejects.count(Reject::FutureSeq),
+        }
+        None
+    }
+
+    /// An answer naming this tick's seq: taken when it is the first, names
+    /// this trial and is in time; a late one books its miss's cause.
+    #[inline]
+    fn this_ticks_answer(
+        &mut self,
+        cmd: &TorqueCommand,
+        trial: u32,
+        arrival: u64,
+    ) -> Option<[f64; 3]> {
+        if self.tick.trial != Some(trial) {
+            self.rejects.count(Reject::WrongTrial);
+        } else if self.tick.answered || self.tick.classified {
+            self.rejects.count(Reject::Duplicate);
+        } else if self.tick.woke_late {
+            // The plant's own miss; the answer only counts as stale.
+            self.misses.stale += 1;
+        } else if arrival <= self.tick.deadline {
+            self.tick.answered = true;
+            return Some(cmd.tau);
+        } else {
+            // This tick's answer, just too late: its cause is known now.
+            self.misses.pend(self.tick.seq, self.tick.t_publish);
+            self.misses.late_answer(cmd, arrival);
+            self.tick.classified = true;
         }
         None
     }
@@ -418,15 +477,10 @@ impl PlantCycle {
     }
 
     /// The torque of this tick, from the answer [`on_reply`](Self::on_reply)
-    /// accepted (if any); `plant_woke_late` when the deadline had passed
-    /// before the state went out. `qd` is the measured velocity (brake).
+    /// accepted (if any). `qd` is the measured velocity (brake).
     #[inline]
-    pub fn torque(
-        &mut self,
-        answer: Option<([f64; 3], u64)>,
-        plant_woke_late: bool,
-        qd: &Vector3<f64>,
-    ) -> TickTorque {
+    pub fn torque(&mut self, answer: Option<([f64; 3], u64)>, qd: &Vector3<f64>) -> TickTorque {
+        let plant_woke_late = self.tick.woke_late;
         let (trial, index) = match self.mode {
             Mode::Hold { .. } => {
                 self.counts.hold_ticks += 1;
@@ -544,6 +598,25 @@ impl PlantCycle {
     pub fn running(&self) -> bool {
         matches!(self.mode, Mode::Run { .. })
     }
+
+    /// Every miss of the run so far.
+    #[inline]
+    pub fn misses(&self) -> &MissLedger {
+        &self.misses
+    }
+
+    /// Answers refused before they reached the cycle, by cause.
+    #[inline]
+    pub fn rejects(&self) -> RejectCounts {
+        self.rejects
+    }
+
+    /// Ends the run: a miss still waiting for its late answer never gets
+    /// one (it is unanswered). Call once, after the last tick.
+    #[inline]
+    pub fn finish(&mut self) {
+        self.misses.settle_pending();
+    }
 }
 
 #[cfg(test)]
@@ -602,7 +675,11 @@ mod tests {
     fn tick(c: &mut PlantCycle, seq: u64, replies: &[TorqueCommand], arrival: u64) -> Tick {
         let kind = c.begin_tick(seq);
         let (t_publish, deadline) = publish(seq);
-        c.published(t_publish, deadline);
+        c.published(PublishTimes {
+            publish_ns: t_publish,
+            sent_ns: t_publish,
+            deadline_ns: deadline,
+        });
         let mut answer = None;
         for r in replies {
             if let Some(tau) = c.on_reply(r, t_publish + arrival) {
@@ -613,7 +690,7 @@ mod tests {
                 break;
             }
         }
-        let torque = c.torque(answer, false, &Vector3::from(QD));
+        let torque = c.torque(answer, &Vector3::from(QD));
         Tick {
             kind,
             torque,
@@ -674,7 +751,7 @@ mod tests {
             (counts.trial_ticks, counts.hold_ticks, counts.restarts),
             (6, 2, 0)
         );
-        assert_eq!((c.misses.answered, c.misses.missed), (6, 0));
+        assert_eq!((c.misses().answered, c.misses().missed), (6, 0));
     }
 
     #[test]
@@ -711,7 +788,7 @@ mod tests {
             100,
         );
         assert_eq!(t.torque.answered_at, None);
-        assert_eq!((c.misses.missed, c.misses.stale), (1, 1));
+        assert_eq!((c.misses().missed, c.misses().stale), (1, 1));
     }
 
     #[test]
@@ -739,7 +816,7 @@ mod tests {
         assert_eq!(tick(&mut c, 5, &[], 0).torque.tau, brake());
         // An accepted answer ends the fallback.
         assert_eq!(answered(&mut c, 6, 2, 3.0).torque.tau, Vector3::repeat(3.0));
-        assert_eq!(c.misses.missed, 4);
+        assert_eq!(c.misses().missed, 4);
     }
 
     #[test]
@@ -777,11 +854,11 @@ mod tests {
         tick(&mut c, 2, &[], 0);
         assert_eq!(tick(&mut c, 3, &[], 0).advance, Advance::Abandoned);
         assert_eq!(
-            c.misses.missed_ticks.len(),
+            c.misses().missed_ticks.len(),
             0,
             "the abandoned attempt's misses go"
         );
-        assert_eq!(c.misses.missed_in_abandoned_attempts, 2);
+        assert_eq!(c.misses().missed_in_abandoned_attempts, 2);
         // It holds for as long as it takes under `wait`.
         for seq in 4..20 {
             let t = tick(&mut c, seq, &[], 0);
@@ -799,7 +876,7 @@ mod tests {
             "hold-last of the old attempt is gone"
         );
         assert_eq!(c.counts().restarts, 1);
-        assert_eq!(c.misses.missed_ticks, vec![TickId { trial: 1, index: 0 }]);
+        assert_eq!(c.misses().missed_ticks, vec![TickId { trial: 1, index: 0 }]);
     }
 
     #[test]
@@ -829,8 +906,8 @@ mod tests {
         let t = answered(&mut c, 4, 1, 1.0);
         assert_eq!(t.kind, run_tick(1, 0));
         assert_eq!(c.counts().restarts, 1);
-        assert_eq!(c.misses.missed_in_abandoned_attempts, 2);
-        assert!(c.misses.missed_ticks.is_empty());
+        assert_eq!(c.misses().missed_in_abandoned_attempts, 2);
+        assert!(c.misses().missed_ticks.is_empty());
     }
 
     #[test]
@@ -864,17 +941,25 @@ mod tests {
         // No answer in its tick; it turns up during the next one.
         tick(&mut c, 4, &[], 0);
         let p4 = publish(4).0;
-        answered_after(&mut c, 5, &[torque(4, 1, 1.0, p4 + 900, p4 + 901)]);
+        answered_after(&mut c, 5, &[torque(4, 2, 1.0, p4 + 900, p4 + 901)]);
         // An answer in time but not acceptable.
-        tick(&mut c, 6, &[torque(6, 1, f64::NAN, 0, 0)], 100);
+        tick(&mut c, 6, &[torque(6, 2, f64::NAN, 0, 0)], 100);
         // Nothing, ever.
         tick(&mut c, 7, &[], 0);
-        tick(&mut c, 8, &[torque(8, 1, 1.0, 0, 0)], 100);
+        tick(&mut c, 8, &[torque(8, 3, 1.0, 0, 0)], 100);
         // The plant itself woke past the deadline.
         c.begin_tick(9);
-        c.published(publish(9).0, publish(9).1);
-        c.torque(None, true, &Vector3::from(QD));
-        let causes = c.misses.causes;
+        let late = PublishTimes {
+            publish_ns: publish(9).1,
+            sent_ns: publish(9).1 + 5,
+            deadline_ns: publish(9).1,
+        };
+        assert!(
+            !c.published(late),
+            "a plant that woke past its deadline does not wait"
+        );
+        c.torque(None, &Vector3::from(QD));
+        let causes = c.misses().causes;
         assert_eq!(
             causes,
             MissCauses {
@@ -887,7 +972,7 @@ mod tests {
             }
         );
         assert_eq!(
-            (c.misses.missed, c.misses.stale, c.misses.rejected),
+            (c.misses().missed, c.misses().stale, c.misses().rejected),
             (7, 4, 1)
         );
         assert_eq!(
@@ -899,7 +984,9 @@ mod tests {
     /// Tick `seq`, answered in time, with `late` (older answers) arriving first.
     fn answered_after(c: &mut PlantCycle, seq: u64, late: &[TorqueCommand]) {
         let mut all = late.to_vec();
-        all.push(torque(seq, 1, 1.0, 0, 0));
+        // Trials of TICKS ticks from seq 1 on (the READY took seq 0).
+        let trial = ((seq - 1) / u64::from(TICKS) + 1) as u32;
+        all.push(torque(seq, trial, 1.0, 0, 0));
         tick(c, seq, &all, 100);
     }
 }
