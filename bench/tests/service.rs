@@ -588,6 +588,14 @@ fn validation_under_taskset_checks_online_cores_and_warns_about_the_mask() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// An iceoryx2 configuration at `path` that puts its root at `root`,
+/// readable by every user (the other users' processes load it too).
+fn write_iceoryx2_config(path: &Path, root: &Path) {
+    let text = format!("[global]\nroot-path = \"{}/\"\n", root.display());
+    std::fs::write(path, text).unwrap();
+    let _ = Command::new("chmod").args(["a+r"]).arg(path).status();
+}
+
 fn copy_bins(dir: &Path) {
     for b in ["plant", "controller"] {
         std::fs::copy(bins().join(b), dir.join(b)).unwrap();
@@ -606,12 +614,7 @@ fn a_second_user_after_a_root_run_gets_the_fix_or_its_own_root() {
     // A root run with a private iceoryx2 root leaves it root-owned, 0750.
     let shared = dir.join("shared-root");
     let cfg = dir.join("iceoryx2.toml");
-    std::fs::write(
-        &cfg,
-        format!("[global]\nroot-path = \"{}/\"\n", shared.display()),
-    )
-    .unwrap();
-    let _ = Command::new("chmod").args(["a+r"]).arg(&cfg).status();
+    write_iceoryx2_config(&cfg, &shared);
     let root_run = |role: &str| {
         Command::new(dir.join(role))
             .args([
@@ -705,15 +708,7 @@ fn a_second_user_after_a_root_run_gets_the_fix_or_its_own_root() {
         .unwrap()
         .success());
     let own_cfg = dir.join("own.toml");
-    std::fs::write(
-        &own_cfg,
-        format!(
-            "[global]\nroot-path = \"{}/\"\n",
-            own.join("iceoryx2").display()
-        ),
-    )
-    .unwrap();
-    let _ = Command::new("chmod").args(["a+r"]).arg(&own_cfg).status();
+    write_iceoryx2_config(&own_cfg, &own.join("iceoryx2"));
     let p = as_nobody(&own_cfg, "svc-own", "plant");
     std::thread::sleep(Duration::from_millis(300));
     let c = as_nobody(&own_cfg, "svc-own", "controller");
@@ -943,11 +938,7 @@ fn another_user_cannot_join_read_or_disturb_the_service_users_loop() {
     chown(&run);
     let ice_root = run.join("iceoryx2");
     let ice_cfg = dir.join("iceoryx2.toml");
-    std::fs::write(
-        &ice_cfg,
-        format!("[global]\nroot-path = \"{}/\"\n", ice_root.display()),
-    )
-    .unwrap();
+    write_iceoryx2_config(&ice_cfg, &ice_root);
     let _ = Command::new("chmod")
         .args(["a+rX"])
         .arg(&dir)
