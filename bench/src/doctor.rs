@@ -33,6 +33,10 @@ pub enum Status {
     Warn,
     /// The configured loop cannot get what it asks for.
     Fail,
+    /// The check has nothing to read on this architecture (an x86-only
+    /// file on an ARM board, say).
+    #[serde(rename = "n/a")]
+    NotApplicable,
 }
 
 /// One check's outcome.
@@ -71,7 +75,7 @@ fn v(check: &str, status: Status, found: impl Into<String>, fix: impl Into<Strin
         check: check.into(),
         status,
         found: found.into(),
-        fix: if status == Status::Pass {
+        fix: if matches!(status, Status::Pass | Status::NotApplicable) {
             String::new()
         } else {
             fix.into()
@@ -99,10 +103,57 @@ fn cmdline_cpus(cmdline: &str, key: &str) -> Option<Vec<usize>> {
         })
 }
 
+/// The CPU architecture a machine's files describe.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Arch {
+    /// x86-64: CPU flags in /proc/cpuinfo, DMI, ACPI idle states.
+    X86_64,
+    /// 64-bit ARM: no CPU flags of x86's kind; boards describe themselves
+    /// in a device tree, servers in DMI.
+    Aarch64,
+    /// Anything else: only the architecture-neutral checks say more than n/a.
+    Other,
+}
+
+impl Arch {
+    /// Read from the files under the root: `/proc/sys/kernel/arch` (Linux
+    /// 6.0 and later), else the shape of `/proc/cpuinfo`, else the
+    /// architecture this program was built for.
+    fn of(p: &Probe) -> Arch {
+        let named = |name: &str| match name {
+            "x86_64" => Arch::X86_64,
+            "aarch64" => Arch::Aarch64,
+            _ => Arch::Other,
+        };
+        if let Some(name) = p.read("proc/sys/kernel/arch") {
+            return named(&name);
+        }
+        let cpuinfo = p.read("proc/cpuinfo").unwrap_or_default();
+        let has = |key: &str| cpuinfo.lines().any(|l| l.starts_with(key));
+        if has("CPU implementer") {
+            Arch::Aarch64
+        } else if has("vendor_id") || has("flags") {
+            Arch::X86_64
+        } else {
+            named(std::env::consts::ARCH)
+        }
+    }
+
+    /// Debian's name for it, as in `linux-image-rt-<name>`.
+    fn debian(self) -> &'static str {
+        match self {
+            Arch::X86_64 => "amd64",
+            Arch::Aarch64 => "arm64",
+            Arch::Other => "<arch>",
+        }
+    }
+}
+
 /// What every check reads: the files under the root, the configuration,
 /// and the real-time cores it asks for.
 struct Machine<'a> {
     p: Probe<'a>,
+    arch: Arch,
     root: &'a Path,
     cfg: &'a Config,
     rt_cpus: Vec<usize>,
@@ -128,6 +179,7 @@ impl<'a> Machine<'a> {
         let version = p.read("proc/version").unwrap_or_default();
         let release = version.split_whitespace().nth(2).unwrap_or("").to_string();
         Machine {
+            arch: Arch::of(&p),
             cmdline: p.read("proc/cmdline").unwrap_or_default(),
             kconfig: p
                 .read(&format!("boot/config-{release}"))
@@ -177,19 +229,20 @@ fn preemption(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
     let root = m.root;
     let version = p.read("proc/version").unwrap_or_default();
+    let rt_image = format!("linux-image-rt-{}", m.arch.debian());
     let preempt = match crate::machine::preemption(root) {
         Preemption::Rt => v("kernel preemption", Status::Pass, "PREEMPT_RT", ""),
         Preemption::Full => v(
             "kernel preemption",
             Status::Warn,
             "fully preemptible, not PREEMPT_RT",
-            "install a PREEMPT_RT kernel (Debian: apt-get install linux-image-rt-amd64)",
+            format!("install a PREEMPT_RT kernel (Debian: apt-get install {rt_image})"),
         ),
         Preemption::Dynamic => v(
             "kernel preemption",
             Status::Warn,
             "PREEMPT_DYNAMIC (voluntary unless preempt=full)",
-            "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64), or at least boot with preempt=full",
+            format!("install a PREEMPT_RT kernel (Debian: {rt_image}), or at least boot with preempt=full"),
         ),
         Preemption::None => v(
             "kernel preemption",
@@ -198,7 +251,7 @@ fn preemption(m: &Machine) -> Vec<Verdict> {
                 "not preemptible ({})",
                 version.split('#').nth(1).unwrap_or("?").trim()
             ),
-            "install a PREEMPT_RT kernel (Debian: linux-image-rt-amd64)",
+            format!("install a PREEMPT_RT kernel (Debian: {rt_image})"),
         ),
     };
     vec![preempt]
@@ -464,12 +517,10 @@ fn clocksource(m: &Machine) -> Vec<Verdict> {
 /// Check 11: virtual machine.
 fn virtual_machine(m: &Machine) -> Vec<Verdict> {
     let p = &m.p;
-    let cpuinfo = p.read("proc/cpuinfo").unwrap_or_default();
-    let vendor = p.read("sys/class/dmi/id/sys_vendor").unwrap_or_default();
-    let product = p.read("sys/class/dmi/id/product_name").unwrap_or_default();
-    let hypervisor_flag = cpuinfo
-        .lines()
-        .any(|l| l.starts_with("flags") && l.split_whitespace().any(|f| f == "hypervisor"));
+    let dmi = [
+        p.read("sys/class/dmi/id/sys_vendor"),
+        p.read("sys/class/dmi/id/product_name"),
+    ];
     let vm_words = [
         "QEMU",
         "KVM",
@@ -480,19 +531,51 @@ fn virtual_machine(m: &Machine) -> Vec<Verdict> {
         "Microsoft Corporation",
         "Google",
         "Firecracker",
+        "linux,dummy-virt",
     ];
-    let vm_dmi = vm_words
-        .iter()
-        .find(|w| vendor.contains(*w) || product.contains(*w));
-    vec![if hypervisor_flag || vm_dmi.is_some() {
+    let tree_model = p
+        .read("proc/device-tree/model")
+        .or_else(|| p.read("sys/firmware/devicetree/base/model"))
+        .map(|m| m.trim_end_matches('\0').to_string());
+    let named = dmi.iter().chain([&tree_model]).flatten();
+    let vm_word = named
+        .clone()
+        .find_map(|text| vm_words.iter().find(|w| text.contains(*w)));
+    let sign = match m.arch {
+        Arch::X86_64 => p
+            .read("proc/cpuinfo")
+            .unwrap_or_default()
+            .lines()
+            .any(|l| l.starts_with("flags") && l.split_whitespace().any(|f| f == "hypervisor"))
+            .then_some("hypervisor cpu flag"),
+        // No CPU flag tells on ARM: a guest's device tree has a hypervisor
+        // node, and Xen guests have /sys/hypervisor/type.
+        _ => (p.exists("proc/device-tree/hypervisor")
+            || p.exists("sys/firmware/devicetree/base/hypervisor")
+            || p.read("sys/hypervisor/type").is_some_and(|t| !t.is_empty()))
+        .then_some("hypervisor node"),
+    };
+    let described = named.clone().next().is_some() || m.arch == Arch::X86_64;
+    vec![if let Some(why) = vm_word.copied().or(sign) {
         v(
             "virtual machine",
             Status::Warn,
-            format!("yes ({})", vm_dmi.map(|s| s.to_string()).unwrap_or_else(|| "hypervisor cpu flag".into())),
+            format!("yes ({why})"),
             "the host can stall a vCPU for milliseconds: measure on bare metal before trusting tails (bench jitter)",
         )
+    } else if described {
+        let what = named
+            .clone()
+            .next()
+            .map_or("bare metal".to_string(), |n| format!("bare metal ({n})"));
+        v("virtual machine", Status::Pass, what, "")
     } else {
-        v("virtual machine", Status::Pass, "bare metal", "")
+        v(
+            "virtual machine",
+            Status::NotApplicable,
+            "cannot tell: the CPU-flag test is x86-only, and this machine has neither DMI nor a device tree",
+            "",
+        )
     }]
 }
 
@@ -505,7 +588,10 @@ fn dma_latency(m: &Machine) -> Vec<Verdict> {
             "/dev/cpu_dma_latency",
             Status::Warn,
             "absent: deep idle states add wake-up latency",
-            "enable CONFIG_PM_QOS or boot with idle=poll / intel_idle.max_cstate=1",
+            match m.arch {
+                Arch::X86_64 => "enable CONFIG_PM_QOS or boot with idle=poll / intel_idle.max_cstate=1",
+                _ => "enable CONFIG_PM_QOS or boot with cpuidle.off=1 (the board's idle states stay off)",
+            },
         )
     } else if std::fs::OpenOptions::new().write(true).open(&dma).is_ok() {
         v(
@@ -752,6 +838,7 @@ pub fn run(args: &DoctorArgs) -> anyhow::Result<u8> {
                 Status::Pass => "pass",
                 Status::Warn => "WARN",
                 Status::Fail => "FAIL",
+                Status::NotApplicable => "n/a",
             };
             println!("{tag:<5} {:<24} {}", x.check, x.found);
             if !x.fix.is_empty() {
@@ -760,10 +847,11 @@ pub fn run(args: &DoctorArgs) -> anyhow::Result<u8> {
         }
         let count = |s| verdicts.iter().filter(|x| x.status == s).count();
         println!(
-            "{} pass, {} warn, {} fail",
+            "{} pass, {} warn, {} fail, {} not applicable",
             count(Status::Pass),
             count(Status::Warn),
-            count(Status::Fail)
+            count(Status::Fail),
+            count(Status::NotApplicable)
         );
     }
     Ok(if verdicts.iter().any(|x| x.status == Status::Fail) {
@@ -1049,6 +1137,118 @@ mod tests {
             assert_eq!(x.status, Status::Warn, "{x:?}");
             assert!(x.found.contains(says) && !x.fix.is_empty(), "{x:?}");
         }
+    }
+
+    /// A Raspberry Pi 4 with Raspberry Pi OS: aarch64, a device tree, no DMI,
+    /// no x86 CPU flags, no /dev/cpu_dma_latency.
+    fn raspberry_pi(f: &Fake) -> &Fake {
+        f.common()
+            .put("proc/sys/kernel/arch", "aarch64")
+            .put(
+                "proc/version",
+                "Linux version 6.6.31+rpt-rpi-v8 (serge@raspberrypi.com) #1 SMP PREEMPT Debian 1:6.6.31-1+rpt1",
+            )
+            .put(
+                "proc/cpuinfo",
+                "processor\t: 0\nBogoMIPS\t: 108.00\nFeatures\t: fp asimd evtstrm crc32 cpuid\nCPU implementer\t: 0x41\nCPU part\t: 0xd08\n\nModel\t\t: Raspberry Pi 4 Model B Rev 1.4\n",
+            )
+            .put("proc/device-tree/model", "Raspberry Pi 4 Model B Rev 1.4\0")
+            .put(
+                "sys/devices/system/clocksource/clocksource0/current_clocksource",
+                "arch_sys_counter",
+            )
+            .put("proc/cmdline", "console=serial0,115200 isolcpus=1 nohz_full=1 rcu_nocbs=1")
+            .limits("99", "unlimited")
+            .put("proc/self/status", "CapEff:\t0000000000000000\n")
+    }
+
+    #[test]
+    fn an_arm_board_gets_arm_verdicts_and_arm_fixes() {
+        let f = Fake::new("rpi4");
+        let vs = raspberry_pi(&f).verdicts();
+        assert_eq!(vs.len(), 21, "every check ran");
+        let vm = vs.iter().find(|v| v.check == "virtual machine").unwrap();
+        assert_eq!(vm.status, Status::Pass, "{vm:?}");
+        assert_eq!(vm.found, "bare metal (Raspberry Pi 4 Model B Rev 1.4)");
+        assert_eq!(status(&vs, "clocksource"), Status::Pass);
+        assert!(vs.iter().all(|v| v.status != Status::Fail), "{vs:#?}");
+        let fixes: Vec<&str> = vs.iter().map(|v| v.fix.as_str()).collect();
+        let preempt = vs.iter().find(|v| v.check == "kernel preemption").unwrap();
+        assert!(preempt.fix.contains("linux-image-rt-arm64"), "{preempt:?}");
+        let dma = vs
+            .iter()
+            .find(|v| v.check == "/dev/cpu_dma_latency")
+            .unwrap();
+        assert!(dma.fix.contains("cpuidle.off=1"), "{dma:?}");
+        for x86_only in ["amd64", "intel_idle", "processor.max_cstate"] {
+            assert!(
+                fixes.iter().all(|fix| !fix.contains(x86_only)),
+                "{x86_only} offered on an ARM board: {fixes:#?}"
+            );
+        }
+    }
+
+    fn verdict(f: &Fake, check: &str) -> Verdict {
+        let vs = f.verdicts();
+        vs.into_iter()
+            .find(|v| v.check == check)
+            .unwrap_or_else(|| panic!("no check {check}"))
+    }
+
+    #[test]
+    fn an_arm_guest_is_a_virtual_machine_and_a_bare_soc_cannot_tell() {
+        let f = Fake::new("arm-guest");
+        raspberry_pi(&f).put("proc/device-tree/hypervisor/compatible", "xen,xen");
+        let vm = verdict(&f, "virtual machine");
+        assert_eq!(
+            (vm.status, vm.found.as_str()),
+            (Status::Warn, "yes (hypervisor node)")
+        );
+        let f = Fake::new("arm-virt");
+        raspberry_pi(&f).put("proc/device-tree/model", "linux,dummy-virt");
+        let vm = verdict(&f, "virtual machine");
+        assert_eq!(vm.status, Status::Warn, "qemu's virt board: {vm:?}");
+        let f = Fake::new("arm-bare");
+        raspberry_pi(&f);
+        std::fs::remove_dir_all(f.0.join("proc/device-tree")).unwrap();
+        let vm = verdict(&f, "virtual machine");
+        assert_eq!(vm.status, Status::NotApplicable, "{vm:?}");
+        assert!(vm.found.contains("x86-only") && vm.fix.is_empty(), "{vm:?}");
+        let json = serde_json::to_string(&vm).unwrap();
+        assert!(json.contains(r#""status":"n/a""#), "{json}");
+    }
+
+    #[test]
+    fn the_architecture_comes_from_the_files_not_the_build() {
+        let probe = |files: &[(&str, &str)]| {
+            let f = Fake::new(&format!("arch-{}", files.len()));
+            for (rel, text) in files {
+                f.put(rel, text);
+            }
+            Arch::of(&Probe { root: &f.0 })
+        };
+        assert_eq!(probe(&[("proc/sys/kernel/arch", "aarch64")]), Arch::Aarch64);
+        assert_eq!(
+            probe(&[("proc/sys/kernel/arch", "x86_64"), ("x", "")]),
+            Arch::X86_64
+        );
+        assert_eq!(
+            probe(&[
+                ("proc/cpuinfo", "CPU implementer\t: 0x41\n"),
+                ("x", ""),
+                ("y", "")
+            ]),
+            Arch::Aarch64
+        );
+        assert_eq!(
+            probe(&[
+                ("proc/cpuinfo", "vendor_id : AuthenticAMD\nflags : fpu\n"),
+                ("a", ""),
+                ("b", ""),
+                ("c", "")
+            ]),
+            Arch::X86_64
+        );
     }
 
     #[test]

@@ -39,6 +39,36 @@ fn read(root: &Path, rel: &str) -> Option<String> {
         .map(|s| s.trim().to_string())
 }
 
+/// The CPU's name: `model name` on x86; on ARM the board's device-tree
+/// model, else `arm <implementer>:<part>` from /proc/cpuinfo.
+fn cpu_model(root: &Path) -> String {
+    let cpuinfo = read(root, "proc/cpuinfo").unwrap_or_default();
+    let field = |key: &str| {
+        cpuinfo
+            .lines()
+            .filter(|l| l.starts_with(key))
+            .find_map(|l| l.split_once(':'))
+            .map(|(_, v)| v.trim().to_string())
+    };
+    let tree_model = || {
+        read(root, "proc/device-tree/model")
+            .or_else(|| read(root, "sys/firmware/devicetree/base/model"))
+            .map(|m| m.trim_end_matches('\0').to_string())
+            .filter(|m| !m.is_empty())
+    };
+    let arm_core = || {
+        Some(format!(
+            "arm {}:{}",
+            field("CPU implementer")?,
+            field("CPU part")?
+        ))
+    };
+    field("model name")
+        .or_else(tree_model)
+        .or_else(arm_core)
+        .unwrap_or_else(|| "unknown".to_string())
+}
+
 /// The preemption model from /proc/version, /proc/cmdline,
 /// /sys/kernel/realtime and /boot/config-<release> under `root`.
 pub fn preemption(root: &Path) -> Preemption {
@@ -65,7 +95,8 @@ pub fn preemption(root: &Path) -> Preemption {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub struct Fingerprint {
-    /// /proc/cpuinfo's first `model name`.
+    /// /proc/cpuinfo's first `model name` (x86); on ARM, where cpuinfo has
+    /// none, the device tree's model, or the CPU's implementer and part.
     pub cpu_model: String,
     /// Online CPUs.
     pub cpus: usize,
@@ -80,12 +111,7 @@ pub struct Fingerprint {
 impl Fingerprint {
     /// This machine's (files under `root`).
     pub fn of(root: &Path) -> Self {
-        let cpuinfo = read(root, "proc/cpuinfo").unwrap_or_default();
-        let cpu_model = cpuinfo
-            .lines()
-            .find_map(|l| l.strip_prefix("model name"))
-            .and_then(|l| l.split_once(':'))
-            .map_or("unknown".to_string(), |(_, m)| m.trim().to_string());
+        let cpu_model = cpu_model(root);
         let cpus = read(root, "sys/devices/system/cpu/online")
             .and_then(|s| common::config::parse_cpu_list(&s))
             .map_or(0, |v| v.len());
@@ -292,6 +318,18 @@ mod tests {
         let d = f.differences(&other);
         assert_eq!(d.len(), 2, "{d:?}");
         assert!(d[0].starts_with("kernel: \"6.1.0-rt\""), "{d:?}");
+    }
+
+    #[test]
+    fn an_arm_board_is_named_by_its_device_tree_or_its_core() {
+        let cpuinfo = "processor\t: 0\nFeatures\t: fp asimd evtstrm crc32 cpuid\nCPU implementer\t: 0x41\nCPU part\t: 0xd08\n";
+        let board = tree(&[
+            ("proc/cpuinfo", cpuinfo),
+            ("proc/device-tree/model", "Raspberry Pi 4 Model B Rev 1.4\0"),
+        ]);
+        assert_eq!(cpu_model(&board), "Raspberry Pi 4 Model B Rev 1.4");
+        let server = tree(&[("proc/cpuinfo", cpuinfo)]);
+        assert_eq!(cpu_model(&server), "arm 0x41:0xd08");
     }
 
     #[test]

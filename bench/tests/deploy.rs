@@ -79,6 +79,7 @@ fn install_into_destdir_then_uninstall() {
     assert!(
         unit.contains("ExecStart=/opt/puma/bin/plant --config /etc/puma-ilc/loop.toml")
             && !unit.contains("@PREFIX@")
+            && !unit.contains("@BINDIR@")
             && !unit.contains("@SYSCONFDIR@"),
         "{unit}"
     );
