@@ -59,8 +59,8 @@ put 644 deploy/sysusers.d/puma-ilc.conf "$SYSCONFDIR/sysusers.d/puma-ilc.conf"
 put 644 deploy/udev/60-puma-ilc.rules "$SYSCONFDIR/udev/rules.d/60-puma-ilc.rules"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
+bash deploy/systemd/render.sh "$PREFIX/bin" "$PREFIX" "$SYSCONFDIR" "$tmp"
 for u in puma-ilc-plant.service puma-ilc-controller.service puma-ilc.target; do
-  sed -e "s|@BINDIR@|$PREFIX/bin|g" -e "s|@PREFIX@|$PREFIX|g" -e "s|@SYSCONFDIR@|$SYSCONFDIR|g" "deploy/systemd/$u" >"$tmp/$u"
   put 644 "$tmp/$u" "$UNITDIR/$u"
 done
 put 644 README.md "$PREFIX/share/doc/puma-ilc/README.md"

@@ -31,12 +31,7 @@ fi
 
 # The units name where the package puts things: plant and controller in
 # /usr/lib/puma-ilc (not on PATH), configuration in /etc/puma-ilc.
-stage=target/debian-stage
-mkdir -p "$stage"
-for u in puma-ilc-plant.service puma-ilc-controller.service puma-ilc.target; do
-  sed -e "s|@BINDIR@|/usr/lib/puma-ilc|g" -e "s|@PREFIX@|/usr|g" -e "s|@SYSCONFDIR@|/etc|g" \
-    "deploy/systemd/$u" >"$stage/$u"
-done
+bash deploy/systemd/render.sh /usr/lib/puma-ilc /usr /etc target/debian-stage
 
 cargo build --release --locked "${target_args[@]}" -p plant -p controller -p bench
 deb=$(cargo deb -p bench --no-build --strip --no-dbgsym "${target_args[@]}" --output target/debian/)
