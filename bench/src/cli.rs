@@ -12,16 +12,25 @@ pub struct TaskArgs {
     /// Trial length in seconds (overrides task.trial-seconds).
     #[arg(long, value_name = "S")]
     pub trial_seconds: Option<f64>,
+    /// Loop rate (Hz): the trial keeps its ticks and the trajectory is
+    /// resampled; the deadline, poll and hybrid lead scale with the period.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<u64>,
 }
 
 impl TaskArgs {
-    /// Sets the flags given into `cfg` (validate it afterwards).
-    pub fn apply(&self, cfg: &mut common::Config) {
+    /// Sets the flags given into `cfg` (validate it afterwards). The rate
+    /// applies last, to the trial the other flags shaped.
+    pub fn apply(&self, cfg: &mut common::Config) -> Result<(), common::ConfigError> {
         if let Some(n) = self.trials {
             cfg.task.trials = n;
         }
         if let Some(s) = self.trial_seconds {
             cfg.task.trial_seconds = s;
         }
+        if let Some(hz) = self.rate {
+            *cfg = cfg.resampled_to_rate(hz)?;
+        }
+        Ok(())
     }
 }

@@ -11,6 +11,7 @@ use crate::cli::ConfigArgs;
 use anyhow::Context;
 use common::clock::{self, Wake};
 use common::deadline::DeadlineTimer;
+use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use common::protocol::{self, StateKind};
 use common::rt::{self, RtReport, RtRequest};
@@ -45,6 +46,8 @@ pub struct Floor {
     pub tails: WindowTails,
     /// What the OS granted the floor's thread.
     pub rt: RtReport,
+    /// The floor thread's CPU time, switches and system calls over its ticks.
+    pub hygiene: CycleHygiene,
 }
 
 /// Measures the cyclictest-style floor on the calling process: a thread
@@ -53,31 +56,37 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
     let req = RtRequest::from_config(&cfg.rt, true);
     let period = cfg.period_ns();
     let ticks = ((duration_s * 1e9) as u64 / period).max(1);
+    type FloorThread = (LatencyHistogram, WindowedTail, RtReport, CycleHygiene);
     let handle = std::thread::Builder::new().name("floor".into()).spawn(
-        move || -> anyhow::Result<(LatencyHistogram, WindowedTail, RtReport)> {
+        move || -> anyhow::Result<FloorThread> {
             let guard = rt::apply(&req)?;
             let mut h = LatencyHistogram::new();
             let mut tail = WindowedTail::new();
+            let mut meter = HygieneMeter::new(0);
+            meter.at_cycle(0);
             let ticker = clock::Ticker::start(period);
-            for n in 0..ticks {
-                let t = ticker.at(n);
-                if !ticker.sleep_to(n, 0) {
-                    return Ok((h, tail, guard.report.clone()));
+            let mut done = 0;
+            while done < ticks {
+                let t = ticker.at(done);
+                if !ticker.sleep_to(done, 0) {
+                    break;
                 }
                 let now = clock::now_ns();
                 h.record_diff(now, t);
                 tail.record_diff(now, t);
+                done += 1;
             }
-            Ok((h, tail, guard.report.clone()))
+            Ok((h, tail, guard.report.clone(), meter.finish(done)))
         },
     )?;
-    let (h, tail, rt) = handle
+    let (h, tail, rt, hygiene) = handle
         .join()
         .map_err(|_| anyhow::anyhow!("floor thread panicked"))??;
     Ok(Floor {
         hist: StoredHistogram::new(FLOOR_WAKE, &h),
         tails: tail.report(),
         rt,
+        hygiene,
     })
 }
 

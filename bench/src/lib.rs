@@ -27,6 +27,8 @@ pub mod progress;
 pub mod recording;
 pub mod report;
 pub mod run;
+pub mod scale;
+pub mod scale_output;
 pub mod steps;
 pub mod study;
 pub mod trend;

@@ -27,6 +27,8 @@ enum Command {
     Run(bench::run::RunArgs),
     /// Latency testing: the real loop beside the same-session floor, under load, by placement; --matrix sweeps.
     Jitter(bench::jitter::JitterArgs),
+    /// How the cost grows: sweep rate x wait x placement and concurrent loops; headroom per row, plots.
+    Scale(bench::scale::ScaleArgs),
     /// Compare two report.json files; non-zero exit past a tolerance.
     Compare(bench::compare::CompareArgs),
     /// The CI jitter gate: a short run judged against a committed baseline and the same-run floor.
@@ -92,6 +94,7 @@ fn main() -> ExitCode {
     match &cli.command {
         Command::Run(a) => exit_for(bench::run::run(a)),
         Command::Jitter(a) => exit_for(bench::jitter::run(a)),
+        Command::Scale(a) => exit_for(bench::scale::run(a)),
         Command::Compare(a) => exit_for(bench::compare::run(a)),
         // 0 pass, 1 regression, 2 anything that kept the gate from judging.
         Command::Ci(a) => match bench::ci::run(a) {

@@ -27,7 +27,7 @@ pub struct OfflineArgs {
 /// Runs `bench offline`.
 pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let mut cfg = args.config.load(&[])?;
-    args.task.apply(&mut cfg);
+    args.task.apply(&mut cfg)?;
     cfg.validate()?;
     if cfg.task.trials == 0 {
         anyhow::bail!(

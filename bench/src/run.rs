@@ -792,7 +792,7 @@ pub fn counts_summary(r: &RunReport) -> String {
 /// Runs `bench run`; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     let mut cfg = args.config.load(&[])?;
-    args.task.apply(&mut cfg);
+    args.task.apply(&mut cfg)?;
     if let Some(w) = args.wait {
         cfg.controller.wait = w;
     }

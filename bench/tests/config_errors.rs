@@ -149,3 +149,25 @@ fn a_valid_short_run_exits_zero_and_writes_its_files() {
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
 }
+
+#[test]
+fn a_rate_with_no_whole_period_is_refused_before_anything_runs() {
+    let dir = std::env::temp_dir().join(format!("bench-rate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.to_str().unwrap();
+    for args in [
+        vec!["offline", "--no-plots", "--rate", "3000", "--out", out],
+        vec!["scale", "--rates", "1000,3000", "--out", out],
+    ] {
+        let (code, err) = bench(&args);
+        assert_eq!(code, 2, "{args:?} should exit 2, stderr: {err}");
+        for n in ["rate", "3000 Hz", "must divide 1 000 000"] {
+            assert!(err.contains(n), "{args:?}: stderr lacks {n:?}: {err}");
+        }
+        assert!(
+            !dir.exists(),
+            "{args:?} wrote {} before refusing",
+            dir.display()
+        );
+    }
+}

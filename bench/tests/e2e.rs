@@ -415,3 +415,125 @@ fn sigint_to_the_controller_is_reported_by_the_plant() {
         "no iceoryx2 node left"
     );
 }
+
+/// `bench scale` runs the real loop at each rate and side by side; its
+/// figures are the fold of the loops' own reports, each trial keeps its
+/// 3000 ticks, and the offline check's discrete law moves with the period.
+#[test]
+fn scale_sweeps_rates_and_loops_with_true_counts() {
+    use bench::scale::{cell_figures, verdicts, ScaleReport, Sweep};
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tmp("scale");
+    let out = bench()
+        .args(["scale", "--rates", "1000,4000", "--waits", "event"])
+        .args(["--placements", "split", "--loops", "2", "--trials", "1"])
+        .args(["--offline-trials", "3", "--floor-seconds", "0.5"])
+        .args(["--out", dir.to_str().unwrap()])
+        .args(["--set", &format!("services.prefix={}", prefix("scale"))])
+        .output()
+        .expect("bench scale starts");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let text = std::fs::read_to_string(dir.join("report.json")).expect("report.json");
+    let r: ScaleReport = serde_json::from_str(&text).expect("a scale report");
+    let sweeps: Vec<(Sweep, u64, u32)> = r
+        .cells
+        .iter()
+        .map(|c| (c.sweep, c.rate_hz, c.loops))
+        .collect();
+    assert_eq!(
+        sweeps,
+        [
+            (Sweep::Rate, 1000, 1),
+            (Sweep::Rate, 4000, 1),
+            (Sweep::Loops, 1000, 2)
+        ]
+    );
+    for c in &r.cells {
+        assert_eq!(c.period_us, 1_000_000 / c.rate_hz);
+        assert_eq!(
+            c.deadline_us, c.period_us,
+            "the default deadline is the period"
+        );
+        assert_eq!(
+            c.figures.ticks,
+            3000 * c.loops as u64,
+            "{}: 3000 ticks a trial",
+            c.rate_hz
+        );
+        assert!(c.figures.replay_identical, "{c:?}");
+        let floor = c.floor.expect("each cell measures its floor");
+        assert_eq!(
+            floor.ticks,
+            c.rate_hz / 2,
+            "0.5 s of ticks at the cell's rate"
+        );
+        assert!(floor.cpu.total_ns() > 0.0, "{floor:?}");
+        assert_eq!(c.seats.len(), c.loops as usize);
+        let runs: Vec<bench::run::RunReport> = c
+            .seats
+            .iter()
+            .map(|s| {
+                let t = std::fs::read_to_string(dir.join(&s.dir).join("report.json")).unwrap();
+                serde_json::from_str(&t).unwrap()
+            })
+            .collect();
+        assert_eq!(
+            cell_figures(&runs),
+            c.figures,
+            "the cell is the fold of its loops"
+        );
+        for (run, seat) in runs.iter().zip(&c.seats) {
+            assert_eq!(run.config.services.prefix, seat.prefix);
+            assert_eq!(run.config.ticks_per_trial(), 3000);
+            let h = &run.plant.as_ref().unwrap().hygiene.counts;
+            let cpu_ns = h.user_cpu_ns + h.system_cpu_ns;
+            // The plant integrates every tick: it burns CPU, and one thread
+            // cannot burn more than the wall time its run took.
+            assert!(
+                cpu_ns > 0 && (cpu_ns as f64) < run.wall_s * 1e9,
+                "{h:?} in {} s",
+                run.wall_s
+            );
+        }
+        match c.figures.plant_syscalls_per_tick {
+            Some(n) => assert!(n >= 1.0, "the plant sleeps every tick: {n}"),
+            None => {
+                eprintln!("NOTE: SKIPPED the system-call count (no tracepoint counter)");
+                assert!(
+                    std::env::var_os("CI").is_none(),
+                    "CI runs as root with tracefs"
+                );
+            }
+        }
+    }
+    let loops = &r.cells[2];
+    assert_ne!(loops.seats[0].prefix, loops.seats[1].prefix);
+    assert_eq!(r.verdicts, verdicts(&r.cells));
+    assert_eq!(r.verdicts.len(), 2);
+    let rates: Vec<u64> = r.offline.iter().map(|o| o.rate_hz).collect();
+    assert_eq!(rates, [1000, 4000]);
+    assert!(r.offline.iter().all(|o| o.trials == 3));
+    // The discrete law moves with T: the paper gain at Nyquist is 1 + 2T
+    // to first order (1.002 at 1 kHz, 1.0005 at 4 kHz).
+    assert!(
+        (r.offline[0].paper_at_nyquist - 1.002).abs() < 1e-6,
+        "{:?}",
+        r.offline[0]
+    );
+    assert!(
+        (r.offline[1].paper_at_nyquist - 1.0005).abs() < 1e-6,
+        "{:?}",
+        r.offline[1]
+    );
+    let md = std::fs::read_to_string(dir.join("scale.md")).unwrap();
+    assert!(
+        md.contains("## Rate sweep") && md.contains("## Loop sweep"),
+        "{md}"
+    );
+    assert!(md.contains("## Learning offline"), "{md}");
+    for png in ["scale_rate.png", "scale_loops.png"] {
+        let b = std::fs::read(dir.join(png)).unwrap();
+        assert_eq!(&b[..4], b"\x89PNG", "{png}");
+    }
+}

@@ -563,6 +563,38 @@ impl Config {
         self.task.period_us * 1000
     }
 
+    /// This configuration run at `rate_hz` instead of its own rate: the
+    /// trial keeps its number of ticks and the trajectory stays the same
+    /// function of time, sampled on the new grid (resampled, not stretched),
+    /// so a trial lasts ticks × the new period. Every time that is a share
+    /// of the period scales with it: the deadline, the plant's poll and the
+    /// hybrid wait's lead (capped at half the period). Counts of ticks
+    /// (fallback, peer loss) stay counts. The error names the rate and the
+    /// rule; the result is validated.
+    pub fn resampled_to_rate(&self, rate_hz: u64) -> Result<Config, ConfigError> {
+        let bad = |rule: &str| ConfigError::Invalid {
+            key: "rate".into(),
+            value: format!("{rate_hz} Hz"),
+            rule: rule.into(),
+        };
+        if rate_hz == 0 || rate_hz > 1_000_000 || 1_000_000 % rate_hz != 0 {
+            return Err(bad(
+                "must divide 1 000 000 (a whole period in microseconds), e.g. 1000, 2000, 4000 or 8000",
+            ));
+        }
+        let ticks = self.ticks_per_trial() as u64;
+        let (old, new) = (self.task.period_us, 1_000_000 / rate_hz);
+        let share = |us: u64| ((us as u128 * new as u128) / old as u128) as u64;
+        let mut cfg = self.clone();
+        cfg.task.period_us = new;
+        cfg.task.trial_seconds = (ticks * new) as f64 / 1e6;
+        cfg.plant.deadline_us = share(self.plant.deadline_us).max(1);
+        cfg.plant.poll_us = share(self.plant.poll_us).min(cfg.plant.deadline_us - 1);
+        cfg.controller.hybrid_early_us = self.controller.hybrid_early_us.min(new / 2);
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// How long the plant polls for the torque before it blocks (ns):
     /// `plant.poll-us`, but only when plant and controller are pinned to
     /// different cores. On a shared core the plant, at the higher priority,
@@ -1054,6 +1086,52 @@ mod tests {
     fn err(overrides: &[&str]) -> String {
         let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
         Config::load(None, &o).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_resampled_config_keeps_its_ticks_and_scales_its_times() {
+        let base = Config::default();
+        assert_eq!(base.resampled_to_rate(1000).unwrap(), base);
+        for (rate, period, deadline, poll, early) in [
+            (2000, 500, 500, 50, 150),
+            (4000, 250, 250, 25, 125),
+            (8000, 125, 125, 12, 62),
+        ] {
+            let cfg = base.resampled_to_rate(rate).unwrap();
+            assert_eq!(cfg.ticks_per_trial(), 3000, "{rate} Hz");
+            assert_eq!(cfg.task.period_us, period);
+            assert_eq!(cfg.plant.deadline_us, deadline);
+            assert_eq!(cfg.plant.poll_us, poll);
+            assert_eq!(cfg.controller.hybrid_early_us, early);
+            assert_eq!(cfg.task.trial_seconds, 3000.0 * period as f64 / 1e6);
+            // The same q_d(t), on the finer grid: tick n lands at n T.
+            assert_eq!(cfg.trajectory, base.trajectory);
+            assert_eq!(
+                (cfg.task.trials, cfg.model.substeps),
+                (base.task.trials, 10)
+            );
+        }
+        let mut short = base.clone();
+        short.plant.deadline_us = 600;
+        assert_eq!(
+            short.resampled_to_rate(4000).unwrap().plant.deadline_us,
+            150
+        );
+    }
+
+    #[test]
+    fn a_rate_that_gives_no_whole_period_is_refused_by_name() {
+        for rate in [0, 3000, 7000, 2_000_000] {
+            let e = Config::default()
+                .resampled_to_rate(rate)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("rate") && e.contains(&format!("{rate} Hz")),
+                "{e}"
+            );
+            assert!(e.contains("must divide 1 000 000"), "{e}");
+        }
     }
 
     #[test]

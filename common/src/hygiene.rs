@@ -8,7 +8,7 @@
 //!
 //! Sources, all read by the thread itself:
 //! - `getrusage(RUSAGE_THREAD)`: minor and major faults, voluntary and
-//!   involuntary context switches;
+//!   involuntary context switches, user and system CPU time;
 //! - `/proc/thread-self/io`: `syscr` and `syscw`, the read- and write-family
 //!   system calls (task I/O accounting, free: the kernel counts them anyway);
 //! - a `perf_event_open` counter on the `raw_syscalls:sys_enter` tracepoint,
@@ -59,6 +59,12 @@ pub struct ThreadCounters {
     pub voluntary_switches: u64,
     /// Involuntary context switches (the thread was preempted).
     pub involuntary_switches: u64,
+    /// CPU time the thread spent in user mode (ns).
+    #[serde(default)]
+    pub user_cpu_ns: u64,
+    /// CPU time the thread spent in the kernel on its behalf (ns).
+    #[serde(default)]
+    pub system_cpu_ns: u64,
     /// Read-family system calls (`syscr`), when task I/O accounting exists.
     pub read_syscalls: Option<u64>,
     /// Write-family system calls (`syscw`), when task I/O accounting exists.
@@ -166,6 +172,8 @@ impl HygieneMeter {
                 major_faults: b.major_faults - a.major_faults,
                 voluntary_switches: b.voluntary_switches - a.voluntary_switches,
                 involuntary_switches: b.involuntary_switches - a.involuntary_switches,
+                user_cpu_ns: b.user_cpu_ns.saturating_sub(a.user_cpu_ns),
+                system_cpu_ns: b.system_cpu_ns.saturating_sub(a.system_cpu_ns),
                 read_syscalls: delta(a.read_syscalls, b.read_syscalls, reads_added),
                 write_syscalls: delta(a.write_syscalls, b.write_syscalls, 0),
                 syscalls: delta(a.syscalls, b.syscalls, SNAPSHOT_SYSCALLS),
@@ -185,6 +193,8 @@ impl HygieneMeter {
             major_faults: ru.ru_majflt as u64,
             voluntary_switches: ru.ru_nvcsw as u64,
             involuntary_switches: ru.ru_nivcsw as u64,
+            user_cpu_ns: timeval_ns(ru.ru_utime),
+            system_cpu_ns: timeval_ns(ru.ru_stime),
             read_syscalls,
             write_syscalls,
             syscalls,
@@ -199,6 +209,13 @@ fn thread_rusage() -> libc::rusage {
         libc::getrusage(libc::RUSAGE_THREAD, &mut ru);
         ru
     }
+}
+
+/// A `timeval` of `getrusage` in nanoseconds (negative fields read as 0).
+fn timeval_ns(t: libc::timeval) -> u64 {
+    let s = u64::try_from(t.tv_sec).unwrap_or(0);
+    let us = u64::try_from(t.tv_usec).unwrap_or(0);
+    s * 1_000_000_000 + us * 1000
 }
 
 /// `syscr` and `syscw` from an open `/proc/thread-self/io`, into a stack buffer.
@@ -362,6 +379,47 @@ mod tests {
                 assert_eq!(h.counts.syscalls, None);
             }
         }
+    }
+
+    #[test]
+    fn counts_the_cpu_time_the_thread_burnt_and_not_the_time_it_slept() {
+        let h = std::thread::spawn(|| {
+            let mut m = HygieneMeter::new(0);
+            m.at_cycle(0);
+            // Sleep 50 ms (no CPU), then burn at least 20 ms of this thread's CPU time.
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            let burnt_from = thread_cpu_ns();
+            let mut x = 0u64;
+            // Arithmetic in user mode, the clock (a system call) read rarely.
+            while thread_cpu_ns() - burnt_from < 20_000_000 {
+                for _ in 0..100_000 {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            }
+            (m.finish(1), thread_cpu_ns() - burnt_from)
+        });
+        let (h, burnt) = h.join().unwrap();
+        let (user, system) = (h.counts.user_cpu_ns, h.counts.system_cpu_ns);
+        let counted = user + system;
+        // getrusage splits the thread's exact runtime between user and
+        // system in the ratio of its tick samples: the sum is at least what
+        // was burnt less one 10 ms tick, far below the 50 ms slept on top of
+        // it, and almost all of it is user time.
+        let seen = format!("user {user} ns, system {system} ns, {burnt} ns burnt");
+        assert!(counted + 10_000_000 >= burnt, "{seen}");
+        assert!(counted < burnt + 40_000_000, "{seen}");
+        assert!(user > system, "{seen}");
+    }
+
+    /// CLOCK_THREAD_CPUTIME_ID of the calling thread (ns).
+    fn thread_cpu_ns() -> u64 {
+        let mut t = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime fills a timespec this function owns.
+        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+        t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
     }
 
     #[test]

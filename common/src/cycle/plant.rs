@@ -51,6 +51,22 @@ impl MissCauses {
             + self.unanswered
             + self.rejected_torque
     }
+
+    /// Misses the controller or the transport caused: every cause but the
+    /// plant's own late wake (on a VM, a stall of the plant's vCPU).
+    pub fn beyond_the_plant(&self) -> u64 {
+        self.total() - self.plant_woke_late
+    }
+
+    /// Adds another ledger's counts to this one (several loops, one figure).
+    pub fn add(&mut self, other: &MissCauses) {
+        self.plant_woke_late += other.plant_woke_late;
+        self.controller_woke_late += other.controller_woke_late;
+        self.controller_computed_late += other.controller_computed_late;
+        self.delivery_late += other.delivery_late;
+        self.unanswered += other.unanswered;
+        self.rejected_torque += other.rejected_torque;
+    }
 }
 
 /// How the plant's run ended.
@@ -626,6 +642,23 @@ mod tests {
 
     const TICKS: u32 = 3;
     const QD: [f64; 3] = [1.0, -2.0, 0.5];
+
+    #[test]
+    fn ledgers_add_cause_by_cause_and_set_the_plants_own_wakes_apart() {
+        let one = MissCauses {
+            plant_woke_late: 1,
+            controller_woke_late: 2,
+            controller_computed_late: 3,
+            delivery_late: 4,
+            unanswered: 5,
+            rejected_torque: 6,
+        };
+        let mut sum = one;
+        sum.add(&one);
+        assert_eq!(sum.total(), 42);
+        assert_eq!(sum.beyond_the_plant(), 40);
+        assert_eq!((sum.plant_woke_late, sum.rejected_torque), (2, 12));
+    }
 
     /// Trials of 3 ticks, 2 trials, lost after 2 misses, hold-last for one
     /// miss then the brake (gain 10), a hold given up after 4 ticks.
