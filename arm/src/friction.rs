@@ -1,6 +1,6 @@
-//! The revised Coulomb + viscous friction of spec §1 (the disturbance d_r).
+//! The revised Coulomb + viscous friction of docs/model.md ("The plant"; the disturbance d_r).
 
-use common::config::ModelConfig;
+use crate::params::ModelConfig;
 use nalgebra::Vector3;
 
 /// (q' / v_s)² past which the stiction term exp(−(q'/v_s)²) is negligible.

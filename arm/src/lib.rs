@@ -10,7 +10,9 @@
 
 pub mod friction;
 pub mod model;
+pub mod params;
 pub mod sim;
 
 pub use friction::Friction;
-pub use sim::{ArmDynamics, ArmState, Plant, PlantError};
+pub use params::ModelConfig;
+pub use sim::{Arm, ArmDynamics, ArmError, ArmState};

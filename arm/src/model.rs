@@ -1,4 +1,4 @@
-//! Rigid-body model of the first three joints of a PUMA 560 (spec §1):
+//! Rigid-body model of the first three joints of a PUMA 560 (docs/model.md, "The plant"):
 //! inertia M(q), its partial derivatives, the Christoffel-symbol Coriolis
 //! matrix C(q, q') and gravity G(q). Nothing depends on q1.
 //!

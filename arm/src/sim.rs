@@ -1,16 +1,15 @@
 //! The simulated arm: state, forward dynamics and the RK4 integrator of
-//! spec §5 (classical RK4, sub-steps, torque held over the period, friction
-//! evaluated at each stage's velocity).
+//! docs/model.md, "The discrete scheme" (classical RK4, sub-steps, torque
+//! held over the period, friction evaluated at each stage's velocity).
 
 use crate::friction::Friction;
 use crate::model::{coriolis_torque, gravity, mass_matrix, solve_spd3, Trig};
-use common::config::ModelConfig;
-use common::DesiredSample;
+use crate::params::ModelConfig;
 use nalgebra::Vector3;
 
-/// Why the plant refused to integrate.
+/// Why the arm refused to integrate a step.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum PlantError {
+pub enum ArmError {
     /// M(q) failed its Cholesky factorisation (should never happen for this arm).
     #[error("inertia matrix is not positive definite at q = {q:?}")]
     MassMatrixNotPositiveDefinite {
@@ -68,11 +67,7 @@ impl ArmDynamics {
 
     /// q'' = M⁻¹ (tau − C q' − G − d_r(q', tau)).
     #[inline]
-    pub fn acceleration(
-        &self,
-        s: &ArmState,
-        tau: &Vector3<f64>,
-    ) -> Result<Vector3<f64>, PlantError> {
+    pub fn acceleration(&self, s: &ArmState, tau: &Vector3<f64>) -> Result<Vector3<f64>, ArmError> {
         self.acceleration_at(&Trig::new(&s.q), s, tau)
     }
 
@@ -85,9 +80,9 @@ impl ArmDynamics {
         t: &Trig,
         s: &ArmState,
         tau: &Vector3<f64>,
-    ) -> Result<Vector3<f64>, PlantError> {
+    ) -> Result<Vector3<f64>, ArmError> {
         if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
-            return Err(PlantError::NonFiniteState {
+            return Err(ArmError::NonFiniteState {
                 q: s.q.into(),
                 qd: s.qd.into(),
             });
@@ -97,19 +92,14 @@ impl ArmDynamics {
             rhs -= gravity(t);
         }
         solve_spd3(&mass_matrix(t), &rhs)
-            .ok_or(PlantError::MassMatrixNotPositiveDefinite { q: s.q.into() })
+            .ok_or(ArmError::MassMatrixNotPositiveDefinite { q: s.q.into() })
     }
 
     /// One classical RK4 step of length `h` with the torque held. The
     /// trigonometry is evaluated once, at the step's start; each later
     /// stage rotates it by its small offset ([`Trig::rotated`]).
     #[inline]
-    pub fn rk4_step(
-        &self,
-        s: &ArmState,
-        tau: &Vector3<f64>,
-        h: f64,
-    ) -> Result<ArmState, PlantError> {
+    pub fn rk4_step(&self, s: &ArmState, tau: &Vector3<f64>, h: f64) -> Result<ArmState, ArmError> {
         let t1 = Trig::new(&s.q);
         let stage = |dq: Vector3<f64>, dqd: Vector3<f64>| {
             let st = ArmState {
@@ -136,23 +126,23 @@ impl ArmDynamics {
     }
 }
 
-/// The plant: the arm's state advanced one control period at a time.
+/// The simulated arm: its state advanced one control period at a time.
 #[derive(Debug, Clone)]
-pub struct Plant {
+pub struct Arm {
     dynamics: ArmDynamics,
     substeps: u32,
     state: ArmState,
 }
 
-impl Plant {
-    /// A plant at rest at q = 0 (call [`Plant::reset`] before use).
+impl Arm {
+    /// An arm at rest at q = 0 (call [`Arm::reset`] before use).
     pub fn new(cfg: &ModelConfig) -> Self {
         Self::with_dynamics(ArmDynamics::new(cfg), cfg.substeps)
     }
 
-    /// A plant with explicit dynamics and sub-step count.
+    /// An arm with explicit dynamics and sub-step count.
     pub fn with_dynamics(dynamics: ArmDynamics, substeps: u32) -> Self {
-        Plant {
+        Arm {
             dynamics,
             substeps: substeps.max(1),
             state: ArmState {
@@ -163,10 +153,10 @@ impl Plant {
     }
 
     /// The resetting condition: put the arm exactly on the desired trajectory.
-    pub fn reset(&mut self, start: &DesiredSample) {
+    pub fn reset(&mut self, q: [f64; 3], qd: [f64; 3]) {
         self.state = ArmState {
-            q: start.q.into(),
-            qd: start.qd.into(),
+            q: q.into(),
+            qd: qd.into(),
         };
     }
 
@@ -183,9 +173,9 @@ impl Plant {
     /// Advances one control period `period_s` with `tau` held constant.
     /// On error the state is left unchanged.
     #[inline]
-    pub fn step(&mut self, tau: &Vector3<f64>, period_s: f64) -> Result<(), PlantError> {
+    pub fn step(&mut self, tau: &Vector3<f64>, period_s: f64) -> Result<(), ArmError> {
         if !tau.iter().all(|x| x.is_finite()) {
-            return Err(PlantError::NonFiniteTorque { tau: (*tau).into() });
+            return Err(ArmError::NonFiniteTorque { tau: (*tau).into() });
         }
         let h = period_s / self.substeps as f64;
         let mut s = self.state;
@@ -193,7 +183,7 @@ impl Plant {
             s = self.dynamics.rk4_step(&s, tau, h)?;
         }
         if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
-            return Err(PlantError::NonFiniteState {
+            return Err(ArmError::NonFiniteState {
                 q: s.q.into(),
                 qd: s.qd.into(),
             });
@@ -210,7 +200,7 @@ mod tests {
 
     #[test]
     fn unforced_conservative_arm_conserves_kinetic_energy() {
-        let mut p = Plant::with_dynamics(ArmDynamics::conservative(), 1);
+        let mut p = Arm::with_dynamics(ArmDynamics::conservative(), 1);
         p.set_state(ArmState {
             q: Vector3::new(0.2, 1.0, -0.4),
             qd: Vector3::new(1.5, -0.8, 2.0),
@@ -234,7 +224,7 @@ mod tests {
             gravity: false,
             ..ModelConfig::default()
         };
-        let mut p = Plant::new(&cfg);
+        let mut p = Arm::new(&cfg);
         let start = ArmState {
             q: Vector3::new(1.0, 0.5, -0.3),
             qd: Vector3::zeros(),
@@ -253,17 +243,17 @@ mod tests {
 
     #[test]
     fn failed_step_leaves_state_unchanged() {
-        let mut p = Plant::new(&ModelConfig::default());
+        let mut p = Arm::new(&ModelConfig::default());
         let before = ArmState {
             q: Vector3::new(0.0, 1.0, 3.0),
             qd: Vector3::zeros(),
         };
         p.set_state(before);
         let err = p.step(&Vector3::new(f64::NAN, 0.0, 0.0), 1e-3).unwrap_err();
-        assert!(matches!(err, PlantError::NonFiniteTorque { .. }));
+        assert!(matches!(err, ArmError::NonFiniteTorque { .. }));
         // A state that diverges is refused too.
         let err = p.step(&Vector3::new(1e300, 0.0, 0.0), 1e-3).unwrap_err();
-        assert!(matches!(err, PlantError::NonFiniteState { .. }), "{err}");
+        assert!(matches!(err, ArmError::NonFiniteState { .. }), "{err}");
         assert_eq!(*p.state(), before);
     }
 }

@@ -29,7 +29,7 @@ use crate::icount::{self, StepInstructions, StepKind};
 use crate::input::BadInput;
 use crate::jitter::{self, JitterReport, JitterSettings, Placement};
 use crate::load::LoadKind;
-use crate::machine::{Fingerprint, GIT_DESCRIBE};
+use crate::provenance::{Fingerprint, GIT_DESCRIBE};
 use crate::report;
 use anyhow::Context;
 use common::stats::{self, Series};
@@ -289,7 +289,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     };
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
     common::signals::install_stop_handlers()?;
-    if let Err(why) = common::hygiene::ensure_tracefs() {
+    if let Err(why) = common::thread_counters::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
     }
     let counts = count_instructions(args, &dir)?;
@@ -387,7 +387,7 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         config_args: args.config.to_args(&[]),
     };
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
-    if let Err(why) = common::hygiene::ensure_tracefs() {
+    if let Err(why) = common::thread_counters::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
     }
     ab::run(&settings, &dir, &gate_files(args))

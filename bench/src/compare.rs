@@ -98,7 +98,7 @@ pub fn compare(
 
 /// The provenance of a report (`bench run`, `bench offline`, or the run
 /// inside `bench jitter`).
-fn provenance_of(v: &Value) -> Option<crate::machine::Provenance> {
+fn provenance_of(v: &Value) -> Option<crate::provenance::Provenance> {
     let p = v
         .get("provenance")
         .or_else(|| v.pointer("/run/provenance"))?;
@@ -221,7 +221,7 @@ mod tests {
 
     #[test]
     fn reports_from_different_machines_are_flagged() {
-        let p = crate::machine::Provenance::of(
+        let p = crate::provenance::Provenance::of(
             std::path::Path::new("/"),
             &common::Config::default(),
             0,

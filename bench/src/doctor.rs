@@ -4,7 +4,7 @@
 //! Every check reads files under a root path (`/` by default), so tests point
 //! it at fake /proc and /sys trees and every verdict is tested on any machine.
 
-use crate::machine::Preemption;
+use crate::provenance::Preemption;
 use common::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -230,7 +230,7 @@ fn preemption(m: &Machine) -> Vec<Verdict> {
     let root = m.root;
     let version = p.read("proc/version").unwrap_or_default();
     let rt_image = format!("linux-image-rt-{}", m.arch.debian());
-    let preempt = match crate::machine::preemption(root) {
+    let preempt = match crate::provenance::preemption(root) {
         Preemption::Rt => v("kernel preemption", Status::Pass, "PREEMPT_RT", ""),
         Preemption::Full => v(
             "kernel preemption",

@@ -16,7 +16,9 @@
 use anyhow::{Context, Result};
 use common::cli::ConfigArgs;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::protocol::{self, RejectCounts, ReplyKind, RunShape, StateKind, KNOWN_FLAGS};
+use common::protocol::{
+    self, RejectCounts, ReplyKind, ReplyTimes, RunShape, StateKind, StateTimes, KNOWN_FLAGS,
+};
 use common::wire::{JointState, TorqueCommand, FLAG_HOLD, FLAG_READY, FLAG_TRIAL_END};
 use common::wire::{FLAG_SHUTDOWN, FLAG_TRIAL_START};
 use common::Config;
@@ -216,7 +218,7 @@ impl FakePlant {
             }
         };
         let q = [0.1, -0.2, 0.3];
-        self.last = protocol::state(kind, self.seq, [now(); 3], q, [0.0; 3], 0);
+        self.last = protocol::state(kind, self.seq, StateTimes::all(now()), q, [0.0; 3], 0);
         self.last
     }
 
@@ -274,7 +276,7 @@ impl FakePlant {
                 st = protocol::state(
                     StateKind::Hold { after: None },
                     self.seq,
-                    [now(); 3],
+                    StateTimes::all(now()),
                     st.q,
                     st.qd,
                     0,
@@ -310,7 +312,7 @@ fn as_plant(cfg: &Config, f: &mut Session) -> Result<()> {
         shape: cfg.run_shape(),
         seq: 0,
         running: None,
-        last: protocol::state(hold, 0, [now(); 3], [0.0; 3], [0.0; 3], 0),
+        last: protocol::state(hold, 0, StateTimes::all(now()), [0.0; 3], [0.0; 3], 0),
     };
     let period = Duration::from_nanos(cfg.period_ns());
     let mut next = Instant::now();
@@ -355,7 +357,7 @@ fn as_plant(cfg: &Config, f: &mut Session) -> Result<()> {
     let bye = protocol::state(
         StateKind::Shutdown,
         plant.seq,
-        [now(); 3],
+        StateTimes::all(now()),
         [0.0; 3],
         [0.0; 3],
         0,
@@ -409,7 +411,7 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
         }
     }
     let t = now();
-    let bye = protocol::reply(ReplyKind::Shutdown, 0, [0.0; 3], [t, t]);
+    let bye = protocol::reply(ReplyKind::Shutdown, 0, [0.0; 3], ReplyTimes::all(t));
     ipc::send(&ports.torque_pub, &ports.torque_notifier, bye)?;
     s.sent += 1;
     std::thread::sleep(Duration::from_millis(50));
@@ -425,13 +427,13 @@ fn sane_answer(st: &JointState, next_trial: &mut u32) -> TorqueCommand {
                 *next_trial = trial + 1;
             }
             let kind = ReplyKind::Torque { seq: st.seq, trial };
-            protocol::reply(kind, st.seq, [0.0; 3], [t, t])
+            protocol::reply(kind, st.seq, [0.0; 3], ReplyTimes::all(t))
         }
         _ => protocol::reply(
             ReplyKind::Ready { trial: *next_trial },
             st.seq,
             [0.0; 3],
-            [t, t],
+            ReplyTimes::all(t),
         ),
     }
 }
@@ -449,7 +451,7 @@ fn wrong_answer(
         seq: st.seq,
         trial: st.trial,
     };
-    let mut r = protocol::reply(torque, st.seq, [0.0; 3], [t, t]);
+    let mut r = protocol::reply(torque, st.seq, [0.0; 3], ReplyTimes::all(t));
     let holding = st.flags & FLAG_HOLD != 0;
     match rng.below(8) {
         0 => {
@@ -494,7 +496,7 @@ fn wrong_answer(
                     },
                     st.seq,
                     [0.0; 3],
-                    [t, t],
+                    ReplyTimes::all(t),
                 );
             }
             s.wrong_but_well_formed += 1;

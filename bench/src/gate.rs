@@ -7,18 +7,18 @@
 //!   step (valgrind), allocations, page faults, context switches and
 //!   system calls per real-time cycle;
 //! - **timing**, gated only on the baseline's machine (see
-//!   [`crate::machine::Fingerprint`]): compute percentiles against the
+//!   [`crate::provenance::Fingerprint`]): compute percentiles against the
 //!   baseline, latency as ratios to floors measured in the same run;
 //! - **the run itself**: it completed and equals its offline replay.
 
 use crate::icount::StepInstructions;
 use crate::jitter::{JitterReport, Placement};
-use crate::machine::Fingerprint;
+use crate::provenance::Fingerprint;
 use crate::run::RunReport;
 use common::alloc_count::CycleAllocations;
 use common::config::WaitStrategy;
-use common::hygiene::{CycleHygiene, SyscallCounter};
 use common::stats::{self, Series};
+use common::thread_counters::{CycleHygiene, SyscallCounter};
 use serde::{Deserialize, Serialize};
 
 /// A compute-time figure in the baseline.

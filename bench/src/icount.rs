@@ -18,7 +18,7 @@
 //! matching version, which a fresh clone does not have.
 
 use anyhow::Context;
-use arm::Plant;
+use arm::Arm;
 use controller::DoIlc;
 use nalgebra::Vector3;
 use std::path::Path;
@@ -188,11 +188,13 @@ pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Re
         p => (100 / u64::from(p)).max(1),
     };
     let (mut shadow_law, mut shadow_plant) = (law.clone(), plant.clone());
-    plant.reset(&traj.at(0.0));
+    let start = traj.at(0.0);
+    plant.reset(start.q, start.qd);
     for i in 0..ticks + steps {
         let n = (i % ticks) as usize;
         if n == 0 {
-            plant.reset(&traj.at(0.0));
+            let start = traj.at(0.0);
+            plant.reset(start.q, start.qd);
         }
         let counted = i >= ticks;
         let extra = counted && every > 0 && (i - ticks).is_multiple_of(every);
@@ -238,11 +240,11 @@ fn icount_controller_step(
 /// Counted by callgrind: one plant step (and the shadow's, under the fault).
 #[inline(never)]
 fn icount_plant_step(
-    plant: &mut Plant,
-    shadow: Option<&mut Plant>,
+    plant: &mut Arm,
+    shadow: Option<&mut Arm>,
     tau: &Vector3<f64>,
     period: f64,
-) -> Result<(), arm::PlantError> {
+) -> Result<(), arm::ArmError> {
     if let Some(s) = shadow {
         *s = plant.clone();
         std::hint::black_box(s.step(tau, period))?;

@@ -4,7 +4,7 @@
 
 use crate::cli::ConfigArgs;
 use crate::cyclictest;
-use crate::floor::{self, FLOOR_WAKE};
+use crate::floors::{self, FLOOR_WAKE};
 use crate::load::{LoadKind, LoadReport, RunningLoad};
 use crate::report;
 use crate::run::{self, RunReport};
@@ -306,9 +306,9 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
         }
     };
     say(&format!("floor (before): {:.0} s", s.floor_s));
-    let before = floor::measure_floor(&cfg, s.floor_s)?;
+    let before = floors::measure_floor(&cfg, s.floor_s)?;
     say(&format!("ping-pong: {:.0} s", s.floor_s));
-    let pingpong = floor::measure_pingpong(&cfg, &cfg_args, s.floor_s)?;
+    let pingpong = floors::measure_pingpong(&cfg, &cfg_args, s.floor_s)?;
     say(&format!("minimal ping-pong: {:.0} s", s.floor_s));
     let minimal = crate::minimal::measure_minimal(
         &cfg,
@@ -346,7 +346,7 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
         &s.extras,
     )?;
     say(&format!("floor (after): {:.0} s", s.floor_s));
-    let after = floor::measure_floor(&cfg, s.floor_s)?;
+    let after = floors::measure_floor(&cfg, s.floor_s)?;
     let load = load.stop();
     let (floor_before, floor_after) = (before.hist, after.hist);
     let mut floor_tails = before.tails;

@@ -56,12 +56,12 @@ enum Command {
     /// p50/p99 and the deterministic counters of a set of reports, per commit, as a table and a PNG.
     Trend(bench::trend::TrendArgs),
     /// The platform's floor: a cyclictest-style absolute-sleep loop, like the plant's but with no IPC.
-    Floor(bench::floor::FloorArgs),
+    Floor(bench::floors::FloorArgs),
     /// The transport's floor: a bare iceoryx2 publish+notify ping-pong between two processes.
-    Pingpong(bench::floor::PingPongArgs),
+    Pingpong(bench::floors::PingPongArgs),
     /// The ping-pong's peer process (started by `bench pingpong`).
     #[command(hide = true)]
-    PingpongPeer(bench::floor::PeerArgs),
+    PingpongPeer(bench::floors::PeerArgs),
     /// One side of an A/B gate round (started by `bench ci --against`).
     #[command(hide = true)]
     GateSide(bench::ab::side::GateSideArgs),
@@ -115,11 +115,11 @@ fn main() -> ExitCode {
         Command::Icount(a) => exit_for(bench::icount::run(a)),
         Command::GateStats(a) => exit_for(bench::gate_stats::run(a)),
         Command::Trend(a) => exit_for(bench::trend::run(a)),
-        Command::Floor(a) => exit_for(bench::floor::run_floor(a).map(|_| 0)),
-        Command::Pingpong(a) => exit_for(bench::floor::run_pingpong(a).map(|_| 0)),
+        Command::Floor(a) => exit_for(bench::floors::run_floor(a).map(|_| 0)),
+        Command::Pingpong(a) => exit_for(bench::floors::run_pingpong(a).map(|_| 0)),
         Command::GateSide(a) => exit_for(bench::ab::side::run(a)),
         Command::FuzzPeer(a) => exit_for(bench::fuzz_peer::run(a)),
-        Command::PingpongPeer(a) => exit_for(bench::floor::run_peer(a).map(|_| 0)),
+        Command::PingpongPeer(a) => exit_for(bench::floors::run_peer(a).map(|_| 0)),
         Command::PingpongMinimalPeer(a) => exit_for(bench::minimal::run_minimal_peer(a).map(|_| 0)),
     }
 }

@@ -65,8 +65,8 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let rep = OfflineReport {
         command: "offline".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        build: crate::machine::GIT_DESCRIBE.into(),
-        provenance: Some(crate::machine::Provenance::of(
+        build: crate::provenance::GIT_DESCRIBE.into(),
+        provenance: Some(crate::provenance::Provenance::of(
             std::path::Path::new("/"),
             &cfg,
             std::time::SystemTime::now()

@@ -176,7 +176,7 @@ impl McapSink {
         let file = BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?);
         let mut writer = mcap::WriteOptions::new()
             .profile("")
-            .library(format!("puma-ilc-rt {}", crate::machine::GIT_DESCRIBE))
+            .library(format!("puma-ilc-rt {}", crate::provenance::GIT_DESCRIBE))
             .compression(Some(mcap::Compression::Zstd))
             .create(file)
             .map_err(mcap_err)?;
@@ -203,7 +203,7 @@ impl McapSink {
             metadata: BTreeMap::from([
                 (
                     "build".to_string(),
-                    crate::machine::GIT_DESCRIBE.to_string(),
+                    crate::provenance::GIT_DESCRIBE.to_string(),
                 ),
                 ("period_us".to_string(), cfg.task.period_us.to_string()),
                 (

@@ -63,7 +63,7 @@ pub struct OfflineReport {
     pub timings: OfflineTimings,
     /// Where, on what and by what it was measured.
     #[serde(default)]
-    pub provenance: Option<crate::machine::Provenance>,
+    pub provenance: Option<crate::provenance::Provenance>,
 }
 
 /// Creates (if needed) and checks an output folder before any work starts,

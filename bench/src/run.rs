@@ -97,7 +97,7 @@ pub struct RunReport {
     pub replay: Option<ReplayCheck>,
     /// Where, on what and by what it was measured.
     #[serde(default)]
-    pub provenance: Option<crate::machine::Provenance>,
+    pub provenance: Option<crate::provenance::Provenance>,
     /// What `--break-us` traced.
     #[serde(default)]
     pub trace: Option<crate::breaktrace::TraceOutcome>,
@@ -111,7 +111,7 @@ fn started_unix_ms(ago: std::time::Duration) -> u64 {
         .map_or(0, |d| d.as_millis() as u64)
 }
 
-/// Result of replaying a run offline with the same faults (design §3: the
+/// Result of replaying a run offline with the same faults (docs/design.md, "The cycle": the
 /// trajectory depends only on the samples, never on when they arrived).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ReplayCheck {
@@ -587,7 +587,7 @@ fn collect_loop(
     let mut report = RunReport {
         command: "run".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        build: crate::machine::GIT_DESCRIBE.into(),
+        build: crate::provenance::GIT_DESCRIBE.into(),
         started_unix_ms: started,
         config: cfg.clone(),
         exit_codes,
@@ -599,7 +599,7 @@ fn collect_loop(
         load: None,
         replay: None,
         trace: None,
-        provenance: Some(crate::machine::Provenance::of(
+        provenance: Some(crate::provenance::Provenance::of(
             Path::new("/"),
             cfg,
             started / 1000,

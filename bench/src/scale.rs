@@ -14,8 +14,8 @@ use crate::run::{self, RunReport};
 use anyhow::Context;
 use common::config::{LearningMode, WaitStrategy};
 use common::cycle::plant::MissCauses;
-use common::hygiene::CycleHygiene;
 use common::stats::{LatencyHistogram, Series};
+use common::thread_counters::CycleHygiene;
 use common::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -117,7 +117,7 @@ pub struct FloorFigures {
 
 impl FloorFigures {
     /// The figures of a floor measured with `cfg`.
-    pub fn of(f: &crate::floor::Floor, cfg: &Config) -> anyhow::Result<Self> {
+    pub fn of(f: &crate::floors::Floor, cfg: &Config) -> anyhow::Result<Self> {
         let h = f.hist.decode().map_err(anyhow::Error::msg)?;
         let mut cpu = ThreadTotals::default();
         cpu.add(&f.hygiene);
@@ -491,7 +491,7 @@ pub struct ScaleReport {
     /// Build (git describe).
     pub build: String,
     /// Machine and kernel.
-    pub provenance: Option<crate::machine::Provenance>,
+    pub provenance: Option<crate::provenance::Provenance>,
     /// The configuration every cell was resampled from.
     pub config: Config,
     /// Every cell, rate sweep first.
@@ -613,7 +613,7 @@ pub fn run_cell(
         .map(|k| loop_config(base, p, k, trials))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let floor = if floor_s > 0.0 {
-        let f = crate::floor::measure_floor(&cfgs[0], floor_s)?;
+        let f = crate::floors::measure_floor(&cfgs[0], floor_s)?;
         Some(FloorFigures::of(&f, &cfgs[0])?)
     } else {
         None
@@ -740,8 +740,8 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
     let rep = ScaleReport {
         command: "scale".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        build: crate::machine::GIT_DESCRIBE.into(),
-        provenance: Some(crate::machine::Provenance::of(
+        build: crate::provenance::GIT_DESCRIBE.into(),
+        provenance: Some(crate::provenance::Provenance::of(
             Path::new("/"),
             &base,
             started,

@@ -1,6 +1,6 @@
 //! `bench steps`: micro-benchmark of one controller step and one plant step.
 
-use arm::Plant;
+use arm::Arm;
 use common::{Config, Trajectory};
 use controller::DoIlc;
 use hdrhistogram::Histogram;
@@ -42,7 +42,7 @@ pub struct StepRig {
     /// The controller's law.
     pub law: DoIlc,
     /// The plant.
-    pub plant: Plant,
+    pub plant: Arm,
     /// The desired trajectory.
     pub traj: Trajectory,
     /// Ticks per trial.
@@ -57,7 +57,7 @@ impl StepRig {
         let cfg = Config::default();
         StepRig {
             law: DoIlc::new(&cfg),
-            plant: Plant::new(&cfg.model),
+            plant: Arm::new(&cfg.model),
             traj: Trajectory::new(&cfg.trajectory),
             ticks: cfg.ticks_per_trial() as u64,
             period: cfg.period_s(),
@@ -88,7 +88,8 @@ pub fn run(args: &StepsArgs) -> anyhow::Result<(StepFigures, StepFigures)> {
     for i in 0..args.iterations {
         let n = (i % ticks) as usize;
         if n == 0 {
-            plant.reset(&traj.at(0.0));
+            let start = traj.at(0.0);
+            plant.reset(start.q, start.qd);
         }
         let s = *plant.state();
         let (q, qd) = (s.q.into(), s.qd.into());

@@ -102,8 +102,8 @@ fn point_of(run: &RunReport, icount: &[StepInstructions]) -> TrendPoint {
     let nan = f64::NAN;
     let ph = run.plant.as_ref().map(|p| &p.hygiene);
     let ch = run.controller.as_ref().map(|c| &c.hygiene);
-    let rate = |h: Option<&common::hygiene::CycleHygiene>,
-                f: fn(&common::hygiene::CycleHygiene) -> Option<u64>| {
+    let rate = |h: Option<&common::thread_counters::CycleHygiene>,
+                f: fn(&common::thread_counters::CycleHygiene) -> Option<u64>| {
         h.filter(|h| h.cycles > 0)
             .and_then(|h| Some(h.per_cycle(f(h)?)))
             .unwrap_or(nan)

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 /// Where tracefs is mounted (mounted here when it is not and we may).
 pub fn tracefs_root() -> Result<PathBuf, String> {
-    let _ = crate::hygiene::ensure_tracefs();
+    let _ = crate::thread_counters::ensure_tracefs();
     for root in ["/sys/kernel/tracing", "/sys/kernel/debug/tracing"] {
         if Path::new(root).join("trace_marker").exists() {
             return Ok(PathBuf::from(root));

@@ -2,9 +2,7 @@
 //! cleanup), the four services and their ports, and the loop contract that
 //! both peers must agree on before the clock starts.
 
-use crate::wire::{
-    JointState, ServiceNames, TelemetrySnapshot, TorqueCommand, WIRE_LAYOUT_VERSION,
-};
+use crate::wire::{JointState, TelemetrySnapshot, TorqueCommand, WIRE_LAYOUT_VERSION};
 use crate::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -22,6 +20,35 @@ use std::time::{Duration, Instant};
 
 /// The iceoryx2 service type used everywhere (inter-process, shared memory).
 pub type Svc = ipc::Service;
+
+/// The names of the iceoryx2 services of one loop, derived from the prefix.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceNames {
+    /// Publish-subscribe: plant → controller, `JointState`.
+    pub state: String,
+    /// Event: plant notifies a new state.
+    pub state_event: String,
+    /// Publish-subscribe: controller → plant, `TorqueCommand`.
+    pub torque: String,
+    /// Event: controller notifies a new torque.
+    pub torque_event: String,
+    /// Publish-subscribe: plant's housekeeping → watchers, `TelemetrySnapshot`.
+    pub telemetry: String,
+}
+
+impl ServiceNames {
+    /// Service names for a prefix; the wire layout version is part of each.
+    pub fn new(prefix: &str) -> Self {
+        let base = format!("{prefix}/v{WIRE_LAYOUT_VERSION}");
+        ServiceNames {
+            state: format!("{base}/state"),
+            state_event: format!("{base}/state/event"),
+            torque: format!("{base}/torque"),
+            torque_event: format!("{base}/torque/event"),
+            telemetry: format!("{base}/telemetry"),
+        }
+    }
+}
 
 /// A failure of the IPC layer, with what the user should know.
 #[derive(Debug, thiserror::Error)]
@@ -782,4 +809,30 @@ pub fn connected<T: std::fmt::Debug + ZeroCopySend>(
         s.dynamic_config().number_of_publishers(),
         s.dynamic_config().number_of_subscribers(),
     )
+}
+
+#[cfg(test)]
+mod service_name_tests {
+    use super::*;
+
+    #[test]
+    fn names_carry_prefix_and_version() {
+        let n = ServiceNames::new("abc");
+        assert_eq!(n.state, format!("abc/v{WIRE_LAYOUT_VERSION}/state"));
+        assert_ne!(n.state, n.torque);
+        assert_ne!(n.state_event, n.torque_event);
+    }
+
+    #[test]
+    fn type_names_are_explicit() {
+        // SAFETY: type_name only returns a static string.
+        unsafe {
+            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v2");
+            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v2");
+            assert_eq!(
+                TelemetrySnapshot::type_name(),
+                "puma_ilc::TelemetrySnapshot::v1"
+            );
+        }
+    }
 }

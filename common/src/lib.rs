@@ -1,33 +1,28 @@
-//! Shared by the plant, the controller and the bench: the configuration, the
-//! trajectory and trial schedule, the wire types and service names, the
-//! iceoryx2 plumbing, real-time setup, statistics and the counting allocator.
+//! Shared by the plant, the controller and the bench: the iceoryx2
+//! plumbing and service names, real-time setup, clocks and signals,
+//! statistics and the counting allocator. The transport-free core
+//! (configuration, wire layout, protocol, cycle machines, schedule,
+//! trajectory) is the `loop-core` crate, re-exported here.
 #![deny(missing_docs)]
 
 pub mod alloc_count;
 pub mod cli;
 pub mod clock;
-pub mod config;
-pub mod cycle;
 pub mod deadline;
 pub mod exit;
 pub mod fsutil;
 pub mod ftrace;
 pub mod health;
-pub mod hygiene;
 pub mod intervals;
 pub mod ipc;
-pub mod protocol;
-pub mod replay;
 pub mod rt;
 pub mod rt_pool;
-pub mod schedule;
 pub mod sdnotify;
 pub mod signals;
 pub mod spsc;
 pub mod stats;
-pub mod trajectory;
-pub mod wire;
+pub mod thread_counters;
 
-pub use config::{Config, ConfigError, JointVec, JOINTS};
-pub use schedule::{TickId, TickPlace, TrialSchedule};
-pub use trajectory::{DesiredSample, Trajectory};
+pub use loop_core::{config, cycle, miss_fallback, protocol, schedule, trajectory, wire};
+pub use loop_core::{Config, ConfigError, DesiredSample, JointVec, TickId, TickPlace};
+pub use loop_core::{Trajectory, TrialSchedule, JOINTS};

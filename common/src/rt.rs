@@ -1,4 +1,4 @@
-//! Real-time setup of one process (design §6): pinning, SCHED_FIFO,
+//! Real-time setup of one process (docs/design.md, "Real-time setup"): pinning, SCHED_FIFO,
 //! memory locking, timer slack, stack prefault and /dev/cpu_dma_latency.
 //!
 //! Everything is requested; whatever the OS refuses is reported, and only
@@ -291,6 +291,31 @@ pub fn prefault_stack() {
         unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
     }
     std::hint::black_box(&buf);
+}
+
+/// The CPUs of the calling thread's affinity mask (None if it cannot be read).
+pub fn inherited_cpus() -> Option<Vec<usize>> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
+    // writes at most size_of::<cpu_set_t>() bytes into it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
+        }
+        Some(
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect(),
+        )
+    }
+}
+
+/// Warnings for configured cores outside the CPU mask this process
+/// inherited (none when the mask cannot be read).
+pub fn affinity_warnings(rt: &crate::config::RtConfig) -> Vec<String> {
+    inherited_cpus()
+        .map(|mask| rt.affinity_warnings(&mask))
+        .unwrap_or_default()
 }
 
 #[cfg(test)]

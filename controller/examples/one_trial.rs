@@ -6,7 +6,7 @@
 //! `cargo run --release -p controller --example one_trial`
 #![forbid(unsafe_code)]
 
-use arm::Plant;
+use arm::Arm;
 use common::{Config, Trajectory};
 use controller::{law::DoIlc, lockstep::run_lockstep};
 
@@ -14,8 +14,9 @@ fn main() {
     let mut cfg = Config::default();
     cfg.task.trials = 1;
     let trajectory = Trajectory::new(&cfg.trajectory);
-    let mut plant = Plant::new(&cfg.model);
-    plant.reset(&trajectory.at(0.0));
+    let mut plant = Arm::new(&cfg.model);
+    let start = trajectory.at(0.0);
+    plant.reset(start.q, start.qd);
     let mut law = DoIlc::new(&cfg);
     let mut max_abs_e = [0.0f64; 3];
     for n in 0..cfg.ticks_per_trial() {

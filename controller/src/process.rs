@@ -1,5 +1,5 @@
 //! The controller process: waits for each state, computes the DO-ILC torque,
-//! publishes it and notifies, then updates its learning memory (design §3).
+//! publishes it and notifies, then updates its learning memory (docs/design.md, "The cycle").
 //!
 //! This is the real-time shell: set-up, the wait (`wait`), and the cycle
 //! state machine (`common::cycle::ControllerCycle`), which decides what each
@@ -28,13 +28,13 @@ pub use common::cycle::ControllerExit;
 use common::cycle::{ControllerCycle, Step};
 use common::exit::ProcessError;
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
-use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::HlogCounts;
 use common::ipc::{self, ControllerPorts, LoopServices};
-use common::protocol::{self, RejectCounts, ReplyKind};
+use common::protocol::{self, RejectCounts, ReplyKind, ReplyTimes};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram};
+use common::thread_counters::{CycleHygiene, HygieneMeter};
 use common::{Config, TickId};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -213,7 +213,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     }
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
-    for w in cfg.rt.affinity_warnings() {
+    for w in common::rt::affinity_warnings(&cfg.rt) {
         log(args.quiet, format!("warning: {w}"));
     }
     // Learning memory: fresh, or from the checkpoint (never used silently).
@@ -476,7 +476,7 @@ fn run_loop(
         ),
         None => None,
     };
-    let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
+    let mut meter = HygieneMeter::new(common::thread_counters::DEFAULT_WARMUP_CYCLES);
     // From here to the loop's end this thread's allocations (iceoryx2's
     // per-loan handles) come from the real-time pool, none from the system.
     let pool = common::rt_pool::install()
@@ -514,7 +514,10 @@ fn run_loop(
             }
             Step::SendReady { trial } => {
                 let kind = ReplyKind::Ready { trial };
-                let times = [t_receive, clock::now_ns()];
+                let times = ReplyTimes {
+                    receive_ns: t_receive,
+                    send_ns: clock::now_ns(),
+                };
                 let cmd = protocol::reply(kind, state.seq, [0.0; 3], times);
                 ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
                 continue;
@@ -530,7 +533,15 @@ fn run_loop(
             seq: state.seq,
             trial: state.trial,
         };
-        let cmd = protocol::reply(kind, state.seq, tau, [t_receive, t_send]);
+        let cmd = protocol::reply(
+            kind,
+            state.seq,
+            tau,
+            ReplyTimes {
+                receive_ns: t_receive,
+                send_ns: t_send,
+            },
+        );
         ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
         // After the answer is out: learn, hand the errors to the reporter, record.
         law.learn(n, &out.z);
@@ -564,7 +575,12 @@ fn run_loop(
     if exit == ControllerExit::StoppedBySignal {
         // Tell the plant we are leaving.
         let now = clock::now_ns();
-        let bye = protocol::reply(ReplyKind::Shutdown, last_seq, [0.0; 3], [now, now]);
+        let bye = protocol::reply(
+            ReplyKind::Shutdown,
+            last_seq,
+            [0.0; 3],
+            ReplyTimes::all(now),
+        );
         let _ = ipc::send(&ports.torque_pub, &ports.torque_notifier, bye);
     }
     let dropped = tx.dropped();

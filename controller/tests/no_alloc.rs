@@ -1,6 +1,6 @@
 //! One controller step and one plant step allocate nothing.
 
-use arm::Plant;
+use arm::Arm;
 use common::alloc_count::{count_allocations, CountingAllocator};
 use common::{Config, Trajectory};
 use controller::{DoIlc, MetricsAccumulator};
@@ -20,9 +20,10 @@ fn counter_sees_allocations() {
 fn controller_and_plant_steps_allocate_nothing() {
     let cfg = Config::default();
     let mut law = DoIlc::new(&cfg);
-    let mut plant = Plant::new(&cfg.model);
+    let mut plant = Arm::new(&cfg.model);
     let traj = Trajectory::new(&cfg.trajectory);
-    plant.reset(&traj.at(0.0));
+    let start = traj.at(0.0);
+    plant.reset(start.q, start.qd);
     let mut acc = MetricsAccumulator::new();
     let period = cfg.period_s();
     // A whole trial, tick by tick, each tick measured on its own.

@@ -37,7 +37,7 @@ for t in "${integration[@]}"; do test_args+=(--test "$t"); done
 # Unit tests that cannot hold under qemu-user, and why.
 #   perf_event_open is not emulated (ENOSYS), so the system-call counter of
 #   the hygiene meter cannot open its tracepoint; in CI the test requires it.
-not_emulated=(hygiene::tests::counts_exactly_the_calls_and_faults_between_snapshots)
+not_emulated=(thread_counters::tests::counts_exactly_the_calls_and_faults_between_snapshots)
 skip_args=()
 for t in "${not_emulated[@]}"; do skip_args+=(--skip "$t"); done
 

@@ -22,7 +22,7 @@ jobs:
       - name: The cycles against any peer
         env:
           CYCLE_PROPERTY_CASES: "1000000"
-        run: cargo test --release --locked -p common --test cycle_properties
+        run: cargo test --release --locked -p loop-core --test cycle_properties
       - name: Damaged files
         env:
           FUZZ_INPUT_CASES: "100000"

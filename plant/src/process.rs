@@ -1,5 +1,5 @@
 //! The plant process: owns the clock and closes the loop over iceoryx2
-//! (design §3). One cycle, at tick n:
+//! (docs/design.md, "The cycle"). One cycle, at tick n:
 //!
 //! 1. sleep until t_n = t_0 + n·T (absolute `clock_nanosleep`), stamp the wake;
 //! 2. publish the state x_n (stamped t_sched / t_wake / t_publish) and notify;
@@ -16,7 +16,7 @@
 
 use crate::telemetry::{PlantTelemetry, PlantTick, TelemetryCounts};
 use crate::wait::AnswerWait;
-use arm::Plant;
+use arm::Arm;
 use common::alloc_count::{self, CycleAllocations};
 use common::cli::ConfigArgs;
 use common::clock;
@@ -26,13 +26,13 @@ use common::cycle::{Advance, CycleRules, PlantCycle, PublishTimes};
 use common::exit::ProcessError;
 use common::ftrace::{BreakHit, BreakKind, TraceBreak};
 use common::health::{HealthCounts, HealthThread, Heartbeat, StatusOut};
-use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::intervals::{DrainThread, NONE};
 use common::ipc::{self, LoopServices, PlantPorts};
-use common::protocol::{self, RejectCounts, StateKind};
+use common::protocol::{self, RejectCounts, StateKind, StateTimes};
 use common::rt::{self, RtReport, RtRequest};
 use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
+use common::thread_counters::{CycleHygiene, HygieneMeter};
 use common::{Config, TickId, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -190,7 +190,7 @@ pub struct PlantReport {
     pub rejected_answers: RejectCounts,
     /// First missed tick, if any.
     pub first_miss: Option<TickId>,
-    /// Every tick at which the fallback was applied (up to [`common::replay::MAX_RECORDED_TICKS`]),
+    /// Every tick at which the fallback was applied (up to [`common::miss_fallback::MAX_RECORDED_TICKS`]),
     /// so the run can be replayed offline bit for bit.
     pub missed_ticks: Vec<TickId>,
     /// True when more misses happened than `missed_ticks` holds.
@@ -274,7 +274,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     }
     common::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
-    for w in cfg.rt.affinity_warnings() {
+    for w in common::rt::affinity_warnings(&cfg.rt) {
         log(args.quiet, format!("warning: {w}"));
     }
     let prefix = cfg.services.prefix.clone();
@@ -542,8 +542,8 @@ fn run_loop(
     let poll_ns = cfg.plant_poll_ns();
     let traj = Trajectory::new(&cfg.trajectory);
     let start = traj.at(0.0);
-    let mut plant = Plant::new(&cfg.model);
-    plant.reset(&start);
+    let mut plant = Arm::new(&cfg.model);
+    plant.reset(start.q, start.qd);
     // q_d of every tick of a trial, for the status line's max |e|.
     let reference: Vec<[f64; 3]> = (0..cfg.ticks_per_trial())
         .map(|n| traj.at_tick(n, period_s).q)
@@ -558,7 +558,7 @@ fn run_loop(
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
     ipc::drain_listener(&ports.torque_listener);
 
-    let mut meter = HygieneMeter::new(common::hygiene::DEFAULT_WARMUP_CYCLES);
+    let mut meter = HygieneMeter::new(common::thread_counters::DEFAULT_WARMUP_CYCLES);
     // From here to the loop's end this thread's allocations (iceoryx2's
     // per-loan handles) come from the real-time pool, none from the system.
     let pool = common::rt_pool::install()
@@ -599,7 +599,7 @@ fn run_loop(
         // 2. What to publish; a new attempt starts from the trajectory's start.
         let kind = cycle.begin_tick(seq);
         if let StateKind::Tick { start: true, .. } = kind {
-            plant.reset(&start);
+            plant.reset(start.q, start.qd);
             window.max_abs_e = 0.0;
         }
         let s = *plant.state();
@@ -609,8 +609,12 @@ fn run_loop(
         });
         let t_publish = clock::now_ns();
         let misses = cycle.misses().missed.min(u32::MAX as u64) as u32;
-        let times = [t_sched, t_wake, t_publish];
-        let state = protocol::state(kind, seq, times, s.q.into(), s.qd.into(), misses);
+        let stamped = StateTimes {
+            sched_ns: t_sched,
+            wake_ns: t_wake,
+            publish_ns: t_publish,
+        };
+        let state = protocol::state(kind, seq, stamped, s.q.into(), s.qd.into(), misses);
         ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
         let t_published = clock::now_ns();
         let deadline = t_sched + deadline_ns;
@@ -710,7 +714,7 @@ fn say_goodbye(ports: &PlantPorts, exit: PlantExit, seq: u64, missed: u64) {
     };
     let now = clock::now_ns();
     let misses = missed.min(u32::MAX as u64) as u32;
-    let goodbye = protocol::state(kind, seq, [now; 3], [0.0; 3], [0.0; 3], misses);
+    let goodbye = protocol::state(kind, seq, StateTimes::all(now), [0.0; 3], [0.0; 3], misses);
     let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
     std::thread::sleep(Duration::from_millis(20));
 }

@@ -127,7 +127,7 @@ impl BuildUnderTest {
     fn label(&self) -> String {
         match &self.commit {
             Some(c) => revision::short(c).to_string(),
-            None => format!("this build ({})", crate::machine::GIT_DESCRIBE),
+            None => format!("this build ({})", crate::provenance::GIT_DESCRIBE),
         }
     }
 }
@@ -533,7 +533,7 @@ fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
         attempts: 1,
         pass: r.pass,
         notes: &notes,
-        build: crate::machine::GIT_DESCRIBE,
+        build: crate::provenance::GIT_DESCRIBE,
     };
     files.write(&summary)?;
     for c in &r.checks {

@@ -229,7 +229,7 @@ impl SideReport {
         let plant = r.plant.as_ref();
         SideReport {
             schema: SIDE_SCHEMA,
-            build: crate::machine::GIT_DESCRIBE.into(),
+            build: crate::provenance::GIT_DESCRIBE.into(),
             plant_cpu,
             controller_cpu,
             figures,
@@ -266,7 +266,7 @@ fn side_hygiene(r: &RunReport, p: Process) -> Option<SideHygiene> {
         }
     };
     let c = &h.counts;
-    let tracepoint = h.syscall_counter == common::hygiene::SyscallCounter::Tracepoint;
+    let tracepoint = h.syscall_counter == common::thread_counters::SyscallCounter::Tracepoint;
     Some(SideHygiene {
         process: p,
         cycles: h.cycles,

@@ -1,7 +1,7 @@
 //! The one configuration of a loop: parsed from TOML, overridden with
 //! `key=value` pairs, validated once, shared by plant, controller and bench.
 //!
-//! The default file (`common/default.toml`) is embedded in every binary, so a
+//! The default file (`common/core/default.toml`) is embedded in every binary, so a
 //! bare run needs no file. A user's file only needs the keys it changes.
 //! Every error names the key, the offending value and the rule it breaks.
 
@@ -11,8 +11,7 @@ use std::path::{Path, PathBuf};
 /// The embedded default configuration (reproduces the paper's experiment).
 pub const DEFAULT_TOML: &str = include_str!("../default.toml");
 
-/// Number of joints simulated and controlled.
-pub const JOINTS: usize = 3;
+pub use arm::params::{JointVec, JOINTS};
 
 /// A configuration problem. Every variant names what is wrong and where.
 #[derive(Debug, thiserror::Error)]
@@ -78,9 +77,6 @@ impl ConfigError {
     pub const EXIT_CODE: i32 = 2;
 }
 
-/// A three-vector of per-joint values in the configuration.
-pub type JointVec = [f64; JOINTS];
-
 /// `[task]`: period, trial length, number of trials.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
@@ -105,28 +101,13 @@ pub struct TrajectoryConfig {
     pub frequency_hz: f64,
 }
 
-/// `[model]`: plant physics (the controller never sees gravity or friction).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
-pub struct ModelConfig {
-    /// Whether the plant includes gravity G(q).
-    pub gravity: bool,
-    /// Coulomb friction c1 per joint (N m).
-    pub coulomb: JointVec,
-    /// Viscous friction c2 per joint (N m s/rad).
-    pub viscous: JointVec,
-    /// Stiction velocity width l (rad/s).
-    pub stiction_velocity: f64,
-    /// Sticking torque saturation K per joint (N m).
-    pub stiction_limit: JointVec,
-    /// RK4 sub-steps per control period.
-    pub substeps: u32,
-}
+pub use arm::ModelConfig;
 
 /// How the controller waits for the next state: the one type of the
 /// config key `controller.wait`, the `--wait`/`--strategy` flags and the
 /// reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Block on the iceoryx2 event listener (no core burnt).
@@ -307,12 +288,9 @@ impl RtConfig {
         }
     }
 
-    /// Configured cores outside the CPU mask this process inherited (a
-    /// `taskset` or a unit's `CPUAffinity=`): one warning each, naming both.
-    pub fn affinity_warnings(&self) -> Vec<String> {
-        let Some(mask) = inherited_cpus() else {
-            return Vec::new();
-        };
+    /// Configured cores outside `mask`, the CPU mask this process inherited
+    /// (a `taskset` or a unit's `CPUAffinity=`): one warning each, naming both.
+    pub fn affinity_warnings(&self, mask: &[usize]) -> Vec<String> {
         let named = [
             ("rt.plant-cpu", usize::try_from(self.plant_cpu).ok()),
             (
@@ -325,14 +303,14 @@ impl RtConfig {
             if let Some(c) = cpu.filter(|c| !mask.contains(c)) {
                 out.push(format!(
                     "{key} = {c} is outside the CPUs this process was started on ({}); its real-time thread moves there anyway",
-                    cpu_list(&mask)
+                    cpu_list(mask)
                 ));
             }
         }
         for c in self.housekeeping_cpus.iter().filter(|c| !mask.contains(c)) {
             out.push(format!(
                 "rt.housekeeping-cpus names core {c}, outside the CPUs this process was started on ({}); its housekeeping threads move there anyway",
-                cpu_list(&mask)
+                cpu_list(mask)
             ));
         }
         out
@@ -452,8 +430,7 @@ macro_rules! default_from_embedded {
 default_from_embedded!(
     TaskConfig => task,
     TrajectoryConfig => trajectory,
-    ModelConfig => model,
-    ControllerConfig => controller,
+        ControllerConfig => controller,
     PlantConfig => plant,
     RtConfig => rt,
     ServicesConfig => services,
@@ -622,7 +599,7 @@ impl Config {
         };
         let period = self.task.validate(self.controller.learning, &mut bad);
         self.trajectory.validate(&mut bad);
-        self.model.validate(&mut bad);
+        validate_model(&self.model, &mut bad);
         self.controller.validate(period, &mut bad);
         self.plant.validate(period, &mut bad);
         self.rt.validate(&mut bad);
@@ -705,23 +682,20 @@ impl TrajectoryConfig {
     }
 }
 
-impl ModelConfig {
-    /// The `model` rules.
-    fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
-        let m = self;
-        finite_vec(bad, "model.coulomb", &m.coulomb, true);
-        finite_vec(bad, "model.viscous", &m.viscous, true);
-        finite_vec(bad, "model.stiction-limit", &m.stiction_limit, true);
-        finite_above(bad, "model.stiction-velocity", m.stiction_velocity, 0.0);
-        if m.substeps == 0 {
-            bad("model.substeps", "0".into(), "must be at least 1");
-        } else if m.substeps > 10_000 {
-            bad(
-                "model.substeps",
-                m.substeps.to_string(),
-                "must be at most 10000",
-            );
-        }
+/// The `model` rules.
+fn validate_model(m: &ModelConfig, bad: &mut impl FnMut(&str, String, &str)) {
+    finite_vec(bad, "model.coulomb", &m.coulomb, true);
+    finite_vec(bad, "model.viscous", &m.viscous, true);
+    finite_vec(bad, "model.stiction-limit", &m.stiction_limit, true);
+    finite_above(bad, "model.stiction-velocity", m.stiction_velocity, 0.0);
+    if m.substeps == 0 {
+        bad("model.substeps", "0".into(), "must be at least 1");
+    } else if m.substeps > 10_000 {
+        bad(
+            "model.substeps",
+            m.substeps.to_string(),
+            "must be at most 10000",
+        );
     }
 }
 
@@ -1019,23 +993,6 @@ pub fn cpu_list(cpus: &[usize]) -> String {
     parts.join(",")
 }
 
-/// The CPUs of the calling thread's affinity mask (None if it cannot be read).
-pub fn inherited_cpus() -> Option<Vec<usize>> {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
-    // writes at most size_of::<cpu_set_t>() bytes into it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return None;
-        }
-        Some(
-            (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect(),
-        )
-    }
-}
-
 /// Number of CPUs this process could be pinned to.
 pub fn available_cpus() -> usize {
     std::thread::available_parallelism()
@@ -1132,6 +1089,13 @@ mod tests {
             );
             assert!(e.contains("must divide 1 000 000"), "{e}");
         }
+    }
+
+    #[test]
+    fn the_embedded_model_section_is_the_arms_own_default() {
+        // `arm` owns the parameters and their defaults; the embedded file
+        // states the same values for the user to read and copy.
+        assert_eq!(Config::default().model, ModelConfig::default());
     }
 
     #[test]

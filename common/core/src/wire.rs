@@ -1,11 +1,11 @@
-//! Fixed-size wire types exchanged over iceoryx2 (design §2) and the names
-//! of the services that carry them.
+//! Fixed-size wire types exchanged between the plant and the controller.
 //!
 //! Arrays only (no nalgebra types), `#[repr(C)]`, explicit padding, a
 //! compile-time size check, and a layout version that is part of every
 //! service name and of the type names, so a peer built with another layout
 //! never connects silently.
 
+#[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::*;
 
 /// Version of the wire layout below; bump it on any change to these types.
@@ -36,8 +36,12 @@ pub const FLAG_BETWEEN_TRIALS: u32 = 1 << 7;
 pub const FLAG_READY: u32 = 1 << 6;
 
 /// The plant's state at one tick, published at the start of the tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("puma_ilc::JointState::v2")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("puma_ilc::JointState::v2")
+)]
 #[repr(C)]
 pub struct JointState {
     /// Tick number since the plant started (never wraps in practice).
@@ -64,8 +68,12 @@ pub struct JointState {
 }
 
 /// The controller's answer to one state.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("puma_ilc::TorqueCommand::v2")]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("puma_ilc::TorqueCommand::v2")
+)]
 #[repr(C)]
 pub struct TorqueCommand {
     /// The `JointState::seq` this command answers.
@@ -88,8 +96,12 @@ pub const TELEMETRY_TRIALS: usize = 64;
 /// Once per second of the loop, the plant's housekeeping thread publishes
 /// what the last second looked like (for `bench watch`; never on the
 /// real-time thread). Latencies in ns, 0 when none was measured.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("puma_ilc::TelemetrySnapshot::v1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("puma_ilc::TelemetrySnapshot::v1")
+)]
 #[repr(C)]
 pub struct TelemetrySnapshot {
     /// Snapshots published so far, from 1.
@@ -151,58 +163,3 @@ const _: () = assert!(core::mem::size_of::<TorqueCommand>() == 56);
 const _: () = assert!(core::mem::align_of::<TorqueCommand>() == 8);
 const _: () = assert!(core::mem::size_of::<TelemetrySnapshot>() == 672);
 const _: () = assert!(core::mem::align_of::<TelemetrySnapshot>() == 8);
-
-/// The names of the iceoryx2 services of one loop, derived from the prefix.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ServiceNames {
-    /// Publish-subscribe: plant → controller, `JointState`.
-    pub state: String,
-    /// Event: plant notifies a new state.
-    pub state_event: String,
-    /// Publish-subscribe: controller → plant, `TorqueCommand`.
-    pub torque: String,
-    /// Event: controller notifies a new torque.
-    pub torque_event: String,
-    /// Publish-subscribe: plant's housekeeping → watchers, `TelemetrySnapshot`.
-    pub telemetry: String,
-}
-
-impl ServiceNames {
-    /// Service names for a prefix; the wire layout version is part of each.
-    pub fn new(prefix: &str) -> Self {
-        let base = format!("{prefix}/v{WIRE_LAYOUT_VERSION}");
-        ServiceNames {
-            state: format!("{base}/state"),
-            state_event: format!("{base}/state/event"),
-            torque: format!("{base}/torque"),
-            torque_event: format!("{base}/torque/event"),
-            telemetry: format!("{base}/telemetry"),
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn names_carry_prefix_and_version() {
-        let n = ServiceNames::new("abc");
-        assert_eq!(n.state, format!("abc/v{WIRE_LAYOUT_VERSION}/state"));
-        assert_ne!(n.state, n.torque);
-        assert_ne!(n.state_event, n.torque_event);
-    }
-
-    #[test]
-    fn type_names_are_explicit() {
-        // SAFETY: type_name only returns a static string.
-        unsafe {
-            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v2");
-            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v2");
-            assert_eq!(
-                TelemetrySnapshot::type_name(),
-                "puma_ilc::TelemetrySnapshot::v1"
-            );
-        }
-    }
-}

@@ -17,14 +17,14 @@
 //! every rule here is tested in microseconds without a process.
 
 use crate::config::{Fallback, LearningMode, OnControllerLoss, PlantConfig};
+use crate::miss_fallback::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
 use crate::protocol::{Reject, RejectCounts, ReplyKind, RunShape, StateKind};
-use crate::replay::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
 use crate::wire::TorqueCommand;
 use crate::{Config, TickId};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-/// Deadline misses, by cause (design §3).
+/// Deadline misses, by cause (docs/design.md, "The cycle").
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MissCauses {
     /// The plant itself woke so late that the deadline had passed.
@@ -638,7 +638,7 @@ impl PlantCycle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::{reply, ReplyKind as R};
+    use crate::protocol::{reply, ReplyKind as R, ReplyTimes};
 
     const TICKS: u32 = 3;
     const QD: [f64; 3] = [1.0, -2.0, 0.5];
@@ -685,12 +685,20 @@ mod tests {
     }
 
     fn torque(seq: u64, trial: u32, tau: f64, receive: u64, send: u64) -> TorqueCommand {
-        reply(R::Torque { seq, trial }, seq, [tau; 3], [receive, send])
+        reply(
+            R::Torque { seq, trial },
+            seq,
+            [tau; 3],
+            ReplyTimes {
+                receive_ns: receive,
+                send_ns: send,
+            },
+        )
     }
 
     /// A READY answering state `seq` (the hold it saw).
     fn ready_to(trial: u32, seq: u64) -> TorqueCommand {
-        reply(R::Ready { trial }, seq, [0.0; 3], [0, 0])
+        reply(R::Ready { trial }, seq, [0.0; 3], ReplyTimes::all(0))
     }
 
     fn ready(trial: u32) -> TorqueCommand {
@@ -873,7 +881,7 @@ mod tests {
     fn a_leaving_controller_ends_the_run_at_once_under_stop() {
         let mut c = PlantCycle::new(rules(false, false));
         tick(&mut c, 0, &[ready(1)], 100);
-        let bye = reply(R::Shutdown, 1, [0.0; 3], [0, 0]);
+        let bye = reply(R::Shutdown, 1, [0.0; 3], ReplyTimes::all(0));
         let t = tick(&mut c, 1, &[bye], 100);
         assert!(c.stop_waiting());
         assert_eq!(t.advance, Advance::Exit(PlantExit::ControllerLeft));

@@ -168,14 +168,56 @@ impl ReplyKind {
     }
 }
 
-/// A state of `kind` at tick `seq`, stamped with the given times (ns) and
-/// carrying the measured joint state and the plant's miss counter.
-#[allow(clippy::too_many_arguments)]
+/// The three times a state is stamped with (CLOCK_MONOTONIC, ns).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StateTimes {
+    /// The tick's scheduled wake-up.
+    pub sched_ns: u64,
+    /// The plant's actual wake-up.
+    pub wake_ns: u64,
+    /// Just before publishing.
+    pub publish_ns: u64,
+}
+
+impl StateTimes {
+    /// All three at `t` (a goodbye, a replayed tick, a test).
+    #[inline]
+    pub const fn all(t: u64) -> Self {
+        StateTimes {
+            sched_ns: t,
+            wake_ns: t,
+            publish_ns: t,
+        }
+    }
+}
+
+/// The two times an answer is stamped with (CLOCK_MONOTONIC, ns).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReplyTimes {
+    /// When the controller received the state it answers.
+    pub receive_ns: u64,
+    /// Just before publishing the answer.
+    pub send_ns: u64,
+}
+
+impl ReplyTimes {
+    /// Both at `t`.
+    #[inline]
+    pub const fn all(t: u64) -> Self {
+        ReplyTimes {
+            receive_ns: t,
+            send_ns: t,
+        }
+    }
+}
+
+/// A state of `kind` at tick `seq`, stamped with `times` and carrying the
+/// measured joint state and the plant's miss counter.
 #[inline]
 pub fn state(
     kind: StateKind,
     seq: u64,
-    times: [u64; 3],
+    times: StateTimes,
     q: [f64; 3],
     qd: [f64; 3],
     misses: u32,
@@ -185,9 +227,9 @@ pub fn state(
         seq,
         trial,
         index,
-        t_sched_ns: times[0],
-        t_wake_ns: times[1],
-        t_publish_ns: times[2],
+        t_sched_ns: times.sched_ns,
+        t_wake_ns: times.wake_ns,
+        t_publish_ns: times.publish_ns,
         q,
         qd,
         flags,
@@ -198,7 +240,7 @@ pub fn state(
 /// An answer of `kind`, stamped with its receive and send times (ns).
 /// `seq` is the state it answers (for READY and shutdown: the last state seen).
 #[inline]
-pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: [u64; 2]) -> TorqueCommand {
+pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: ReplyTimes) -> TorqueCommand {
     let trial = match kind {
         ReplyKind::Torque { trial, .. } | ReplyKind::Ready { trial } => trial,
         ReplyKind::Shutdown => 0,
@@ -212,8 +254,8 @@ pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: [u64; 2]) -> Torqu
         trial,
         flags: kind.flags(),
         tau,
-        t_receive_ns: times[0],
-        t_send_ns: times[1],
+        t_receive_ns: times.receive_ns,
+        t_send_ns: times.send_ns,
     }
 }
 
@@ -414,7 +456,18 @@ mod tests {
     #[test]
     fn every_state_kind_survives_the_wire() {
         for kind in every_state_kind() {
-            let s = state(kind, 9, [1, 2, 3], [0.1; 3], [0.2; 3], 4);
+            let s = state(
+                kind,
+                9,
+                StateTimes {
+                    sched_ns: 1,
+                    wake_ns: 2,
+                    publish_ns: 3,
+                },
+                [0.1; 3],
+                [0.2; 3],
+                4,
+            );
             assert_eq!(StateKind::of(&s), kind, "flags {:#x}", s.flags);
             assert_eq!((s.seq, s.misses, s.t_publish_ns), (9, 4, 3));
         }
@@ -427,7 +480,15 @@ mod tests {
             ReplyKind::Ready { trial: 5 },
             ReplyKind::Shutdown,
         ] {
-            let c = reply(kind, 12, [1.0; 3], [5, 6]);
+            let c = reply(
+                kind,
+                12,
+                [1.0; 3],
+                ReplyTimes {
+                    receive_ns: 5,
+                    send_ns: 6,
+                },
+            );
             assert_eq!(ReplyKind::of(&c), kind, "flags {:#x}", c.flags);
         }
     }
@@ -454,7 +515,7 @@ mod tests {
         let mut s = state(
             StateKind::Hold { after: Some(2) },
             1,
-            [0; 3],
+            StateTimes::all(0),
             [0.0; 3],
             [0.0; 3],
             0,
@@ -463,7 +524,12 @@ mod tests {
         assert_eq!(StateKind::of(&s), StateKind::RunComplete);
         s.flags |= FLAG_SHUTDOWN;
         assert_eq!(StateKind::of(&s), StateKind::Shutdown);
-        let mut c = reply(ReplyKind::Ready { trial: 1 }, 0, [0.0; 3], [0; 2]);
+        let mut c = reply(
+            ReplyKind::Ready { trial: 1 },
+            0,
+            [0.0; 3],
+            ReplyTimes::all(0),
+        );
         c.flags |= FLAG_SHUTDOWN;
         assert_eq!(ReplyKind::of(&c), ReplyKind::Shutdown);
         assert!(StateKind::Shutdown.is_final() && !StateKind::Hold { after: None }.is_final());
@@ -481,7 +547,7 @@ mod tests {
             start: index == 0,
             end: index + 1 == SHAPE.ticks_per_trial,
         };
-        state(kind, 9, [0; 3], [0.0; 3], [0.0; 3], 0)
+        state(kind, 9, StateTimes::all(0), [0.0; 3], [0.0; 3], 0)
     }
 
     #[test]
@@ -490,7 +556,7 @@ mod tests {
             .into_iter()
             .filter(|k| k.tick().is_none())
         {
-            let s = state(k, 1, [0; 3], [0.0; 3], [0.0; 3], 0);
+            let s = state(k, 1, StateTimes::all(0), [0.0; 3], [0.0; 3], 0);
             let fits = !matches!(k, StateKind::Hold { after: Some(7) });
             assert_eq!(StateKind::admit(&s, SHAPE).is_ok(), fits, "{k:?}");
         }
@@ -523,7 +589,7 @@ mod tests {
         let mut s = state(
             StateKind::Hold { after: None },
             1,
-            [0; 3],
+            StateTimes::all(0),
             [0.0; 3],
             [0.0; 3],
             0,
@@ -544,7 +610,7 @@ mod tests {
 
     #[test]
     fn an_answer_the_run_cannot_have_is_refused_with_its_cause() {
-        let ready = |trial| reply(ReplyKind::Ready { trial }, 3, [0.0; 3], [0, 0]);
+        let ready = |trial| reply(ReplyKind::Ready { trial }, 3, [0.0; 3], ReplyTimes::all(0));
         assert_eq!(
             ReplyKind::admit(&ready(4), SHAPE),
             Ok(ReplyKind::Ready { trial: 4 })

@@ -1,9 +1,9 @@
-//! The DO-ILC law (spec §2-§3): computed torque without gravity
+//! The DO-ILC law (docs/model.md, "The controller" and "The discrete scheme"): computed torque without gravity
 //! compensation plus the learned disturbance term, and the learning memory.
 
 use arm::model::{coriolis, mass_matrix, Trig};
-use common::config::ControllerConfig;
-use common::{Config, Trajectory};
+use loop_core::config::ControllerConfig;
+use loop_core::{Config, Trajectory};
 use nalgebra::Vector3;
 
 /// Gains of the law.

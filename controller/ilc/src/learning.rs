@@ -9,7 +9,7 @@
 //! replay bit for bit. It is never called on the real-time thread.
 
 use crate::metrics::TrialMetrics;
-use common::config::{ControllerConfig, LearningMode};
+use loop_core::config::{ControllerConfig, LearningMode};
 use serde::{Deserialize, Serialize};
 
 /// One memory: S[n] for every tick of a trial.
@@ -230,7 +230,7 @@ impl LearningPolicy {
     }
 
     /// A policy for the configuration's trial.
-    pub fn for_config(cfg: &common::Config) -> Self {
+    pub fn for_config(cfg: &loop_core::Config) -> Self {
         Self::new(&cfg.controller, 1.0 / cfg.period_s(), cfg.ticks_per_trial())
     }
 
@@ -316,7 +316,7 @@ impl LearningPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::Config;
+    use loop_core::Config;
 
     fn robust(extra: &[&str]) -> Config {
         let mut o = vec!["controller.learning=robust".to_string()];

@@ -1,7 +1,7 @@
-//! The paper's experiment with the default configuration (spec §5 anchor).
+//! The paper's experiment with the default configuration (the anchor figures of docs/model.md).
 
-use common::{Config, TickId};
-use controller::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
+use ilc::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
+use loop_core::{Config, TickId};
 
 fn run() -> Vec<TrialMetrics> {
     let r = run_lockstep(&Config::default(), |_| {}).expect("experiment runs");
@@ -65,14 +65,14 @@ fn memory_after_one_trial_is_the_sum_of_z() {
     cfg.task.trials = 1;
     cfg.task.trial_seconds = 0.5;
     let r = run_lockstep(&cfg, |_| {}).unwrap();
-    let mut law = controller::DoIlc::new(&cfg);
-    let fresh = controller::DoIlc::new(&cfg);
+    let mut law = ilc::DoIlc::new(&cfg);
+    let fresh = ilc::DoIlc::new(&cfg);
     for (n, (q, qd)) in r.first.q.iter().zip(&r.first.qd).enumerate() {
         let out = fresh.compute(n, q, qd);
         law.learn(n, &out.z);
     }
     // Re-run the lockstep law alone on the same states, learning as it goes:
-    let mut replay = controller::DoIlc::new(&cfg);
+    let mut replay = ilc::DoIlc::new(&cfg);
     for (n, (q, qd)) in r.first.q.iter().zip(&r.first.qd).enumerate() {
         let out = replay.compute(n, q, qd);
         assert_eq!(

@@ -21,8 +21,8 @@
 //!   when the plant's hold after it says how many misses it had.
 
 use crate::config::LearningMode;
+use crate::miss_fallback::MAX_RECORDED_TICKS;
 use crate::protocol::{RejectCounts, RunShape, StateKind};
-use crate::replay::MAX_RECORDED_TICKS;
 use crate::wire::JointState;
 use crate::TickId;
 use serde::{Deserialize, Serialize};
@@ -435,7 +435,7 @@ impl ControllerCycle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::state as wire_state;
+    use crate::protocol::{state as wire_state, StateTimes};
 
     const TICKS: u32 = 4;
     const SHAPE: RunShape = RunShape {
@@ -447,7 +447,7 @@ mod tests {
         wire_state(
             StateKind::Hold { after },
             seq,
-            [0; 3],
+            StateTimes::all(0),
             [0.0; 3],
             [0.0; 3],
             misses,
@@ -461,11 +461,11 @@ mod tests {
             start: index == 0,
             end: index + 1 == TICKS,
         };
-        wire_state(kind, seq, [0; 3], [0.0; 3], [0.0; 3], 0)
+        wire_state(kind, seq, StateTimes::all(0), [0.0; 3], [0.0; 3], 0)
     }
 
     fn last(kind: StateKind, seq: u64) -> JointState {
-        wire_state(kind, seq, [0; 3], [0.0; 3], [0.0; 3], 0)
+        wire_state(kind, seq, StateTimes::all(0), [0.0; 3], [0.0; 3], 0)
     }
 
     /// Receives `s` alone, closes what it closes, decides (memory ready),

@@ -1,4 +1,4 @@
-//! The desired trajectory q_d(t) of spec §4 and its derivatives.
+//! The desired trajectory q_d(t) of docs/model.md ("Gains and task") and its derivatives.
 
 use crate::config::{JointVec, TrajectoryConfig, JOINTS};
 

@@ -6,12 +6,12 @@
 use crate::law::{DoIlc, LearningMemory};
 use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use arm::{Plant, PlantError};
-use common::config::LearningMode;
-use common::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
-use common::protocol::{self, ReplyKind, StateKind};
-use common::wire::{JointState, TorqueCommand};
-use common::{Config, DesiredSample, TickId, Trajectory};
+use arm::{Arm, ArmError};
+use loop_core::config::LearningMode;
+use loop_core::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
+use loop_core::protocol::{self, ReplyKind, ReplyTimes, StateKind, StateTimes};
+use loop_core::wire::{JointState, TorqueCommand};
+use loop_core::{Config, DesiredSample, TickId, Trajectory};
 use nalgebra::Vector3;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -122,7 +122,7 @@ impl Resume {
 pub fn run_lockstep(
     cfg: &Config,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, PlantError> {
+) -> Result<LockstepResult, ArmError> {
     run_lockstep_with_faults(cfg, &FaultPattern::default(), on_trial)
 }
 
@@ -134,7 +134,7 @@ pub fn run_lockstep_with_faults(
     cfg: &Config,
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, PlantError> {
+) -> Result<LockstepResult, ArmError> {
     run_lockstep_from(cfg, Resume::fresh(cfg), faults, on_trial)
 }
 
@@ -147,7 +147,7 @@ pub fn run_lockstep_from(
     resume: Resume,
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, PlantError> {
+) -> Result<LockstepResult, ArmError> {
     let first_trial = resume.first_trial;
     let last_trial = cfg.task.trials;
     let trials = u64::from((last_trial + 1).saturating_sub(first_trial));
@@ -182,7 +182,7 @@ struct Lockstep<'a, F> {
     faults: &'a FaultPattern,
     start: DesiredSample,
     period: f64,
-    plant: Plant,
+    plant: Arm,
     plant_cycle: PlantCycle,
     controller_cycle: ControllerCycle,
     law: DoIlc,
@@ -206,7 +206,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
             faults,
             start: Trajectory::new(&cfg.trajectory).at(0.0),
             period: cfg.period_s(),
-            plant: Plant::new(&cfg.model),
+            plant: Arm::new(&cfg.model),
             plant_cycle: PlantCycle::new(rules),
             controller_cycle: ControllerCycle::new(
                 cfg.run_shape(),
@@ -224,7 +224,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
 
     /// Runs ticks until the last of `trials` trials is complete; returns
     /// the number of ticks (holds included).
-    fn all_trials(&mut self, trials: u64, ticks_per_trial: u64) -> Result<u64, PlantError> {
+    fn all_trials(&mut self, trials: u64, ticks_per_trial: u64) -> Result<u64, ArmError> {
         if trials == 0 {
             return Ok(0);
         }
@@ -242,14 +242,14 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
 
     /// Tick `seq`: the plant publishes, the transport delivers (or drops),
     /// the controller answers, the plant integrates the cycle's torque.
-    fn tick(&mut self, seq: u64) -> Result<Advance, PlantError> {
+    fn tick(&mut self, seq: u64) -> Result<Advance, ArmError> {
         let kind = self.plant_cycle.begin_tick(seq);
         if let StateKind::Tick { start: true, .. } = kind {
-            self.plant.reset(&self.start);
+            self.plant.reset(self.start.q, self.start.qd);
         }
         let s = *self.plant.state();
         let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
-        let state = protocol::state(kind, seq, [seq; 3], q, qd, self.misses());
+        let state = protocol::state(kind, seq, StateTimes::all(seq), q, qd, self.misses());
         // Every answer arrives at `seq`, before the deadline `seq + 1`.
         self.plant_cycle.published(PublishTimes {
             publish_ns: seq,
@@ -285,7 +285,12 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
         let (index, end) = match self.controller_cycle.step(state, || true) {
             Step::SendReady { trial } => {
                 let ready = ReplyKind::Ready { trial };
-                return Some(protocol::reply(ready, state.seq, [0.0; 3], [state.seq; 2]));
+                return Some(protocol::reply(
+                    ready,
+                    state.seq,
+                    [0.0; 3],
+                    ReplyTimes::all(state.seq),
+                ));
             }
             Step::Compute { index, end } => (index, end),
             _ => return None,
@@ -306,7 +311,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
             seq: state.seq,
             trial: state.trial,
         };
-        let times = [state.seq; 2];
+        let times = ReplyTimes::all(state.seq);
         (!self.faults.missed.contains(&tick))
             .then(|| protocol::reply(torque, state.seq, out.tau.into(), times))
     }
@@ -328,7 +333,14 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
     /// The plant's last state closes the trial robust learning holds open.
     fn finish(&mut self, seq: u64) {
         let complete = StateKind::RunComplete;
-        let end = protocol::state(complete, seq, [seq; 3], [0.0; 3], [0.0; 3], self.misses());
+        let end = protocol::state(
+            complete,
+            seq,
+            StateTimes::all(seq),
+            [0.0; 3],
+            [0.0; 3],
+            self.misses(),
+        );
         if let Some(c) = self.controller_cycle.trial_over(&end) {
             self.learner.close(c.trial, c.misses, &mut self.law);
         }

@@ -17,8 +17,8 @@
 
 use crate::learning::QFilter;
 use arm::model::{gravity, mass_matrix, Trig};
-use common::config::LearningMode;
-use common::{Config, Trajectory};
+use loop_core::config::LearningMode;
+use loop_core::{Config, Trajectory};
 use nalgebra::{Complex, Matrix3, Matrix6, SMatrix, Vector3};
 use serde::{Deserialize, Serialize};
 

@@ -9,11 +9,11 @@
 //! trial's end; NaN and ±Inf in every float; answers after the deadline;
 //! a peer that leaves, comes back, or stops.
 
-use common::config::{Fallback, LearningMode, OnControllerLoss};
-use common::cycle::{Advance, CycleRules, PlantCycle, PublishTimes};
-use common::cycle::{ControllerCycle, Step};
-use common::protocol::{reply, state, ReplyKind, RunShape, StateKind};
-use common::wire::{JointState, TorqueCommand};
+use loop_core::config::{Fallback, LearningMode, OnControllerLoss};
+use loop_core::cycle::{Advance, CycleRules, PlantCycle, PublishTimes};
+use loop_core::cycle::{ControllerCycle, Step};
+use loop_core::protocol::{reply, state, ReplyKind, ReplyTimes, RunShape, StateKind, StateTimes};
+use loop_core::wire::{JointState, TorqueCommand};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use proptest::test_runner::Config as RunnerConfig;
@@ -167,7 +167,7 @@ fn at_event(i: usize, e: TestCaseError) -> TestCaseError {
 
 /// Rules small enough that every branch is reached within a few hundred ticks.
 fn plant_rules(robust: bool, wait: bool, fallback: Fallback) -> CycleRules {
-    let mut cfg = common::Config::load(None, &[]).unwrap();
+    let mut cfg = loop_core::Config::load(None, &[]).unwrap();
     cfg.controller.learning = if robust {
         LearningMode::Robust
     } else {
@@ -392,7 +392,15 @@ fn build_reply(
                 seq: s,
                 trial: resolve_trial(pick, trial),
             };
-            let mut cmd = reply(kind, s, tau, [t_publish + 40, t_publish + 60]);
+            let mut cmd = reply(
+                kind,
+                s,
+                tau,
+                ReplyTimes {
+                    receive_ns: t_publish + 40,
+                    send_ns: t_publish + 60,
+                },
+            );
             cmd.flags |= extra_flags;
             let arrival = if in_time {
                 t_publish + 80
@@ -409,12 +417,12 @@ fn build_reply(
                 trial: resolve_trial(pick, trial + 1),
             };
             (
-                reply(kind, offset(seq_offset), [0.0; 3], [0, 0]),
+                reply(kind, offset(seq_offset), [0.0; 3], ReplyTimes::all(0)),
                 t_publish + 50,
             )
         }
         PeerReply::Shutdown => (
-            reply(ReplyKind::Shutdown, seq, [0.0; 3], [0, 0]),
+            reply(ReplyKind::Shutdown, seq, [0.0; 3], ReplyTimes::all(0)),
             t_publish + 50,
         ),
     }
@@ -543,7 +551,14 @@ impl FakePlant {
             PlantSays::End { complete: false } => StateKind::Shutdown,
             PlantSays::Duplicate => unreachable!(),
         };
-        let mut s = state(kind, self.seq, [0, 0, 0], [0.1, -0.2, 0.3], [0.0; 3], 0);
+        let mut s = state(
+            kind,
+            self.seq,
+            StateTimes::all(0),
+            [0.1, -0.2, 0.3],
+            [0.0; 3],
+            0,
+        );
         match *ev {
             PlantSays::Garbage(bits) => s.flags ^= bits,
             PlantSays::NonFinite { slot, value } if slot < 3 => s.q[slot] = value,
@@ -788,9 +803,9 @@ fn a_late_wake_with_a_late_answer_books_one_cause() {
     assert_eq!(m.causes.plant_woke_late, 1);
 }
 
-/// Found by the controller's property: a state with the end flag at index
-/// 2 of a 5-tick trial closed the trial early. It is refused now, and the
-/// cycle itself goes by the index.
+/// A case the controller's property found: a state with the end flag at
+/// index 2 of a 5-tick trial must not close the trial early. It is
+/// refused, and the cycle itself goes by the index.
 #[test]
 fn an_end_flag_off_the_last_tick_neither_ends_nor_reaches_the_trial() {
     let shape = RunShape {
@@ -805,7 +820,7 @@ fn an_end_flag_off_the_last_tick_neither_ends_nor_reaches_the_trial() {
         controller_step(&mut cycle, &mut model, shape, &[s], false).unwrap();
     }
     let mut s = plant.next(&PlantSays::Next);
-    s.flags |= common::wire::FLAG_TRIAL_END;
+    s.flags |= loop_core::wire::FLAG_TRIAL_END;
     let mut latest = None;
     cycle.offer(&mut latest, s);
     assert!(latest.is_none(), "refused at the door");
@@ -841,11 +856,11 @@ fn a_wild_seq_jump_is_counted_at_once() {
         start: false,
         end: false,
     };
-    let s = state(far, u64::MAX / 2, [0; 3], [0.0; 3], [0.0; 3], 0);
+    let s = state(far, u64::MAX / 2, StateTimes::all(0), [0.0; 3], [0.0; 3], 0);
     let mut latest = None;
     cycle.offer(&mut latest, s);
     let k = cycle.skips();
     let expected = u64::from(u32::MAX - 2) * u64::from(TICKS) + 3 - 2;
     assert_eq!(k.count, expected, "every tick in between is counted");
-    assert!(k.truncated && k.ticks.len() == common::replay::MAX_RECORDED_TICKS);
+    assert!(k.truncated && k.ticks.len() == loop_core::miss_fallback::MAX_RECORDED_TICKS);
 }

@@ -11,11 +11,11 @@ use crate::cli::ConfigArgs;
 use anyhow::Context;
 use common::clock::{self, Wake};
 use common::deadline::DeadlineTimer;
-use common::hygiene::{CycleHygiene, HygieneMeter};
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::protocol::{self, StateKind};
+use common::protocol::{self, StateKind, StateTimes};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
+use common::thread_counters::{CycleHygiene, HygieneMeter};
 use common::wire::{JointState, TorqueCommand};
 use common::Config;
 use std::process::{Command, Stdio};
@@ -218,7 +218,14 @@ pub fn measure_pingpong(
             let _ = ipc::send(
                 &ports.state_pub,
                 &ports.state_notifier,
-                protocol::state(StateKind::RunComplete, ticks, [0; 3], [0.0; 3], [0.0; 3], 0),
+                protocol::state(
+                    StateKind::RunComplete,
+                    ticks,
+                    StateTimes::all(0),
+                    [0.0; 3],
+                    [0.0; 3],
+                    0,
+                ),
             );
             let _ = child.wait();
             Ok(h)

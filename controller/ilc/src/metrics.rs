@@ -1,4 +1,4 @@
-//! Per-trial tracking metrics (spec §5): max |e|, RMS e and max |e'| per joint.
+//! Per-trial tracking metrics (docs/model.md, "The discrete scheme"): max |e|, RMS e and max |e'| per joint.
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

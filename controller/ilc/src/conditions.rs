@@ -1,4 +1,4 @@
-//! The theorem's sufficient conditions (spec §6), computed from the model
+//! The theorem's sufficient conditions (docs/model.md, "The paper's stability conditions"), computed from the model
 //! and the configuration, and reported in two readings: with the paper's
 //! printed constants, and with bounds computed honestly from this model.
 //! The scheme is never made to depend on them.
@@ -6,7 +6,7 @@
 use crate::frequency::{frequency_condition, FrequencyCondition};
 use arm::model::{gravity, gravity_jacobian, mass_matrix, mass_matrix_partials, Trig};
 use arm::Friction;
-use common::{Config, Trajectory};
+use loop_core::{Config, Trajectory};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 

@@ -1,0 +1,22 @@
+//! The DO-ILC controller's mathematics, with no transport: the law and its
+//! learning memory, the learning policy between trials, per-trial metrics,
+//! the theorem's conditions, and the offline lockstep experiment that runs
+//! the plant's and the controller's cycle machines over an in-memory
+//! transport.
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod conditions;
+pub mod frequency;
+pub mod law;
+pub mod learning;
+pub mod lockstep;
+pub mod metrics;
+
+pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
+pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};
+pub use lockstep::{
+    run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern, LockstepResult,
+    Resume, TrialTrace,
+};
+pub use metrics::{MetricsAccumulator, TrialMetrics};
