@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Chaos run of the deployment: stages the installed units under a temporary
-# root, runs them with `bench units` (as systemd would: service user, ambient
+# root, runs them with `unit-run` (as systemd would: service user, ambient
 # capabilities, notify, watchdog, Restart=), kills a process with SIGKILL every
 # KILL_EVERY seconds (the plant every fourth time, else the controller), then
 # checks what must survive: every trial learned once, in order, the
@@ -13,7 +13,7 @@ cd "$(dirname "$0")/../.."
 DUR=${1:-1500}
 EVERY=${2:-90}
 R=${ROOT:-/tmp/ck}
-cargo build --release --locked -p plant -p controller -p bench >/dev/null
+cargo build --release --locked -p plant -p controller -p bench -p unit-runner >/dev/null
 rm -rf "$R"
 DESTDIR=$R bash deploy/install.sh --prefix /usr/local --bin-dir target/release >/dev/null
 systemd-sysusers "$R/etc/sysusers.d/puma-ilc.conf" 2>/dev/null || id puma-ilc >/dev/null
@@ -22,7 +22,7 @@ sed -i 's/prefix = "puma-ilc"/prefix = "chaos"/' "$R/etc/puma-ilc/loop.toml"
 sed -i "s|/run/puma-ilc/iceoryx2/|$R/run/puma-ilc/iceoryx2/|" "$R/etc/puma-ilc/iceoryx2.toml"
 # Rotation within the run: keep 40 trials per file.
 sed -i 's/--metrics-keep 10000/--metrics-keep 40/' "$R/usr/local/lib/systemd/system/puma-ilc-controller.service"
-./target/release/bench units --root "$R" --journal "$R/journal" --duration "$DUR" >"$R/units.log" 2>&1 &
+./target/release/unit-run --root "$R" --journal "$R/journal" --duration "$DUR" >"$R/units.log" 2>&1 &
 UNITS=$!
 sleep 20
 i=0

@@ -4,7 +4,6 @@
 //! `bench` dies, even by `kill -9`, so a killed harness never leaves a loop
 //! holding its service prefix.
 
-use std::os::unix::process::CommandExt;
 use std::process::Command;
 
 /// Makes the child started by `cmd` receive SIGTERM (a clean stop for the
@@ -16,26 +15,5 @@ use std::process::Command;
 /// The death signal is tied to the spawning *thread*: spawn from a thread
 /// that outlives the child (the main thread, or the one that waits on it).
 pub fn tie_to_this_process(cmd: &mut Command) -> &mut Command {
-    // SAFETY: getpid cannot fail.
-    let parent = unsafe { libc::getpid() };
-    // SAFETY: the closure runs in the forked child before exec and calls only
-    // async-signal-safe functions (prctl, getppid, _exit); it allocates nothing.
-    unsafe {
-        cmd.pre_exec(move || {
-            if libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGTERM as libc::c_ulong,
-                0,
-                0,
-                0,
-            ) != 0
-            {
-                return Err(std::io::Error::last_os_error());
-            }
-            if libc::getppid() != parent {
-                libc::_exit(1);
-            }
-            Ok(())
-        })
-    }
+    common::sys::die_with_parent(cmd)
 }

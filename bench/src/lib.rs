@@ -1,37 +1,14 @@
-//! The bench harness: the offline experiment, reports and plots.
+//! The bench harness: the product's commands (`product`), the latency lab
+//! (`lab`), and the CI gate's measurements (`ci`, with the A/B rounds in
+//! `ab`). Reports are `bench_report`'s; the gate's judgement is
+//! `bench_gate`'s.
 #![deny(missing_docs)]
+#![forbid(unsafe_code)]
 
 pub mod ab;
-pub mod breaktrace;
 pub mod child;
 pub mod ci;
 pub mod cli;
-pub mod compare;
-pub mod cyclictest;
-pub mod doctor;
-pub mod floors;
 pub mod fuzz_peer;
-pub mod gate;
-pub mod gate_output;
-pub mod gate_stats;
-pub mod icount;
-pub mod input;
-pub mod jitter;
-pub mod load;
-pub mod minimal;
-pub mod observer;
-pub mod offline;
-pub mod plots;
-pub mod progress;
-pub mod provenance;
-pub mod recording;
-pub mod report;
-pub mod run;
-pub mod scale;
-pub mod scale_output;
-pub mod steps;
-pub mod study;
-pub mod trend;
-pub mod unitrun;
-pub mod watch;
-pub mod watch_tui;
+pub mod lab;
+pub mod product;

@@ -18,50 +18,48 @@ struct Cli {
     command: Command,
     /// Plots as PNG, SVG or both (every command that draws).
     #[arg(long, global = true, value_enum, default_value = "png")]
-    plot_format: bench::plots::PlotFormat,
+    plot_format: bench_report::plots::PlotFormat,
 }
 
 #[derive(Subcommand)]
 enum Command {
     /// Run the loop for real: plant and controller as two processes over iceoryx2 (the main job).
-    Run(bench::run::RunArgs),
+    Run(bench::product::run::RunArgs),
     /// Latency testing: the real loop beside the same-session floor, under load, by placement; --matrix sweeps.
-    Jitter(bench::jitter::JitterArgs),
+    Jitter(bench::lab::jitter::JitterArgs),
     /// How the cost grows: sweep rate x wait x placement and concurrent loops; headroom per row, plots.
-    Scale(bench::scale::ScaleArgs),
+    Scale(bench::lab::scale::ScaleArgs),
     /// Compare two report.json files; non-zero exit past a tolerance.
-    Compare(bench::compare::CompareArgs),
+    Compare(bench_gate::compare::CompareArgs),
     /// The CI jitter gate: a short run judged against a committed baseline and the same-run floor.
     Ci(bench::ci::CiArgs),
     /// Live view of a running loop (its own or a systemd unit's): latency, misses, trials; --once --json for scripts.
-    Watch(bench::watch::WatchArgs),
+    Watch(bench::product::watch::WatchArgs),
     /// Check this machine's real-time readiness: pass / warn / fail with a fix for each.
-    Doctor(bench::doctor::DoctorArgs),
-    /// Run installed systemd units the way systemd would, without systemd (deployment tests).
-    Units(bench::unitrun::UnitsArgs),
+    Doctor(bench::product::doctor::DoctorArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
-    Offline(bench::offline::OfflineArgs),
+    Offline(bench::product::offline::OfflineArgs),
     /// The Q-filter cutoff sweep behind the robust learning law's defaults (long offline runs).
-    Study(bench::study::StudyArgs),
+    Study(bench::lab::study::StudyArgs),
     /// The plant process (what `bench run` starts; same as the `plant` binary).
-    Plant(plant::process::PlantArgs),
+    Plant(plant::args::PlantArgs),
     /// The controller process (what `bench run` starts; same as the `controller` binary).
-    Controller(controller::process::ControllerArgs),
+    Controller(controller::args::ControllerArgs),
     /// Micro-benchmark one controller step and one plant step.
-    Steps(bench::steps::StepsArgs),
+    Steps(bench::lab::steps::StepsArgs),
     /// The distribution of every gate check over a set of `bench ci` runs (the evidence behind the limits).
-    GateStats(bench::gate_stats::GateStatsArgs),
+    GateStats(bench_gate::stats::GateStatsArgs),
     /// Instructions per controller step and per plant step, under valgrind (deterministic).
-    Icount(bench::icount::IcountArgs),
+    Icount(bench::lab::icount::IcountArgs),
     /// p50/p99 and the deterministic counters of a set of reports, per commit, as a table and a PNG.
-    Trend(bench::trend::TrendArgs),
+    Trend(bench_gate::trend::TrendArgs),
     /// The platform's floor: a cyclictest-style absolute-sleep loop, like the plant's but with no IPC.
-    Floor(bench::floors::FloorArgs),
+    Floor(bench::lab::floors::FloorArgs),
     /// The transport's floor: a bare iceoryx2 publish+notify ping-pong between two processes.
-    Pingpong(bench::floors::PingPongArgs),
+    Pingpong(bench::lab::floors::PingPongArgs),
     /// The ping-pong's peer process (started by `bench pingpong`).
     #[command(hide = true)]
-    PingpongPeer(bench::floors::PeerArgs),
+    PingpongPeer(bench::lab::floors::PeerArgs),
     /// One side of an A/B gate round (started by `bench ci --against`).
     #[command(hide = true)]
     GateSide(bench::ab::side::GateSideArgs),
@@ -70,7 +68,7 @@ enum Command {
     FuzzPeer(bench::fuzz_peer::FuzzPeerArgs),
     /// The minimal ping-pong's peer process (started by `bench pingpong --minimal`).
     #[command(hide = true)]
-    PingpongMinimalPeer(bench::minimal::MinimalPeerArgs),
+    PingpongMinimalPeer(bench::lab::minimal::MinimalPeerArgs),
 }
 
 fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
@@ -78,11 +76,11 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("error: {e:#}");
-            let bad_input = e.downcast_ref::<bench::input::BadInput>().is_some();
+            let bad_input = e.downcast_ref::<bench_report::input::BadInput>().is_some();
             if e.downcast_ref::<common::ConfigError>().is_some() || bad_input {
-                ExitCode::from(common::exit::CONFIG)
+                ExitCode::from(common::process::CONFIG)
             } else {
-                ExitCode::from(common::exit::FAILURE)
+                ExitCode::from(common::process::FAILURE)
             }
         }
     }
@@ -90,12 +88,12 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    bench::plots::set_format(cli.plot_format);
+    bench_report::plots::set_format(cli.plot_format);
     match &cli.command {
-        Command::Run(a) => exit_for(bench::run::run(a)),
-        Command::Jitter(a) => exit_for(bench::jitter::run(a)),
-        Command::Scale(a) => exit_for(bench::scale::run(a)),
-        Command::Compare(a) => exit_for(bench::compare::run(a)),
+        Command::Run(a) => exit_for(bench::product::run::run(a)),
+        Command::Jitter(a) => exit_for(bench::lab::jitter::run(a)),
+        Command::Scale(a) => exit_for(bench::lab::scale::run(a)),
+        Command::Compare(a) => exit_for(bench_gate::compare::run(a)),
         // 0 pass, 1 regression, 2 anything that kept the gate from judging.
         Command::Ci(a) => match bench::ci::run(a) {
             Ok(code) => ExitCode::from(code),
@@ -104,22 +102,23 @@ fn main() -> ExitCode {
                 ExitCode::from(bench::ci::EXIT_TOOL_ERROR)
             }
         },
-        Command::Doctor(a) => exit_for(bench::doctor::run(a)),
-        Command::Watch(a) => exit_for(bench::watch::run(a)),
-        Command::Units(a) => exit_for(bench::unitrun::run(a)),
-        Command::Offline(a) => exit_for(bench::offline::run(a).map(|_| 0)),
-        Command::Study(a) => exit_for(bench::study::run(a).map(|_| 0)),
+        Command::Doctor(a) => exit_for(bench::product::doctor::run(a)),
+        Command::Watch(a) => exit_for(bench::product::watch::run(a)),
+        Command::Offline(a) => exit_for(bench::product::offline::run(a).map(|_| 0)),
+        Command::Study(a) => exit_for(bench::lab::study::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),
-        Command::Steps(a) => exit_for(bench::steps::run(a).map(|_| 0)),
-        Command::Icount(a) => exit_for(bench::icount::run(a)),
-        Command::GateStats(a) => exit_for(bench::gate_stats::run(a)),
-        Command::Trend(a) => exit_for(bench::trend::run(a)),
-        Command::Floor(a) => exit_for(bench::floors::run_floor(a).map(|_| 0)),
-        Command::Pingpong(a) => exit_for(bench::floors::run_pingpong(a).map(|_| 0)),
+        Command::Steps(a) => exit_for(bench::lab::steps::run(a).map(|_| 0)),
+        Command::Icount(a) => exit_for(bench::lab::icount::run(a)),
+        Command::GateStats(a) => exit_for(bench_gate::stats::run(a)),
+        Command::Trend(a) => exit_for(bench_gate::trend::run(a)),
+        Command::Floor(a) => exit_for(bench::lab::floors::run_floor(a).map(|_| 0)),
+        Command::Pingpong(a) => exit_for(bench::lab::floors::run_pingpong(a).map(|_| 0)),
         Command::GateSide(a) => exit_for(bench::ab::side::run(a)),
         Command::FuzzPeer(a) => exit_for(bench::fuzz_peer::run(a)),
-        Command::PingpongPeer(a) => exit_for(bench::floors::run_peer(a).map(|_| 0)),
-        Command::PingpongMinimalPeer(a) => exit_for(bench::minimal::run_minimal_peer(a).map(|_| 0)),
+        Command::PingpongPeer(a) => exit_for(bench::lab::floors::run_peer(a).map(|_| 0)),
+        Command::PingpongMinimalPeer(a) => {
+            exit_for(bench::lab::minimal::run_minimal_peer(a).map(|_| 0))
+        }
     }
 }

@@ -248,6 +248,42 @@ impl CycleAllocations {
     }
 }
 
+/// The allocation accounting of a real-time loop: from
+/// [`RtAllocScope::enter`] to [`RtAllocScope::finish`] the calling thread
+/// allocates from the real-time pool, and its allocations are counted.
+#[derive(Debug)]
+pub struct RtAllocScope {
+    start: AllocStats,
+    ipc_start: AllocStats,
+    system_start: u64,
+    // Dropped in this order: counting stops before the pool is left.
+    armed: ArmedScope,
+    pool: crate::rt_pool::PoolGuard,
+}
+
+impl RtAllocScope {
+    /// Makes the calling thread the real-time pool's owner and starts counting.
+    pub fn enter() -> Result<Self, crate::rt_pool::RtPoolError> {
+        let pool = crate::rt_pool::install()?;
+        Ok(RtAllocScope {
+            start: thread_stats(),
+            ipc_start: thread_ipc_stats(),
+            system_start: thread_system_count(),
+            armed: ArmedScope::new(),
+            pool,
+        })
+    }
+
+    /// The figures of `cycles` cycles; stops counting and leaves the pool.
+    pub fn finish(self, cycles: u64) -> CycleAllocations {
+        let figures =
+            CycleAllocations::since(cycles, self.start, self.ipc_start, self.system_start);
+        drop(self.armed);
+        drop(self.pool);
+        figures
+    }
+}
+
 /// True when the [`CountingAllocator`] is this process's global allocator
 /// (checked by making one armed allocation).
 pub fn counter_installed() -> bool {

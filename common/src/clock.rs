@@ -7,19 +7,15 @@
 /// Nanoseconds on CLOCK_MONOTONIC.
 #[inline]
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid pointer to a timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    let ts = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-pub(crate) fn timespec(ns: u64) -> libc::timespec {
-    libc::timespec {
-        tv_sec: (ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+/// `ns` on CLOCK_MONOTONIC as a timespec.
+pub(crate) fn timespec(ns: u64) -> rustix::time::Timespec {
+    rustix::time::Timespec {
+        tv_sec: (ns / 1_000_000_000) as i64,
+        tv_nsec: (ns % 1_000_000_000) as _,
     }
 }
 
@@ -39,19 +35,9 @@ pub enum Wake {
 #[inline]
 pub fn sleep_until(deadline_ns: u64) -> Wake {
     let ts = timespec(deadline_ns);
-    // SAFETY: valid timespec; remaining time is not used with TIMER_ABSTIME.
-    let rc = unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        )
-    };
-    if rc == libc::EINTR {
-        Wake::Interrupted
-    } else {
-        Wake::Ready
+    match rustix::thread::clock_nanosleep_absolute(rustix::thread::ClockId::Monotonic, &ts) {
+        Err(rustix::io::Errno::INTR) => Wake::Interrupted,
+        _ => Wake::Ready,
     }
 }
 

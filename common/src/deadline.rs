@@ -31,7 +31,7 @@
 //!   ahead, so moving it reprograms nothing while the loop keeps up.
 
 use crate::clock::Wake;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::{BorrowedFd, OwnedFd};
 
 /// An absolute CLOCK_MONOTONIC deadline as a pollable descriptor.
 #[derive(Debug)]
@@ -43,26 +43,21 @@ pub struct DeadlineTimer {
 impl DeadlineTimer {
     /// [`DeadlineTimer::new`] for a process's real-time loop, with an error
     /// that says what could not be created.
-    pub fn for_loop() -> Result<Self, crate::exit::ProcessError> {
+    pub fn for_loop() -> Result<Self, crate::process::ProcessError> {
         Self::new().map_err(|e| {
-            crate::exit::ProcessError::Other(format!("creating the deadline timer (timerfd): {e}"))
+            crate::process::ProcessError::Other(format!(
+                "creating the deadline timer (timerfd): {e}"
+            ))
         })
     }
 
     /// Creates the timer, disarmed. Call before the loop: it allocates a descriptor.
     pub fn new() -> std::io::Result<Self> {
-        // SAFETY: plain syscall; the result is checked.
-        let fd = unsafe {
-            libc::timerfd_create(
-                libc::CLOCK_MONOTONIC,
-                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
-            )
-        };
-        if fd < 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        // SAFETY: fd is a fresh descriptor that nothing else owns.
-        let fd = unsafe { OwnedFd::from_raw_fd(fd) };
+        use rustix::time::{timerfd_create, TimerfdClockId, TimerfdFlags};
+        let fd = timerfd_create(
+            TimerfdClockId::Monotonic,
+            TimerfdFlags::NONBLOCK | TimerfdFlags::CLOEXEC,
+        )?;
         Ok(DeadlineTimer { fd, armed_at: None })
     }
 
@@ -71,29 +66,22 @@ impl DeadlineTimer {
     /// A deadline in the past expires at once.
     #[inline]
     pub fn arm_at(&mut self, deadline_ns: u64) {
+        use rustix::time::{timerfd_settime, Itimerspec, TimerfdTimerFlags, Timespec};
         if self.armed_at == Some(deadline_ns) {
             return;
         }
-        let spec = libc::itimerspec {
-            it_interval: libc::timespec {
+        let spec = Itimerspec {
+            it_interval: Timespec {
                 tv_sec: 0,
                 tv_nsec: 0,
             },
             // A zero it_value would disarm: keep at least 1 ns.
             it_value: crate::clock::timespec(deadline_ns.max(1)),
         };
-        // SAFETY: valid descriptor and itimerspec; the old value is not wanted.
-        let rc = unsafe {
-            libc::timerfd_settime(
-                self.fd.as_raw_fd(),
-                libc::TFD_TIMER_ABSTIME,
-                &spec,
-                std::ptr::null_mut(),
-            )
-        };
+        let armed = timerfd_settime(&self.fd, TimerfdTimerFlags::ABSTIME, &spec).is_ok();
         // It cannot fail with a valid descriptor and timespec; if it did,
         // forget the deadline so the next call retries.
-        self.armed_at = (rc == 0).then_some(deadline_ns);
+        self.armed_at = armed.then_some(deadline_ns);
     }
 
     /// Arms the timer at `deadline_ns` even if [`DeadlineTimer::arm_at`]
@@ -113,28 +101,17 @@ impl DeadlineTimer {
     /// ([`Wake::Interrupted`]). Readiness of `fd` wins over an expiry seen
     /// at the same time.
     #[inline]
-    pub fn wait_readable(&self, fd: i32) -> Wake {
+    pub fn wait_readable(&self, fd: BorrowedFd<'_>) -> Wake {
+        use rustix::event::{poll, PollFd, PollFlags};
         let mut pfd = [
-            libc::pollfd {
-                fd,
-                events: libc::POLLIN,
-                revents: 0,
-            },
-            libc::pollfd {
-                fd: self.fd.as_raw_fd(),
-                events: libc::POLLIN,
-                revents: 0,
-            },
+            PollFd::from_borrowed_fd(fd, PollFlags::IN),
+            PollFd::new(&self.fd, PollFlags::IN),
         ];
-        // SAFETY: two valid pollfds; no timeout (the timer is the timeout);
-        // no signal mask change.
-        let rc = unsafe { libc::ppoll(pfd.as_mut_ptr(), 2, std::ptr::null(), std::ptr::null()) };
-        if rc < 0 {
-            Wake::Interrupted
-        } else if pfd[0].revents != 0 {
-            Wake::Ready
-        } else {
-            Wake::TimedOut
+        // No timeout: the timer is the timeout.
+        match poll(&mut pfd, None) {
+            Err(_) => Wake::Interrupted,
+            Ok(_) if !pfd[0].revents().is_empty() => Wake::Ready,
+            Ok(_) => Wake::TimedOut,
         }
     }
 }
@@ -144,12 +121,10 @@ mod tests {
     use super::*;
     use crate::clock::now_ns;
 
+    use std::os::fd::AsFd;
+
     fn pipe() -> (OwnedFd, OwnedFd) {
-        let mut fds = [0; 2];
-        // SAFETY: valid array of two ints.
-        assert_eq!(unsafe { libc::pipe(fds.as_mut_ptr()) }, 0);
-        // SAFETY: fresh descriptors owned by nobody else.
-        unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) }
+        rustix::pipe::pipe().expect("pipe")
     }
 
     #[test]
@@ -158,10 +133,10 @@ mod tests {
         let mut t = DeadlineTimer::new().unwrap();
         let deadline = now_ns() + 3_000_000;
         t.arm_at(deadline);
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert_eq!(t.wait_readable(r.as_fd()), Wake::TimedOut);
         assert!(now_ns() >= deadline);
         // Expired and not re-armed: stays expired.
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert_eq!(t.wait_readable(r.as_fd()), Wake::TimedOut);
     }
 
     #[test]
@@ -169,21 +144,17 @@ mod tests {
         let (r, w) = pipe();
         let mut t = DeadlineTimer::new().unwrap();
         t.arm_at(now_ns()); // already passed
-                            // SAFETY: one byte from a valid buffer to a valid descriptor.
-        let written = unsafe { libc::write(w.as_raw_fd(), [1u8].as_ptr().cast(), 1) };
-        assert_eq!(written, 1);
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
+        assert_eq!(rustix::io::write(&w, &[1u8]).unwrap(), 1);
+        assert_eq!(t.wait_readable(r.as_fd()), Wake::Ready);
         // Re-armed in the future, the old expiry is gone: the pipe still wins,
         // and once drained the wait lasts until the new deadline.
         let later = now_ns() + 2_000_000;
         t.arm_at(later);
         assert_eq!(t.armed_at(), Some(later));
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::Ready);
+        assert_eq!(t.wait_readable(r.as_fd()), Wake::Ready);
         let mut b = [0u8; 1];
-        // SAFETY: one byte into a valid buffer.
-        let read = unsafe { libc::read(r.as_raw_fd(), b.as_mut_ptr().cast(), 1) };
-        assert_eq!(read, 1);
-        assert_eq!(t.wait_readable(r.as_raw_fd()), Wake::TimedOut);
+        assert_eq!(rustix::io::read(&r, &mut b).unwrap(), 1);
+        assert_eq!(t.wait_readable(r.as_fd()), Wake::TimedOut);
         assert!(now_ns() >= later);
     }
 }

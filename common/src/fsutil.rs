@@ -60,7 +60,7 @@ pub fn io_reason(path: &Path, e: &std::io::Error) -> String {
     match owned {
         Some((p, m)) => {
             let uid = m.uid();
-            let owner = crate::ipc::user_name(uid).unwrap_or_else(|| uid.to_string());
+            let owner = crate::sys::user_name(uid).unwrap_or_else(|| uid.to_string());
             let mode = m.mode() & 0o7777;
             format!(
                 "{e}: {} belongs to {owner} (uid {uid}), mode {mode:04o}",
@@ -87,17 +87,8 @@ pub fn write_report(path: &Path, text: &str) -> std::io::Result<()> {
 
 /// Bytes available to an unprivileged writer on the file system holding `path`.
 pub fn free_bytes(path: &Path) -> std::io::Result<u64> {
-    use std::os::unix::ffi::OsStrExt;
-    let c = std::ffi::CString::new(path.as_os_str().as_bytes())
-        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-    // SAFETY: statvfs is plain old data; all zeroes is a valid value.
-    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
-    // SAFETY: statvfs writes into the struct we own; the path is NUL-terminated.
-    let rc = unsafe { libc::statvfs(c.as_ptr(), &mut st) };
-    if rc != 0 {
-        return Err(std::io::Error::last_os_error());
-    }
-    Ok(st.f_bavail as u64 * st.f_frsize as u64)
+    let st = rustix::fs::statvfs(path)?;
+    Ok(st.f_bavail * st.f_frsize)
 }
 
 /// An append-only file of lines, rotated to `<name>.1` once it holds

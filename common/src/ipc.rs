@@ -198,19 +198,15 @@ pub fn check_root_access(config: &iceoryx2::config::Config) -> Result<(), IpcErr
         let Ok(meta) = std::fs::metadata(&path) else {
             continue;
         };
-        let Ok(c) = std::ffi::CString::new(path.as_bytes()) else {
-            continue;
-        };
-        // SAFETY: c is a valid NUL-terminated path.
-        if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } == 0 {
+        use rustix::fs::{access, Access};
+        if access(path.as_str(), Access::WRITE_OK | Access::EXEC_OK).is_ok() {
             continue;
         }
         return Err(IpcError::RootNotWritable {
-            owner: user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+            owner: crate::sys::user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
             uid: meta.uid(),
             mode: meta.mode() & 0o7777,
-            // SAFETY: geteuid cannot fail.
-            euid: unsafe { libc::geteuid() },
+            euid: rustix::process::geteuid().as_raw(),
             path,
         });
     }
@@ -227,37 +223,16 @@ pub fn check_same_owner(services: &crate::config::ServicesConfig) -> Result<(), 
     let Ok(meta) = std::fs::metadata(&root) else {
         return Ok(()); // no loop has run under this root yet
     };
-    // SAFETY: geteuid cannot fail.
-    let euid = unsafe { libc::geteuid() };
+    let euid = rustix::process::geteuid().as_raw();
     if meta.uid() == euid {
         return Ok(());
     }
     Err(IpcError::OtherUsersLoop {
-        owner: user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+        owner: crate::sys::user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
         uid: meta.uid(),
         euid,
         path: root,
     })
-}
-
-/// The name of user `uid`, from the password database.
-pub fn user_name(uid: u32) -> Option<String> {
-    let mut buf = vec![0 as libc::c_char; 4096];
-    // SAFETY: a zeroed passwd is a valid out-parameter; buf outlives the call
-    // and its length is passed; pw_name points into buf on success.
-    unsafe {
-        let mut pwd: libc::passwd = std::mem::zeroed();
-        let mut out: *mut libc::passwd = std::ptr::null_mut();
-        let rc = libc::getpwuid_r(uid, &mut pwd, buf.as_mut_ptr(), buf.len(), &mut out);
-        if rc != 0 || out.is_null() {
-            return None;
-        }
-        Some(
-            std::ffi::CStr::from_ptr(pwd.pw_name)
-                .to_string_lossy()
-                .into_owned(),
-        )
-    }
 }
 
 /// Creates a node named `{prefix}-{role}` with signal handling left to us,
@@ -607,6 +582,19 @@ impl PlantPorts {
 }
 
 impl ControllerPorts {
+    /// Publishes one reply to tick `seq` and wakes the plant.
+    #[inline]
+    pub fn reply(
+        &self,
+        kind: crate::protocol::ReplyKind,
+        seq: u64,
+        tau: [f64; 3],
+        times: crate::protocol::ReplyTimes,
+    ) -> Result<(), IpcError> {
+        let cmd = crate::protocol::reply(kind, seq, tau, times);
+        send(&self.torque_pub, &self.torque_notifier, cmd)
+    }
+
     /// Creates the controller's ports; refuses a second controller.
     pub fn new(s: &LoopServices, prefix: &str) -> Result<Self, IpcError> {
         let torque_pub = s
@@ -762,12 +750,6 @@ impl TelemetryWatcher {
     }
 }
 
-/// The raw file descriptor of a listener, for `ppoll`.
-pub fn listener_fd(l: &Listener<Svc>) -> i32 {
-    // SAFETY: the descriptor stays owned by the listener, which outlives every wait.
-    unsafe { l.file_descriptor().native_handle() }
-}
-
 /// Drains a listener's pending notifications without blocking.
 #[inline]
 pub fn drain_listener(l: &Listener<Svc>) {
@@ -824,6 +806,7 @@ mod service_name_tests {
     }
 
     #[test]
+    #[allow(unsafe_code)]
     fn type_names_are_explicit() {
         // SAFETY: type_name only returns a static string.
         unsafe {

@@ -108,10 +108,6 @@ pub struct RtGuard {
     pub report: RtReport,
 }
 
-fn errno_text() -> String {
-    std::io::Error::last_os_error().to_string()
-}
-
 /// Applies the request to the calling thread and process. Call it after the
 /// shared memory is mapped (mlockall then covers it) and before the loop.
 pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
@@ -130,9 +126,7 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
     };
 
     if let Some(cpu) = req.cpu {
-        // core_affinity panics (libc CPU_SET) past CPU_SETSIZE: refuse before calling it.
-        let ok = cpu < libc::CPU_SETSIZE as usize
-            && core_affinity::set_for_current(core_affinity::CoreId { id: cpu });
+        let ok = pin_to(cpu);
         push(
             "pin",
             format!("cpu {cpu}"),
@@ -144,41 +138,28 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
         );
     }
     if let Some(prio) = req.fifo_priority {
-        let param = libc::sched_param {
-            sched_priority: prio,
-        };
-        // SAFETY: pid 0 is the calling thread; param is valid.
-        let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
         push(
             "sched-fifo",
             format!("prio {prio}"),
-            if rc == 0 {
-                Ok(String::new())
-            } else {
-                Err(errno_text())
-            },
+            crate::sys::set_scheduler(Some(prio))
+                .map(|()| String::new())
+                .map_err(|e| e.to_string()),
         );
     }
     if req.lock_memory {
-        // SAFETY: plain syscall.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        use rustix::mm::{mlockall, MlockAllFlags};
         push(
             "mlockall",
             "current+future".into(),
-            if rc == 0 {
-                Ok(String::new())
-            } else {
-                Err(errno_text())
-            },
+            mlockall(MlockAllFlags::CURRENT | MlockAllFlags::FUTURE)
+                .map(|()| String::new())
+                .map_err(|e| e.to_string()),
         );
     }
     // glibc for every other thread: never give memory back to the system
     // (no trim), and never serve a large block by its own mmap, so that a
     // free or an allocation cannot become a system call and a page fault.
-    // SAFETY: plain library calls with documented parameters.
-    let trim = unsafe { libc::mallopt(libc::M_TRIM_THRESHOLD, -1) };
-    // SAFETY: as above.
-    let mmap = unsafe { libc::mallopt(libc::M_MMAP_MAX, 0) };
+    let (trim, mmap) = crate::sys::malloc_keep_memory();
     push(
         "malloc",
         "M_TRIM_THRESHOLD -1, M_MMAP_MAX 0".into(),
@@ -188,16 +169,12 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
             Err(format!("mallopt returned {trim} and {mmap}"))
         },
     );
-    // SAFETY: plain prctl; 1 ns slack.
-    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
     push(
         "timer-slack",
         "1 ns".into(),
-        if rc == 0 {
-            Ok(String::new())
-        } else {
-            Err(errno_text())
-        },
+        rustix::thread::set_current_timer_slack(std::num::NonZeroU64::new(1))
+            .map(|()| String::new())
+            .map_err(|e| e.to_string()),
     );
     prefault_stack();
     push("stack-prefault", "256 KiB".into(), Ok(String::new()));
@@ -233,35 +210,30 @@ pub fn apply(req: &RtRequest) -> Result<RtGuard, RtRefused> {
     Ok(RtGuard { _dma: dma, report })
 }
 
+/// Pins the calling thread to `cpu`; false when the kernel refuses it.
+pub fn pin_to(cpu: usize) -> bool {
+    // core_affinity panics (libc CPU_SET) past CPU_SETSIZE: refuse before calling it.
+    cpu < rustix::thread::CpuSet::MAX_CPU
+        && core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
+}
+
 /// Makes the calling thread a housekeeping thread: SCHED_OTHER (whatever
 /// policy it inherited from its creator or from `chrt`/`CPUSchedulingPolicy=`)
 /// on `cpus`. Every thread but the real-time one calls it first thing.
 pub fn become_housekeeping(cpus: &[usize]) -> Result<(), String> {
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: pid 0 is the calling thread; param is valid.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) } != 0 {
-        return Err(format!("sched_setscheduler(SCHED_OTHER): {}", errno_text()));
-    }
+    crate::sys::set_scheduler(None).map_err(|e| format!("sched_setscheduler(SCHED_OTHER): {e}"))?;
     if cpus.is_empty() {
         return Ok(());
     }
-    // SAFETY: a zeroed cpu_set_t is an empty set; CPU_SET is given in-range
-    // cores only, and sched_setaffinity reads size_of::<cpu_set_t>() bytes.
-    let rc = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        for &c in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
-            libc::CPU_SET(c, &mut set);
-        }
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if rc != 0 {
-        return Err(format!(
-            "sched_setaffinity({}): {}",
-            crate::config::cpu_list(cpus),
-            errno_text()
-        ));
+    let mut set = rustix::thread::CpuSet::new();
+    for &c in cpus
+        .iter()
+        .filter(|&&c| c < rustix::thread::CpuSet::MAX_CPU)
+    {
+        set.set(c);
     }
-    Ok(())
+    rustix::thread::sched_setaffinity(None, &set)
+        .map_err(|e| format!("sched_setaffinity({}): {e}", crate::config::cpu_list(cpus),))
 }
 
 /// Spawns a named housekeeping thread: it runs `f` after
@@ -282,32 +254,38 @@ pub fn spawn_housekeeping<T: Send + 'static>(
         })
 }
 
+/// The kernel's real-time throttling, as "R us per P us" (`unknown` when
+/// /proc cannot be read).
+pub fn rt_throttling() -> String {
+    let read = |f: &str| {
+        std::fs::read_to_string(format!("/proc/sys/kernel/{f}")).map(|s| s.trim().to_string())
+    };
+    match (read("sched_rt_runtime_us"), read("sched_rt_period_us")) {
+        (Ok(r), Ok(p)) => format!("{r} us per {p} us"),
+        _ => "unknown".into(),
+    }
+}
+
 /// Touches 256 KiB of stack so that the loop never page-faults on it.
 #[inline(never)]
 pub fn prefault_stack() {
     let mut buf = [0u8; 256 * 1024];
-    for i in (0..buf.len()).step_by(4096) {
-        // SAFETY: in-bounds volatile write, only to force the page in.
-        unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+    // Through black_box, so that the writes are not optimised away.
+    let pages = std::hint::black_box(&mut buf);
+    for i in (0..pages.len()).step_by(4096) {
+        pages[i] = 1;
     }
     std::hint::black_box(&buf);
 }
 
 /// The CPUs of the calling thread's affinity mask (None if it cannot be read).
 pub fn inherited_cpus() -> Option<Vec<usize>> {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
-    // writes at most size_of::<cpu_set_t>() bytes into it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return None;
-        }
-        Some(
-            (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect(),
-        )
-    }
+    let set = rustix::thread::sched_getaffinity(None).ok()?;
+    Some(
+        (0..rustix::thread::CpuSet::MAX_CPU)
+            .filter(|&c| set.is_set(c))
+            .collect(),
+    )
 }
 
 /// Warnings for configured cores outside the CPU mask this process

@@ -14,20 +14,7 @@ extern "C" fn on_signal(sig: libc::c_int) {
 /// Installs the SIGINT and SIGTERM handlers (without SA_RESTART, so blocking
 /// sleeps and waits return early with EINTR and the loop sees the flag).
 pub fn install_stop_handlers() -> std::io::Result<()> {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a zeroed sigaction with a plain handler that only touches atomics
-        // (async-signal-safe).
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = on_signal as *const () as usize;
-            sa.sa_flags = 0;
-            libc::sigemptyset(&mut sa.sa_mask);
-            if libc::sigaction(sig, &sa, std::ptr::null_mut()) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-        }
-    }
-    Ok(())
+    crate::sys::install_signal_handler(&[libc::SIGINT, libc::SIGTERM], on_signal)
 }
 
 /// True once SIGINT or SIGTERM arrived (or [`request_stop`] was called).

@@ -16,14 +16,14 @@
 //!   tracepoint's id) and perf rights (root, or `perf_event_paranoid` ≤ -1);
 //!   without them the total is `None` and the report says why.
 //!
-//! The loop calls [`HygieneMeter::at_cycle`] once per cycle (a compare);
+//! The loop calls [`ThreadCounterMeter::at_cycle`] once per cycle (a compare);
 //! at the warm-up's end it takes one snapshot: `getrusage`, one `pread` of
-//! the already open io file and one `read` of the counter. [`HygieneMeter::finish`]
+//! the already open io file and one `read` of the counter. [`ThreadCounterMeter::finish`]
 //! takes the second after the loop and subtracts the snapshots' own calls.
 
 use serde::{Deserialize, Serialize};
 use std::fs::File;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::OwnedFd;
 use std::os::unix::fs::FileExt;
 
 /// Cycles a loop runs before the counters start (page-ins, first wake-ups).
@@ -76,7 +76,7 @@ pub struct ThreadCounters {
 /// What a real-time loop's thread did after its warm-up: the deltas the
 /// CI gate reads, per cycle.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct CycleHygiene {
+pub struct ThreadCounterReport {
     /// Cycles counted (after the warm-up).
     pub cycles: u64,
     /// Cycles left out before the counters started.
@@ -91,7 +91,7 @@ pub struct CycleHygiene {
     pub syscall_counter_note: Option<String>,
 }
 
-impl CycleHygiene {
+impl ThreadCounterReport {
     /// `count` per counted cycle (0 when no cycle was counted).
     pub fn per_cycle(&self, count: u64) -> f64 {
         if self.cycles == 0 {
@@ -104,7 +104,7 @@ impl CycleHygiene {
 
 /// Counts one thread's hygiene over a loop; create it on that thread.
 #[derive(Debug)]
-pub struct HygieneMeter {
+pub struct ThreadCounterMeter {
     warmup_cycles: u64,
     io: Option<File>,
     counter: Option<OwnedFd>,
@@ -112,7 +112,7 @@ pub struct HygieneMeter {
     start: Option<(u64, ThreadCounters)>,
 }
 
-impl HygieneMeter {
+impl ThreadCounterMeter {
     /// Opens the io file and the system-call counter for the calling
     /// thread (before its loop: this allocates and opens files).
     pub fn new(warmup_cycles: u64) -> Self {
@@ -121,7 +121,7 @@ impl HygieneMeter {
             Ok(fd) => (Some(fd), None),
             Err(why) => (None, Some(why)),
         };
-        HygieneMeter {
+        ThreadCounterMeter {
             warmup_cycles,
             io,
             counter,
@@ -140,7 +140,7 @@ impl HygieneMeter {
     }
 
     /// The counts since the warm-up's end (all zero when the loop never got there).
-    pub fn finish(&mut self, cycles_done: u64) -> CycleHygiene {
+    pub fn finish(&mut self, cycles_done: u64) -> ThreadCounterReport {
         let note = self.counter_note.clone();
         let kind = if self.counter.is_some() {
             SyscallCounter::Tracepoint
@@ -148,11 +148,11 @@ impl HygieneMeter {
             SyscallCounter::Unavailable
         };
         let Some((from, a)) = self.start else {
-            return CycleHygiene {
+            return ThreadCounterReport {
                 warmup_cycles: self.warmup_cycles,
                 syscall_counter: kind,
                 syscall_counter_note: note,
-                ..CycleHygiene::default()
+                ..ThreadCounterReport::default()
             };
         };
         let b = self.snapshot();
@@ -164,7 +164,7 @@ impl HygieneMeter {
         let delta = |x: Option<u64>, y: Option<u64>, own: u64| {
             Some(y?.saturating_sub(x?).saturating_sub(own))
         };
-        CycleHygiene {
+        ThreadCounterReport {
             cycles: cycles_done - from,
             warmup_cycles: from,
             counts: ThreadCounters {
@@ -185,7 +185,7 @@ impl HygieneMeter {
 
     /// Reads every counter of the calling thread (no allocation).
     pub fn snapshot(&self) -> ThreadCounters {
-        let ru = thread_rusage();
+        let ru = crate::sys::thread_rusage();
         let (read_syscalls, write_syscalls) = self.io.as_ref().map_or((None, None), read_io);
         let syscalls = self.counter.as_ref().and_then(read_counter);
         ThreadCounters {
@@ -199,15 +199,6 @@ impl HygieneMeter {
             write_syscalls,
             syscalls,
         }
-    }
-}
-
-fn thread_rusage() -> libc::rusage {
-    // SAFETY: rusage is plain data; getrusage fills it and cannot fail for RUSAGE_THREAD.
-    unsafe {
-        let mut ru: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_THREAD, &mut ru);
-        ru
     }
 }
 
@@ -234,10 +225,9 @@ fn read_io(f: &File) -> (Option<u64>, Option<u64>) {
 }
 
 fn read_counter(fd: &OwnedFd) -> Option<u64> {
-    let mut v = 0u64;
-    // SAFETY: reads 8 bytes into a u64 this function owns.
-    let n = unsafe { libc::read(fd.as_raw_fd(), (&raw mut v).cast(), 8) };
-    (n == 8).then_some(v)
+    let mut v = [0u8; 8];
+    let n = rustix::io::read(fd, &mut v).ok()?;
+    (n == 8).then(|| u64::from_ne_bytes(v))
 }
 
 /// Where tracefs may be mounted.
@@ -250,18 +240,8 @@ pub fn ensure_tracefs() -> Result<(), String> {
         return Ok(());
     }
     let (src, target, fs) = (c"nodev", c"/sys/kernel/tracing", c"tracefs");
-    // SAFETY: mount(2) with NUL-terminated constant strings and no data.
-    let rc = unsafe {
-        libc::mount(
-            src.as_ptr(),
-            target.as_ptr(),
-            fs.as_ptr(),
-            0,
-            std::ptr::null(),
-        )
-    };
-    if rc != 0 {
-        let e = std::io::Error::last_os_error();
+    if let Err(e) = rustix::mount::mount(src, target, fs, rustix::mount::MountFlags::empty(), None)
+    {
         return Err(format!(
             "tracefs is not mounted and mounting it failed: {e}"
         ));
@@ -286,51 +266,11 @@ fn sys_enter_id() -> Result<u64, String> {
 /// A counting perf event on `raw_syscalls:sys_enter` for the calling thread.
 fn open_syscall_counter() -> Result<OwnedFd, String> {
     let id = sys_enter_id()?;
-    // SAFETY: perf_event_attr is plain data; zero is a valid start.
-    let mut attr: PerfEventAttr = unsafe { std::mem::zeroed() };
-    attr.kind = PERF_TYPE_TRACEPOINT;
-    attr.size = std::mem::size_of::<PerfEventAttr>() as u32;
-    attr.config = id;
-    // exclude_kernel is not set: the tracepoint fires in the kernel.
-    // SAFETY: a plain system call with a valid attribute block; pid 0 is
-    // this thread, cpu -1 any cpu, no group, no flags.
-    let fd = unsafe {
-        libc::syscall(
-            libc::SYS_perf_event_open,
-            &raw const attr,
-            0,
-            -1,
-            -1,
-            PERF_FLAG_FD_CLOEXEC,
-        )
-    };
-    if fd < 0 {
-        let e = std::io::Error::last_os_error();
-        return Err(format!(
+    crate::sys::open_tracepoint_counter(id).map_err(|e| {
+        format!(
             "perf_event_open(raw_syscalls:sys_enter) refused: {e} (needs root or kernel.perf_event_paranoid <= -1)"
-        ));
-    }
-    // SAFETY: the kernel just returned this descriptor; nothing else owns it.
-    Ok(unsafe { OwnedFd::from_raw_fd(fd as i32) })
-}
-
-const PERF_TYPE_TRACEPOINT: u32 = 2;
-const PERF_FLAG_FD_CLOEXEC: libc::c_ulong = 8;
-
-/// The leading part of the kernel's `struct perf_event_attr` (version 0
-/// layout, 64 bytes; the kernel accepts any published size).
-#[repr(C)]
-struct PerfEventAttr {
-    kind: u32,
-    size: u32,
-    config: u64,
-    sample_period: u64,
-    sample_type: u64,
-    read_format: u64,
-    flags: u64,
-    wakeup_events: u32,
-    bp_type: u32,
-    config1: u64,
+        )
+    })
 }
 
 #[cfg(test)]
@@ -343,7 +283,7 @@ mod tests {
         // On a thread of its own, so that the test harness's threads do not count.
         let h = std::thread::spawn(|| {
             let mut f = tempfile();
-            let mut m = HygieneMeter::new(2);
+            let mut m = ThreadCounterMeter::new(2);
             m.at_cycle(1);
             m.at_cycle(2); // the start snapshot
             for _ in 0..7 {
@@ -353,7 +293,9 @@ mod tests {
             for _ in 0..3 {
                 let _ = f.read_at(&mut buf, 0).unwrap();
             }
-            let pages = FreshPages::touch(5); // one mmap, five first touches
+            // One mmap and one munlock, five first touches.
+            let pages = crate::sys::AnonPages::map(5).expect("mmap");
+            (0..5).for_each(|i| pages.touch(i));
             let h = m.finish(12);
             drop(pages);
             h
@@ -365,8 +307,8 @@ mod tests {
         assert!(h.counts.minor_faults >= 5, "{h:?}");
         assert_eq!(h.counts.major_faults, 0);
         match h.syscall_counter {
-            // 7 writes + 3 preads + 1 mmap, the snapshots' own calls taken out.
-            SyscallCounter::Tracepoint => assert_eq!(h.counts.syscalls, Some(11), "{h:?}"),
+            // 7 writes + 3 preads + mmap + munlock, the snapshots' own calls taken out.
+            SyscallCounter::Tracepoint => assert_eq!(h.counts.syscalls, Some(12), "{h:?}"),
             SyscallCounter::Unavailable => {
                 eprintln!(
                     "NOTE: SKIPPED the tracepoint count: {:?}",
@@ -384,7 +326,7 @@ mod tests {
     #[test]
     fn counts_the_cpu_time_the_thread_burnt_and_not_the_time_it_slept() {
         let h = std::thread::spawn(|| {
-            let mut m = HygieneMeter::new(0);
+            let mut m = ThreadCounterMeter::new(0);
             m.at_cycle(0);
             // Sleep 50 ms (no CPU), then burn at least 20 ms of this thread's CPU time.
             std::thread::sleep(std::time::Duration::from_millis(50));
@@ -413,18 +355,13 @@ mod tests {
 
     /// CLOCK_THREAD_CPUTIME_ID of the calling thread (ns).
     fn thread_cpu_ns() -> u64 {
-        let mut t = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: clock_gettime fills a timespec this function owns.
-        unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+        let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
         t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
     }
 
     #[test]
     fn no_start_before_the_warmup_ends() {
-        let mut m = HygieneMeter::new(100);
+        let mut m = ThreadCounterMeter::new(100);
         m.at_cycle(99);
         let h = m.finish(99);
         assert_eq!(h.cycles, 0);
@@ -442,37 +379,5 @@ mod tests {
             .unwrap();
         let _ = std::fs::remove_file(&p);
         f
-    }
-
-    /// An anonymous mapping whose pages were each touched once.
-    struct FreshPages(*mut libc::c_void, usize);
-
-    impl FreshPages {
-        fn touch(n: usize) -> Self {
-            let len = n * 4096;
-            // SAFETY: a fresh private anonymous mapping; written only inside its length.
-            unsafe {
-                let p = libc::mmap(
-                    std::ptr::null_mut(),
-                    len,
-                    libc::PROT_READ | libc::PROT_WRITE,
-                    libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
-                    -1,
-                    0,
-                );
-                assert_ne!(p, libc::MAP_FAILED);
-                for i in 0..n {
-                    p.cast::<u8>().add(i * 4096).write_volatile(1);
-                }
-                FreshPages(p, len)
-            }
-        }
-    }
-
-    impl Drop for FreshPages {
-        fn drop(&mut self) {
-            // SAFETY: unmaps exactly the mapping made in touch.
-            unsafe { libc::munmap(self.0, self.1) };
-        }
     }
 }

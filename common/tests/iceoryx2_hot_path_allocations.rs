@@ -9,6 +9,7 @@
 //! If an iceoryx2 upgrade changes this, this test fails: update
 //! docs/rt-setup.md, "Allocations on the real-time path", with the new
 //! figures. The second test proves that the real-time pool serves all of it.
+#![forbid(unsafe_code)]
 
 use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
 use common::deadline::DeadlineTimer;
@@ -52,7 +53,9 @@ fn hot_path_calls_measured() {
         let (_, b) = count_allocations(|| plant.state_notifier.notify().unwrap());
         timer.arm_at(common::clock::now_ns() + 1_000_000);
         let (_, c) = count_allocations(|| {
-            std::hint::black_box(timer.wait_readable(ipc::listener_fd(&ctrl.state_listener)));
+            std::hint::black_box(
+                timer.wait_readable(common::sys::listener_fd(&ctrl.state_listener)),
+            );
             ipc::drain_listener(&ctrl.state_listener)
         });
         let (got, d) = count_allocations(|| ctrl.state_sub.receive().unwrap().map(|s| *s));
@@ -130,7 +133,7 @@ fn cycle(
         };
         ipc::send(&plant.state_pub, &plant.state_notifier, state).unwrap();
         timer.arm_at(common::clock::now_ns() + 1_000_000);
-        timer.wait_readable(ipc::listener_fd(&ctrl.state_listener));
+        timer.wait_readable(common::sys::listener_fd(&ctrl.state_listener));
         ipc::drain_listener(&ctrl.state_listener);
         let got = ctrl.state_sub.receive().unwrap().map(|s| s.seq);
         assert_eq!(got, Some(i));

@@ -1,6 +1,6 @@
 //! FAULT INJECTION for the CI gate's hygiene checks: one regression per
 //! cycle of the kind people actually make in a real-time loop. Each one
-//! moves exactly one deterministic counter of [`common::hygiene`]:
+//! moves exactly one deterministic counter of [`common::thread_counters`]:
 //!
 //! | fault | what the cycle does | counter it moves |
 //! | --- | --- | --- |
@@ -8,8 +8,8 @@
 //! | `write` | `pwrite(2)` of one byte to a file | write system calls |
 //! | `lock` | locks a mutex that another thread holds most of the time | voluntary context switches |
 //! | `page` | drops a page (`MADV_DONTNEED`) and touches it again | minor page faults |
-#![allow(unsafe_code)] // libc calls that make the regressions it injects
 
+use common::sys::AnonPages;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -51,7 +51,8 @@ pub struct Injector {
     kind: HygieneFault,
     file: Option<File>,
     lock: Option<ContendedLock>,
-    page: Option<Page>,
+    /// One anonymous page, not locked, that each cycle drops and touches again.
+    page: Option<AnonPages>,
     cycles: u64,
 }
 
@@ -69,7 +70,7 @@ impl Injector {
             HygieneFault::Alloc => {}
             HygieneFault::Write => inj.file = Some(unlinked_file()?),
             HygieneFault::Lock => inj.lock = Some(ContendedLock::start(holder_cpus)?),
-            HygieneFault::Page => inj.page = Some(Page::map()?),
+            HygieneFault::Page => inj.page = Some(AnonPages::map(1)?),
         }
         Ok(inj)
     }
@@ -92,7 +93,7 @@ impl Injector {
             }
             HygieneFault::Page => {
                 if let Some(p) = &self.page {
-                    p.refault();
+                    p.refault(0);
                 }
             }
         }
@@ -145,52 +146,5 @@ impl Drop for ContendedLock {
         if let Some(h) = self.holder.take() {
             let _ = h.join();
         }
-    }
-}
-
-/// One anonymous page, not locked, that each cycle drops and touches again.
-#[derive(Debug)]
-struct Page(*mut u8);
-
-// SAFETY: the page is only ever touched by the thread that owns the injector.
-unsafe impl Send for Page {}
-
-const PAGE: usize = 4096;
-
-impl Page {
-    fn map() -> std::io::Result<Self> {
-        // SAFETY: a fresh private anonymous mapping of one page; munlock
-        // undoes mlockall(MCL_FUTURE) for it, so that it can be dropped.
-        unsafe {
-            let p = libc::mmap(
-                std::ptr::null_mut(),
-                PAGE,
-                libc::PROT_READ | libc::PROT_WRITE,
-                libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
-                -1,
-                0,
-            );
-            if p == libc::MAP_FAILED {
-                return Err(std::io::Error::last_os_error());
-            }
-            libc::munlock(p, PAGE);
-            Ok(Page(p.cast()))
-        }
-    }
-
-    fn refault(&self) {
-        // SAFETY: the page is this mapping's; MADV_DONTNEED drops it and the
-        // write maps a fresh zero page (one minor fault).
-        unsafe {
-            libc::madvise(self.0.cast(), PAGE, libc::MADV_DONTNEED);
-            self.0.write_volatile(1);
-        }
-    }
-}
-
-impl Drop for Page {
-    fn drop(&mut self) {
-        // SAFETY: unmaps exactly the page mapped in `map`.
-        unsafe { libc::munmap(self.0.cast(), PAGE) };
     }
 }

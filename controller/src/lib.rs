@@ -3,13 +3,16 @@
 //! injector. The law, learning, metrics, conditions and the lockstep
 //! experiment live in the transport-free `ilc` crate, re-exported here.
 #![deny(missing_docs)]
-// Only the hygiene fault injector (`hygiene_fault`) needs unsafe (libc).
-#![deny(unsafe_code)]
+#![forbid(unsafe_code)]
 
+pub mod args;
 pub mod checkpoint;
+mod faults;
 pub mod hygiene_fault;
 pub mod process;
+pub mod report;
 mod reporter;
+mod resume;
 mod wait;
 
 pub use ilc::{conditions, frequency, law, learning, lockstep, metrics};

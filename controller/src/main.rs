@@ -14,7 +14,7 @@ static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::Coun
 )]
 struct Cli {
     #[command(flatten)]
-    args: controller::process::ControllerArgs,
+    args: controller::args::ControllerArgs,
 }
 
 fn main() -> std::process::ExitCode {

@@ -414,3 +414,50 @@ pub(crate) fn reporter(
     })
     .expect("spawn reporter thread")
 }
+
+/// The running reporter thread.
+pub(crate) struct ReporterThread(std::thread::JoinHandle<Result<ReporterResult, String>>);
+
+impl ReporterThread {
+    /// Starts the reporter for a run of `args` from `start`, with the
+    /// checkpoint at `checkpoint`; returns it with the real-time side of
+    /// its ring and of the memory mailboxes. Start it before the real-time
+    /// set-up, so that it keeps the normal policy.
+    pub(crate) fn start(
+        cfg: &Config,
+        args: &crate::args::ControllerArgs,
+        start: Resume,
+        checkpoint: PathBuf,
+    ) -> (ReporterThread, spsc::Producer<TickRecord>, RtMail) {
+        let (tx, rx) = spsc::ring::<TickRecord>(2 * cfg.ticks_per_trial() + 1024);
+        let (to_rt, from_reporter) = spsc::ring::<LearningMemory>(MEMORY_RING);
+        let (back, returned) = spsc::ring::<LearningMemory>(MEMORY_RING);
+        let files = ReporterFiles {
+            metrics_out: args.metrics_out.clone(),
+            metrics_keep: args.metrics_keep,
+            checkpoint,
+            hlog: args.hlog.clone(),
+        };
+        let mail = ReporterMail {
+            to_rt,
+            back: returned,
+        };
+        let handle = reporter(rx, cfg.clone(), start, mail, files, args.trial_rows());
+        let rt_mail = RtMail {
+            from_reporter,
+            back,
+            awaiting: false,
+            received: 0,
+        };
+        (ReporterThread(handle), tx, rt_mail)
+    }
+
+    /// Waits for the reporter to drain its ring and end; what it did.
+    pub(crate) fn finish(self) -> Result<ReporterResult, common::process::ProcessError> {
+        use common::process::ProcessError;
+        self.0
+            .join()
+            .map_err(|_| ProcessError::Other("reporter thread panicked".into()))?
+            .map_err(ProcessError::Other)
+    }
+}

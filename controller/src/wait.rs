@@ -8,9 +8,27 @@ use common::clock::{self, Wake};
 use common::config::WaitStrategy;
 use common::cycle::ControllerCycle;
 use common::deadline::DeadlineTimer;
-use common::exit::ProcessError;
 use common::ipc::{self, ControllerPorts};
+use common::process::ProcessError;
+use common::rt::RtRequest;
 use common::wire::JointState;
+use std::os::fd::BorrowedFd;
+
+/// The real-time request for the controller's thread. `spin` runs at
+/// SCHED_OTHER: a busy-polling SCHED_FIFO thread exhausts
+/// sched_rt_runtime_us and gets the whole CPU's real-time class (the plant
+/// too) throttled. Says so unless `quiet`.
+pub(crate) fn rt_request(cfg: &common::Config, quiet: bool) -> RtRequest {
+    let mut request = RtRequest::from_config(&cfg.rt, false);
+    if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() && !quiet
+    {
+        eprintln!(
+            "controller: rt: sched-fifo not requested for `spin`: a busy-polling FIFO thread is throttled by sched_rt_runtime_us ({}); spinning at SCHED_OTHER",
+            common::rt::rt_throttling()
+        );
+    }
+    request
+}
 
 /// Outcome of one wait.
 pub(crate) enum Waited {
@@ -33,28 +51,29 @@ fn receive_latest(ports: &ControllerPorts, cycle: &mut ControllerCycle) -> Optio
 }
 
 /// The controller's state wait (see the module documentation).
-pub(crate) struct Waiter {
+pub(crate) struct Waiter<'p> {
     strategy: WaitStrategy,
-    fd: i32,
+    /// The state listener's descriptor, borrowed from the ports.
+    fd: BorrowedFd<'p>,
     early_ns: u64,
     period_ns: u64,
     /// The event wait's deadline (common::deadline): no timer on the wake path.
     timer: DeadlineTimer,
 }
 
-impl Waiter {
+impl<'p> Waiter<'p> {
     /// A wait by `strategy` on `ports`' state listener; `hybrid` wakes
     /// `early_ns` before a state is due, states come every `period_ns`.
     pub(crate) fn new(
         strategy: WaitStrategy,
-        ports: &ControllerPorts,
+        ports: &'p ControllerPorts,
         early_ns: u64,
         period_ns: u64,
-    ) -> Result<Waiter, ProcessError> {
+    ) -> Result<Waiter<'p>, ProcessError> {
         let timer = DeadlineTimer::for_loop()?;
         Ok(Waiter {
             strategy,
-            fd: ipc::listener_fd(&ports.state_listener),
+            fd: common::sys::listener_fd(&ports.state_listener),
             early_ns,
             period_ns,
             timer,

@@ -29,11 +29,12 @@ rm -rf "$out" && mkdir -p "$out"
 stage() { printf '\n== %s (%s)\n' "$1" "$(date -u +%H:%M:%S)"; }
 seconds() { local s=$SECONDS; "$@"; echo "   took $((SECONDS - s)) s"; }
 
-# The integration tests that run here; the others are in docs/deploying.md
-# with the reason they are left to the native suite.
-integration=(config_errors cli no_alloc iceoryx2_hot_path_allocations cycle_properties fuzzed_inputs)
+# The integration tests that run here, by binary and module; the others
+# are in docs/deploying.md with the reason they are left to the native suite.
+whole=(cycle_properties iceoryx2_hot_path_allocations)
+modules=("controller:cli::" "controller:no_alloc::" "bench:config_errors::" "bench:fuzzed_inputs::")
 test_args=(--release --locked --target "$T" --workspace --lib --bins)
-for t in "${integration[@]}"; do test_args+=(--test "$t"); done
+for t in "${whole[@]}"; do test_args+=(--test "$t"); done
 # Unit tests that cannot hold under qemu-user, and why.
 #   perf_event_open is not emulated (ENOSYS), so the system-call counter of
 #   the hygiene meter cannot open its tracepoint; in CI the test requires it.
@@ -43,18 +44,25 @@ for t in "${not_emulated[@]}"; do skip_args+=(--skip "$t"); done
 
 stage "cross-build for $T (release): binaries, tests, the example"
 seconds cargo test "${test_args[@]}" --no-run
+seconds cargo test --release --locked --target "$T" -p controller -p bench --test integration --no-run
 seconds cargo build --release --locked --target "$T" --bins -p plant -p controller -p bench --example one_trial
 
-stage "the unit tests of every crate and ${#integration[@]} integration tests, emulated"
+stage "the unit tests of every crate and the emulated integration tests"
 # Fewer generated cases than natively: emulation is about 20 times slower.
 export CYCLE_PROPERTY_CASES=${CYCLE_PROPERTY_CASES:-300} FUZZ_INPUT_CASES=${FUZZ_INPUT_CASES:-200}
 for t in "${not_emulated[@]}"; do echo "   NOT RUN under emulation: $t (see the reason in $0)"; done
 start=$SECONDS
-if ! cargo test "${test_args[@]}" -- "${skip_args[@]}" >"$out/tests.log" 2>&1; then
-  grep -E "panicked|FAILED|error" "$out/tests.log" | head -20
-  echo "tests failed under emulation (the whole log: $out/tests.log)"
-  exit 1
-fi
+run_emulated() {
+  if ! cargo test "$@" >>"$out/tests.log" 2>&1; then
+    grep -E "panicked|FAILED|error" "$out/tests.log" | head -20
+    echo "tests failed under emulation (the whole log: $out/tests.log)"
+    exit 1
+  fi
+}
+run_emulated "${test_args[@]}" -- "${skip_args[@]}"
+for m in "${modules[@]}"; do
+  run_emulated --release --locked --target "$T" -p "${m%%:*}" --test integration -- "${m#*:}"
+done
 awk '/^test result/ {p+=$4; f+=$6; i+=$8; n++} END {printf "   %d test binaries: %d passed, %d failed, %d ignored\n", n, p, f, i}' "$out/tests.log"
 echo "   took $((SECONDS - start)) s"
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs a built package on this machine for real, runs its units the way
-# systemd would (bench units: user, capabilities, affinity, limits, notify
-# socket, watchdog), then purges it and checks what is left: only the state
+# systemd would (the workspace's test runner `unit-run`, which the package
+# does not carry: user, capabilities, affinity, limits, notify socket,
+# watchdog), then purges it and checks what is left: only the state
 # directory /var/lib/puma-ilc, which purge keeps by design (docs/deploying.md).
 #
 #   sudo deploy/debian/check-installed.sh target/debian/puma-ilc_<v>_<arch>.deb [SECONDS]
@@ -9,7 +10,8 @@
 # It refuses to run where puma-ilc is installed or configured already: it
 # would replace a real deployment.
 set -euo pipefail
-deb=${1:?usage: check-installed.sh PACKAGE.deb [SECONDS]}
+deb=$(realpath "${1:?usage: check-installed.sh PACKAGE.deb [SECONDS]}")
+cd "$(dirname "$0")/../.."
 seconds=${2:-10}
 fail() { echo "check-installed.sh: FAIL: $*" >&2; exit 1; }
 [ "$(id -u)" = 0 ] || fail "needs root (dpkg -i, the service user)"
@@ -51,7 +53,8 @@ fi
 echo "   $(wc -l <"$work/files") paths; user puma-ilc (uid $(id -u puma-ilc)); conffiles and stripped binaries as packaged; no unit enabled"
 
 echo "== the installed units, run the way systemd would, for $seconds s"
-puma-ilc-bench units --root / --unit-dir /lib/systemd/system --journal "$work/journal" \
+[ -x target/release/unit-run ] || cargo build --release --locked -q -p unit-runner
+target/release/unit-run --root / --unit-dir /lib/systemd/system --journal "$work/journal" \
   --duration "$seconds" | tee "$work/units.log" | sed 's/^/   /'
 for u in puma-ilc-plant.service puma-ilc-controller.service; do
   grep -q "$u *READY" "$work/units.log" || fail "$u never sent READY=1"

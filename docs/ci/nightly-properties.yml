@@ -26,7 +26,7 @@ jobs:
       - name: Damaged files
         env:
           FUZZ_INPUT_CASES: "100000"
-        run: cargo test --release --locked -p bench --test fuzzed_inputs
+        run: cargo test --release --locked -p bench --test integration fuzzed_inputs::
       - name: Keep what failed
         if: failure()
         uses: actions/upload-artifact@v4

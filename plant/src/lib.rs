@@ -4,6 +4,12 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod args;
+pub mod faults;
+mod housekeeping;
+mod peer;
 pub mod process;
+pub mod report;
+pub mod status;
 pub mod telemetry;
 pub mod wait;

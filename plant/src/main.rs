@@ -14,7 +14,7 @@ static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::Coun
 )]
 struct Cli {
     #[command(flatten)]
-    args: plant::process::PlantArgs,
+    args: plant::args::PlantArgs,
 }
 
 fn main() -> std::process::ExitCode {

@@ -9,7 +9,7 @@
 //! Summed over the intervals, each histogram equals the report's of the
 //! same name: the loop pushes exactly the values it records.
 
-use crate::process::MissCauses;
+use common::cycle::MissCauses;
 use common::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
 use common::ipc::TelemetryPublisher;
 use common::stats::Series;

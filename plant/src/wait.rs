@@ -10,23 +10,25 @@ use common::alloc_count;
 use common::clock::{self, Wake};
 use common::cycle::PlantCycle;
 use common::deadline::DeadlineTimer;
-use common::exit::ProcessError;
 use common::ipc::{self, PlantPorts};
+use common::process::ProcessError;
+use std::os::fd::BorrowedFd;
 
 /// The plant's answer wait (see the module documentation).
-pub struct AnswerWait {
+pub struct AnswerWait<'p> {
     timer: DeadlineTimer,
-    fd: i32,
+    /// The torque listener's descriptor, borrowed from the ports.
+    fd: BorrowedFd<'p>,
     poll_ns: u64,
 }
 
-impl AnswerWait {
+impl<'p> AnswerWait<'p> {
     /// A wait on `ports`' torque listener that polls for `poll_ns` first.
-    pub fn new(ports: &PlantPorts, poll_ns: u64) -> Result<AnswerWait, ProcessError> {
+    pub fn new(ports: &'p PlantPorts, poll_ns: u64) -> Result<AnswerWait<'p>, ProcessError> {
         let timer = DeadlineTimer::for_loop()?;
         Ok(AnswerWait {
             timer,
-            fd: ipc::listener_fd(&ports.torque_listener),
+            fd: common::sys::listener_fd(&ports.torque_listener),
             poll_ns,
         })
     }

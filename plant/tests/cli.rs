@@ -1,5 +1,6 @@
 //! The standalone `plant` binary: same arguments as `bench plant`, config
 //! errors exit 2 naming the key.
+#![forbid(unsafe_code)]
 
 use std::process::Command;
 

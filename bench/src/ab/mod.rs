@@ -12,67 +12,25 @@
 //!    `sequential` mode they run one after the other in ABBA order, with
 //!    the cores and the placement changed every second round.
 //! 4. Every figure is judged by its shift over the paired rounds
-//!    ([`judge`], [`shift`]).
+//!    (`bench_gate::judge`, `bench_gate::shift`).
 //!
 //! Exit codes: 0 pass, 1 regression, 2 the gate could not judge.
 
-pub mod judge;
 pub mod revision;
-pub mod shift;
 pub mod side;
 
-use crate::gate::{Check, Verdict};
-use crate::gate_output::{GateFiles, GateSummary};
-use crate::icount::StepInstructions;
-use crate::report;
 use anyhow::Context;
-use judge::RoundPair;
-use serde::{Deserialize, Serialize};
-use side::{SideFaults, SideReport};
+use bench_gate::ab_report::{AbMode, AbReport, BuildUnderTest, Role, RoundRecord, SlotPlan};
+use bench_gate::checks::{Check, Verdict};
+use bench_gate::judge::RoundPair;
+use bench_gate::output::{GateFiles, GateSummary};
+use bench_report::files as report;
+use bench_report::icount::StepInstructions;
+use bench_report::side::SideReport;
+use side::SideFaults;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Instant;
-
-/// How the two builds share the machine in a round.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum AbMode {
-    /// Both loops at once, one per core, cores swapped every round.
-    Duet,
-    /// One loop after the other, ABBA order, cores and placement varied.
-    Sequential,
-}
-
-/// Which build a side runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Role {
-    /// The reference.
-    Base,
-    /// The build under test (faults apply to it only).
-    Candidate,
-}
-
-impl Role {
-    fn name(self) -> &'static str {
-        match self {
-            Role::Base => "base",
-            Role::Candidate => "candidate",
-        }
-    }
-}
-
-/// One side's place in a round.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub struct SlotPlan {
-    /// Which build.
-    pub role: Role,
-    /// The plant's core.
-    pub plant_cpu: usize,
-    /// The controller's core.
-    pub controller_cpu: usize,
-}
 
 /// The sides of round `r` (from 0) on `cpus` cores. Duet: both at once,
 /// one core each, swapped every round. Sequential: in this order, ABBA
@@ -113,25 +71,6 @@ fn slot(role: Role, plant_cpu: usize, controller_cpu: usize) -> SlotPlan {
     }
 }
 
-/// A build taking part.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub struct BuildUnderTest {
-    /// Commit id (None: the running executable, with the working tree's changes).
-    pub commit: Option<String>,
-    /// Its executable.
-    pub bin: PathBuf,
-}
-
-impl BuildUnderTest {
-    fn label(&self) -> String {
-        match &self.commit {
-            Some(c) => revision::short(c).to_string(),
-            None => format!("this build ({})", crate::provenance::GIT_DESCRIBE),
-        }
-    }
-}
-
 /// What to compare and how.
 #[derive(Debug, Clone)]
 pub struct AbSettings {
@@ -155,44 +94,6 @@ pub struct AbSettings {
     pub fault_extra_percent: u32,
     /// The configuration both sides load (`--config`, `--set`).
     pub config_args: Vec<String>,
-}
-
-/// One round as `gate.json` records it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub struct RoundRecord {
-    /// From 1.
-    pub round: usize,
-    /// Its sides, in start order.
-    pub plan: [SlotPlan; 2],
-    /// The base's side report.
-    pub base: Option<SideReport>,
-    /// The candidate's.
-    pub candidate: Option<SideReport>,
-}
-
-/// `gate.json` of an A/B gate.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub struct AbReport {
-    /// The reference build.
-    pub base: BuildUnderTest,
-    /// The build under test.
-    pub candidate: BuildUnderTest,
-    /// Duet or sequential.
-    pub mode: AbMode,
-    /// Loop time per side and round (s).
-    pub round_seconds: f64,
-    /// Instructions per step of each build (empty with --no-icount).
-    pub instructions: [Vec<StepInstructions>; 2],
-    /// Every round.
-    pub rounds: Vec<RoundRecord>,
-    /// The verdicts.
-    pub checks: Vec<Check>,
-    /// Passed?
-    pub pass: bool,
-    /// Wall time of the whole gate, builds included (s).
-    pub wall_s: f64,
 }
 
 /// Resolves and builds both sides (errors mean exit 2).
@@ -317,7 +218,7 @@ fn finish_side(mut child: Child, dir: &Path, role: Role, deadline: Instant) -> O
             Err(e) => break format!("cannot wait for it: {e}"),
         }
     };
-    match side::read_side(dir) {
+    match bench_report::side::read_side(dir) {
         Ok(r) => Some(r),
         Err(e) => {
             eprintln!(
@@ -442,11 +343,11 @@ pub fn check_line(c: &Check) -> String {
 pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
     let t0 = Instant::now();
     anyhow::ensure!(
-        s.rounds as usize >= shift::min_pairs(judge::ALPHA),
+        s.rounds as usize >= bench_gate::shift::min_pairs(bench_gate::judge::ALPHA),
         "--rounds {} is too few: {} paired rounds are needed to judge at {} % one-sided",
         s.rounds,
-        shift::min_pairs(judge::ALPHA),
-        judge::ALPHA * 100.0
+        bench_gate::shift::min_pairs(bench_gate::judge::ALPHA),
+        bench_gate::judge::ALPHA * 100.0
     );
     if s.mode == AbMode::Duet && common::config::available_cpus() < 2 {
         anyhow::bail!("--ab-mode duet needs 2 cores, this machine has 1: use --ab-mode sequential");
@@ -454,8 +355,8 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
     let (base, cand) = prepare(s)?;
     eprintln!(
         "bench ci: A/B gate, base {} against candidate {}, {} rounds of {} s ({:?})",
-        base.label(),
-        cand.label(),
+        label(&base),
+        label(&cand),
         s.rounds,
         s.round_seconds,
         s.mode
@@ -489,15 +390,15 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         .collect();
     let mut checks = Vec::new();
     if s.icount {
-        checks.extend(judge::instruction_checks(
+        checks.extend(bench_gate::judge::instruction_checks(
             &instructions[0],
             &instructions[1],
         ));
     }
-    checks.extend(judge::hygiene_checks(&pairs));
-    checks.extend(judge::timing_checks(&pairs));
-    checks.extend(judge::outcome_checks(&pairs));
-    let pass = crate::gate::verdict(&checks, 1, 1) == Verdict::Pass;
+    checks.extend(bench_gate::judge::hygiene_checks(&pairs));
+    checks.extend(bench_gate::judge::timing_checks(&pairs));
+    checks.extend(bench_gate::judge::outcome_checks(&pairs));
+    let pass = bench_gate::checks::verdict(&checks, 1, 1) == Verdict::Pass;
     let report = AbReport {
         base,
         candidate: cand,
@@ -520,8 +421,8 @@ fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
     )?;
     let notes = vec![format!(
         "A/B: base {} against candidate {}, {} {:?} rounds of {} s, {:.0} s in all",
-        r.base.label(),
-        r.candidate.label(),
+        label(&r.base),
+        label(&r.candidate),
         r.rounds.len(),
         r.mode,
         r.round_seconds,
@@ -533,7 +434,7 @@ fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
         attempts: 1,
         pass: r.pass,
         notes: &notes,
-        build: crate::provenance::GIT_DESCRIBE,
+        build: bench_report::provenance::GIT_DESCRIBE,
     };
     files.write(&summary)?;
     for c in &r.checks {
@@ -549,6 +450,14 @@ fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
         eprintln!("bench ci: FAIL: {}", check_line(c));
     }
     Ok(1)
+}
+
+/// How a build is named in the gate's lines: its commit, or this build.
+fn label(b: &BuildUnderTest) -> String {
+    match &b.commit {
+        Some(c) => revision::short(c).to_string(),
+        None => format!("this build ({})", bench_report::provenance::GIT_DESCRIBE),
+    }
 }
 
 #[cfg(test)]

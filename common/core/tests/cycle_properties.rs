@@ -8,6 +8,7 @@
 //! not; undefined flag bits, trial 0 and `u32::MAX`, indices past the
 //! trial's end; NaN and ±Inf in every float; answers after the deadline;
 //! a peer that leaves, comes back, or stops.
+#![forbid(unsafe_code)]
 
 use loop_core::config::{Fallback, LearningMode, OnControllerLoss};
 use loop_core::cycle::{Advance, CycleRules, PlantCycle, PublishTimes};

@@ -1,4 +1,5 @@
 //! The paper's experiment with the default configuration (the anchor figures of docs/model.md).
+#![forbid(unsafe_code)]
 
 use ilc::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
 use loop_core::{Config, TickId};

@@ -10,11 +10,11 @@
 //! construction. The sequence itself is in `common::protocol` and
 //! `docs/protocol.md`.
 
-pub mod controller;
-pub mod plant;
+pub mod controller_cycle;
+pub mod plant_cycle;
 
-pub use controller::{Close, ControllerCycle, ControllerExit, SkipLedger, Step};
-pub use plant::{
+pub use controller_cycle::{Close, ControllerCycle, ControllerExit, SkipLedger, Step};
+pub use plant_cycle::{
     torque_acceptable, Advance, CycleRules, MissCauses, MissLedger, PlantCycle, PlantExit,
     PublishTimes, TickTorque,
 };

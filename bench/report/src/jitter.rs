@@ -1,0 +1,150 @@
+//! The report of one latency cell (`bench jitter`, and each `bench ci`
+//! attempt): the loop beside its floors, and the ratios between them.
+
+use crate::load::LoadReport;
+use crate::run::{self, RunReport};
+use common::config::WaitStrategy;
+use common::stats::{StoredHistogram, WindowTails};
+use serde::{Deserialize, Serialize};
+
+/// Where plant and controller run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Placement {
+    /// Both on the plant's core.
+    SameCore,
+    /// The controller on another core.
+    Split,
+}
+
+impl Placement {
+    /// Name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Placement::SameCore => "same-core",
+            Placement::Split => "split",
+        }
+    }
+}
+
+/// Ratios of loop figures to the floors of the same session.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Ratios {
+    /// plant wake latency p50 / floor p50.
+    pub plant_wake_p50_over_floor: f64,
+    /// plant wake latency p99 / floor p99 (whole run; moved by any VM stall).
+    pub plant_wake_p99_over_floor: f64,
+    /// Median window's wake-latency tail, plant / floor (1 % tail of each
+    /// window of 1000 samples; a minority of bad seconds cannot move it).
+    #[serde(default)]
+    pub plant_wake_window_p99_over_floor: f64,
+    /// state-to-torque p50 / ping-pong p50.
+    pub state_to_torque_p50_over_pingpong: f64,
+    /// state-to-torque p99 / ping-pong p99.
+    pub state_to_torque_p99_over_pingpong: f64,
+    /// state-to-torque p99.9 / ping-pong p99.9.
+    #[serde(default)]
+    pub state_to_torque_p999_over_pingpong: f64,
+    /// state-to-torque p50 / minimal ping-pong p50 (`bench pingpong --minimal`).
+    #[serde(default)]
+    pub state_to_torque_p50_over_minimal: f64,
+    /// state-to-torque p99 / minimal ping-pong p99.
+    #[serde(default)]
+    pub state_to_torque_p99_over_minimal: f64,
+    /// state-to-torque p99.9 / minimal ping-pong p99.9.
+    #[serde(default)]
+    pub state_to_torque_p999_over_minimal: f64,
+}
+
+/// Counts over thresholds, per histogram.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OverThresholds {
+    /// Histogram.
+    pub name: String,
+    /// Samples over 100 us.
+    pub over_100us: u64,
+    /// Samples over 500 us.
+    pub over_500us: u64,
+    /// Samples over the deadline.
+    pub over_deadline: u64,
+}
+
+/// `report.json` of `bench jitter`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JitterReport {
+    /// What produced it.
+    pub command: String,
+    /// Strategy.
+    pub strategy: WaitStrategy,
+    /// Placement.
+    pub placement: Placement,
+    /// Load that ran.
+    pub load: LoadReport,
+    /// Floor before the loop.
+    pub floor_before: StoredHistogram,
+    /// Floor after the loop.
+    pub floor_after: StoredHistogram,
+    /// Both floors merged: the reference of every ratio.
+    pub floor: StoredHistogram,
+    /// Both floors' wake-latency tails per window (before, then after).
+    #[serde(default)]
+    pub floor_tails: WindowTails,
+    /// iceoryx2 ping-pong round trip through the project's services, ports and wait.
+    pub pingpong: StoredHistogram,
+    /// The minimal raw iceoryx2 ping-pong's round trip (`bench pingpong
+    /// --minimal`): the honest transport floor. Absent from reports made
+    /// before it existed.
+    #[serde(default)]
+    pub minimal_pingpong: Option<StoredHistogram>,
+    /// The real cyclictest, when asked for and installed.
+    pub cyclictest: Option<StoredHistogram>,
+    /// Why cyclictest did not run, when asked for.
+    pub cyclictest_note: Option<String>,
+    /// The loop run (config, both processes' reports, replay check).
+    pub run: RunReport,
+    /// Ratios to the floors.
+    pub ratios: Ratios,
+    /// Counts over thresholds.
+    pub thresholds: Vec<OverThresholds>,
+    /// Files of the loop run that could not be written (disk full), and why.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub problems: Vec<String>,
+}
+
+impl JitterReport {
+    /// Every histogram of the report (floors first).
+    pub fn histograms(&self) -> Vec<StoredHistogram> {
+        let mut v = vec![self.floor.clone(), self.pingpong.clone()];
+        v.extend(self.minimal_pingpong.clone());
+        v.extend(self.cyclictest.clone());
+        v.extend(run::histograms(&self.run));
+        v
+    }
+
+    /// Misses whose cause was the controller's compute time.
+    pub fn compute_misses(&self) -> u64 {
+        self.run
+            .plant
+            .as_ref()
+            .map(|p| p.misses_by_cause.controller_computed_late)
+            .unwrap_or(0)
+    }
+
+    /// Total misses.
+    pub fn misses(&self) -> u64 {
+        self.run.plant.as_ref().map(|p| p.missed).unwrap_or(0)
+    }
+}
+
+/// Median window tail of the plant's wake latency over the floor's (NaN
+/// when either has no complete window).
+pub fn window_ratio(run: &RunReport, floor: &WindowTails) -> f64 {
+    let plant = run
+        .plant
+        .as_ref()
+        .and_then(|p| p.wake_latency_tails.median_ns());
+    match (plant, floor.median_ns()) {
+        (Some(p), Some(f)) if f > 0.0 => p / f,
+        _ => f64::NAN,
+    }
+}

@@ -1,0 +1,23 @@
+//! The harness's report schemas, one home for all of them: what `bench
+//! run`, `offline`, `watch`, the latency lab and the gate's sides write,
+//! what the gate and its analysis read. With them, the files they are written to (atomic writes,
+//! `metrics.csv`), the reader of any of them (`input`), where they were
+//! measured (`provenance`) and their plots.
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod files;
+pub mod icount;
+pub mod input;
+pub mod jitter;
+pub mod load;
+pub mod observer;
+pub mod plots;
+pub mod provenance;
+pub mod run;
+pub mod scale;
+pub mod side;
+pub mod steps;
+pub mod trace;
+pub mod verdict;
+pub mod watch;

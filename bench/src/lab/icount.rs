@@ -1,0 +1,244 @@
+//! `bench icount`: instructions per controller step and per plant step,
+//! counted by valgrind's callgrind. Deterministic where time is not: the
+//! same binary on the same machine gives the same count in every run, on
+//! a busy runner as on an idle one, so the CI gate can hold it to a few
+//! percent.
+//!
+//! How: `bench icount` runs itself under
+//! `valgrind --tool=callgrind --collect-atstart=no --toggle-collect=<step fn>`
+//! with the hidden `--probe`. The probe drives the real law and the real
+//! plant along the real trajectory for a warm-up trial, then counts only
+//! inside one `#[inline(never)]` function per step kind, and callgrind's
+//! `totals:` line divided by the steps is the figure.
+//!
+//! Why callgrind driven from `bench` and not gungraun (iai-callgrind): the
+//! gate needs one number per step inside a long-lived, stateful run (the
+//! learning memory, the plant state), not a micro-benchmark of a function
+//! on fixed inputs; and gungraun needs its runner binary installed at the
+//! matching version, which a fresh clone does not have.
+
+use anyhow::Context;
+use arm::Arm;
+use bench_report::icount::{StepInstructions, StepKind};
+use controller::DoIlc;
+use nalgebra::Vector3;
+use std::path::Path;
+use std::process::Command;
+
+/// Steps counted by default (after one warm-up trial).
+pub const DEFAULT_STEPS: u64 = 2000;
+
+/// Arguments of `bench icount`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct IcountArgs {
+    /// Steps of each kind to count (after one warm-up trial).
+    #[arg(long, default_value_t = DEFAULT_STEPS, value_name = "N")]
+    pub steps: u64,
+    /// Print the figures as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Internal: run the probe itself (what valgrind runs).
+    #[arg(long, hide = true, value_enum, value_name = "KIND")]
+    pub probe: Option<StepKind>,
+    /// FAULT INJECTION (to show the gate works): this many percent more
+    /// steps' worth of arithmetic in each counted step (a shadow law or
+    /// plant steps again every 100/P steps).
+    #[arg(long, hide = true, default_value_t = 0, value_name = "P")]
+    pub fault_extra_percent: u32,
+}
+
+/// Why the count could not be made (a tool error, never a regression).
+#[derive(Debug, thiserror::Error)]
+pub enum IcountError {
+    /// valgrind is not installed.
+    #[error("valgrind is not installed (apt-get install valgrind), and the instruction-count gate needs it; pass --no-icount to skip that gate")]
+    ValgrindMissing,
+    /// valgrind ran but failed.
+    #[error("valgrind failed on the {kind} probe ({status}): {stderr}")]
+    ValgrindFailed {
+        /// Which probe.
+        kind: &'static str,
+        /// Its exit status.
+        status: String,
+        /// The end of its stderr.
+        stderr: String,
+    },
+    /// The callgrind output had no totals.
+    #[error("{0}: no `totals:` line in callgrind's output")]
+    NoTotals(String),
+    /// Anything else (I/O).
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+/// Counts `kind` under callgrind; `scratch` holds callgrind's output file.
+pub fn measure(
+    kind: StepKind,
+    steps: u64,
+    fault_extra_percent: u32,
+    scratch: &Path,
+) -> Result<StepInstructions, IcountError> {
+    let out_file = scratch.join(format!("callgrind.{}.out", kind.name()));
+    let exe = std::env::current_exe()?;
+    let result = Command::new("valgrind")
+        .arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", out_file.display()))
+        .arg("--collect-atstart=no")
+        .arg(format!("--toggle-collect={}", kind.symbol()))
+        .arg(&exe)
+        .args(["icount", "--steps", &steps.to_string(), "--probe"])
+        .arg(format!("{kind:?}").to_lowercase())
+        .args(["--fault-extra-percent", &fault_extra_percent.to_string()])
+        .output();
+    let out = match result {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(IcountError::ValgrindMissing)
+        }
+        r => r?,
+    };
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(8).collect();
+        return Err(IcountError::ValgrindFailed {
+            kind: kind.name(),
+            status: out.status.to_string(),
+            stderr: tail.into_iter().rev().collect::<Vec<_>>().join("\n"),
+        });
+    }
+    let text = std::fs::read_to_string(&out_file)?;
+    let instructions =
+        totals(&text).ok_or_else(|| IcountError::NoTotals(out_file.display().to_string()))?;
+    Ok(StepInstructions {
+        kind,
+        steps,
+        instructions,
+        per_step: instructions as f64 / steps.max(1) as f64,
+    })
+}
+
+/// The instruction total of a callgrind output file.
+pub fn totals(callgrind_out: &str) -> Option<u64> {
+    callgrind_out
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("totals:")
+                .or_else(|| l.strip_prefix("summary:"))
+        })
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+}
+
+/// The probe: one warm-up trial, then `steps` counted steps of `kind`.
+pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Result<()> {
+    let crate::lab::steps::StepRig {
+        mut law,
+        mut plant,
+        traj,
+        ticks,
+        period,
+        ..
+    } = crate::lab::steps::StepRig::new();
+    let every = match fault_extra_percent {
+        0 => 0,
+        p => (100 / u64::from(p)).max(1),
+    };
+    let (mut shadow_law, mut shadow_plant) = (law.clone(), plant.clone());
+    let start = traj.at(0.0);
+    plant.reset(start.q, start.qd);
+    for i in 0..ticks + steps {
+        let n = (i % ticks) as usize;
+        if n == 0 {
+            let start = traj.at(0.0);
+            plant.reset(start.q, start.qd);
+        }
+        let counted = i >= ticks;
+        let extra = counted && every > 0 && (i - ticks).is_multiple_of(every);
+        let s = *plant.state();
+        let (q, qd) = (s.q.into(), s.qd.into());
+        let tau = if counted && kind == StepKind::Controller {
+            icount_controller_step(&mut law, extra.then_some(&mut shadow_law), n, &q, &qd)
+        } else {
+            controller_step(&mut law, n, &q, &qd)
+        };
+        if counted && kind == StepKind::Plant {
+            icount_plant_step(&mut plant, extra.then_some(&mut shadow_plant), &tau, period)
+        } else {
+            plant.step(&tau, period)
+        }
+        .context("the plant refused a step")?;
+    }
+    Ok(())
+}
+
+#[inline(always)]
+fn controller_step(law: &mut DoIlc, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> Vector3<f64> {
+    let out = law.compute(n, q, qd);
+    law.learn(n, &out.z);
+    out.tau
+}
+
+/// Counted by callgrind: one controller step (and the shadow's, under the fault).
+#[inline(never)]
+fn icount_controller_step(
+    law: &mut DoIlc,
+    shadow: Option<&mut DoIlc>,
+    n: usize,
+    q: &[f64; 3],
+    qd: &[f64; 3],
+) -> Vector3<f64> {
+    if let Some(s) = shadow {
+        std::hint::black_box(controller_step(s, n, q, qd));
+    }
+    controller_step(law, n, q, qd)
+}
+
+/// Counted by callgrind: one plant step (and the shadow's, under the fault).
+#[inline(never)]
+fn icount_plant_step(
+    plant: &mut Arm,
+    shadow: Option<&mut Arm>,
+    tau: &Vector3<f64>,
+    period: f64,
+) -> Result<(), arm::ArmError> {
+    if let Some(s) = shadow {
+        *s = plant.clone();
+        std::hint::black_box(s.step(tau, period))?;
+    }
+    plant.step(tau, period)
+}
+
+/// Runs `bench icount`: the probe, or both counts and a table.
+pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
+    if let Some(kind) = args.probe {
+        probe(kind, args.steps, args.fault_extra_percent)?;
+        return Ok(0);
+    }
+    let scratch = std::env::temp_dir().join(format!("bench-icount-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch)?;
+    let counts: Result<Vec<_>, _> = StepKind::ALL
+        .iter()
+        .map(|&k| measure(k, args.steps, args.fault_extra_percent, &scratch))
+        .collect();
+    let _ = std::fs::remove_dir_all(&scratch);
+    let counts = counts?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&counts)?);
+    } else {
+        println!("{:<18} {:>8} {:>16}", "step", "steps", "instructions/step");
+        for c in &counts {
+            println!("{:<18} {:>8} {:>16.1}", c.kind.name(), c.steps, c.per_step);
+        }
+    }
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_callgrind_totals() {
+        let text = "version: 1\ncreator: callgrind-3.19.0\nevents: Ir\nsummary: 1234\n\nfn=x\n1 1234\ntotals: 1234\n";
+        assert_eq!(totals(text), Some(1234));
+        assert_eq!(totals("events: Ir\n"), None);
+    }
+}

@@ -1,0 +1,175 @@
+//! Every invalid configuration gets its own clear error and exit code 2.
+
+use crate::support::bench_status as bench;
+
+fn offline_with(set: &str) -> (i32, String) {
+    let dir = std::env::temp_dir().join(format!("bench-cfg-{}", std::process::id()));
+    bench(&[
+        "offline",
+        "--no-plots",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        set,
+    ])
+}
+
+#[track_caller]
+fn expect_error(set: &str, needles: &[&str]) {
+    let (code, err) = offline_with(set);
+    assert_eq!(code, 2, "`{set}` should exit 2, stderr: {err}");
+    for n in needles {
+        assert!(err.contains(n), "`{set}`: stderr lacks {n:?}: {err}");
+    }
+}
+
+#[test]
+fn unknown_key() {
+    let _serial = crate::support::shared();
+    expect_error("task.trails=3", &["task.trails", "unknown field"]);
+}
+
+#[test]
+fn wrong_type() {
+    let _serial = crate::support::shared();
+    expect_error(
+        "task.period-us=\"fast\"",
+        &["task.period-us", "invalid type"],
+    );
+}
+
+#[test]
+fn nan_gain() {
+    let _serial = crate::support::shared();
+    expect_error(
+        "controller.kp=[675, nan, 675]",
+        &["controller.kp[1]", "NaN", "finite"],
+    );
+}
+
+#[test]
+fn negative_gain() {
+    let _serial = crate::support::shared();
+    expect_error(
+        "controller.eta=[4, 4, -4]",
+        &["controller.eta[2]", "-4", "negative"],
+    );
+}
+
+#[test]
+fn zero_period() {
+    let _serial = crate::support::shared();
+    expect_error("task.period-us=0", &["task.period-us", "= 0", "at least 1"]);
+}
+
+#[test]
+fn trial_not_whole_number_of_periods() {
+    let _serial = crate::support::shared();
+    expect_error(
+        "task.trial-seconds=0.0015",
+        &["task.trial-seconds", "0.0015", "whole number of periods"],
+    );
+}
+
+#[test]
+fn zero_substeps() {
+    let _serial = crate::support::shared();
+    expect_error("model.substeps=0", &["model.substeps", "at least 1"]);
+}
+
+#[test]
+fn deadline_longer_than_period() {
+    let _serial = crate::support::shared();
+    expect_error(
+        "plant.deadline-us=1500",
+        &[
+            "plant.deadline-us",
+            "1500",
+            "must not exceed task.period-us",
+        ],
+    );
+}
+
+#[test]
+fn missing_file() {
+    let _serial = crate::support::shared();
+    let (code, err) = bench(&["offline", "--config", "/nonexistent/puma.toml"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("/nonexistent/puma.toml") && err.contains("cannot read"),
+        "{err}"
+    );
+}
+
+#[test]
+fn invalid_toml_file() {
+    let _serial = crate::support::shared();
+    let path = std::env::temp_dir().join(format!("bad-{}.toml", std::process::id()));
+    std::fs::write(&path, "[task\nperiod-us = 1").unwrap();
+    let (code, err) = bench(&["offline", "--config", path.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not valid TOML"), "{err}");
+}
+
+#[test]
+fn malformed_override() {
+    let _serial = crate::support::shared();
+    let (code, err) = offline_with("trials");
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("section.key=value"), "{err}");
+}
+
+#[test]
+fn a_valid_short_run_exits_zero_and_writes_its_files() {
+    let _serial = crate::support::shared();
+    let dir = std::env::temp_dir().join(format!("bench-offline-ok-{}", std::process::id()));
+    let (code, err) = bench(&[
+        "offline",
+        "--trials",
+        "2",
+        "--trial-seconds",
+        "0.2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 2 * 3);
+    assert!(csv.starts_with("trial,joint,max_abs_e,rms_e,max_abs_ed\n"));
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(json["trials"].as_array().unwrap().len(), 2);
+    assert_eq!(json["config"]["task"]["trials"], 2);
+    for png in [
+        "max_error_per_trial.png",
+        "position.png",
+        "velocity.png",
+        "position_error.png",
+    ] {
+        let bytes = std::fs::read(dir.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+}
+
+#[test]
+fn a_rate_with_no_whole_period_is_refused_before_anything_runs() {
+    let _serial = crate::support::shared();
+    let dir = std::env::temp_dir().join(format!("bench-rate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.to_str().unwrap();
+    for args in [
+        vec!["offline", "--no-plots", "--rate", "3000", "--out", out],
+        vec!["scale", "--rates", "1000,3000", "--out", out],
+    ] {
+        let (code, err) = bench(&args);
+        assert_eq!(code, 2, "{args:?} should exit 2, stderr: {err}");
+        for n in ["rate", "3000 Hz", "must divide 1 000 000"] {
+            assert!(err.contains(n), "{args:?}: stderr lacks {n:?}: {err}");
+        }
+        assert!(
+            !dir.exists(),
+            "{args:?} wrote {} before refusing",
+            dir.display()
+        );
+    }
+}

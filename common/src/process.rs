@@ -1,0 +1,81 @@
+//! The life of a loop process: its exit codes (documented in the README),
+//! the error that ends it ([`ProcessError`]) and what it does first.
+
+/// Success: the run completed (or was stopped by SIGINT/SIGTERM and shut down cleanly).
+pub const OK: u8 = 0;
+/// A runtime failure (I/O, iceoryx2, a refused integration).
+pub const FAILURE: u8 = 1;
+/// Bad configuration or command-line arguments.
+pub const CONFIG: u8 = 2;
+/// The peer was lost (controller dead or hung past the limit, plant silent past the watchdog).
+pub const PEER_LOST: u8 = 3;
+/// `--strict` and the OS refused part of the real-time setup.
+pub const RT_REFUSED: u8 = 4;
+/// Refused at connect: another plant/controller owns the prefix, or the peers' contracts differ.
+pub const REFUSED_AT_CONNECT: u8 = 5;
+/// `--resume` and the checkpoint was refused (damaged, other version, other configuration).
+pub const CHECKPOINT_REFUSED: u8 = 6;
+
+/// Why a plant or controller process ended with an error; maps to an exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] crate::ConfigError),
+    /// iceoryx2 or connection problem.
+    #[error(transparent)]
+    Ipc(#[from] crate::ipc::IpcError),
+    /// Strict real-time setup refused.
+    #[error(transparent)]
+    Rt(#[from] crate::rt::RtRefused),
+    /// The peer is gone.
+    #[error("{0}")]
+    PeerLost(String),
+    /// The learning checkpoint was refused.
+    #[error("{0}")]
+    Checkpoint(String),
+    /// Anything else (I/O, integration).
+    #[error("{0}")]
+    Other(String),
+}
+
+impl ProcessError {
+    /// The exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        use crate::ipc::IpcError;
+        match self {
+            ProcessError::Config(_) => CONFIG,
+            ProcessError::Rt(_) => RT_REFUSED,
+            ProcessError::PeerLost(_) => PEER_LOST,
+            ProcessError::Checkpoint(_) => CHECKPOINT_REFUSED,
+            ProcessError::Ipc(
+                IpcError::PlantAlreadyRunning { .. }
+                | IpcError::ControllerAlreadyRunning { .. }
+                | IpcError::ContractMismatch { .. }
+                | IpcError::WireVersionMismatch { .. },
+            ) => REFUSED_AT_CONNECT,
+            ProcessError::Ipc(IpcError::NoPlant { .. }) => PEER_LOST,
+            // Stopped by SIGINT/SIGTERM before the loop started: a clean stop.
+            ProcessError::Ipc(IpcError::Interrupted) => OK,
+            ProcessError::Ipc(_) | ProcessError::Other(_) => FAILURE,
+        }
+    }
+}
+
+/// What every loop process does first: install the SIGINT/SIGTERM
+/// handlers, and print the placement warnings of `rt` (unless `quiet`),
+/// each line prefixed with `name`.
+pub fn prepare_process(
+    name: &str,
+    rt: &crate::config::RtConfig,
+    quiet: bool,
+) -> Result<(), ProcessError> {
+    crate::signals::install_stop_handlers()
+        .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
+    if !quiet {
+        for w in crate::rt::affinity_warnings(rt) {
+            eprintln!("{name}: warning: {w}");
+        }
+    }
+    Ok(())
+}

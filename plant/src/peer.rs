@@ -1,0 +1,50 @@
+//! The plant's side of the handshake with a controller: wait until one
+//! is connected, and say goodbye when the run ends.
+
+use common::clock;
+use common::cycle::PlantExit;
+use common::health::Heartbeat;
+use common::ipc::{self, LoopServices, PlantPorts};
+use common::process::ProcessError;
+use common::protocol::{self, StateKind, StateTimes};
+use std::time::Duration;
+
+/// Waits until a controller has a torque publisher and a state subscriber.
+pub(crate) fn wait_for_controller(
+    s: &LoopServices,
+    timeout_s: f64,
+    heartbeat: &Heartbeat,
+) -> Result<(), ProcessError> {
+    let start = std::time::Instant::now();
+    loop {
+        heartbeat.beat();
+        let (torque_pubs, _) = ipc::connected(&s.torque);
+        let (_, state_subs) = ipc::connected(&s.state);
+        if torque_pubs >= 1 && state_subs >= 1 {
+            return Ok(());
+        }
+        if common::signals::stop_requested() {
+            return Err(ProcessError::Ipc(ipc::IpcError::Interrupted));
+        }
+        if start.elapsed().as_secs_f64() > timeout_s {
+            return Err(ProcessError::PeerLost(format!(
+                "no controller connected within {timeout_s} s"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Tells the peer the run is complete, or that the plant is shutting down,
+/// and gives it a moment to read that before the ports go away.
+pub(crate) fn say_goodbye(ports: &PlantPorts, exit: PlantExit, seq: u64, missed: u64) {
+    let kind = match exit {
+        PlantExit::Completed => StateKind::RunComplete,
+        _ => StateKind::Shutdown,
+    };
+    let now = clock::now_ns();
+    let misses = missed.min(u32::MAX as u64) as u32;
+    let goodbye = protocol::state(kind, seq, StateTimes::all(now), [0.0; 3], [0.0; 3], misses);
+    let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
+    std::thread::sleep(Duration::from_millis(20));
+}
