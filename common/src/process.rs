@@ -79,3 +79,15 @@ pub fn prepare_process(
     }
     Ok(())
 }
+
+/// Writes a process's report as JSON to `path` (`-`: standard output; see
+/// [`crate::fsutil::write_report`]); the error names the file.
+pub fn write_stats(
+    path: &std::path::Path,
+    report: &impl serde::Serialize,
+) -> Result<(), ProcessError> {
+    let text =
+        serde_json::to_string_pretty(report).map_err(|e| ProcessError::Other(e.to_string()))?;
+    crate::fsutil::write_report(path, &text)
+        .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))
+}

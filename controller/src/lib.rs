@@ -15,6 +15,13 @@ mod reporter;
 mod resume;
 mod wait;
 
+/// A line on standard error, prefixed `controller: `, unless `quiet`.
+fn log(quiet: bool, msg: impl AsRef<str>) {
+    if !quiet {
+        eprintln!("controller: {}", msg.as_ref());
+    }
+}
+
 pub use ilc::{conditions, frequency, law, learning, lockstep, metrics};
 pub use ilc::{
     run_lockstep, run_lockstep_from, run_lockstep_with_faults, DoIlc, FaultPattern, Gains,

@@ -15,6 +15,7 @@
 use crate::args::ControllerArgs;
 use crate::faults::Faults;
 use crate::law::DoIlc;
+use crate::log;
 use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
@@ -32,12 +33,6 @@ use common::stats::{LatencyHistogram, Series, StoredHistogram};
 use common::thread_counters::ThreadCounterMeter;
 use common::Config;
 use std::time::Duration;
-
-fn log(quiet: bool, msg: impl AsRef<str>) {
-    if !quiet {
-        eprintln!("controller: {}", msg.as_ref());
-    }
-}
 
 /// Runs the controller process until the plant ends the run.
 pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
@@ -110,10 +105,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
     drop(services);
     drop(node);
     if let Some(path) = &args.stats_out {
-        let text = serde_json::to_string_pretty(&report)
-            .map_err(|e| ProcessError::Other(e.to_string()))?;
-        common::fsutil::write_report(path, &text)
-            .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
+        common::process::write_stats(path, &report)?;
     }
     log(args.quiet, report.summary());
     if report.exit == ControllerExit::PlantLost {

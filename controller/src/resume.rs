@@ -6,16 +6,11 @@ use crate::args::ControllerArgs;
 use crate::checkpoint;
 use crate::law::LearningMemory;
 use crate::lockstep::Resume;
+use crate::log;
 use common::clock;
 use common::process::ProcessError;
 use common::Config;
 use std::path::Path;
-
-fn log(quiet: bool, msg: impl AsRef<str>) {
-    if !quiet {
-        eprintln!("controller: {}", msg.as_ref());
-    }
-}
 
 /// The learning this run starts from, by `--resume` and
 /// `--resume-if-present`, with the checkpoint at `ck_path`.

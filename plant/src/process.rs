@@ -85,10 +85,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     drop(services);
     drop(node);
     if let Some(path) = &args.stats_out {
-        let text = serde_json::to_string_pretty(&report)
-            .map_err(|e| ProcessError::Other(e.to_string()))?;
-        common::fsutil::write_report(path, &text)
-            .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))?;
+        common::process::write_stats(path, &report)?;
     }
     log(args.quiet, report.summary());
     let code = report.exit_code();
