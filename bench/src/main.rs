@@ -27,6 +27,8 @@ enum Command {
     Run(bench::product::run::RunArgs),
     /// Latency testing: the real loop beside the same-session floor, under load, by placement; --matrix sweeps.
     Jitter(bench::lab::jitter::JitterArgs),
+    /// The loop across two hosts: two namespace hosts, mutual-TLS zenoh bridges, the network's floor (root).
+    CrossHost(bench::lab::cross_host::CrossHostArgs),
     /// How the cost grows: sweep rate x wait x placement and concurrent loops; headroom per row, plots.
     Scale(bench::lab::scale::ScaleArgs),
     /// Compare two report.json files; non-zero exit past a tolerance.
@@ -92,6 +94,7 @@ fn main() -> ExitCode {
     match &cli.command {
         Command::Run(a) => exit_for(bench::product::run::run(a)),
         Command::Jitter(a) => exit_for(bench::lab::jitter::run(a)),
+        Command::CrossHost(a) => exit_for(bench::lab::cross_host::run(a)),
         Command::Scale(a) => exit_for(bench::lab::scale::run(a)),
         Command::Compare(a) => exit_for(bench_gate::compare::run(a)),
         // 0 pass, 1 regression, 2 anything that kept the gate from judging.

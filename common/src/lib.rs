@@ -10,6 +10,7 @@
 
 #[allow(unsafe_code)]
 pub mod alloc_count;
+pub mod bridge_report;
 pub mod cli;
 pub mod clock;
 pub mod deadline;
@@ -31,6 +32,8 @@ pub mod stats;
 pub mod sys;
 pub mod thread_counters;
 
-pub use loop_core::{config, cycle, miss_fallback, protocol, schedule, trajectory, wire};
+pub use loop_core::{
+    config, cycle, miss_fallback, protocol, schedule, trajectory, wire, wire_bytes,
+};
 pub use loop_core::{Config, ConfigError, DesiredSample, JointVec, TickId, TickPlace};
 pub use loop_core::{Trajectory, TrialSchedule, JOINTS};

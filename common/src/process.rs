@@ -42,22 +42,13 @@ pub enum ProcessError {
 impl ProcessError {
     /// The exit code for this error.
     pub fn exit_code(&self) -> u8 {
-        use crate::ipc::IpcError;
         match self {
             ProcessError::Config(_) => CONFIG,
             ProcessError::Rt(_) => RT_REFUSED,
             ProcessError::PeerLost(_) => PEER_LOST,
             ProcessError::Checkpoint(_) => CHECKPOINT_REFUSED,
-            ProcessError::Ipc(
-                IpcError::PlantAlreadyRunning { .. }
-                | IpcError::ControllerAlreadyRunning { .. }
-                | IpcError::ContractMismatch { .. }
-                | IpcError::WireVersionMismatch { .. },
-            ) => REFUSED_AT_CONNECT,
-            ProcessError::Ipc(IpcError::NoPlant { .. }) => PEER_LOST,
-            // Stopped by SIGINT/SIGTERM before the loop started: a clean stop.
-            ProcessError::Ipc(IpcError::Interrupted) => OK,
-            ProcessError::Ipc(_) | ProcessError::Other(_) => FAILURE,
+            ProcessError::Ipc(e) => e.exit_code(),
+            ProcessError::Other(_) => FAILURE,
         }
     }
 }
@@ -90,4 +81,22 @@ pub fn write_stats(
         serde_json::to_string_pretty(report).map_err(|e| ProcessError::Other(e.to_string()))?;
     crate::fsutil::write_report(path, &text)
         .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))
+}
+
+impl crate::ipc::IpcError {
+    /// The exit code of a process this error ends: refused at connect, the
+    /// peer never came, a clean stop, or a failure.
+    pub fn exit_code(&self) -> u8 {
+        use crate::ipc::IpcError;
+        match self {
+            IpcError::PlantAlreadyRunning { .. }
+            | IpcError::ControllerAlreadyRunning { .. }
+            | IpcError::ContractMismatch { .. }
+            | IpcError::WireVersionMismatch { .. } => REFUSED_AT_CONNECT,
+            IpcError::NoPlant { .. } => PEER_LOST,
+            // Stopped by SIGINT/SIGTERM before the loop started: a clean stop.
+            IpcError::Interrupted => OK,
+            _ => FAILURE,
+        }
+    }
 }

@@ -6,6 +6,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod cross_host;
 pub mod files;
 pub mod icount;
 pub mod input;

@@ -1,14 +1,17 @@
 //! The latency lab: the loop beside its floors (`jitter`), the sweep of
 //! rates and loops (`scale`), the floors and ping-pongs, cyclictest, the
 //! background loads, the per-step micro-benchmarks and instruction counts,
-//! and the Q-filter study.
+//! the Q-filter study, and the loop
+//! across two namespace hosts (`cross-host`).
 
+pub mod cross_host;
 pub mod cyclictest;
 pub mod floors;
 pub mod icount;
 pub mod jitter;
 pub mod load;
 pub mod minimal;
+pub mod netns;
 pub mod scale;
 pub mod scale_output;
 pub mod steps;

@@ -64,6 +64,11 @@ pub struct RunArgs {
     /// FAULT INJECTION (tests): the plant stalls MS ms before tick INDEX of trial TRIAL.
     #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS")]
     pub fault_stall: Option<String>,
+    /// Start the controller through this command prefix (space-separated,
+    /// e.g. `nsenter -t PID -n -m --`): the cross-host tests put it on
+    /// another network namespace, behind the bridges (docs/cross-host.md).
+    #[arg(long, hide = true, value_name = "COMMAND", value_delimiter = ' ')]
+    pub controller_via: Vec<String>,
 }
 
 /// Unix time (ms) of the moment `ago` before now.
@@ -163,6 +168,7 @@ struct ReportingChild {
 
 fn spawn_child(
     role: &'static str,
+    via: &[String],
     cfg_args: &[String],
     extra: &[String],
     dir: &Path,
@@ -170,7 +176,15 @@ fn spawn_child(
     let exe = std::env::current_exe().context("locating the bench executable")?;
     let log = std::fs::File::create(dir.join(format!("{role}.log")))
         .with_context(|| format!("creating {role}.log"))?;
-    let mut child = crate::child::tie_to_this_process(&mut Command::new(exe))
+    let mut cmd = match via.split_first() {
+        Some((first, rest)) => {
+            let mut c = Command::new(first);
+            c.args(rest).arg(exe);
+            c
+        }
+        None => Command::new(exe),
+    };
+    let mut child = crate::child::tie_to_this_process(&mut cmd)
         .arg(role)
         .args(cfg_args)
         .args(["--stats-out", "-"])
@@ -308,6 +322,8 @@ pub struct ChildExtras {
     pub plant: Vec<String>,
     /// Appended to the controller's arguments.
     pub controller: Vec<String>,
+    /// The command prefix the controller is started through (empty: none).
+    pub controller_via: Vec<String>,
 }
 
 /// Starts plant and controller with one configuration, watches them to the
@@ -355,7 +371,7 @@ fn spawn_loop(
         .into_iter()
         .chain(extras.plant.iter().cloned())
         .collect();
-    let plant = spawn_child("plant", cfg_args, &plant_extra, dir)?;
+    let plant = spawn_child("plant", &[], cfg_args, &plant_extra, dir)?;
     let stop = Arc::new(AtomicBool::new(false));
     let progress = Arc::new(Progress::default());
     let observer = match observer {
@@ -380,7 +396,13 @@ fn spawn_loop(
     .chain(hlog(CONTROLLER_HLOG))
     .chain(extras.controller.iter().cloned())
     .collect();
-    let controller = spawn_child("controller", cfg_args, &controller_extra, dir)?;
+    let controller = spawn_child(
+        "controller",
+        &extras.controller_via,
+        cfg_args,
+        &controller_extra,
+        dir,
+    )?;
     Ok(LoopChildren {
         plant,
         controller,
@@ -628,6 +650,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
             .plant
             .extend(["--fault-stall".to_string(), st.clone()]);
     }
+    extras.controller_via = args.controller_via.clone();
     let lr = run_loop_processes(
         &cfg,
         &dir,

@@ -9,6 +9,7 @@ mod support;
 
 mod ci_gate;
 mod config_errors;
+mod cross_host;
 mod deploy;
 mod e2e;
 mod faults;

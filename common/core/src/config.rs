@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 /// The embedded default configuration (reproduces the paper's experiment).
 pub const DEFAULT_TOML: &str = include_str!("../default.toml");
 
+pub use crate::bridge_config::{BridgeConfig, BridgeMode};
 pub use arm::params::{JointVec, JOINTS};
 
 /// A configuration problem. Every variant names what is wrong and where.
@@ -345,6 +346,8 @@ pub struct Config {
     pub rt: RtConfig,
     /// `[services]`
     pub services: ServicesConfig,
+    /// `[bridge]` (read by the cross-host bridge only)
+    pub bridge: BridgeConfig,
 }
 
 /// The embedded default with every key required: parsing it proves the file
@@ -360,6 +363,7 @@ struct RawConfig {
     plant: RawPlant,
     rt: RawRt,
     services: RawServices,
+    bridge: RawBridge,
 }
 
 macro_rules! raw_mirror {
@@ -394,6 +398,11 @@ raw_mirror!(RawRt => RtConfig {
     lock_memory: bool, dma_latency: bool, strict: bool, housekeeping_cpus: Vec<usize>,
 });
 raw_mirror!(RawServices => ServicesConfig { prefix: String, iceoryx2_config: String });
+raw_mirror!(RawBridge => BridgeConfig {
+    mode: BridgeMode, listen: Vec<String>, connect: Vec<String>, key_prefix: String,
+    scouting: bool, insecure: bool, tls_ca: String, tls_cert: String, tls_key: String,
+    cpu: i32, priority: i32,
+});
 
 impl From<RawConfig> for Config {
     fn from(r: RawConfig) -> Self {
@@ -405,6 +414,7 @@ impl From<RawConfig> for Config {
             plant: r.plant.into(),
             rt: r.rt.into(),
             services: r.services.into(),
+            bridge: r.bridge.into(),
         }
     }
 }
@@ -434,6 +444,7 @@ default_from_embedded!(
     PlantConfig => plant,
     RtConfig => rt,
     ServicesConfig => services,
+    BridgeConfig => bridge,
 );
 
 impl Default for Config {
@@ -476,6 +487,9 @@ impl Config {
             if !ice.is_empty() && Path::new(ice.as_str()).is_relative() {
                 *ice = dir.join(ice.as_str()).display().to_string();
             }
+        }
+        if let Some(dir) = file.and_then(Path::parent) {
+            cfg.bridge.resolve_paths(dir);
         }
         cfg.validate().map_err(in_file)?;
         Ok(cfg)
@@ -604,6 +618,7 @@ impl Config {
         self.plant.validate(period, &mut bad);
         self.rt.validate(&mut bad);
         self.services.validate(&mut bad);
+        self.bridge.validate(&mut bad);
         match errs.len() {
             0 => Ok(()),
             1 => Err(errs.pop().expect("one error")),
@@ -1391,6 +1406,33 @@ mod tests {
             "services.iceoryx2-config=\"/nonexistent/iceoryx2.toml\"",
             &["services.iceoryx2-config", "/nonexistent", "existing"],
         ),
+        ("bridge.mode=router", &["bridge.mode", "unknown variant"]),
+        (
+            "bridge.listen=[\"udp/1.2.3.4:7447\"]",
+            &["bridge.listen", "udp/1.2.3.4:7447", "quic/HOST:PORT"],
+        ),
+        (
+            "bridge.connect=[\"tcp/10.0.0.2:7447\"]",
+            &[
+                "bridge.connect",
+                "tcp/10.0.0.2:7447",
+                "bridge.insecure = true",
+            ],
+        ),
+        (
+            "bridge.key-prefix=\"a/*\"",
+            &["bridge.key-prefix", "wildcards"],
+        ),
+        ("bridge.scouting=1", &["bridge.scouting", "invalid type"]),
+        (
+            "bridge.insecure=\"yes\"",
+            &["bridge.insecure", "invalid type"],
+        ),
+        ("bridge.tls-ca=[1]", &["bridge.tls-ca", "invalid type"]),
+        ("bridge.tls-cert=1", &["bridge.tls-cert", "invalid type"]),
+        ("bridge.tls-key=1", &["bridge.tls-key", "invalid type"]),
+        ("bridge.cpu=-3", &["bridge.cpu", "-1 (do not pin)"]),
+        ("bridge.priority=100", &["bridge.priority", "1..99"]),
     ];
 
     #[test]
@@ -1417,6 +1459,33 @@ mod tests {
             }
             assert!(!e.contains('\n'), "`{set}`: one error only: {e}");
         }
+    }
+
+    #[test]
+    fn a_quic_endpoint_without_its_files_names_each_file_and_tls_is_refused() {
+        let e = err(&["bridge.listen=[\"quic/0.0.0.0:7447\"]"]);
+        assert!(err(&["bridge.listen=[\"tls/0.0.0.0:7447\"]"]).contains("use quic/"));
+        for key in ["bridge.tls-ca", "bridge.tls-cert", "bridge.tls-key"] {
+            assert!(e.contains(key), "{e}");
+        }
+        let ok = Config::load(
+            None,
+            &[
+                "bridge.insecure=true".into(),
+                "bridge.connect=[\"tcp/10.0.0.2:7447\"]".into(),
+            ],
+        )
+        .unwrap();
+        assert!(ok.bridge.check_reachable().is_ok());
+        let e = Config::default()
+            .bridge
+            .check_reachable()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bridge.connect") && e.contains("at least one endpoint"),
+            "{e}"
+        );
     }
 
     #[test]

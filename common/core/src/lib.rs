@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod bridge_config;
 pub mod config;
 pub mod cycle;
 pub mod miss_fallback;
@@ -17,6 +18,7 @@ pub mod protocol;
 pub mod schedule;
 pub mod trajectory;
 pub mod wire;
+pub mod wire_bytes;
 
 pub use config::{Config, ConfigError, JointVec, JOINTS};
 pub use schedule::{TickId, TickPlace, TrialSchedule};

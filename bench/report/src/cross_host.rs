@@ -1,0 +1,78 @@
+//! `bench cross-host`'s report (`cross-host.json`): the loop on two
+//! network namespaces joined by a private link, beside the network's floor
+//! measured in the same run (docs/cross-host.md).
+
+use common::bridge_report::{BridgeReport, FloorReport};
+use common::stats::Summary;
+use serde::{Deserialize, Serialize};
+
+/// The goal: the cross-host state-to-torque p50 at most this many times the
+/// zenoh floor's p50 plus the local iceoryx2 round trip's.
+pub const GOAL_P50_RATIO: f64 = 1.2;
+
+/// One "host": a network and mount namespace with its own /dev/shm and
+/// iceoryx2 root, and its end of the link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HostInfo {
+    /// `plant` or `controller`.
+    pub name: String,
+    /// Its address on the link.
+    pub address: String,
+    /// Its end of the veth pair.
+    pub device: String,
+}
+
+/// The link taken down mid-run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinkOutage {
+    /// Seconds after the run started.
+    pub at_s: f64,
+    /// How long it was down (ms, as asked).
+    pub ms: u64,
+    /// How long it was down (ms, measured between the two `ip` calls).
+    pub measured_ms: f64,
+}
+
+/// A controller-side bridge whose certificate the plant's side refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Refusal {
+    /// The refused bridge's exit code.
+    pub exit_code: Option<i32>,
+    /// Its error line.
+    pub message: String,
+    /// Contract queries the plant's side answered (0: nothing got through).
+    pub contract_queries: u64,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CrossHostReport {
+    /// The two hosts.
+    pub hosts: Vec<HostInfo>,
+    /// Mutual TLS on the link (false: `bridge.insecure`).
+    pub tls: bool,
+    /// The zenoh ping-pong between the same hosts.
+    pub floor: Option<FloorReport>,
+    /// The iceoryx2 ping-pong on one host (the loop's services and ports).
+    pub local_round_trip: Option<Summary>,
+    /// The loop's state-to-torque latency, plant's clock (ns).
+    pub state_to_torque: Option<Summary>,
+    /// State-to-torque p50 / (zenoh floor p50 + local round trip p50).
+    pub p50_over_floor: Option<f64>,
+    /// [`GOAL_P50_RATIO`].
+    pub goal_p50_ratio: f64,
+    /// `bench run`'s exit code on the plant's host.
+    pub run_exit: Option<i32>,
+    /// The run's folder (its `report.json`).
+    pub run_dir: String,
+    /// The outage, when one was asked for.
+    pub link_outage: Option<LinkOutage>,
+    /// `bench watch --once --json` on the controller's host, mid-run.
+    pub watch: Option<serde_json::Value>,
+    /// Both bridges' reports (plant side first).
+    pub bridges: Vec<BridgeReport>,
+    /// Both bridges' exit codes (plant side first; None: killed).
+    pub bridge_exits: Vec<Option<i32>>,
+    /// The refused bridge, in the bad-certificate check.
+    pub refusal: Option<Refusal>,
+}

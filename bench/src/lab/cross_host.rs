@@ -1,0 +1,581 @@
+//! `bench cross-host`: the loop on two hosts. It makes two namespace hosts
+//! on this machine (`lab::netns`), the certificates of a mutual-TLS link,
+//! measures the network's floor (a zenoh ping-pong between the same hosts)
+//! and the local iceoryx2 round trip, then runs plant and plant-side bridge
+//! on one host, controller and controller-side bridge on the other, and
+//! reports the state-to-torque latency against those floors
+//! (docs/cross-host.md). Needs root, and `loop-bridge` beside `bench`.
+
+use crate::cli::{ConfigArgs, TaskArgs};
+use crate::lab::netns::{self, Host};
+use anyhow::{bail, Context};
+use bench_report::cross_host::{CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO};
+use common::bridge_report::{BridgeReport, FloorReport};
+use common::stats::{Series, Summary};
+use common::Config;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The certificate script (deploy/cross-host/make-certs.sh), run from memory.
+const MAKE_CERTS: &str = include_str!("../../../deploy/cross-host/make-certs.sh");
+/// The bridges' port on the link; the floor's is the next one.
+const PORT: u16 = 7447;
+
+/// Arguments of `bench cross-host`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CrossHostArgs {
+    #[command(flatten)]
+    /// Configuration of the loop (both hosts get it, with their [bridge]).
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    /// Trial shape.
+    pub task: TaskArgs,
+    /// Output folder (default: out/cross-host-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Round trips of the zenoh floor (one per period).
+    #[arg(long, default_value_t = 3000, value_name = "N")]
+    pub floor_count: u64,
+    /// Plain TCP on the link (`bridge.insecure`) instead of QUIC with mutual TLS.
+    #[arg(long)]
+    pub insecure: bool,
+    /// Take the link down this many seconds into the run...
+    #[arg(long, value_name = "S")]
+    pub link_down_at_s: Option<f64>,
+    /// ...for this long (ms).
+    #[arg(long, default_value_t = 200, value_name = "MS")]
+    pub link_down_ms: u64,
+    /// Delay (us) the plant-side bridge adds to each torque it receives.
+    #[arg(long, default_value_t = 0, value_name = "US")]
+    pub inject_delay_us: u64,
+    /// Uniform jitter (± us) around that delay.
+    #[arg(long, default_value_t = 0, value_name = "US")]
+    pub inject_jitter_us: u64,
+    /// Share of received torques the plant-side bridge drops.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub inject_loss: f64,
+    /// Seed of the injected fates.
+    #[arg(long, default_value_t = 1)]
+    pub inject_seed: u64,
+    /// Override one key on the controller's host only (repeatable), e.g.
+    /// its own `services.iceoryx2-config`.
+    #[arg(long = "controller-set", value_name = "KEY=VALUE")]
+    pub controller_set: Vec<String>,
+    /// FAULT INJECTION (tests): the controller's host shows a certificate
+    /// of another authority; the run is replaced by the refusal check.
+    #[arg(long, hide = true)]
+    pub fault_rogue_certificate: bool,
+}
+
+/// The executable `loop-bridge`, beside this one.
+fn bridge_exe() -> anyhow::Result<PathBuf> {
+    let me = std::env::current_exe().context("locating bench")?;
+    let exe = me.with_file_name("loop-bridge");
+    if !exe.is_file() {
+        bail!(
+            "{} is missing: build it beside bench (cargo build --release -p bridge -p bench)",
+            exe.display()
+        );
+    }
+    Ok(exe)
+}
+
+/// Runs `bench cross-host`.
+pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
+    let mut cfg = args.config.load(&[])?;
+    args.task.apply(&mut cfg)?;
+    cfg.validate()?;
+    let dir = bench_report::files::out_dir(args.out.as_deref(), "cross-host")?.canonicalize()?;
+    let bridge = bridge_exe()?;
+    let (mut plant, mut ctrl) = (Host::start("plant")?, Host::start("controller")?);
+    netns::join(&mut plant, &mut ctrl)?;
+    eprintln!(
+        "cross-host: hosts up: plant {} ({}), controller {} ({})",
+        plant.address, plant.device, ctrl.address, ctrl.device
+    );
+    let certs = make_certs(&dir, &plant, &ctrl, args.fault_rogue_certificate)?;
+    let prefix = format!("xhost-{}", std::process::id());
+    let (pcfg, ccfg) = host_configs(&cfg, &dir, &prefix, &plant, &certs, args)?;
+    let mut report = CrossHostReport {
+        hosts: [&plant, &ctrl]
+            .map(|h| HostInfo {
+                name: h.name.clone(),
+                address: h.address.clone(),
+                device: h.device.clone(),
+            })
+            .to_vec(),
+        tls: !args.insecure,
+        floor: None,
+        local_round_trip: None,
+        state_to_torque: None,
+        p50_over_floor: None,
+        goal_p50_ratio: GOAL_P50_RATIO,
+        run_exit: None,
+        run_dir: dir.join("run").display().to_string(),
+        link_outage: None,
+        watch: None,
+        bridges: Vec::new(),
+        bridge_exits: Vec::new(),
+        refusal: None,
+    };
+    if args.fault_rogue_certificate {
+        report.refusal = Some(refusal_check(&bridge, &plant, &ctrl, &pcfg, &ccfg, &dir)?);
+    } else {
+        report.floor = Some(zenoh_floor(
+            &bridge,
+            &plant,
+            &ctrl,
+            &pcfg,
+            &ccfg,
+            args.floor_count,
+            args.insecure,
+        )?);
+        let local = crate::lab::floors::measure_pingpong(&cfg, &args.config.to_args(&[]), 3.0)?;
+        report.local_round_trip = Some(local.summary);
+        run_loop(
+            &bridge,
+            &plant,
+            &ctrl,
+            &pcfg,
+            &ccfg,
+            &dir,
+            args,
+            &mut report,
+        )?;
+    }
+    let path = dir.join("cross-host.json");
+    bench_report::files::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    print_summary(&report);
+    println!("report: {}", path.display());
+    Ok(verdict(&report))
+}
+
+/// 0 when the run completed (or the rogue bridge was refused), else 1.
+fn verdict(r: &CrossHostReport) -> u8 {
+    match (&r.refusal, r.run_exit) {
+        (Some(f), _) if f.exit_code != Some(0) && f.contract_queries == 0 => 0,
+        (None, Some(0)) => 0,
+        _ => 1,
+    }
+}
+
+/// The authority, each host's certificate, and (for the refusal check) a
+/// rogue one for the controller's host.
+struct Certs {
+    dir: PathBuf,
+    controller_dir: PathBuf,
+}
+
+fn make_certs(dir: &Path, plant: &Host, ctrl: &Host, rogue: bool) -> anyhow::Result<Certs> {
+    let certs = dir.join("certs");
+    let script = |out: &Path, pairs: &[String]| -> anyhow::Result<()> {
+        let o = Command::new("bash")
+            .args(["-c", MAKE_CERTS, "make-certs.sh"])
+            .arg(out)
+            .args(pairs)
+            .output()
+            .context("running bash")?;
+        if !o.status.success() {
+            bail!(
+                "making certificates: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            );
+        }
+        Ok(())
+    };
+    let pair = |h: &Host| format!("{}={}", h.name, h.address);
+    script(&certs, &[pair(plant), pair(ctrl)])?;
+    let controller_dir = if rogue {
+        let r = dir.join("certs-rogue");
+        script(&r, &[pair(ctrl)])?;
+        r
+    } else {
+        certs.clone()
+    };
+    Ok(Certs {
+        dir: certs,
+        controller_dir,
+    })
+}
+
+/// Each host's configuration file: the loop's, with its [bridge].
+fn host_configs(
+    cfg: &Config,
+    dir: &Path,
+    prefix: &str,
+    plant: &Host,
+    certs: &Certs,
+    args: &CrossHostArgs,
+) -> anyhow::Result<(PathBuf, PathBuf)> {
+    let endpoint = format!("{}/{}:{PORT}", scheme(args.insecure), plant.address);
+    let write = |name: &str, listen: bool, cert_dir: &Path| -> anyhow::Result<PathBuf> {
+        let mut c = if listen {
+            cfg.clone()
+        } else {
+            let mut sets = args.config.set.clone();
+            sets.extend(args.controller_set.iter().cloned());
+            let mut c = Config::load(args.config.config.as_deref(), &sets)?;
+            args.task.apply(&mut c)?;
+            c
+        };
+        c.services.prefix = prefix.to_string();
+        let b = &mut c.bridge;
+        (b.listen, b.connect) = if listen {
+            (vec![endpoint.clone()], vec![])
+        } else {
+            (vec![], vec![endpoint.clone()])
+        };
+        b.insecure = args.insecure;
+        if !args.insecure {
+            b.tls_ca = certs.dir.join("ca.pem").display().to_string();
+            b.tls_cert = cert_dir.join(format!("{name}.pem")).display().to_string();
+            b.tls_key = cert_dir
+                .join(format!("{name}-key.pem"))
+                .display()
+                .to_string();
+        }
+        c.validate()?;
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, c.to_toml_string())?;
+        Ok(path)
+    };
+    Ok((
+        write("plant", true, &certs.dir)?,
+        write("controller", false, &certs.controller_dir)?,
+    ))
+}
+
+/// A `loop-bridge` process on `host`, its standard error in `DIR/NAME.log`.
+fn start_bridge(
+    bridge: &Path,
+    host: &Host,
+    sub: &str,
+    config: &Path,
+    dir: &Path,
+    extra: &[String],
+) -> anyhow::Result<Child> {
+    let log = std::fs::File::create(dir.join(format!("bridge-{sub}.log")))?;
+    let mut cmd = host.command(bridge);
+    crate::child::tie_to_this_process(&mut cmd)
+        .arg(sub)
+        .arg("--config")
+        .arg(config)
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(log))
+        .spawn()
+        .with_context(|| format!("starting loop-bridge {sub} on the {} host", host.name))
+}
+
+/// Stops a child with SIGTERM and waits for it (killed after 10 s).
+fn stop(mut child: Child) -> Option<i32> {
+    let _ = common::sys::send_signal(child.id(), libc::SIGTERM);
+    let t = Instant::now();
+    while t.elapsed() < Duration::from_secs(10) {
+        if let Ok(Some(s)) = child.try_wait() {
+            return s.code();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    child.wait().ok().and_then(|s| s.code())
+}
+
+/// The zenoh ping-pong between the two hosts, before the loop starts.
+fn zenoh_floor(
+    bridge: &Path,
+    plant: &Host,
+    ctrl: &Host,
+    pcfg: &Path,
+    ccfg: &Path,
+    count: u64,
+    insecure: bool,
+) -> anyhow::Result<FloorReport> {
+    eprintln!("cross-host: the network's floor: {count} zenoh round trips between the hosts");
+    // The floor's endpoint: the bridges' with the next port.
+    let port = |h: &Host| format!("[\"{}/{}:{}\"]", scheme(insecure), h.address, PORT + 1);
+    let pong = crate::child::tie_to_this_process(&mut ctrl.command(bridge))
+        .args(["floor-pong", "--config"])
+        .arg(ccfg)
+        .args(["--set", &format!("bridge.connect={}", port(plant))])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .spawn()?;
+    let out = plant
+        .command(bridge)
+        .args(["floor-ping", "--count", &count.to_string(), "--config"])
+        .arg(pcfg)
+        .args(["--set", &format!("bridge.listen={}", port(plant))])
+        .output()?;
+    stop(pong);
+    if !out.status.success() {
+        bail!(
+            "the zenoh floor failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(serde_json::from_slice(&out.stdout)?)
+}
+
+/// The link's scheme: QUIC with mutual TLS, or plain TCP when told.
+fn scheme(insecure: bool) -> &'static str {
+    if insecure {
+        "tcp"
+    } else {
+        "quic"
+    }
+}
+
+/// Both bridges, then `bench run` on the plant's host with the controller
+/// on the other; the outage and the watch while it runs.
+#[allow(clippy::too_many_arguments)]
+fn run_loop(
+    bridge: &Path,
+    plant: &Host,
+    ctrl: &Host,
+    pcfg: &Path,
+    ccfg: &Path,
+    dir: &Path,
+    args: &CrossHostArgs,
+    report: &mut CrossHostReport,
+) -> anyhow::Result<()> {
+    let inject: Vec<String> = [
+        ("--inject-delay-us", args.inject_delay_us.to_string()),
+        ("--inject-jitter-us", args.inject_jitter_us.to_string()),
+        ("--inject-loss", args.inject_loss.to_string()),
+        ("--inject-seed", args.inject_seed.to_string()),
+    ]
+    .into_iter()
+    .flat_map(|(k, v)| [k.to_string(), v])
+    .collect();
+    let stats = |side: &str| {
+        vec![
+            "--stats-out".to_string(),
+            dir.join(format!("bridge-{side}.json"))
+                .display()
+                .to_string(),
+        ]
+    };
+    let pb = start_bridge(
+        bridge,
+        plant,
+        "plant-side",
+        pcfg,
+        dir,
+        &[stats("plant-side"), inject].concat(),
+    )?;
+    let cb = start_bridge(
+        bridge,
+        ctrl,
+        "controller-side",
+        ccfg,
+        dir,
+        &stats("controller-side"),
+    )?;
+    let bench = std::env::current_exe()?;
+    let run_dir = dir.join("run");
+    let mut run = plant
+        .command(&bench)
+        .args(["run", "--no-plots", "--record", "none", "--config"])
+        .arg(pcfg)
+        .arg("--out")
+        .arg(&run_dir)
+        .arg("--controller-via")
+        .arg(ctrl.enter().join(" "))
+        .stdin(Stdio::null())
+        .stdout(Stdio::from(std::fs::File::create(dir.join("run.log"))?))
+        .stderr(Stdio::from(std::fs::File::create(dir.join("run.err"))?))
+        .spawn()?;
+    eprintln!(
+        "cross-host: the loop runs (bench run on the plant's host; logs in {})",
+        dir.display()
+    );
+    let started = Instant::now();
+    let mut outage = args.link_down_at_s.map(|at| (at, false));
+    let mut watched = false;
+    let code = loop {
+        if let Some(s) = run.try_wait()? {
+            break s.code();
+        }
+        if let Some((at, false)) = outage {
+            if started.elapsed().as_secs_f64() >= at {
+                report.link_outage = Some(take_link_down(plant, at, args.link_down_ms)?);
+                outage = Some((at, true));
+            }
+        }
+        if !watched && started.elapsed() > Duration::from_secs(3) {
+            report.watch = watch_from(ctrl, &bench, ccfg);
+            watched = true;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    report.run_exit = code;
+    // The bridges outlive the run by a moment: the last samples cross.
+    std::thread::sleep(Duration::from_millis(300));
+    let (pe, ce) = (stop(pb), stop(cb));
+    report.bridge_exits = vec![pe, ce];
+    for (side, exit) in [("plant-side", pe), ("controller-side", ce)] {
+        match read_json::<BridgeReport>(&dir.join(format!("bridge-{side}.json"))) {
+            Ok(r) => report.bridges.push(r),
+            Err(e) => eprintln!(
+                "cross-host: warning: the {side} bridge (exit {exit:?}) left no report: {e}"
+            ),
+        }
+    }
+    let run_report: Option<bench_report::run::RunReport> =
+        read_json(&run_dir.join("report.json")).ok();
+    let s2t = run_report
+        .as_ref()
+        .and_then(|r| r.plant.as_ref())
+        .and_then(|p| common::stats::find(&p.histograms, Series::StateToTorque))
+        .map(|h| h.summary);
+    report.state_to_torque = s2t;
+    report.p50_over_floor = match (s2t, &report.floor, report.local_round_trip) {
+        (Some(s), Some(f), Some(l)) if f.round_trip.p50_ns + l.p50_ns > 0 => {
+            Some(s.p50_ns as f64 / (f.round_trip.p50_ns + l.p50_ns) as f64)
+        }
+        _ => None,
+    };
+    Ok(())
+}
+
+fn take_link_down(plant: &Host, at_s: f64, ms: u64) -> anyhow::Result<LinkOutage> {
+    eprintln!("cross-host: link down for {ms} ms");
+    let t = Instant::now();
+    plant.link(false)?;
+    std::thread::sleep(Duration::from_millis(ms));
+    plant.link(true)?;
+    Ok(LinkOutage {
+        at_s,
+        ms,
+        measured_ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// `bench watch --once --json` on `host`: the telemetry that crossed the bridge.
+fn watch_from(host: &Host, bench: &Path, config: &Path) -> Option<serde_json::Value> {
+    let out = host
+        .command(bench)
+        .args(["watch", "--once", "--json", "--timeout", "10", "--config"])
+        .arg(config)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        eprintln!(
+            "cross-host: warning: bench watch on the {} host: {}",
+            host.name,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+/// A plant alone on its host, its bridge, and a controller-side bridge with
+/// a rogue certificate: the rogue one must be refused, with nothing through.
+fn refusal_check(
+    bridge: &Path,
+    plant: &Host,
+    ctrl: &Host,
+    pcfg: &Path,
+    ccfg: &Path,
+    dir: &Path,
+) -> anyhow::Result<Refusal> {
+    let bench = std::env::current_exe()?;
+    let plant_proc = crate::child::tie_to_this_process(&mut plant.command(&bench))
+        .args(["plant", "--config"])
+        .arg(pcfg)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(std::fs::File::create(dir.join("plant.log"))?))
+        .spawn()?;
+    let stats = vec![
+        "--stats-out".to_string(),
+        dir.join("bridge-plant-side.json").display().to_string(),
+    ];
+    let pb = start_bridge(bridge, plant, "plant-side", pcfg, dir, &stats)?;
+    let quick = ["--connect-timeout-s", "5", "--wait-s", "8"].map(str::to_string);
+    let mut cb = start_bridge(bridge, ctrl, "controller-side", ccfg, dir, &quick)?;
+    let t = Instant::now();
+    let exit = loop {
+        if let Some(s) = cb.try_wait()? {
+            break s.code();
+        }
+        if t.elapsed() > Duration::from_secs(40) {
+            break stop(cb);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    stop(pb);
+    stop(plant_proc);
+    let log = std::fs::read_to_string(dir.join("bridge-controller-side.log")).unwrap_or_default();
+    let message = log
+        .lines()
+        .rfind(|l| l.contains("error"))
+        .unwrap_or("")
+        .to_string();
+    let queries =
+        read_json::<BridgeReport>(&dir.join("bridge-plant-side.json")).map(|r| r.contract_queries);
+    Ok(Refusal {
+        exit_code: exit,
+        message,
+        contract_queries: queries.unwrap_or(u64::MAX),
+    })
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
+}
+
+fn us(s: &Summary) -> String {
+    format!(
+        "p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us",
+        s.p50_ns as f64 / 1e3,
+        s.p99_ns as f64 / 1e3,
+        s.p999_ns as f64 / 1e3
+    )
+}
+
+fn print_summary(r: &CrossHostReport) {
+    if let Some(f) = &r.refusal {
+        println!(
+            "rogue certificate: controller-side bridge exit {:?}, contract queries answered {}: {}",
+            f.exit_code, f.contract_queries, f.message
+        );
+        return;
+    }
+    if let Some(f) = &r.floor {
+        println!(
+            "zenoh floor ({} B / {} B, {} sent, {} lost): {}",
+            f.ping_bytes,
+            f.pong_bytes,
+            f.sent,
+            f.lost,
+            us(&f.round_trip)
+        );
+    }
+    if let Some(l) = &r.local_round_trip {
+        println!("local iceoryx2 round trip: {}", us(l));
+    }
+    if let Some(s) = &r.state_to_torque {
+        println!("cross-host state-to-torque: {}", us(s));
+    }
+    if let Some(x) = r.p50_over_floor {
+        println!(
+            "p50 / (zenoh floor p50 + local round trip p50) = {x:.2} (goal <= {:.1})",
+            r.goal_p50_ratio
+        );
+    }
+    for b in &r.bridges {
+        for s in &b.streams {
+            println!(
+                "bridge {:?} {} {}: {} forwarded, {:.2} allocations per sample",
+                b.side, s.stream, s.direction, s.forwarded, s.allocations_per_sample
+            );
+        }
+    }
+    println!("bench run exit: {:?}", r.run_exit);
+}

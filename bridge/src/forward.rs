@@ -1,0 +1,222 @@
+//! What both sides' forwarding threads share: the per-seq stamp table one
+//! thread writes and the other reads, the stream counters with their
+//! allocation figures, the real-time set-up of a forwarding thread, and
+//! the publishers and subscribers with the loop's QoS.
+
+use common::alloc_count::ArmedScope;
+use common::bridge_report::{InjectedFate, StreamReport};
+use common::stats::LatencyHistogram;
+use common::Config;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+use zenoh::handlers::{RingChannel, RingChannelHandler};
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+use zenoh::Wait;
+
+/// How long a forwarding thread blocks before it looks at the stop flag.
+pub const POLL: Duration = Duration::from_millis(100);
+
+/// Slots of a [`SeqStamps`] table: far more ticks than are ever in flight.
+const SLOTS: usize = 256;
+
+/// Two stamps per seq, written by one thread and read by another without a
+/// lock: a slot holds its seq + 1 (0: empty), written last, and the reader
+/// checks it before and after reading the stamps.
+pub struct SeqStamps {
+    slots: [[AtomicU64; 3]; SLOTS],
+}
+
+impl Default for SeqStamps {
+    fn default() -> Self {
+        SeqStamps {
+            slots: std::array::from_fn(|_| std::array::from_fn(|_| AtomicU64::new(0))),
+        }
+    }
+}
+
+impl SeqStamps {
+    /// Records `a` and `b` for `seq`.
+    pub fn put(&self, seq: u64, a: u64, b: u64) {
+        let s = &self.slots[seq as usize % SLOTS];
+        s[0].store(0, Ordering::Release);
+        s[1].store(a, Ordering::Relaxed);
+        s[2].store(b, Ordering::Relaxed);
+        s[0].store(seq + 1, Ordering::Release);
+    }
+
+    /// The stamps of `seq`, if its slot still holds them.
+    pub fn get(&self, seq: u64) -> Option<(u64, u64)> {
+        let s = &self.slots[seq as usize % SLOTS];
+        let tag = s[0].load(Ordering::Acquire);
+        let (a, b) = (s[1].load(Ordering::Relaxed), s[2].load(Ordering::Relaxed));
+        (tag == seq + 1 && s[0].load(Ordering::Acquire) == tag).then_some((a, b))
+    }
+}
+
+/// Packs a tick (trial, index) into one word.
+pub fn pack_tick(trial: u32, index: u32) -> u64 {
+    (u64::from(trial) << 32) | u64::from(index)
+}
+
+/// The inverse of [`pack_tick`].
+pub fn unpack_tick(w: u64) -> (u32, u32) {
+    ((w >> 32) as u32, w as u32)
+}
+
+/// The counters of one stream; allocations are counted on the forwarding
+/// thread from [`StreamCount::new`] on (with the counting allocator).
+pub struct StreamCount {
+    report: StreamReport,
+    armed: ArmedScope,
+}
+
+impl StreamCount {
+    /// Starts counting `stream` in `direction` on the calling thread.
+    pub fn new(stream: &str, direction: &str) -> Self {
+        StreamCount {
+            report: StreamReport {
+                stream: stream.into(),
+                direction: direction.into(),
+                ..Default::default()
+            },
+            armed: ArmedScope::new(),
+        }
+    }
+
+    /// One sample forwarded.
+    pub fn forwarded(&mut self) {
+        self.report.forwarded += 1;
+    }
+
+    /// One sample of the wrong length.
+    pub fn undecodable(&mut self) {
+        self.report.undecodable += 1;
+    }
+
+    /// One sample dropped by the injected loss.
+    pub fn dropped(&mut self) {
+        self.report.dropped_by_injection += 1;
+    }
+
+    /// The stream's report, with its allocations so far.
+    pub fn finish(self) -> StreamReport {
+        let s = self.armed.stats();
+        let mut r = self.report;
+        r.allocations = s.count;
+        r.allocation_bytes = s.bytes;
+        r.allocations_per_sample = s.count as f64 / r.forwarded.max(1) as f64;
+        r
+    }
+}
+
+/// Pins the calling forwarding thread and raises it to SCHED_FIFO as
+/// `[bridge]` asks; one line per request, for the report.
+pub fn realtime_thread(b: &common::config::BridgeConfig, name: &str) -> Vec<String> {
+    let req = common::rt::RtRequest {
+        cpu: usize::try_from(b.cpu).ok(),
+        fifo_priority: (b.priority > 0).then_some(b.priority),
+        lock_memory: false,
+        dma_latency: false,
+        strict: false,
+    };
+    match common::rt::apply(&req) {
+        Ok(g) => g
+            .report
+            .lines()
+            .into_iter()
+            .map(|l| format!("{name}: {l}"))
+            .collect(),
+        Err(e) => vec![format!("{name}: {e}")],
+    }
+}
+
+/// A publisher of loop samples: express (no batching), real-time priority,
+/// and dropped rather than queued when the link is congested (a late sample
+/// is a miss either way; a queue would make every later one late too).
+pub fn loop_publisher(
+    session: &zenoh::Session,
+    key: &str,
+) -> Result<Publisher<'static>, zenoh::Error> {
+    session
+        .declare_publisher(key.to_string())
+        .express(true)
+        .priority(Priority::RealTime)
+        .congestion_control(CongestionControl::Drop)
+        .wait()
+}
+
+/// A subscriber whose samples wait in a small ring (oldest dropped), so
+/// zenoh's receiving task never waits for a forwarding thread.
+pub fn loop_subscriber(
+    session: &zenoh::Session,
+    key: &str,
+) -> Result<Subscriber<RingChannelHandler<Sample>>, zenoh::Error> {
+    session
+        .declare_subscriber(key.to_string())
+        .with(RingChannel::new(16))
+        .wait()
+}
+
+/// Puts one sample's bytes (zenoh takes the buffer: one allocation).
+pub fn put(p: &Publisher<'_>, bytes: &[u8]) -> Result<(), zenoh::Error> {
+    p.put(bytes.to_vec()).wait()
+}
+
+/// What a forwarding thread hands back.
+pub struct Forwarded {
+    /// The stream's counts.
+    pub stream: StreamReport,
+    /// The thread's real-time set-up.
+    pub rt: Vec<String>,
+    /// Round trips it measured (plant side's torques).
+    pub round_trip: Option<LatencyHistogram>,
+    /// The fates it injected.
+    pub fates: Vec<InjectedFate>,
+}
+
+/// A running forwarding thread.
+pub type Thread = std::thread::JoinHandle<Result<Forwarded, crate::BridgeError>>;
+
+/// Starts a real-time forwarding thread: it sets itself up as `[bridge]`
+/// asks, then runs `f` with its set-up lines.
+pub fn spawn(
+    cfg: &Config,
+    name: &'static str,
+    f: impl FnOnce(Vec<String>) -> Result<Forwarded, crate::BridgeError> + Send + 'static,
+) -> Result<Thread, crate::BridgeError> {
+    let b = cfg.bridge.clone();
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || {
+            common::rt::prefault_stack();
+            f(realtime_thread(&b, name))
+        })
+        .map_err(|e| crate::BridgeError::Other(format!("starting the {name} thread: {e}")))
+}
+
+/// Waits for a forwarding thread; its panic is an error.
+pub fn join(t: Thread) -> Result<Forwarded, crate::BridgeError> {
+    t.join()
+        .map_err(|_| crate::BridgeError::Other("a forwarding thread panicked".into()))?
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_slot_answers_only_for_its_own_seq() {
+        let t = SeqStamps::default();
+        t.put(5, 10, pack_tick(3, 2999));
+        assert_eq!(
+            t.get(5).map(|(a, b)| (a, unpack_tick(b))),
+            Some((10, (3, 2999)))
+        );
+        assert_eq!(t.get(5 + SLOTS as u64), None, "same slot, other seq");
+        t.put(5 + SLOTS as u64, 11, 0);
+        assert_eq!(t.get(5), None, "overwritten");
+        assert_eq!(t.get(0), None, "never written");
+    }
+}

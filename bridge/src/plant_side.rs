@@ -1,0 +1,262 @@
+//! The bridge on the plant's host. To the plant it is the controller: it
+//! subscribes to the states and publishes the torques on the plant's
+//! iceoryx2 services. To the network it answers the loop contract and
+//! forwards states out, torques in (with their stamps laid into this
+//! host's clock) and telemetry out.
+
+use crate::forward::{
+    self, join, pack_tick, spawn, unpack_tick, Forwarded, SeqStamps, StreamCount, POLL,
+};
+use crate::netfaults::{Fate, NetFaults};
+use crate::stamps::{into_plant_clock, network_round_trip, RemoteStamps, REMOTE_STAMPS_LEN};
+use crate::{BridgeError, BridgeOptions, LoopKeys};
+use common::bridge_report::{BridgeSide, InjectedFate, StreamReport};
+use common::ipc::{create_node, LoopServices, TelemetryWatcher};
+use common::stats::LatencyHistogram;
+use common::wire::{JointState, TorqueCommand};
+use common::wire_bytes::WireBytes;
+use common::Config;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use zenoh::Wait;
+
+/// Runs the plant-side bridge until SIGINT/SIGTERM.
+pub fn run(
+    cfg: &Config,
+    opts: &BridgeOptions,
+) -> Result<common::bridge_report::BridgeReport, BridgeError> {
+    let (node, _) = create_node(&cfg.services, "bridge-plant-side")?;
+    // The plant's contract must be ours: refused here, with every difference.
+    let _services = LoopServices::open(&node, cfg, opts.wait, true)?;
+    let session = crate::session::open(&cfg.bridge, opts.connect_timeout)?;
+    let keys = LoopKeys::new(cfg);
+    let queries = Arc::new(AtomicU64::new(0));
+    let contract = crate::contract::encode(cfg);
+    let _queryable = {
+        let (queries, key, contract) = (queries.clone(), keys.contract.clone(), contract.clone());
+        session
+            .declare_queryable(keys.contract.clone())
+            .callback(move |q| {
+                queries.fetch_add(1, Ordering::Relaxed);
+                let _ = q.reply(key.clone(), contract.clone()).wait();
+            })
+            .wait()
+            .map_err(BridgeError::zenoh("declare the contract queryable"))?
+    };
+    eprintln!(
+        "loop-bridge: plant side up: {} (contract served on {})",
+        keys.state, keys.contract
+    );
+    let sent = Arc::new(SeqStamps::default());
+    let state = spawn(cfg, "state-out", {
+        let (cfg, s, sent, key) = (
+            cfg.clone(),
+            session.clone(),
+            sent.clone(),
+            keys.state.clone(),
+        );
+        let wait = opts.wait;
+        move |rt| states_out(&cfg, &s, &key, &sent, wait, rt)
+    })?;
+    let torque = spawn(cfg, "torque-in", {
+        let (cfg, s, sent, key) = (
+            cfg.clone(),
+            session.clone(),
+            sent.clone(),
+            keys.torque.clone(),
+        );
+        let opts = opts.clone();
+        move |rt| torques_in(&cfg, &s, &key, &sent, &opts, rt)
+    })?;
+    let telemetry = std::thread::Builder::new()
+        .name("telemetry-out".into())
+        .spawn({
+            let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
+            move || telemetry_out(&cfg, &s, &key)
+        })
+        .map_err(|e| BridgeError::Other(format!("starting the telemetry thread: {e}")))?;
+    crate::wait_for_stop();
+    let (state, torque) = (join(state)?, join(torque)?);
+    let telemetry = telemetry
+        .join()
+        .map_err(|_| BridgeError::Other("the telemetry thread panicked".into()))??;
+    let mut report = crate::report_base(cfg, BridgeSide::PlantSide, &keys, opts);
+    report.contract_queries = queries.load(Ordering::Relaxed);
+    report.rt = [state.rt, torque.rt].concat();
+    report.streams = vec![state.stream, torque.stream, telemetry];
+    report.network_round_trip = torque
+        .round_trip
+        .filter(|h| !h.is_empty())
+        .map(|h| h.summary());
+    report.fates_truncated = torque.fates.len() >= crate::MAX_FATES;
+    report.fates = torque.fates;
+    Ok(report)
+}
+
+/// The plant's states, out to the network.
+fn states_out(
+    cfg: &Config,
+    session: &zenoh::Session,
+    key: &str,
+    sent: &SeqStamps,
+    wait: std::time::Duration,
+    rt: Vec<String>,
+) -> Result<Forwarded, BridgeError> {
+    let (node, _) = create_node(&cfg.services, "bridge-state-out")?;
+    let s = LoopServices::open(&node, cfg, wait, false)?;
+    let sub = s
+        .state
+        .subscriber_builder()
+        .buffer_size(8)
+        .create()
+        .map_err(BridgeError::iox("state subscriber"))?;
+    let listener = s
+        .state_event
+        .listener_builder()
+        .create()
+        .map_err(BridgeError::iox("state listener"))?;
+    let publisher =
+        forward::loop_publisher(session, key).map_err(BridgeError::zenoh("state publisher"))?;
+    let mut buf = [0u8; JointState::LEN];
+    let mut count = StreamCount::new("state", "to-zenoh");
+    while !common::signals::stop_requested() {
+        let _ = listener.timed_wait(|_| {}, POLL);
+        while let Some(sample) = sub.receive().map_err(BridgeError::iox("receive a state"))? {
+            let st: JointState = *sample;
+            drop(sample);
+            st.encode_into(&mut buf);
+            sent.put(
+                st.seq,
+                common::clock::now_ns(),
+                pack_tick(st.trial, st.index),
+            );
+            forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put a state"))?;
+            count.forwarded();
+        }
+    }
+    Ok(Forwarded {
+        stream: count.finish(),
+        rt,
+        round_trip: None,
+        fates: Vec::new(),
+    })
+}
+
+/// The controller's torques, in from the network: stamps into this host's
+/// clock, the injected faults, then to the plant.
+fn torques_in(
+    cfg: &Config,
+    session: &zenoh::Session,
+    key: &str,
+    sent: &SeqStamps,
+    opts: &BridgeOptions,
+    rt: Vec<String>,
+) -> Result<Forwarded, BridgeError> {
+    let (node, _) = create_node(&cfg.services, "bridge-torque-in")?;
+    let s = LoopServices::open(&node, cfg, opts.wait, false)?;
+    // The controller's ports: a controller already running on this host is
+    // refused here (ControllerAlreadyRunning). Their state side stays idle;
+    // the state-out thread reads the states.
+    let ports = common::ipc::ControllerPorts::new(&s, &cfg.services.prefix)?;
+    let sub =
+        forward::loop_subscriber(session, key).map_err(BridgeError::zenoh("torque subscriber"))?;
+    let mut faults = opts.faults.active().then(|| NetFaults::new(opts.faults));
+    let mut fates = Vec::with_capacity(if faults.is_some() {
+        crate::MAX_FATES
+    } else {
+        0
+    });
+    let mut rtt = LatencyHistogram::new();
+    let mut count = StreamCount::new("torque", "from-zenoh");
+    while !common::signals::stop_requested() {
+        let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
+            continue;
+        };
+        let t_in = common::clock::now_ns();
+        let bytes = sample.payload().to_bytes();
+        let (cmd, stamps) = match decode_torque(&bytes) {
+            Some(v) => v,
+            None => {
+                count.undecodable();
+                continue;
+            }
+        };
+        let mut cmd = cmd;
+        let tick = match sent.get(cmd.seq) {
+            Some((t_fwd, tick)) => {
+                rtt.record(network_round_trip(t_fwd, t_in, &stamps));
+                into_plant_clock(&mut cmd, &stamps, t_fwd);
+                unpack_tick(tick)
+            }
+            // Too old for the table: the plant will find it stale.
+            None => {
+                (cmd.t_receive_ns, cmd.t_send_ns) = (t_in, t_in);
+                (cmd.trial, 0)
+            }
+        };
+        if let Some(f) = faults.as_mut() {
+            let fate = f.draw();
+            if fates.len() < fates.capacity() {
+                fates.push(InjectedFate {
+                    seq: cmd.seq,
+                    trial: tick.0,
+                    index: tick.1,
+                    delay_ns: match fate {
+                        Fate::Delay(d) => Some(d),
+                        Fate::Drop => None,
+                    },
+                });
+            }
+            match fate {
+                Fate::Drop => {
+                    count.dropped();
+                    continue;
+                }
+                Fate::Delay(d) => {
+                    common::clock::sleep_until(t_in + d);
+                }
+            }
+        }
+        common::ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
+        count.forwarded();
+    }
+    Ok(Forwarded {
+        stream: count.finish(),
+        rt,
+        round_trip: Some(rtt),
+        fates,
+    })
+}
+
+/// A torque and the remote bridge's stamps, or None for another length.
+pub(crate) fn decode_torque(b: &[u8]) -> Option<(TorqueCommand, RemoteStamps)> {
+    if b.len() != TorqueCommand::LEN + REMOTE_STAMPS_LEN {
+        return None;
+    }
+    let cmd = TorqueCommand::decode(&b[..TorqueCommand::LEN]).ok()?;
+    Some((cmd, RemoteStamps::decode(&b[TorqueCommand::LEN..])?))
+}
+
+/// The plant's telemetry, out to the network (a normal-priority thread).
+fn telemetry_out(
+    cfg: &Config,
+    session: &zenoh::Session,
+    key: &str,
+) -> Result<StreamReport, BridgeError> {
+    let watcher = TelemetryWatcher::attach(cfg)?;
+    let publisher = session
+        .declare_publisher(key.to_string())
+        .wait()
+        .map_err(BridgeError::zenoh("telemetry publisher"))?;
+    let mut buf = vec![0u8; common::wire::TelemetrySnapshot::LEN];
+    let mut count = StreamCount::new("telemetry", "to-zenoh");
+    while !common::signals::stop_requested() {
+        std::thread::sleep(POLL);
+        if let Some(s) = watcher.newest()? {
+            s.encode_into(&mut buf);
+            forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put telemetry"))?;
+            count.forwarded();
+        }
+    }
+    Ok(count.finish())
+}
