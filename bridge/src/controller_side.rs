@@ -5,10 +5,10 @@
 //! after them) and telemetry in.
 
 use crate::forward::{self, join, spawn, Forwarded, SeqStamps, StreamCount, POLL};
-use crate::netfaults::{Fate, NetFaults};
+use crate::netfaults::Injector;
 use crate::stamps::RemoteStamps;
 use crate::{BridgeError, BridgeOptions, LoopKeys};
-use common::bridge_report::{BridgeReport, BridgeSide, InjectedFate, StreamReport};
+use common::bridge_report::{BridgeReport, BridgeSide, StreamReport};
 use common::ipc::{create_node, LoopServices, TelemetryPublisher};
 use common::wire::{JointState, TelemetrySnapshot, TorqueCommand};
 use common::wire_bytes::WireBytes;
@@ -71,8 +71,7 @@ pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeErr
     let mut report = crate::report_base(cfg, BridgeSide::ControllerSide, &keys, opts);
     report.rt = [state.rt, torque.rt].concat();
     report.streams = vec![state.stream, torque.stream, telemetry];
-    report.fates_truncated = state.fates.len() >= crate::MAX_FATES;
-    report.fates = state.fates;
+    (report.fates, report.fates_truncated) = state.fates;
     Ok(report)
 }
 
@@ -133,12 +132,7 @@ fn states_in(
         .map_err(BridgeError::iox("state notifier"))?;
     let sub =
         forward::loop_subscriber(session, key).map_err(BridgeError::zenoh("state subscriber"))?;
-    let mut faults = opts.faults.active().then(|| NetFaults::new(opts.faults));
-    let mut fates = Vec::with_capacity(if faults.is_some() {
-        crate::MAX_FATES
-    } else {
-        0
-    });
+    let mut inject = Injector::new(opts.faults);
     let mut count = StreamCount::new("state", "from-zenoh");
     while !common::signals::stop_requested() {
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
@@ -149,29 +143,9 @@ fn states_in(
             count.undecodable();
             continue;
         };
-        if let Some(f) = faults.as_mut() {
-            let fate = f.draw();
-            if fates.len() < fates.capacity() {
-                let delay_ns = match fate {
-                    Fate::Delay(d) => Some(d),
-                    Fate::Drop => None,
-                };
-                fates.push(InjectedFate {
-                    seq: st.seq,
-                    trial: st.trial,
-                    index: st.index,
-                    delay_ns,
-                });
-            }
-            match fate {
-                Fate::Drop => {
-                    count.dropped();
-                    continue;
-                }
-                Fate::Delay(d) => {
-                    common::clock::sleep_until(r_in + d);
-                }
-            }
+        if !inject.admit(st.seq, st.trial, st.index, r_in) {
+            count.dropped();
+            continue;
         }
         st.t_publish_ns = common::clock::now_ns();
         received.put(st.seq, r_in, st.t_publish_ns);
@@ -182,7 +156,7 @@ fn states_in(
         stream: count.finish(),
         rt,
         round_trip: None,
-        fates,
+        fates: inject.into_fates(),
     })
 }
 
@@ -238,7 +212,7 @@ fn torques_out(
         stream: count.finish(),
         rt,
         round_trip: None,
-        fates: Vec::new(),
+        fates: (Vec::new(), false),
     })
 }
 

@@ -172,8 +172,8 @@ pub struct Forwarded {
     pub rt: Vec<String>,
     /// Round trips it measured (plant side's torques).
     pub round_trip: Option<LatencyHistogram>,
-    /// The fates it injected.
-    pub fates: Vec<InjectedFate>,
+    /// The fates it injected, and whether more happened than it lists.
+    pub fates: (Vec<InjectedFate>, bool),
 }
 
 /// A running forwarding thread.

@@ -27,9 +27,6 @@ pub use keys::LoopKeys;
 use common::bridge_report::{BridgeReport, BridgeSide};
 use std::time::Duration;
 
-/// Injected fates a report holds (about 17 minutes at 1 kHz).
-pub const MAX_FATES: usize = 1 << 20;
-
 /// How a bridge runs, beyond its configuration.
 #[derive(Debug, Clone)]
 pub struct BridgeOptions {

@@ -3,6 +3,7 @@
 //! rate on the stream a bridge receives, drawn from a seeded generator so a
 //! run's fates are known and reported tick by tick.
 
+use common::bridge_report::InjectedFate;
 use serde::{Deserialize, Serialize};
 
 /// What to inject on the received loop stream.
@@ -96,17 +97,63 @@ impl NetFaults {
     }
 }
 
-/// One injected fate, with the tick it hit.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct InjectedFate {
-    /// The sample's seq.
-    pub seq: u64,
-    /// Its trial (0: a hold tick).
-    pub trial: u32,
-    /// Its tick within the trial.
-    pub index: u32,
-    /// Added delay (ns); None when dropped.
-    pub delay_ns: Option<u64>,
+/// Injected fates a report holds (about 17 minutes at 1 kHz).
+pub const MAX_FATES: usize = 1 << 20;
+
+/// The faults of one received stream, applied sample by sample, with the
+/// fate of each listed (preallocated: nothing grows while it forwards).
+#[derive(Debug)]
+pub struct Injector {
+    faults: Option<NetFaults>,
+    fates: Vec<InjectedFate>,
+}
+
+impl Injector {
+    /// An injector for `spec` (inactive: it admits every sample).
+    pub fn new(spec: NetFaultSpec) -> Self {
+        let faults = spec.active().then(|| NetFaults::new(spec));
+        let room = if faults.is_some() { MAX_FATES } else { 0 };
+        Injector {
+            faults,
+            fates: Vec::with_capacity(room),
+        }
+    }
+
+    /// The next fate of the sample of tick (`seq`, `trial`, `index`) that
+    /// arrived at `t_in`: false when it is dropped; a delay is slept out
+    /// (to `t_in` + the delay) before it returns true.
+    pub fn admit(&mut self, seq: u64, trial: u32, index: u32, t_in: u64) -> bool {
+        let Some(f) = self.faults.as_mut() else {
+            return true;
+        };
+        let fate = f.draw();
+        let delay_ns = match fate {
+            Fate::Delay(d) => Some(d),
+            Fate::Drop => None,
+        };
+        if self.fates.len() < self.fates.capacity() {
+            let (seq, trial, index) = (seq, trial, index);
+            self.fates.push(InjectedFate {
+                seq,
+                trial,
+                index,
+                delay_ns,
+            });
+        }
+        match delay_ns {
+            Some(d) => {
+                common::clock::sleep_until(t_in + d);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// The fates, and whether more happened than the list holds.
+    pub fn into_fates(self) -> (Vec<InjectedFate>, bool) {
+        let full = self.fates.len() >= MAX_FATES;
+        (self.fates, full)
+    }
 }
 
 #[cfg(test)]
@@ -140,6 +187,32 @@ mod tests {
         assert_eq!(*delays.iter().max().unwrap(), 400_000);
         let mean = delays.iter().sum::<u64>() as f64 / delays.len() as f64;
         assert!((mean - 300_000.0).abs() < 2_000.0, "mean {mean}");
+    }
+
+    #[test]
+    fn an_injector_lists_each_fate_with_its_tick_and_admits_all_when_idle() {
+        let mut idle = Injector::new(NetFaultSpec::default());
+        assert!((0..100).all(|n| idle.admit(n, 1, n as u32, 0)));
+        assert_eq!(idle.into_fates(), (vec![], false));
+        let spec = NetFaultSpec {
+            loss: 0.5,
+            seed: 3,
+            ..Default::default()
+        };
+        let mut inj = Injector::new(spec);
+        let admitted: Vec<bool> = (0..200).map(|n| inj.admit(n, 2, n as u32 + 5, 0)).collect();
+        let (fates, full) = inj.into_fates();
+        assert!(!full);
+        assert_eq!(fates.len(), 200);
+        for (n, (f, a)) in fates.iter().zip(&admitted).enumerate() {
+            assert_eq!((f.seq, f.trial, f.index), (n as u64, 2, n as u32 + 5));
+            assert_eq!(
+                f.delay_ns.is_some(),
+                *a,
+                "a dropped sample is listed without a delay"
+            );
+        }
+        assert!(admitted.iter().any(|a| !a) && admitted.iter().any(|a| *a));
     }
 
     #[test]

@@ -7,10 +7,10 @@
 use crate::forward::{
     self, join, pack_tick, spawn, unpack_tick, Forwarded, SeqStamps, StreamCount, POLL,
 };
-use crate::netfaults::{Fate, NetFaults};
+use crate::netfaults::Injector;
 use crate::stamps::{into_plant_clock, network_round_trip, RemoteStamps, REMOTE_STAMPS_LEN};
 use crate::{BridgeError, BridgeOptions, LoopKeys};
-use common::bridge_report::{BridgeSide, InjectedFate, StreamReport};
+use common::bridge_report::{BridgeSide, StreamReport};
 use common::ipc::{create_node, LoopServices, TelemetryWatcher};
 use common::stats::LatencyHistogram;
 use common::wire::{JointState, TorqueCommand};
@@ -88,8 +88,7 @@ pub fn run(
         .round_trip
         .filter(|h| !h.is_empty())
         .map(|h| h.summary());
-    report.fates_truncated = torque.fates.len() >= crate::MAX_FATES;
-    report.fates = torque.fates;
+    (report.fates, report.fates_truncated) = torque.fates;
     Ok(report)
 }
 
@@ -138,7 +137,7 @@ fn states_out(
         stream: count.finish(),
         rt,
         round_trip: None,
-        fates: Vec::new(),
+        fates: (Vec::new(), false),
     })
 }
 
@@ -160,12 +159,7 @@ fn torques_in(
     let ports = common::ipc::ControllerPorts::new(&s, &cfg.services.prefix)?;
     let sub =
         forward::loop_subscriber(session, key).map_err(BridgeError::zenoh("torque subscriber"))?;
-    let mut faults = opts.faults.active().then(|| NetFaults::new(opts.faults));
-    let mut fates = Vec::with_capacity(if faults.is_some() {
-        crate::MAX_FATES
-    } else {
-        0
-    });
+    let mut inject = Injector::new(opts.faults);
     let mut rtt = LatencyHistogram::new();
     let mut count = StreamCount::new("torque", "from-zenoh");
     while !common::signals::stop_requested() {
@@ -194,28 +188,9 @@ fn torques_in(
                 (cmd.trial, 0)
             }
         };
-        if let Some(f) = faults.as_mut() {
-            let fate = f.draw();
-            if fates.len() < fates.capacity() {
-                fates.push(InjectedFate {
-                    seq: cmd.seq,
-                    trial: tick.0,
-                    index: tick.1,
-                    delay_ns: match fate {
-                        Fate::Delay(d) => Some(d),
-                        Fate::Drop => None,
-                    },
-                });
-            }
-            match fate {
-                Fate::Drop => {
-                    count.dropped();
-                    continue;
-                }
-                Fate::Delay(d) => {
-                    common::clock::sleep_until(t_in + d);
-                }
-            }
+        if !inject.admit(cmd.seq, tick.0, tick.1, t_in) {
+            count.dropped();
+            continue;
         }
         common::ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
         count.forwarded();
@@ -224,7 +199,7 @@ fn torques_in(
         stream: count.finish(),
         rt,
         round_trip: Some(rtt),
-        fates,
+        fates: inject.into_fates(),
     })
 }
 

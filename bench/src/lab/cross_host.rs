@@ -119,31 +119,23 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         bridge_exits: Vec::new(),
         refusal: None,
     };
+    let lab = Lab {
+        bridge,
+        plant,
+        ctrl,
+        pcfg,
+        ccfg,
+        dir,
+    };
     if args.fault_rogue_certificate {
-        report.refusal = Some(refusal_check(&bridge, &plant, &ctrl, &pcfg, &ccfg, &dir)?);
+        report.refusal = Some(refusal_check(&lab)?);
     } else {
-        report.floor = Some(zenoh_floor(
-            &bridge,
-            &plant,
-            &ctrl,
-            &pcfg,
-            &ccfg,
-            args.floor_count,
-            args.insecure,
-        )?);
+        report.floor = Some(zenoh_floor(&lab, args.floor_count, args.insecure)?);
         let local = crate::lab::floors::measure_pingpong(&cfg, &args.config.to_args(&[]), 3.0)?;
         report.local_round_trip = Some(local.summary);
-        run_loop(
-            &bridge,
-            &plant,
-            &ctrl,
-            &pcfg,
-            &ccfg,
-            &dir,
-            args,
-            &mut report,
-        )?;
+        run_loop(&lab, args, &mut report)?;
     }
+    let dir = &lab.dir;
     let path = dir.join("cross-host.json");
     bench_report::files::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
     print_summary(&report);
@@ -158,6 +150,17 @@ fn verdict(r: &CrossHostReport) -> u8 {
         (None, Some(0)) => 0,
         _ => 1,
     }
+}
+
+/// The two hosts, their configuration files, the output folder and the
+/// bridge executable: what every step of the lab works with.
+struct Lab {
+    bridge: PathBuf,
+    plant: Host,
+    ctrl: Host,
+    pcfg: PathBuf,
+    ccfg: PathBuf,
+    dir: PathBuf,
 }
 
 /// The authority, each host's certificate, and (for the refusal check) a
@@ -284,15 +287,15 @@ fn stop(mut child: Child) -> Option<i32> {
 }
 
 /// The zenoh ping-pong between the two hosts, before the loop starts.
-fn zenoh_floor(
-    bridge: &Path,
-    plant: &Host,
-    ctrl: &Host,
-    pcfg: &Path,
-    ccfg: &Path,
-    count: u64,
-    insecure: bool,
-) -> anyhow::Result<FloorReport> {
+fn zenoh_floor(lab: &Lab, count: u64, insecure: bool) -> anyhow::Result<FloorReport> {
+    let Lab {
+        bridge,
+        plant,
+        ctrl,
+        pcfg,
+        ccfg,
+        ..
+    } = lab;
     eprintln!("cross-host: the network's floor: {count} zenoh round trips between the hosts");
     // The floor's endpoint: the bridges' with the next port.
     let port = |h: &Host| format!("[\"{}/{}:{}\"]", scheme(insecure), h.address, PORT + 1);
@@ -330,17 +333,15 @@ fn scheme(insecure: bool) -> &'static str {
 
 /// Both bridges, then `bench run` on the plant's host with the controller
 /// on the other; the outage and the watch while it runs.
-#[allow(clippy::too_many_arguments)]
-fn run_loop(
-    bridge: &Path,
-    plant: &Host,
-    ctrl: &Host,
-    pcfg: &Path,
-    ccfg: &Path,
-    dir: &Path,
-    args: &CrossHostArgs,
-    report: &mut CrossHostReport,
-) -> anyhow::Result<()> {
+fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> anyhow::Result<()> {
+    let Lab {
+        bridge,
+        plant,
+        ctrl,
+        pcfg,
+        ccfg,
+        dir,
+    } = lab;
     let inject: Vec<String> = [
         ("--inject-delay-us", args.inject_delay_us.to_string()),
         ("--inject-jitter-us", args.inject_jitter_us.to_string()),
@@ -475,14 +476,15 @@ fn watch_from(host: &Host, bench: &Path, config: &Path) -> Option<serde_json::Va
 
 /// A plant alone on its host, its bridge, and a controller-side bridge with
 /// a rogue certificate: the rogue one must be refused, with nothing through.
-fn refusal_check(
-    bridge: &Path,
-    plant: &Host,
-    ctrl: &Host,
-    pcfg: &Path,
-    ccfg: &Path,
-    dir: &Path,
-) -> anyhow::Result<Refusal> {
+fn refusal_check(lab: &Lab) -> anyhow::Result<Refusal> {
+    let Lab {
+        bridge,
+        plant,
+        ctrl,
+        pcfg,
+        ccfg,
+        dir,
+    } = lab;
     let bench = std::env::current_exe()?;
     let plant_proc = crate::child::tie_to_this_process(&mut plant.command(&bench))
         .args(["plant", "--config"])
