@@ -81,6 +81,13 @@ pub struct FuzzSummary {
     pub wrong_but_well_formed: u64,
     /// Bursts of several samples at once.
     pub bursts: u64,
+    /// Answers to a tick after the first in the same burst (sane or with
+    /// a bad torque, all naming the tick's seq and trial). A plant that
+    /// reads the burst in time takes the first and meets the rest at its
+    /// next tick as late answers; one that reads it after the deadline
+    /// books the first as the tick's late answer and the rest as
+    /// `duplicate`. So this bounds the plant's `duplicate` count.
+    pub repeated_answers: u64,
     /// Samples received from the process under test.
     pub received: u64,
     /// The process under test went away before the end.
@@ -398,6 +405,7 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
             break;
         }
         let burst = burst_size(rng, 3, s);
+        let mut answers_to_the_tick = 0u64;
         for _ in 0..burst {
             let r = match rng.chance(wrong) {
                 false => {
@@ -406,9 +414,11 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
                 }
                 true => wrong_answer(&st, shape, limit, rng, s),
             };
+            answers_to_the_tick += u64::from(answers_tick(&r, &st, shape));
             ipc::send(&ports.torque_pub, &ports.torque_notifier, r)?;
             s.sent += 1;
         }
+        s.repeated_answers += answers_to_the_tick.saturating_sub(1);
     }
     let t = now();
     let bye = protocol::reply(ReplyKind::Shutdown, 0, [0.0; 3], ReplyTimes::all(t));
@@ -416,6 +426,15 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
     s.sent += 1;
     std::thread::sleep(Duration::from_millis(50));
     Ok(())
+}
+
+/// True when `r` is a torque the plant admits as an answer to tick `st`:
+/// it names the tick's seq and trial (its torque may still be bad).
+fn answers_tick(r: &TorqueCommand, st: &JointState, shape: RunShape) -> bool {
+    let is_tick = matches!(StateKind::of(st), StateKind::Tick { .. });
+    let names_it = matches!(ReplyKind::admit(r, shape),
+        Ok(ReplyKind::Torque { seq, trial }) if seq == st.seq && trial == st.trial);
+    is_tick && names_it
 }
 
 /// What a sane controller answers: READY to a hold, a zero torque to a tick.

@@ -997,12 +997,21 @@ impl Case {
 /// Every cause the fuzzing peer sent is booked by the process under test,
 /// never more often than sent (fewer only if samples were lost on the way);
 /// the causes it did not send are not booked at all.
-fn every_cause_booked(sent: &Value, booked: &Value, causes: &[&str]) {
+/// Every cause in `causes` was sent at least 20 times and booked at least
+/// once, never more often than sent; every other cause was neither sent
+/// nor booked, except those of `at_most`, booked no more than their bound.
+fn every_cause_booked(sent: &Value, booked: &Value, causes: &[&str], at_most: &[(&str, u64)]) {
     for (cause, n) in sent.as_object().unwrap() {
         let (n, got) = (u(n), u(&booked[cause]));
+        let bound = at_most.iter().find(|(c, _)| c == cause).map(|b| b.1);
         if causes.contains(&cause.as_str()) {
             assert!(n >= 20, "{cause}: the fuzzing peer sent only {n}");
             assert!(got > 0 && got <= n, "{cause}: {got} booked of {n} sent");
+        } else if let Some(bound) = bound {
+            assert!(
+                n == 0 && got <= bound,
+                "{cause}: {got} booked, at most {bound}"
+            );
         } else {
             assert_eq!((n, got), (0, 0), "{cause}: not a cause of this side");
         }
@@ -1027,7 +1036,7 @@ fn a_plant_with_bugs_is_refused_sample_by_sample_and_a_sane_run_follows() {
         "index-past-end",
         "non-finite-state",
     ];
-    every_cause_booked(&fuzz["must_reject"], &k["rejected_states"], &causes);
+    every_cause_booked(&fuzz["must_reject"], &k["rejected_states"], &causes, &[]);
     assert!(
         u(&k["answered"]) > 100,
         "the sane states in between were answered: {k}"
@@ -1075,7 +1084,15 @@ fn a_controller_with_bugs_is_refused_and_a_sane_one_takes_over() {
         "wrong-trial",
         "future-seq",
     ];
-    every_cause_booked(&fuzz["must_reject"], &p["rejected_answers"], &causes);
+    // A burst read after its tick's deadline books its later answers as
+    // duplicates (common::cycle's test of that): at most one per repeat.
+    let repeats = [("duplicate", u(&fuzz["repeated_answers"]))];
+    every_cause_booked(
+        &fuzz["must_reject"],
+        &p["rejected_answers"],
+        &causes,
+        &repeats,
+    );
     let bad = u(&fuzz["bad_torques"]);
     let rejected = u(&p["rejected_torques"]);
     assert!(

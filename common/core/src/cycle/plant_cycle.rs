@@ -833,6 +833,28 @@ mod tests {
     }
 
     #[test]
+    fn a_second_answer_read_after_the_deadline_is_a_duplicate() {
+        // A loaded plant reads a burst of two answers to one tick after its
+        // deadline: the first classifies the tick (its late answer), the
+        // second names a tick already classified. Read in time, the first
+        // would have ended the wait and the second would meet the next
+        // tick as a late answer to an earlier one.
+        let mut c = PlantCycle::new(rules(false, false));
+        c.rules.plant.peer_lost_misses = 10;
+        tick(&mut c, 0, &[ready(1)], 100);
+        let twice = [torque(1, 1, 2.0, 0, 0), torque(1, 1, 2.0, 0, 0)];
+        let t = tick(&mut c, 1, &twice, 600);
+        assert_eq!(t.torque.answered_at, None, "past the deadline");
+        assert_eq!((c.misses().missed, c.rejects().duplicate), (1, 1));
+        let t = tick(&mut c, 2, &twice[..1], 100);
+        assert_eq!(
+            t.torque.answered_at, None,
+            "an answer to tick 1 is not tick 2's"
+        );
+        assert_eq!(c.rejects().duplicate, 1, "an old seq is a late answer");
+    }
+
+    #[test]
     fn the_fallback_holds_the_last_torque_then_brakes_until_an_answer() {
         let mut c = PlantCycle::new(rules(false, false));
         c.rules.plant.peer_lost_misses = 10;
