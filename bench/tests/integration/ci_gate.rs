@@ -213,6 +213,7 @@ fn gate_passes_on_baseline_and_fails_with_10_us_of_busy_wait() {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): the gate end to end, 3 s floors"]
 fn latency_gate_fails_when_every_wake_is_late() {
     let _serial = crate::support::exclusive();
     // 600 us late on every tick. The median check fails unless the floor's
@@ -356,6 +357,7 @@ fn each_hygiene_fault_fails_the_gate_and_names_its_check() {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): the gate end to end, under valgrind"]
 fn five_percent_more_arithmetic_fails_the_instruction_gate() {
     let _serial = crate::support::exclusive();
     let (bad, dir) = ci(
@@ -486,6 +488,7 @@ fn foreign_copy(from: &Path, name: &str) -> PathBuf {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): the gate end to end, two runs"]
 fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figure() {
     let _serial = crate::support::exclusive();
     // The committed baselines, every one made foreign: the gate must pass
@@ -547,7 +550,7 @@ fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figur
 fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
     let build_dir = repo().join("target/ci-ab");
-    // 8 rounds of 3 s unless the test gives its own count.
+    // 8 rounds of 2 s unless the test gives its own count.
     let rounds: &[&str] = if args.contains(&"--rounds") {
         &[]
     } else {
@@ -558,7 +561,7 @@ fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) 
         .args(["ci", "--out", dir.to_str().unwrap()])
         .args(["--build-dir", build_dir.to_str().unwrap()])
         .args(rounds)
-        .args(["--round-seconds", "3"])
+        .args(["--round-seconds", "2"])
         .args([
             "--set",
             &format!("services.prefix=ci{}{name}", std::process::id()),
@@ -574,6 +577,7 @@ fn ab_report(dir: &Path) -> bench_gate::ab_report::AbReport {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): builds HEAD, 16 A/B rounds"]
 fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
     let _serial = crate::support::exclusive();
     // A/A: HEAD against HEAD, one cached build on both sides.
@@ -650,6 +654,7 @@ fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): builds HEAD, 28 A/B rounds"]
 fn ab_gate_fails_each_hygiene_fault_and_a_late_wake_in_the_candidate() {
     let _serial = crate::support::exclusive();
     for (fault, value, check) in [
@@ -755,6 +760,7 @@ fn file_holding(dir: &Path, needle: &str) -> PathBuf {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): builds two revisions"]
 fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instructions() {
     let _serial = crate::support::exclusive();
     let clone = clone_head("alloc-clone");

@@ -98,6 +98,7 @@ fn longest_run(ticks: &[TickId]) -> usize {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
 fn a_loop_across_two_hosts_completes_and_equals_its_replay() {
     if !can_make_hosts("a_loop_across_two_hosts_completes_and_equals_its_replay") {
         return;
@@ -169,6 +170,7 @@ fn a_loop_across_two_hosts_completes_and_equals_its_replay() {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
 fn the_link_down_for_200_ms_is_ridden_out_with_its_misses_counted() {
     if !can_make_hosts("the_link_down_for_200_ms_is_ridden_out_with_its_misses_counted") {
         return;
@@ -310,6 +312,7 @@ fn faulted_run(name: &str, delay: u64, jitter: u64, loss: &str) -> (usize, usize
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
 fn a_delay_of_300_us_with_100_us_jitter_and_1_percent_loss_misses_the_lost_ticks() {
     if !can_make_hosts(
         "a_delay_of_300_us_with_100_us_jitter_and_1_percent_loss_misses_the_lost_ticks",
@@ -328,6 +331,7 @@ fn a_delay_of_300_us_with_100_us_jitter_and_1_percent_loss_misses_the_lost_ticks
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
 fn a_torque_delayed_past_the_deadline_is_a_delivery_miss_and_never_applied() {
     if !can_make_hosts("a_torque_delayed_past_the_deadline_is_a_delivery_miss_and_never_applied") {
         return;
@@ -357,6 +361,7 @@ fn a_bridge_with_a_certificate_of_another_authority_is_refused() {
 }
 
 #[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 45 s"]
 fn hosts_of_different_loops_are_refused_with_the_difference_named() {
     if !can_make_hosts("hosts_of_different_loops_are_refused_with_the_difference_named") {
         return;
