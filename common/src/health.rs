@@ -225,7 +225,9 @@ mod tests {
             std::thread::sleep(Duration::from_millis(10));
         }
         let moving = drain(&server);
-        // Standing still for 400 ms (8 intervals of 50 ms): no ping at all.
+        // Standing still for 400 ms (8 intervals of 50 ms). A thread that
+        // ran late may still ping once, for beats it had not seen before
+        // they stopped; after that ping, none: the heartbeat stands still.
         std::thread::sleep(Duration::from_millis(400));
         let still = drain(&server);
         let counts = t.stop();
@@ -233,9 +235,8 @@ mod tests {
         assert!(pings(&moving) >= 2, "{moving:?}");
         assert!(moving.contains(&"STATUS=trial 1".to_string()), "{moving:?}");
         assert!(moving.contains(&"STATUS=trial 2".to_string()), "{moving:?}");
-        assert_eq!(
-            pings(&still),
-            0,
+        assert!(
+            pings(&still) <= 1,
             "pinged while the heartbeat stood still: {still:?}"
         );
         assert!(counts.watchdog_withheld >= 2, "{counts:?}");
