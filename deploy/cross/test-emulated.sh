@@ -3,8 +3,11 @@
 # (docs/deploying.md, "Tests under emulation"). Timing under emulation means
 # nothing; every check here is about correctness.
 #
-#   deploy/cross/test-emulated.sh
+#   deploy/cross/test-emulated.sh [--build-only]
 #
+# 0. one release build for aarch64 of everything below and of the package's
+#    binaries (deploy/debian/build.sh --target reuses it); --build-only stops
+#    here, so that CI can build while the native tests run;
 # 1. the unit tests of every crate and the integration tests that do not
 #    measure time, emulated;
 # 2. the lockstep experiment (controller/examples/one_trial.rs), emulated;
@@ -16,6 +19,12 @@
 # Run deploy/cross/setup.sh first (as root); it is idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+build_only=false
+case "${1:-}" in
+  --build-only) build_only=true ;;
+  "") ;;
+  *) echo "test-emulated.sh: unknown argument $1" >&2; exit 2 ;;
+esac
 T=aarch64-unknown-linux-gnu
 # qemu's loader prefix, for the programs cargo runs and the children they
 # start through binfmt_misc.
@@ -46,6 +55,7 @@ stage "cross-build for $T (release): binaries, tests, the example"
 seconds cargo test "${test_args[@]}" --no-run
 seconds cargo test --release --locked --target "$T" -p controller -p bench --test integration --no-run
 seconds cargo build --release --locked --target "$T" --bins -p plant -p controller -p bench --example one_trial
+$build_only && exit 0
 
 stage "the unit tests of every crate and the emulated integration tests"
 # Fewer generated cases than natively: emulation is about 20 times slower.
