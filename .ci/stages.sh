@@ -53,6 +53,9 @@ stage_table() {
   exit "$status"
 }
 trap stage_table EXIT
+# A signal ends the run as a failure, and the table says so.
+trap 'exit 143' TERM
+trap 'exit 130' INT
 
 # apt_install PACKAGE...: Debian packages, the index updated once per run.
 APT_UPDATED=
