@@ -223,12 +223,13 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         checks.extend(gate::outcome_checks(&r));
         print_checks(&checks);
         println!("report: {}", attempt_dir.display());
-        let v = gate::verdict(&checks, n, args.attempts);
         attempts.push(Attempt {
             attempt: n,
             dir: attempt_dir,
             checks,
         });
+        let history: Vec<&[Check]> = attempts.iter().map(|a| a.checks.as_slice()).collect();
+        let v = gate::verdict(&history, args.attempts);
         if v != Verdict::MeasureAgain {
             break v;
         }
@@ -240,7 +241,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             .map(|c| format!("{} = {} (limit {})", c.what, c.value_text(), c.limit_text()))
             .collect();
         eprintln!(
-            "bench ci: attempt {n} failed only noise-sensitive checks ({}); measuring again",
+            "bench ci: attempt {n} failed only noise-sensitive checks ({}); measuring again (a check fails the gate when it fails in every attempt)",
             noisy.join("; ")
         );
         if common::signals::stop_requested() {

@@ -1,13 +1,13 @@
 //! What both sides' forwarding threads share: the per-seq stamp table one
-//! thread writes and the other reads, the stream counters with their
+//! thread writes and the other reads ([`crate::seq_stamps`]), the stream counters with their
 //! allocation figures, the real-time set-up of a forwarding thread, and
 //! the publishers and subscribers with the loop's QoS.
 
+pub use crate::seq_stamps::SeqStamps;
 use common::alloc_count::ArmedScope;
 use common::bridge_report::{InjectedFate, StreamReport};
 use common::stats::LatencyHistogram;
 use common::Config;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -17,43 +17,6 @@ use zenoh::Wait;
 
 /// How long a forwarding thread blocks before it looks at the stop flag.
 pub const POLL: Duration = Duration::from_millis(100);
-
-/// Slots of a [`SeqStamps`] table: far more ticks than are ever in flight.
-const SLOTS: usize = 256;
-
-/// Two stamps per seq, written by one thread and read by another without a
-/// lock: a slot holds its seq + 1 (0: empty), written last, and the reader
-/// checks it before and after reading the stamps.
-pub struct SeqStamps {
-    slots: [[AtomicU64; 3]; SLOTS],
-}
-
-impl Default for SeqStamps {
-    fn default() -> Self {
-        SeqStamps {
-            slots: std::array::from_fn(|_| std::array::from_fn(|_| AtomicU64::new(0))),
-        }
-    }
-}
-
-impl SeqStamps {
-    /// Records `a` and `b` for `seq`.
-    pub fn put(&self, seq: u64, a: u64, b: u64) {
-        let s = &self.slots[seq as usize % SLOTS];
-        s[0].store(0, Ordering::Release);
-        s[1].store(a, Ordering::Relaxed);
-        s[2].store(b, Ordering::Relaxed);
-        s[0].store(seq + 1, Ordering::Release);
-    }
-
-    /// The stamps of `seq`, if its slot still holds them.
-    pub fn get(&self, seq: u64) -> Option<(u64, u64)> {
-        let s = &self.slots[seq as usize % SLOTS];
-        let tag = s[0].load(Ordering::Acquire);
-        let (a, b) = (s[1].load(Ordering::Relaxed), s[2].load(Ordering::Relaxed));
-        (tag == seq + 1 && s[0].load(Ordering::Acquire) == tag).then_some((a, b))
-    }
-}
 
 /// Packs a tick (trial, index) into one word.
 pub fn pack_tick(trial: u32, index: u32) -> u64 {
@@ -112,12 +75,18 @@ impl StreamCount {
 }
 
 /// Pins the calling forwarding thread and raises it to SCHED_FIFO as
-/// `[bridge]` asks; one line per request, for the report.
-pub fn realtime_thread(b: &common::config::BridgeConfig, name: &str) -> Vec<String> {
+/// `[bridge]` asks, and locks the process's memory as the loop's processes
+/// do (`rt.lock-memory`: a page fault on a forwarding thread is a late
+/// sample); one line per request, for the report.
+pub fn realtime_thread(
+    b: &common::config::BridgeConfig,
+    lock_memory: bool,
+    name: &str,
+) -> Vec<String> {
     let req = common::rt::RtRequest {
         cpu: usize::try_from(b.cpu).ok(),
         fifo_priority: (b.priority > 0).then_some(b.priority),
-        lock_memory: false,
+        lock_memory,
         dma_latency: false,
         strict: false,
     };
@@ -186,12 +155,12 @@ pub fn spawn(
     name: &'static str,
     f: impl FnOnce(Vec<String>) -> Result<Forwarded, crate::BridgeError> + Send + 'static,
 ) -> Result<Thread, crate::BridgeError> {
-    let b = cfg.bridge.clone();
+    let (b, lock_memory) = (cfg.bridge.clone(), cfg.rt.lock_memory);
     std::thread::Builder::new()
         .name(name.into())
         .spawn(move || {
             common::rt::prefault_stack();
-            f(realtime_thread(&b, name))
+            f(realtime_thread(&b, lock_memory, name))
         })
         .map_err(|e| crate::BridgeError::Other(format!("starting the {name} thread: {e}")))
 }
@@ -205,10 +174,11 @@ pub fn join(t: Thread) -> Result<Forwarded, crate::BridgeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::seq_stamps::SLOTS;
 
     #[test]
     fn a_slot_answers_only_for_its_own_seq() {
-        let t = SeqStamps::default();
+        let t: SeqStamps = SeqStamps::default();
         t.put(5, 10, pack_tick(3, 2999));
         assert_eq!(
             t.get(5).map(|(a, b)| (a, unpack_tick(b))),
@@ -218,5 +188,21 @@ mod tests {
         t.put(5 + SLOTS as u64, 11, 0);
         assert_eq!(t.get(5), None, "overwritten");
         assert_eq!(t.get(0), None, "never written");
+    }
+
+    #[test]
+    fn a_forwarding_thread_locks_memory_as_the_loop_does() {
+        let cfg = common::Config::default();
+        assert!(cfg.rt.lock_memory, "the default locks memory");
+        // A thread of its own: the pin and the policy stay there.
+        let lines = std::thread::spawn(move || {
+            realtime_thread(&cfg.bridge, cfg.rt.lock_memory, "test-thread")
+        })
+        .join()
+        .unwrap();
+        assert!(
+            lines.iter().any(|l| l.contains("mlockall")),
+            "no mlockall requested: {lines:?}"
+        );
     }
 }

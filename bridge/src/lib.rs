@@ -7,6 +7,7 @@
 //! - [`controller_side`] sits beside the controller and stands for the plant;
 //! - [`contract`] keeps two hosts from running different loops;
 //! - [`stamps`] keeps the loop's accounting true across two clocks;
+//! - [`seq_stamps`] hands per-seq stamps from one forwarding thread to the other;
 //! - [`netfaults`] injects delay and loss in the bridge itself;
 //! - [`floor`] is the network's floor: a ping-pong on the zenoh API alone.
 #![deny(missing_docs)]
@@ -19,10 +20,16 @@ pub mod forward;
 pub mod keys;
 pub mod netfaults;
 pub mod plant_side;
+pub mod seq_stamps;
 pub mod session;
 pub mod stamps;
 
 pub use keys::LoopKeys;
+
+/// The atomics [`seq_stamps`] is written against (loom's, in its model test).
+mod atomic {
+    pub use std::sync::atomic::{fence, AtomicU64, Ordering};
+}
 
 use common::bridge_report::{BridgeReport, BridgeSide};
 use std::time::Duration;

@@ -782,6 +782,64 @@ pub fn publish<T: Copy + std::fmt::Debug + ZeroCopySend>(
     Ok(())
 }
 
+/// iceoryx2 receive errors on a real-time loop's subscriber, by cause.
+/// A receive error is never read as "no sample": it is counted here and
+/// reported in the process's summary and report (docs/faults.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct ReceiveErrors {
+    /// More samples held than the subscriber may borrow at once.
+    pub exceeds_max_borrows: u64,
+    /// The subscriber could not connect to, or map the data of, a publisher.
+    pub connection_failure: u64,
+}
+
+impl ReceiveErrors {
+    /// The next sample waiting on `sub`, copied out (the slot is released
+    /// at once); None when none waits, or when the receive failed, which
+    /// is counted by cause. Counted as iceoryx2's in the allocation figures.
+    #[inline]
+    pub fn receive<T: Copy + std::fmt::Debug + ZeroCopySend>(
+        &mut self,
+        sub: &Subscriber<Svc, T, ()>,
+    ) -> Option<T> {
+        match crate::alloc_count::in_ipc(|| sub.receive()) {
+            Ok(s) => s.map(|s| *s),
+            Err(e) => {
+                self.count(&e);
+                None
+            }
+        }
+    }
+
+    /// Books one error.
+    #[inline]
+    pub fn count(&mut self, e: &iceoryx2::port::ReceiveError) {
+        use iceoryx2::port::ReceiveError as E;
+        match e {
+            E::ExceedsMaxBorrows => self.exceeds_max_borrows += 1,
+            E::ConnectionFailure(_) => self.connection_failure += 1,
+        }
+    }
+
+    /// Every error.
+    pub fn total(&self) -> u64 {
+        self.exceeds_max_borrows + self.connection_failure
+    }
+
+    /// For a summary line: " (2 exceeds-max-borrows, 0 connection-failure)",
+    /// or nothing when there was no error.
+    pub fn causes_text(&self) -> String {
+        if self.total() == 0 {
+            return String::new();
+        }
+        format!(
+            " ({} exceeds-max-borrows, {} connection-failure)",
+            self.exceeds_max_borrows, self.connection_failure
+        )
+    }
+}
+
 /// Number of subscribers/publishers connected to a pub-sub service.
 pub fn connected<T: std::fmt::Debug + ZeroCopySend>(
     s: &ps::PortFactory<Svc, T, ()>,
@@ -809,13 +867,63 @@ mod service_name_tests {
     #[allow(unsafe_code)]
     fn type_names_are_explicit() {
         // SAFETY: type_name only returns a static string.
-        unsafe {
-            assert_eq!(JointState::type_name(), "puma_ilc::JointState::v2");
-            assert_eq!(TorqueCommand::type_name(), "puma_ilc::TorqueCommand::v2");
-            assert_eq!(
+        let names = unsafe {
+            [
+                JointState::type_name(),
+                TorqueCommand::type_name(),
                 TelemetrySnapshot::type_name(),
-                "puma_ilc::TelemetrySnapshot::v1"
-            );
+            ]
+        };
+        assert_eq!(names[0], "puma_ilc::JointState::v2");
+        // Every wire type carries the layout version, as the services do.
+        let suffix = format!("::v{WIRE_LAYOUT_VERSION}");
+        for name in names {
+            assert!(name.ends_with(&suffix), "{name} lacks {suffix}");
         }
+    }
+}
+
+#[cfg(test)]
+mod receive_error_tests {
+    use super::*;
+
+    /// A real iceoryx2 service whose subscriber may borrow one sample: a
+    /// second receive while the first sample is held is refused by
+    /// iceoryx2 itself, and the loop's receive counts it instead of
+    /// reading "no sample".
+    #[test]
+    fn an_iceoryx2_receive_error_is_counted_by_cause_not_read_as_no_sample() {
+        let node = NodeBuilder::new().create::<Svc>().unwrap();
+        let name = format!("receive-error-test-{}", std::process::id());
+        let service = node
+            .service_builder(&name.as_str().try_into().unwrap())
+            .publish_subscribe::<u64>()
+            .subscriber_max_borrowed_samples(1)
+            .subscriber_max_buffer_size(4)
+            .create()
+            .unwrap();
+        let publisher = service.publisher_builder().create().unwrap();
+        let subscriber = service.subscriber_builder().create().unwrap();
+        for v in [1u64, 2, 3] {
+            publish(&publisher, v).unwrap();
+        }
+        let mut errors = ReceiveErrors::default();
+        let held = subscriber.receive().unwrap().unwrap();
+        assert_eq!(*held, 1);
+        assert_eq!(errors.receive(&subscriber), None);
+        assert_eq!(
+            errors,
+            ReceiveErrors {
+                exceeds_max_borrows: 1,
+                connection_failure: 0
+            }
+        );
+        assert!(errors.causes_text().contains("1 exceeds-max-borrows"));
+        drop(held);
+        // Released: the samples behind it come through, and nothing more is counted.
+        assert_eq!(errors.receive(&subscriber), Some(2));
+        assert_eq!(errors.receive(&subscriber), Some(3));
+        assert_eq!(errors.receive(&subscriber), None);
+        assert_eq!(errors.total(), 1);
     }
 }

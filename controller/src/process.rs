@@ -253,6 +253,7 @@ fn run_loop(
         exit,
         counts,
         rejected_states: cycle.rejects(),
+        receive_errors: waiter.receive_errors(),
         skips: cycle.into_skips(),
         saturated,
         records_dropped: tx.dropped(),

@@ -13,6 +13,7 @@ use common::cycle::controller_cycle::CycleCounts;
 use common::cycle::{ControllerExit, SkipLedger};
 use common::health::HealthCounts;
 use common::intervals::HlogCounts;
+use common::ipc::ReceiveErrors;
 use common::protocol::RejectCounts;
 use common::rt::RtReport;
 use common::stats::StoredHistogram;
@@ -40,6 +41,10 @@ pub struct ControllerReport {
     /// the wire contract), by cause.
     #[serde(default)]
     pub rejected_states: RejectCounts,
+    /// iceoryx2 errors receiving states, by cause (each ends that wait's
+    /// receive; the state is skipped if it never came through).
+    #[serde(default)]
+    pub receive_errors: ReceiveErrors,
     /// The skipped ticks (up to `MAX_RECORDED_TICKS`), for the offline replay.
     pub skipped_ticks: Vec<TickId>,
     /// True when more were skipped than `skipped_ticks` holds.
@@ -109,6 +114,8 @@ pub(crate) struct LoopOutcome {
     pub(crate) skips: SkipLedger,
     /// States refused before they reached the cycle.
     pub(crate) rejected_states: RejectCounts,
+    /// Receive errors on the state subscriber.
+    pub(crate) receive_errors: ReceiveErrors,
     /// Answers the law saturated.
     pub(crate) saturated: u64,
     /// Ring records the reporter could not keep up with.
@@ -154,6 +161,7 @@ impl ControllerReport {
             answered: o.counts.answered,
             skipped: o.skips.count,
             rejected_states: o.rejected_states,
+            receive_errors: o.receive_errors,
             skipped_ticks: o.skips.ticks,
             skipped_ticks_truncated: o.skips.truncated,
             saturated: o.saturated,
@@ -191,13 +199,15 @@ impl ControllerReport {
     /// The one-line summary printed at exit.
     pub fn summary(&self) -> String {
         format!(
-            "{:?}: {} states answered, {} skipped, {} malformed states refused, {} trials reported, {} checkpoints",
+            "{:?}: {} states answered, {} skipped, {} malformed states refused, {} trials reported, {} checkpoints, {} receive errors{}",
             self.exit,
             self.answered,
             self.skipped,
             self.rejected_states.total(),
             self.trials.len(),
-            self.checkpoints_written
+            self.checkpoints_written,
+            self.receive_errors.total(),
+            self.receive_errors.causes_text(),
         )
     }
 }

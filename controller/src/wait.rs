@@ -8,7 +8,7 @@ use common::clock::{self, Wake};
 use common::config::WaitStrategy;
 use common::cycle::ControllerCycle;
 use common::deadline::DeadlineTimer;
-use common::ipc::{self, ControllerPorts};
+use common::ipc::{self, ControllerPorts, ReceiveErrors};
 use common::process::ProcessError;
 use common::rt::RtRequest;
 use common::wire::JointState;
@@ -42,10 +42,14 @@ pub(crate) enum Waited {
 
 /// Receives everything waiting and keeps the newest; records the others as skipped.
 #[inline]
-fn receive_latest(ports: &ControllerPorts, cycle: &mut ControllerCycle) -> Option<JointState> {
+fn receive_latest(
+    ports: &ControllerPorts,
+    cycle: &mut ControllerCycle,
+    errors: &mut ReceiveErrors,
+) -> Option<JointState> {
     let mut latest: Option<JointState> = None;
-    while let Ok(Some(sample)) = alloc_count::in_ipc(|| ports.state_sub.receive()) {
-        cycle.offer(&mut latest, *sample);
+    while let Some(sample) = errors.receive(&ports.state_sub) {
+        cycle.offer(&mut latest, sample);
     }
     latest
 }
@@ -59,6 +63,8 @@ pub(crate) struct Waiter<'p> {
     period_ns: u64,
     /// The event wait's deadline (common::deadline): no timer on the wake path.
     timer: DeadlineTimer,
+    /// Receive errors on the state subscriber, by cause.
+    receive_errors: ReceiveErrors,
 }
 
 impl<'p> Waiter<'p> {
@@ -77,7 +83,13 @@ impl<'p> Waiter<'p> {
             early_ns,
             period_ns,
             timer,
+            receive_errors: ReceiveErrors::default(),
         })
+    }
+
+    /// The state subscriber's receive errors so far, by cause.
+    pub(crate) fn receive_errors(&self) -> ReceiveErrors {
+        self.receive_errors
     }
 
     /// The event wait's deadline from `now`: `give_up_at`, capped so that a
@@ -110,7 +122,7 @@ impl<'p> Waiter<'p> {
         }
         let mut polls = 0u32;
         loop {
-            if let Some(s) = receive_latest(ports, cycle) {
+            if let Some(s) = receive_latest(ports, cycle, &mut self.receive_errors) {
                 return Waited::State(s);
             }
             if common::signals::stop_requested() {

@@ -9,7 +9,7 @@
 #    binaries (deploy/debian/build.sh --target reuses it); --build-only stops
 #    here, so that CI can build while the native tests run;
 # 1. the unit tests of every crate and the integration tests that do not
-#    measure time, emulated;
+#    measure time, emulated (the bridge's seqlock model test among them);
 # 2. the lockstep experiment (controller/examples/one_trial.rs), emulated;
 # 3. the same numbers on both architectures: bench offline's metrics.csv from
 #    x86-64 and aarch64, 40 trials of the paper's law and 200 of the robust
@@ -40,7 +40,7 @@ seconds() { local s=$SECONDS; "$@"; echo "   took $((SECONDS - s)) s"; }
 
 # The integration tests that run here, by binary and module; the others
 # are in docs/deploying.md with the reason they are left to the native suite.
-whole=(cycle_properties iceoryx2_hot_path_allocations)
+whole=(cycle_properties iceoryx2_hot_path_allocations seq_stamps_model)
 modules=("controller:cli::" "controller:no_alloc::" "bench:config_errors::" "bench:fuzzed_inputs::")
 test_args=(--release --locked --target "$T" --workspace --lib --bins)
 for t in "${whole[@]}"; do test_args+=(--test "$t"); done

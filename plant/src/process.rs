@@ -26,6 +26,7 @@ use crate::wait::AnswerWait;
 use arm::Arm;
 use common::alloc_count::RtAllocScope;
 use common::clock;
+use common::config::Overrun;
 use common::cycle::{Advance, CycleRules, PlantCycle, PlantExit, PublishTimes};
 use common::ftrace::BreakKind;
 use common::intervals::NONE;
@@ -34,7 +35,7 @@ use common::process::ProcessError;
 use common::protocol::{self, StateKind, StateTimes};
 use common::rt::{self, RtRequest};
 use common::thread_counters::ThreadCounterMeter;
-use common::{Config, Trajectory};
+use common::{Config, DesiredSample, Trajectory};
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
     if !quiet {
@@ -124,6 +125,7 @@ fn run_loop(
     let mut stats = CycleStats::new();
     let mut waiter = AnswerWait::new(ports, poll_ns)?;
     let mut exit = PlantExit::Completed;
+    let mut overruns = Overruns::new(cfg.plant.overrun, period_ns, wake_late_ns);
 
     // Drop anything a previous controller instance left in the buffer.
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
@@ -163,71 +165,82 @@ fn run_loop(
         if let Some(b) = faults.trace_break.as_mut() {
             b.check(BreakKind::WakeLatency, seq, t_wake.saturating_sub(t_sched));
         }
-        // 2. What to publish; a new attempt starts from the trajectory's start.
-        let kind = cycle.begin_tick(seq);
-        if let StateKind::Tick { start: true, .. } = kind {
-            arm.reset(start.q, start.qd);
-            window.max_abs_e = 0.0;
-        }
-        let s = *arm.state();
-        let tick = kind.tick();
-        let tick_abs_e = tick.map_or(0.0, |t| {
-            window.track_error(&reference[t.index as usize], &s.q)
-        });
-        let t_publish = clock::now_ns();
-        let misses = cycle.misses().missed.min(u32::MAX as u64) as u32;
-        let stamped = StateTimes {
-            sched_ns: t_sched,
-            wake_ns: t_wake,
-            publish_ns: t_publish,
-        };
-        let state = protocol::state(kind, seq, stamped, s.q.into(), s.qd.into(), misses);
-        ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
-        let t_published = clock::now_ns();
-        let deadline = t_sched + deadline_ns;
-        let times = PublishTimes {
-            publish_ns: t_publish,
-            sent_ns: t_published,
-            deadline_ns: deadline,
-        };
-        // 3. Wait for the answer to this seq until the deadline (no wait
-        // when the plant itself woke past it).
-        let answer = match cycle.published(times) {
-            true => waiter.answer(&mut cycle, ports, t_published, deadline),
-            false => None,
-        };
-        let t_resume = clock::now_ns();
-        // 4. The cycle's torque (answer, fallback or brake); integrate it.
-        let applied = cycle.torque(answer, &s.qd);
-        let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
-        if let Some(arrival) = applied.answered_at {
-            stats.latency.record_diff(arrival, t_publish);
-            stats.slack.record(deadline - arrival);
-            (s2t_ns, slack_ns) = (arrival.saturating_sub(t_publish), deadline - arrival);
-            if let Some(b) = faults.trace_break.as_mut() {
-                b.check(BreakKind::StateToTorque, seq, s2t_ns);
+        if overruns.skips(t_sched, t_wake) {
+            let at = SkippedTick {
+                seq,
+                t_sched,
+                t_wake,
+                deadline: t_sched + deadline_ns,
+            };
+            skip_tick(&mut cycle, &mut arm, &mut telemetry, at, period_s, &start)?;
+        } else {
+            overruns.ran(t_wake);
+            // 2. What to publish; a new attempt starts from the trajectory's start.
+            let kind = cycle.begin_tick(seq);
+            if let StateKind::Tick { start: true, .. } = kind {
+                arm.reset(start.q, start.qd);
+                window.max_abs_e = 0.0;
             }
-            window.lowest_slack_ns = window.lowest_slack_ns.min(slack_ns);
+            let s = *arm.state();
+            let tick = kind.tick();
+            let tick_abs_e = tick.map_or(0.0, |t| {
+                window.track_error(&reference[t.index as usize], &s.q)
+            });
+            let t_publish = clock::now_ns();
+            let misses = cycle.misses().missed.min(u32::MAX as u64) as u32;
+            let stamped = StateTimes {
+                sched_ns: t_sched,
+                wake_ns: t_wake,
+                publish_ns: t_publish,
+            };
+            let state = protocol::state(kind, seq, stamped, s.q.into(), s.qd.into(), misses);
+            ipc::send(&ports.state_pub, &ports.state_notifier, state)?;
+            let t_published = clock::now_ns();
+            let deadline = t_sched + deadline_ns;
+            let times = PublishTimes {
+                publish_ns: t_publish,
+                sent_ns: t_published,
+                deadline_ns: deadline,
+            };
+            // 3. Wait for the answer to this seq until the deadline (no wait
+            // when the plant itself woke past it).
+            let answer = match cycle.published(times) {
+                true => waiter.answer(&mut cycle, ports, t_published, deadline),
+                false => None,
+            };
+            let t_resume = clock::now_ns();
+            // 4. The cycle's torque (answer, fallback or brake); integrate it.
+            let applied = cycle.torque(answer, &s.qd);
+            let (mut s2t_ns, mut slack_ns) = (NONE, NONE);
+            if let Some(arrival) = applied.answered_at {
+                stats.latency.record_diff(arrival, t_publish);
+                stats.slack.record(deadline - arrival);
+                (s2t_ns, slack_ns) = (arrival.saturating_sub(t_publish), deadline - arrival);
+                if let Some(b) = faults.trace_break.as_mut() {
+                    b.check(BreakKind::StateToTorque, seq, s2t_ns);
+                }
+                window.lowest_slack_ns = window.lowest_slack_ns.min(slack_ns);
+            }
+            if let Err(e) = arm.step(&applied.tau, period_s) {
+                return Err(ProcessError::Other(format!(
+                    "integration refused at seq {seq}: {e}"
+                )));
+            }
+            let t_end = clock::now_ns();
+            let exec_ns = (t_published - t_wake) + (t_end - t_resume);
+            stats.exec.record(exec_ns);
+            // Wait-free, never blocks: a full ring drops the record and counts it.
+            telemetry.ticks.push(PlantTick {
+                t_sched_ns: t_sched,
+                values: [t_wake.saturating_sub(t_sched), exec_ns, s2t_ns, slack_ns],
+                trial: state.trial,
+                index: state.index,
+                running: tick.is_some(),
+                trial_end: matches!(kind, StateKind::Tick { end: true, .. }),
+                abs_e: tick_abs_e,
+                causes: cycle.misses().causes,
+            });
         }
-        if let Err(e) = arm.step(&applied.tau, period_s) {
-            return Err(ProcessError::Other(format!(
-                "integration refused at seq {seq}: {e}"
-            )));
-        }
-        let t_end = clock::now_ns();
-        let exec_ns = (t_published - t_wake) + (t_end - t_resume);
-        stats.exec.record(exec_ns);
-        // Wait-free, never blocks: a full ring drops the record and counts it.
-        telemetry.ticks.push(PlantTick {
-            t_sched_ns: t_sched,
-            values: [t_wake.saturating_sub(t_sched), exec_ns, s2t_ns, slack_ns],
-            trial: state.trial,
-            index: state.index,
-            running: tick.is_some(),
-            trial_end: matches!(kind, StateKind::Tick { end: true, .. }),
-            abs_e: tick_abs_e,
-            causes: cycle.misses().causes,
-        });
         seq += 1;
         meter.at_cycle(seq);
         // The next tick's deadline, armed now: after this tick's answer and
@@ -267,7 +280,104 @@ fn run_loop(
         telemetry_records_dropped: telemetry.ticks.dropped(),
         allocations,
         hygiene,
+        receive_errors: waiter.receive_errors(),
+        overruns,
     })
+}
+
+/// What `plant.overrun` does with late ticks, and what it did.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Overruns {
+    /// The policy.
+    pub(crate) policy: Overrun,
+    /// How late a wake may be before its tick is dropped (ns): half a
+    /// period past the tick's time, the injected `--fault-wake-late-us`
+    /// being part of that time (it shifts the grid, it does not overrun it).
+    limit_ns: u64,
+    /// Ticks dropped.
+    pub(crate) skipped: u64,
+    /// Closest two ticks that ran (wake to wake, ns; None before two ran).
+    pub(crate) min_gap_ns: Option<u64>,
+    last_wake: Option<u64>,
+}
+
+impl Overruns {
+    fn new(policy: Overrun, period_ns: u64, wake_late_ns: u64) -> Overruns {
+        Overruns {
+            policy,
+            limit_ns: wake_late_ns + period_ns / 2,
+            skipped: 0,
+            min_gap_ns: None,
+            last_wake: None,
+        }
+    }
+
+    /// Whether the tick due at `t_sched`, woken at `t_wake`, is dropped
+    /// (and counted): under `skip`, when it woke half a period or more late.
+    #[inline]
+    fn skips(&mut self, t_sched: u64, t_wake: u64) -> bool {
+        let skip = self.policy == Overrun::Skip && t_wake >= t_sched + self.limit_ns;
+        self.skipped += u64::from(skip);
+        skip
+    }
+
+    /// A tick ran, woken at `t_wake`.
+    #[inline]
+    fn ran(&mut self, t_wake: u64) {
+        if let Some(prev) = self.last_wake {
+            let gap = t_wake.saturating_sub(prev);
+            self.min_gap_ns = Some(self.min_gap_ns.map_or(gap, |g| g.min(gap)));
+        }
+        self.last_wake = Some(t_wake);
+    }
+}
+
+/// The times of a tick dropped under `plant.overrun = "skip"`.
+#[derive(Debug, Clone, Copy)]
+struct SkippedTick {
+    seq: u64,
+    t_sched: u64,
+    t_wake: u64,
+    deadline: u64,
+}
+
+/// One dropped tick: no state goes out and nothing is waited for; the
+/// cycle books it as the plant's own miss (woke late) and its fallback
+/// torque is integrated, exactly as the offline replay integrates a miss.
+fn skip_tick(
+    cycle: &mut PlantCycle,
+    arm: &mut Arm,
+    telemetry: &mut Telemetry,
+    at: SkippedTick,
+    period_s: f64,
+    start: &DesiredSample,
+) -> Result<(), ProcessError> {
+    let kind = cycle.begin_tick(at.seq);
+    if let StateKind::Tick { start: true, .. } = kind {
+        arm.reset(start.q, start.qd);
+    }
+    let never_sent = PublishTimes {
+        publish_ns: at.t_wake,
+        sent_ns: at.deadline,
+        deadline_ns: at.deadline,
+    };
+    cycle.published(never_sent);
+    let qd = arm.state().qd;
+    let applied = cycle.torque(None, &qd);
+    arm.step(&applied.tau, period_s)
+        .map_err(|e| ProcessError::Other(format!("integration refused at seq {}: {e}", at.seq)))?;
+    let tick = kind.tick();
+    telemetry.ticks.push(PlantTick {
+        t_sched_ns: at.t_sched,
+        values: [at.t_wake.saturating_sub(at.t_sched), NONE, NONE, NONE],
+        trial: tick.map_or(0, |t| t.trial),
+        index: tick.map_or(0, |t| t.index),
+        running: tick.is_some(),
+        trial_end: matches!(kind, StateKind::Tick { end: true, .. }),
+        abs_e: 0.0,
+        causes: cycle.misses().causes,
+    });
+    Ok(())
 }
 
 /// Exits the process with the outcome of [`run`], printing errors.

@@ -5,8 +5,10 @@
 use crate::faults::{BreakReport, Faults, Stall};
 use crate::telemetry::TelemetryCounts;
 use common::alloc_count::CycleAllocations;
+use common::config::Overrun;
 use common::cycle::{MissCauses, PlantCycle, PlantExit};
 use common::health::HealthCounts;
+use common::ipc::ReceiveErrors;
 use common::protocol::RejectCounts;
 use common::rt::RtReport;
 use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
@@ -47,6 +49,22 @@ pub struct PlantReport {
     /// breaks the wire contract), by cause.
     #[serde(default)]
     pub rejected_answers: RejectCounts,
+    /// iceoryx2 errors receiving answers, by cause (each ends that tick's
+    /// receive; the tick misses if no answer came).
+    #[serde(default)]
+    pub receive_errors: ReceiveErrors,
+    /// The overrun policy the loop ran with (`plant.overrun`; a report
+    /// without the key ran its late ticks back to back).
+    #[serde(default = "ran_back_to_back")]
+    pub overrun: Overrun,
+    /// Ticks dropped by `plant.overrun = "skip"`: each is also a miss
+    /// (plant woke late) with its fallback, and in `missed_ticks`.
+    #[serde(default)]
+    pub overrun_skipped_ticks: u64,
+    /// The closest two ticks that ran, wake to wake (ns): at least half a
+    /// period under `skip` (None before two ticks ran).
+    #[serde(default)]
+    pub min_tick_gap_ns: Option<u64>,
     /// First missed tick, if any.
     pub first_miss: Option<TickId>,
     /// Every tick at which the fallback was applied (up to [`common::miss_fallback::MAX_RECORDED_TICKS`]),
@@ -135,6 +153,10 @@ pub(crate) struct LoopOutcome {
     pub(crate) allocations: CycleAllocations,
     /// The real-time thread's counters after its warm-up.
     pub(crate) hygiene: ThreadCounterReport,
+    /// Receive errors on the torque subscriber.
+    pub(crate) receive_errors: ReceiveErrors,
+    /// What `plant.overrun` did.
+    pub(crate) overruns: crate::process::Overruns,
 }
 
 /// What the process around the loop knows: its set-up and its threads.
@@ -164,6 +186,8 @@ impl PlantReport {
             telemetry_records_dropped,
             allocations,
             hygiene,
+            receive_errors,
+            overruns,
         } = outcome;
         let counts = cycle.counts();
         let m = cycle.misses().clone();
@@ -182,6 +206,10 @@ impl PlantReport {
             stale_torques: m.stale,
             rejected_torques: m.rejected,
             rejected_answers: cycle.rejects(),
+            receive_errors,
+            overrun: overruns.policy,
+            overrun_skipped_ticks: overruns.skipped,
+            min_tick_gap_ns: overruns.min_gap_ns,
             first_miss: m.first_miss,
             missed_ticks: m.missed_ticks,
             missed_ticks_truncated: m.truncated,
@@ -216,7 +244,7 @@ impl PlantReport {
     /// The one-line summary printed at exit.
     pub fn summary(&self) -> String {
         format!(
-            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts, {} malformed answers refused",
+            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts, {} malformed answers refused, {} receive errors{}, {} ticks skipped after overruns",
             self.exit,
             self.trial_ticks,
             self.answered,
@@ -225,7 +253,15 @@ impl PlantReport {
             self.rejected_torques,
             self.hold_ticks,
             self.restarts,
-            self.rejected_answers.total()
+            self.rejected_answers.total(),
+            self.receive_errors.total(),
+            self.receive_errors.causes_text(),
+            self.overrun_skipped_ticks,
         )
     }
+}
+
+/// The policy of a report that names none.
+fn ran_back_to_back() -> Overrun {
+    Overrun::CatchUp
 }

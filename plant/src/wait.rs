@@ -10,7 +10,7 @@ use common::alloc_count;
 use common::clock::{self, Wake};
 use common::cycle::PlantCycle;
 use common::deadline::DeadlineTimer;
-use common::ipc::{self, PlantPorts};
+use common::ipc::{self, PlantPorts, ReceiveErrors};
 use common::process::ProcessError;
 use std::os::fd::BorrowedFd;
 
@@ -20,6 +20,8 @@ pub struct AnswerWait<'p> {
     /// The torque listener's descriptor, borrowed from the ports.
     fd: BorrowedFd<'p>,
     poll_ns: u64,
+    /// Receive errors on the torque subscriber, by cause.
+    receive_errors: ReceiveErrors,
 }
 
 impl<'p> AnswerWait<'p> {
@@ -30,7 +32,13 @@ impl<'p> AnswerWait<'p> {
             timer,
             fd: common::sys::listener_fd(&ports.torque_listener),
             poll_ns,
+            receive_errors: ReceiveErrors::default(),
         })
+    }
+
+    /// The torque subscriber's receive errors so far, by cause.
+    pub fn receive_errors(&self) -> ReceiveErrors {
+        self.receive_errors
     }
 
     /// Arms the deadline of the next tick (outside the round trip).
@@ -50,11 +58,7 @@ impl<'p> AnswerWait<'p> {
     ) -> Option<([f64; 3], u64)> {
         let poll_until = t_published + self.poll_ns;
         loop {
-            while let Some(cmd) = alloc_count::in_ipc(|| ports.torque_sub.receive())
-                .ok()
-                .flatten()
-                .map(|s| *s)
-            {
+            while let Some(cmd) = self.receive_errors.receive(&ports.torque_sub) {
                 let arrival = clock::now_ns();
                 if let Some(tau) = cycle.on_reply(&cmd, arrival) {
                     return Some((tau, arrival));

@@ -145,6 +145,24 @@ pub struct Effect {
     /// The candidate's median.
     #[serde(with = "non_finite_as_null")]
     pub candidate: f64,
+    /// The one-sided p-value of a shift above the smallest failing one,
+    /// and the level Holm's procedure tested it at (None: not a test).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test: Option<ShiftTest>,
+}
+
+/// An A/B shift check as one hypothesis of the family (docs/ci-gate.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct ShiftTest {
+    /// P(a shift this clear | the true shift is the smallest failing one).
+    pub p_value: f64,
+    /// Holm's level for its rank: family α / (checks − rank + 1).
+    pub level: f64,
+    /// Its rank by p-value among the family, from 1.
+    pub rank: usize,
+    /// How many shift checks the family holds.
+    pub family: usize,
 }
 
 impl Check {
@@ -265,23 +283,37 @@ pub(crate) mod non_finite_as_null {
 /// What the attempts so far mean.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Verdict {
-    /// The last attempt passed every judged check.
+    /// No judged check failed in the last attempt, or none failed in every attempt.
     Pass,
-    /// A stable check failed, or every attempt failed: a regression.
+    /// A stable check failed, or the same noise-sensitive check failed in
+    /// every one of the attempts allowed: a regression.
     Fail,
-    /// Only noise-sensitive checks failed and attempts remain: measure again.
+    /// A noise-sensitive check has failed in every attempt so far and
+    /// attempts remain: measure again.
     MeasureAgain,
 }
 
-/// Decides after an attempt: pass when every judged check passed; fail at
-/// once on a stable check; otherwise measure again while attempts remain.
-pub fn verdict(checks: &[Check], attempt: u32, attempts: u32) -> Verdict {
-    if !checks.iter().any(Check::failed) {
-        Verdict::Pass
-    } else if checks.iter().any(|c| c.failed() && !c.noise_sensitive) || attempt >= attempts {
-        Verdict::Fail
-    } else {
-        Verdict::MeasureAgain
+/// The gate's one retry rule (docs/ci-gate.md, `bench gate-stats`): a
+/// stable check fails the gate at once; a noise-sensitive check fails it
+/// only when that same check failed in every one of `attempts` attempts.
+/// `history` holds each attempt's checks so far, oldest first.
+pub fn verdict(history: &[&[Check]], attempts: u32) -> Verdict {
+    let Some(last) = history.last() else {
+        return Verdict::MeasureAgain;
+    };
+    if last.iter().any(|c| c.failed() && !c.noise_sensitive) {
+        return Verdict::Fail;
+    }
+    let failed_in =
+        |attempt: &[Check], what: &str| attempt.iter().any(|c| c.what == what && c.failed());
+    let every_time = last
+        .iter()
+        .filter(|c| c.failed())
+        .any(|c| history.iter().all(|a| failed_in(a, &c.what)));
+    match every_time {
+        false => Verdict::Pass,
+        true if history.len() as u32 >= attempts => Verdict::Fail,
+        true => Verdict::MeasureAgain,
     }
 }
 
@@ -648,23 +680,45 @@ mod tests {
     #[test]
     fn stable_failures_fail_at_once_noisy_ones_only_in_every_attempt() {
         let all_pass = [check(true, false), check(true, true)];
-        assert_eq!(verdict(&all_pass, 1, 3), Verdict::Pass);
+        assert_eq!(verdict(&[&all_pass], 3), Verdict::Pass);
         let stable_fails = [check(false, false), check(true, true)];
-        assert_eq!(verdict(&stable_fails, 1, 3), Verdict::Fail);
+        assert_eq!(verdict(&[&stable_fails], 3), Verdict::Fail);
         let both_fail = [check(false, false), check(false, true)];
-        assert_eq!(verdict(&both_fail, 1, 3), Verdict::Fail);
+        assert_eq!(verdict(&[&both_fail], 3), Verdict::Fail);
         let noisy_fails = [check(true, false), check(false, true)];
-        assert_eq!(verdict(&noisy_fails, 1, 3), Verdict::MeasureAgain);
-        assert_eq!(verdict(&noisy_fails, 2, 3), Verdict::MeasureAgain);
-        assert_eq!(verdict(&noisy_fails, 3, 3), Verdict::Fail);
-        assert_eq!(verdict(&noisy_fails, 1, 1), Verdict::Fail);
+        assert_eq!(verdict(&[&noisy_fails], 3), Verdict::MeasureAgain);
+        assert_eq!(
+            verdict(&[&noisy_fails, &noisy_fails], 3),
+            Verdict::MeasureAgain
+        );
+        let thrice: [&[Check]; 3] = [&noisy_fails, &noisy_fails, &noisy_fails];
+        assert_eq!(verdict(&thrice, 3), Verdict::Fail);
+        assert_eq!(verdict(&[&noisy_fails], 1), Verdict::Fail);
+    }
+
+    #[test]
+    fn a_different_noisy_check_in_each_attempt_passes() {
+        let named = |what: &str, pass: bool| {
+            let mut c = Check::new(what, CheckKind::Timing, if pass { 0.0 } else { 1.0 }, 0.5);
+            c.noise_sensitive = true;
+            c
+        };
+        let a = [named("wake p99", false), named("window p99", true)];
+        let b = [named("wake p99", true), named("window p99", false)];
+        // Some noisy check failed in every attempt, never the same one.
+        assert_eq!(verdict(&[&a, &b], 3), Verdict::Pass);
+        let thrice: [&[Check]; 3] = [&a, &b, &a];
+        assert_eq!(verdict(&thrice, 3), Verdict::Pass);
+        // The same one in every attempt fails.
+        let thrice: [&[Check]; 3] = [&a, &a, &a];
+        assert_eq!(verdict(&thrice, 3), Verdict::Fail);
     }
 
     #[test]
     fn an_ungated_failure_does_not_fail_the_gate() {
         let mut c = check(false, false);
         c.gated = false;
-        assert_eq!(verdict(&[c], 1, 3), Verdict::Pass);
+        assert_eq!(verdict(&[&[c]], 3), Verdict::Pass);
     }
 
     #[test]
@@ -773,6 +827,6 @@ mod tests {
         // Without a baseline of this machine: reported, never judged.
         let unjudged = instruction_checks(&[at(1.05)], None);
         assert!(!unjudged[0].gated && unjudged[0].basis.contains("--against"));
-        assert_eq!(verdict(&unjudged, 1, 3), Verdict::Pass);
+        assert_eq!(verdict(&[&unjudged], 3), Verdict::Pass);
     }
 }

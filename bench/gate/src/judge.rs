@@ -8,15 +8,17 @@
 //! zero) and large enough to matter. No stored figure is read, so a new
 //! machine, CPU or toolchain needs nothing rewritten.
 
-use crate::checks::{Check, CheckKind, Effect};
+use crate::checks::{Check, CheckKind, Effect, ShiftTest};
 use crate::shift::{self, Shift};
 use bench_report::icount::StepInstructions;
 use bench_report::run::Process;
 use bench_report::side::{SideHygiene, SideReport};
 use common::stats::Series;
 
-/// One-sided level of each bound: 1 % (the interval printed is 98 %).
-pub const ALPHA: f64 = 0.01;
+/// The family-wise level of the shift checks: the chance that a change
+/// which changed nothing fails any of them is at most 5 %, by Holm's
+/// step-down procedure over all of them ([`shift_checks`]).
+pub const FAMILY_ALPHA: f64 = 0.05;
 
 /// Instructions per step may exceed the base's by this much (%).
 pub const INSTRUCTIONS_TOLERANCE_PERCENT: f64 = 2.0;
@@ -134,119 +136,265 @@ fn paired(rounds: &[RoundPair], get: impl Fn(&SideReport) -> f64) -> (Vec<f64>, 
         .unzip()
 }
 
-/// A check on the shift of `base` → `candidate`: fails when the shift's
-/// lower bound exceeds `threshold`; too few pairs: reported, not judged.
-pub fn shift_check(
-    what: String,
-    kind: CheckKind,
-    unit: &str,
-    base: &[f64],
-    candidate: &[f64],
-    threshold: f64,
-) -> Check {
-    let s: Shift = shift::paired_shift(base, candidate, ALPHA);
-    let mut c = Check::new(what, kind, s.low, threshold)
-        .unit(unit)
-        .basis(format!(
-            "fails when the shift's lower bound ({:.0} % one-sided, {} paired rounds) exceeds {}",
-            100.0 * (1.0 - ALPHA),
-            s.pairs,
-            crate::checks::fmt_value(threshold, unit)
-        ));
-    c.effect = Some(Effect {
-        shift: s,
-        base: shift::median(base),
-        candidate: shift::median(candidate),
-    });
-    if s.pairs < shift::min_pairs(ALPHA) {
-        c.gated = false;
-        c.basis = format!(
-            "not judged: {} paired rounds, {} needed at this level",
-            s.pairs,
-            shift::min_pairs(ALPHA)
-        );
-    }
-    c
+/// One shift to judge: each side's figure per round and the smallest
+/// shift worth failing for.
+#[derive(Debug, Clone)]
+pub struct ShiftQuestion {
+    /// What is checked.
+    pub what: String,
+    /// Its family.
+    pub kind: CheckKind,
+    /// Unit of the figures.
+    pub unit: &'static str,
+    /// The base's figure per round.
+    pub base: Vec<f64>,
+    /// The candidate's figure per round.
+    pub candidate: Vec<f64>,
+    /// The smallest failing shift.
+    pub threshold: f64,
 }
 
-/// The timing checks: each rule's shift over the rounds.
-pub fn timing_checks(rounds: &[RoundPair]) -> Vec<Check> {
-    let mut out: Vec<Check> = TIMING_RULES
+/// How many shift checks the gate asks: the family Holm's levels divide.
+pub const SHIFT_CHECKS: usize = TIMING_RULES.len() + 1 + Process::ALL.len() * COUNTER_RULES.len();
+
+/// The fewest rounds that let the first of [`SHIFT_CHECKS`] checks fail
+/// at Holm's strictest level (every round's difference on one side).
+pub fn min_rounds() -> usize {
+    shift::min_pairs(FAMILY_ALPHA / SHIFT_CHECKS as f64)
+}
+
+/// The shift checks, judged as one family: each check's p-value is tested
+/// at Holm's level for its rank, and its interval is printed at that
+/// level, so a check fails exactly when the lower bound shown exceeds its
+/// threshold and every clearer check failed too.
+pub fn family(questions: Vec<ShiftQuestion>, family_alpha: f64) -> Vec<Check> {
+    let p: Vec<f64> = questions
+        .iter()
+        .map(|q| shift::p_above(&q.base, &q.candidate, q.threshold))
+        .collect();
+    let steps = shift::holm(&p, family_alpha);
+    let m = questions.len();
+    questions
+        .into_iter()
+        .zip(p)
+        .zip(steps)
+        .map(|((q, p), step)| {
+            let s: Shift = shift::paired_shift(&q.base, &q.candidate, step.level);
+            let mut c = Check::new(q.what, q.kind, s.low, q.threshold).unit(q.unit);
+            c.pass = !step.rejected;
+            c.basis = format!(
+                "fails when the shift's lower bound exceeds {} at Holm's level {:.2} % \
+                 (rank {} of {m} by p = {}, family {:.0} %, {} paired rounds)",
+                crate::checks::fmt_value(q.threshold, q.unit),
+                100.0 * step.level,
+                step.rank,
+                fmt_p(p),
+                100.0 * family_alpha,
+                s.pairs,
+            );
+            if s.pairs < shift::min_pairs(step.level) {
+                c.pass = false;
+                c.basis = format!(
+                    "cannot judge: {} paired rounds, {} needed at Holm's level {:.2} %",
+                    s.pairs,
+                    shift::min_pairs(step.level),
+                    100.0 * step.level
+                );
+            }
+            c.effect = Some(Effect {
+                shift: s,
+                base: shift::median(&q.base),
+                candidate: shift::median(&q.candidate),
+                test: Some(ShiftTest {
+                    p_value: p,
+                    level: step.level,
+                    rank: step.rank,
+                    family: m,
+                }),
+            });
+            c
+        })
+        .collect()
+}
+
+fn fmt_p(p: f64) -> String {
+    if p.is_nan() {
+        "-".into()
+    } else {
+        format!("{p:.2e}")
+    }
+}
+
+/// The timing questions: each rule's figure, and compute misses per round.
+fn timing_questions(rounds: &[RoundPair]) -> Vec<ShiftQuestion> {
+    let mut out: Vec<ShiftQuestion> = TIMING_RULES
         .iter()
         .map(|r| {
-            let (b, c) = paired(rounds, |s| us_of(s, r.series, r.pct));
-            let threshold = r.abs_us + r.rel * shift::median(&b).max(0.0);
+            let (base, candidate) = paired(rounds, |s| us_of(s, r.series, r.pct));
+            let threshold = r.abs_us + r.rel * shift::median(&base).max(0.0);
             let pct = match r.pct {
                 Pct::P50 => "p50",
                 Pct::P99 => "p99",
             };
-            shift_check(
-                format!("{} {pct}", r.series.name()),
-                CheckKind::Timing,
-                "us",
-                &b,
-                &c,
+            ShiftQuestion {
+                what: format!("{} {pct}", r.series.name()),
+                kind: CheckKind::Timing,
+                unit: "us",
+                base,
+                candidate,
                 threshold,
-            )
+            }
         })
         .collect();
-    let (b, c) = paired(rounds, |s| s.outcome.compute_misses as f64);
-    out.push(shift_check(
-        "misses caused by controller compute per round".into(),
-        CheckKind::Timing,
-        "",
-        &b,
-        &c,
-        0.5,
-    ));
+    let (base, candidate) = paired(rounds, |s| s.outcome.compute_misses as f64);
+    out.push(ShiftQuestion {
+        what: "misses caused by controller compute per round".into(),
+        kind: CheckKind::Timing,
+        unit: "",
+        base,
+        candidate,
+        threshold: 0.5,
+    });
     out
 }
 
-/// The hygiene checks: project allocations exactly 0 in the candidate;
-/// every other counter by its shift over the base.
-pub fn hygiene_checks(rounds: &[RoundPair]) -> Vec<Check> {
+/// The hygiene questions: every per-cycle counter of both threads.
+fn hygiene_questions(rounds: &[RoundPair]) -> Vec<ShiftQuestion> {
     let mut out = Vec::new();
     for p in Process::ALL {
         let name = p.name();
-        let total: u64 = rounds
-            .iter()
-            .filter_map(|r| r.candidate.as_ref()?.hygiene_of(p))
-            .map(|h| h.project_allocations)
-            .sum();
-        out.push(
-            Check::new(
-                format!("{name} allocations by project code"),
-                CheckKind::Deterministic,
-                total as f64,
-                0.0,
-            )
-            .basis("exactly 0 over every candidate round"),
-        );
         for rule in COUNTER_RULES {
             let get = |s: &SideReport| s.hygiene_of(p).and_then(rule.get).unwrap_or(f64::NAN);
-            let (mut b, mut c) = paired(rounds, get);
+            let (mut base, mut candidate) = paired(rounds, get);
             let mut what = format!("{name} {}", rule.what);
-            let no_tracepoint = b.iter().chain(&c).any(|x| x.is_nan());
+            let no_tracepoint = base.iter().chain(&candidate).any(|x| x.is_nan());
             if rule.what == "system calls per cycle" && no_tracepoint {
                 // A side without the tracepoint counter: the read/write family only.
                 let rw = |s: &SideReport| {
                     s.hygiene_of(p)
                         .map_or(f64::NAN, |h| h.read_write_syscalls_per_cycle)
                 };
-                (b, c) = paired(rounds, rw);
+                (base, candidate) = paired(rounds, rw);
                 what = format!("{name} read/write system calls per cycle");
             }
-            out.push(shift_check(
+            out.push(ShiftQuestion {
                 what,
-                CheckKind::Deterministic,
-                "",
-                &b,
-                &c,
-                rule.margin,
-            ));
+                kind: CheckKind::Deterministic,
+                unit: "",
+                base,
+                candidate,
+                threshold: rule.margin,
+            });
         }
     }
     out
+}
+
+/// Every shift check, timing and hygiene, judged as one family at
+/// [`FAMILY_ALPHA`].
+pub fn shift_checks(rounds: &[RoundPair]) -> Vec<Check> {
+    let mut q = timing_questions(rounds);
+    q.extend(hygiene_questions(rounds));
+    debug_assert_eq!(q.len(), SHIFT_CHECKS);
+    family(q, FAMILY_ALPHA)
+}
+
+/// Project allocations: exactly 0 in every candidate round, each thread.
+pub fn allocation_checks(rounds: &[RoundPair]) -> Vec<Check> {
+    Process::ALL
+        .iter()
+        .map(|&p| {
+            let total: u64 = rounds
+                .iter()
+                .filter_map(|r| r.candidate.as_ref()?.hygiene_of(p))
+                .map(|h| h.project_allocations)
+                .sum();
+            Check::new(
+                format!("{} allocations by project code", p.name()),
+                CheckKind::Deterministic,
+                total as f64,
+                0.0,
+            )
+            .basis("exactly 0 over every candidate round")
+        })
+        .collect()
+}
+
+/// What keeps the rounds from being judged, one line per gap: a side with
+/// no report, a judged figure with no samples, a thread with no (or a
+/// non-finite) counter, an instruction count on one side only. Any gap
+/// makes the gate exit 2 (docs/ci-gate.md): a side that cannot be
+/// measured must not shrink the evidence into a pass.
+pub fn incomplete(rounds: &[RoundPair], instructions: &[Vec<StepInstructions>; 2]) -> Vec<String> {
+    let mut gaps = Vec::new();
+    for (i, r) in rounds.iter().enumerate() {
+        for (role, side) in [("base", &r.base), ("candidate", &r.candidate)] {
+            let at = format!("round {}: the {role} side", i + 1);
+            match side {
+                None => gaps.push(format!("{at} gave no report")),
+                Some(s) => gaps.extend(side_gaps(s).into_iter().map(|g| format!("{at} {g}"))),
+            }
+        }
+    }
+    let [base, cand] = instructions;
+    for (role, have, other) in [("base", base, cand), ("candidate", cand, base)] {
+        for o in other {
+            if !have.iter().any(|h| h.kind == o.kind) {
+                gaps.push(format!(
+                    "the {role} has no {} instruction count",
+                    o.kind.name()
+                ));
+            }
+        }
+    }
+    for (role, counts) in [("base", base), ("candidate", cand)] {
+        for c in counts
+            .iter()
+            .filter(|c| c.steps == 0 || !c.per_step.is_finite())
+        {
+            gaps.push(format!(
+                "the {role}'s {} instruction count has no steps",
+                c.kind.name()
+            ));
+        }
+    }
+    gaps
+}
+
+/// One side's figures and counters that cannot be judged.
+fn side_gaps(s: &SideReport) -> Vec<String> {
+    let mut gaps = Vec::new();
+    let mut seen: Vec<Series> = Vec::new();
+    for r in TIMING_RULES {
+        if seen.contains(&r.series) {
+            continue;
+        }
+        seen.push(r.series);
+        match s.figure(r.series) {
+            None => gaps.push(format!("has no {} figure", r.series.name())),
+            Some(f) if f.count == 0 => {
+                gaps.push(format!("has a {} figure with no samples", r.series.name()))
+            }
+            Some(_) => {}
+        }
+    }
+    for p in Process::ALL {
+        match s.hygiene_of(p) {
+            None => gaps.push(format!("has no {} counters", p.name())),
+            Some(h) if h.cycles == 0 => gaps.push(format!("counted no {} cycle", p.name())),
+            Some(h) => {
+                let bad = COUNTER_RULES
+                    .iter()
+                    .filter(|r| (r.get)(h).is_some_and(|v| !v.is_finite()))
+                    .map(|r| r.what)
+                    .collect::<Vec<_>>();
+                if !bad.is_empty() {
+                    gaps.push(format!("has non-finite {} {}", p.name(), bad.join(", ")));
+                }
+            }
+        }
+    }
+    gaps
 }
 
 /// Instructions per step: the candidate's within the tolerance of the base's.
@@ -278,26 +426,21 @@ pub fn instruction_checks(base: &[StepInstructions], candidate: &[StepInstructio
                 },
                 base: b.per_step,
                 candidate: c,
+                test: None,
             });
             check
         })
         .collect()
 }
 
-/// The candidate's runs completed and equal their replays. A crash, a
+/// The candidate's runs completed and equal their replays (a round with
+/// no report is a gap, [`incomplete`], not a verdict). A crash, a
 /// kill, another exit code or a replay that differs fails in any round;
 /// what a VM stall alone can cause (peer lost, a restarted trial) fails
 /// only when it happens in every round.
 pub fn outcome_checks(rounds: &[RoundPair]) -> Vec<Check> {
     let cands: Vec<&SideReport> = rounds.iter().filter_map(|r| r.candidate.as_ref()).collect();
-    let missing = rounds.len() - cands.len();
-    let mut out = vec![Check::new(
-        "candidate rounds without a report",
-        CheckKind::Outcome,
-        missing as f64,
-        0.0,
-    )
-    .basis("0: every candidate round reports")];
+    let mut out = Vec::new();
     for (what, get) in [
         (
             "plant exit code",
@@ -450,9 +593,9 @@ mod tests {
             )
         });
         assert!(
-            timing_checks(&same).iter().all(|c| c.pass && c.gated),
+            shift_checks(&same).iter().all(|c| c.pass && c.gated),
             "{:?}",
-            timing_checks(&same)
+            shift_checks(&same)
         );
         let slower = rounds(10, |i| {
             (
@@ -460,7 +603,7 @@ mod tests {
                 side(2300 + jitter(i + 3), 4.0, 0),
             )
         });
-        let c = timing_checks(&slower);
+        let c = shift_checks(&slower);
         let compute = named(&c, "controller_compute p50");
         assert!(!compute.pass, "{compute:?}");
         let e = compute.effect.unwrap();
@@ -470,18 +613,27 @@ mod tests {
 
     #[test]
     fn one_write_per_cycle_and_one_allocation_fail_the_hygiene_checks() {
-        let ok = rounds(8, |_| (side(300, 4.0, 0), side(300, 4.0, 0)));
+        // Every counter equal in every round: each difference is a tie at 0.
+        let ok = rounds(10, |_| (side(300, 4.0, 0), side(300, 4.0, 0)));
         assert!(
-            hygiene_checks(&ok).iter().all(|c| c.pass),
+            shift_checks(&ok).iter().all(|c| c.pass),
             "{:?}",
-            hygiene_checks(&ok)
+            shift_checks(&ok)
         );
-        let write = rounds(8, |_| (side(300, 4.0, 0), side(300, 5.0, 0)));
-        assert!(!named(&hygiene_checks(&write), "controller system calls per cycle").pass);
-        let alloc = rounds(8, |_| (side(300, 4.0, 0), side(300, 4.0, 2000)));
+        // One more system call in every round: ten tied differences of +1.
+        let write = rounds(10, |_| (side(300, 4.0, 0), side(300, 5.0, 0)));
+        let c = shift_checks(&write);
+        let w = named(&c, "controller system calls per cycle");
+        assert!(!w.pass, "{w:?}");
+        let t = w.effect.unwrap().test.unwrap();
+        // Both threads' counters moved (the helper sets both): ranks 1 and 2.
+        assert_eq!((t.p_value, t.family), (1.0 / 1024.0, SHIFT_CHECKS));
+        assert!(t.rank <= 2, "{t:?}");
+        assert!(!named(&c, "plant system calls per cycle").pass);
+        let alloc = rounds(10, |_| (side(300, 4.0, 0), side(300, 4.0, 2000)));
         assert!(
             !named(
-                &hygiene_checks(&alloc),
+                &allocation_checks(&alloc),
                 "controller allocations by project code"
             )
             .pass
@@ -489,14 +641,112 @@ mod tests {
     }
 
     #[test]
-    fn too_few_rounds_are_reported_not_judged() {
-        let few = rounds(4, |_| (side(300, 4.0, 0), side(9000, 4.0, 0)));
-        let c = timing_checks(&few);
-        let compute = named(&c, "controller_compute p50");
-        assert!(
-            !compute.gated && compute.basis.contains("not judged"),
-            "{compute:?}"
+    fn too_few_rounds_cannot_pass() {
+        // Four rounds cannot show any shift at Holm's levels: the check
+        // fails as "cannot judge" rather than passing unjudged.
+        for n in [4, min_rounds() - 1] {
+            let few = rounds(n, |_| (side(300, 4.0, 0), side(300, 4.0, 0)));
+            let c = shift_checks(&few);
+            let compute = named(&c, "controller_compute p50");
+            assert!(
+                compute.gated && !compute.pass && compute.basis.contains("cannot judge"),
+                "{n} rounds: {compute:?}"
+            );
+        }
+        assert_eq!(min_rounds(), 9);
+        assert_eq!(SHIFT_CHECKS, 20);
+    }
+
+    #[test]
+    fn a_base_side_that_crashes_in_some_rounds_is_a_gap_not_a_pass() {
+        let mut r = rounds(10, |_| (side(300, 4.0, 0), side(300, 4.0, 0)));
+        for i in [1, 3, 5, 7] {
+            r[i].base = None;
+        }
+        let none: [Vec<StepInstructions>; 2] = [Vec::new(), Vec::new()];
+        let gaps = incomplete(&r, &none);
+        assert_eq!(
+            gaps,
+            ["round 2", "round 4", "round 6", "round 8"]
+                .map(|at| format!("{at}: the base side gave no report"))
         );
+        // The checks alone would have no pairs to fail on: the gap is the verdict.
+        assert!(incomplete(
+            &rounds(10, |_| (side(300, 4.0, 0), side(300, 4.0, 0))),
+            &none
+        )
+        .is_empty());
+        // A candidate figure with no samples, and a thread that counted nothing.
+        let mut r = rounds(10, |_| (side(300, 4.0, 0), side(300, 4.0, 0)));
+        r[2].candidate.as_mut().unwrap().figures[2].count = 0;
+        r[6].base.as_mut().unwrap().hygiene[0].cycles = 0;
+        r[9].candidate.as_mut().unwrap().hygiene.pop();
+        assert_eq!(
+            incomplete(&r, &none),
+            [
+                "round 3: the candidate side has a state_to_torque_latency figure with no samples",
+                "round 7: the base side counted no plant cycle",
+                "round 10: the candidate side has no controller counters",
+            ]
+        );
+    }
+
+    /// A small deterministic generator (xorshift64*) and standard normals.
+    struct Noise(u64);
+    impl Noise {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            ((self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        }
+        fn normal(&mut self) -> f64 {
+            let (u, v) = (self.uniform(), self.uniform());
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        }
+    }
+
+    #[test]
+    fn twenty_checks_on_the_edge_fail_an_a_a_run_at_most_five_percent_of_the_time() {
+        // The worst case for a true null: every one of the 20 figures
+        // shifted by exactly its smallest failing shift, with independent
+        // noise, 10 rounds. Holm bounds the chance that any check fails by
+        // FAMILY_ALPHA; 20 checks judged each at 1 % would fail about
+        // 1 − 0.99^20 = 18 % of such runs.
+        let runs = 4000;
+        let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+        let (mut family_fails, mut each_at_1pc_fails) = (0, 0);
+        for _ in 0..runs {
+            let q: Vec<ShiftQuestion> = (0..SHIFT_CHECKS)
+                .map(|i| {
+                    let base: Vec<f64> = (0..10).map(|_| 10.0 + noise.normal()).collect();
+                    let candidate = base.iter().map(|b| b + 1.0 + noise.normal()).collect();
+                    ShiftQuestion {
+                        what: format!("figure {i}"),
+                        kind: CheckKind::Timing,
+                        unit: "us",
+                        base,
+                        candidate,
+                        threshold: 1.0,
+                    }
+                })
+                .collect();
+            let unadjusted = q
+                .iter()
+                .any(|q| shift::p_above(&q.base, &q.candidate, q.threshold) <= 0.01);
+            each_at_1pc_fails += usize::from(unadjusted);
+            family_fails += usize::from(family(q, FAMILY_ALPHA).iter().any(|c| !c.pass));
+        }
+        let rate = family_fails as f64 / runs as f64;
+        let unadjusted = each_at_1pc_fails as f64 / runs as f64;
+        eprintln!("{runs} A/A runs on the edge: Holm {rate:.4}, each check at 1 % {unadjusted:.4}");
+        // 3 standard errors above the bound.
+        let slack = 3.0 * (FAMILY_ALPHA * (1.0 - FAMILY_ALPHA) / runs as f64).sqrt();
+        assert!(
+            rate <= FAMILY_ALPHA + slack,
+            "family-wise false-fail rate {rate}"
+        );
+        assert!(unadjusted > 0.12, "the unadjusted rule's rate {unadjusted}");
     }
 
     #[test]
@@ -542,12 +792,10 @@ mod tests {
         assert!(!named(&outcome_checks(&lost_always), "controller exit code").pass);
         let mut missing = crash.clone();
         missing[0].candidate = None;
-        assert!(
-            !named(
-                &outcome_checks(&missing),
-                "candidate rounds without a report"
-            )
-            .pass
+        let none: [Vec<StepInstructions>; 2] = [Vec::new(), Vec::new()];
+        assert_eq!(
+            incomplete(&missing, &none),
+            ["round 1: the candidate side gave no report"]
         );
     }
 }

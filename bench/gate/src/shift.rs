@@ -93,12 +93,7 @@ fn median_sorted(v: &[f64]) -> f64 {
 /// figure is not finite are left out), with bounds at one-sided level
 /// `alpha` each. Too few pairs: infinite bounds, which judge nothing.
 pub fn paired_shift(base: &[f64], candidate: &[f64], alpha: f64) -> Shift {
-    let d: Vec<f64> = base
-        .iter()
-        .zip(candidate)
-        .filter(|(b, c)| b.is_finite() && c.is_finite())
-        .map(|(b, c)| c - b)
-        .collect();
+    let d = finite_differences(base, candidate);
     let w = walsh_averages(&d);
     let (low, high) = match critical_count(d.len(), alpha) {
         Some(c) => (w[c], w[w.len() - 1 - c]),
@@ -110,6 +105,78 @@ pub fn paired_shift(base: &[f64], candidate: &[f64], alpha: f64) -> Shift {
         high,
         pairs: d.len(),
     }
+}
+
+/// The one-sided p-value of "the shift exceeds `threshold`", from the same
+/// pairs as [`paired_shift`]: P(T+ <= k) under a shift of exactly
+/// `threshold`, where k counts the Walsh averages at or below it. A Walsh
+/// average equal to the threshold (a tie, common for counters that do not
+/// move) counts against the shift. Rejecting when this is at most α is the
+/// same decision as the lower bound at level α exceeding the threshold.
+/// NaN when no pair is finite.
+pub fn p_above(base: &[f64], candidate: &[f64], threshold: f64) -> f64 {
+    let d = finite_differences(base, candidate);
+    if d.is_empty() {
+        return f64::NAN;
+    }
+    let k = walsh_averages(&d)
+        .iter()
+        .filter(|w| **w <= threshold)
+        .count();
+    let counts = signed_rank_counts(d.len());
+    let total = 2f64.powi(d.len() as i32);
+    counts[..=k.min(counts.len() - 1)].iter().sum::<f64>() / total
+}
+
+/// One hypothesis's place in Holm's step-down procedure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HolmStep {
+    /// Its rank by p-value, from 1 (the smallest).
+    pub rank: usize,
+    /// The level it is tested at: `family_alpha / (m - rank + 1)`.
+    pub level: f64,
+    /// Rejected: its p-value and every smaller one met their levels.
+    pub rejected: bool,
+}
+
+/// Holm's step-down over `p` (one p-value per hypothesis, in any order):
+/// the chance of rejecting any true hypothesis is at most `family_alpha`,
+/// whatever their dependence. A NaN p-value is never rejected and stops
+/// the procedure where it sorts (last).
+pub fn holm(p: &[f64], family_alpha: f64) -> Vec<HolmStep> {
+    let m = p.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| {
+        let key = |i: usize| if p[i].is_nan() { f64::INFINITY } else { p[i] };
+        key(a).total_cmp(&key(b))
+    });
+    let mut out = vec![
+        HolmStep {
+            rank: 0,
+            level: 0.0,
+            rejected: false,
+        };
+        m
+    ];
+    let mut still = true;
+    for (j, &i) in order.iter().enumerate() {
+        let level = family_alpha / (m - j) as f64;
+        still = still && p[i] <= level;
+        out[i] = HolmStep {
+            rank: j + 1,
+            level,
+            rejected: still,
+        };
+    }
+    out
+}
+
+fn finite_differences(base: &[f64], candidate: &[f64]) -> Vec<f64> {
+    base.iter()
+        .zip(candidate)
+        .filter(|(b, c)| b.is_finite() && c.is_finite())
+        .map(|(b, c)| c - b)
+        .collect()
 }
 
 /// The median of the finite values (NaN when there are none).
@@ -171,5 +238,49 @@ mod tests {
         assert_eq!(s.pairs, 1);
         assert_eq!(median(&[3.0, f64::NAN, 1.0, 2.0]), 2.0);
         assert!(median(&[]).is_nan());
+    }
+
+    #[test]
+    fn the_p_value_decides_as_the_bound_does_and_ties_count_against_a_shift() {
+        let base = [1.0, 1.2, 0.9, 1.1, 1.0, 1.3, 0.8, 1.0, 1.1, 0.9];
+        let cand: Vec<f64> = base.iter().map(|b| b + 0.4).collect();
+        for alpha in [0.001, 0.0025, 0.01, 0.05] {
+            for thr in [0.0, 0.2, 0.39, 0.41, 0.6] {
+                let by_bound = paired_shift(&base, &cand, alpha).low > thr;
+                let by_p = p_above(&base, &cand, thr) <= alpha;
+                assert_eq!(by_bound, by_p, "alpha {alpha} threshold {thr}");
+            }
+        }
+        // Ten rounds, every difference exactly 1 syscall per cycle: all ties.
+        let same = [4.0; 10];
+        let one_more = [5.0; 10];
+        assert_eq!(p_above(&same, &one_more, 0.5), 1.0 / 1024.0);
+        // The threshold itself: the tied Walsh averages count against it.
+        assert_eq!(p_above(&same, &one_more, 1.0), 1.0);
+        // No change at all: nothing to reject.
+        assert_eq!(p_above(&same, &same, 0.5), 1.0);
+        assert!(p_above(&[f64::NAN], &[1.0], 0.0).is_nan());
+    }
+
+    #[test]
+    fn holm_steps_down_and_stops_at_the_first_hypothesis_it_keeps() {
+        // m = 4, family 5 %: levels 1.25 %, 1.67 %, 2.5 %, 5 % in p order.
+        let s = holm(&[0.04, 0.001, 0.03, 0.012], 0.05);
+        let got: Vec<(usize, bool)> = s.iter().map(|h| (h.rank, h.rejected)).collect();
+        assert_eq!(got, [(4, false), (1, true), (3, false), (2, true)]);
+        assert!((s[1].level - 0.0125).abs() < 1e-12);
+        // Each meets its level in turn: all rejected.
+        let s = holm(&[0.001, 0.012, 0.02, 0.06], 0.05);
+        assert_eq!(
+            s.iter().map(|h| h.rejected).collect::<Vec<_>>(),
+            [true, true, true, false]
+        );
+        // A kept hypothesis stops the rest, even one whose own level it meets.
+        let s = holm(&[0.001, 0.03, 0.031, 0.04], 0.05);
+        assert_eq!(
+            s.iter().map(|h| h.rejected).collect::<Vec<_>>(),
+            [true, false, false, false]
+        );
+        assert!(!holm(&[f64::NAN, 0.0], 0.05)[0].rejected);
     }
 }

@@ -342,12 +342,15 @@ pub fn check_line(c: &Check) -> String {
 /// Runs the A/B gate: 0 pass, 1 regression; an error means exit 2.
 pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
     let t0 = Instant::now();
+    use bench_gate::judge;
     anyhow::ensure!(
-        s.rounds as usize >= bench_gate::shift::min_pairs(bench_gate::judge::ALPHA),
-        "--rounds {} is too few: {} paired rounds are needed to judge at {} % one-sided",
+        s.rounds as usize >= judge::min_rounds(),
+        "--rounds {} is too few: {} paired rounds are needed for any of the {} shift checks \
+         to fail at a family-wise {} % (Holm)",
         s.rounds,
-        bench_gate::shift::min_pairs(bench_gate::judge::ALPHA),
-        bench_gate::judge::ALPHA * 100.0
+        judge::min_rounds(),
+        judge::SHIFT_CHECKS,
+        judge::FAMILY_ALPHA * 100.0
     );
     if s.mode == AbMode::Duet && common::config::available_cpus() < 2 {
         anyhow::bail!("--ab-mode duet needs 2 cores, this machine has 1: use --ab-mode sequential");
@@ -388,17 +391,18 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
             candidate: r.candidate.clone(),
         })
         .collect();
+    let gaps = judge::incomplete(&pairs, &instructions);
     let mut checks = Vec::new();
     if s.icount {
-        checks.extend(bench_gate::judge::instruction_checks(
+        checks.extend(judge::instruction_checks(
             &instructions[0],
             &instructions[1],
         ));
     }
-    checks.extend(bench_gate::judge::hygiene_checks(&pairs));
-    checks.extend(bench_gate::judge::timing_checks(&pairs));
-    checks.extend(bench_gate::judge::outcome_checks(&pairs));
-    let pass = bench_gate::checks::verdict(&checks, 1, 1) == Verdict::Pass;
+    checks.extend(judge::allocation_checks(&pairs));
+    checks.extend(judge::shift_checks(&pairs));
+    checks.extend(judge::outcome_checks(&pairs));
+    let pass = gaps.is_empty() && bench_gate::checks::verdict(&[&checks], 1) == Verdict::Pass;
     let report = AbReport {
         base,
         candidate: cand,
@@ -410,6 +414,20 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         pass,
         wall_s: t0.elapsed().as_secs_f64(),
     };
+    if !gaps.is_empty() {
+        report::write_atomic(
+            &dir.join("gate.json"),
+            serde_json::to_string_pretty(&report)?.as_bytes(),
+        )?;
+        for g in &gaps {
+            eprintln!("bench ci: cannot judge: {g}");
+        }
+        anyhow::bail!(
+            "the gate's report is incomplete ({} gaps, listed above; each side's gate-side.log under {} says why): not judged",
+            gaps.len(),
+            dir.display()
+        );
+    }
     finish(&report, dir, files)
 }
 

@@ -276,7 +276,8 @@ pub fn offline_at_rates(
             anyhow::bail!("offline at {rate} Hz ran no trial");
         };
         let reference = out.first().map_or(last.max_abs_e, |r| r.last_max_abs_e);
-        let cond = controller::conditions::conditions_report(&cfg);
+        let cond = controller::conditions::conditions_report(&cfg)
+            .with_context(|| format!("the theorem's conditions at {rate} Hz"))?;
         out.push(OfflineAtRate {
             rate_hz: rate,
             trials,

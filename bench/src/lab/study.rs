@@ -117,7 +117,7 @@ fn case_config(args: &StudyArgs, cutoff: Option<f64>) -> anyhow::Result<Config> 
         o.push(format!("controller.q-filter-cutoff-hz={fc:?}"));
         o.push(format!("controller.q-filter-order={}", args.order));
         if !args.with_supervisor {
-            o.push("controller.supervisor-factor=1e300".into());
+            o.push("controller.supervisor-factor=1e12".into());
         }
     }
     Ok(args.config.load(&o)?)

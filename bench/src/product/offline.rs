@@ -35,7 +35,8 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
         );
     }
     let out = report::out_dir(args.out.as_deref(), "offline")?;
-    let conditions = conditions_report(&cfg);
+    let conditions =
+        conditions_report(&cfg).context("the theorem's conditions for this configuration")?;
     for line in conditions.lines() {
         println!("{line}");
     }

@@ -550,11 +550,12 @@ fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figur
 fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
     let build_dir = repo().join("target/ci-ab");
-    // 8 rounds of 2 s unless the test gives its own count.
+    // 10 rounds of 2 s unless the test gives its own count (the fewest
+    // that let a shift check fail at the family's level are 9).
     let rounds: &[&str] = if args.contains(&"--rounds") {
         &[]
     } else {
-        &["--rounds", "8"]
+        &["--rounds", "10"]
     };
     let out = Command::new(env!("CARGO_BIN_EXE_bench"))
         .current_dir(cwd)
@@ -577,7 +578,7 @@ fn ab_report(dir: &Path) -> bench_gate::ab_report::AbReport {
 }
 
 #[test]
-#[ignore = "tier 2 (docs/tests.md): builds HEAD, 16 A/B rounds"]
+#[ignore = "tier 2 (docs/tests.md): builds HEAD, 20 A/B rounds"]
 fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
     let _serial = crate::support::exclusive();
     // A/A: HEAD against HEAD, one cached build on both sides.
@@ -608,7 +609,7 @@ fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
         md.contains("| controller_compute p50 | +") || md.contains("| controller_compute p50 | -"),
         "{md}"
     );
-    assert_eq!(r.rounds.len(), 8);
+    assert_eq!(r.rounds.len(), 10);
     assert!(r
         .rounds
         .iter()
@@ -654,7 +655,7 @@ fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
 }
 
 #[test]
-#[ignore = "tier 2 (docs/tests.md): builds HEAD, 28 A/B rounds"]
+#[ignore = "tier 2 (docs/tests.md): builds HEAD, 40 A/B rounds"]
 fn ab_gate_fails_each_hygiene_fault_and_a_late_wake_in_the_candidate() {
     let _serial = crate::support::exclusive();
     for (fault, value, check) in [
@@ -685,7 +686,7 @@ fn ab_gate_fails_each_hygiene_fault_and_a_late_wake_in_the_candidate() {
                 "HEAD",
                 "--no-icount",
                 "--rounds",
-                "7",
+                "10",
                 fault,
                 value,
             ],
@@ -787,7 +788,7 @@ fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instru
             "--candidate",
             "HEAD",
             "--rounds",
-            "7",
+            "10",
         ],
     );
     assert_gate_failed_on(
@@ -807,7 +808,7 @@ fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instru
         .find(|c| c.what == "controller allocations by project code")
         .unwrap();
     assert!(
-        allocs.value >= 7.0 * 1000.0,
+        allocs.value >= 10.0 * 1000.0,
         "one per counted cycle in every round: {allocs:?}"
     );
     // The plant's code is untouched.

@@ -52,7 +52,7 @@ fn negative_gain() {
     let _serial = crate::support::shared();
     expect_error(
         "controller.eta=[4, 4, -4]",
-        &["controller.eta[2]", "-4", "negative"],
+        &["controller.eta[2]", "-4", "in [0, 1000000]"],
     );
 }
 

@@ -119,18 +119,27 @@ fn check_run(name: &str, strategy: &str) {
     let replay = r.replay.as_ref().expect("the run was replayed");
     assert!(replay.identical, "replay: {replay:?}");
     assert_eq!(replay.trials_compared, 2);
-    // With zero misses it equals the plain offline experiment, file for file.
+    // metrics.csv equals, file for file, the offline experiment replayed
+    // with the run's own misses and skips; with none, the plain one.
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    assert!(!p.missed_ticks_truncated && !c.skipped_ticks_truncated);
+    let faults = controller::FaultPattern {
+        missed: p.missed_ticks.iter().copied().collect(),
+        skipped: c.skipped_ticks.iter().copied().collect(),
+    };
+    let faulted = controller::run_lockstep_with_faults(&r.config, &faults, |_| {}).unwrap();
+    assert_eq!(
+        metrics,
+        bench_report::files::metrics_csv(&faulted.metrics),
+        "metrics.csv must equal the offline replay with the run's {} misses and {} skips",
+        p.missed,
+        c.skipped
+    );
     if p.missed == 0 && c.skipped == 0 {
         assert_eq!(
             metrics,
             offline_metrics(name),
             "zero misses: metrics.csv must equal bench offline's"
-        );
-    } else {
-        eprintln!(
-            "{name}: {} misses (noisy machine); compared against the faulted replay only",
-            p.missed
         );
     }
     // Histograms hold one sample per answered tick.
@@ -366,7 +375,10 @@ fn signal(child: &std::process::Child, sig: i32) {
 fn sigterm_to_the_plant_stops_both_cleanly() {
     let _serial = crate::support::exclusive();
     let (plant, ctrl, pfx) = spawn_pair("sigterm");
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // Mid-trial, whatever the machine's speed.
+    let watch = crate::support::StateWatch::open(&pfx);
+    watch.until_tick(1, 500);
+    drop(watch);
     signal(&plant, libc::SIGTERM);
     let p = plant.wait_with_output().unwrap();
     let c = ctrl.wait_with_output().unwrap();
@@ -389,7 +401,9 @@ fn sigterm_to_the_plant_stops_both_cleanly() {
 fn sigint_to_the_controller_is_reported_by_the_plant() {
     let _serial = crate::support::exclusive();
     let (plant, ctrl, pfx) = spawn_pair("sigint");
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let watch = crate::support::StateWatch::open(&pfx);
+    watch.until_tick(1, 500);
+    drop(watch);
     signal(&ctrl, libc::SIGINT);
     let c = ctrl.wait_with_output().unwrap();
     let p = plant.wait_with_output().unwrap();

@@ -8,6 +8,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::support::bench;
+use crate::support::StateWatch;
 
 struct Case {
     dir: PathBuf,
@@ -196,9 +197,9 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
     let _serial = crate::support::exclusive();
     let c = Case::new("kill-ctrl", 10, 1.0);
     let plant = c.plant(&[]);
+    let watch = StateWatch::open(&c.prefix);
     let ctrl = c.controller("a", &[]);
-    c.wait_trials("a", 1, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(300));
+    watch.until_tick(2, 300);
     signal(&ctrl, libc::SIGKILL);
     let killed_at = Instant::now();
     let (code, err) = finish(plant);
@@ -228,10 +229,15 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
     let ck = controller::checkpoint::load(&c.path("checkpoint.json"), &c.cfg()).unwrap();
     assert!(ck.completed_trials >= 1);
     // The dead controller's node is cleaned by the next start on the prefix.
+    drop(watch);
     let plant2 = c.plant(&["--connect-timeout", "5"]);
-    std::thread::sleep(Duration::from_millis(300));
+    let watch = StateWatch::open(&c.prefix);
     let ctrl2 = c.controller("b", &[]);
-    std::thread::sleep(Duration::from_millis(500));
+    // The new pair runs trials: the dead node did not stand in its way.
+    watch.until("of a trial", Duration::from_secs(20), |s| {
+        common::protocol::StateKind::of(s).tick().is_some()
+    });
+    drop(watch);
     signal(&plant2, libc::SIGTERM);
     let (pc, perr) = finish(plant2);
     let (cc, cerr) = finish(ctrl2);
@@ -263,10 +269,12 @@ fn resumed_robust_controller_continues_bit_identically() {
 
 fn resume_continues_bit_identically(c: Case) {
     let plant = c.plant(&["--wait-for-controller"]);
+    let watch = StateWatch::open(&c.prefix);
     let first = c.controller("a", &[]);
     // Kill it during trial 3 (trials 1 and 2 are checkpointed).
     c.wait_trials("a", 2, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(200));
+    watch.until_tick(3, 200);
+    drop(watch);
     signal(&first, libc::SIGKILL);
     let _ = finish(first);
     assert_eq!(c.trials("a").len(), 2, "killed during trial 3");
@@ -351,17 +359,24 @@ fn resume_continues_bit_identically(c: Case) {
         );
         assert_eq!(a.learning, b.learning, "trial {}", a.trial);
     }
-    // And with no fault anywhere, trials 3-5 equal the plain offline experiment.
-    if clean_12 && faults.missed.is_empty() && faults.skipped.is_empty() {
-        let offline = controller::run_lockstep(&cfg, |_| {}).unwrap().metrics;
+    // And trials 3-5 equal an uninterrupted offline run of all five trials
+    // with the same faults (none at all on a quiet machine). That needs
+    // controller a's skips in trials 1-2, lost with it when it was killed;
+    // with no miss there, there was no skip either.
+    if clean_12 {
+        let whole = controller::run_lockstep_with_faults(&cfg, &faults, |_| {}).unwrap();
         for m in &resumed {
             assert_eq!(
                 m.bits(),
-                offline[m.trial as usize - 1].bits(),
-                "trial {}",
+                whole.metrics[m.trial as usize - 1].bits(),
+                "trial {} of the resumed run against the whole run replayed with its faults",
                 m.trial
             );
         }
+    } else {
+        eprintln!(
+            "NOTE: trials 1-2 missed ticks, and the killed controller's skips are unknown: trials 3-5 are compared with the replay from the checkpoint only"
+        );
     }
     no_nodes_left(&c.prefix);
 }
@@ -371,11 +386,14 @@ fn controller_hang_is_ridden_out_and_stale_torques_never_integrated() {
     let _serial = crate::support::exclusive();
     let c = Case::riding_out_a_stop("hang", 2, 1.0);
     let plant = c.plant(&[]);
+    let watch = StateWatch::open(&c.prefix);
     let ctrl = c.controller("a", &[]);
-    std::thread::sleep(Duration::from_millis(900));
+    watch.until_tick(1, 900);
     signal(&ctrl, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(100));
+    // A hang of 100 periods of the plant's clock.
+    watch.periods(100);
     signal(&ctrl, libc::SIGCONT);
+    drop(watch);
     let (p, k) = c.recovered(plant, ctrl);
     assert!(
         u(&p["missed"]) >= 50,
@@ -429,13 +447,61 @@ fn plant_stalled_in_mid_motion_recovers_and_completes() {
     no_nodes_left(&c.prefix);
 }
 
+/// `plant.overrun`: a 25 ms stall of the plant before tick 200 of trial 1.
+/// Under `skip` (the default) the ticks the stall covered are dropped, each
+/// through the miss fallback, and the grid's phase is kept: no two ticks
+/// that ran are closer than half a period. Under `catch-up` the same stall
+/// fires its missed ticks back to back, states and all, which the same
+/// bound catches. Both runs equal their offline replays.
+#[test]
+fn a_stall_is_skipped_with_its_phase_kept_and_catch_up_runs_it_back_to_back() {
+    let _serial = crate::support::exclusive();
+    let half_period = common::Config::default().period_ns() / 2;
+    for policy in ["skip", "catch-up"] {
+        let c = Case::new(&format!("overrun-{policy}"), 2, 0.5)
+            .with_set(&format!("plant.overrun={policy}"))
+            .with_set("controller.watchdog-ms=1000");
+        let plant = c.plant(&["--fault-stall", "1:200:25"]);
+        let ctrl = c.controller("a", &[]);
+        let (p, k) = c.recovered(plant, ctrl);
+        assert_eq!(p["overrun"], policy);
+        let gap = u(&p["min_tick_gap_ns"]);
+        let skipped = u(&p["overrun_skipped_ticks"]);
+        let woke_late = u(&p["misses_by_cause"]["plant_woke_late"]);
+        eprintln!("{policy}: {skipped} ticks skipped, closest ticks {gap} ns apart, {woke_late} plant-woke-late misses");
+        if policy == "skip" {
+            assert!(
+                skipped >= 24,
+                "a 25 ms stall drops about 25 ticks: {skipped}"
+            );
+            assert!(gap >= half_period, "two ticks {gap} ns apart under skip");
+            assert!(
+                woke_late >= skipped,
+                "each dropped tick is a miss: {woke_late} < {skipped}"
+            );
+        } else {
+            assert_eq!(skipped, 0);
+            assert!(
+                gap < half_period,
+                "catch-up ran the missed ticks back to back: {gap} ns"
+            );
+        }
+        assert_eq!(u(&p["answered"]) + u(&p["missed"]), u(&p["trial_ticks"]));
+        let off = replay(&c.cfg(), &p, &k);
+        assert_same_bits(&c.trials("a"), &off);
+        no_nodes_left(&c.prefix);
+    }
+}
+
 #[test]
 fn plant_killed_controller_exits_within_the_watchdog() {
     let _serial = crate::support::exclusive();
     let c = Case::new("kill-plant", 10, 1.0);
     let plant = c.plant(&[]);
+    let watch = StateWatch::open(&c.prefix);
     let ctrl = c.controller("a", &[]);
-    std::thread::sleep(Duration::from_millis(800));
+    watch.until_tick(1, 800);
+    drop(watch);
     signal(&plant, libc::SIGKILL);
     let t = Instant::now();
     let (cc, cerr) = finish(ctrl);
@@ -506,8 +572,10 @@ fn second_plant_and_second_controller_are_refused_and_the_loop_is_unaffected() {
     let _serial = crate::support::exclusive();
     let c = Case::new("second", 2, 1.0);
     let plant = c.plant(&[]);
+    let watch = StateWatch::open(&c.prefix);
     let ctrl = c.controller("a", &[]);
-    std::thread::sleep(Duration::from_millis(500));
+    watch.until_tick(1, 500);
+    drop(watch);
     let o = bench().arg("plant").args(c.set_args()).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
@@ -676,14 +744,15 @@ fn robust_controller_stalled_across_a_trial_boundary_closes_the_trial_at_the_hol
 
 fn stalled_across_a_trial_boundary(c: Case) {
     let plant = c.plant(&[]);
+    let watch = StateWatch::open(&c.prefix);
     let ctrl = c.controller("a", &[]);
-    // Trial 1 reported at about t = 0.5 s: stop the controller 50 ms before the
-    // end of trial 2, for 100 ms, so trial 2's last states never reach it.
-    c.wait_trials("a", 1, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(450));
+    // Stop the controller 50 ticks before the end of trial 2 (500 ticks),
+    // for 100 periods, so trial 2's last states never reach it.
+    watch.until_tick(2, 450);
     signal(&ctrl, libc::SIGSTOP);
-    std::thread::sleep(Duration::from_millis(100));
+    watch.periods(100);
     signal(&ctrl, libc::SIGCONT);
+    drop(watch);
     let (cc, cerr) = finish(ctrl);
     let (pc, perr) = finish(plant);
     assert_eq!((pc, cc), (Some(0), Some(0)), "{perr}\n{cerr}");
@@ -752,8 +821,8 @@ fn output_that_cannot_fit_is_refused_before_the_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A small tmpfs to fill up for real (needs root, as CI runs; skipped with a
-/// message otherwise). Unmounted when dropped.
+/// A small tmpfs to fill up for real (needs root, as CI runs; skipped
+/// loudly otherwise, and never in CI). Unmounted when dropped.
 struct SmallFs(PathBuf);
 
 impl SmallFs {
@@ -787,7 +856,7 @@ impl Drop for SmallFs {
 fn disk_full_during_the_run_loses_no_report_and_no_checkpoint() {
     let _serial = crate::support::exclusive();
     let Some(fs) = SmallFs::mount("full", "8m") else {
-        eprintln!("SKIPPED disk_full_during_the_run: mounting a small tmpfs needs root");
+        crate::support::skip("disk_full_during_the_run: mounting a small tmpfs needs root");
         return;
     };
     let c = Case::new("diskfull", 3, 1.0);

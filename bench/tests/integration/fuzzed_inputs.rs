@@ -490,3 +490,98 @@ fn damaged_files_exit_with_their_documented_code_and_name_the_file() {
         );
     }
 }
+
+/// Every numeric key of the default configuration, with its length when
+/// it is an array (of one value per joint).
+fn numeric_keys() -> Vec<(String, Option<usize>)> {
+    let mut keys = Vec::new();
+    let mut section = "";
+    for line in common::config::DEFAULT_TOML.lines().map(str::trim) {
+        if let Some(s) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            section = s;
+            continue;
+        }
+        let Some((key, value)) = line.split_once('=') else {
+            continue;
+        };
+        if line.starts_with('#') {
+            continue;
+        }
+        let (key, value) = (key.trim(), value.trim());
+        let number = |v: &str| v.starts_with(|c: char| c.is_ascii_digit() || c == '-');
+        if number(value) {
+            keys.push((format!("{section}.{key}"), None));
+        } else if value
+            .strip_prefix('[')
+            .is_some_and(|v| number(v.trim_start()))
+        {
+            keys.push((format!("{section}.{key}"), Some(value.split(',').count())));
+        }
+    }
+    keys
+}
+
+/// Extreme numbers in every numeric key, one at a time: each is refused
+/// with an error that names the key, or loads, and then what runs on a
+/// configuration (the theorem's conditions, one short offline trial) ends
+/// within a time limit, with a result or an error. A hang fails the case.
+#[test]
+fn extreme_numbers_in_every_numeric_key_are_refused_or_run_to_an_end() {
+    let _serial = crate::support::shared();
+    let keys = numeric_keys();
+    assert!(keys.len() >= 30, "{keys:?}");
+    let extremes = [
+        "1e308",
+        "-1e308",
+        "1e-320",
+        "-0.0",
+        "9223372036854775807",
+        "-9223372036854775808",
+    ];
+    let limit = std::time::Duration::from_secs(60);
+    let (mut refused, mut ran) = (0, 0);
+    for (key, len) in &keys {
+        for x in extremes {
+            let set = match len {
+                None => format!("{key}={x}"),
+                Some(n) => format!("{key}=[{}]", vec![x; *n].join(", ")),
+            };
+            let loaded = Config::load(None, std::slice::from_ref(&set));
+            let cfg = match loaded {
+                Err(e) => {
+                    assert!(
+                        e.to_string().contains(key.as_str()),
+                        "`{set}`: the error names no key: {e}"
+                    );
+                    refused += 1;
+                    continue;
+                }
+                Ok(c) => c,
+            };
+            // A short trial of its own, unless the key is the trial's length
+            // or count (then as loaded, one trial).
+            let mut cfg = cfg;
+            cfg.task.trials = 1;
+            if !key.starts_with("task.") {
+                cfg.task.trial_seconds = 0.2;
+            }
+            let (tx, rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                let conditions = controller::conditions::conditions_report(&cfg).map(|_| ());
+                let offline = controller::run_lockstep(&cfg, |_| {}).map(|_| ());
+                let _ = tx.send((conditions.is_ok(), offline.is_ok()));
+            });
+            match rx.recv_timeout(limit) {
+                Ok(_) => ran += 1,
+                Err(_) => panic!(
+                    "`{set}` loads, and its conditions or offline trial ran {limit:?}: a hang"
+                ),
+            }
+        }
+    }
+    eprintln!(
+        "{} keys x {} extremes: {refused} refused with the key named, {ran} loaded and ran to an end",
+        keys.len(),
+        extremes.len()
+    );
+}

@@ -11,6 +11,7 @@ mod ci_gate;
 mod config_errors;
 mod cross_host;
 mod deploy;
+mod docs_symbols;
 mod e2e;
 mod faults;
 mod fuzzed_inputs;

@@ -307,6 +307,7 @@ fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
         .run_until(Duration::from_secs(30), |r| !statuses(r).is_empty())
         .unwrap());
     r.stop().unwrap();
+    // Nothing may start again: a restart would come within RestartSec (1 s).
     std::thread::sleep(Duration::from_secs(2));
     r.pump().unwrap();
     assert_eq!(
@@ -430,7 +431,6 @@ fn run_pair(
     let mut pa = vec!["--quiet".to_string()];
     set(&mut pa);
     let plant = spawn("plant", pa);
-    std::thread::sleep(Duration::from_millis(300));
     let ck = std::env::temp_dir().join(format!("{prefix}-ck-{}.json", std::process::id()));
     let mut ca = vec![
         "--quiet".to_string(),
@@ -468,7 +468,10 @@ fn under_an_inherited_fifo_policy_only_the_real_time_thread_is_fifo() {
     }
     let two = common::config::online_cpus().len() >= 2;
     let (mut plant, mut controller) = run_pair("svc-psl", &["chrt", "-f", "50"], &[]);
-    std::thread::sleep(Duration::from_millis(1800));
+    // Every thread is up once the loop runs trials.
+    let watch = crate::support::StateWatch::open("svc-psl");
+    watch.until_tick(1, 500);
+    drop(watch);
     let seen = [
         ("plant", threads(plant.id())),
         ("controller", threads(controller.id())),
@@ -502,7 +505,7 @@ fn validation_under_taskset_checks_online_cores_and_warns_about_the_mask() {
     if !tool_or_skip("taskset", "validation under taskset")
         || common::config::online_cpus().len() < 2
     {
-        eprintln!("SKIP: needs taskset and 2 online cores");
+        crate::support::skip("validation under taskset: needs taskset and 2 online cores");
         return;
     }
     let cfg = repo().join("deploy/config/two-core-box.toml");
@@ -637,7 +640,6 @@ fn a_second_user_after_a_root_run_gets_the_fix_or_its_own_root() {
             .unwrap()
     };
     let mut p = root_run("plant");
-    std::thread::sleep(Duration::from_millis(300));
     let mut c = root_run("controller");
     assert!(p.wait().unwrap().success() && c.wait().unwrap().success());
     std::fs::set_permissions(&shared, std::os::unix::fs::PermissionsExt::from_mode(0o750)).unwrap();
@@ -706,7 +708,6 @@ fn a_second_user_after_a_root_run_gets_the_fix_or_its_own_root() {
     let own_cfg = dir.join("own.toml");
     write_iceoryx2_config(&own_cfg, &own.join("iceoryx2"));
     let p = as_nobody(&own_cfg, "svc-own", "plant");
-    std::thread::sleep(Duration::from_millis(300));
     let c = as_nobody(&own_cfg, "svc-own", "controller");
     let (po, co) = (p.wait_with_output().unwrap(), c.wait_with_output().unwrap());
     assert!(
@@ -781,14 +782,21 @@ fn a_killed_bench_leaves_no_loop_behind() {
         kids = children_of(b.id());
     }
     assert_eq!(kids.len(), 2, "plant and controller did not start");
-    std::thread::sleep(Duration::from_millis(1500)); // in a trial
+    let watch = crate::support::StateWatch::open("svc-kill9");
+    watch.until_tick(1, 500); // in a trial
+    drop(watch);
     b.kill().unwrap(); // SIGKILL
     b.wait().unwrap();
-    std::thread::sleep(Duration::from_secs(1));
-    let left: Vec<u32> = kids.iter().copied().filter(|&p| alive(p)).collect();
+    // Tied to bench's life, they end on their own: wait for it, within a bound.
+    let t = Instant::now();
+    let mut left: Vec<u32> = kids.clone();
+    while !left.is_empty() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(10));
+        left.retain(|&p| alive(p));
+    }
     assert!(
         left.is_empty(),
-        "children alive 1 s after kill -9 of bench: {left:?}"
+        "children alive 5 s after kill -9 of bench: {left:?}"
     );
     // The prefix is free: the next run starts and completes.
     let st = bench("1", "second").wait().unwrap();
@@ -813,7 +821,6 @@ fn metrics_keep_bounds_the_trial_log_and_the_report() {
         .args(set)
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
     let (log, report) = (dir.join("trials.jsonl"), dir.join("controller.json"));
     let st = Command::new(bins().join("controller"))
         .args(set)
@@ -982,7 +989,6 @@ fn another_user_cannot_join_read_or_disturb_the_service_users_loop() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
     let mut argv = vec![
         bin("controller"),
         "--quiet".into(),

@@ -19,6 +19,16 @@ pub fn shared() -> RwLockReadGuard<'static, ()> {
     SERIAL.read().unwrap_or_else(|e| e.into_inner())
 }
 
+/// A test that cannot run here says so loudly; under CI (`CI` set, as
+/// `.ci/run` sets it) it fails instead, so that nothing skips in CI.
+pub fn skip(what: &str) {
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI must run this, and cannot: {what}"
+    );
+    eprintln!("SKIPPED: {what}");
+}
+
 /// The `bench` binary this test run built.
 pub fn bench() -> Command {
     Command::new(env!("CARGO_BIN_EXE_bench"))
@@ -62,4 +72,79 @@ pub fn install_into(dest: &Path) -> Output {
         .env("DESTDIR", dest)
         .output()
         .unwrap()
+}
+
+/// The loop's states as one more subscriber sees them: what a test waits
+/// on instead of sleeping, so that a fault lands at a tick of the loop,
+/// however slow the machine. Drop it before checking that no iceoryx2
+/// node is left.
+pub struct StateWatch {
+    ports: common::ipc::ObserverPorts,
+    _services: common::ipc::LoopServices,
+    _node: iceoryx2::node::Node<common::ipc::Svc>,
+}
+
+impl StateWatch {
+    /// Subscribes to the states of the loop on `prefix` (waits up to 20 s
+    /// for its plant).
+    pub fn open(prefix: &str) -> StateWatch {
+        let cfg = common::Config::load(None, &[format!("services.prefix={prefix}")]).unwrap();
+        let (node, _) = common::ipc::create_node(&cfg.services, "test-watch").unwrap();
+        let services =
+            common::ipc::LoopServices::open(&node, &cfg, std::time::Duration::from_secs(20), false)
+                .unwrap();
+        let ports = common::ipc::ObserverPorts::new(&services).unwrap();
+        StateWatch {
+            ports,
+            _services: services,
+            _node: node,
+        }
+    }
+
+    /// Waits until a state that `done` takes arrives (at most `limit`).
+    pub fn until(
+        &self,
+        what: &str,
+        limit: std::time::Duration,
+        mut done: impl FnMut(&common::wire::JointState) -> bool,
+    ) {
+        let t = std::time::Instant::now();
+        loop {
+            while let Ok(Some(s)) = self.ports.state_sub.receive() {
+                if done(&s) {
+                    return;
+                }
+            }
+            assert!(t.elapsed() < limit, "no state {what} within {limit:?}");
+            std::thread::sleep(std::time::Duration::from_micros(500));
+        }
+    }
+
+    /// Waits for the state of trial tick (`trial`, `index`) or a later one.
+    pub fn until_tick(&self, trial: u32, index: u32) {
+        let at = common::TickId { trial, index };
+        self.until(
+            &format!("at or past trial {trial} tick {index}"),
+            std::time::Duration::from_secs(60),
+            |s| {
+                common::protocol::StateKind::of(s)
+                    .tick()
+                    .is_some_and(|t| t >= at)
+            },
+        );
+    }
+
+    /// Waits for `n` more states of any kind: `n` periods of the plant's
+    /// clock, whatever the controller does meanwhile.
+    pub fn periods(&self, n: u64) {
+        let mut seen = 0;
+        self.until(
+            &format!("{n} periods on"),
+            std::time::Duration::from_secs(60),
+            |_| {
+                seen += 1;
+                seen >= n
+            },
+        );
+    }
 }

@@ -237,6 +237,20 @@ pub struct PlantConfig {
     pub peer_lost_misses: u32,
     /// Behaviour once the controller is lost.
     pub on_controller_loss: OnControllerLoss,
+    /// What the plant does with ticks a stall of its own made it miss.
+    pub overrun: Overrun,
+}
+
+/// What the plant does with the ticks it woke for half a period or more
+/// late (docs/faults.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Overrun {
+    /// Drop them and keep the phase: each dropped tick gets the miss
+    /// fallback without a state, and is counted.
+    Skip,
+    /// Run them back to back, publishing a state for each.
+    CatchUp,
 }
 
 /// `[rt]`: real-time setup requests.
@@ -392,6 +406,7 @@ raw_mirror!(RawController => ControllerConfig {
 raw_mirror!(RawPlant => PlantConfig {
     deadline_us: u64, poll_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
     torque_limit: JointVec, peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
+    overrun: Overrun,
 });
 raw_mirror!(RawRt => RtConfig {
     plant_cpu: i32, controller_cpu: i32, plant_priority: i32, controller_priority: i32,
@@ -651,7 +666,13 @@ impl TaskConfig {
                 "must be at most 1000000 (1 s)",
             );
         }
-        if finite_above(bad, "task.trial-seconds", t.trial_seconds, 0.0) && period_ok {
+        if in_range(
+            bad,
+            "task.trial-seconds",
+            t.trial_seconds,
+            RANGE.trial_seconds,
+        ) && period_ok
+        {
             let ticks = t.trial_seconds * 1e6 / t.period_us as f64;
             if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
                 bad(
@@ -662,11 +683,14 @@ impl TaskConfig {
                         t.period_us
                     ),
                 );
-            } else if ticks.round() > u32::MAX as f64 {
+            } else if ticks.round() > MAX_TICKS_PER_TRIAL as f64 {
                 bad(
                     "task.trial-seconds",
                     fmt_f(t.trial_seconds),
-                    "is too many ticks",
+                    &format!(
+                        "is {ticks} ticks at task.period-us = {}: at most {MAX_TICKS_PER_TRIAL} per trial (the learning memory holds every tick)",
+                        t.period_us
+                    ),
                 );
             }
         }
@@ -685,24 +709,28 @@ impl TrajectoryConfig {
     /// The `trajectory` rules.
     fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
         let tr = self;
-        finite_vec(bad, "trajectory.amplitude", &tr.amplitude, false);
-        finite_vec(bad, "trajectory.offset", &tr.offset, false);
-        if !(tr.frequency_hz.is_finite() && tr.frequency_hz >= 0.0) {
-            bad(
-                "trajectory.frequency-hz",
-                fmt_f(tr.frequency_hz),
-                "must be a finite number >= 0",
-            );
-        }
+        in_range_vec(bad, "trajectory.amplitude", &tr.amplitude, RANGE.position);
+        in_range_vec(bad, "trajectory.offset", &tr.offset, RANGE.position);
+        in_range(
+            bad,
+            "trajectory.frequency-hz",
+            tr.frequency_hz,
+            RANGE.frequency,
+        );
     }
 }
 
 /// The `model` rules.
 fn validate_model(m: &ModelConfig, bad: &mut impl FnMut(&str, String, &str)) {
-    finite_vec(bad, "model.coulomb", &m.coulomb, true);
-    finite_vec(bad, "model.viscous", &m.viscous, true);
-    finite_vec(bad, "model.stiction-limit", &m.stiction_limit, true);
-    finite_above(bad, "model.stiction-velocity", m.stiction_velocity, 0.0);
+    in_range_vec(bad, "model.coulomb", &m.coulomb, RANGE.torque);
+    in_range_vec(bad, "model.viscous", &m.viscous, RANGE.damping);
+    in_range_vec(bad, "model.stiction-limit", &m.stiction_limit, RANGE.torque);
+    in_range(
+        bad,
+        "model.stiction-velocity",
+        m.stiction_velocity,
+        RANGE.stiction_velocity,
+    );
     if m.substeps == 0 {
         bad("model.substeps", "0".into(), "must be at least 1");
     } else if m.substeps > 10_000 {
@@ -718,16 +746,10 @@ impl ControllerConfig {
     /// The `controller` rules, against the period when it is valid.
     fn validate(&self, period_us: Option<u64>, bad: &mut impl FnMut(&str, String, &str)) {
         let c = self;
-        finite_vec(bad, "controller.eta", &c.eta, true);
-        finite_vec(bad, "controller.kv", &c.kv, true);
-        finite_vec(bad, "controller.kp", &c.kp, true);
-        if !(c.alpha.is_finite() && c.alpha >= 0.0) {
-            bad(
-                "controller.alpha",
-                fmt_f(c.alpha),
-                "must be a finite number >= 0",
-            );
-        }
+        in_range_vec(bad, "controller.eta", &c.eta, RANGE.eta);
+        in_range_vec(bad, "controller.kv", &c.kv, RANGE.kv);
+        in_range_vec(bad, "controller.kp", &c.kp, RANGE.kp);
+        in_range(bad, "controller.alpha", c.alpha, RANGE.alpha);
         validate_learning(bad, c, period_us);
         if let Some(period) = period_us.filter(|&p| c.hybrid_early_us >= p) {
             bad(
@@ -738,6 +760,12 @@ impl ControllerConfig {
         }
         if c.watchdog_ms == 0 {
             bad("controller.watchdog-ms", "0".into(), "must be at least 1");
+        } else if c.watchdog_ms > 3_600_000 {
+            bad(
+                "controller.watchdog-ms",
+                c.watchdog_ms.to_string(),
+                "must be at most 3600000 (1 h)",
+            );
         } else if let Some(period) = period_us.filter(|&p| c.watchdog_ms * 1000 <= p) {
             bad(
                 "controller.watchdog-ms",
@@ -768,16 +796,13 @@ impl PlantConfig {
                 &format!("must be below plant.deadline-us ({})", p.deadline_us),
             );
         }
-        finite_vec(bad, "plant.brake-gain", &p.brake_gain, true);
-        for (i, v) in p.torque_limit.iter().enumerate() {
-            if !(v.is_finite() && *v > 0.0) {
-                bad(
-                    &format!("plant.torque-limit[{i}]"),
-                    fmt_f(*v),
-                    "must be a finite number > 0",
-                );
-            }
-        }
+        in_range_vec(bad, "plant.brake-gain", &p.brake_gain, RANGE.damping);
+        in_range_vec(
+            bad,
+            "plant.torque-limit",
+            &p.torque_limit,
+            RANGE.torque_limit,
+        );
         if p.peer_lost_misses == 0 {
             bad("plant.peer-lost-misses", "0".into(), "must be at least 1");
         }
@@ -890,7 +915,7 @@ fn validate_learning(
         );
     }
     let f = c.q_filter_cutoff_hz;
-    let nyquist_check = finite_above(bad, "controller.q-filter-cutoff-hz", f, 0.0);
+    let nyquist_check = in_range(bad, "controller.q-filter-cutoff-hz", f, RANGE.cutoff);
     if let Some(p) = period_us.filter(|_| nyquist_check) {
         let nyquist = 0.5e6 / p as f64;
         if f >= nyquist {
@@ -903,19 +928,23 @@ fn validate_learning(
             );
         }
     }
-    if !(c.forgetting.is_finite() && c.forgetting > 0.0 && c.forgetting <= 1.0) {
+    if !(c.forgetting.is_finite() && c.forgetting >= 1e-6 && c.forgetting <= 1.0) {
         bad(
             "controller.forgetting",
             fmt_f(c.forgetting),
-            "must be in (0, 1] (1 = no forgetting)",
+            "must be in [1e-6, 1] (1 = no forgetting)",
         );
     }
-    finite_above(
-        bad,
-        "controller.supervisor-factor",
-        c.supervisor_factor,
-        1.0,
-    );
+    if !(c.supervisor_factor.is_finite()
+        && c.supervisor_factor > 1.0
+        && c.supervisor_factor <= 1e12)
+    {
+        bad(
+            "controller.supervisor-factor",
+            fmt_f(c.supervisor_factor),
+            "must be a finite number in (1, 1e12] (1e12: never, in practice)",
+        );
+    }
     if c.supervisor_trials == 0 {
         bad(
             "controller.supervisor-trials",
@@ -925,32 +954,106 @@ fn validate_learning(
     }
 }
 
-/// Reports `key` unless `x` is finite and above `floor`; true when it is.
-fn finite_above(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, floor: f64) -> bool {
-    let ok = x.is_finite() && x > floor;
+/// The most ticks a trial may hold: the learning memory and the plant's
+/// reference keep one entry per tick.
+pub const MAX_TICKS_PER_TRIAL: u64 = 10_000_000;
+
+/// A closed range of a numeric key, with its unit for the message.
+#[derive(Debug, Clone, Copy)]
+pub struct KeyRange {
+    /// Smallest allowed value.
+    pub lo: f64,
+    /// Largest allowed value.
+    pub hi: f64,
+    /// Unit, for the message ("" for none).
+    pub unit: &'static str,
+}
+
+/// The allowed range of every real-valued key (docs/configuration.md,
+/// "Ranges"): wide enough for any serial arm from a bench rig to an
+/// industrial robot, narrow enough that the law, the integrator and the
+/// checks run on the configuration stay finite.
+pub struct Ranges {
+    /// Joint positions of the trajectory (rad, or m for a prismatic joint).
+    pub position: KeyRange,
+    /// Frequency of the trajectory (Hz).
+    pub frequency: KeyRange,
+    /// Friction and stiction torques (N m).
+    pub torque: KeyRange,
+    /// Viscous friction and the brake's damping (N m s/rad).
+    pub damping: KeyRange,
+    /// Stiction velocity width (rad/s).
+    pub stiction_velocity: KeyRange,
+    /// The torque limit (N m).
+    pub torque_limit: KeyRange,
+    /// Learning gain η.
+    pub eta: KeyRange,
+    /// Velocity gain Kv (1/s).
+    pub kv: KeyRange,
+    /// Position gain Kp (1/s²).
+    pub kp: KeyRange,
+    /// α of z = ė + α e (1/s).
+    pub alpha: KeyRange,
+    /// The Q-filter's cutoff (Hz; also below the Nyquist frequency).
+    pub cutoff: KeyRange,
+    /// One trial (s).
+    pub trial_seconds: KeyRange,
+}
+
+const fn range(lo: f64, hi: f64, unit: &'static str) -> KeyRange {
+    KeyRange { lo, hi, unit }
+}
+
+/// The ranges [`Config::validate`] enforces.
+pub const RANGE: Ranges = Ranges {
+    position: range(-100.0, 100.0, "rad"),
+    frequency: range(0.0, 1000.0, "Hz"),
+    torque: range(0.0, 1e5, "N m"),
+    damping: range(0.0, 1e5, "N m s/rad"),
+    stiction_velocity: range(1e-6, 100.0, "rad/s"),
+    torque_limit: range(1e-3, 1e6, "N m"),
+    eta: range(0.0, 1e6, ""),
+    kv: range(0.0, 1e6, "1/s"),
+    kp: range(0.0, 1e8, "1/s^2"),
+    alpha: range(0.0, 1e4, "1/s"),
+    cutoff: range(1e-3, 1e6, "Hz"),
+    trial_seconds: range(1e-6, 86_400.0, "s"),
+};
+
+/// Reports `key` unless `x` is finite and within `r`; true when it is.
+fn in_range(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, r: KeyRange) -> bool {
+    let ok = x.is_finite() && x >= r.lo && x <= r.hi;
     if !ok {
-        bad(key, fmt_f(x), &format!("must be a finite number > {floor}"));
+        let unit = if r.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", r.unit)
+        };
+        bad(
+            key,
+            fmt_f(x),
+            &format!("must be a finite number in [{}, {}]{unit}", r.lo, r.hi),
+        );
     }
     ok
 }
 
-fn finite_vec(
-    bad: &mut impl FnMut(&str, String, &str),
-    key: &str,
-    v: &JointVec,
-    non_negative: bool,
-) {
+/// [`in_range`] for each joint's value, as `key[i]`.
+fn in_range_vec(bad: &mut impl FnMut(&str, String, &str), key: &str, v: &JointVec, r: KeyRange) {
     for (i, x) in v.iter().enumerate() {
-        if !x.is_finite() {
-            bad(&format!("{key}[{i}]"), fmt_f(*x), "must be a finite number");
-        } else if non_negative && *x < 0.0 {
-            bad(&format!("{key}[{i}]"), fmt_f(*x), "must not be negative");
-        }
+        in_range(bad, &format!("{key}[{i}]"), *x, r);
     }
 }
 
+/// A value as an error names it: plain, or in exponent form when plain
+/// would run to dozens of digits (1e308, 1e-320).
 fn fmt_f(x: f64) -> String {
-    format!("{x}")
+    let a = x.abs();
+    if a != 0.0 && a.is_finite() && !(1e-6..1e15).contains(&a) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
 }
 
 /// The online CPUs (`/sys/devices/system/cpu/online`; when it cannot be
@@ -1179,7 +1282,7 @@ mod tests {
         assert!(e.contains("model.substeps"), "{e}");
         let e = err(&["controller.kv=[27, -1, 27]"]);
         assert!(
-            e.contains("controller.kv[1]") && e.contains("-1") && e.contains("negative"),
+            e.contains("controller.kv[1]") && e.contains("-1") && e.contains("[0, 1000000] 1/s"),
             "{e}"
         );
         let e = err(&["controller.alpha=nan"]);
@@ -1223,7 +1326,10 @@ mod tests {
             "task.period-us=2000000",
             &["task.period-us", "at most 1000000"],
         ),
-        ("task.trial-seconds=-1.0", &["task.trial-seconds", "> 0"]),
+        (
+            "task.trial-seconds=-1.0",
+            &["task.trial-seconds", "finite number in ["],
+        ),
         (
             "task.trial-seconds=0.0015",
             &["task.trial-seconds", "whole number of periods"],
@@ -1251,7 +1357,7 @@ mod tests {
         ),
         (
             "controller.q-filter-cutoff-hz=0",
-            &["controller.q-filter-cutoff-hz", "> 0"],
+            &["controller.q-filter-cutoff-hz", "finite number in ["],
         ),
         (
             "controller.q-filter-order=0",
@@ -1263,15 +1369,15 @@ mod tests {
         ),
         (
             "controller.forgetting=0",
-            &["controller.forgetting", "(0, 1]"],
+            &["controller.forgetting", "[1e-6, 1]"],
         ),
         (
             "controller.forgetting=1.5",
-            &["controller.forgetting", "(0, 1]"],
+            &["controller.forgetting", "[1e-6, 1]"],
         ),
         (
             "controller.supervisor-factor=1",
-            &["controller.supervisor-factor", "> 1"],
+            &["controller.supervisor-factor", "in (1, 1e12]"],
         ),
         (
             "controller.supervisor-trials=0",
@@ -1291,30 +1397,30 @@ mod tests {
         ),
         (
             "trajectory.frequency-hz=-1.0",
-            &["trajectory.frequency-hz", ">= 0"],
+            &["trajectory.frequency-hz", "finite number in ["],
         ),
         ("model.gravity=\"yes\"", &["model.gravity", "invalid type"]),
         (
             "model.coulomb=[100, -1, 100]",
-            &["model.coulomb[1]", "negative"],
+            &["model.coulomb[1]", "finite number in ["],
         ),
         (
             "model.viscous=[30, 30, -30]",
-            &["model.viscous[2]", "negative"],
+            &["model.viscous[2]", "finite number in ["],
         ),
         (
             "model.stiction-velocity=0.0",
-            &["model.stiction-velocity", "> 0"],
+            &["model.stiction-velocity", "finite number in ["],
         ),
         (
             "model.stiction-limit=[-5, 100, 100]",
-            &["model.stiction-limit[0]", "negative"],
+            &["model.stiction-limit[0]", "finite number in ["],
         ),
         ("model.substeps=0", &["model.substeps", "at least 1"]),
         ("model.substeps=20000", &["model.substeps", "at most 10000"]),
         (
             "controller.eta=[4, -4, 4]",
-            &["controller.eta[1]", "negative"],
+            &["controller.eta[1]", "finite number in ["],
         ),
         (
             "controller.kv=[nan, 27, 27]",
@@ -1322,9 +1428,12 @@ mod tests {
         ),
         (
             "controller.kp=[675, 675, -1]",
-            &["controller.kp[2]", "negative"],
+            &["controller.kp[2]", "finite number in ["],
         ),
-        ("controller.alpha=-25.0", &["controller.alpha", ">= 0"]),
+        (
+            "controller.alpha=-25.0",
+            &["controller.alpha", "finite number in ["],
+        ),
         (
             "controller.wait=sometimes",
             &["controller.wait", "unknown variant"],
@@ -1364,11 +1473,11 @@ mod tests {
         ),
         (
             "plant.brake-gain=[50, -50, 50]",
-            &["plant.brake-gain[1]", "negative"],
+            &["plant.brake-gain[1]", "finite number in ["],
         ),
         (
             "plant.torque-limit=[2000, 0, 2000]",
-            &["plant.torque-limit[1]", "> 0"],
+            &["plant.torque-limit[1]", "finite number in ["],
         ),
         (
             "plant.peer-lost-misses=0",
@@ -1377,6 +1486,10 @@ mod tests {
         (
             "plant.on-controller-loss=panic",
             &["plant.on-controller-loss", "unknown variant"],
+        ),
+        (
+            "plant.overrun=drop",
+            &["plant.overrun", "unknown variant", "skip", "catch-up"],
         ),
         ("rt.plant-cpu=-2", &["rt.plant-cpu", "-1 (do not pin)"]),
         ("rt.plant-cpu=4096", &["rt.plant-cpu", "does not exist"]),
@@ -1448,6 +1561,25 @@ mod tests {
         assert_eq!(cpu_list(&[0, 1, 2, 3, 5, 7, 8]), "0-3,5,7-8");
         assert_eq!(cpu_list(&[1]), "1");
         assert!(online_cpus().contains(&0));
+    }
+
+    #[test]
+    fn a_gain_of_1e308_is_refused_with_its_range_and_printed_as_written() {
+        // It passed validation once, and hung the theorem's conditions.
+        let e = err(&["controller.kp=[1e308, 675.0, 675.0]"]);
+        assert!(
+            e.contains(
+                "`controller.kp[0]` = 1e308: must be a finite number in [0, 100000000] 1/s^2"
+            ),
+            "{e}"
+        );
+        let e = err(&["model.stiction-velocity=1e-320"]);
+        assert!(
+            e.contains("= 1e-320: must be a finite number in [0.000001, 100] rad/s"),
+            "{e}"
+        );
+        // -0.0 is 0: a gain of zero is allowed.
+        assert!(Config::load(None, &["controller.eta=[-0.0, 4, 4]".into()]).is_ok());
     }
 
     #[test]

@@ -100,7 +100,7 @@ pub const TELEMETRY_TRIALS: usize = 64;
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
-    type_name("puma_ilc::TelemetrySnapshot::v1")
+    type_name("puma_ilc::TelemetrySnapshot::v2")
 )]
 #[repr(C)]
 pub struct TelemetrySnapshot {

@@ -4,6 +4,7 @@
 //! The scheme is never made to depend on them.
 
 use crate::frequency::{frequency_condition, FrequencyCondition};
+use crate::numeric::{symmetric_eigenvalues, NumericError};
 use arm::model::{gravity, gravity_jacobian, mass_matrix, mass_matrix_partials, Trig};
 use arm::Friction;
 use loop_core::{Config, Trajectory};
@@ -115,7 +116,7 @@ impl ConditionsReport {
 }
 
 /// Computes the model bounds on a grid of `n × n` points over q2, q3.
-pub fn model_bounds(cfg: &Config, n: usize) -> ModelBounds {
+pub fn model_bounds(cfg: &Config, n: usize) -> Result<ModelBounds, NumericError> {
     let pi = std::f64::consts::PI;
     let mut b = ModelBounds {
         lambda_min_m: f64::INFINITY,
@@ -134,19 +135,21 @@ pub fn model_bounds(cfg: &Config, n: usize) -> ModelBounds {
                 -pi + 2.0 * pi * c as f64 / (n - 1) as f64,
             );
             let t = Trig::new(&q);
-            let ev = mass_matrix(&t).symmetric_eigenvalues();
+            let ev = symmetric_eigenvalues(mass_matrix(&t), "M(q)")?;
             b.lambda_min_m = b.lambda_min_m.min(ev.min());
             b.lambda_max_m = b.lambda_max_m.max(ev.max());
             let j = gravity_jacobian(&t);
-            b.g_m = b
-                .g_m
-                .max((j.transpose() * j).symmetric_eigenvalues().max().sqrt());
+            b.g_m = b.g_m.max(
+                symmetric_eigenvalues(j.transpose() * j, "∂G/∂qᵀ ∂G/∂q")?
+                    .max()
+                    .sqrt(),
+            );
             b.l_g = b.l_g.max(gravity(&t).norm());
             let d = mass_matrix_partials(&t);
             for k in 0..dirs {
                 let th = pi * k as f64 / dirs as f64;
                 let dm = d[1] * th.cos() + d[2] * th.sin();
-                let ev = dm.symmetric_eigenvalues();
+                let ev = symmetric_eigenvalues(dm, "∂M/∂q")?;
                 b.l_m = b.l_m.max(ev.max().abs().max(ev.min().abs()));
             }
         }
@@ -162,7 +165,7 @@ pub fn model_bounds(cfg: &Config, n: usize) -> ModelBounds {
         );
         b.l_d = b.l_d.max(v.norm());
     }
-    b
+    Ok(b)
 }
 
 fn condition1(
@@ -189,13 +192,13 @@ fn condition1(
 }
 
 /// The report for a configuration.
-pub fn conditions_report(cfg: &Config) -> ConditionsReport {
-    let bounds = model_bounds(cfg, 73);
+pub fn conditions_report(cfg: &Config) -> Result<ConditionsReport, NumericError> {
+    let bounds = model_bounds(cfg, 73)?;
     let c = &cfg.controller;
     let alpha = c.alpha;
     let lhs = c.kv.iter().map(|k| k - alpha).fold(f64::INFINITY, f64::min);
     let rhs = 0.5 * c.eta.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    ConditionsReport {
+    Ok(ConditionsReport {
         bounds,
         condition1_paper: condition1(
             "paper's constants",
@@ -223,8 +226,8 @@ pub fn conditions_report(cfg: &Config) -> ConditionsReport {
             .iter()
             .zip(&c.kv)
             .all(|(p, v)| (p - alpha * v).abs() <= 1e-12 * p.abs()),
-        frequency: frequency_condition(cfg),
-    }
+        frequency: frequency_condition(cfg)?,
+    })
 }
 
 #[cfg(test)]
@@ -233,7 +236,7 @@ mod tests {
 
     #[test]
     fn defaults_condition2_holds_with_equality_and_model_condition1_fails() {
-        let r = conditions_report(&Config::default());
+        let r = conditions_report(&Config::default()).unwrap();
         assert_eq!(r.condition2_lhs, 2.0);
         assert_eq!(r.condition2_rhs, 2.0);
         assert!(r.condition2_holds);
@@ -251,6 +254,6 @@ mod tests {
     fn condition2_fails_when_kv_is_too_small() {
         let mut cfg = Config::default();
         cfg.controller.kv = [26.0; 3];
-        assert!(!conditions_report(&cfg).condition2_holds);
+        assert!(!conditions_report(&cfg).unwrap().condition2_holds);
     }
 }

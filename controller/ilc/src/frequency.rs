@@ -16,6 +16,7 @@
 //! the frozen times.
 
 use crate::learning::QFilter;
+use crate::numeric::NumericError;
 use arm::model::{gravity, mass_matrix, Trig};
 use loop_core::config::LearningMode;
 use loop_core::{Config, Trajectory};
@@ -166,12 +167,17 @@ fn sampled_system(
 }
 
 /// σmax(I + P(ζ)) for one sampled system.
-fn loop_gain(phi: &Matrix6<f64>, gamma: &SMatrix<f64, 6, 3>, zeta: C64, alpha: f64) -> f64 {
+fn loop_gain(
+    phi: &Matrix6<f64>,
+    gamma: &SMatrix<f64, 6, 3>,
+    zeta: C64,
+    alpha: f64,
+) -> Result<f64, NumericError> {
     let mut lhs = Matrix6::<C64>::identity() * zeta;
     lhs -= phi.map(|x| C64::new(x, 0.0));
     let g = gamma.map(|x| C64::new(x, 0.0));
     let Some(x) = lhs.lu().solve(&g) else {
-        return f64::INFINITY;
+        return Ok(f64::INFINITY);
     };
     let mut p = Matrix3::<C64>::identity();
     for i in 0..3 {
@@ -179,11 +185,11 @@ fn loop_gain(phi: &Matrix6<f64>, gamma: &SMatrix<f64, 6, 3>, zeta: C64, alpha: f
             p[(i, j)] += x[(i, j)] * alpha + x[(3 + i, j)];
         }
     }
-    p.singular_values().max()
+    crate::numeric::largest_singular_value(p, "the trial-to-trial gain σmax(I + P(ζ))")
 }
 
 /// The trial-to-trial gain of both laws for a configuration.
-pub fn frequency_condition(cfg: &Config) -> FrequencyCondition {
+pub fn frequency_condition(cfg: &Config) -> Result<FrequencyCondition, NumericError> {
     let ticks = cfg.ticks_per_trial();
     let fs = 1.0 / cfg.period_s();
     let nyquist = fs / 2.0;
@@ -211,17 +217,17 @@ pub fn frequency_condition(cfg: &Config) -> FrequencyCondition {
         .iter()
         .map(|&f| {
             let zeta = C64::from_polar(1.0, 2.0 * std::f64::consts::PI * f / fs);
-            let paper = systems
-                .iter()
-                .map(|(phi, g)| loop_gain(phi, g, zeta, c.alpha))
-                .fold(0.0f64, f64::max);
-            GainPoint {
+            let mut paper = 0.0f64;
+            for (phi, g) in &systems {
+                paper = paper.max(loop_gain(phi, g, zeta, c.alpha)?);
+            }
+            Ok(GainPoint {
                 hz: f,
                 paper,
                 robust: paper * c.forgetting * filter.gain(f),
-            }
+            })
         })
-        .collect();
+        .collect::<Result<_, NumericError>>()?;
     let peak = |g: fn(&GainPoint) -> f64| {
         points
             .iter()
@@ -232,7 +238,7 @@ pub fn frequency_condition(cfg: &Config) -> FrequencyCondition {
             .max_by(|a, b| a.gain.total_cmp(&b.gain))
             .expect("points")
     };
-    FrequencyCondition {
+    Ok(FrequencyCondition {
         frozen_times: frozen,
         q_filter: format!(
             "order {} at {} Hz, forgetting {}",
@@ -242,7 +248,7 @@ pub fn frequency_condition(cfg: &Config) -> FrequencyCondition {
         robust_peak: peak(|p| p.robust),
         paper_at_nyquist: points.last().expect("points").paper,
         points,
-    }
+    })
 }
 
 #[cfg(test)]
@@ -252,7 +258,7 @@ mod tests {
     #[test]
     fn paper_law_is_not_contractive_near_nyquist_and_the_filter_fixes_it() {
         let cfg = Config::load(None, &["controller.learning=robust".into()]).unwrap();
-        let f = frequency_condition(&cfg);
+        let f = frequency_condition(&cfg).unwrap();
         // The spec's figure: about 1.002 at the Nyquist frequency.
         assert!(
             (f.paper_at_nyquist - 1.002).abs() < 0.001,
@@ -272,6 +278,24 @@ mod tests {
             ],
         )
         .unwrap();
-        assert!(!frequency_condition(&open).monotone(LearningMode::Robust));
+        assert!(!frequency_condition(&open)
+            .unwrap()
+            .monotone(LearningMode::Robust));
+    }
+
+    #[test]
+    fn a_gain_past_its_range_is_an_error_within_seconds_not_a_hang() {
+        // Validation refuses kp = 1e308 (Config::validate); the routine
+        // behind it must end on its own too. Before its iteration cap,
+        // nalgebra's SVD of the non-finite loop matrix never returned.
+        let mut cfg = Config::default();
+        cfg.controller.kp[0] = 1e308;
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || tx.send(frequency_condition(&cfg).map(|_| ())));
+        let got = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .expect("frequency_condition ran 60 s on kp = 1e308: it hangs");
+        let e = got.unwrap_err();
+        assert!(e.to_string().contains("σmax"), "{e}");
     }
 }

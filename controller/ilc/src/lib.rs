@@ -12,6 +12,7 @@ pub mod law;
 pub mod learning;
 pub mod lockstep;
 pub mod metrics;
+pub mod numeric;
 
 pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
 pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};

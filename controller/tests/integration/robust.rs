@@ -90,7 +90,7 @@ fn supervisor_restores_the_best_memory_and_bounds_a_filter_that_is_too_open() {
     ];
     let unsupervised = {
         let mut o = open.to_vec();
-        o.push("controller.supervisor-factor=1e300");
+        o.push("controller.supervisor-factor=1e12");
         run_lockstep(&cfg(&o), |_| {}).unwrap()
     };
     let (_, g_alone) = growth(&unsupervised.metrics);
