@@ -62,7 +62,7 @@ if aa:
             e = c.get("effect")
             if e and c["kind"] == "timing" and e["shift"]["high"] is not None:
                 widths.setdefault(c["what"], []).append((e["shift"]["high"] - e["shift"]["low"], e["base"], c["limit"]))
-    print(f"\nA/A interval widths (98 %, median over {len(aa)} gates)")
+    print(f"\nA/A interval widths (at each check's Holm level, median over {len(aa)} gates)")
     print(f"{'check':<48} {'width':>8} {'base median':>12} {'fails above':>12}")
     for what, v in widths.items():
         med = lambda i: statistics.median(x[i] for x in v)
