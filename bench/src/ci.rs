@@ -71,6 +71,10 @@ pub struct CiArgs {
     /// A/B mode: where revisions are built and cached (default: <repository>/target/ci-ab).
     #[arg(long, value_name = "DIR")]
     pub build_dir: Option<PathBuf>,
+    /// A/B mode: build and cache the revisions, then exit without a round
+    /// (a CI builds them while other work runs, and gates later).
+    #[arg(long, requires = "against")]
+    pub build_only: bool,
     /// Baselines: a folder with one file per machine, chosen by fingerprint, or one file.
     #[arg(long, default_value = DEFAULT_BASELINE, value_name = "PATH")]
     pub baseline: PathBuf,
@@ -271,6 +275,9 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         fault_extra_percent: args.fault_extra_percent,
         config_args: args.config.to_args(&[]),
     };
+    if args.build_only {
+        return ab::build_only(&settings);
+    }
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
     if let Err(why) = common::thread_counters::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");

@@ -5,9 +5,9 @@
 #
 #   deploy/cross/test-emulated.sh [--build-only]
 #
-# 0. one release build for aarch64 of everything below and of the package's
-#    binaries (deploy/debian/build.sh --target reuses it); --build-only stops
-#    here, so that CI can build while the native tests run;
+# 0. one release build for aarch64, in target/cross, of everything below
+#    and of the package's binaries (deploy/debian/build.sh --target reuses
+#    it); --build-only stops here, so that CI can build while it tests;
 # 1. the unit tests of every crate and the integration tests that do not
 #    measure time, emulated (the bridge's seqlock model test among them);
 # 2. the lockstep experiment (controller/examples/one_trial.rs), emulated;
@@ -26,6 +26,10 @@ case "${1:-}" in
   *) echo "test-emulated.sh: unknown argument $1" >&2; exit 2 ;;
 esac
 T=aarch64-unknown-linux-gnu
+# A build folder of its own: the host's (target/release) and this one never
+# wait for each other's lock, so CI builds both at once and tests beside
+# them. The host's proc macros and build scripts are compiled again for it.
+D=${CROSS_TARGET_DIR:-target/cross}
 # qemu's loader prefix, for the programs cargo runs and the children they
 # start through binfmt_misc.
 export QEMU_LD_PREFIX=${QEMU_LD_PREFIX:-/usr/$(cut -d- -f1 <<<"$T")-linux-gnu}
@@ -42,7 +46,7 @@ seconds() { local s=$SECONDS; "$@"; echo "   took $((SECONDS - s)) s"; }
 # are in docs/deploying.md with the reason they are left to the native suite.
 whole=(cycle_properties iceoryx2_hot_path_allocations seq_stamps_model)
 modules=("controller:cli::" "controller:no_alloc::" "bench:config_errors::" "bench:fuzzed_inputs::")
-test_args=(--release --locked --target "$T" --workspace --lib --bins)
+test_args=(--release --locked --target "$T" --target-dir "$D" --workspace --lib --bins)
 for t in "${whole[@]}"; do test_args+=(--test "$t"); done
 # Unit tests that cannot hold under qemu-user, and why.
 #   perf_event_open is not emulated (ENOSYS), so the system-call counter of
@@ -53,8 +57,8 @@ for t in "${not_emulated[@]}"; do skip_args+=(--skip "$t"); done
 
 stage "cross-build for $T (release): binaries, tests, the example"
 seconds cargo test "${test_args[@]}" --no-run
-seconds cargo test --release --locked --target "$T" -p controller -p bench --test integration --no-run
-seconds cargo build --release --locked --target "$T" --bins -p plant -p controller -p bench --example one_trial
+seconds cargo test --release --locked --target "$T" --target-dir "$D" -p controller -p bench --test integration --no-run
+seconds cargo build --release --locked --target "$T" --target-dir "$D" --bins -p plant -p controller -p bench --example one_trial
 $build_only && exit 0
 
 stage "the unit tests of every crate and the emulated integration tests"
@@ -71,18 +75,18 @@ run_emulated() {
 }
 run_emulated "${test_args[@]}" -- "${skip_args[@]}"
 for m in "${modules[@]}"; do
-  run_emulated --release --locked --target "$T" -p "${m%%:*}" --test integration -- "${m#*:}"
+  run_emulated --release --locked --target "$T" --target-dir "$D" -p "${m%%:*}" --test integration -- "${m#*:}"
 done
 awk '/^test result/ {p+=$4; f+=$6; i+=$8; n++} END {printf "   %d test binaries: %d passed, %d failed, %d ignored\n", n, p, f, i}' "$out/tests.log"
 echo "   took $((SECONDS - start)) s"
 
 stage "the lockstep experiment, emulated"
-seconds "target/$T/release/examples/one_trial"
+seconds "$D/$T/release/examples/one_trial"
 
 stage "the same numbers on x86-64 and aarch64"
 native=target/release/bench
 [ -x "$native" ] || cargo build --release --locked -q -p bench
-emulated=target/$T/release/bench
+emulated=$D/$T/release/bench
 offline() { # mode trials arch binary
   "$4" offline --trials "$2" --set controller.learning="$1" \
     --out "$out/offline-$1-$3" --no-plots >"$out/offline-$1-$3.log"

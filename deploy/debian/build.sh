@@ -24,9 +24,10 @@ done
 target_args=()
 if [ -n "$TARGET" ]; then
   target_args=(--target "$TARGET")
-  # As deploy/cross/test-emulated.sh builds, so that this reuses its build;
-  # the package strips debug info anyway.
+  # As deploy/cross/test-emulated.sh builds, in its folder, so that this
+  # reuses its build; the package strips debug info anyway.
   export CARGO_PROFILE_RELEASE_DEBUG=false
+  export CARGO_TARGET_DIR=${CROSS_TARGET_DIR:-target/cross}
 fi
 
 # The units name where the package puts things: plant and controller in

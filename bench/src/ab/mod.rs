@@ -124,6 +124,17 @@ fn prepare(s: &AbSettings) -> anyhow::Result<(BuildUnderTest, BuildUnderTest)> {
     Ok((base, candidate))
 }
 
+/// `--build-only`: builds and caches both sides, prints where they are, and
+/// runs nothing (exit 0; a revision that does not build is an error, exit 2).
+pub fn build_only(s: &AbSettings) -> anyhow::Result<u8> {
+    let (base, cand) = prepare(s)?;
+    for (role, b) in [("base", &base), ("candidate", &cand)] {
+        let commit = b.commit.as_deref().map_or("this build", revision::short);
+        eprintln!("bench ci: {role} {commit}: {}", b.bin.display());
+    }
+    Ok(0)
+}
+
 /// Both builds' instruction counts, measured at the same time.
 fn count_instructions(
     s: &AbSettings,

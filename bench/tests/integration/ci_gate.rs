@@ -581,6 +581,26 @@ fn ab_report(dir: &Path) -> bench_gate::ab_report::AbReport {
 #[ignore = "tier 2 (docs/tests.md): builds HEAD, 20 A/B rounds"]
 fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
     let _serial = crate::support::exclusive();
+    // Built first and only, as CI does beside its other work: the rounds
+    // below find the build in the cache.
+    let (built, dir) = ab(
+        "aa-build-only",
+        &repo(),
+        &["--against", "HEAD", "--candidate", "HEAD", "--build-only"],
+    );
+    let err = String::from_utf8_lossy(&built.stderr);
+    assert_eq!(built.status.code(), Some(0), "{err}");
+    let head = git_head();
+    let cached = format!("{}/bin/{head}/bench", repo().join("target/ci-ab").display());
+    assert!(
+        err.contains(&format!("base {}: {cached}", &head[..10])),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("candidate {}: {cached}", &head[..10])),
+        "{err}"
+    );
+    assert!(!dir.join("gate.json").exists(), "no round ran");
     // A/A: HEAD against HEAD, one cached build on both sides.
     let files = tmp("aa-files");
     std::fs::create_dir_all(&files).unwrap();
@@ -600,6 +620,8 @@ fn ab_gate_passes_the_same_build_and_fails_a_busy_wait_on_controller_compute() {
         ],
     );
     let text = assert_gate_passed(&same, "A/A");
+    let err = String::from_utf8_lossy(&same.stderr);
+    assert!(err.contains(&format!("cached at {cached}")), "{err}");
     let r = ab_report(&dir);
     assert_junit_shape(&std::fs::read_to_string(&junit).unwrap(), &r.checks);
     let md = std::fs::read_to_string(&md).unwrap();
@@ -701,6 +723,17 @@ fn ab_gate_fails_each_hygiene_fault_and_a_late_wake_in_the_candidate() {
             "{value}: {c:?}"
         );
     }
+}
+
+/// This repository's HEAD commit, in full.
+fn git_head() -> String {
+    let out = Command::new("git")
+        .current_dir(repo())
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
 }
 
 /// A clone of this repository at HEAD in a temporary folder.
@@ -846,4 +879,12 @@ fn ab_gate_exits_2_on_an_unknown_or_broken_revision() {
     commit_all(&clone, "A damaged manifest");
     let (out, _) = ab("broken", &clone, &["--against", "HEAD"]);
     expect_2(&out, "does not build");
+    // Building only fails the same way, and runs no round.
+    let (out, dir) = ab(
+        "broken-build-only",
+        &clone,
+        &["--against", "HEAD", "--build-only"],
+    );
+    expect_2(&out, "does not build");
+    assert!(!dir.join("gate.json").exists());
 }
