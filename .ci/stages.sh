@@ -25,8 +25,12 @@ background() {
   BACKGROUND_LOG[$name]=$log BACKGROUND_START[$name]=$SECONDS
   printf '\n== %s: started in the background (%s), log %s\n' "$name" \
     "$(date -u +%H:%M:%S)" "$log"
-  # A session of its own, so that the table's trap can end it whole.
-  setsid nice -n 19 "$@" >"$log" 2>&1 &
+  # A session of its own, so that the table's trap can end it whole. A new
+  # session is a new scheduling autogroup, which competes with the others
+  # as an equal whatever its tasks' nice value: the group itself is set to
+  # nice 19 (sched(7), "The autogroup feature").
+  setsid bash -c 'echo 19 >/proc/self/autogroup 2>/dev/null || true; exec nice -n 19 "$@"' \
+    background "$@" >"$log" 2>&1 &
   BACKGROUND_PID[$name]=$!
 }
 wait_background() {
