@@ -548,8 +548,17 @@ fn with_only_other_machines_baselines_the_gate_judges_what_needs_no_stored_figur
 /// `bench ci --against ...` with the builds cached in the workspace's
 /// target folder, run from `cwd`.
 fn ab(name: &str, cwd: &Path, args: &[&str]) -> (std::process::Output, PathBuf) {
+    ab_in(&repo().join("target/ci-ab"), name, cwd, args)
+}
+
+/// `bench ci --against ...` with the builds cached in `build_dir`.
+fn ab_in(
+    build_dir: &Path,
+    name: &str,
+    cwd: &Path,
+    args: &[&str],
+) -> (std::process::Output, PathBuf) {
     let dir = tmp(name);
-    let build_dir = repo().join("target/ci-ab");
     // 10 rounds of 2 s unless the test gives its own count (the fewest
     // that let a shift check fail at the family's level are 9).
     let rounds: &[&str] = if args.contains(&"--rounds") {
@@ -856,6 +865,11 @@ fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instru
 #[test]
 fn ab_gate_exits_2_on_an_unknown_or_broken_revision() {
     let _serial = crate::support::exclusive();
+    // A build folder of its own: the workspace's may be busy (locked) with
+    // a real build, as in CI's background, and nothing here builds a
+    // dependency.
+    let builds = tmp("exit-2-builds");
+    let ab = |name: &str, cwd: &Path, args: &[&str]| ab_in(&builds, name, cwd, args);
     let expect_2 = |out: &std::process::Output, says: &str| {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
