@@ -16,21 +16,22 @@ stage() {
 }
 
 # background NAME LOG COMMAND...: starts COMMAND beside the stages that
-# follow, at the lowest priority, its output to LOG; wait_background NAME
-# ends it and times it as NAME. Several may run at once.
+# follow, at nice BACKGROUND_NICE (19, the lowest priority, unless set),
+# its output to LOG; wait_background NAME ends it and times it as NAME.
+# Several may run at once.
 declare -A BACKGROUND_PID=() BACKGROUND_LOG=() BACKGROUND_START=()
 background() {
-  local name=$1 log=$2
+  local name=$1 log=$2 nice=${BACKGROUND_NICE:-19}
   shift 2
   BACKGROUND_LOG[$name]=$log BACKGROUND_START[$name]=$SECONDS
   printf '\n== %s: started in the background (%s), log %s\n' "$name" \
     "$(date -u +%H:%M:%S)" "$log"
   # A session of its own, so that the table's trap can end it whole. A new
   # session is a new scheduling autogroup, which competes with the others
-  # as an equal whatever its tasks' nice value: the group itself is set to
-  # nice 19 (sched(7), "The autogroup feature").
-  setsid bash -c 'echo 19 >/proc/self/autogroup 2>/dev/null || true; exec nice -n 19 "$@"' \
-    background "$@" >"$log" 2>&1 &
+  # as an equal whatever its tasks' nice value: the group itself gets the
+  # nice value (sched(7), "The autogroup feature").
+  setsid bash -c 'echo "$0" >/proc/self/autogroup 2>/dev/null || true; exec nice -n "$0" "$@"' \
+    "$nice" "$@" >"$log" 2>&1 &
   BACKGROUND_PID[$name]=$!
 }
 wait_background() {
