@@ -30,6 +30,8 @@ T=aarch64-unknown-linux-gnu
 # wait for each other's lock, so CI builds both at once and tests beside
 # them. The host's proc macros and build scripts are compiled again for it.
 D=${CROSS_TARGET_DIR:-target/cross}
+# Every cargo command below builds the same way.
+cross=(--release --locked --target "$T" --target-dir "$D")
 # qemu's loader prefix, for the programs cargo runs and the children they
 # start through binfmt_misc.
 export QEMU_LD_PREFIX=${QEMU_LD_PREFIX:-/usr/$(cut -d- -f1 <<<"$T")-linux-gnu}
@@ -46,7 +48,7 @@ seconds() { local s=$SECONDS; "$@"; echo "   took $((SECONDS - s)) s"; }
 # are in docs/deploying.md with the reason they are left to the native suite.
 whole=(cycle_properties iceoryx2_hot_path_allocations seq_stamps_model)
 modules=("controller:cli::" "controller:no_alloc::" "bench:config_errors::" "bench:fuzzed_inputs::")
-test_args=(--release --locked --target "$T" --target-dir "$D" --workspace --lib --bins)
+test_args=("${cross[@]}" --workspace --lib --bins)
 for t in "${whole[@]}"; do test_args+=(--test "$t"); done
 # Unit tests that cannot hold under qemu-user, and why.
 #   perf_event_open is not emulated (ENOSYS), so the system-call counter of
@@ -57,8 +59,8 @@ for t in "${not_emulated[@]}"; do skip_args+=(--skip "$t"); done
 
 stage "cross-build for $T (release): binaries, tests, the example"
 seconds cargo test "${test_args[@]}" --no-run
-seconds cargo test --release --locked --target "$T" --target-dir "$D" -p controller -p bench --test integration --no-run
-seconds cargo build --release --locked --target "$T" --target-dir "$D" --bins -p plant -p controller -p bench --example one_trial
+seconds cargo test "${cross[@]}" -p controller -p bench --test integration --no-run
+seconds cargo build "${cross[@]}" --bins -p plant -p controller -p bench --example one_trial
 $build_only && exit 0
 
 stage "the unit tests of every crate and the emulated integration tests"
@@ -75,7 +77,7 @@ run_emulated() {
 }
 run_emulated "${test_args[@]}" -- "${skip_args[@]}"
 for m in "${modules[@]}"; do
-  run_emulated --release --locked --target "$T" --target-dir "$D" -p "${m%%:*}" --test integration -- "${m#*:}"
+  run_emulated "${cross[@]}" -p "${m%%:*}" --test integration -- "${m#*:}"
 done
 awk '/^test result/ {p+=$4; f+=$6; i+=$8; n++} END {printf "   %d test binaries: %d passed, %d failed, %d ignored\n", n, p, f, i}' "$out/tests.log"
 echo "   took $((SECONDS - start)) s"
