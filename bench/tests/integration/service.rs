@@ -184,6 +184,13 @@ fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
             ("\ntrials = 0", "\ntrials = 3"),
             ("trial-seconds = 3.0", "trial-seconds = 1.5"),
             ("prefix = \"puma-ilc\"", "prefix = \"svc-units\""),
+            // This test counts restarts. The unit's 50 ms plant watchdog
+            // ends the controller (exit 3, restarted) whenever the VM
+            // stalls the plant that long, as a CI runner did for 105 ms:
+            // one restart more than the test's kill. The watchdog's own
+            // restart has its test below; here it only has to outlast a
+            // stall.
+            ("watchdog-ms = 50", "watchdog-ms = 2000"),
         ],
     );
     let journal = dest.join("journal");
