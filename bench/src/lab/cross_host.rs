@@ -282,8 +282,40 @@ fn stop(mut child: Child) -> Option<i32> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    eprintln!(
+        "cross-host: process {} did not stop within 10 s of SIGTERM; killed. Its threads \
+         (name, state, kernel wait): {}",
+        child.id(),
+        threads_of(child.id())
+    );
     let _ = child.kill();
     child.wait().ok().and_then(|s| s.code())
+}
+
+/// Each thread of `pid` as `name state wchan`, from /proc: where a process
+/// that does not stop is waiting (`D fsync...`, `S futex_wait...`).
+fn threads_of(pid: u32) -> String {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return "(gone)".into();
+    };
+    let read = |p: std::path::PathBuf| std::fs::read_to_string(p).unwrap_or_default();
+    let mut out: Vec<String> = tasks
+        .flatten()
+        .map(|t| {
+            let stat = read(t.path().join("stat"));
+            // The state follows the parenthesised name, which may hold spaces.
+            let state = stat
+                .rsplit(") ")
+                .next()
+                .unwrap_or("?")
+                .get(..1)
+                .unwrap_or("?");
+            let wchan = read(t.path().join("wchan"));
+            format!("{} {state} {wchan}", read(t.path().join("comm")).trim())
+        })
+        .collect();
+    out.sort();
+    out.join("; ")
 }
 
 /// The zenoh ping-pong between the two hosts, before the loop starts.
@@ -580,4 +612,29 @@ fn print_summary(r: &CrossHostReport) {
         }
     }
     println!("bench run exit: {:?}", r.run_exit);
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn threads_of_names_each_thread_with_its_state() {
+        let (tx, rx) = std::sync::mpsc::channel::<()>();
+        let parked = std::thread::Builder::new()
+            .name("parked-probe".into())
+            .spawn(move || rx.recv())
+            .unwrap();
+        // A thread blocked in recv sleeps in the kernel on a futex.
+        let start = std::time::Instant::now();
+        let threads = loop {
+            let threads = super::threads_of(std::process::id());
+            if threads.contains("parked-probe S futex") || start.elapsed().as_secs() >= 10 {
+                break threads;
+            }
+            std::thread::yield_now();
+        };
+        assert!(threads.contains("parked-probe S futex"), "{threads}");
+        tx.send(()).unwrap();
+        parked.join().unwrap().unwrap();
+        assert_eq!(super::threads_of(u32::MAX), "(gone)");
+    }
 }
