@@ -865,3 +865,21 @@ fn a_wild_seq_jump_is_counted_at_once() {
     assert_eq!(k.count, expected, "every tick in between is counted");
     assert!(k.truncated && k.ticks.len() == loop_core::miss_fallback::MAX_RECORDED_TICKS);
 }
+
+/// `.ci/run` runs these properties a second time with integer overflow
+/// checks on in the core's packages, and sets `CYCLE_PROPERTIES_CHECKED`
+/// to say so: then an overflow here must panic, or the run checks nothing
+/// more than the first.
+#[test]
+fn overflow_panics_when_the_run_asks_for_overflow_checks() {
+    if std::env::var_os("CYCLE_PROPERTIES_CHECKED").is_none() {
+        eprintln!("not asked for (CYCLE_PROPERTIES_CHECKED unset): overflow checks not required");
+        return;
+    }
+    let max = std::hint::black_box(u32::MAX);
+    let wrapped = std::panic::catch_unwind(|| max + std::hint::black_box(1));
+    assert!(
+        wrapped.is_err(),
+        "u32::MAX + 1 gave {wrapped:?}: this build has no overflow checks"
+    );
+}
