@@ -8,6 +8,8 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod chain;
+pub mod dynamics;
 pub mod friction;
 pub mod model;
 pub mod params;

@@ -40,3 +40,27 @@ fn controller_and_plant_steps_allocate_nothing() {
     }
     assert_eq!(acc.finish(1).samples, 3000);
 }
+
+#[test]
+fn generic_dynamics_calls_allocate_nothing() {
+    use arm::chain::Chain;
+    use arm::dynamics::Dynamics;
+    // Every joint kind the chain takes, with fixed links merged.
+    let urdf = include_str!("../../../arm/tests/oracle/rig.urdf");
+    let chain = Chain::from_urdf(urdf, None, None).unwrap();
+    let n = chain.len();
+    let mut d = Dynamics::new(chain, &vec![0.01; n]);
+    let (q, qd, tau) = (vec![0.3; n], vec![-0.5; n], vec![2.0; n]);
+    let (mut out, mut qdd, accel) = (vec![0.0; n], vec![0.0; n], vec![1.5; n]);
+    for k in 0..100 {
+        let (_, c) = count_allocations(|| {
+            d.inverse(&q, &qd, &accel, &mut out);
+            d.bias(&q, &qd, &mut out);
+            d.gravity(&q, &mut out);
+            std::hint::black_box(d.mass_matrix(&q)[(0, 0)]);
+            d.forward(&q, &qd, &tau, &mut qdd);
+        });
+        assert_eq!(c.count, 0, "call {k}: {c:?}");
+    }
+    assert!(qdd.iter().all(|a| a.is_finite()) && qdd.iter().any(|a| *a != 0.0));
+}
