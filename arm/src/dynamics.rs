@@ -122,7 +122,7 @@ impl Dynamics {
         pass(&self.chain, &self.armature, &mut self.work, z, z, true, out);
     }
 
-    /// The mass matrix M(q), armature included.
+    /// The mass matrix M(q), armature included; exactly symmetric.
     pub fn mass_matrix(&mut self, q: &[f64]) -> &DMatrix<f64> {
         self.pose(q);
         self.fill_mass();
@@ -184,6 +184,14 @@ impl Dynamics {
             );
             for (r, v) in self.column.iter().enumerate() {
                 self.mass[(r, k)] = *v;
+            }
+        }
+        // Each column comes from its own pass, so the two halves differ by
+        // rounding: their mean makes M exactly symmetric.
+        for k in 0..self.dof() {
+            for r in 0..k {
+                let mean = 0.5 * (self.mass[(r, k)] + self.mass[(k, r)]);
+                (self.mass[(r, k)], self.mass[(k, r)]) = (mean, mean);
             }
         }
     }

@@ -39,6 +39,8 @@ enum Command {
     Watch(bench::product::watch::WatchArgs),
     /// Check this machine's real-time readiness: pass / warn / fail with a fix for each.
     Doctor(bench::product::doctor::DoctorArgs),
+    /// The dynamics of a URDF's serial chain at one state: M, bias, gravity, forward dynamics.
+    Model(bench::product::model::ModelArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::product::offline::OfflineArgs),
     /// The Q-filter cutoff sweep behind the robust learning law's defaults (long offline runs).
@@ -107,6 +109,7 @@ fn main() -> ExitCode {
         },
         Command::Doctor(a) => exit_for(bench::product::doctor::run(a)),
         Command::Watch(a) => exit_for(bench::product::watch::run(a)),
+        Command::Model(a) => exit_for(bench::product::model::run(a)),
         Command::Offline(a) => exit_for(bench::product::offline::run(a).map(|_| 0)),
         Command::Study(a) => exit_for(bench::lab::study::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),

@@ -1,8 +1,9 @@
 //! The product's commands: `run` (the loop for real, with its observer,
-//! recording, progress and trace break), `watch`, `offline` and `doctor`.
+//! recording, progress and trace break), `watch`, `offline`, `doctor` and `model`.
 
 pub mod breaktrace;
 pub mod doctor;
+pub mod model;
 pub mod observer;
 pub mod offline;
 pub mod progress;

@@ -15,5 +15,6 @@ mod docs_symbols;
 mod e2e;
 mod faults;
 mod fuzzed_inputs;
+mod model;
 mod outputs;
 mod service;
