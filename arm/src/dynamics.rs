@@ -89,7 +89,25 @@ impl Dynamics {
 
     /// Inverse dynamics: τ = M(q)q̈ + C(q, q̇)q̇ + G(q), into `tau`.
     pub fn inverse(&mut self, q: &[f64], qd: &[f64], qdd: &[f64], tau: &mut [f64]) {
+        self.pass_at(q, Some(qd), Some(qdd), tau);
+    }
+
+    /// The bias C(q, q̇)q̇ + G(q), into `out`.
+    pub fn bias(&mut self, q: &[f64], qd: &[f64], out: &mut [f64]) {
+        self.pass_at(q, Some(qd), None, out);
+    }
+
+    /// Gravity G(q), into `out`.
+    pub fn gravity(&mut self, q: &[f64], out: &mut [f64]) {
+        self.pass_at(q, None, None, out);
+    }
+
+    /// One RNEA pass with gravity at pose `q` (None: zero velocity or
+    /// acceleration).
+    fn pass_at(&mut self, q: &[f64], qd: Option<&[f64]>, qdd: Option<&[f64]>, out: &mut [f64]) {
         self.pose(q);
+        let z = &self.zeros;
+        let (qd, qdd) = (qd.unwrap_or(z), qdd.unwrap_or(z));
         pass(
             &self.chain,
             &self.armature,
@@ -97,29 +115,8 @@ impl Dynamics {
             qd,
             qdd,
             true,
-            tau,
-        );
-    }
-
-    /// The bias C(q, q̇)q̇ + G(q), into `out`.
-    pub fn bias(&mut self, q: &[f64], qd: &[f64], out: &mut [f64]) {
-        self.pose(q);
-        pass(
-            &self.chain,
-            &self.armature,
-            &mut self.work,
-            qd,
-            &self.zeros,
-            true,
             out,
         );
-    }
-
-    /// Gravity G(q), into `out`.
-    pub fn gravity(&mut self, q: &[f64], out: &mut [f64]) {
-        self.pose(q);
-        let z = &self.zeros;
-        pass(&self.chain, &self.armature, &mut self.work, z, z, true, out);
     }
 
     /// The mass matrix M(q), armature included; exactly symmetric.
@@ -131,24 +128,18 @@ impl Dynamics {
 
     /// Forward dynamics: q̈ = M(q)⁻¹ (τ − C(q, q̇)q̇ − G(q)), into `qdd`.
     pub fn forward(&mut self, q: &[f64], qd: &[f64], tau: &[f64], qdd: &mut [f64]) {
-        self.pose(q);
-        pass(
-            &self.chain,
-            &self.armature,
-            &mut self.work,
-            qd,
-            &self.zeros,
-            true,
-            &mut self.rhs,
-        );
-        for (r, t) in self.rhs.iter_mut().zip(tau) {
+        // The buffer is lent out and put back: no allocation.
+        let mut rhs = std::mem::take(&mut self.rhs);
+        self.bias(q, qd, &mut rhs);
+        for (r, t) in rhs.iter_mut().zip(tau) {
             *r = t - *r;
         }
         self.fill_mass();
         self.factor.copy_from(&self.mass);
         cholesky_in_place(&mut self.factor);
-        solve_in_place(&self.factor, &mut self.rhs);
-        qdd.copy_from_slice(&self.rhs);
+        solve_in_place(&self.factor, &mut rhs);
+        qdd.copy_from_slice(&rhs);
+        self.rhs = rhs;
     }
 
     /// Each joint's transform at `q`.
