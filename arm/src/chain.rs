@@ -214,8 +214,10 @@ impl Chain {
             Some(b) => b.to_string(),
             None => root_link(&links, &joints)?,
         };
-        if !links.contains_key(&base) {
-            return Err(ChainError::UnknownLink(base));
+        for link in std::iter::once(base.as_str()).chain(tip) {
+            if !links.contains_key(link) {
+                return Err(ChainError::UnknownLink(link.into()));
+            }
         }
         let path = path_to_tip(&joints, &base, tip)?;
         build(&links, &joints, base, path)
@@ -270,13 +272,10 @@ fn path_to_tip<'a>(
     let mut at = tip.to_string();
     while at != base {
         let Some(j) = joints.iter().find(|j| j.child == at) else {
-            if joints.iter().any(|j| j.parent == tip) || joints.iter().any(|j| j.child == tip) {
-                return Err(ChainError::NotBelow {
-                    base: base.into(),
-                    tip: tip.into(),
-                });
-            }
-            return Err(ChainError::UnknownLink(tip.into()));
+            return Err(ChainError::NotBelow {
+                base: base.into(),
+                tip: tip.into(),
+            });
         };
         path.push(j);
         at = j.parent.clone();
@@ -632,6 +631,11 @@ mod tests {
         assert_eq!(
             err(&branch, Some("nowhere")),
             "no link `nowhere` in the URDF"
+        );
+        let above = Chain::from_urdf(&branch, Some("c"), Some("a"));
+        assert_eq!(
+            above.unwrap_err().to_string(),
+            "link `a` is not below link `c`"
         );
         assert_eq!(
             err(&urdf(&["a", "b"], &[("j1", "fixed", "a", "b", "")]), None),
