@@ -27,9 +27,6 @@ struct Work {
     w: Vec<Vector3<f64>>,
     wd: Vec<Vector3<f64>>,
     vd: Vec<Vector3<f64>>,
-    /// Force and moment each body receives through its joint.
-    f: Vec<Vector3<f64>>,
-    n: Vec<Vector3<f64>>,
 }
 
 /// The dynamics of a chain, with its buffers.
@@ -63,9 +60,7 @@ impl Dynamics {
                 pos: v.clone(),
                 w: v.clone(),
                 wd: v.clone(),
-                vd: v.clone(),
-                f: v.clone(),
-                n: v,
+                vd: v,
             },
             zeros: vec![0.0; n],
             unit: vec![0.0; n],
@@ -241,7 +236,6 @@ fn pass(
         };
         let fi = force + fc;
         let ni = moment + nc + b.com.cross(&force);
-        (w.f[i], w.n[i]) = (fi, ni);
         tau[i] = match j.kind {
             JointKind::Revolute => ni.dot(&j.axis),
             JointKind::Prismatic => fi.dot(&j.axis),
