@@ -786,41 +786,37 @@ fn commit_all(dir: &Path, message: &str) {
     }
 }
 
-/// The source file under `dir` that holds `needle` (tests left out: this
-/// file holds the needle too).
-fn file_holding(dir: &Path, needle: &str) -> PathBuf {
-    let out = Command::new("git")
-        .current_dir(dir)
-        .args(["grep", "-l", "-F", needle, "--", "*.rs", ":!*/tests/*"])
+/// The commit that allocates once per controller tick, on a clone of HEAD
+/// (`bench/scripts/alloc-regression.sh`, which `.ci/ab-builds` also runs:
+/// the commit's id depends on HEAD alone, so CI builds it beforehand).
+fn alloc_regression(name: &str) -> PathBuf {
+    let clone = tmp(name);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/alloc-regression.sh");
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(&clone)
         .output()
         .unwrap();
-    let files = String::from_utf8_lossy(&out.stdout);
-    let first = files
-        .lines()
-        .next()
-        .unwrap_or_else(|| panic!("no file holds {needle:?}"));
-    dir.join(first)
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let diff = Command::new("git")
+        .current_dir(&clone)
+        .args(["diff", "--stat", "HEAD~1", "HEAD", "--", ":!*/tests/*"])
+        .output()
+        .unwrap();
+    let stat = String::from_utf8_lossy(&diff.stdout);
+    assert!(stat.contains("1 file changed, 1 insertion(+)"), "{stat}");
+    clone
 }
 
 #[test]
 #[ignore = "tier 2 (docs/tests.md): builds two revisions"]
 fn ab_gate_fails_a_commit_that_allocates_once_per_tick_on_allocations_and_instructions() {
     let _serial = crate::support::exclusive();
-    let clone = clone_head("alloc-clone");
-    let signature = "pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {";
-    let law = file_holding(&clone, signature);
-    let text = std::fs::read_to_string(&law).unwrap();
-    assert!(
-        !law.starts_with(clone.join("bench/tests")),
-        "{}",
-        law.display()
-    );
-    let regressed = text.replace(
-        signature,
-        &format!("{signature}\n        std::hint::black_box(Vec::<f64>::with_capacity(4));"),
-    );
-    std::fs::write(&law, regressed).unwrap();
-    commit_all(&clone, "One allocation per controller tick (a regression)");
+    let clone = alloc_regression("alloc-clone");
     let (bad, dir) = ab(
         "alloc",
         &clone,
