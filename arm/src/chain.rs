@@ -114,10 +114,15 @@ impl Body {
     }
 
     /// The two bodies as one (parallel-axis theorem), both in one frame.
+    /// Massless bodies have no centre of mass to shift about: their
+    /// rotational inertias add as they are (AKB's PUMA link 1 is one).
     fn joined(&self, other: &Body) -> Body {
         let mass = self.mass + other.mass;
         if mass == 0.0 {
-            return Body::NONE;
+            return Body {
+                inertia: self.inertia + other.inertia,
+                ..Body::NONE
+            };
         }
         let com = (self.com * self.mass + other.com * other.mass) / mass;
         let shift = |b: &Body| {
@@ -366,7 +371,7 @@ fn build(
         }
     }
     for (j, cj) in path.iter().filter(|j| j.kind != "fixed").zip(&out) {
-        if cj.body.mass == 0.0 {
+        if cj.body.mass == 0.0 && cj.body.inertia == Matrix3::zeros() {
             return Err(ChainError::MissingInertial {
                 joint: j.name.clone(),
                 link: j.child.clone(),

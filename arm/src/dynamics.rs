@@ -4,13 +4,14 @@
 //! "Any serial arm").
 //!
 //! Each body's quantities are kept in its own joint frame, as 3-vectors
-//! (Craig's formulation). The mass matrix is built column by column from
-//! RNEA passes with unit accelerations at the pose's transforms (n passes
-//! of O(n)); forward dynamics solves M q̈ = τ − bias by a Cholesky
-//! factorisation in place. Every buffer is allocated in [`Dynamics::new`]:
-//! no call allocates.
+//! (Craig's formulation). The mass matrix comes from the composite-rigid-
+//! body algorithm (CRBA): each body with everything beyond it as one
+//! inertia, tip to base, then for each joint the wrench that a unit
+//! acceleration of it needs, carried back to the base (O(n²)); forward
+//! dynamics solves M q̈ = τ − bias by a Cholesky factorisation in place.
+//! Every buffer is allocated in [`Dynamics::new`]: no call allocates.
 
-use crate::chain::{Chain, JointKind};
+use crate::chain::{Body, Chain, ChainJoint, JointKind};
 use nalgebra::{DMatrix, Matrix3, Rotation3, Unit, Vector3};
 
 /// Standard gravity (m/s²), along −z of the base frame.
@@ -29,6 +30,41 @@ struct Work {
     vd: Vec<Vector3<f64>>,
 }
 
+/// A body's inertia about its frame's origin, in that frame: mass, first
+/// moment (mass times the centre of mass) and rotational inertia. What the
+/// CRBA adds up.
+#[derive(Debug, Clone, Copy)]
+struct AboutOrigin {
+    mass: f64,
+    moment: Vector3<f64>,
+    inertia: Matrix3<f64>,
+}
+
+impl AboutOrigin {
+    fn of(b: &Body) -> Self {
+        let c = b.com;
+        AboutOrigin {
+            mass: b.mass,
+            moment: c * b.mass,
+            inertia: b.inertia + (Matrix3::identity() * c.dot(&c) - c * c.transpose()) * b.mass,
+        }
+    }
+
+    /// Adds `o`, whose frame sits at `pos` turned by `rot` in this one.
+    fn add_moved(&mut self, o: &AboutOrigin, rot: &Matrix3<f64>, pos: &Vector3<f64>) {
+        let (h, p) = (rot * o.moment, pos);
+        // The inertia about this origin of a body whose first moment about
+        // p is h (the parallel-axis theorem off the centre of mass).
+        let shift = (Matrix3::identity() * p.dot(p) - p * p.transpose()) * o.mass
+            + Matrix3::identity() * (2.0 * p.dot(&h))
+            - p * h.transpose()
+            - h * p.transpose();
+        self.mass += o.mass;
+        self.moment += h + p * o.mass;
+        self.inertia += rot * o.inertia * rot.transpose() + shift;
+    }
+}
+
 /// The dynamics of a chain, with its buffers.
 #[derive(Debug, Clone)]
 pub struct Dynamics {
@@ -36,8 +72,9 @@ pub struct Dynamics {
     armature: Vec<f64>,
     work: Work,
     zeros: Vec<f64>,
-    unit: Vec<f64>,
-    column: Vec<f64>,
+    /// Each body alone, and with every body beyond it (CRBA).
+    own: Vec<AboutOrigin>,
+    composite: Vec<AboutOrigin>,
     mass: DMatrix<f64>,
     factor: DMatrix<f64>,
     rhs: Vec<f64>,
@@ -53,6 +90,11 @@ impl Dynamics {
         let n = chain.len();
         assert_eq!(armature.len(), n, "one armature per joint");
         let v = vec![Vector3::zeros(); n];
+        let own: Vec<AboutOrigin> = chain
+            .joints
+            .iter()
+            .map(|j| AboutOrigin::of(&j.body))
+            .collect();
         Dynamics {
             armature: armature.to_vec(),
             work: Work {
@@ -63,8 +105,8 @@ impl Dynamics {
                 vd: v,
             },
             zeros: vec![0.0; n],
-            unit: vec![0.0; n],
-            column: vec![0.0; n],
+            composite: own.clone(),
+            own,
             mass: DMatrix::zeros(n, n),
             factor: DMatrix::zeros(n, n),
             rhs: vec![0.0; n],
@@ -152,34 +194,44 @@ impl Dynamics {
         }
     }
 
-    /// M at the current pose, column by column: τ for q̈ = e_k, with no
-    /// velocity and no gravity.
+    /// M at the current pose by the CRBA; exactly symmetric (one triangle
+    /// computed, mirrored).
     fn fill_mass(&mut self) {
-        for k in 0..self.dof() {
-            self.unit.fill(0.0);
-            self.unit[k] = 1.0;
-            let z = &self.zeros;
-            pass(
-                &self.chain,
-                &self.armature,
-                &mut self.work,
-                z,
-                &self.unit,
-                false,
-                &mut self.column,
-            );
-            for (r, v) in self.column.iter().enumerate() {
-                self.mass[(r, k)] = *v;
+        let n = self.dof();
+        let (rot, pos) = (&self.work.rot, &self.work.pos);
+        for i in (0..n).rev() {
+            self.composite[i] = self.own[i];
+            if i + 1 < n {
+                let beyond = self.composite[i + 1];
+                self.composite[i].add_moved(&beyond, &rot[i + 1], &pos[i + 1]);
             }
         }
-        // Each column comes from its own pass, so the two halves differ by
-        // rounding: their mean makes M exactly symmetric.
-        for k in 0..self.dof() {
-            for r in 0..k {
-                let mean = 0.5 * (self.mass[(r, k)] + self.mass[(k, r)]);
-                (self.mass[(r, k)], self.mass[(k, r)]) = (mean, mean);
+        for j in 0..n {
+            let joint = &self.chain.joints[j];
+            let (c, a) = (&self.composite[j], joint.axis);
+            // The force and the moment about frame j's origin that a unit
+            // acceleration of joint j needs, at rest, without gravity.
+            let (mut f, mut m) = match joint.kind {
+                JointKind::Revolute => (a.cross(&c.moment), c.inertia * a),
+                JointKind::Prismatic => (a * c.mass, c.moment.cross(&a)),
+            };
+            self.mass[(j, j)] = along(joint, &f, &m) + self.armature[j];
+            for i in (0..j).rev() {
+                f = rot[i + 1] * f;
+                m = rot[i + 1] * m + pos[i + 1].cross(&f);
+                let v = along(&self.chain.joints[i], &f, &m);
+                (self.mass[(i, j)], self.mass[(j, i)]) = (v, v);
             }
         }
+    }
+}
+
+/// The part of a wrench that a joint takes: the moment about its axis, or
+/// the force along it.
+fn along(joint: &ChainJoint, f: &Vector3<f64>, m: &Vector3<f64>) -> f64 {
+    match joint.kind {
+        JointKind::Revolute => m.dot(&joint.axis),
+        JointKind::Prismatic => f.dot(&joint.axis),
     }
 }
 

@@ -385,4 +385,165 @@ mod tests {
             }
         }
     }
+
+    /// One term of an entry of M or G: its trigonometric factor, and the
+    /// paper's coefficient (0 for a term the paper drops).
+    struct Term {
+        name: &'static str,
+        factor: fn(&Trig) -> f64,
+        paper: f64,
+    }
+
+    /// An entry of M or G: its name, its value at state k, and its terms.
+    type Entry<'a> = (&'static str, Box<dyn Fn(usize) -> f64 + 'a>, Vec<Term>);
+
+    fn term(name: &'static str, factor: fn(&Trig) -> f64, paper: f64) -> Term {
+        Term {
+            name,
+            factor,
+            paper,
+        }
+    }
+
+    /// The least-squares coefficients of `y` on the columns of `a`, and the
+    /// largest residual.
+    fn fit(a: &nalgebra::DMatrix<f64>, y: &[f64]) -> (Vec<f64>, f64) {
+        let b = nalgebra::DVector::from_column_slice(y);
+        let x = a.clone().svd(true, true).solve(&b, 1e-12).unwrap();
+        let residual = (a * &x - &b).amax();
+        (x.iter().copied().collect(), residual)
+    }
+
+    /// The PUMA-3 URDF (robots/puma560-3: Armstrong, Khatib and Burdick's
+    /// link data, the motor inertias as armature) through the generic
+    /// dynamics, against the paper's abbreviated closed form, term by term
+    /// (docs/model.md, "The PUMA-3 URDF and the closed form"). Each entry
+    /// of M and G is fitted on the paper's trigonometric terms plus the
+    /// ones it drops: the fit is exact, so those are all the terms there
+    /// are; each of the paper's coefficients is within 6 % (one, m11's c2²,
+    /// within 20 %: 1.60 from the link data, 1.38 lumped); each dropped
+    /// term is under 1 % of its entry's largest.
+    #[test]
+    fn the_akb_urdf_has_the_closed_forms_terms_within_a_few_percent() {
+        let urdf = include_str!("../../robots/puma560-3/puma560-3.urdf");
+        let chain = crate::chain::Chain::from_urdf(urdf, None, None).unwrap();
+        // Jm G² per joint, as Corke's puma560akb gives Jm and G.
+        let armature = [
+            291e-6 * 62.6111f64.powi(2),
+            409e-6 * 107.815f64.powi(2),
+            299e-6 * 53.7063f64.powi(2),
+        ];
+        let mut dynamics = crate::dynamics::Dynamics::new(chain, &armature);
+        let (states, mut m, mut g) = (grid().collect::<Vec<_>>(), Vec::new(), Vec::new());
+        for q in &states {
+            m.push(dynamics.mass_matrix(q.as_slice()).clone());
+            let mut gq = [0.0; 3];
+            dynamics.gravity(q.as_slice(), &mut gq);
+            g.push(gq);
+        }
+        let entries: [Entry; 8] = [
+            (
+                "m11",
+                Box::new(|s| m[s][(0, 0)]),
+                vec![
+                    term("1", |_| 1.0, 2.57),
+                    term("c2²", |t| t.c2 * t.c2, 1.38),
+                    term("s23²", |t| t.s23 * t.s23, 0.30),
+                    term("c2 s23", |t| t.c2 * t.s23, 0.744),
+                    term("s23 c23", |t| t.s23 * t.c23, -0.0213),
+                    term("c2 c23", |t| t.c2 * t.c23, -0.022),
+                    term("s2 c2", |t| t.s2 * t.c2, 0.0),
+                ],
+            ),
+            (
+                "m12",
+                Box::new(|s| m[s][(0, 1)]),
+                vec![
+                    term("s2", |t| t.s2, 0.69),
+                    term("c23", |t| t.c23, -0.134),
+                    term("c2", |t| t.c2, 0.0238),
+                    term("s23", |t| t.s23, -0.00379),
+                ],
+            ),
+            (
+                "m13",
+                Box::new(|s| m[s][(0, 2)]),
+                vec![
+                    term("c23", |t| t.c23, -0.134),
+                    term("s23", |t| t.s23, -0.00379),
+                ],
+            ),
+            (
+                "m22",
+                Box::new(|s| m[s][(1, 1)]),
+                vec![
+                    term("1", |_| 1.0, 6.79),
+                    term("s3", |t| t.s3, 0.744),
+                    term("c3", |t| t.c3, -0.022),
+                ],
+            ),
+            (
+                "m23",
+                Box::new(|s| m[s][(1, 2)]),
+                vec![
+                    term("1", |_| 1.0, 0.333),
+                    term("s3", |t| t.s3, 0.372),
+                    term("c3", |t| t.c3, -0.011),
+                ],
+            ),
+            (
+                "m33",
+                Box::new(|s| m[s][(2, 2)]),
+                vec![term("1", |_| 1.0, 1.16)],
+            ),
+            (
+                "g2",
+                Box::new(|s| g[s][1]),
+                vec![
+                    term("c2", |t| t.c2, -37.2),
+                    term("s23", |t| t.s23, -8.4),
+                    term("s2", |t| t.s2, 1.02),
+                    term("c23", |t| t.c23, 0.0),
+                ],
+            ),
+            (
+                "g3",
+                Box::new(|s| g[s][2]),
+                vec![term("s23", |t| t.s23, -8.4), term("c23", |t| t.c23, 0.25)],
+            ),
+        ];
+        for (entry, value, terms) in &entries {
+            let trig: Vec<Trig> = states.iter().map(Trig::new).collect();
+            let a = nalgebra::DMatrix::from_fn(states.len(), terms.len(), |r, c| {
+                (terms[c].factor)(&trig[r])
+            });
+            let y: Vec<f64> = (0..states.len()).map(value).collect();
+            let (coef, residual) = fit(&a, &y);
+            let largest = coef.iter().fold(0.0f64, |x, c| x.max(c.abs()));
+            assert!(
+                residual < 1e-9 * largest,
+                "{entry}: residual {residual}: a term is missing"
+            );
+            for (t, c) in terms.iter().zip(&coef) {
+                eprintln!("{entry} {:>8}: {c:>9.5} (paper {})", t.name, t.paper);
+                let ok = if t.paper == 0.0 {
+                    c.abs() < 0.01 * largest
+                } else {
+                    let tolerance = if (*entry, t.name) == ("m11", "c2²") {
+                        0.20
+                    } else {
+                        0.06
+                    };
+                    ((c - t.paper) / t.paper).abs() < tolerance
+                };
+                assert!(
+                    ok,
+                    "{entry}, term {}: {c:.5} from the URDF, {} in the paper",
+                    t.name, t.paper
+                );
+            }
+        }
+        // G1 is zero: the waist axis is vertical.
+        assert!(g.iter().all(|x| x[0].abs() < 1e-12));
+    }
 }

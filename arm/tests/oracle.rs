@@ -1,6 +1,6 @@
 //! The generic dynamics against an independent oracle: Pinocchio
 //! (`tests/oracle/pinocchio_oracle.py`) on real robot descriptions from
-//! example-robot-data, at 1000 random states within the joint limits per
+//! example-robot-data and the PUMA-3 of `robots/`, at 1000 random states within the joint limits per
 //! robot. M, the bias, G and forward dynamics must agree entry by entry
 //! within 1e-9 of the largest entry of that quantity at that state; and a
 //! 1 % error in one body's inertia must be caught.
@@ -18,6 +18,11 @@ use std::process::Command;
 const STATES: usize = 1000;
 /// A rig with every joint kind the chain takes (tests/oracle/rig.urdf).
 const RIG: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/oracle/rig.urdf");
+/// The PUMA 560's first three links, AKB's data (robots/puma560-3).
+const PUMA3: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../robots/puma560-3/puma560-3.urdf"
+);
 const TOLERANCE: f64 = 1e-9;
 
 fn oracle_available() -> bool {
@@ -116,6 +121,7 @@ fn generic_dynamics_equal_pinocchio_on_real_arms_and_catch_a_1_percent_inertia_e
         ("panda", Some("panda_link8"), 7),
         ("double_pendulum", None, 2),
         (RIG, None, 4),
+        (PUMA3, None, 3),
     ] {
         let (v, chain) = oracle(robot, tip);
         assert_eq!(v["states"].as_array().unwrap().len(), STATES);
