@@ -797,11 +797,7 @@ fn alloc_regression(name: &str) -> PathBuf {
         .arg(&clone)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     let diff = Command::new("git")
         .current_dir(&clone)
         .args(["diff", "--stat", "HEAD~1", "HEAD", "--", ":!*/tests/*"])

@@ -47,11 +47,7 @@ fn install_into_destdir_then_uninstall() {
     let dest = std::env::temp_dir().join(format!("puma-destdir-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dest);
     let out = install_into(&dest);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     let expect: Vec<PathBuf> = [
         "etc/puma-ilc/iceoryx2.toml",
         "etc/puma-ilc/loop.toml",
@@ -202,11 +198,7 @@ fn install_into_destdir_then_uninstall() {
         .env("DESTDIR", &dest)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     // Everything installed is gone; only the user's edited config stays.
     assert_eq!(
         files_under(&dest),

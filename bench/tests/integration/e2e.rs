@@ -185,11 +185,7 @@ fn hybrid_strategy_closes_the_loop() {
 fn no_allocation_by_project_code_in_real_time_cycles() {
     let _serial = crate::support::exclusive();
     let (dir, r, out) = run_loop("alloc", &[]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     let (p, c) = (r.plant.as_ref().unwrap(), r.controller.as_ref().unwrap());
     for (role, a, cycles) in [
         ("plant", &p.allocations, p.ticks),
@@ -241,11 +237,7 @@ fn minimal_pingpong_measures_the_raw_iceoryx2_round_trip() {
         .args(["pingpong", "--minimal", "--duration", "1"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     let row = text
         .lines()

@@ -34,11 +34,7 @@ fn model_json_is_the_librarys_dynamics_and_its_qdd_solves_the_equation() {
         .args(["--tau", &list(&tau), "--armature", "0.01,0,0,0.002"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let chain = Chain::from_urdf(&std::fs::read_to_string(rig()).unwrap(), None, None).unwrap();
     let want =

@@ -57,11 +57,7 @@ fn temp(tag: &str) -> PathBuf {
 fn stage(tag: &str) -> PathBuf {
     let dest = temp(tag);
     let out = install_into(&dest);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    crate::support::assert_succeeded(&out);
     // Readable by the service user, as a real /opt and /etc would be.
     let _ = Command::new("chmod")
         .args(["-R", "a+rX"])
@@ -232,11 +228,7 @@ fn installed_units_run_as_the_service_user_restart_resume_and_stop() {
         .arg(dest.join("etc/puma-ilc/loop.toml"))
         .output()
         .unwrap();
-    assert!(
-        watch.status.success(),
-        "{}",
-        String::from_utf8_lossy(&watch.stderr)
-    );
+    crate::support::assert_succeeded(&watch);
     let view: serde_json::Value = serde_json::from_slice(&watch.stdout).unwrap();
     assert!(view["ticks"].as_u64().unwrap() > 0, "{view}");
     assert!(view["trial"].as_u64().unwrap() >= 1, "{view}");

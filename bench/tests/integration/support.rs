@@ -43,6 +43,16 @@ pub fn bench_status(args: &[&str]) -> (i32, String) {
     )
 }
 
+/// Fails the test, with the process's standard error, unless it exited 0.
+#[track_caller]
+pub fn assert_succeeded(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// The repository root.
 pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
