@@ -107,13 +107,23 @@ impl SkipLedger {
 
     /// Accounts for a received state: notes the trial ticks between the
     /// expected one and it (lost states), then expects its successor.
+    /// After a hold the expected tick is unknown; a trial tick then says
+    /// that its attempt's earlier ticks, up to the gap in seq, were lost.
     #[inline]
     fn saw(&mut self, s: &JointState) {
         let here = StateKind::of(s).tick();
-        if let Some(t) = self.next_tick {
-            let gap = s.seq.saturating_sub(self.next_seq);
-            let n = gap.min(self.ticks_between(t, here));
-            self.note_run(t, n);
+        let gap = s.seq.saturating_sub(self.next_seq);
+        match (self.next_tick, here) {
+            (Some(t), _) => {
+                let n = gap.min(self.ticks_between(t, here));
+                self.note_run(t, n);
+            }
+            (None, Some(h)) => {
+                let n = gap.min(u64::from(h.index));
+                let index = h.index - n as u32;
+                self.note_run(TickId { index, ..h }, n);
+            }
+            (None, None) => {}
         }
         self.next_seq = s.seq.saturating_add(1);
         self.next_tick = here.map(|h| h.next(self.ticks_per_trial));
@@ -680,5 +690,33 @@ mod tests {
         // An older state (an earlier plant instance) is dropped.
         c.offer(&mut latest, tick(4, 1, 0));
         assert_eq!(latest.map(|s| s.seq), Some(10));
+    }
+
+    /// A robust controller answers READY to the hold after a trial, then
+    /// loses the next trial's first two states: they are skips of that
+    /// trial (a replay must not compute them), and it goes on from tick 2.
+    #[test]
+    fn the_first_states_of_a_trial_lost_after_a_hold_are_skips() {
+        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        assert_eq!(
+            feed(&mut c, hold(0, None, 0)).1,
+            Step::SendReady { trial: 1 }
+        );
+        let seq = run_trial(&mut c, 1, 1, 0);
+        let (close, step) = feed(&mut c, hold(seq, Some(1), 0));
+        assert_eq!(close.map(|c| c.trial), Some(1));
+        assert_eq!(step, Step::SendReady { trial: 2 });
+        assert_eq!(c.skips().count, 0);
+        // Trial 2 starts at seq + 1; its ticks 0 and 1 never arrive.
+        assert_eq!(feed(&mut c, tick(seq + 3, 2, 2)), (None, compute(2)));
+        let lost = [TickId { trial: 2, index: 0 }, TickId { trial: 2, index: 1 }];
+        assert_eq!(c.skips().ticks, lost);
+        assert_eq!(c.skips().count, 2);
+        // A hold seen again after a hold is no loss.
+        let mut d = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        for s in [hold(0, None, 0), hold(5, None, 0), tick(6, 1, 0)] {
+            feed(&mut d, s);
+        }
+        assert_eq!(d.skips().count, 0);
     }
 }
