@@ -139,6 +139,21 @@ impl Dynamics {
         self.pass_at(q, None, None, out);
     }
 
+    /// The velocity product C(q, q̇)q̇ alone (no gravity), into `out`.
+    pub fn velocity_product(&mut self, q: &[f64], qd: &[f64], out: &mut [f64]) {
+        self.pose(q);
+        let z = &self.zeros;
+        pass(
+            &self.chain,
+            &self.armature,
+            &mut self.work,
+            qd,
+            z,
+            false,
+            out,
+        );
+    }
+
     /// One RNEA pass with gravity at pose `q` (None: zero velocity or
     /// acceleration).
     fn pass_at(&mut self, q: &[f64], qd: Option<&[f64]>, qdd: Option<&[f64]>, out: &mut [f64]) {

@@ -1,39 +1,57 @@
 //! The revised Coulomb + viscous friction of docs/model.md ("The plant"; the disturbance d_r).
 
 use crate::params::ModelConfig;
-use nalgebra::Vector3;
+use nalgebra::SVector;
 
 /// (q' / v_s)² past which the stiction term exp(−(q'/v_s)²) is negligible.
 const STICTION_NEGLIGIBLE_X2: f64 = 50.0;
 
-/// Friction parameters per joint.
+/// Friction parameters of each of `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Friction {
-    coulomb: [f64; 3],
-    viscous: [f64; 3],
+pub struct Friction<const N: usize = 3> {
+    coulomb: [f64; N],
+    viscous: [f64; N],
     /// 1 / stiction_velocity, so that each evaluation multiplies.
     inv_stiction_velocity: f64,
-    stiction_limit: [f64; 3],
+    stiction_limit: [f64; N],
 }
 
-impl Friction {
+impl Friction<3> {
     /// From the model configuration.
     pub fn new(cfg: &ModelConfig) -> Self {
+        Friction::per_joint(
+            cfg.coulomb,
+            cfg.viscous,
+            cfg.stiction_velocity,
+            cfg.stiction_limit,
+        )
+    }
+}
+
+impl<const N: usize> Friction<N> {
+    /// Coulomb level c1 (N m), viscous coefficient c2 (N m s/rad) and
+    /// sticking limit K (N m) per joint, and the stiction velocity l (rad/s).
+    pub fn per_joint(
+        coulomb: [f64; N],
+        viscous: [f64; N],
+        stiction_velocity: f64,
+        stiction_limit: [f64; N],
+    ) -> Self {
         Friction {
-            coulomb: cfg.coulomb,
-            viscous: cfg.viscous,
-            inv_stiction_velocity: 1.0 / cfg.stiction_velocity,
-            stiction_limit: cfg.stiction_limit,
+            coulomb,
+            viscous,
+            inv_stiction_velocity: 1.0 / stiction_velocity,
+            stiction_limit,
         }
     }
 
     /// No friction at all (for the energy-conservation checks).
     pub fn none() -> Self {
         Friction {
-            coulomb: [0.0; 3],
-            viscous: [0.0; 3],
+            coulomb: [0.0; N],
+            viscous: [0.0; N],
             inv_stiction_velocity: 10.0,
-            stiction_limit: [0.0; 3],
+            stiction_limit: [0.0; N],
         }
     }
 
@@ -54,9 +72,9 @@ impl Friction {
     /// T_s,i = clamp(tau_i, −K_i, K_i). Opposes motion; near rest it equals
     /// the saturated applied torque (sticking).
     #[inline]
-    pub fn revised(&self, qd: &Vector3<f64>, tau: &Vector3<f64>) -> Vector3<f64> {
-        let mut out = Vector3::zeros();
-        for i in 0..3 {
+    pub fn revised(&self, qd: &SVector<f64, N>, tau: &SVector<f64, N>) -> SVector<f64, N> {
+        let mut out = SVector::zeros();
+        for i in 0..N {
             let v = qd[i];
             let d = self.classical(i, v);
             let k = self.stiction_limit[i];
@@ -78,6 +96,7 @@ impl Friction {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     fn f() -> Friction {
         Friction::new(&ModelConfig::default())

@@ -8,6 +8,7 @@
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
+pub mod any_arm;
 pub mod chain;
 pub mod dynamics;
 pub mod friction;

@@ -13,7 +13,7 @@ dir=${1:?usage: alloc-regression.sh DIR}
 repo=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
 rm -rf "$dir"
 git clone --quiet --shared "$repo" "$dir"
-signature='pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {'
+signature='pub fn compute(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {'
 law=$(git -C "$dir" grep -l -F "$signature" -- '*.rs' ':!*/tests/*' | head -n 1 || true)
 if [ -z "$law" ]; then
   echo "alloc-regression.sh: no source file outside the tests holds: $signature" >&2

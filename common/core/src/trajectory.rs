@@ -1,47 +1,54 @@
 //! The desired trajectory q_d(t) of docs/model.md ("Gains and task") and its derivatives.
 
-use crate::config::{JointVec, TrajectoryConfig, JOINTS};
+use crate::config::TrajectoryConfig;
 
-/// Desired position, velocity and acceleration at one instant.
+/// Desired position, velocity and acceleration of `N` joints at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DesiredSample {
+pub struct DesiredSample<const N: usize = 3> {
     /// q_d (rad)
-    pub q: JointVec,
+    pub q: [f64; N],
     /// q'_d (rad/s)
-    pub qd: JointVec,
+    pub qd: [f64; N],
     /// q''_d (rad/s²)
-    pub qdd: JointVec,
+    pub qdd: [f64; N],
 }
 
-/// q_d,i(t) = a_i sin(ω t) + o_i with ω = 2π f.
+/// q_d,i(t) = a_i sin(ω t) + o_i with ω = 2π f, for `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Trajectory {
-    amplitude: JointVec,
-    offset: JointVec,
+pub struct Trajectory<const N: usize = 3> {
+    amplitude: [f64; N],
+    offset: [f64; N],
     omega: f64,
 }
 
-impl Trajectory {
+impl Trajectory<3> {
     /// Builds the trajectory from its configuration.
     pub fn new(cfg: &TrajectoryConfig) -> Self {
+        Trajectory::sinusoid(cfg.amplitude, cfg.offset, cfg.frequency_hz)
+    }
+}
+
+impl<const N: usize> Trajectory<N> {
+    /// a_i sin(2π f t) + o_i on every joint i.
+    pub fn sinusoid(amplitude: [f64; N], offset: [f64; N], frequency_hz: f64) -> Self {
         Trajectory {
-            amplitude: cfg.amplitude,
-            offset: cfg.offset,
-            omega: 2.0 * std::f64::consts::PI * cfg.frequency_hz,
+            amplitude,
+            offset,
+            omega: 2.0 * std::f64::consts::PI * frequency_hz,
         }
     }
 
     /// The desired sample at time `t` seconds from the trial start.
     #[inline]
-    pub fn at(&self, t: f64) -> DesiredSample {
+    pub fn at(&self, t: f64) -> DesiredSample<N> {
         let (s, c) = (self.omega * t).sin_cos();
         let w = self.omega;
         let mut out = DesiredSample {
-            q: [0.0; JOINTS],
-            qd: [0.0; JOINTS],
-            qdd: [0.0; JOINTS],
+            q: [0.0; N],
+            qd: [0.0; N],
+            qdd: [0.0; N],
         };
-        for i in 0..JOINTS {
+        for i in 0..N {
             let a = self.amplitude[i];
             out.q[i] = a * s + self.offset[i];
             out.qd[i] = a * w * c;
@@ -52,7 +59,7 @@ impl Trajectory {
 
     /// The desired sample at tick `n` of a trial with period `period_s`.
     #[inline]
-    pub fn at_tick(&self, n: usize, period_s: f64) -> DesiredSample {
+    pub fn at_tick(&self, n: usize, period_s: f64) -> DesiredSample<N> {
         self.at(n as f64 * period_s)
     }
 }

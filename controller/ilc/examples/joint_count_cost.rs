@@ -11,9 +11,9 @@
 //!
 //! This example runs the paper's law along the paper's trajectory, one
 //! trial's memory learned, in three forms with the same arithmetic:
-//! `fixed3` (the law as it is, `nalgebra::Vector3`), `generic` (the same
-//! arithmetic over `SVector<f64, N>` at `N = 3`), and `capacity` (arrays of
-//! 7 and a count of 3). It also times the plant's solve M q̈ = b (the
+//! `doilc` (`ilc::DoIlc` with the closed-form model, as the loop runs it),
+//! `generic` (the same arithmetic written out over `SVector<f64, N>` at
+//! `N = 3`), and `capacity` (arrays of 7 and a count of 3). It also times the plant's solve M q̈ = b (the
 //! closed-form 3×3 solve, and a Cholesky solve over a capacity of 7). It
 //! checks that every form gives the same numbers, then prints ns per call.
 //!
@@ -48,9 +48,9 @@ struct Tick {
 /// What each form returns: τ and z.
 type Out = ([f64; 3], [f64; 3]);
 
-/// The law as it is (`DoIlc::compute`, then `learn`).
+/// The loop's law (`DoIlc::compute`, then `learn`).
 #[inline(never)]
-fn jc_fixed3(law: &mut DoIlc, n: usize, t: &Tick) -> Out {
+fn jc_doilc(law: &mut DoIlc, n: usize, t: &Tick) -> Out {
     let o = law.compute(n, &t.q, &t.qd);
     law.learn(n, &o.z);
     (o.tau.into(), o.z.into())
@@ -234,7 +234,7 @@ fn ticks(traj: &Trajectory, period: f64, count: usize) -> Vec<Tick> {
 
 /// Every form, set up from the default configuration.
 struct Forms {
-    fixed3: DoIlc,
+    doilc: DoIlc,
     generic: GenericLaw<3>,
     capacity: CapacityLaw,
     traj: Trajectory,
@@ -253,7 +253,7 @@ impl Forms {
         };
         let ticks = cfg.ticks_per_trial();
         Forms {
-            fixed3: DoIlc::new(&cfg),
+            doilc: DoIlc::new(&cfg),
             generic: GenericLaw {
                 eta: c.eta.into(),
                 kv: c.kv.into(),
@@ -283,7 +283,7 @@ impl Forms {
     fn run(&mut self, form: &str, k: usize, t: &Tick) -> Out {
         let n = k % self.ticks_per_trial;
         match form {
-            "fixed3" => jc_fixed3(&mut self.fixed3, n, t),
+            "doilc" => jc_doilc(&mut self.doilc, n, t),
             "generic" => jc_generic(&mut self.generic, &self.traj, self.period, n, t),
             "capacity" => jc_capacity(&mut self.capacity, &self.traj, self.period, n, t),
             other => panic!("unknown form {other}"),
@@ -292,7 +292,7 @@ impl Forms {
 }
 
 /// The laws' forms and the solves' forms, with their symbols for callgrind.
-const LAWS: [&str; 3] = ["fixed3", "generic", "capacity"];
+const LAWS: [&str; 3] = ["doilc", "generic", "capacity"];
 const SOLVES: [&str; 2] = ["solve_fixed3", "solve_capacity"];
 
 /// The plant's M and right-hand side at each tick (the closed form).
@@ -352,12 +352,12 @@ fn drive(form: &str, ts: &[Tick]) -> f64 {
 fn check_same(ts: &[Tick]) {
     let mut f = Forms::new();
     for (k, t) in ts.iter().enumerate().take(2 * f.ticks_per_trial) {
-        let a = f.run("fixed3", k, t);
+        let a = f.run("doilc", k, t);
         for form in ["generic", "capacity"] {
             assert_eq!(
                 f.run(form, k, t),
                 a,
-                "{form} differs from fixed3 at tick {k}"
+                "{form} differs from doilc at tick {k}"
             );
         }
     }

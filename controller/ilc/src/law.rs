@@ -1,25 +1,25 @@
 //! The DO-ILC law (docs/model.md, "The controller" and "The discrete scheme"): computed torque without gravity
 //! compensation plus the learned disturbance term, and the learning memory.
 
-use arm::model::{coriolis, mass_matrix, Trig};
+use arm::any_arm::{ClosedFormPuma3, LawModel};
 use loop_core::config::ControllerConfig;
 use loop_core::{Config, Trajectory};
-use nalgebra::Vector3;
+use nalgebra::SVector;
 
-/// Gains of the law.
+/// Gains of the law for `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Gains {
+pub struct Gains<const N: usize = 3> {
     /// Learning gain η (diagonal).
-    pub eta: Vector3<f64>,
+    pub eta: SVector<f64, N>,
     /// Velocity gain Kv (diagonal).
-    pub kv: Vector3<f64>,
+    pub kv: SVector<f64, N>,
     /// Position gain Kp (diagonal).
-    pub kp: Vector3<f64>,
+    pub kp: SVector<f64, N>,
     /// α in z = e' + α e.
     pub alpha: f64,
 }
 
-impl Gains {
+impl Gains<3> {
     /// From the controller configuration.
     pub fn new(cfg: &ControllerConfig) -> Self {
         Gains {
@@ -33,37 +33,37 @@ impl Gains {
 
 /// What the law computed at one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LawOutput {
+pub struct LawOutput<const N: usize = 3> {
     /// Torque to apply, held over the period (N m).
-    pub tau: Vector3<f64>,
+    pub tau: SVector<f64, N>,
     /// z = e' + α e, to be added to the learning memory at this tick.
-    pub z: Vector3<f64>,
+    pub z: SVector<f64, N>,
     /// Position error e = q_d − q.
-    pub e: Vector3<f64>,
+    pub e: SVector<f64, N>,
     /// Velocity error e' = q'_d − q'.
-    pub ed: Vector3<f64>,
+    pub ed: SVector<f64, N>,
     /// True when the law asked for more than `plant.torque-limit` on some
     /// joint and `tau` was saturated there.
     pub saturated: bool,
 }
 
-/// The learning memory S(t): one 3-vector per tick, the sum of z over past
+/// The learning memory S(t): one N-vector per tick, the sum of z over past
 /// trials. Allocated once, for the trial length; never grows.
 #[derive(Debug, Clone, PartialEq)]
-pub struct LearningMemory {
-    sums: Vec<[f64; 3]>,
+pub struct LearningMemory<const N: usize = 3> {
+    sums: Vec<[f64; N]>,
 }
 
-impl LearningMemory {
+impl<const N: usize> LearningMemory<N> {
     /// Zeroed memory for `ticks` ticks (S_0 = 0).
     pub fn new(ticks: usize) -> Self {
         LearningMemory {
-            sums: vec![[0.0; 3]; ticks],
+            sums: vec![[0.0; N]; ticks],
         }
     }
 
     /// A memory from stored sums (e.g. a checkpoint).
-    pub fn from_sums(sums: Vec<[f64; 3]>) -> Self {
+    pub fn from_sums(sums: Vec<[f64; N]>) -> Self {
         LearningMemory { sums }
     }
 
@@ -79,33 +79,33 @@ impl LearningMemory {
 
     /// S[n].
     #[inline]
-    pub fn get(&self, n: usize) -> Vector3<f64> {
+    pub fn get(&self, n: usize) -> SVector<f64, N> {
         self.sums[n].into()
     }
 
     /// S[n] += z.
     #[inline]
-    pub fn add(&mut self, n: usize, z: &Vector3<f64>) {
+    pub fn add(&mut self, n: usize, z: &SVector<f64, N>) {
         let s = &mut self.sums[n];
-        for i in 0..3 {
+        for i in 0..N {
             s[i] += z[i];
         }
     }
 
     /// All sums, tick by tick.
-    pub fn sums(&self) -> &[[f64; 3]] {
+    pub fn sums(&self) -> &[[f64; N]] {
         &self.sums
     }
 
     /// All sums, to be written (between trials, off the real-time thread).
-    pub fn sums_mut(&mut self) -> &mut [[f64; 3]] {
+    pub fn sums_mut(&mut self) -> &mut [[f64; N]] {
         &mut self.sums
     }
 
     /// Copies another memory of the same length into this one (no
     /// allocation). Counted per thread ([`memory_copies_on_this_thread`]):
     /// the real-time thread must make none.
-    pub fn copy_from(&mut self, other: &LearningMemory) {
+    pub fn copy_from(&mut self, other: &LearningMemory<N>) {
         COPIES.with(|c| c.set(c.get() + 1));
         self.sums.copy_from_slice(&other.sums);
     }
@@ -120,14 +120,17 @@ pub fn memory_copies_on_this_thread() -> u64 {
     COPIES.with(|c| c.get())
 }
 
-/// The controller: gains, desired trajectory, actuator limits and learning memory.
+/// The controller for `N` joints: its model of the arm, gains, desired
+/// trajectory, actuator limits and learning memory. The paper's PUMA-3
+/// (`N = 3`, the closed form) is the default.
 #[derive(Debug, Clone)]
-pub struct DoIlc {
-    gains: Gains,
-    trajectory: Trajectory,
+pub struct DoIlc<const N: usize = 3, M = ClosedFormPuma3> {
+    model: M,
+    gains: Gains<N>,
+    trajectory: Trajectory<N>,
     period_s: f64,
-    torque_limit: Vector3<f64>,
-    memory: LearningMemory,
+    torque_limit: SVector<f64, N>,
+    memory: LearningMemory<N>,
 }
 
 impl DoIlc {
@@ -143,11 +146,38 @@ impl DoIlc {
             cfg.ticks_per_trial(),
             "memory length must equal the trial length"
         );
-        DoIlc {
+        let task = LawTask {
             gains: Gains::new(&cfg.controller),
             trajectory: Trajectory::new(&cfg.trajectory),
             period_s: cfg.period_s(),
-            torque_limit: cfg.plant.torque_limit.into(),
+            torque_limit: cfg.plant.torque_limit,
+        };
+        DoIlc::with_model(ClosedFormPuma3, task, memory)
+    }
+}
+
+/// What a law of `N` joints is given besides its model and memory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawTask<const N: usize> {
+    /// The gains.
+    pub gains: Gains<N>,
+    /// The desired trajectory.
+    pub trajectory: Trajectory<N>,
+    /// The control period (s).
+    pub period_s: f64,
+    /// Each joint's actuator limit (N m): the law saturates there.
+    pub torque_limit: [f64; N],
+}
+
+impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
+    /// A controller of `model` for `task`, resuming from `memory`.
+    pub fn with_model(model: M, task: LawTask<N>, memory: LearningMemory<N>) -> Self {
+        DoIlc {
+            model,
+            gains: task.gains,
+            trajectory: task.trajectory,
+            period_s: task.period_s,
+            torque_limit: task.torque_limit.into(),
             memory,
         }
     }
@@ -164,18 +194,17 @@ impl DoIlc {
     /// accepted and pulls the arm back. The learning uses z alone, so it is
     /// unaffected. A NaN stays NaN, for the plant to reject.
     #[inline]
-    pub fn compute(&self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput {
-        let q = Vector3::from(*q);
-        let qd = Vector3::from(*qd);
+    pub fn compute(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
+        let q = SVector::from(*q);
+        let qd = SVector::from(*qd);
         let d = self.trajectory.at_tick(n, self.period_s);
-        let e = Vector3::from(d.q) - q;
-        let ed = Vector3::from(d.qd) - qd;
+        let e = SVector::from(d.q) - q;
+        let ed = SVector::from(d.qd) - qd;
         let g = &self.gains;
-        let t = Trig::new(&q);
-        let m = mass_matrix(&t);
-        let feedback = Vector3::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
+        let (m, cqd) = self.model.inertia_and_coriolis(&q, &qd);
+        let feedback = SVector::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
         let dhat = m * g.eta.component_mul(&self.memory.get(n));
-        let demand = m * feedback + coriolis(&t, &qd) * qd + dhat;
+        let demand = m * feedback + cqd + dhat;
         let tau = demand.zip_map(&self.torque_limit, |t, l| t.clamp(-l, l));
         let saturated = demand
             .iter()
@@ -193,19 +222,19 @@ impl DoIlc {
 
     /// Same-sample learning update: S[n] += z_k[n] (after the torque is sent).
     #[inline]
-    pub fn learn(&mut self, n: usize, z: &Vector3<f64>) {
+    pub fn learn(&mut self, n: usize, z: &SVector<f64, N>) {
         self.memory.add(n, z);
     }
 
     /// The learning memory.
-    pub fn memory(&self) -> &LearningMemory {
+    pub fn memory(&self) -> &LearningMemory<N> {
         &self.memory
     }
 
     /// Exchanges the memory with another of the same length: O(1), no
     /// copy and no allocation (how a new memory reaches the real-time thread).
     #[inline]
-    pub fn swap_memory(&mut self, other: &mut LearningMemory) {
+    pub fn swap_memory(&mut self, other: &mut LearningMemory<N>) {
         assert_eq!(
             self.memory.len(),
             other.len(),
@@ -218,6 +247,8 @@ impl DoIlc {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use arm::model::{mass_matrix, Trig};
+    use nalgebra::Vector3;
 
     #[test]
     fn torque_at_a_fixed_state_equals_hand_computation() {
@@ -225,7 +256,7 @@ mod tests {
         // q' = q'_d(0) - (0.1, 0.2, -0.1), S = 0. Values worked out
         // independently below from the spec's formulas, written out longhand.
         let cfg = Config::default();
-        let c = DoIlc::new(&cfg);
+        let mut c = DoIlc::new(&cfg);
         let pi = std::f64::consts::PI;
         let q = [pi + 0.01, 1.0 - 0.02, pi + 0.03];
         let qd = [4.0 * pi - 0.1, 0.4 * pi - 0.2, pi * pi / 2.0 + 0.1];
@@ -323,7 +354,7 @@ mod tests {
     #[test]
     fn torque_saturates_at_the_limit_and_nan_stays_nan() {
         let cfg = Config::load(None, &["plant.torque-limit=[100, 200, 300]".into()]).unwrap();
-        let c = DoIlc::new(&cfg);
+        let mut c = DoIlc::new(&cfg);
         let d = Trajectory::new(&cfg.trajectory).at_tick(0, cfg.period_s());
         // Far off the path, each joint on the other side: the demand is
         // thousands of N m, in both directions.

@@ -14,7 +14,7 @@ pub mod lockstep;
 pub mod metrics;
 pub mod numeric;
 
-pub use law::{DoIlc, Gains, LawOutput, LearningMemory};
+pub use law::{DoIlc, Gains, LawOutput, LawTask, LearningMemory};
 pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};
 pub use lockstep::{
     run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern, LockstepResult,

@@ -1,4 +1,5 @@
-//! The paper's experiment with the default configuration (the anchor figures of docs/model.md).
+//! The paper's experiment with the default configuration (the anchor
+//! figures of docs/model.md), and the same law learning on other arms.
 #![forbid(unsafe_code)]
 
 use ilc::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
@@ -67,7 +68,7 @@ fn memory_after_one_trial_is_the_sum_of_z() {
     cfg.task.trial_seconds = 0.5;
     let r = run_lockstep(&cfg, |_| {}).unwrap();
     let mut law = ilc::DoIlc::new(&cfg);
-    let fresh = ilc::DoIlc::new(&cfg);
+    let mut fresh = ilc::DoIlc::new(&cfg);
     for (n, (q, qd)) in r.first.q.iter().zip(&r.first.qd).enumerate() {
         let out = fresh.compute(n, q, qd);
         law.learn(n, &out.z);
@@ -202,4 +203,169 @@ fn outage(trial: u32, start: u32, len: u32) -> FaultPattern {
         f.skipped.insert(TickId { trial, index });
     }
     f
+}
+
+/// Where example-robot-data keeps its robots (`.ci/run` installs it with
+/// pip), if it is installed.
+fn example_robot_data() -> Option<std::path::PathBuf> {
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import site, pathlib\n\
+             for p in site.getsitepackages():\n\
+             \x20   d = pathlib.Path(p) / 'cmeel.prefix/share/example-robot-data/robots'\n\
+             \x20   if d.is_dir(): print(d)",
+        ])
+        .output()
+        .ok()?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    let dir = text.lines().next()?.trim();
+    (!dir.is_empty()).then(|| dir.into())
+}
+
+/// Max |e| per joint of each of `trials` trials of the paper's law (its
+/// gains on every joint, paper learning) on the chain `urdf` from its root
+/// to `tip`. The plant is the chain with the revised friction: Coulomb and
+/// sticking at 5 % of each joint's effort limit, viscous 2 % per rad/s; a
+/// URDF that gives no effort (0, as the double pendulum's) gets no torque
+/// limit, and friction at half of the arm's largest gravity torque. URDF
+/// has no motor inertia: each joint gets an armature of effort / 500 kg m²
+/// (a drive that alone would reach 500 rad/s² at full effort). The law's
+/// model is the same chain and armature without friction. Each joint
+/// swings 0.2 rad about its range's middle at 1 Hz, one trial 1 s.
+fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec<[f64; N]> {
+    use arm::any_arm::{ChainArm, ChainModel};
+    use arm::{chain::Chain, dynamics::Dynamics, Friction};
+    use ilc::{DoIlc, Gains, LawTask, LearningMemory};
+    use loop_core::Trajectory;
+    let chain = Chain::from_urdf(urdf, None, tip).expect("the URDF reads");
+    let joints = chain.joints.clone();
+    let per_joint = |f: &dyn Fn(&arm::chain::ChainJoint) -> f64| -> [f64; N] {
+        std::array::from_fn(|i| f(&joints[i]))
+    };
+    let given = |e: f64| e.is_finite() && e > 0.0;
+    let middle = per_joint(&|j| match (j.lower.is_finite(), j.upper.is_finite()) {
+        (true, true) => 0.5 * (j.lower + j.upper),
+        _ => 0.0,
+    });
+    let effort = per_joint(&|j| {
+        if given(j.effort) {
+            j.effort
+        } else {
+            f64::INFINITY
+        }
+    });
+    let armature = effort.map(|e| if given(e) { e / 500.0 } else { 0.0 });
+    let dynamics = || Dynamics::new(chain.clone(), &armature);
+    let mut g = [0.0; N];
+    dynamics().gravity(&middle, &mut g);
+    let g_max = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let coulomb = effort.map(|e| if given(e) { 0.05 * e } else { 0.5 * g_max });
+    let friction = Friction::per_joint(coulomb, coulomb.map(|c| 0.4 * c), 0.1, coulomb);
+    let mut plant = ChainArm::<N>::new(dynamics(), friction, 10).unwrap();
+    let cfg = Config::default();
+    let c = &cfg.controller;
+    let gains = Gains {
+        eta: [c.eta[0]; N].into(),
+        kv: [c.kv[0]; N].into(),
+        kp: [c.kp[0]; N].into(),
+        alpha: c.alpha,
+    };
+    let period = cfg.period_s();
+    let ticks = (1.0 / period).round() as usize;
+    let task = LawTask {
+        gains,
+        trajectory: Trajectory::sinusoid([0.2; N], middle, 1.0),
+        period_s: period,
+        torque_limit: effort,
+    };
+    let model = ChainModel::<N>::new(dynamics()).unwrap();
+    let mut law = DoIlc::with_model(model, task, LearningMemory::new(ticks));
+    let mut worst = Vec::with_capacity(trials);
+    for _ in 0..trials {
+        let start = task.trajectory.at(0.0);
+        plant.reset(start.q, start.qd);
+        let mut max_e = [0.0f64; N];
+        for n in 0..ticks {
+            let s = *plant.state();
+            let out = law.compute(n, &s.q.into(), &s.qd.into());
+            law.learn(n, &out.z);
+            for (m, e) in max_e.iter_mut().zip(out.e.iter()) {
+                *m = m.max(e.abs());
+            }
+            plant.step(&out.tau, period).expect("the arm integrates");
+        }
+        worst.push(max_e);
+    }
+    worst
+}
+
+/// The paper's law, with the paper's gains on every joint and a model of
+/// the arm from its URDF, learns on real arms of 2, 6 and 7 joints: in 40
+/// trials every joint's max |e| falls to a tenth of trial 1's or less. The
+/// wrists learn slowest (their friction is largest against their inertia):
+/// with half the armature, the Panda's joint 7 ends at 0.105 of trial 1.
+#[test]
+fn the_law_learns_on_a_double_pendulum_a_ur5_and_a_panda_from_their_urdfs() {
+    let Some(dir) = example_robot_data() else {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must run this: pip install example-robot-data"
+        );
+        eprintln!("SKIPPED: example-robot-data is not installed (pip install example-robot-data)");
+        return;
+    };
+    let read = |p: &str| std::fs::read_to_string(dir.join(p)).expect("the robot's URDF");
+    let runs = [
+        (
+            "double pendulum",
+            learn_on::<2>(
+                &read("double_pendulum_description/urdf/double_pendulum.urdf"),
+                None,
+                40,
+            )
+            .iter()
+            .map(|t| t.to_vec())
+            .collect::<Vec<_>>(),
+        ),
+        (
+            "ur5",
+            learn_on::<6>(&read("ur_description/urdf/ur5_robot.urdf"), None, 40)
+                .iter()
+                .map(|t| t.to_vec())
+                .collect(),
+        ),
+        (
+            "panda",
+            learn_on::<7>(
+                &read("panda_description/urdf/panda.urdf"),
+                Some("panda_link8"),
+                40,
+            )
+            .iter()
+            .map(|t| t.to_vec())
+            .collect(),
+        ),
+    ];
+    for (robot, trials) in &runs {
+        let (first, last) = (&trials[0], &trials[39]);
+        let show = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.2e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        eprintln!(
+            "{robot}: max|e| trial 1 {}, trial 40 {} rad",
+            show(first),
+            show(last)
+        );
+        for (j, (a, b)) in first.iter().zip(last).enumerate() {
+            assert!(
+                *b <= 0.1 * a,
+                "{robot}, joint {}: max|e| {a:.3e} at trial 1, {b:.3e} at trial 40",
+                j + 1
+            );
+        }
+    }
 }
