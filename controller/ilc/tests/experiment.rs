@@ -234,6 +234,17 @@ fn example_robot_data() -> Option<std::path::PathBuf> {
 /// model is the same chain and armature without friction. Each joint
 /// swings 0.2 rad about its range's middle at 1 Hz, one trial 1 s.
 fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec<[f64; N]> {
+    learn_with_error::<N>(urdf, tip, trials, 1.0)
+}
+
+/// [`learn_on`] with every body of the plant `inertia` times as heavy as
+/// in the law's model (mass and rotational inertia; the armature is known).
+fn learn_with_error<const N: usize>(
+    urdf: &str,
+    tip: Option<&str>,
+    trials: usize,
+    inertia: f64,
+) -> Vec<[f64; N]> {
     use arm::any_arm::{ChainArm, ChainModel};
     use arm::{chain::Chain, dynamics::Dynamics, Friction};
     use ilc::{DoIlc, Gains, LawTask, LearningMemory};
@@ -262,7 +273,12 @@ fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec
     let g_max = g.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     let coulomb = effort.map(|e| if given(e) { 0.05 * e } else { 0.5 * g_max });
     let friction = Friction::per_joint(coulomb, coulomb.map(|c| 0.4 * c), 0.1, coulomb);
-    let mut plant = ChainArm::<N>::new(dynamics(), friction, 10).unwrap();
+    let mut heavier = chain.clone();
+    for k in 0..N {
+        heavier.scale_body(k, inertia);
+    }
+    let plant_dynamics = Dynamics::new(heavier, &armature);
+    let mut plant = ChainArm::<N>::new(plant_dynamics, friction, 10).unwrap();
     let cfg = Config::default();
     let c = &cfg.controller;
     let gains = Gains {
@@ -300,6 +316,55 @@ fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec
     worst
 }
 
+/// example-robot-data's robots folder; a loud skip, or a failure in CI,
+/// where it is missing.
+fn robots_or_skip() -> Option<std::path::PathBuf> {
+    let dir = example_robot_data();
+    if dir.is_none() {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "CI must run this: pip install example-robot-data"
+        );
+        eprintln!("SKIPPED: example-robot-data is not installed (pip install example-robot-data)");
+    }
+    dir
+}
+
+/// Asserts that every joint's max |e| at the last trial is at most a
+/// tenth of trial 1's, and prints both.
+fn assert_learned(robot: &str, trials: &[Vec<f64>]) {
+    let (first, last) = (&trials[0], &trials[trials.len() - 1]);
+    let show = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.2e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    eprintln!(
+        "{robot}: max|e| trial 1 {}, trial {} {} rad",
+        show(first),
+        trials.len(),
+        show(last)
+    );
+    for (j, (a, b)) in first.iter().zip(last).enumerate() {
+        assert!(
+            *b <= 0.1 * a,
+            "{robot}, joint {}: max|e| {a:.3e} at trial 1, {b:.3e} at trial {}",
+            j + 1,
+            trials.len()
+        );
+    }
+}
+
+/// Each trial's max |e| as vectors (any joint count).
+fn rows<const N: usize>(t: Vec<[f64; N]>) -> Vec<Vec<f64>> {
+    t.iter().map(|r| r.to_vec()).collect()
+}
+
+const DOUBLE_PENDULUM: &str = "double_pendulum_description/urdf/double_pendulum.urdf";
+const UR5: &str = "ur_description/urdf/ur5_robot.urdf";
+const PANDA: (&str, Option<&str>) = ("panda_description/urdf/panda.urdf", Some("panda_link8"));
+
 /// The paper's law, with the paper's gains on every joint and a model of
 /// the arm from its URDF, learns on real arms of 2, 6 and 7 joints: in 40
 /// trials every joint's max |e| falls to a tenth of trial 1's or less. The
@@ -307,65 +372,27 @@ fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec
 /// with half the armature, the Panda's joint 7 ends at 0.105 of trial 1.
 #[test]
 fn the_law_learns_on_a_double_pendulum_a_ur5_and_a_panda_from_their_urdfs() {
-    let Some(dir) = example_robot_data() else {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "CI must run this: pip install example-robot-data"
-        );
-        eprintln!("SKIPPED: example-robot-data is not installed (pip install example-robot-data)");
-        return;
-    };
+    let Some(dir) = robots_or_skip() else { return };
     let read = |p: &str| std::fs::read_to_string(dir.join(p)).expect("the robot's URDF");
-    let runs = [
-        (
-            "double pendulum",
-            learn_on::<2>(
-                &read("double_pendulum_description/urdf/double_pendulum.urdf"),
-                None,
-                40,
-            )
-            .iter()
-            .map(|t| t.to_vec())
-            .collect::<Vec<_>>(),
-        ),
-        (
-            "ur5",
-            learn_on::<6>(&read("ur_description/urdf/ur5_robot.urdf"), None, 40)
-                .iter()
-                .map(|t| t.to_vec())
-                .collect(),
-        ),
-        (
-            "panda",
-            learn_on::<7>(
-                &read("panda_description/urdf/panda.urdf"),
-                Some("panda_link8"),
-                40,
-            )
-            .iter()
-            .map(|t| t.to_vec())
-            .collect(),
-        ),
-    ];
-    for (robot, trials) in &runs {
-        let (first, last) = (&trials[0], &trials[39]);
-        let show = |v: &[f64]| {
-            v.iter()
-                .map(|x| format!("{x:.2e}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
-        eprintln!(
-            "{robot}: max|e| trial 1 {}, trial 40 {} rad",
-            show(first),
-            show(last)
-        );
-        for (j, (a, b)) in first.iter().zip(last).enumerate() {
-            assert!(
-                *b <= 0.1 * a,
-                "{robot}, joint {}: max|e| {a:.3e} at trial 1, {b:.3e} at trial 40",
-                j + 1
-            );
-        }
+    assert_learned(
+        "double pendulum",
+        &rows(learn_on::<2>(&read(DOUBLE_PENDULUM), None, 40)),
+    );
+    assert_learned("ur5", &rows(learn_on::<6>(&read(UR5), None, 40)));
+    assert_learned("panda", &rows(learn_on::<7>(&read(PANDA.0), PANDA.1, 40)));
+}
+
+/// No controller has the exact model: with every body of the plant 10 %
+/// and 20 % heavier than in the law's model, the law still learns the
+/// difference, as it learns friction (it repeats from trial to trial).
+#[test]
+fn the_law_learns_with_10_and_20_percent_more_inertia_in_the_plant_than_in_its_model() {
+    let Some(dir) = robots_or_skip() else { return };
+    let read = |p: &str| std::fs::read_to_string(dir.join(p)).expect("the robot's URDF");
+    for error in [1.1, 1.2] {
+        let ur5 = learn_with_error::<6>(&read(UR5), None, 40, error);
+        assert_learned(&format!("ur5, plant inertia x{error}"), &rows(ur5));
+        let panda = learn_with_error::<7>(&read(PANDA.0), PANDA.1, 40, error);
+        assert_learned(&format!("panda, plant inertia x{error}"), &rows(panda));
     }
 }
