@@ -16,6 +16,7 @@ pub mod cycle;
 pub mod miss_fallback;
 pub mod protocol;
 pub mod schedule;
+pub mod serde_array;
 pub mod trajectory;
 pub mod wire;
 pub mod wire_bytes;

@@ -12,8 +12,8 @@ use crate::metrics::TrialMetrics;
 use loop_core::config::{ControllerConfig, LearningMode};
 use serde::{Deserialize, Serialize};
 
-/// One memory: S[n] for every tick of a trial.
-pub type Sums = [[f64; 3]];
+/// One memory: S[n] for every tick of a trial of `N` joints.
+pub type Sums<const N: usize = 3> = [[f64; N]];
 
 /// One second-order (or first-order, b2 = a2 = 0) section, transposed direct form II.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -118,7 +118,7 @@ impl QFilter {
     }
 
     /// Filters one joint's column of `sums` in place.
-    fn filter_joint(&mut self, sums: &mut Sums, j: usize) {
+    fn filter_joint<const N: usize>(&mut self, sums: &mut Sums<N>, j: usize) {
         let (n, p) = (sums.len(), self.pad);
         if n == 0 {
             return;
@@ -144,8 +144,8 @@ impl QFilter {
     }
 
     /// Filters every joint of `sums` in place (zero phase).
-    pub fn apply(&mut self, sums: &mut Sums) {
-        for j in 0..3 {
+    pub fn apply<const N: usize>(&mut self, sums: &mut Sums<N>) {
+        for j in 0..N {
             self.filter_joint(sums, j);
         }
     }
@@ -153,30 +153,31 @@ impl QFilter {
 
 /// The best trial the supervisor has seen.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct BestTrial {
+pub struct BestTrial<const N: usize = 3> {
     /// Its number.
     pub trial: u32,
     /// Its max |e| per joint (rad).
-    pub max_abs_e: [f64; 3],
+    #[serde(with = "loop_core::serde_array")]
+    pub max_abs_e: [f64; N],
 }
 
-impl BestTrial {
+impl<const N: usize> BestTrial<N> {
     /// The supervisor's score: the largest max |e| over the joints.
     pub fn score(&self) -> f64 {
         score(&self.max_abs_e)
     }
 }
 
-fn score(max_abs_e: &[f64; 3]) -> f64 {
+fn score(max_abs_e: &[f64]) -> f64 {
     max_abs_e.iter().fold(0.0f64, |a, &b| a.max(b))
 }
 
 /// The supervisor's state; kept in the checkpoint, so a resumed run
 /// supervises exactly as an uninterrupted one.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct SupervisorState {
+pub struct SupervisorState<const N: usize = 3> {
     /// The best learned trial so far (its memory is kept beside it).
-    pub best: Option<BestTrial>,
+    pub best: Option<BestTrial<N>>,
     /// Learned trials in a row whose score exceeded factor × the best's.
     pub worse_in_a_row: u32,
 }
@@ -201,20 +202,28 @@ pub enum TrialVerdict {
     },
 }
 
-/// The between-trials step of the learning law (see the module docs).
+/// The between-trials step of the learning law for `N` joints (see the
+/// module docs).
 #[derive(Debug, Clone)]
-pub struct LearningPolicy {
+pub struct LearningPolicy<const N: usize = 3> {
     mode: LearningMode,
     filter: QFilter,
     forgetting: f64,
     learn_max_misses: u64,
     factor: f64,
     trials_to_act: u32,
-    state: SupervisorState,
-    best_memory: Vec<[f64; 3]>,
+    state: SupervisorState<N>,
+    best_memory: Vec<[f64; N]>,
 }
 
 impl LearningPolicy {
+    /// A policy for the configuration's trial.
+    pub fn for_config(cfg: &loop_core::Config) -> Self {
+        Self::new(&cfg.controller, 1.0 / cfg.period_s(), cfg.ticks_per_trial())
+    }
+}
+
+impl<const N: usize> LearningPolicy<N> {
     /// A policy for `ticks`-tick trials at `fs_hz` (no best trial yet).
     pub fn new(cfg: &ControllerConfig, fs_hz: f64, ticks: usize) -> Self {
         LearningPolicy {
@@ -225,17 +234,12 @@ impl LearningPolicy {
             factor: cfg.supervisor_factor,
             trials_to_act: cfg.supervisor_trials,
             state: SupervisorState::default(),
-            best_memory: vec![[0.0; 3]; ticks],
+            best_memory: vec![[0.0; N]; ticks],
         }
     }
 
-    /// A policy for the configuration's trial.
-    pub fn for_config(cfg: &loop_core::Config) -> Self {
-        Self::new(&cfg.controller, 1.0 / cfg.period_s(), cfg.ticks_per_trial())
-    }
-
     /// Restores the supervisor from a checkpoint (its state and the best memory).
-    pub fn restore(&mut self, state: SupervisorState, best_memory: Option<&Sums>) {
+    pub fn restore(&mut self, state: SupervisorState<N>, best_memory: Option<&Sums<N>>) {
         self.state = state;
         if let Some(b) = best_memory.filter(|b| b.len() == self.best_memory.len()) {
             self.best_memory.copy_from_slice(b);
@@ -248,12 +252,12 @@ impl LearningPolicy {
     }
 
     /// The supervisor's state.
-    pub fn state(&self) -> SupervisorState {
+    pub fn state(&self) -> SupervisorState<N> {
         self.state
     }
 
     /// The memory the best trial ran with (meaningful once `state().best` is set).
-    pub fn best_memory(&self) -> &Sums {
+    pub fn best_memory(&self) -> &Sums<N> {
         &self.best_memory
     }
 
@@ -267,11 +271,11 @@ impl LearningPolicy {
     /// `next` and says what was done.
     pub fn end_trial(
         &mut self,
-        m: &TrialMetrics,
+        m: &TrialMetrics<N>,
         misses: u64,
-        start: &Sums,
-        learned: &Sums,
-        next: &mut Sums,
+        start: &Sums<N>,
+        learned: &Sums<N>,
+        next: &mut Sums<N>,
     ) -> TrialVerdict {
         if self.mode == LearningMode::Paper {
             next.copy_from_slice(learned);

@@ -1,19 +1,22 @@
 //! Per-trial tracking metrics (docs/model.md, "The discrete scheme"): max |e|, RMS e and max |e'| per joint.
 
-use nalgebra::Vector3;
+use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
-/// Metrics of one trial.
+/// Metrics of one trial of `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TrialMetrics {
+pub struct TrialMetrics<const N: usize = 3> {
     /// Trial number k, from 1.
     pub trial: u32,
     /// max |e| per joint (rad).
-    pub max_abs_e: [f64; 3],
+    #[serde(with = "loop_core::serde_array")]
+    pub max_abs_e: [f64; N],
     /// RMS e per joint (rad).
-    pub rms_e: [f64; 3],
+    #[serde(with = "loop_core::serde_array")]
+    pub rms_e: [f64; N],
     /// max |e'| per joint (rad/s).
-    pub max_abs_ed: [f64; 3],
+    #[serde(with = "loop_core::serde_array")]
+    pub max_abs_ed: [f64; N],
     /// Number of states the metrics cover.
     pub samples: u32,
     /// What the learning policy did with this trial's update (robust mode;
@@ -39,16 +42,27 @@ impl TrialMetrics {
     }
 }
 
-/// Accumulates the errors of one trial; fixed size, no allocation.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct MetricsAccumulator {
-    max_e: [f64; 3],
-    sum_sq: [f64; 3],
-    max_ed: [f64; 3],
+/// Accumulates the errors of one trial of `N` joints; fixed size, no allocation.
+#[derive(Debug, Clone, Copy)]
+pub struct MetricsAccumulator<const N: usize = 3> {
+    max_e: [f64; N],
+    sum_sq: [f64; N],
+    max_ed: [f64; N],
     n: u32,
 }
 
-impl MetricsAccumulator {
+impl<const N: usize> Default for MetricsAccumulator<N> {
+    fn default() -> Self {
+        MetricsAccumulator {
+            max_e: [0.0; N],
+            sum_sq: [0.0; N],
+            max_ed: [0.0; N],
+            n: 0,
+        }
+    }
+}
+
+impl<const N: usize> MetricsAccumulator<N> {
     /// An empty accumulator.
     pub fn new() -> Self {
         Self::default()
@@ -56,8 +70,8 @@ impl MetricsAccumulator {
 
     /// Adds the errors of one state.
     #[inline]
-    pub fn push(&mut self, e: &Vector3<f64>, ed: &Vector3<f64>) {
-        for i in 0..3 {
+    pub fn push(&mut self, e: &SVector<f64, N>, ed: &SVector<f64, N>) {
+        for i in 0..N {
             self.max_e[i] = self.max_e[i].max(e[i].abs());
             self.sum_sq[i] += e[i] * e[i];
             self.max_ed[i] = self.max_ed[i].max(ed[i].abs());
@@ -66,7 +80,7 @@ impl MetricsAccumulator {
     }
 
     /// The metrics so far, labelled as trial `trial`; resets the accumulator.
-    pub fn finish(&mut self, trial: u32) -> TrialMetrics {
+    pub fn finish(&mut self, trial: u32) -> TrialMetrics<N> {
         let n = self.n.max(1) as f64;
         let out = TrialMetrics {
             trial,
@@ -84,6 +98,7 @@ impl MetricsAccumulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn known_values() {

@@ -3,6 +3,7 @@
 #![forbid(unsafe_code)]
 
 use ilc::{run_lockstep, run_lockstep_with_faults, FaultPattern, TrialMetrics};
+use loop_core::config::LearningMode;
 use loop_core::{Config, TickId};
 
 fn run() -> Vec<TrialMetrics> {
@@ -233,21 +234,30 @@ fn example_robot_data() -> Option<std::path::PathBuf> {
 /// (a drive that alone would reach 500 rad/s² at full effort). The law's
 /// model is the same chain and armature without friction. Each joint
 /// swings 0.2 rad about its range's middle at 1 Hz, one trial 1 s.
-fn learn_on<const N: usize>(urdf: &str, tip: Option<&str>, trials: usize) -> Vec<[f64; N]> {
-    learn_with_error::<N>(urdf, tip, trials, 1.0)
+fn learn_on<const N: usize>(
+    urdf: &str,
+    tip: Option<&str>,
+    trials: usize,
+    mode: LearningMode,
+) -> Vec<[f64; N]> {
+    learn_with_error::<N>(urdf, tip, trials, mode, 1.0)
 }
 
 /// [`learn_on`] with every body of the plant `inertia` times as heavy as
 /// in the law's model (mass and rotational inertia; the armature is known).
+/// Between trials the learning policy of `mode` (the default
+/// configuration's Q-filter and supervisor in robust mode) makes the next
+/// trial's memory, as the lockstep experiment and the controller do.
 fn learn_with_error<const N: usize>(
     urdf: &str,
     tip: Option<&str>,
     trials: usize,
+    mode: LearningMode,
     inertia: f64,
 ) -> Vec<[f64; N]> {
     use arm::any_arm::{ChainArm, ChainModel};
     use arm::{chain::Chain, dynamics::Dynamics, Friction};
-    use ilc::{DoIlc, Gains, LawTask, LearningMemory};
+    use ilc::{DoIlc, Gains, LawTask, LearningMemory, LearningPolicy, MetricsAccumulator};
     use loop_core::Trajectory;
     let chain = Chain::from_urdf(urdf, None, tip).expect("the URDF reads");
     let joints = chain.joints.clone();
@@ -279,7 +289,8 @@ fn learn_with_error<const N: usize>(
     }
     let plant_dynamics = Dynamics::new(heavier, &armature);
     let mut plant = ChainArm::<N>::new(plant_dynamics, friction, 10).unwrap();
-    let cfg = Config::default();
+    let mut cfg = Config::default();
+    cfg.controller.learning = mode;
     let c = &cfg.controller;
     let gains = Gains {
         eta: [c.eta[0]; N].into(),
@@ -297,21 +308,26 @@ fn learn_with_error<const N: usize>(
     };
     let model = ChainModel::<N>::new(dynamics()).unwrap();
     let mut law = DoIlc::with_model(model, task, LearningMemory::new(ticks));
+    let mut policy = LearningPolicy::<N>::new(c, 1.0 / period, ticks);
+    let (mut at_start, mut next) = (LearningMemory::new(ticks), LearningMemory::new(ticks));
+    let mut acc = MetricsAccumulator::<N>::new();
     let mut worst = Vec::with_capacity(trials);
-    for _ in 0..trials {
+    for k in 1..=trials as u32 {
         let start = task.trajectory.at(0.0);
         plant.reset(start.q, start.qd);
-        let mut max_e = [0.0f64; N];
         for n in 0..ticks {
             let s = *plant.state();
             let out = law.compute(n, &s.q.into(), &s.qd.into());
             law.learn(n, &out.z);
-            for (m, e) in max_e.iter_mut().zip(out.e.iter()) {
-                *m = m.max(e.abs());
-            }
+            acc.push(&out.e, &out.ed);
             plant.step(&out.tau, period).expect("the arm integrates");
         }
-        worst.push(max_e);
+        let m = acc.finish(k);
+        let (from, learned) = (at_start.sums(), law.memory().sums());
+        policy.end_trial(&m, 0, from, learned, next.sums_mut());
+        law.swap_memory(&mut next);
+        at_start.copy_from(law.memory());
+        worst.push(m.max_abs_e);
     }
     worst
 }
@@ -366,20 +382,23 @@ const UR5: &str = "ur_description/urdf/ur5_robot.urdf";
 const PANDA: (&str, Option<&str>) = ("panda_description/urdf/panda.urdf", Some("panda_link8"));
 
 /// The paper's law, with the paper's gains on every joint and a model of
-/// the arm from its URDF, learns on real arms of 2, 6 and 7 joints: in 40
-/// trials every joint's max |e| falls to a tenth of trial 1's or less. The
-/// wrists learn slowest (their friction is largest against their inertia):
-/// with half the armature, the Panda's joint 7 ends at 0.105 of trial 1.
+/// the arm from its URDF, learns on real arms of 2, 6 and 7 joints, in
+/// both learning modes: in 40 trials every joint's max |e| falls to a
+/// tenth of trial 1's or less. The wrists learn slowest (their friction is
+/// largest against their inertia): with half the armature, the Panda's
+/// joint 7 ends at 0.105 of trial 1 (paper learning).
 #[test]
 fn the_law_learns_on_a_double_pendulum_a_ur5_and_a_panda_from_their_urdfs() {
     let Some(dir) = robots_or_skip() else { return };
     let read = |p: &str| std::fs::read_to_string(dir.join(p)).expect("the robot's URDF");
-    assert_learned(
-        "double pendulum",
-        &rows(learn_on::<2>(&read(DOUBLE_PENDULUM), None, 40)),
-    );
-    assert_learned("ur5", &rows(learn_on::<6>(&read(UR5), None, 40)));
-    assert_learned("panda", &rows(learn_on::<7>(&read(PANDA.0), PANDA.1, 40)));
+    for mode in [LearningMode::Paper, LearningMode::Robust] {
+        let dp = learn_on::<2>(&read(DOUBLE_PENDULUM), None, 40, mode);
+        assert_learned(&format!("double pendulum, {mode:?}"), &rows(dp));
+        let ur5 = learn_on::<6>(&read(UR5), None, 40, mode);
+        assert_learned(&format!("ur5, {mode:?}"), &rows(ur5));
+        let panda = learn_on::<7>(&read(PANDA.0), PANDA.1, 40, mode);
+        assert_learned(&format!("panda, {mode:?}"), &rows(panda));
+    }
 }
 
 /// No controller has the exact model: with every body of the plant 10 %
@@ -389,10 +408,19 @@ fn the_law_learns_on_a_double_pendulum_a_ur5_and_a_panda_from_their_urdfs() {
 fn the_law_learns_with_10_and_20_percent_more_inertia_in_the_plant_than_in_its_model() {
     let Some(dir) = robots_or_skip() else { return };
     let read = |p: &str| std::fs::read_to_string(dir.join(p)).expect("the robot's URDF");
-    for error in [1.1, 1.2] {
-        let ur5 = learn_with_error::<6>(&read(UR5), None, 40, error);
-        assert_learned(&format!("ur5, plant inertia x{error}"), &rows(ur5));
-        let panda = learn_with_error::<7>(&read(PANDA.0), PANDA.1, 40, error);
-        assert_learned(&format!("panda, plant inertia x{error}"), &rows(panda));
+    for (error, mode) in [1.1, 1.2]
+        .into_iter()
+        .flat_map(|e| [LearningMode::Paper, LearningMode::Robust].map(|m| (e, m)))
+    {
+        let ur5 = learn_with_error::<6>(&read(UR5), None, 40, mode, error);
+        assert_learned(
+            &format!("ur5, {mode:?}, plant inertia x{error}"),
+            &rows(ur5),
+        );
+        let panda = learn_with_error::<7>(&read(PANDA.0), PANDA.1, 40, mode, error);
+        assert_learned(
+            &format!("panda, {mode:?}, plant inertia x{error}"),
+            &rows(panda),
+        );
     }
 }
