@@ -45,8 +45,10 @@ version=$(dpkg-parsechangelog -l deploy/debian/changelog -S Version)
 crate=$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)
 [ "${version%-*}" = "$crate" ] ||
   { echo "build.sh: deploy/debian/changelog is at $version, the workspace at $crate" >&2; exit 1; }
-# Every file's time is the changelog entry's: the same tree gives the same package.
-export SOURCE_DATE_EPOCH; SOURCE_DATE_EPOCH=$(dpkg-parsechangelog -l deploy/debian/changelog -S Timestamp)
+# Every file's time is the changelog entry's: the same tree gives the same
+# package. Only dpkg-deb sees it: in cargo's environment it would make the
+# C dependencies' build scripts (zstd-sys) run again, and what hangs on them.
+epoch=$(dpkg-parsechangelog -l deploy/debian/changelog -S Timestamp)
 
 # The units name where the package puts things: plant and controller in
 # /usr/lib/puma-ilc (not on PATH), configuration in /etc/puma-ilc.
@@ -104,11 +106,11 @@ sed -e "s/@VERSION@/$version/" -e "s/@ARCH@/$arch/" -e "s/@INSTALLED_SIZE@/$size
   -e "s/@DEPENDS@/$deps/" deploy/debian/control.in >"$root/DEBIAN/control"
 chmod 644 "$root/DEBIAN/control" "$root/DEBIAN/conffiles" "$root/DEBIAN/md5sums"
 find "$root" -type d -exec chmod 755 {} +
-find "$root" -exec touch --no-dereference -d "@$SOURCE_DATE_EPOCH" {} +
+find "$root" -exec touch --no-dereference -d "@$epoch" {} +
 
 mkdir -p target/debian
 deb=target/debian/puma-ilc_${version}_$arch.deb
-dpkg-deb --root-owner-group -Zxz --build "$root" "$deb" >&2
+SOURCE_DATE_EPOCH=$epoch dpkg-deb --root-owner-group -Zxz --build "$root" "$deb" >&2
 echo "== lintian $deb" >&2
 lintian --fail-on error --info "$deb" >&2
 echo "$deb"
