@@ -154,7 +154,7 @@ impl<const N: usize> ChainArm<N> {
         &mut self,
         s: &ChainState<N>,
         tau: &SVector<f64, N>,
-    ) -> Result<SVector<f64, N>, ArmError> {
+    ) -> Result<SVector<f64, N>, ArmError<N>> {
         let effective = tau - self.friction.revised(&s.qd, tau);
         let (q, qd) = (s.q.as_slice(), s.qd.as_slice());
         self.dynamics
@@ -163,19 +163,15 @@ impl<const N: usize> ChainArm<N> {
         if qdd.iter().all(|x| x.is_finite()) {
             Ok(qdd)
         } else {
-            Err(ArmError::MassMatrixNotPositiveDefinite {
-                q: first3(s.q.as_slice()),
-            })
+            Err(ArmError::MassMatrixNotPositiveDefinite { q: s.q.into() })
         }
     }
 
     /// Advances one control period `period_s` with `tau` held. On error the
     /// state is left unchanged.
-    pub fn step(&mut self, tau: &SVector<f64, N>, period_s: f64) -> Result<(), ArmError> {
+    pub fn step(&mut self, tau: &SVector<f64, N>, period_s: f64) -> Result<(), ArmError<N>> {
         if !tau.iter().all(|x| x.is_finite()) {
-            return Err(ArmError::NonFiniteTorque {
-                tau: first3(tau.as_slice()),
-            });
+            return Err(ArmError::NonFiniteTorque { tau: (*tau).into() });
         }
         let h = period_s / f64::from(self.substeps);
         let mut s = self.state;
@@ -191,7 +187,7 @@ impl<const N: usize> ChainArm<N> {
         s: &ChainState<N>,
         tau: &SVector<f64, N>,
         h: f64,
-    ) -> Result<ChainState<N>, ArmError> {
+    ) -> Result<ChainState<N>, ArmError<N>> {
         let at = |dq: SVector<f64, N>, dqd: SVector<f64, N>| ChainState {
             q: s.q + dq,
             qd: s.qd + dqd,
@@ -211,20 +207,11 @@ impl<const N: usize> ChainArm<N> {
             Ok(next)
         } else {
             Err(ArmError::NonFiniteState {
-                q: first3(next.q.as_slice()),
-                qd: first3(next.qd.as_slice()),
+                q: next.q.into(),
+                qd: next.qd.into(),
             })
         }
     }
-}
-
-/// The first three entries (what [`ArmError`] carries), zero-padded.
-fn first3(v: &[f64]) -> [f64; 3] {
-    let mut out = [0.0; 3];
-    for (o, x) in out.iter_mut().zip(v) {
-        *o = *x;
-    }
-    out
 }
 
 #[cfg(test)]
@@ -314,5 +301,20 @@ mod tests {
         assert!(arm
             .step(&SVector::from([f64::NAN, 0.0, 0.0]), 1e-3)
             .is_err());
+    }
+
+    /// An error names every joint, at any joint count: a NaN on the rig's
+    /// fourth joint is in the torque the error carries.
+    #[test]
+    fn a_chains_error_carries_all_its_joints() {
+        let rig = include_str!("../tests/oracle/rig.urdf");
+        let chain = Chain::from_urdf(rig, None, None).unwrap();
+        let d = Dynamics::new(chain, &[0.0; 4]);
+        let mut arm = ChainArm::<4>::new(d, Friction::none(), 1).unwrap();
+        let tau = SVector::<f64, 4>::new(0.0, 0.0, 0.0, f64::NAN);
+        match arm.step(&tau, 1e-3) {
+            Err(ArmError::NonFiniteTorque { tau }) => assert!(tau[3].is_nan(), "{tau:?}"),
+            other => panic!("{other:?}"),
+        }
     }
 }

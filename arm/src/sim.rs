@@ -7,28 +7,28 @@ use crate::model::{coriolis_torque, gravity, mass_matrix, solve_spd3, Trig};
 use crate::params::ModelConfig;
 use nalgebra::Vector3;
 
-/// Why the arm refused to integrate a step.
+/// Why an arm of `N` joints refused to integrate a step.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum ArmError {
+pub enum ArmError<const N: usize = 3> {
     /// M(q) failed its Cholesky factorisation (should never happen for this arm).
     #[error("inertia matrix is not positive definite at q = {q:?}")]
     MassMatrixNotPositiveDefinite {
         /// The configuration at which it failed.
-        q: [f64; 3],
+        q: [f64; N],
     },
     /// The torque handed to the integrator is NaN or infinite.
     #[error("torque is not finite: {tau:?}")]
     NonFiniteTorque {
         /// The torque.
-        tau: [f64; 3],
+        tau: [f64; N],
     },
     /// The state became NaN or infinite.
     #[error("plant state is not finite: q = {q:?}, q' = {qd:?}")]
     NonFiniteState {
         /// Positions.
-        q: [f64; 3],
+        q: [f64; N],
         /// Velocities.
-        qd: [f64; 3],
+        qd: [f64; N],
     },
 }
 
