@@ -33,7 +33,8 @@ use std::hint::black_box;
 use std::process::Command;
 use std::time::Instant;
 
-/// The capacity of the capacity-and-count form (the 7 joints).
+/// The capacity of the capacity-and-count form: 7 joints, the most a
+/// serial arm of this class has (the Panda).
 const MAX_JOINTS: usize = 7;
 
 /// Ticks timed or counted per form (after one trial that fills the memory).
