@@ -128,7 +128,9 @@ for case in "paper 40" "robust 200"; do
 done
 
 stage "a short real-time run, plant and controller emulated, over iceoryx2"
-seconds "$emulated" run --trials 2 --out "$out/run" --no-plots | tail -n 4
+# A prefix of its own: CI runs this beside tests that run loops of theirs.
+seconds "$emulated" run --trials 2 --set services.prefix="emulated-$$" --out "$out/run" \
+  --no-plots | tail -n 4
 python3 - "$out/run/report.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

@@ -272,20 +272,27 @@ fn start_bridge(
         .with_context(|| format!("starting loop-bridge {sub} on the {} host", host.name))
 }
 
-/// Stops a child with SIGTERM and waits for it (killed after 10 s).
+/// How long a child may take to stop after SIGTERM. A bridge's last act is
+/// the fsync of its report, which waits behind whatever else the machine is
+/// writing back: on a machine writing a build's gigabytes it has taken over
+/// 10 s (docs/notes/2026-12-23-ci-schedule.md).
+const STOP_LIMIT: Duration = Duration::from_secs(30);
+
+/// Stops a child with SIGTERM and waits for it (killed after [`STOP_LIMIT`]).
 fn stop(mut child: Child) -> Option<i32> {
     let _ = common::sys::send_signal(child.id(), libc::SIGTERM);
     let t = Instant::now();
-    while t.elapsed() < Duration::from_secs(10) {
+    while t.elapsed() < STOP_LIMIT {
         if let Ok(Some(s)) = child.try_wait() {
             return s.code();
         }
         std::thread::sleep(Duration::from_millis(20));
     }
     eprintln!(
-        "cross-host: process {} did not stop within 10 s of SIGTERM; killed. Its threads \
+        "cross-host: process {} did not stop within {} s of SIGTERM; killed. Its threads \
          (name, state, kernel wait): {}",
         child.id(),
+        STOP_LIMIT.as_secs(),
         threads_of(child.id())
     );
     let _ = child.kill();
