@@ -139,7 +139,7 @@ fn states_in(
             continue;
         };
         let r_in = common::clock::now_ns();
-        let Ok(mut st) = JointState::decode(&sample.payload().to_bytes()) else {
+        let Ok(mut st) = <JointState as WireBytes>::decode(&sample.payload().to_bytes()) else {
             count.undecodable();
             continue;
         };
@@ -184,7 +184,7 @@ fn torques_out(
         .map_err(BridgeError::iox("torque listener"))?;
     let publisher =
         forward::loop_publisher(session, key).map_err(BridgeError::zenoh("torque publisher"))?;
-    let mut buf = [0u8; TorqueCommand::LEN + crate::stamps::REMOTE_STAMPS_LEN];
+    let mut buf = [0u8; <TorqueCommand as WireBytes>::LEN + crate::stamps::REMOTE_STAMPS_LEN];
     let mut count = StreamCount::new("torque", "to-zenoh");
     while !common::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
@@ -202,8 +202,8 @@ fn torques_out(
                 r_pub,
                 r_out: common::clock::now_ns(),
             };
-            cmd.encode_into(&mut buf[..TorqueCommand::LEN]);
-            buf[TorqueCommand::LEN..].copy_from_slice(&stamps.encode());
+            cmd.encode_into(&mut buf[..<TorqueCommand as WireBytes>::LEN]);
+            buf[<TorqueCommand as WireBytes>::LEN..].copy_from_slice(&stamps.encode());
             forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put a torque"))?;
             count.forwarded();
         }

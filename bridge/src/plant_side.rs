@@ -116,7 +116,7 @@ fn states_out(
         .map_err(BridgeError::iox("state listener"))?;
     let publisher =
         forward::loop_publisher(session, key).map_err(BridgeError::zenoh("state publisher"))?;
-    let mut buf = [0u8; JointState::LEN];
+    let mut buf = [0u8; <JointState as WireBytes>::LEN];
     let mut count = StreamCount::new("state", "to-zenoh");
     while !common::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
@@ -205,11 +205,14 @@ fn torques_in(
 
 /// A torque and the remote bridge's stamps, or None for another length.
 pub(crate) fn decode_torque(b: &[u8]) -> Option<(TorqueCommand, RemoteStamps)> {
-    if b.len() != TorqueCommand::LEN + REMOTE_STAMPS_LEN {
+    if b.len() != <TorqueCommand as WireBytes>::LEN + REMOTE_STAMPS_LEN {
         return None;
     }
-    let cmd = TorqueCommand::decode(&b[..TorqueCommand::LEN]).ok()?;
-    Some((cmd, RemoteStamps::decode(&b[TorqueCommand::LEN..])?))
+    let cmd = <TorqueCommand as WireBytes>::decode(&b[..<TorqueCommand as WireBytes>::LEN]).ok()?;
+    Some((
+        cmd,
+        RemoteStamps::decode(&b[<TorqueCommand as WireBytes>::LEN..])?,
+    ))
 }
 
 /// The plant's telemetry, out to the network (a normal-priority thread).

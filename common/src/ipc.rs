@@ -869,8 +869,8 @@ mod service_name_tests {
         // SAFETY: type_name only returns a static string.
         let names = unsafe {
             [
-                JointState::type_name(),
-                TorqueCommand::type_name(),
+                <JointState as ZeroCopySend>::type_name(),
+                <TorqueCommand as ZeroCopySend>::type_name(),
                 TelemetrySnapshot::type_name(),
             ]
         };
@@ -880,6 +880,52 @@ mod service_name_tests {
         for name in names {
             assert!(name.ends_with(&suffix), "{name} lacks {suffix}");
         }
+    }
+
+    /// The joint count is not in the type name but in the size, which
+    /// iceoryx2 compares when a port's service is opened: a peer built for
+    /// 6 joints cannot open a 3-joint loop's services, nor one for 3 a
+    /// 2-joint loop's.
+    #[test]
+    fn a_peer_of_another_joint_count_cannot_open_the_services() {
+        let node = NodeBuilder::new().create::<Svc>().unwrap();
+        let name = format!("joint-count-test-{}", std::process::id());
+        let name: ServiceName = name.as_str().try_into().unwrap();
+        let _state = node
+            .service_builder(&name)
+            .publish_subscribe::<JointState>()
+            .create()
+            .unwrap();
+        let six = node
+            .service_builder(&name)
+            .publish_subscribe::<JointState<6>>()
+            .open();
+        assert!(
+            matches!(six, Err(PublishSubscribeOpenError::IncompatibleTypes)),
+            "{six:?}"
+        );
+        let same = node
+            .service_builder(&name)
+            .publish_subscribe::<JointState<3>>()
+            .open();
+        assert!(same.is_ok(), "{same:?}");
+        let torque: ServiceName = format!("{}-torque", name.as_str())
+            .as_str()
+            .try_into()
+            .unwrap();
+        let _torque = node
+            .service_builder(&torque)
+            .publish_subscribe::<TorqueCommand<2>>()
+            .create()
+            .unwrap();
+        let three = node
+            .service_builder(&torque)
+            .publish_subscribe::<TorqueCommand>()
+            .open();
+        assert!(
+            matches!(three, Err(PublishSubscribeOpenError::IncompatibleTypes)),
+            "{three:?}"
+        );
     }
 }
 

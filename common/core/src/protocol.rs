@@ -61,7 +61,7 @@ impl StateKind {
     /// Decodes a state. A shutdown or completion flag wins over any other;
     /// a hold flag wins over trial flags.
     #[inline]
-    pub fn of(s: &JointState) -> StateKind {
+    pub fn of<const N: usize>(s: &JointState<N>) -> StateKind {
         let f = s.flags;
         if f & FLAG_SHUTDOWN != 0 {
             StateKind::Shutdown
@@ -144,7 +144,7 @@ pub enum ReplyKind {
 impl ReplyKind {
     /// Decodes an answer. A shutdown flag wins over a ready flag.
     #[inline]
-    pub fn of(c: &TorqueCommand) -> ReplyKind {
+    pub fn of<const N: usize>(c: &TorqueCommand<N>) -> ReplyKind {
         if c.flags & FLAG_SHUTDOWN != 0 {
             ReplyKind::Shutdown
         } else if c.flags & FLAG_READY != 0 {
@@ -214,14 +214,14 @@ impl ReplyTimes {
 /// A state of `kind` at tick `seq`, stamped with `times` and carrying the
 /// measured joint state and the plant's miss counter.
 #[inline]
-pub fn state(
+pub fn state<const N: usize>(
     kind: StateKind,
     seq: u64,
     times: StateTimes,
-    q: [f64; 3],
-    qd: [f64; 3],
+    q: [f64; N],
+    qd: [f64; N],
     misses: u32,
-) -> JointState {
+) -> JointState<N> {
     let (trial, index, flags) = kind.encode();
     JointState {
         seq,
@@ -240,7 +240,12 @@ pub fn state(
 /// An answer of `kind`, stamped with its receive and send times (ns).
 /// `seq` is the state it answers (for READY and shutdown: the last state seen).
 #[inline]
-pub fn reply(kind: ReplyKind, seq: u64, tau: [f64; 3], times: ReplyTimes) -> TorqueCommand {
+pub fn reply<const N: usize>(
+    kind: ReplyKind,
+    seq: u64,
+    tau: [f64; N],
+    times: ReplyTimes,
+) -> TorqueCommand<N> {
     let trial = match kind {
         ReplyKind::Torque { trial, .. } | ReplyKind::Ready { trial } => trial,
         ReplyKind::Shutdown => 0,
@@ -366,7 +371,7 @@ impl StateKind {
     /// a received state reaches the controller's cycle. A shutdown or a
     /// completion is always taken (the plant is leaving either way).
     #[inline]
-    pub fn admit(s: &JointState, shape: RunShape) -> Result<StateKind, Reject> {
+    pub fn admit<const N: usize>(s: &JointState<N>, shape: RunShape) -> Result<StateKind, Reject> {
         if s.flags & !KNOWN_FLAGS != 0 {
             return Err(Reject::UnknownFlags);
         }
@@ -416,7 +421,10 @@ impl ReplyKind {
     /// state: defined flags, and a READY for a trial of this run. A
     /// shutdown is always taken.
     #[inline]
-    pub fn admit(c: &TorqueCommand, shape: RunShape) -> Result<ReplyKind, Reject> {
+    pub fn admit<const N: usize>(
+        c: &TorqueCommand<N>,
+        shape: RunShape,
+    ) -> Result<ReplyKind, Reject> {
         if c.flags & !KNOWN_FLAGS != 0 {
             return Err(Reject::UnknownFlags);
         }
@@ -606,6 +614,58 @@ mod tests {
             }
             assert_eq!(refused(s), Reject::NonFiniteState);
         }
+    }
+
+    /// A trial tick of an arm of `N` joints, each a distinct finite value.
+    fn tick_state_of<const N: usize>(index: u32) -> JointState<N> {
+        let kind = StateKind::Tick {
+            trial: 1,
+            index,
+            start: index == 0,
+            end: index + 1 == SHAPE.ticks_per_trial,
+        };
+        let q = std::array::from_fn(|j| j as f64);
+        state(kind, 9, StateTimes::all(0), q, q.map(|x| -x), 0)
+    }
+
+    /// Admission reads every joint of every count: a NaN or an infinity in
+    /// any one joint's position or velocity refuses the state.
+    fn every_joint_is_checked<const N: usize>() {
+        assert_eq!(
+            StateKind::admit(&tick_state_of::<N>(1), SHAPE),
+            Ok(StateKind::of(&tick_state_of::<N>(1)))
+        );
+        for j in 0..N {
+            for v in [f64::NAN, f64::INFINITY] {
+                let mut s = tick_state_of::<N>(1);
+                s.q[j] = v;
+                assert_eq!(StateKind::admit(&s, SHAPE), Err(Reject::NonFiniteState));
+                let mut s = tick_state_of::<N>(1);
+                s.qd[j] = v;
+                assert_eq!(StateKind::admit(&s, SHAPE), Err(Reject::NonFiniteState));
+            }
+        }
+        let tau = std::array::from_fn::<f64, N, _>(|j| j as f64);
+        let c = reply(
+            ReplyKind::Torque { seq: 9, trial: 1 },
+            0,
+            tau,
+            ReplyTimes::all(0),
+        );
+        assert_eq!(
+            ReplyKind::admit(&c, SHAPE),
+            Ok(ReplyKind::Torque { seq: 9, trial: 1 })
+        );
+        assert_eq!(c.tau, tau);
+    }
+
+    #[test]
+    fn states_and_answers_of_one_to_seven_joints_are_admitted_by_every_joint() {
+        every_joint_is_checked::<1>();
+        every_joint_is_checked::<2>();
+        every_joint_is_checked::<3>();
+        every_joint_is_checked::<6>();
+        every_joint_is_checked::<7>();
     }
 
     #[test]

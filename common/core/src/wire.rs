@@ -3,7 +3,11 @@
 //! Arrays only (no nalgebra types), `#[repr(C)]`, explicit padding, a
 //! compile-time size check, and a layout version that is part of every
 //! service name and of the type names, so a peer built with another layout
-//! never connects silently.
+//! never connects silently. The joint samples take the joint count `N` as a
+//! const generic (3 by default, the PUMA-3): their size, `48 + 16 N` and
+//! `32 + 8 N` bytes, tells every count apart, and iceoryx2 compares sizes
+//! when a peer opens a service, so a peer built for another count is
+//! refused there.
 
 #[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::*;
@@ -35,15 +39,16 @@ pub const FLAG_BETWEEN_TRIALS: u32 = 1 << 7;
 /// restart after the plant lost its previous controller).
 pub const FLAG_READY: u32 = 1 << 6;
 
-/// The plant's state at one tick, published at the start of the tick.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// The plant's state at one tick of an `N`-joint arm, published at the
+/// start of the tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("puma_ilc::JointState::v2")
 )]
 #[repr(C)]
-pub struct JointState {
+pub struct JointState<const N: usize = 3> {
     /// Tick number since the plant started (never wraps in practice).
     pub seq: u64,
     /// Trial number k, from 1.
@@ -56,10 +61,10 @@ pub struct JointState {
     pub t_wake_ns: u64,
     /// Time just before publishing (CLOCK_MONOTONIC, ns).
     pub t_publish_ns: u64,
-    /// Joint positions (rad).
-    pub q: [f64; 3],
-    /// Joint velocities (rad/s).
-    pub qd: [f64; 3],
+    /// Joint positions (rad, or m for a prismatic joint).
+    pub q: [f64; N],
+    /// Joint velocities (rad/s, or m/s).
+    pub qd: [f64; N],
     /// `FLAG_*` bits.
     pub flags: u32,
     /// Deadline misses the plant has counted so far in this run (a health
@@ -67,27 +72,57 @@ pub struct JointState {
     pub misses: u32,
 }
 
-/// The controller's answer to one state.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// The controller's answer to one state of an `N`-joint arm.
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
     type_name("puma_ilc::TorqueCommand::v2")
 )]
 #[repr(C)]
-pub struct TorqueCommand {
+pub struct TorqueCommand<const N: usize = 3> {
     /// The `JointState::seq` this command answers.
     pub seq: u64,
     /// The trial of that state.
     pub trial: u32,
     /// `FLAG_*` bits (only `FLAG_SHUTDOWN` is meaningful here).
     pub flags: u32,
-    /// Joint torques (N m), held over the period.
-    pub tau: [f64; 3],
+    /// Joint torques (N m, or N for a prismatic joint), held over the period.
+    pub tau: [f64; N],
     /// Time the controller received the state (CLOCK_MONOTONIC, ns).
     pub t_receive_ns: u64,
     /// Time just before publishing this command (CLOCK_MONOTONIC, ns).
     pub t_send_ns: u64,
+}
+
+impl<const N: usize> Default for JointState<N> {
+    fn default() -> Self {
+        JointState {
+            seq: 0,
+            trial: 0,
+            index: 0,
+            t_sched_ns: 0,
+            t_wake_ns: 0,
+            t_publish_ns: 0,
+            q: [0.0; N],
+            qd: [0.0; N],
+            flags: 0,
+            misses: 0,
+        }
+    }
+}
+
+impl<const N: usize> Default for TorqueCommand<N> {
+    fn default() -> Self {
+        TorqueCommand {
+            seq: 0,
+            trial: 0,
+            flags: 0,
+            tau: [0.0; N],
+            t_receive_ns: 0,
+            t_send_ns: 0,
+        }
+    }
 }
 
 /// Completed trials whose max |e| a [`TelemetrySnapshot`] carries.
@@ -157,9 +192,30 @@ impl Default for TelemetrySnapshot {
     }
 }
 
+/// The size of a [`JointState<N>`] in bytes: no padding, and one size per
+/// joint count.
+pub const fn joint_state_size(joints: usize) -> usize {
+    48 + 16 * joints
+}
+
+/// The size of a [`TorqueCommand<N>`] in bytes: no padding, and one size per
+/// joint count.
+pub const fn torque_command_size(joints: usize) -> usize {
+    32 + 8 * joints
+}
+
+/// Checks, at compile time, that the samples of `N` joints have the sizes
+/// above and the alignment of a `u64`.
+macro_rules! assert_joint_layout {
+    ($($n:literal)*) => {$(
+        const _: () = assert!(core::mem::size_of::<JointState<$n>>() == joint_state_size($n));
+        const _: () = assert!(core::mem::align_of::<JointState<$n>>() == 8);
+        const _: () = assert!(core::mem::size_of::<TorqueCommand<$n>>() == torque_command_size($n));
+        const _: () = assert!(core::mem::align_of::<TorqueCommand<$n>>() == 8);
+    )*};
+}
+assert_joint_layout!(1 2 3 4 5 6 7 8 9 10 11 12);
 const _: () = assert!(core::mem::size_of::<JointState>() == 96);
-const _: () = assert!(core::mem::align_of::<JointState>() == 8);
 const _: () = assert!(core::mem::size_of::<TorqueCommand>() == 56);
-const _: () = assert!(core::mem::align_of::<TorqueCommand>() == 8);
 const _: () = assert!(core::mem::size_of::<TelemetrySnapshot>() == 672);
 const _: () = assert!(core::mem::align_of::<TelemetrySnapshot>() == 8);

@@ -1,11 +1,14 @@
 //! The wire types as bytes, for a transport that is not shared memory (the
 //! cross-host bridge): every field little-endian, in declaration order, no
 //! padding, so two hosts of any byte order read the same sample. The
-//! encodings are exactly as long as the `#[repr(C)]` types (96, 56 and 672
-//! bytes: the types have no padding), and a buffer of another length is
-//! refused, never guessed at.
+//! encodings are exactly as long as the `#[repr(C)]` types (for 3 joints
+//! 96, 56 and 672 bytes: the types have no padding), and a buffer of
+//! another length is refused, never guessed at.
 
-use crate::wire::{JointState, TelemetrySnapshot, TorqueCommand, TELEMETRY_TRIALS};
+use crate::wire::{
+    joint_state_size, torque_command_size, JointState, TelemetrySnapshot, TorqueCommand,
+    TELEMETRY_TRIALS,
+};
 
 /// A byte buffer that is not a sample of the expected type.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -100,8 +103,8 @@ fn put(out: &mut [u8], len: usize) -> Put<'_> {
     Put { out, at: 0 }
 }
 
-impl WireBytes for JointState {
-    const LEN: usize = 96;
+impl<const N: usize> WireBytes for JointState<N> {
+    const LEN: usize = joint_state_size(N);
     const WHAT: &'static str = "JointState";
 
     fn encode_into(&self, out: &mut [u8]) {
@@ -135,8 +138,8 @@ impl WireBytes for JointState {
     }
 }
 
-impl WireBytes for TorqueCommand {
-    const LEN: usize = 56;
+impl<const N: usize> WireBytes for TorqueCommand<N> {
+    const LEN: usize = torque_command_size(N);
     const WHAT: &'static str = "TorqueCommand";
 
     fn encode_into(&self, out: &mut [u8]) {
@@ -208,6 +211,9 @@ impl WireBytes for TelemetrySnapshot {
 // The encodings are the types' sizes: no padding is left out or invented.
 const _: () = assert!(<JointState as WireBytes>::LEN == core::mem::size_of::<JointState>());
 const _: () = assert!(<TorqueCommand as WireBytes>::LEN == core::mem::size_of::<TorqueCommand>());
+const _: () = assert!(<JointState<7> as WireBytes>::LEN == core::mem::size_of::<JointState<7>>());
+const _: () =
+    assert!(<TorqueCommand<7> as WireBytes>::LEN == core::mem::size_of::<TorqueCommand<7>>());
 const _: () =
     assert!(<TelemetrySnapshot as WireBytes>::LEN == core::mem::size_of::<TelemetrySnapshot>());
 
@@ -262,12 +268,52 @@ mod tests {
 
     #[test]
     fn a_buffer_of_another_length_is_refused_with_both_lengths() {
-        let e = TorqueCommand::decode(&[0u8; 55]).unwrap_err();
+        let e = TorqueCommand::<3>::decode(&[0u8; 55]).unwrap_err();
         assert_eq!(
             e.to_string(),
             "a TorqueCommand is 56 bytes on the wire, this one has 55"
         );
-        assert!(JointState::decode(&[0u8; 97]).is_err());
+        assert!(JointState::<3>::decode(&[0u8; 97]).is_err());
         assert!(TelemetrySnapshot::decode(&[]).is_err());
+        // A sample of another joint count is another length, so refused.
+        let six = [0u8; joint_state_size(6)];
+        assert_eq!(
+            JointState::<3>::decode(&six).unwrap_err().to_string(),
+            "a JointState is 96 bytes on the wire, this one has 144"
+        );
+        assert!(JointState::<6>::decode(&six).is_ok());
+        assert!(TorqueCommand::<7>::decode(&[0u8; 88]).is_ok());
+    }
+
+    #[test]
+    fn a_seven_joint_sample_keeps_every_joint_in_order() {
+        let s = JointState::<7> {
+            seq: 1,
+            q: std::array::from_fn(|i| i as f64 + 0.5),
+            qd: std::array::from_fn(|i| -(i as f64)),
+            flags: 0x21,
+            ..Default::default()
+        };
+        let b = round_trip(&s);
+        assert_eq!(
+            b[40..48],
+            0.5f64.to_le_bytes(),
+            "q[0] after the three times"
+        );
+        assert_eq!(b[88..96], 6.5f64.to_le_bytes(), "q[6]");
+        assert_eq!(
+            b[144..152],
+            (-6.0f64).to_le_bytes(),
+            "qd[6] last of the joints"
+        );
+        assert_eq!(b[152..156], 0x21u32.to_le_bytes(), "then the flags");
+        let t = TorqueCommand::<7> {
+            tau: std::array::from_fn(|i| 10.0 * i as f64),
+            t_send_ns: 9,
+            ..Default::default()
+        };
+        let b = round_trip(&t);
+        assert_eq!(b[64..72], 60.0f64.to_le_bytes(), "tau[6]");
+        assert_eq!(b[80..88], 9u64.to_le_bytes(), "t_send last");
     }
 }

@@ -94,7 +94,7 @@ impl SkipLedger {
     /// dropped; a newer state replaces `latest`, which is skipped if it was
     /// a trial tick.
     #[inline]
-    fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
+    fn offer<const N: usize>(&mut self, latest: &mut Option<JointState<N>>, s: JointState<N>) {
         if s.seq < self.next_seq {
             return;
         }
@@ -110,7 +110,7 @@ impl SkipLedger {
     /// After a hold the expected tick is unknown; a trial tick then says
     /// that its attempt's earlier ticks, up to the gap in seq, were lost.
     #[inline]
-    fn saw(&mut self, s: &JointState) {
+    fn saw<const N: usize>(&mut self, s: &JointState<N>) {
         let here = StateKind::of(s).tick();
         let gap = s.seq.saturating_sub(self.next_seq);
         match (self.next_tick, here) {
@@ -263,7 +263,7 @@ impl ControllerCycle {
     /// `latest`. A state the run's shape forbids is counted by cause and
     /// dropped: it never reaches the law, the memory or the skip ledger.
     #[inline]
-    pub fn offer(&mut self, latest: &mut Option<JointState>, s: JointState) {
+    pub fn offer<const N: usize>(&mut self, latest: &mut Option<JointState<N>>, s: JointState<N>) {
         match StateKind::admit(&s, self.shape) {
             Ok(_) => self.skips.offer(latest, s),
             Err(why) => self.rejects.count(why),
@@ -290,7 +290,7 @@ impl ControllerCycle {
     /// First half of a state: the trial it shows to be over, which the
     /// reporter must close before anything else happens.
     #[inline]
-    pub fn trial_over(&mut self, state: &JointState) -> Option<Close> {
+    pub fn trial_over<const N: usize>(&mut self, state: &JointState<N>) -> Option<Close> {
         self.close_if_over(state, StateKind::of(state))
     }
 
@@ -298,7 +298,11 @@ impl ControllerCycle {
     /// for a state that is not the run's last; it says whether the memory
     /// awaited from the reporter (if any) has arrived.
     #[inline]
-    pub fn step(&mut self, state: &JointState, memory_ready: impl FnOnce() -> bool) -> Step {
+    pub fn step<const N: usize>(
+        &mut self,
+        state: &JointState<N>,
+        memory_ready: impl FnOnce() -> bool,
+    ) -> Step {
         match StateKind::of(state) {
             StateKind::RunComplete => Step::Exit(ControllerExit::RunComplete),
             StateKind::Shutdown => Step::Exit(ControllerExit::PlantStopped),
@@ -310,7 +314,7 @@ impl ControllerCycle {
 
     /// The torque of a [`Step::Compute`] went out.
     #[inline]
-    pub fn answered(&mut self, state: &JointState) {
+    pub fn answered<const N: usize>(&mut self, state: &JointState<N>) {
         self.counts.answered += 1;
         let last = |index: u32| index + 1 == self.ticks_per_trial;
         if let StateKind::Tick { trial, index, .. } = StateKind::of(state) {
@@ -337,7 +341,11 @@ impl ControllerCycle {
 
     /// Closes the trial this state shows to be over, if any.
     #[inline]
-    fn close_if_over(&mut self, state: &JointState, kind: StateKind) -> Option<Close> {
+    fn close_if_over<const N: usize>(
+        &mut self,
+        state: &JointState<N>,
+        kind: StateKind,
+    ) -> Option<Close> {
         let complete = kind == StateKind::RunComplete;
         let shutdown = kind == StateKind::Shutdown;
         if self.robust {
@@ -378,7 +386,7 @@ impl ControllerCycle {
 
     /// A trial tick: join it, go straight on into it, or refuse it.
     #[inline]
-    fn tick(&mut self, state: &JointState, trial: u32, index: u32) -> Step {
+    fn tick<const N: usize>(&mut self, state: &JointState<N>, trial: u32, index: u32) -> Step {
         let starts_ours = index == 0 && trial == self.next_trial;
         // A controller that asked for this attempt (its READY came before
         // the attempt's first tick) may go straight on into it as well.
@@ -425,7 +433,7 @@ impl ControllerCycle {
     /// A hold, or a trial this controller may not join: abandon the trial
     /// it was running, or ask for its next trial.
     #[inline]
-    fn not_ours(&mut self, state: &JointState) -> Step {
+    fn not_ours<const N: usize>(&mut self, state: &JointState<N>) -> Step {
         if let Some(k) = self.joined.take().or(self.pending_close.take()) {
             // The plant gave up on the trial we were running: forget what
             // this trial taught; it will run again from its start.
@@ -507,6 +515,59 @@ mod tests {
             );
         }
         seq + u64::from(TICKS - from)
+    }
+
+    /// `s` as a state of a 7-joint arm: the same header, other joints.
+    fn seven_joints(s: JointState) -> JointState<7> {
+        JointState::<7> {
+            seq: s.seq,
+            trial: s.trial,
+            index: s.index,
+            flags: s.flags,
+            misses: s.misses,
+            q: [0.5; 7],
+            ..Default::default()
+        }
+    }
+
+    /// `feed` for any joint count, as the shell does it: only a state the
+    /// cycle kept reaches its decisions.
+    fn feed_any<const N: usize>(
+        c: &mut ControllerCycle,
+        s: JointState<N>,
+    ) -> Option<(Option<Close>, Step)> {
+        let mut latest = None;
+        c.offer(&mut latest, s);
+        let s = latest?;
+        let close = c.trial_over(&s);
+        let step = c.step(&s, || true);
+        if let Step::Compute { .. } = step {
+            c.answered(&s);
+        }
+        Some((close, step))
+    }
+
+    #[test]
+    fn the_cycle_decides_the_same_whatever_the_joint_count() {
+        // A hold, a trial with a lost state, a late duplicate, the next
+        // trial, the run's end: every decision reads the header alone.
+        let mut states = vec![hold(0, None, 0), hold(1, None, 0)];
+        states.extend([tick(2, 1, 0), tick(3, 1, 1), tick(5, 1, 3), tick(4, 1, 2)]);
+        states.extend((0..TICKS).map(|i| tick(6 + u64::from(i), 2, i)));
+        states.push(last(StateKind::RunComplete, 10));
+        let mut three = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut seven = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        for s in states {
+            assert_eq!(
+                feed_any(&mut three, s),
+                feed_any(&mut seven, seven_joints(s)),
+                "{s:?}"
+            );
+        }
+        assert_eq!(three.counts(), seven.counts());
+        assert_eq!(three.skips().ticks, seven.skips().ticks);
+        assert_eq!(three.skips().ticks, [TickId { trial: 1, index: 2 }]);
+        assert_eq!(three.rejects(), seven.rejects());
     }
 
     #[test]
