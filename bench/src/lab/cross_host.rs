@@ -274,7 +274,7 @@ fn start_bridge(
 
 /// How long a child may take to stop after SIGTERM. A bridge's last act is
 /// the fsync of its report, which waits behind whatever else the machine is
-/// writing back: on a machine writing a build's gigabytes it has taken over
+/// writing back: on a machine writing a build's gigabytes it can take over
 /// 10 s (docs/notes/2026-12-23-ci-schedule.md).
 const STOP_LIMIT: Duration = Duration::from_secs(30);
 
