@@ -172,7 +172,8 @@ fn run_loop(
                 t_wake,
                 deadline: t_sched + deadline_ns,
             };
-            skip_tick(&mut cycle, &mut arm, &mut telemetry, at, period_s, &start)?;
+            let in_trial = skip_tick(&mut cycle, &mut arm, &mut telemetry, at, period_s, &start)?;
+            overruns.skipped_in_holds += u64::from(!in_trial);
         } else {
             overruns.ran(t_wake);
             // 2. What to publish; a new attempt starts from the trajectory's start.
@@ -296,6 +297,9 @@ pub(crate) struct Overruns {
     limit_ns: u64,
     /// Ticks dropped.
     pub(crate) skipped: u64,
+    /// Of those, the ticks of holds between trials: no miss is booked for
+    /// them, as none is for any hold tick.
+    pub(crate) skipped_in_holds: u64,
     /// Closest two ticks that ran (wake to wake, ns; None before two ran).
     pub(crate) min_gap_ns: Option<u64>,
     last_wake: Option<u64>,
@@ -307,6 +311,7 @@ impl Overruns {
             policy,
             limit_ns: wake_late_ns + period_ns / 2,
             skipped: 0,
+            skipped_in_holds: 0,
             min_gap_ns: None,
             last_wake: None,
         }
@@ -344,6 +349,7 @@ struct SkippedTick {
 /// One dropped tick: no state goes out and nothing is waited for; the
 /// cycle books it as the plant's own miss (woke late) and its fallback
 /// torque is integrated, exactly as the offline replay integrates a miss.
+/// Returns whether the tick was a trial's (false: a hold's).
 fn skip_tick(
     cycle: &mut PlantCycle,
     arm: &mut Arm,
@@ -351,7 +357,7 @@ fn skip_tick(
     at: SkippedTick,
     period_s: f64,
     start: &DesiredSample,
-) -> Result<(), ProcessError> {
+) -> Result<bool, ProcessError> {
     let kind = cycle.begin_tick(at.seq);
     if let StateKind::Tick { start: true, .. } = kind {
         arm.reset(start.q, start.qd);
@@ -377,7 +383,7 @@ fn skip_tick(
         abs_e: 0.0,
         causes: cycle.misses().causes,
     });
-    Ok(())
+    Ok(tick.is_some())
 }
 
 /// Exits the process with the outcome of [`run`], printing errors.

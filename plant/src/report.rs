@@ -57,10 +57,14 @@ pub struct PlantReport {
     /// without the key ran its late ticks back to back).
     #[serde(default = "ran_back_to_back")]
     pub overrun: Overrun,
-    /// Ticks dropped by `plant.overrun = "skip"`: each is also a miss
-    /// (plant woke late) with its fallback, and in `missed_ticks`.
+    /// Ticks dropped by `plant.overrun = "skip"`. Each dropped trial tick
+    /// is also a miss (plant woke late) with its fallback, and in
+    /// `missed_ticks`; a dropped hold tick brakes, as every hold tick does.
     #[serde(default)]
     pub overrun_skipped_ticks: u64,
+    /// Of `overrun_skipped_ticks`, those of holds between trials.
+    #[serde(default)]
+    pub overrun_skipped_hold_ticks: u64,
     /// The closest two ticks that ran, wake to wake (ns): at least half a
     /// period under `skip` (None before two ticks ran).
     #[serde(default)]
@@ -209,6 +213,7 @@ impl PlantReport {
             receive_errors,
             overrun: overruns.policy,
             overrun_skipped_ticks: overruns.skipped,
+            overrun_skipped_hold_ticks: overruns.skipped_in_holds,
             min_tick_gap_ns: overruns.min_gap_ns,
             first_miss: m.first_miss,
             missed_ticks: m.missed_ticks,

@@ -467,8 +467,10 @@ fn a_stall_is_skipped_with_its_phase_kept_and_catch_up_runs_it_back_to_back() {
         assert_eq!(p["overrun"], policy);
         let gap = u(&p["min_tick_gap_ns"]);
         let skipped = u(&p["overrun_skipped_ticks"]);
+        // A VM stall of a hold drops hold ticks too; those are no misses.
+        let skipped_in_trials = skipped - u(&p["overrun_skipped_hold_ticks"]);
         let woke_late = u(&p["misses_by_cause"]["plant_woke_late"]);
-        eprintln!("{policy}: {skipped} ticks skipped, closest ticks {gap} ns apart, {woke_late} plant-woke-late misses");
+        eprintln!("{policy}: {skipped} ticks skipped ({skipped_in_trials} in trials), closest ticks {gap} ns apart, {woke_late} plant-woke-late misses");
         if policy == "skip" {
             assert!(
                 skipped >= 24,
@@ -476,8 +478,8 @@ fn a_stall_is_skipped_with_its_phase_kept_and_catch_up_runs_it_back_to_back() {
             );
             assert!(gap >= half_period, "two ticks {gap} ns apart under skip");
             assert!(
-                woke_late >= skipped,
-                "each dropped tick is a miss: {woke_late} < {skipped}"
+                woke_late >= skipped_in_trials,
+                "each dropped trial tick is a miss: {woke_late} < {skipped_in_trials}"
             );
         } else {
             assert_eq!(skipped, 0);
