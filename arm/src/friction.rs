@@ -20,10 +20,10 @@ impl Friction<3> {
     /// From the model configuration.
     pub fn new(cfg: &ModelConfig) -> Self {
         Friction::per_joint(
-            cfg.coulomb,
-            cfg.viscous,
+            cfg.coulomb.array(),
+            cfg.viscous.array(),
             cfg.stiction_velocity,
-            cfg.stiction_limit,
+            cfg.stiction_limit.array(),
         )
     }
 }

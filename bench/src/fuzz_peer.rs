@@ -382,7 +382,7 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
     let services = LoopServices::open(&node, cfg, Duration::from_secs(10), true)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let shape = cfg.run_shape();
-    let limit = cfg.plant.torque_limit;
+    let limit = cfg.plant.torque_limit.array();
     let mut next_trial = 1u32;
     let mut last_seen = Instant::now();
     while Instant::now() < until && !common::signals::stop_requested() {

@@ -417,7 +417,7 @@ mod tests {
         );
         check(br#"{"hello": 1}"#, &c, "not a puma-ilc-checkpoint file");
         let mut other = c.clone();
-        other.controller.kv = [30.0; 3];
+        other.controller.kv = [30.0; 3].into();
         check(
             &good,
             &other,

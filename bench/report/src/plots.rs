@@ -367,7 +367,7 @@ pub fn write_experiment_figures(
     last: &controller::TrialTrace,
 ) -> Result<Vec<std::path::PathBuf>, PlotError> {
     let mut written = Vec::new();
-    let traj = common::Trajectory::new(&cfg.trajectory);
+    let traj = common::Trajectory::<3>::new(&cfg.trajectory);
     let period = cfg.period_s();
 
     // 1. Learning curve.

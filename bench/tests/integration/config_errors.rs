@@ -56,6 +56,41 @@ fn negative_gain() {
     );
 }
 
+/// Every per-joint key, given one value too few, one too many or none:
+/// the error names the key, the values and the joint count.
+#[test]
+fn a_per_joint_vector_of_another_length_is_refused_by_name() {
+    let _serial = crate::support::shared();
+    let keys = [
+        "trajectory.amplitude",
+        "trajectory.offset",
+        "model.coulomb",
+        "model.viscous",
+        "model.stiction-limit",
+        "controller.eta",
+        "controller.kv",
+        "controller.kp",
+        "plant.brake-gain",
+        "plant.torque-limit",
+    ];
+    for key in keys {
+        for (values, given) in [
+            ("[1, 2]", "not 2"),
+            ("[1, 2, 3, 4]", "not 4"),
+            ("[]", "not 0"),
+        ] {
+            expect_error(
+                &format!("{key}={values}"),
+                &[
+                    &format!("`{key}` = {values}"),
+                    "one value per joint: 3",
+                    given,
+                ],
+            );
+        }
+    }
+}
+
 #[test]
 fn zero_period() {
     let _serial = crate::support::shared();

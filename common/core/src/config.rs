@@ -1038,8 +1038,21 @@ fn in_range(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, r: KeyR
     ok
 }
 
-/// [`in_range`] for each joint's value, as `key[i]`.
+/// One value per joint of the robot, each [`in_range`] as `key[i]`. The
+/// robot is the paper's PUMA-3, of [`JOINTS`] joints.
 fn in_range_vec(bad: &mut impl FnMut(&str, String, &str), key: &str, v: &JointVec, r: KeyRange) {
+    if v.len() != JOINTS {
+        let values: Vec<String> = v.iter().map(|x| fmt_f(*x)).collect();
+        bad(
+            key,
+            format!("[{}]", values.join(", ")),
+            &format!(
+                "needs one value per joint: {JOINTS} for the robot (the PUMA-3), not {}",
+                v.len()
+            ),
+        );
+        return;
+    }
     for (i, x) in v.iter().enumerate() {
         in_range(bad, &format!("{key}[{i}]"), *x, r);
     }

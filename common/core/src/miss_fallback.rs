@@ -5,23 +5,47 @@
 //! same torque at the same tick.
 
 use crate::config::{Fallback, PlantConfig};
-use nalgebra::Vector3;
+use nalgebra::SVector;
 
 /// Capacity of the preallocated lists of faulted ticks (plant misses, controller skips).
 pub const MAX_RECORDED_TICKS: usize = 65_536;
 
+/// What a miss of an arm of `N` joints gets: `plant.fallback` for the first
+/// `plant.fallback-max-misses` in a row, then the brake of gains
+/// `plant.brake-gain`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FallbackRules<const N: usize = 3> {
+    /// The torque of the first misses in a row.
+    pub fallback: Fallback,
+    /// Misses in a row that get `fallback`; the next ones brake.
+    pub max_misses: u32,
+    /// The brake's gain per joint (N m s/rad): τ = −gain · q̇.
+    pub brake_gain: [f64; N],
+}
+
+impl<const N: usize> FallbackRules<N> {
+    /// The rules of a validated `plant` section.
+    pub fn of(cfg: &PlantConfig) -> Self {
+        FallbackRules {
+            fallback: cfg.fallback,
+            max_misses: cfg.fallback_max_misses,
+            brake_gain: cfg.brake_gain.array(),
+        }
+    }
+}
+
 /// The torque of one fallback kind (see [`MissFallback`] for which kind a miss gets).
 #[inline]
-pub fn fallback_torque(
+pub fn fallback_torque<const N: usize>(
     kind: Fallback,
-    last: &Vector3<f64>,
-    qd: &Vector3<f64>,
-    brake: &[f64; 3],
-) -> Vector3<f64> {
+    last: &SVector<f64, N>,
+    qd: &SVector<f64, N>,
+    brake: &[f64; N],
+) -> SVector<f64, N> {
     match kind {
         Fallback::HoldLast => *last,
-        Fallback::Zero => Vector3::zeros(),
-        Fallback::Brake => Vector3::new(-brake[0] * qd[0], -brake[1] * qd[1], -brake[2] * qd[2]),
+        Fallback::Zero => SVector::zeros(),
+        Fallback::Brake => SVector::from_fn(|i, _| -brake[i] * qd[i]),
     }
 }
 
@@ -43,31 +67,32 @@ impl MissFallback {
 
     /// The torque for one more missed tick.
     #[inline]
-    pub fn torque(
+    pub fn torque<const N: usize>(
         &mut self,
-        cfg: &PlantConfig,
-        last: &Vector3<f64>,
-        qd: &Vector3<f64>,
-    ) -> Vector3<f64> {
+        rules: &FallbackRules<N>,
+        last: &SVector<f64, N>,
+        qd: &SVector<f64, N>,
+    ) -> SVector<f64, N> {
         self.in_a_row = self.in_a_row.saturating_add(1);
-        let kind = if self.in_a_row > cfg.fallback_max_misses {
+        let kind = if self.in_a_row > rules.max_misses {
             Fallback::Brake
         } else {
-            cfg.fallback
+            rules.fallback
         };
-        fallback_torque(kind, last, qd, &cfg.brake_gain)
+        fallback_torque(kind, last, qd, &rules.brake_gain)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector3;
 
     #[test]
     fn fallback_holds_for_the_configured_misses_then_brakes_until_an_answer() {
-        let mut cfg = crate::Config::load(None, &[]).unwrap().plant;
+        let mut cfg = FallbackRules::of(&crate::Config::load(None, &[]).unwrap().plant);
         cfg.fallback = Fallback::HoldLast;
-        cfg.fallback_max_misses = 3;
+        cfg.max_misses = 3;
         cfg.brake_gain = [10.0, 20.0, 30.0];
         let last = Vector3::new(100.0, -50.0, 25.0);
         let qd = Vector3::new(1.0, 2.0, -1.0);
@@ -81,8 +106,25 @@ mod tests {
         }
         f.clear();
         assert_eq!(f.torque(&cfg, &last, &qd), last);
-        cfg.fallback_max_misses = 0;
+        cfg.max_misses = 0;
         let mut f = MissFallback::default();
         assert_eq!(f.torque(&cfg, &last, &qd), brake);
+    }
+
+    #[test]
+    fn a_seven_joint_brake_opposes_each_joint_by_its_gain() {
+        let rules = FallbackRules::<7> {
+            fallback: Fallback::Zero,
+            max_misses: 1,
+            brake_gain: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0],
+        };
+        let qd = SVector::<f64, 7>::from_fn(|i, _| if i % 2 == 0 { 1.0 } else { -0.5 });
+        let last = SVector::<f64, 7>::repeat(9.0);
+        let mut f = MissFallback::default();
+        assert_eq!(f.torque(&rules, &last, &qd), SVector::<f64, 7>::zeros());
+        let brake = f.torque(&rules, &last, &qd);
+        for i in 0..7 {
+            assert_eq!(brake[i], -rules.brake_gain[i] * qd[i], "joint {i}");
+        }
     }
 }

@@ -21,14 +21,13 @@ pub struct Trajectory<const N: usize = 3> {
     omega: f64,
 }
 
-impl Trajectory<3> {
-    /// Builds the trajectory from its configuration.
-    pub fn new(cfg: &TrajectoryConfig) -> Self {
-        Trajectory::sinusoid(cfg.amplitude, cfg.offset, cfg.frequency_hz)
-    }
-}
-
 impl<const N: usize> Trajectory<N> {
+    /// Builds the trajectory from its (validated) configuration.
+    pub fn new(cfg: &TrajectoryConfig) -> Self {
+        let (amplitude, offset) = (cfg.amplitude.array(), cfg.offset.array());
+        Trajectory::sinusoid(amplitude, offset, cfg.frequency_hz)
+    }
+
     /// a_i sin(2π f t) + o_i on every joint i.
     pub fn sinusoid(amplitude: [f64; N], offset: [f64; N], frequency_hz: f64) -> Self {
         Trajectory {
@@ -71,7 +70,7 @@ mod tests {
 
     #[test]
     fn start_matches_the_resetting_condition() {
-        let t = Trajectory::new(&TrajectoryConfig::default());
+        let t = Trajectory::<3>::new(&TrajectoryConfig::default());
         let d = t.at(0.0);
         assert_eq!(d.q, [PI, 1.0, PI]);
         let expect = [4.0 * PI, 0.4 * PI, PI * PI / 2.0];
@@ -88,7 +87,7 @@ mod tests {
 
     #[test]
     fn derivatives_match_finite_differences() {
-        let t = Trajectory::new(&TrajectoryConfig::default());
+        let t = Trajectory::<3>::new(&TrajectoryConfig::default());
         let h = 1e-6;
         for &x in &[0.1, 0.77, 2.3] {
             let (a, b, m) = (t.at(x - h), t.at(x + h), t.at(x));

@@ -179,14 +179,14 @@ fn plant_rules(robust: bool, wait: bool, fallback: Fallback) -> CycleRules {
     } else {
         OnControllerLoss::Stop
     };
-    let mut rules = CycleRules::of(&cfg, 6);
+    let mut rules = CycleRules::<3>::of(&cfg, 6);
     rules.ticks_per_trial = TICKS;
     rules.trials = TRIALS;
-    rules.plant.fallback = fallback;
-    rules.plant.fallback_max_misses = 2;
-    rules.plant.brake_gain = [10.0, 20.0, 30.0];
-    rules.plant.torque_limit = [100.0; 3];
-    rules.plant.peer_lost_misses = 4;
+    rules.fallback.fallback = fallback;
+    rules.fallback.max_misses = 2;
+    rules.fallback.brake_gain = [10.0, 20.0, 30.0];
+    rules.torque_limit = [100.0; 3];
+    rules.peer_lost_misses = 4;
     rules
 }
 
@@ -292,7 +292,7 @@ fn plant_step(
             model.held_in_a_row += 1;
         }
         Some(_) if t.answered_at.is_some() => {
-            let limit = rules.plant.torque_limit;
+            let limit = rules.torque_limit;
             prop_assert!(
                 t.tau.iter().zip(limit).all(|(x, l)| x.abs() <= l),
                 "over-limit torque {:?}",
@@ -311,10 +311,10 @@ fn plant_step(
             );
             // Invariant: the fallback for the configured misses in a row, then the brake.
             model.in_a_row += 1;
-            let expected = if model.in_a_row > rules.plant.fallback_max_misses {
+            let expected = if model.in_a_row > rules.fallback.max_misses {
                 brake
             } else {
-                match rules.plant.fallback {
+                match rules.fallback.fallback {
                     Fallback::HoldLast => model.last_tau,
                     Fallback::Zero => Vector3::zeros(),
                     Fallback::Brake => brake,
@@ -330,7 +330,7 @@ fn plant_step(
     let adv = cycle.advance();
     // Invariant: a controller that stopped answering is given up within
     // the configured ticks (or replaced by a READY at the next tick).
-    if index_now.is_some() && model.unanswered_in_a_row >= rules.plant.peer_lost_misses {
+    if index_now.is_some() && model.unanswered_in_a_row >= rules.peer_lost_misses {
         prop_assert!(
             matches!(adv, Advance::Abandoned | Advance::Exit(_)) || cycle.upcoming().is_none(),
             "{} unanswered ticks in a row and the plant goes on: {adv:?}",

@@ -155,7 +155,7 @@ pub fn model_bounds(cfg: &Config, n: usize) -> Result<ModelBounds, NumericError>
         }
     }
     let fr = Friction::new(&cfg.model);
-    let traj = Trajectory::new(&cfg.trajectory);
+    let traj = Trajectory::<3>::new(&cfg.trajectory);
     for n in 0..cfg.ticks_per_trial() {
         let d = traj.at_tick(n, cfg.period_s());
         let v = Vector3::new(
@@ -224,7 +224,7 @@ pub fn conditions_report(cfg: &Config) -> Result<ConditionsReport, NumericError>
         kp_equals_alpha_kv: c
             .kp
             .iter()
-            .zip(&c.kv)
+            .zip(c.kv.iter())
             .all(|(p, v)| (p - alpha * v).abs() <= 1e-12 * p.abs()),
         frequency: frequency_condition(cfg)?,
     })
@@ -253,7 +253,7 @@ mod tests {
     #[test]
     fn condition2_fails_when_kv_is_too_small() {
         let mut cfg = Config::default();
-        cfg.controller.kv = [26.0; 3];
+        cfg.controller.kv = [26.0; 3].into();
         assert!(!conditions_report(&cfg).unwrap().condition2_holds);
     }
 }

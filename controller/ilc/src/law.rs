@@ -19,13 +19,13 @@ pub struct Gains<const N: usize = 3> {
     pub alpha: f64,
 }
 
-impl Gains<3> {
-    /// From the controller configuration.
+impl<const N: usize> Gains<N> {
+    /// From the (validated) controller configuration.
     pub fn new(cfg: &ControllerConfig) -> Self {
         Gains {
-            eta: cfg.eta.into(),
-            kv: cfg.kv.into(),
-            kp: cfg.kp.into(),
+            eta: cfg.eta.array().into(),
+            kv: cfg.kv.array().into(),
+            kp: cfg.kp.array().into(),
             alpha: cfg.alpha,
         }
     }
@@ -150,7 +150,7 @@ impl DoIlc {
             gains: Gains::new(&cfg.controller),
             trajectory: Trajectory::new(&cfg.trajectory),
             period_s: cfg.period_s(),
-            torque_limit: cfg.plant.torque_limit,
+            torque_limit: cfg.plant.torque_limit.array(),
         };
         DoIlc::with_model(ClosedFormPuma3, task, memory)
     }
@@ -332,7 +332,7 @@ mod tests {
         let cfg = Config::default();
         let mut c = DoIlc::new(&cfg);
         // Near the path, so that nothing saturates.
-        let d = Trajectory::new(&cfg.trajectory).at_tick(7, cfg.period_s());
+        let d = Trajectory::<3>::new(&cfg.trajectory).at_tick(7, cfg.period_s());
         let q = [d.q[0] + 0.01, d.q[1] - 0.02, d.q[2] + 0.03];
         let qd = [d.qd[0] + 0.3, d.qd[1] - 0.2, d.qd[2] + 0.1];
         let before = c.compute(7, &q, &qd);
@@ -355,7 +355,7 @@ mod tests {
     fn torque_saturates_at_the_limit_and_nan_stays_nan() {
         let cfg = Config::load(None, &["plant.torque-limit=[100, 200, 300]".into()]).unwrap();
         let mut c = DoIlc::new(&cfg);
-        let d = Trajectory::new(&cfg.trajectory).at_tick(0, cfg.period_s());
+        let d = Trajectory::<3>::new(&cfg.trajectory).at_tick(0, cfg.period_s());
         // Far off the path, each joint on the other side: the demand is
         // thousands of N m, in both directions.
         for sign in [1.0, -1.0] {

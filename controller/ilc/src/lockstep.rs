@@ -200,7 +200,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
         // applied as recorded, and a real-time run's abandoned attempts are
         // not in its fault lists.
         let mut rules = CycleRules::of(cfg, u64::MAX);
-        rules.plant.peer_lost_misses = u32::MAX;
+        rules.peer_lost_misses = u32::MAX;
         let law = DoIlc::with_memory(cfg, resume.memory.clone());
         Lockstep {
             faults,

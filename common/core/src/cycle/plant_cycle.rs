@@ -16,12 +16,12 @@
 //! Times are plain CLOCK_MONOTONIC nanoseconds handed in by the shell, so
 //! every rule here is tested in microseconds without a process.
 
-use crate::config::{Fallback, LearningMode, OnControllerLoss, PlantConfig};
-use crate::miss_fallback::{fallback_torque, MissFallback, MAX_RECORDED_TICKS};
+use crate::config::{Fallback, LearningMode, OnControllerLoss};
+use crate::miss_fallback::{fallback_torque, FallbackRules, MissFallback, MAX_RECORDED_TICKS};
 use crate::protocol::{Reject, RejectCounts, ReplyKind, RunShape, StateKind};
 use crate::wire::TorqueCommand;
 use crate::{Config, TickId};
-use nalgebra::Vector3;
+use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
 /// Deadline misses, by cause (docs/design.md, "The cycle").
@@ -85,7 +85,7 @@ pub enum PlantExit {
 
 /// True when the torque may be integrated: finite and within the limit.
 #[inline]
-pub fn torque_acceptable(tau: &[f64; 3], limit: &[f64; 3]) -> bool {
+pub fn torque_acceptable<const N: usize>(tau: &[f64; N], limit: &[f64; N]) -> bool {
     tau.iter()
         .zip(limit)
         .all(|(t, l)| t.is_finite() && t.abs() <= *l)
@@ -165,7 +165,7 @@ impl MissLedger {
     /// A late answer arrived: attribute the pending miss it belongs to, by
     /// the largest share of its round trip.
     #[inline]
-    fn late_answer(&mut self, cmd: &TorqueCommand, arrival: u64) {
+    fn late_answer<const N: usize>(&mut self, cmd: &TorqueCommand<N>, arrival: u64) {
         self.stale += 1;
         let Some(p) = self.pending.filter(|p| p.seq == cmd.seq) else {
             return;
@@ -205,9 +205,10 @@ impl MissLedger {
     }
 }
 
-/// The rules of the cycle that come from the configuration.
+/// The rules of the cycle that come from the configuration, for an arm
+/// of `N` joints.
 #[derive(Debug, Clone)]
-pub struct CycleRules {
+pub struct CycleRules<const N: usize = 3> {
     /// Ticks per trial.
     pub ticks_per_trial: u32,
     /// Trials in the run (0 = until stopped).
@@ -218,11 +219,15 @@ pub struct CycleRules {
     pub wait_on_loss: bool,
     /// Hold ticks in a row without a READY before the `stop` policy gives up.
     pub hold_limit_ticks: u64,
-    /// The plant's fallback, brake gains, torque limit and loss threshold.
-    pub plant: PlantConfig,
+    /// Misses in a row after which the controller is lost (`plant.peer-lost-misses`).
+    pub peer_lost_misses: u32,
+    /// What a miss gets (`plant.fallback`, its count and the brake gains).
+    pub fallback: FallbackRules<N>,
+    /// The largest torque accepted per joint (`plant.torque-limit`, N m).
+    pub torque_limit: [f64; N],
 }
 
-impl CycleRules {
+impl<const N: usize> CycleRules<N> {
     /// The run's shape: what a well-formed answer may name.
     #[inline]
     pub fn shape(&self) -> RunShape {
@@ -233,14 +238,16 @@ impl CycleRules {
     }
 
     /// The rules of `cfg`, giving up a hold after `hold_limit_ticks`.
-    pub fn of(cfg: &Config, hold_limit_ticks: u64) -> CycleRules {
+    pub fn of(cfg: &Config, hold_limit_ticks: u64) -> CycleRules<N> {
         CycleRules {
             ticks_per_trial: cfg.ticks_per_trial() as u32,
             trials: cfg.task.trials,
             hold_between_trials: cfg.controller.learning == LearningMode::Robust,
             wait_on_loss: cfg.plant.on_controller_loss == OnControllerLoss::Wait,
             hold_limit_ticks,
-            plant: cfg.plant.clone(),
+            peer_lost_misses: cfg.plant.peer_lost_misses,
+            fallback: FallbackRules::of(&cfg.plant),
+            torque_limit: cfg.plant.torque_limit.array(),
         }
     }
 }
@@ -276,9 +283,9 @@ struct TickContext {
 
 /// The torque of one tick, and when its answer arrived if it was accepted.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickTorque {
+pub struct TickTorque<const N: usize = 3> {
     /// The torque to integrate over the period.
-    pub tau: Vector3<f64>,
+    pub tau: SVector<f64, N>,
     /// The accepted answer's arrival (ns); `None` for a hold or a miss.
     pub answered_at: Option<u64>,
 }
@@ -315,10 +322,11 @@ pub struct CycleCounts {
     pub controller_losses: u32,
 }
 
-/// The plant's cycle state machine (see the module documentation).
+/// The plant's cycle state machine (see the module documentation), for an
+/// arm of `N` joints.
 #[derive(Debug, Clone)]
-pub struct PlantCycle {
-    rules: CycleRules,
+pub struct PlantCycle<const N: usize = 3> {
+    rules: CycleRules<N>,
     mode: Mode,
     start_next: Option<u32>,
     consecutive_misses: u32,
@@ -326,7 +334,7 @@ pub struct PlantCycle {
     ran_before: bool,
     /// The seq of the first tick of the attempt in progress.
     attempt_start_seq: u64,
-    last_tau: Vector3<f64>,
+    last_tau: SVector<f64, N>,
     fallback: MissFallback,
     tick: TickContext,
     counts: CycleCounts,
@@ -334,9 +342,9 @@ pub struct PlantCycle {
     rejects: RejectCounts,
 }
 
-impl PlantCycle {
+impl<const N: usize> PlantCycle<N> {
     /// A plant that holds, waiting for its first READY.
-    pub fn new(rules: CycleRules) -> PlantCycle {
+    pub fn new(rules: CycleRules<N>) -> PlantCycle<N> {
         PlantCycle {
             rules,
             mode: Mode::Hold { after: None },
@@ -345,7 +353,7 @@ impl PlantCycle {
             held_in_a_row: 0,
             ran_before: false,
             attempt_start_seq: 0,
-            last_tau: Vector3::zeros(),
+            last_tau: SVector::zeros(),
             fallback: MissFallback::default(),
             tick: TickContext::default(),
             counts: CycleCounts::default(),
@@ -384,7 +392,7 @@ impl PlantCycle {
                 self.counts.restarts += 1;
                 // `hold-last` holds this attempt's last torque: the abandoned
                 // attempt's must not carry over (as in a replay from a checkpoint).
-                self.last_tau = Vector3::zeros();
+                self.last_tau = SVector::zeros();
             }
             self.ran_before = true;
             self.mode = Mode::Run { trial: k, index: 0 };
@@ -424,7 +432,7 @@ impl PlantCycle {
     /// An answer arrived at `arrival`. Returns its torque when it is this
     /// tick's answer in time (the wait is over); books everything else.
     #[inline]
-    pub fn on_reply(&mut self, cmd: &TorqueCommand, arrival: u64) -> Option<[f64; 3]> {
+    pub fn on_reply(&mut self, cmd: &TorqueCommand<N>, arrival: u64) -> Option<[f64; N]> {
         let kind = match ReplyKind::admit(cmd, self.rules.shape()) {
             Ok(kind) => kind,
             Err(why) => {
@@ -462,10 +470,10 @@ impl PlantCycle {
     #[inline]
     fn this_ticks_answer(
         &mut self,
-        cmd: &TorqueCommand,
+        cmd: &TorqueCommand<N>,
         trial: u32,
         arrival: u64,
-    ) -> Option<[f64; 3]> {
+    ) -> Option<[f64; N]> {
         if self.tick.trial != Some(trial) {
             self.rejects.count(Reject::WrongTrial);
         } else if self.tick.answered || self.tick.classified {
@@ -495,13 +503,17 @@ impl PlantCycle {
     /// The torque of this tick, from the answer [`on_reply`](Self::on_reply)
     /// accepted (if any). `qd` is the measured velocity (brake).
     #[inline]
-    pub fn torque(&mut self, answer: Option<([f64; 3], u64)>, qd: &Vector3<f64>) -> TickTorque {
+    pub fn torque(
+        &mut self,
+        answer: Option<([f64; N], u64)>,
+        qd: &SVector<f64, N>,
+    ) -> TickTorque<N> {
         let plant_woke_late = self.tick.woke_late;
         let (trial, index) = match self.mode {
             Mode::Hold { .. } => {
                 self.counts.hold_ticks += 1;
                 self.held_in_a_row += 1;
-                let b = &self.rules.plant.brake_gain;
+                let b = &self.rules.fallback.brake_gain;
                 let tau = fallback_torque(Fallback::Brake, &self.last_tau, qd, b);
                 return TickTorque {
                     tau,
@@ -513,11 +525,11 @@ impl PlantCycle {
         self.counts.trial_ticks += 1;
         let ledger = &mut self.misses;
         match answer {
-            Some((tau, arrival)) if torque_acceptable(&tau, &self.rules.plant.torque_limit) => {
+            Some((tau, arrival)) if torque_acceptable(&tau, &self.rules.torque_limit) => {
                 ledger.answered += 1;
                 ledger.settle_pending();
                 self.consecutive_misses = 0;
-                self.last_tau = Vector3::from(tau);
+                self.last_tau = SVector::from(tau);
                 self.fallback.clear();
                 return TickTorque {
                     tau: self.last_tau,
@@ -539,7 +551,9 @@ impl PlantCycle {
         if !plant_woke_late {
             self.consecutive_misses += 1;
         }
-        let tau = self.fallback.torque(&self.rules.plant, &self.last_tau, qd);
+        let tau = self
+            .fallback
+            .torque(&self.rules.fallback, &self.last_tau, qd);
         TickTorque {
             tau,
             answered_at: None,
@@ -562,8 +576,7 @@ impl PlantCycle {
             }
             Mode::Run { trial, index } => (trial, index),
         };
-        let lost =
-            self.tick.peer_left || self.consecutive_misses >= self.rules.plant.peer_lost_misses;
+        let lost = self.tick.peer_left || self.consecutive_misses >= self.rules.peer_lost_misses;
         if lost && self.start_next.is_none() {
             self.counts.controller_losses += 1;
             self.misses.settle_pending();
@@ -639,6 +652,7 @@ impl PlantCycle {
 mod tests {
     use super::*;
     use crate::protocol::{reply, ReplyKind as R, ReplyTimes};
+    use nalgebra::Vector3;
 
     const TICKS: u32 = 3;
     const QD: [f64; 3] = [1.0, -2.0, 0.5];
@@ -663,19 +677,19 @@ mod tests {
     /// Trials of 3 ticks, 2 trials, lost after 2 misses, hold-last for one
     /// miss then the brake (gain 10), a hold given up after 4 ticks.
     fn rules(robust: bool, wait: bool) -> CycleRules {
-        let mut plant = Config::load(None, &[]).unwrap().plant;
-        plant.fallback = Fallback::HoldLast;
-        plant.fallback_max_misses = 1;
-        plant.brake_gain = [10.0; 3];
-        plant.torque_limit = [100.0; 3];
-        plant.peer_lost_misses = 2;
         CycleRules {
             ticks_per_trial: TICKS,
             trials: 2,
             hold_between_trials: robust,
             wait_on_loss: wait,
             hold_limit_ticks: 4,
-            plant,
+            peer_lost_misses: 2,
+            fallback: FallbackRules {
+                fallback: Fallback::HoldLast,
+                max_misses: 1,
+                brake_gain: [10.0; 3],
+            },
+            torque_limit: [100.0; 3],
         }
     }
 
@@ -840,7 +854,7 @@ mod tests {
         // would have ended the wait and the second would meet the next
         // tick as a late answer to an earlier one.
         let mut c = PlantCycle::new(rules(false, false));
-        c.rules.plant.peer_lost_misses = 10;
+        c.rules.peer_lost_misses = 10;
         tick(&mut c, 0, &[ready(1)], 100);
         let twice = [torque(1, 1, 2.0, 0, 0), torque(1, 1, 2.0, 0, 0)];
         let t = tick(&mut c, 1, &twice, 600);
@@ -857,7 +871,7 @@ mod tests {
     #[test]
     fn the_fallback_holds_the_last_torque_then_brakes_until_an_answer() {
         let mut c = PlantCycle::new(rules(false, false));
-        c.rules.plant.peer_lost_misses = 10;
+        c.rules.peer_lost_misses = 10;
         tick(&mut c, 0, &[ready(1)], 100);
         answered(&mut c, 1, 1, 2.0);
         assert_eq!(
@@ -955,7 +969,7 @@ mod tests {
     #[test]
     fn a_replacement_ready_restarts_mid_trial_only_while_answers_are_missing() {
         let mut c = PlantCycle::new(rules(false, false));
-        c.rules.plant.peer_lost_misses = 10;
+        c.rules.peer_lost_misses = 10;
         tick(&mut c, 0, &[ready(1)], 100);
         // Answering fine: a second controller's READY is not taken.
         let t = tick(&mut c, 1, &[ready(1), torque(1, 1, 1.0, 0, 0)], 100);
@@ -978,7 +992,7 @@ mod tests {
         // The controller answered holds 0 and 1; the second READY arrives
         // after the plant started trial 1, and then a tick goes unanswered.
         let mut c = PlantCycle::new(rules(false, false));
-        c.rules.plant.peer_lost_misses = 10;
+        c.rules.peer_lost_misses = 10;
         tick(&mut c, 0, &[], 0);
         tick(&mut c, 1, &[ready_to(1, 0)], 100);
         answered(&mut c, 2, 1, 1.0);
@@ -992,7 +1006,7 @@ mod tests {
     #[test]
     fn each_miss_gets_the_cause_of_its_largest_share() {
         let mut c = PlantCycle::new(rules(false, false));
-        c.rules.plant.peer_lost_misses = 100;
+        c.rules.peer_lost_misses = 100;
         c.rules.trials = 0;
         tick(&mut c, 0, &[ready(1)], 100);
         // This tick's answer after the deadline (arrival 600 > 490 after
@@ -1051,5 +1065,101 @@ mod tests {
         let trial = ((seq - 1) / u64::from(TICKS) + 1) as u32;
         all.push(torque(seq, trial, 1.0, 0, 0));
         tick(c, seq, &all, 100);
+    }
+
+    /// What one scripted run decided, whatever the joint count.
+    type Decisions = (Vec<(StateKind, Advance, bool)>, CycleCounts, MissCauses);
+
+    /// A run of `N` joints: a READY, then trial 1 answered in time except a
+    /// silent tick and an answer over the limit on the last joint alone,
+    /// then trial 2 answered in time. Checks each joint's torque.
+    fn scripted<const N: usize>() -> Decisions {
+        let mut c = PlantCycle::new(CycleRules::<N> {
+            fallback: FallbackRules {
+                fallback: Fallback::HoldLast,
+                max_misses: 1,
+                brake_gain: [10.0; N],
+            },
+            torque_limit: [100.0; N],
+            ..rules_of_n(rules(false, false))
+        });
+        let qd = SVector::<f64, N>::from_fn(|i, _| i as f64 - 1.5);
+        let answer = |seq: u64, trial: u32, over: bool| {
+            let mut tau: [f64; N] = std::array::from_fn(|i| i as f64 + 0.25);
+            if over {
+                tau[N - 1] = 100.5;
+            }
+            let times = ReplyTimes::all(0);
+            reply(R::Torque { seq, trial }, seq, tau, times)
+        };
+        let mut out = Vec::new();
+        for seq in 0..(1 + 2 * u64::from(TICKS)) {
+            let kind = c.begin_tick(seq);
+            let (t_publish, deadline) = publish(seq);
+            c.published(PublishTimes {
+                publish_ns: t_publish,
+                sent_ns: t_publish,
+                deadline_ns: deadline,
+            });
+            let trial = kind.tick().map_or(0, |t| t.trial);
+            let reply = match seq {
+                0 => Some(reply(
+                    R::Ready { trial: 1 },
+                    0,
+                    [0.0; N],
+                    ReplyTimes::all(0),
+                )),
+                1 => None,
+                2 => Some(answer(seq, trial, true)),
+                _ => Some(answer(seq, trial, false)),
+            };
+            let got = reply.and_then(|r| c.on_reply(&r, t_publish + 100));
+            let t = c.torque(got.map(|tau| (tau, t_publish + 100)), &qd);
+            for i in 0..N {
+                let want = match (seq, got) {
+                    (0, _) | (2, _) => -10.0 * qd[i],
+                    (1, _) => 0.0,
+                    (_, Some(tau)) => tau[i],
+                    (_, None) => unreachable!("every later tick is answered"),
+                };
+                assert_eq!(t.tau[i], want, "seq {seq}, joint {i} of {N}");
+            }
+            out.push((kind, c.advance(), got.is_some()));
+        }
+        (out, c.counts(), c.misses().causes)
+    }
+
+    /// The 3-joint rules' shape for `N` joints (the arrays set by the caller).
+    fn rules_of_n<const N: usize>(r: CycleRules) -> CycleRules<N> {
+        CycleRules {
+            ticks_per_trial: r.ticks_per_trial,
+            trials: r.trials,
+            hold_between_trials: r.hold_between_trials,
+            wait_on_loss: r.wait_on_loss,
+            hold_limit_ticks: r.hold_limit_ticks,
+            peer_lost_misses: r.peer_lost_misses,
+            fallback: FallbackRules {
+                fallback: r.fallback.fallback,
+                max_misses: r.fallback.max_misses,
+                brake_gain: [0.0; N],
+            },
+            torque_limit: [0.0; N],
+        }
+    }
+
+    #[test]
+    fn the_plant_decides_the_same_for_one_to_seven_joints_and_limits_each() {
+        let three = scripted::<3>();
+        assert_eq!(
+            three.2.unanswered + three.2.rejected_torque,
+            2,
+            "{:?}",
+            three.2
+        );
+        assert_eq!(three.1.trial_ticks, 2 * u64::from(TICKS));
+        assert_eq!(scripted::<1>(), three);
+        assert_eq!(scripted::<2>(), three);
+        assert_eq!(scripted::<6>(), three);
+        assert_eq!(scripted::<7>(), three);
     }
 }
