@@ -10,7 +10,7 @@
 use crate::dynamics::Dynamics;
 use crate::friction::Friction;
 use crate::model::{coriolis, mass_matrix, Trig};
-use crate::sim::ArmError;
+use crate::sim::{ArmError, ArmState, SimulatedArm};
 use nalgebra::{SMatrix, SVector};
 
 /// What a computed-torque law needs of its model of the arm: M(q) and the
@@ -94,15 +94,6 @@ fn check_dof<const N: usize>(d: &Dynamics) -> Result<(), JointCountMismatch> {
     }
 }
 
-/// Positions and velocities of `N` joints.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ChainState<const N: usize> {
-    /// q (rad, or m for a prismatic joint)
-    pub q: SVector<f64, N>,
-    /// q̇
-    pub qd: SVector<f64, N>,
-}
-
 /// A simulated chain: q̈ = M⁻¹(τ − C q̇ − G − d_r(q̇, τ)) with the revised
 /// friction d_r, integrated by classical RK4 in sub-steps with the torque
 /// held, as the PUMA-3's simulator does (docs/model.md, "The discrete
@@ -112,7 +103,7 @@ pub struct ChainArm<const N: usize> {
     dynamics: Dynamics,
     friction: Friction<N>,
     substeps: u32,
-    state: ChainState<N>,
+    state: ArmState<N>,
     qdd: [f64; N],
 }
 
@@ -128,7 +119,7 @@ impl<const N: usize> ChainArm<N> {
             dynamics,
             friction,
             substeps: substeps.max(1),
-            state: ChainState {
+            state: ArmState {
                 q: SVector::zeros(),
                 qd: SVector::zeros(),
             },
@@ -138,21 +129,21 @@ impl<const N: usize> ChainArm<N> {
 
     /// Puts the arm at `q`, `qd`.
     pub fn reset(&mut self, q: [f64; N], qd: [f64; N]) {
-        self.state = ChainState {
+        self.state = ArmState {
             q: q.into(),
             qd: qd.into(),
         };
     }
 
     /// The current state.
-    pub fn state(&self) -> &ChainState<N> {
+    pub fn state(&self) -> &ArmState<N> {
         &self.state
     }
 
     /// q̈ at `s` under `tau`.
     fn acceleration(
         &mut self,
-        s: &ChainState<N>,
+        s: &ArmState<N>,
         tau: &SVector<f64, N>,
     ) -> Result<SVector<f64, N>, ArmError<N>> {
         let effective = tau - self.friction.revised(&s.qd, tau);
@@ -184,11 +175,11 @@ impl<const N: usize> ChainArm<N> {
 
     fn rk4(
         &mut self,
-        s: &ChainState<N>,
+        s: &ArmState<N>,
         tau: &SVector<f64, N>,
         h: f64,
-    ) -> Result<ChainState<N>, ArmError<N>> {
-        let at = |dq: SVector<f64, N>, dqd: SVector<f64, N>| ChainState {
+    ) -> Result<ArmState<N>, ArmError<N>> {
+        let at = |dq: SVector<f64, N>, dqd: SVector<f64, N>| ArmState {
             q: s.q + dq,
             qd: s.qd + dqd,
         };
@@ -199,7 +190,7 @@ impl<const N: usize> ChainArm<N> {
         let k3a = self.acceleration(&s3, tau)?;
         let s4 = at(s3.qd * h, k3a * h);
         let k4a = self.acceleration(&s4, tau)?;
-        let next = ChainState {
+        let next = ArmState {
             q: s.q + (s.qd + s2.qd * 2.0 + s3.qd * 2.0 + s4.qd) * (h / 6.0),
             qd: s.qd + (k1a + k2a * 2.0 + k3a * 2.0 + k4a) * (h / 6.0),
         };
@@ -211,6 +202,21 @@ impl<const N: usize> ChainArm<N> {
                 qd: next.qd.into(),
             })
         }
+    }
+}
+
+impl<const N: usize> SimulatedArm<N> for ChainArm<N> {
+    #[inline]
+    fn reset(&mut self, q: [f64; N], qd: [f64; N]) {
+        ChainArm::reset(self, q, qd)
+    }
+    #[inline]
+    fn state(&self) -> &ArmState<N> {
+        ChainArm::state(self)
+    }
+    #[inline]
+    fn step(&mut self, tau: &SVector<f64, N>, period_s: f64) -> Result<(), ArmError<N>> {
+        ChainArm::step(self, tau, period_s)
     }
 }
 

@@ -18,4 +18,4 @@ pub mod sim;
 
 pub use friction::Friction;
 pub use params::ModelConfig;
-pub use sim::{Arm, ArmDynamics, ArmError, ArmState};
+pub use sim::{Arm, ArmDynamics, ArmError, ArmState, SimulatedArm};

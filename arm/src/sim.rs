@@ -5,7 +5,7 @@
 use crate::friction::Friction;
 use crate::model::{coriolis_torque, gravity, mass_matrix, solve_spd3, Trig};
 use crate::params::ModelConfig;
-use nalgebra::Vector3;
+use nalgebra::{SVector, Vector3};
 
 /// Why an arm of `N` joints refused to integrate a step.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -32,13 +32,41 @@ pub enum ArmError<const N: usize = 3> {
     },
 }
 
-/// Joint positions and velocities.
+/// Positions and velocities of `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ArmState {
-    /// q (rad)
-    pub q: Vector3<f64>,
-    /// q' (rad/s)
-    pub qd: Vector3<f64>,
+pub struct ArmState<const N: usize = 3> {
+    /// q (rad, or m for a prismatic joint)
+    pub q: SVector<f64, N>,
+    /// q' (rad/s, or m/s)
+    pub qd: SVector<f64, N>,
+}
+
+/// An arm of `N` joints that the plant integrates one control period at
+/// a time: the paper's closed-form PUMA-3 ([`Arm`]) or any chain
+/// ([`crate::any_arm::ChainArm`]). A step allocates nothing.
+pub trait SimulatedArm<const N: usize> {
+    /// Puts the arm at `q`, `qd` (the resetting condition of a trial).
+    fn reset(&mut self, q: [f64; N], qd: [f64; N]);
+    /// The current state.
+    fn state(&self) -> &ArmState<N>;
+    /// Advances one period `period_s` with `tau` held; on error the state
+    /// is left unchanged.
+    fn step(&mut self, tau: &SVector<f64, N>, period_s: f64) -> Result<(), ArmError<N>>;
+}
+
+impl SimulatedArm<3> for Arm {
+    #[inline]
+    fn reset(&mut self, q: [f64; 3], qd: [f64; 3]) {
+        Arm::reset(self, q, qd)
+    }
+    #[inline]
+    fn state(&self) -> &ArmState {
+        Arm::state(self)
+    }
+    #[inline]
+    fn step(&mut self, tau: &Vector3<f64>, period_s: f64) -> Result<(), ArmError> {
+        Arm::step(self, tau, period_s)
+    }
 }
 
 /// Forward dynamics of the arm with friction and optional gravity.

@@ -1,10 +1,11 @@
-//! The loop contract across the network: the plant-side bridge answers it
+//! The loop contract across the network (of the default robot's
+//! [`common::JOINTS`] joints): the plant-side bridge answers it
 //! on a queryable, the controller-side bridge compares it with its own
 //! before it offers the loop's services to the controller.
 
 /// The contract of `cfg` as text, one `key=value` per line.
 pub fn encode(cfg: &common::Config) -> String {
-    common::ipc::contract(cfg)
+    common::ipc::contract(cfg, common::JOINTS)
         .into_iter()
         .map(|(k, v)| format!("{k}={v}\n"))
         .collect()
@@ -20,7 +21,7 @@ pub fn differences(theirs: &str, cfg: &common::Config) -> Vec<String> {
             .find(|(k, _)| *k == key)
             .map(|(_, v)| v.to_string())
     };
-    common::ipc::contract(cfg)
+    common::ipc::contract(cfg, common::JOINTS)
         .into_iter()
         .filter_map(|(k, mine)| match lookup(k) {
             Some(t) if t == mine => None,

@@ -30,7 +30,7 @@ pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeErr
         });
     }
     let (node, _) = create_node(&cfg.services, "bridge-controller-side")?;
-    let _services = LoopServices::create(&node, cfg)?;
+    let _services = LoopServices::<{ common::JOINTS }>::create(&node, cfg)?;
     eprintln!(
         "loop-bridge: controller side up: {} (contract agreed)",
         keys.state

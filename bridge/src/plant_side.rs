@@ -27,7 +27,7 @@ pub fn run(
 ) -> Result<common::bridge_report::BridgeReport, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-plant-side")?;
     // The plant's contract must be ours: refused here, with every difference.
-    let _services = LoopServices::open(&node, cfg, opts.wait, true)?;
+    let _services = LoopServices::<{ common::JOINTS }>::open(&node, cfg, opts.wait, true)?;
     let session = crate::session::open(&cfg.bridge, opts.connect_timeout)?;
     let keys = LoopKeys::new(cfg);
     let queries = Arc::new(AtomicU64::new(0));

@@ -299,19 +299,19 @@ pub fn other_wire_versions(prefix: &str) -> Vec<u32> {
 
 /// The loop contract: what the plant publishes as service attributes and the
 /// controller checks before it connects.
-pub fn contract(cfg: &Config) -> Vec<(&'static str, String)> {
+pub fn contract(cfg: &Config, joints: usize) -> Vec<(&'static str, String)> {
     vec![
         ("wire-layout-version", WIRE_LAYOUT_VERSION.to_string()),
-        ("joints", crate::JOINTS.to_string()),
+        ("joints", joints.to_string()),
         ("period-ns", cfg.period_ns().to_string()),
         ("ticks-per-trial", cfg.ticks_per_trial().to_string()),
         ("trials", cfg.task.trials.to_string()),
     ]
 }
 
-fn specifier(cfg: &Config) -> Result<AttributeSpecifier, IpcError> {
+fn specifier(cfg: &Config, joints: usize) -> Result<AttributeSpecifier, IpcError> {
     let mut spec = AttributeSpecifier::new();
-    for (k, v) in contract(cfg) {
+    for (k, v) in contract(cfg, joints) {
         spec = spec
             .define(
                 &k.try_into().map_err(iox("attribute key"))?,
@@ -323,9 +323,14 @@ fn specifier(cfg: &Config) -> Result<AttributeSpecifier, IpcError> {
 }
 
 /// Compares the attributes of a service with our contract; lists every difference.
-fn check_contract(prefix: &str, attrs: &AttributeSet, cfg: &Config) -> Result<(), IpcError> {
+fn check_contract(
+    prefix: &str,
+    attrs: &AttributeSet,
+    cfg: &Config,
+    joints: usize,
+) -> Result<(), IpcError> {
     let mut diffs = Vec::new();
-    for (k, mine) in contract(cfg) {
+    for (k, mine) in contract(cfg, joints) {
         let key = k.try_into().map_err(iox("attribute key"))?;
         let theirs = attrs.key_value(&key, 0).map(|v| v.to_string());
         match theirs {
@@ -349,14 +354,14 @@ fn check_contract(prefix: &str, attrs: &AttributeSet, cfg: &Config) -> Result<()
 /// overflow): the publisher never waits.
 pub const OBSERVER_BUFFER: usize = 4096;
 
-/// The four services of a loop (their factories keep them alive).
-pub struct LoopServices {
+/// The four services of a loop of `N` joints (their factories keep them alive).
+pub struct LoopServices<const N: usize = 3> {
     /// `JointState` publish-subscribe.
-    pub state: ps::PortFactory<Svc, JointState, ()>,
+    pub state: ps::PortFactory<Svc, JointState<N>, ()>,
     /// State event.
     pub state_event: ev::PortFactory<Svc>,
     /// `TorqueCommand` publish-subscribe.
-    pub torque: ps::PortFactory<Svc, TorqueCommand, ()>,
+    pub torque: ps::PortFactory<Svc, TorqueCommand<N>, ()>,
     /// Torque event.
     pub torque_event: ev::PortFactory<Svc>,
 }
@@ -365,12 +370,12 @@ fn service_name(s: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(s).map_err(iox("service name"))
 }
 
-impl LoopServices {
+impl<const N: usize> LoopServices<N> {
     /// Creates the services (plant side), with the loop contract as attributes.
     /// Fails with [`IpcError::PlantAlreadyRunning`] when a live plant owns them.
     pub fn create(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
         let names = ServiceNames::new(&cfg.services.prefix);
-        let spec = specifier(cfg)?;
+        let spec = specifier(cfg, N)?;
         let prefix = cfg.services.prefix.as_str();
         // One publisher, a few subscribers (controller, observer), no history;
         // subscribers' buffers overflow safely (oldest overwritten): the
@@ -415,8 +420,8 @@ impl LoopServices {
                     e => iox::<_>("create event service")(e),
                 })
         }
-        let state = pubsub::<JointState>(node, &names.state, &spec, prefix)?;
-        let torque = pubsub::<TorqueCommand>(node, &names.torque, &spec, prefix)?;
+        let state = pubsub::<JointState<N>>(node, &names.state, &spec, prefix)?;
+        let torque = pubsub::<TorqueCommand<N>>(node, &names.torque, &spec, prefix)?;
         let state_event = event(node, &names.state_event, 4, &spec, prefix)?;
         let torque_event = event(node, &names.torque_event, 2, &spec, prefix)?;
         Ok(LoopServices {
@@ -442,7 +447,7 @@ impl LoopServices {
         let state = loop {
             match node
                 .service_builder(&service_name(&names.state)?)
-                .publish_subscribe::<JointState>()
+                .publish_subscribe::<JointState<N>>()
                 .open()
             {
                 Ok(s) => break s,
@@ -471,7 +476,7 @@ impl LoopServices {
         };
         if check_contract_too {
             use iceoryx2::service::port_factory::PortFactory;
-            check_contract(prefix, state.attributes(), cfg)?;
+            check_contract(prefix, state.attributes(), cfg, N)?;
         }
         // The other three are created right after the state service; give
         // them a moment while they do not exist yet.
@@ -501,7 +506,7 @@ impl LoopServices {
         );
         let torque = retry(deadline, ps_not_yet, || {
             node.service_builder(&torque_name)
-                .publish_subscribe::<TorqueCommand>()
+                .publish_subscribe::<TorqueCommand<N>>()
                 .open()
         })?;
         let state_event = retry(deadline, ev_not_yet, || {
@@ -520,40 +525,40 @@ impl LoopServices {
 }
 
 /// The plant's ports.
-pub struct PlantPorts {
+pub struct PlantPorts<const N: usize = 3> {
     /// Publishes states.
-    pub state_pub: Publisher<Svc, JointState, ()>,
+    pub state_pub: Publisher<Svc, JointState<N>, ()>,
     /// Wakes the controller.
     pub state_notifier: Notifier<Svc>,
     /// Receives torques.
-    pub torque_sub: Subscriber<Svc, TorqueCommand, ()>,
+    pub torque_sub: Subscriber<Svc, TorqueCommand<N>, ()>,
     /// Woken by the controller.
     pub torque_listener: Listener<Svc>,
 }
 
 /// The controller's ports.
-pub struct ControllerPorts {
+pub struct ControllerPorts<const N: usize = 3> {
     /// Publishes torques.
-    pub torque_pub: Publisher<Svc, TorqueCommand, ()>,
+    pub torque_pub: Publisher<Svc, TorqueCommand<N>, ()>,
     /// Wakes the plant.
     pub torque_notifier: Notifier<Svc>,
     /// Receives states.
-    pub state_sub: Subscriber<Svc, JointState, ()>,
+    pub state_sub: Subscriber<Svc, JointState<N>, ()>,
     /// Woken by the plant.
     pub state_listener: Listener<Svc>,
 }
 
 /// The observer's ports (the bench's logger).
-pub struct ObserverPorts {
+pub struct ObserverPorts<const N: usize = 3> {
     /// Every state (bounded buffer, oldest overwritten).
-    pub state_sub: Subscriber<Svc, JointState, ()>,
+    pub state_sub: Subscriber<Svc, JointState<N>, ()>,
     /// Every torque (bounded buffer, oldest overwritten).
-    pub torque_sub: Subscriber<Svc, TorqueCommand, ()>,
+    pub torque_sub: Subscriber<Svc, TorqueCommand<N>, ()>,
 }
 
-impl PlantPorts {
+impl<const N: usize> PlantPorts<N> {
     /// Creates the plant's ports on its services.
-    pub fn new(s: &LoopServices) -> Result<Self, IpcError> {
+    pub fn new(s: &LoopServices<N>) -> Result<Self, IpcError> {
         Ok(PlantPorts {
             state_pub: s
                 .state
@@ -581,14 +586,14 @@ impl PlantPorts {
     }
 }
 
-impl ControllerPorts {
+impl<const N: usize> ControllerPorts<N> {
     /// Publishes one reply to tick `seq` and wakes the plant.
     #[inline]
     pub fn reply(
         &self,
         kind: crate::protocol::ReplyKind,
         seq: u64,
-        tau: [f64; 3],
+        tau: [f64; N],
         times: crate::protocol::ReplyTimes,
     ) -> Result<(), IpcError> {
         let cmd = crate::protocol::reply(kind, seq, tau, times);
@@ -596,7 +601,7 @@ impl ControllerPorts {
     }
 
     /// Creates the controller's ports; refuses a second controller.
-    pub fn new(s: &LoopServices, prefix: &str) -> Result<Self, IpcError> {
+    pub fn new(s: &LoopServices<N>, prefix: &str) -> Result<Self, IpcError> {
         let torque_pub = s
             .torque
             .publisher_builder()
@@ -640,9 +645,9 @@ impl ControllerPorts {
     }
 }
 
-impl ObserverPorts {
+impl<const N: usize> ObserverPorts<N> {
     /// Subscribes to both streams with [`OBSERVER_BUFFER`] samples each.
-    pub fn new(s: &LoopServices) -> Result<Self, IpcError> {
+    pub fn new(s: &LoopServices<N>) -> Result<Self, IpcError> {
         Ok(ObserverPorts {
             state_sub: s
                 .state

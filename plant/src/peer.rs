@@ -10,8 +10,8 @@ use common::protocol::{self, StateKind, StateTimes};
 use std::time::Duration;
 
 /// Waits until a controller has a torque publisher and a state subscriber.
-pub(crate) fn wait_for_controller(
-    s: &LoopServices,
+pub(crate) fn wait_for_controller<const N: usize>(
+    s: &LoopServices<N>,
     timeout_s: f64,
     heartbeat: &Heartbeat,
 ) -> Result<(), ProcessError> {
@@ -37,14 +37,19 @@ pub(crate) fn wait_for_controller(
 
 /// Tells the peer the run is complete, or that the plant is shutting down,
 /// and gives it a moment to read that before the ports go away.
-pub(crate) fn say_goodbye(ports: &PlantPorts, exit: PlantExit, seq: u64, missed: u64) {
+pub(crate) fn say_goodbye<const N: usize>(
+    ports: &PlantPorts<N>,
+    exit: PlantExit,
+    seq: u64,
+    missed: u64,
+) {
     let kind = match exit {
         PlantExit::Completed => StateKind::RunComplete,
         _ => StateKind::Shutdown,
     };
     let now = clock::now_ns();
     let misses = missed.min(u32::MAX as u64) as u32;
-    let goodbye = protocol::state(kind, seq, StateTimes::all(now), [0.0; 3], [0.0; 3], misses);
+    let goodbye = protocol::state(kind, seq, StateTimes::all(now), [0.0; N], [0.0; N], misses);
     let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
     std::thread::sleep(Duration::from_millis(20));
 }

@@ -23,7 +23,7 @@ use crate::report::{CycleStats, LoopOutcome, PlantReport, ProcessFacts};
 use crate::status::StatusWindow;
 use crate::telemetry::PlantTick;
 use crate::wait::AnswerWait;
-use arm::Arm;
+use arm::{Arm, SimulatedArm};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::config::Overrun;
@@ -47,6 +47,16 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
 /// written to `--stats-out`) and the exit code.
 pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     let cfg = args.load_config()?;
+    let arm = Arm::new(&cfg.model);
+    run_arm(args, &cfg, arm)
+}
+
+/// [`run`] with the arm of `N` joints the configuration names.
+fn run_arm<const N: usize, A: SimulatedArm<N>>(
+    args: &PlantArgs,
+    cfg: &Config,
+    arm: A,
+) -> Result<(PlantReport, u8), ProcessError> {
     common::process::prepare_process("plant", &cfg.rt, args.quiet)?;
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&cfg.services, "plant")?;
@@ -56,7 +66,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
             format!("cleaned the resources of {cleaned} dead iceoryx2 node(s)"),
         );
     }
-    let services = LoopServices::create(&node, &cfg)?;
+    let services = LoopServices::<N>::create(&node, cfg)?;
     let mut ports = PlantPorts::new(&services)?;
     // Real-time setup before the wait, so that READY means "set up" and a
     // controller unit ordered after this one can start.
@@ -64,7 +74,7 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
     }
-    let (housekeeping, telemetry) = Housekeeping::start(&cfg, args)?;
+    let (housekeeping, telemetry) = Housekeeping::start(cfg, args)?;
     log(
         args.quiet,
         format!("services up on prefix `{prefix}`; waiting for a controller"),
@@ -72,7 +82,12 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     peer::wait_for_controller(&services, args.connect_timeout, &telemetry.heartbeat)?;
     let hold_limit_ticks = (args.connect_timeout * 1e9) as u64 / cfg.period_ns();
     let (faults, break_opened) = Faults::from_args(args);
-    let result = run_loop(&cfg, &mut ports, hold_limit_ticks.max(1), faults, telemetry);
+    let ends = LoopEnds {
+        hold_limit_ticks: hold_limit_ticks.max(1),
+        faults,
+        telemetry,
+    };
+    let result = run_loop(cfg, &mut ports, arm, ends);
     let (health, telemetry) = housekeeping.stop();
     let facts = ProcessFacts {
         rt: guard.report.clone(),
@@ -98,13 +113,17 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
 /// publish, publish, wait for the answer (`wait::answer`), integrate the
 /// cycle's torque, record, and let the cycle say what follows. Everything
 /// it touches is allocated before the first tick.
-fn run_loop(
+fn run_loop<const N: usize, A: SimulatedArm<N>>(
     cfg: &Config,
-    ports: &mut PlantPorts,
-    hold_limit_ticks: u64,
-    mut faults: Faults,
-    mut telemetry: Telemetry,
-) -> Result<LoopOutcome, ProcessError> {
+    ports: &mut PlantPorts<N>,
+    mut arm: A,
+    ends: LoopEnds,
+) -> Result<LoopOutcome<N>, ProcessError> {
+    let LoopEnds {
+        hold_limit_ticks,
+        mut faults,
+        mut telemetry,
+    } = ends;
     let wake_late_ns = faults.wake_late_us * 1000;
     // Taken (once) when it fires; the report records `faults` as given.
     let mut pending_stall = faults.stall;
@@ -112,12 +131,11 @@ fn run_loop(
     let period_s = cfg.period_s();
     let deadline_ns = cfg.plant.deadline_us * 1000;
     let poll_ns = cfg.plant_poll_ns();
-    let traj = Trajectory::new(&cfg.trajectory);
+    let traj = Trajectory::<N>::new(&cfg.trajectory);
     let start = traj.at(0.0);
-    let mut arm = Arm::new(&cfg.model);
     arm.reset(start.q, start.qd);
     // q_d of every tick of a trial, for the status line's max |e|.
-    let reference: Vec<[f64; 3]> = (0..cfg.ticks_per_trial())
+    let reference: Vec<[f64; N]> = (0..cfg.ticks_per_trial())
         .map(|n| traj.at_tick(n, period_s).q)
         .collect();
     let mut cycle = PlantCycle::new(CycleRules::of(cfg, hold_limit_ticks));
@@ -286,6 +304,16 @@ fn run_loop(
     })
 }
 
+/// What the loop is handed besides its configuration, ports and arm.
+struct LoopEnds {
+    /// Hold ticks without a READY before the `stop` policy gives up.
+    hold_limit_ticks: u64,
+    /// The injected faults.
+    faults: Faults,
+    /// The rings to the housekeeping threads.
+    telemetry: Telemetry,
+}
+
 /// What `plant.overrun` does with late ticks, and what it did.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Overruns {
@@ -350,13 +378,13 @@ struct SkippedTick {
 /// cycle books it as the plant's own miss (woke late) and its fallback
 /// torque is integrated, exactly as the offline replay integrates a miss.
 /// Returns whether the tick was a trial's (false: a hold's).
-fn skip_tick(
-    cycle: &mut PlantCycle,
-    arm: &mut Arm,
+fn skip_tick<const N: usize>(
+    cycle: &mut PlantCycle<N>,
+    arm: &mut impl SimulatedArm<N>,
     telemetry: &mut Telemetry,
     at: SkippedTick,
     period_s: f64,
-    start: &DesiredSample,
+    start: &DesiredSample<N>,
 ) -> Result<bool, ProcessError> {
     let kind = cycle.begin_tick(at.seq);
     if let StateKind::Tick { start: true, .. } = kind {

@@ -138,13 +138,13 @@ impl CycleStats {
 }
 
 /// What the real-time loop hands back when it ends.
-pub(crate) struct LoopOutcome {
+pub(crate) struct LoopOutcome<const N: usize> {
     /// How the loop ended.
     pub(crate) exit: PlantExit,
     /// Ticks run.
     pub(crate) ticks: u64,
     /// The cycle machine, with its counts and its miss ledger.
-    pub(crate) cycle: PlantCycle,
+    pub(crate) cycle: PlantCycle<N>,
     /// The timing histograms.
     pub(crate) stats: CycleStats,
     /// The faults as given, and the trace break as it ended.
@@ -179,7 +179,10 @@ pub(crate) struct ProcessFacts {
 
 impl PlantReport {
     /// The report of a finished loop in its process.
-    pub(crate) fn assemble(outcome: LoopOutcome, facts: ProcessFacts) -> PlantReport {
+    pub(crate) fn assemble<const N: usize>(
+        outcome: LoopOutcome<N>,
+        facts: ProcessFacts,
+    ) -> PlantReport {
         let LoopOutcome {
             exit,
             ticks,

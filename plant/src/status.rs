@@ -5,7 +5,7 @@ use crate::args::PlantArgs;
 use common::cycle::MissCauses;
 use common::health::StatusOut;
 use common::spsc;
-use nalgebra::Vector3;
+use nalgebra::SVector;
 
 /// What the journal shows before each status line.
 const STATUS_LABEL: &str = "plant: status: ";
@@ -118,9 +118,13 @@ impl StatusWindow {
 
     /// Tracks the trial's max |e|; returns this tick's, over the joints.
     #[inline]
-    pub(crate) fn track_error(&mut self, desired: &[f64; 3], q: &Vector3<f64>) -> f64 {
+    pub(crate) fn track_error<const N: usize>(
+        &mut self,
+        desired: &[f64; N],
+        q: &SVector<f64, N>,
+    ) -> f64 {
         let mut tick = 0.0f64;
-        for i in 0..3 {
+        for i in 0..N {
             tick = tick.max((desired[i] - q[i]).abs());
         }
         self.max_abs_e = self.max_abs_e.max(tick);

@@ -26,7 +26,10 @@ pub struct AnswerWait<'p> {
 
 impl<'p> AnswerWait<'p> {
     /// A wait on `ports`' torque listener that polls for `poll_ns` first.
-    pub fn new(ports: &'p PlantPorts, poll_ns: u64) -> Result<AnswerWait<'p>, ProcessError> {
+    pub fn new<const N: usize>(
+        ports: &'p PlantPorts<N>,
+        poll_ns: u64,
+    ) -> Result<AnswerWait<'p>, ProcessError> {
         let timer = DeadlineTimer::for_loop()?;
         Ok(AnswerWait {
             timer,
@@ -49,13 +52,13 @@ impl<'p> AnswerWait<'p> {
     /// Feeds every answer to `cycle` until it accepts this tick's answer in
     /// time (returned with its arrival), the deadline passes, or the cycle
     /// has no reason to wait longer.
-    pub fn answer(
+    pub fn answer<const N: usize>(
         &mut self,
-        cycle: &mut PlantCycle,
-        ports: &PlantPorts,
+        cycle: &mut PlantCycle<N>,
+        ports: &PlantPorts<N>,
         t_published: u64,
         deadline: u64,
-    ) -> Option<([f64; 3], u64)> {
+    ) -> Option<([f64; N], u64)> {
         let poll_until = t_published + self.poll_ns;
         loop {
             while let Some(cmd) = self.receive_errors.receive(&ports.torque_sub) {

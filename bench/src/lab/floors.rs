@@ -246,7 +246,7 @@ pub fn measure_pingpong(
 pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
     let cfg = args.config.load(&[])?;
     let (node, _) = ipc::create_node(&cfg.services, "pong")?;
-    let services = LoopServices::open(&node, &cfg, Duration::from_secs(20), false)?;
+    let services = LoopServices::<3>::open(&node, &cfg, Duration::from_secs(20), false)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
     let fd = common::sys::listener_fd(&ports.state_listener);
