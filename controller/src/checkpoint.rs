@@ -120,9 +120,9 @@ impl LearnedUnder {
     }
 }
 
-/// What a checkpoint holds.
+/// What a checkpoint of an arm of `N` joints holds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Payload {
+pub struct Payload<const N: usize = 3> {
     /// Always [`FORMAT`].
     pub format: String,
     /// Always [`VERSION`] when written by this build.
@@ -131,20 +131,21 @@ pub struct Payload {
     pub completed_trials: u32,
     /// The configuration it was learned under.
     pub learned_under: LearnedUnder,
-    /// S(t): the memory the next trial runs with, one 3-vector per tick
+    /// S(t): the memory the next trial runs with, one N-vector per tick
     /// (paper mode: the sum of z over the completed trials).
-    pub sums: Vec<[f64; 3]>,
+    #[serde(with = "loop_core::serde_array::rows")]
+    pub sums: Vec<[f64; N]>,
     /// The learning supervisor's state (robust mode).
     #[serde(default)]
-    pub supervisor: SupervisorState,
+    pub supervisor: SupervisorState<N>,
     /// The memory of the supervisor's best trial (robust mode, once it has one).
-    #[serde(default)]
-    pub best_sums: Option<Vec<[f64; 3]>>,
+    #[serde(default, with = "loop_core::serde_array::rows::optional")]
+    pub best_sums: Option<Vec<[f64; N]>>,
 }
 
-impl Payload {
+impl<const N: usize> Payload<N> {
     /// Adds the supervisor's state and, when it has a best trial, its memory.
-    pub fn with_supervisor(mut self, state: SupervisorState, best: &[[f64; 3]]) -> Self {
+    pub fn with_supervisor(mut self, state: SupervisorState<N>, best: &[[f64; N]]) -> Self {
         self.best_sums = state.best.map(|_| best.to_vec());
         self.supervisor = state;
         self
@@ -152,9 +153,9 @@ impl Payload {
 }
 
 #[derive(Serialize, Deserialize)]
-struct File {
+struct File<const N: usize> {
     checksum: String,
-    payload: Payload,
+    payload: Payload<N>,
 }
 
 /// Version 1's payload, as it was written (its checksum covers exactly this).
@@ -183,8 +184,8 @@ struct FileV1 {
 }
 
 /// Reads a version 1 file: checks its own checksum, then lifts it to the
-/// current payload (paper law, no supervisor).
-fn lift_v1(v: serde_json::Value) -> Result<File, String> {
+/// current payload (paper law, no supervisor). Version 1 held 3 joints.
+fn lift_v1<const N: usize>(v: serde_json::Value) -> Result<File<N>, String> {
     let f: FileV1 =
         serde_json::from_value(v).map_err(|e| format!("its content is malformed: {e}"))?;
     let sum = format!(
@@ -198,6 +199,14 @@ fn lift_v1(v: serde_json::Value) -> Result<File, String> {
         ));
     }
     let p = f.payload;
+    let sums = p
+        .sums
+        .iter()
+        .map(|r| <[f64; N]>::try_from(&r[..]))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|_| {
+            format!("it is of version 1, which holds 3 joints per tick; this run has {N}")
+        })?;
     let payload = Payload {
         format: p.format,
         version: VERSION,
@@ -210,7 +219,7 @@ fn lift_v1(v: serde_json::Value) -> Result<File, String> {
             gains: p.learned_under.gains,
             learning: paper_law(),
         },
-        sums: p.sums,
+        sums,
         supervisor: SupervisorState::default(),
         best_sums: None,
     };
@@ -243,7 +252,7 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
     h
 }
 
-fn checksum(p: &Payload) -> String {
+fn checksum<const N: usize>(p: &Payload<N>) -> String {
     format!(
         "fnv1a64:{:016x}",
         fnv1a64(&serde_json::to_vec(p).expect("payload serializes"))
@@ -251,7 +260,11 @@ fn checksum(p: &Payload) -> String {
 }
 
 /// Builds the payload for a memory after `completed_trials` trials.
-pub fn payload(cfg: &Config, completed_trials: u32, sums: &[[f64; 3]]) -> Payload {
+pub fn payload<const N: usize>(
+    cfg: &Config,
+    completed_trials: u32,
+    sums: &[[f64; N]],
+) -> Payload<N> {
     Payload {
         format: FORMAT.into(),
         version: VERSION,
@@ -264,7 +277,7 @@ pub fn payload(cfg: &Config, completed_trials: u32, sums: &[[f64; 3]]) -> Payloa
 }
 
 /// Writes a checkpoint atomically.
-pub fn save(path: &Path, p: &Payload) -> std::io::Result<()> {
+pub fn save<const N: usize>(path: &Path, p: &Payload<N>) -> std::io::Result<()> {
     let file = File {
         checksum: checksum(p),
         payload: p.clone(),
@@ -274,7 +287,7 @@ pub fn save(path: &Path, p: &Payload) -> std::io::Result<()> {
 }
 
 /// Loads and checks a checkpoint against the configuration of this run.
-pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
+pub fn load<const N: usize>(path: &Path, cfg: &Config) -> Result<Payload<N>, CheckpointError> {
     let refuse = |why: String| CheckpointError {
         path: path.to_path_buf(),
         why,
@@ -303,7 +316,16 @@ pub fn load(path: &Path, cfg: &Config) -> Result<Payload, CheckpointError> {
         .pointer("/payload/version")
         .and_then(|x| x.as_u64())
         .unwrap_or(0);
-    let file: File = match version {
+    let joints = v
+        .pointer("/payload/sums/0")
+        .and_then(|row| row.as_array())
+        .map(|row| row.len());
+    if let Some(j) = joints.filter(|&j| version == 2 && j != N) {
+        return Err(refuse(format!(
+            "it holds {j} joints per tick, this run has {N}: it was learned on another robot"
+        )));
+    }
+    let file: File<N> = match version {
         1 => lift_v1(v).map_err(refuse)?,
         2 => serde_json::from_value(v)
             .map_err(|e| refuse(format!("its content is malformed: {e}")))?,
@@ -376,6 +398,33 @@ mod tests {
             .collect()
     }
 
+    /// A seven-joint memory (and its supervisor's best) comes back to the
+    /// bit; a seven-joint run refuses a three-joint file, naming both counts.
+    #[test]
+    fn seven_joints_round_trip_and_another_joint_count_is_refused() {
+        let c = cfg();
+        let n = c.ticks_per_trial();
+        let seven: Vec<[f64; 7]> = (0..n).map(|i| [i as f64 / 7.0; 7]).collect();
+        let best = SupervisorState::<7> {
+            best: Some(crate::learning::BestTrial {
+                trial: 1,
+                max_abs_e: [0.5; 7],
+            }),
+            worse_in_a_row: 2,
+        };
+        let p = payload(&c, 2, &seven).with_supervisor(best, &seven);
+        let path = tmp("seven");
+        save(&path, &p).unwrap();
+        assert_eq!(load::<7>(&path, &c).unwrap(), p);
+        save(&path, &payload(&c, 2, &sums(n))).unwrap();
+        let e = load::<7>(&path, &c).unwrap_err().to_string();
+        assert!(
+            e.contains("it holds 3 joints per tick, this run has 7"),
+            "{e}"
+        );
+        std::fs::remove_file(&path).ok();
+    }
+
     #[test]
     fn roundtrip_is_exact() {
         let c = cfg();
@@ -398,7 +447,7 @@ mod tests {
         let good = std::fs::read(&path).unwrap();
         let check = |bytes: &[u8], cfg: &Config, needle: &str| {
             std::fs::write(&path, bytes).unwrap();
-            let e = load(&path, cfg).unwrap_err().to_string();
+            let e = load::<3>(&path, cfg).unwrap_err().to_string();
             assert!(
                 e.contains(needle) && e.contains("To start fresh"),
                 "{needle}: {e}"
@@ -426,7 +475,7 @@ mod tests {
         let mut longer = c.clone();
         longer.task.trial_seconds = 0.02;
         check(&good, &longer, "task.trial-seconds");
-        assert!(load(Path::new("/nonexistent/ck.json"), &c)
+        assert!(load::<3>(Path::new("/nonexistent/ck.json"), &c)
             .unwrap_err()
             .to_string()
             .contains("cannot read"));

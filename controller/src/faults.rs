@@ -55,13 +55,13 @@ impl Faults {
     /// The injected faults of one answer (`answered` torques sent before
     /// it): busy-wait to `t_receive + busy`, the hygiene regression, a bad
     /// torque every N answers.
-    pub(crate) fn apply(
+    pub(crate) fn apply<const N: usize>(
         &self,
-        mut tau: [f64; 3],
+        mut tau: [f64; N],
         t_receive: u64,
         answered: u64,
         injector: Option<&mut Injector>,
-    ) -> [f64; 3] {
+    ) -> [f64; N] {
         if self.busy_ns > 0 {
             while clock::now_ns() < t_receive + self.busy_ns {
                 std::hint::spin_loop();
@@ -72,7 +72,8 @@ impl Faults {
         }
         if self.bad_torque_every > 0 && (answered + 1).is_multiple_of(self.bad_torque_every) {
             let k = (answered + 1) / self.bad_torque_every;
-            tau[(k % 3) as usize] = [f64::NAN, f64::INFINITY, 1e9][(k % 3) as usize];
+            let joint = (k % N as u64) as usize;
+            tau[joint] = [f64::NAN, f64::INFINITY, 1e9][(k % 3) as usize];
         }
         tau
     }

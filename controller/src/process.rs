@@ -14,12 +14,13 @@
 
 use crate::args::ControllerArgs;
 use crate::faults::Faults;
-use crate::law::DoIlc;
+use crate::law::{DoIlc, LawTask};
 use crate::log;
 use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
 use crate::wait::{self, Waited, Waiter};
+use arm::any_arm::{ClosedFormPuma3, LawModel};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::cycle::{ControllerCycle, ControllerExit, Step};
@@ -37,10 +38,19 @@ use std::time::Duration;
 /// Runs the controller process until the plant ends the run.
 pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
     let cfg = args.load_config()?;
+    run_model(args, &cfg, ClosedFormPuma3)
+}
+
+/// [`run`] with the law's model of the arm of `N` joints the configuration names.
+fn run_model<const N: usize, M: LawModel<N>>(
+    args: &ControllerArgs,
+    cfg: &Config,
+    model: M,
+) -> Result<(ControllerReport<N>, u8), ProcessError> {
     common::process::prepare_process("controller", &cfg.rt, args.quiet)?;
     // Learning memory: fresh, or from the checkpoint (never used silently).
-    let ck_path = args.checkpoint_path(&cfg);
-    let start = resume::starting_point(args, &cfg, &ck_path)?;
+    let ck_path = args.checkpoint_path(cfg);
+    let start = resume::starting_point::<N>(args, cfg, &ck_path)?;
     let first_trial = start.first_trial;
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&cfg.services, "controller")?;
@@ -50,9 +60,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
             format!("cleaned the resources of {cleaned} dead iceoryx2 node(s)"),
         );
     }
-    let services = LoopServices::open(
+    let services = LoopServices::<N>::open(
         &node,
-        &cfg,
+        cfg,
         Duration::from_secs_f64(args.connect_timeout),
         true,
     )?;
@@ -64,9 +74,9 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
             cfg.controller.wait.name()
         ),
     );
-    let law = DoIlc::with_memory(&cfg, start.memory.clone());
-    let (reporter, records, mail) = ReporterThread::start(&cfg, args, start, ck_path.clone());
-    let request = wait::rt_request(&cfg, args.quiet);
+    let law = DoIlc::with_model(model, LawTask::of(cfg), start.memory.clone());
+    let (reporter, records, mail) = ReporterThread::start(cfg, args, start, ck_path.clone());
+    let request = wait::rt_request(cfg, args.quiet);
     let guard = rt::apply(&request)?;
     for line in guard.report.lines() {
         log(args.quiet, format!("rt: {line}"));
@@ -89,7 +99,7 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
         mail,
         heartbeat: &heartbeat,
     };
-    let result = run_loop(&cfg, &ports, rt_side, args.connect_timeout, faults);
+    let result = run_loop(cfg, &ports, rt_side, args.connect_timeout, faults);
     let health = health.stop();
     let reporter = reporter.finish()?;
     let facts = ProcessFacts {
@@ -121,11 +131,11 @@ pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError
 
 /// What the real-time loop owns or shares: the law with its memory, the
 /// ring to the reporter and the memory mailboxes, and the heartbeat.
-struct RtSide<'h> {
-    law: DoIlc,
+struct RtSide<'h, const N: usize, M> {
+    law: DoIlc<N, M>,
     first_trial: u32,
-    records: spsc::Producer<TickRecord>,
-    mail: RtMail,
+    records: spsc::Producer<TickRecord<N>>,
+    mail: RtMail<N>,
     heartbeat: &'h Heartbeat,
 }
 
@@ -133,10 +143,10 @@ struct RtSide<'h> {
 /// every rule of the protocol. Each state: wait for it, let the cycle close
 /// a trial and decide, then answer READY, tell the reporter, or compute,
 /// send and learn. Everything it touches is allocated before the first state.
-fn run_loop(
+fn run_loop<const N: usize, M: LawModel<N>>(
     cfg: &Config,
-    ports: &ControllerPorts,
-    rt_side: RtSide<'_>,
+    ports: &ControllerPorts<N>,
+    rt_side: RtSide<'_, N, M>,
     connect_timeout_s: f64,
     faults: Faults,
 ) -> Result<LoopOutcome, ProcessError> {
@@ -199,7 +209,7 @@ fn run_loop(
                     send_ns: clock::now_ns(),
                 };
                 let ready = ReplyKind::Ready { trial };
-                ports.reply(ready, state.seq, [0.0; 3], times)?;
+                ports.reply(ready, state.seq, [0.0; N], times)?;
                 continue;
             }
             Step::Compute { index, end } => (index, end),
@@ -247,7 +257,7 @@ fn run_loop(
     if exit == ControllerExit::StoppedBySignal {
         // Tell the plant we are leaving.
         let times = ReplyTimes::all(clock::now_ns());
-        let _ = ports.reply(ReplyKind::Shutdown, last_seq, [0.0; 3], times);
+        let _ = ports.reply(ReplyKind::Shutdown, last_seq, [0.0; N], times);
     }
     Ok(LoopOutcome {
         exit,

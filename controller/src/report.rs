@@ -21,9 +21,9 @@ use common::thread_counters::ThreadCounterReport;
 use common::TickId;
 use serde::{Deserialize, Serialize};
 
-/// The controller's statistics, written at exit.
+/// The controller's statistics for an arm of `N` joints, written at exit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ControllerReport {
+pub struct ControllerReport<const N: usize = 3> {
     /// How the run ended.
     pub exit: ControllerExit,
     /// Wait strategy used.
@@ -75,7 +75,7 @@ pub struct ControllerReport {
     #[serde(default)]
     pub memories_received: u64,
     /// Trial metrics, in order.
-    pub trials: Vec<TrialMetrics>,
+    pub trials: Vec<TrialMetrics<N>>,
     /// controller wake latency and compute time.
     pub histograms: Vec<StoredHistogram>,
     /// Busy wait injected per cycle (us); non-zero only in fault-injection runs.
@@ -134,7 +134,7 @@ pub(crate) struct LoopOutcome {
 
 /// What the process around the loop knows: its set-up, its faults and
 /// what its threads did.
-pub(crate) struct ProcessFacts {
+pub(crate) struct ProcessFacts<const N: usize> {
     /// The wait strategy.
     pub(crate) wait: WaitStrategy,
     /// What the OS granted.
@@ -146,12 +146,12 @@ pub(crate) struct ProcessFacts {
     /// What the health thread did.
     pub(crate) health: HealthCounts,
     /// What the reporter thread did.
-    pub(crate) reporter: ReporterResult,
+    pub(crate) reporter: ReporterResult<N>,
 }
 
-impl ControllerReport {
+impl<const N: usize> ControllerReport<N> {
     /// The report of a finished loop in its process.
-    pub(crate) fn assemble(outcome: LoopOutcome, facts: ProcessFacts) -> ControllerReport {
+    pub(crate) fn assemble(outcome: LoopOutcome, facts: ProcessFacts<N>) -> ControllerReport<N> {
         let (o, rep) = (outcome, facts.reporter);
         ControllerReport {
             exit: o.exit,

@@ -12,12 +12,13 @@ use crate::law::{DoIlc, LearningMemory};
 use crate::learning::{LearningPolicy, TrialVerdict};
 use crate::lockstep::Resume;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use arm::any_arm::LawModel;
 use common::config::LearningMode;
 use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::spsc;
 use common::stats::Series;
 use common::Config;
-use nalgebra::Vector3;
+use nalgebra::SVector;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -40,15 +41,15 @@ pub(crate) enum RecordKind {
 /// real-time thread.
 pub(crate) const MEMORY_RING: usize = 4;
 
-/// What the real-time cycle hands the reporter, per tick.
+/// What the real-time cycle of an arm of `N` joints hands the reporter, per tick.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct TickRecord {
+pub(crate) struct TickRecord<const N: usize> {
     pub(crate) trial: u32,
     pub(crate) index: u32,
     pub(crate) kind: RecordKind,
-    pub(crate) e: Vector3<f64>,
-    pub(crate) ed: Vector3<f64>,
-    pub(crate) z: Vector3<f64>,
+    pub(crate) e: SVector<f64, N>,
+    pub(crate) ed: SVector<f64, N>,
+    pub(crate) z: SVector<f64, N>,
     /// The state's scheduled tick (the interval clock; 0 in a marker).
     pub(crate) t_ns: u64,
     /// Wake latency and compute time (ns), in [`SERIES`] order.
@@ -58,16 +59,16 @@ pub(crate) struct TickRecord {
 /// The histograms of the controller's interval log, in `TickRecord::timings` order.
 pub(crate) const SERIES: [&str; 2] = [Series::CONTROLLER[0].name(), Series::CONTROLLER[1].name()];
 
-impl TickRecord {
+impl<const N: usize> TickRecord<N> {
     /// A record that carries no sample (an abandon or a close).
     pub(crate) fn marker(trial: u32, kind: RecordKind) -> Self {
         TickRecord {
             trial,
             index: 0,
             kind,
-            e: Vector3::zeros(),
-            ed: Vector3::zeros(),
-            z: Vector3::zeros(),
+            e: SVector::zeros(),
+            ed: SVector::zeros(),
+            z: SVector::zeros(),
             t_ns: 0,
             timings: [NONE; 2],
         }
@@ -75,21 +76,21 @@ impl TickRecord {
 }
 
 /// The real-time thread's halves of the memory rings.
-pub(crate) struct RtMail {
-    pub(crate) from_reporter: spsc::Consumer<LearningMemory>,
-    pub(crate) back: spsc::Producer<LearningMemory>,
+pub(crate) struct RtMail<const N: usize> {
+    pub(crate) from_reporter: spsc::Consumer<LearningMemory<N>>,
+    pub(crate) back: spsc::Producer<LearningMemory<N>>,
     /// A memory is due from the reporter before the next trial may start.
     pub(crate) awaiting: bool,
     /// Memories received.
     pub(crate) received: u64,
 }
 
-impl RtMail {
+impl<const N: usize> RtMail<N> {
     /// True when no memory is awaited; otherwise takes the awaited memory
     /// if it has arrived, swaps it into the law (O(1)) and hands the old
     /// buffer back, so nothing is freed on the real-time thread.
     #[inline]
-    pub(crate) fn collect(&mut self, law: &mut DoIlc) -> bool {
+    pub(crate) fn collect<M: LawModel<N>>(&mut self, law: &mut DoIlc<N, M>) -> bool {
         if !self.awaiting {
             return true;
         }
@@ -109,8 +110,8 @@ impl RtMail {
 }
 
 /// What the reporter produced.
-pub(crate) struct ReporterResult {
-    pub(crate) trials: Vec<TrialMetrics>,
+pub(crate) struct ReporterResult<const N: usize> {
+    pub(crate) trials: Vec<TrialMetrics<N>>,
     pub(crate) checkpoints: u32,
     pub(crate) metrics_lines_not_written: u64,
     pub(crate) metrics_rotations: u32,
@@ -130,9 +131,9 @@ pub(crate) enum TrialRows {
 }
 
 /// The reporter's two memory rings (its halves).
-pub(crate) struct ReporterMail {
-    pub(crate) to_rt: spsc::Producer<LearningMemory>,
-    pub(crate) back: spsc::Consumer<LearningMemory>,
+pub(crate) struct ReporterMail<const N: usize> {
+    pub(crate) to_rt: spsc::Producer<LearningMemory<N>>,
+    pub(crate) back: spsc::Consumer<LearningMemory<N>>,
 }
 
 /// Where the reporter writes: the checkpoint, the trial lines, the rows.
@@ -147,30 +148,30 @@ struct ReporterOutputs {
 /// (the same additions in the same order, so the same bits), closes trials
 /// (metrics, learning policy, checkpoint, output) and hands the real-time
 /// thread the memories it waits for.
-struct Reporter {
+struct Reporter<const N: usize> {
     io: ReporterOutputs,
-    policy: LearningPolicy,
-    mail: ReporterMail,
+    policy: LearningPolicy<N>,
+    mail: ReporterMail<N>,
     /// Buffers for the next memory (returned by the real-time thread).
-    spares: Vec<LearningMemory>,
+    spares: Vec<LearningMemory<N>>,
     /// The real-time thread's memory, as it learns during the trial.
-    shadow: LearningMemory,
+    shadow: LearningMemory<N>,
     /// The memory the trial in progress started from.
-    committed: LearningMemory,
-    acc: MetricsAccumulator,
+    committed: LearningMemory<N>,
+    acc: MetricsAccumulator<N>,
     current: Option<u32>,
-    out: ReporterResult,
+    out: ReporterResult<N>,
     /// Trials the report keeps (0: all; `--metrics-keep`).
     keep: usize,
 }
 
-impl Reporter {
+impl<const N: usize> Reporter<N> {
     fn robust(&self) -> bool {
         self.policy.mode() == LearningMode::Robust
     }
 
     /// One record from the real-time thread (`dropped`: records lost so far).
-    fn handle(&mut self, r: TickRecord, dropped: u64) -> Result<(), String> {
+    fn handle(&mut self, r: TickRecord<N>, dropped: u64) -> Result<(), String> {
         let closing = matches!(r.kind, RecordKind::Close { .. });
         if r.kind == RecordKind::Abandon {
             // The trial is run again from its start: forget it, send its
@@ -270,13 +271,13 @@ fn say_verdict(cfg: &Config, trial: u32, verdict: TrialVerdict) {
 
 impl ReporterOutputs {
     /// The checkpoint (unless records were lost), the trial line, the row.
-    fn write(
+    fn write<const N: usize>(
         &mut self,
-        m: &TrialMetrics,
-        memory: &LearningMemory,
-        policy: &LearningPolicy,
+        m: &TrialMetrics<N>,
+        memory: &LearningMemory<N>,
+        policy: &LearningPolicy<N>,
         dropped: u64,
-        out: &mut ReporterResult,
+        out: &mut ReporterResult<N>,
     ) -> Result<(), String> {
         if dropped == 0 {
             let payload = checkpoint::payload(&self.cfg, m.trial, memory.sums())
@@ -303,9 +304,13 @@ impl ReporterOutputs {
             }
         }
         if self.rows != TrialRows::Off {
+            let joints = |v: &[f64; N]| v.map(|x| format!("{x:.3e}")).join(" ");
             let row = format!(
-                "trial {:>3}: max|e| = {:.3e} {:.3e} {:.3e} rad, rms e = {:.3e} {:.3e} {:.3e} rad ({} samples)",
-                m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], m.rms_e[0], m.rms_e[1], m.rms_e[2], m.samples
+                "trial {:>3}: max|e| = {} rad, rms e = {} rad ({} samples)",
+                m.trial,
+                joints(&m.max_abs_e),
+                joints(&m.rms_e),
+                m.samples
             );
             if self.rows == TrialRows::Stderr {
                 eprintln!("{row}");
@@ -330,14 +335,14 @@ pub(crate) struct ReporterFiles {
 
 /// The reporter thread: trial metrics, the learning policy and the
 /// checkpoint, outside the real-time path.
-pub(crate) fn reporter(
-    mut rx: spsc::Consumer<TickRecord>,
+pub(crate) fn reporter<const N: usize>(
+    mut rx: spsc::Consumer<TickRecord<N>>,
     cfg: Config,
-    start: Resume,
-    mail: ReporterMail,
+    start: Resume<N>,
+    mail: ReporterMail<N>,
     files: ReporterFiles,
     rows: TrialRows,
-) -> std::thread::JoinHandle<Result<ReporterResult, String>> {
+) -> std::thread::JoinHandle<Result<ReporterResult<N>, String>> {
     let ReporterFiles {
         metrics_out,
         metrics_keep,
@@ -416,9 +421,11 @@ pub(crate) fn reporter(
 }
 
 /// The running reporter thread.
-pub(crate) struct ReporterThread(std::thread::JoinHandle<Result<ReporterResult, String>>);
+pub(crate) struct ReporterThread<const N: usize>(
+    std::thread::JoinHandle<Result<ReporterResult<N>, String>>,
+);
 
-impl ReporterThread {
+impl<const N: usize> ReporterThread<N> {
     /// Starts the reporter for a run of `args` from `start`, with the
     /// checkpoint at `checkpoint`; returns it with the real-time side of
     /// its ring and of the memory mailboxes. Start it before the real-time
@@ -426,12 +433,12 @@ impl ReporterThread {
     pub(crate) fn start(
         cfg: &Config,
         args: &crate::args::ControllerArgs,
-        start: Resume,
+        start: Resume<N>,
         checkpoint: PathBuf,
-    ) -> (ReporterThread, spsc::Producer<TickRecord>, RtMail) {
-        let (tx, rx) = spsc::ring::<TickRecord>(2 * cfg.ticks_per_trial() + 1024);
-        let (to_rt, from_reporter) = spsc::ring::<LearningMemory>(MEMORY_RING);
-        let (back, returned) = spsc::ring::<LearningMemory>(MEMORY_RING);
+    ) -> (ReporterThread<N>, spsc::Producer<TickRecord<N>>, RtMail<N>) {
+        let (tx, rx) = spsc::ring::<TickRecord<N>>(2 * cfg.ticks_per_trial() + 1024);
+        let (to_rt, from_reporter) = spsc::ring::<LearningMemory<N>>(MEMORY_RING);
+        let (back, returned) = spsc::ring::<LearningMemory<N>>(MEMORY_RING);
         let files = ReporterFiles {
             metrics_out: args.metrics_out.clone(),
             metrics_keep: args.metrics_keep,
@@ -453,7 +460,7 @@ impl ReporterThread {
     }
 
     /// Waits for the reporter to drain its ring and end; what it did.
-    pub(crate) fn finish(self) -> Result<ReporterResult, common::process::ProcessError> {
+    pub(crate) fn finish(self) -> Result<ReporterResult<N>, common::process::ProcessError> {
         use common::process::ProcessError;
         self.0
             .join()

@@ -14,11 +14,11 @@ use std::path::Path;
 
 /// The learning this run starts from, by `--resume` and
 /// `--resume-if-present`, with the checkpoint at `ck_path`.
-pub(crate) fn starting_point(
+pub(crate) fn starting_point<const N: usize>(
     args: &ControllerArgs,
     cfg: &Config,
     ck_path: &Path,
-) -> Result<Resume, ProcessError> {
+) -> Result<Resume<N>, ProcessError> {
     let quiet = args.quiet;
     let resume = args.resume || (args.resume_if_present && ck_path.exists());
     if resume {

@@ -31,9 +31,9 @@ pub(crate) fn rt_request(cfg: &common::Config, quiet: bool) -> RtRequest {
 }
 
 /// Outcome of one wait.
-pub(crate) enum Waited {
+pub(crate) enum Waited<const N: usize> {
     /// The newest state that arrived.
-    State(JointState),
+    State(JointState<N>),
     /// No state until the give-up time: the plant is lost.
     Lost,
     /// A stop was requested (SIGINT/SIGTERM).
@@ -42,12 +42,12 @@ pub(crate) enum Waited {
 
 /// Receives everything waiting and keeps the newest; records the others as skipped.
 #[inline]
-fn receive_latest(
-    ports: &ControllerPorts,
+fn receive_latest<const N: usize>(
+    ports: &ControllerPorts<N>,
     cycle: &mut ControllerCycle,
     errors: &mut ReceiveErrors,
-) -> Option<JointState> {
-    let mut latest: Option<JointState> = None;
+) -> Option<JointState<N>> {
+    let mut latest: Option<JointState<N>> = None;
     while let Some(sample) = errors.receive(&ports.state_sub) {
         cycle.offer(&mut latest, sample);
     }
@@ -70,9 +70,9 @@ pub(crate) struct Waiter<'p> {
 impl<'p> Waiter<'p> {
     /// A wait by `strategy` on `ports`' state listener; `hybrid` wakes
     /// `early_ns` before a state is due, states come every `period_ns`.
-    pub(crate) fn new(
+    pub(crate) fn new<const N: usize>(
         strategy: WaitStrategy,
-        ports: &'p ControllerPorts,
+        ports: &'p ControllerPorts<N>,
         early_ns: u64,
         period_ns: u64,
     ) -> Result<Waiter<'p>, ProcessError> {
@@ -100,13 +100,13 @@ impl<'p> Waiter<'p> {
 
     /// Waits for the next state until `give_up_at` (CLOCK_MONOTONIC ns).
     #[inline]
-    pub(crate) fn wait(
+    pub(crate) fn wait<const N: usize>(
         &mut self,
-        ports: &ControllerPorts,
+        ports: &ControllerPorts<N>,
         give_up_at: u64,
         expected_at: Option<u64>,
         cycle: &mut ControllerCycle,
-    ) -> Waited {
+    ) -> Waited<N> {
         if self.strategy == WaitStrategy::Hybrid {
             if let Some(t) = expected_at {
                 let wake = t.saturating_sub(self.early_ns);

@@ -178,7 +178,7 @@ fn replay_run(cfg: &Config, plant: &Value, ctrl: &Value) -> controller::Lockstep
 /// before the resumed run overwrote it.
 fn resumed_state(c: &Case) -> controller::Resume {
     let cfg = c.cfg();
-    let p = controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &cfg).unwrap();
+    let p = controller::checkpoint::load::<3>(&c.path("checkpoint-after-2.json"), &cfg).unwrap();
     controller::Resume {
         first_trial: p.completed_trials + 1,
         memory: controller::LearningMemory::from_sums(p.sums),
@@ -226,7 +226,7 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
         "the plant reported the loss in {took:?}"
     );
     // The killed controller's learning survives: one checkpoint per completed trial.
-    let ck = controller::checkpoint::load(&c.path("checkpoint.json"), &c.cfg()).unwrap();
+    let ck = controller::checkpoint::load::<3>(&c.path("checkpoint.json"), &c.cfg()).unwrap();
     assert!(ck.completed_trials >= 1);
     // The dead controller's node is cleaned by the next start on the prefix.
     drop(watch);
@@ -280,7 +280,7 @@ fn resume_continues_bit_identically(c: Case) {
     assert_eq!(c.trials("a").len(), 2, "killed during trial 3");
     std::fs::copy(c.path("checkpoint.json"), c.path("checkpoint-after-2.json")).unwrap();
     assert_eq!(
-        controller::checkpoint::load(&c.path("checkpoint-after-2.json"), &c.cfg())
+        controller::checkpoint::load::<3>(&c.path("checkpoint-after-2.json"), &c.cfg())
             .unwrap()
             .completed_trials,
         2
@@ -306,7 +306,7 @@ fn resume_continues_bit_identically(c: Case) {
     );
     // The checkpoint the second controller resumed from holds trials 1-2.
     let cfg = c.cfg();
-    let ck = controller::checkpoint::load(&c.path("checkpoint.json"), &cfg).unwrap();
+    let ck = controller::checkpoint::load::<3>(&c.path("checkpoint.json"), &cfg).unwrap();
     assert_eq!(
         ck.completed_trials, 5,
         "checkpoints went on after the resume"
@@ -926,7 +926,7 @@ fn disk_full_during_the_run_loses_no_report_and_no_checkpoint() {
     );
     // The checkpoint is a whole one (checksum verified), never half-written,
     // and no temporary is left behind.
-    let ck = controller::checkpoint::load(&out.join("checkpoint.json"), &c.cfg())
+    let ck = controller::checkpoint::load::<3>(&out.join("checkpoint.json"), &c.cfg())
         .expect("the checkpoint on the full disk is whole");
     assert!(
         (1..=3).contains(&ck.completed_trials),
@@ -1114,7 +1114,7 @@ fn a_plant_with_bugs_is_refused_sample_by_sample_and_a_sane_run_follows() {
     );
     // What it learned from the sane states is a checkpoint that loads, finite.
     if c.path("checkpoint.json").exists() {
-        let p = controller::checkpoint::load(&c.path("checkpoint.json"), &c.cfg()).unwrap();
+        let p = controller::checkpoint::load::<3>(&c.path("checkpoint.json"), &c.cfg()).unwrap();
         assert!(
             p.sums.iter().flatten().all(|x| x.is_finite()),
             "learned data stayed finite"

@@ -296,9 +296,9 @@ fn a_fuzzed_checkpoint_never_panics_and_names_its_file() {
     let valid = valid_checkpoint(&dir, &cfg);
     let file = dir.join("checkpoint.json");
     fuzz_file(&file, valid, true, |f| {
-        names_the_file(controller::checkpoint::load(f, &cfg), f)?;
+        names_the_file(controller::checkpoint::load::<3>(f, &cfg), f)?;
         // What loads is what a controller may learn on from: finite.
-        match controller::checkpoint::load(f, &cfg) {
+        match controller::checkpoint::load::<3>(f, &cfg) {
             Ok(p) if !p.sums.iter().flatten().all(|x| x.is_finite()) => {
                 Err(format!("a checkpoint with non-finite sums loaded: {f:?}"))
             }

@@ -42,6 +42,92 @@ impl<'de, const N: usize> Visitor<'de> for Numbers<N> {
     }
 }
 
+/// Serde for `Vec<[f64; N]>` (one row of `N` per tick), written as a
+/// plain `Vec<[f64; 3]>` is at `N = 3`: `#[serde(with = "loop_core::serde_array::rows")]`.
+pub mod rows {
+    use serde::de::{SeqAccess, Visitor};
+    use serde::ser::SerializeSeq;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    /// One row, through the array functions of the parent module.
+    #[derive(Serialize, Deserialize)]
+    #[serde(transparent)]
+    struct Row<const N: usize>(#[serde(with = "super")] [f64; N]);
+
+    /// Writes every row as a sequence.
+    pub fn serialize<S: Serializer, const N: usize>(
+        rows: &[[f64; N]],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        let mut seq = s.serialize_seq(Some(rows.len()))?;
+        for r in rows {
+            seq.serialize_element(&Row(*r))?;
+        }
+        seq.end()
+    }
+
+    /// Reads a sequence of rows of exactly `N` numbers each.
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<Vec<[f64; N]>, D::Error> {
+        d.deserialize_seq(Rows::<N>)
+    }
+
+    struct Rows<const N: usize>;
+
+    impl<'de, const N: usize> Visitor<'de> for Rows<N> {
+        type Value = Vec<[f64; N]>;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            write!(f, "a sequence of arrays of length {N}")
+        }
+
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+            let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0));
+            while let Some(Row(r)) = seq.next_element::<Row<N>>()? {
+                out.push(r);
+            }
+            Ok(out)
+        }
+    }
+
+    /// `Option<Vec<[f64; N]>>`, written as a plain `Option<Vec<[f64; 3]>>` is.
+    pub mod optional {
+        use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+        #[derive(Deserialize)]
+        #[serde(transparent)]
+        struct Rows<const N: usize>(#[serde(with = "super")] Vec<[f64; N]>);
+
+        /// The rows, borrowed, to be written.
+        struct RowsRef<'a, const N: usize>(&'a [[f64; N]]);
+
+        impl<const N: usize> Serialize for RowsRef<'_, N> {
+            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                super::serialize(self.0, s)
+            }
+        }
+
+        /// Writes `None` or the rows.
+        pub fn serialize<S: Serializer, const N: usize>(
+            rows: &Option<Vec<[f64; N]>>,
+            s: S,
+        ) -> Result<S::Ok, S::Error> {
+            match rows {
+                Some(r) => s.serialize_some(&RowsRef(r)),
+                None => s.serialize_none(),
+            }
+        }
+
+        /// Reads `None` or the rows.
+        pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+            d: D,
+        ) -> Result<Option<Vec<[f64; N]>>, D::Error> {
+            Ok(Option::<Rows<N>>::deserialize(d)?.map(|r| r.0))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use serde::{Deserialize, Serialize};
@@ -81,5 +167,38 @@ mod tests {
                 .to_string();
             assert_eq!(generic, plain, "{bad}");
         }
+    }
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    struct PlainRows {
+        rows: Vec<[f64; 3]>,
+        best: Option<Vec<[f64; 3]>>,
+    }
+
+    #[derive(Debug, PartialEq, Serialize, Deserialize)]
+    struct GenericRows<const N: usize> {
+        #[serde(with = "super::rows")]
+        rows: Vec<[f64; N]>,
+        #[serde(with = "super::rows::optional")]
+        best: Option<Vec<[f64; N]>>,
+    }
+
+    #[test]
+    fn rows_read_and_write_as_plain_rows_do_and_refuse_another_length() {
+        let plain = PlainRows {
+            rows: vec![[1.0, -2.5, 3e-9], [0.0; 3]],
+            best: Some(vec![[4.0; 3]]),
+        };
+        let text = serde_json::to_string(&plain).unwrap();
+        let generic: GenericRows<3> = serde_json::from_str(&text).unwrap();
+        assert_eq!(generic.rows, plain.rows);
+        assert_eq!(serde_json::to_string(&generic).unwrap(), text);
+        let none = r#"{"rows":[],"best":null}"#;
+        assert_eq!(
+            serde_json::from_str::<GenericRows<3>>(none).unwrap().best,
+            None
+        );
+        let err = serde_json::from_str::<GenericRows<4>>(&text).unwrap_err();
+        assert!(err.to_string().contains("length 4"), "{err}");
     }
 }

@@ -146,13 +146,7 @@ impl DoIlc {
             cfg.ticks_per_trial(),
             "memory length must equal the trial length"
         );
-        let task = LawTask {
-            gains: Gains::new(&cfg.controller),
-            trajectory: Trajectory::new(&cfg.trajectory),
-            period_s: cfg.period_s(),
-            torque_limit: cfg.plant.torque_limit.array(),
-        };
-        DoIlc::with_model(ClosedFormPuma3, task, memory)
+        DoIlc::with_model(ClosedFormPuma3, LawTask::of(cfg), memory)
     }
 }
 
@@ -167,6 +161,19 @@ pub struct LawTask<const N: usize> {
     pub period_s: f64,
     /// Each joint's actuator limit (N m): the law saturates there.
     pub torque_limit: [f64; N],
+}
+
+impl<const N: usize> LawTask<N> {
+    /// The task of a validated configuration: its gains, trajectory,
+    /// period and torque limits.
+    pub fn of(cfg: &Config) -> Self {
+        LawTask {
+            gains: Gains::new(&cfg.controller),
+            trajectory: Trajectory::new(&cfg.trajectory),
+            period_s: cfg.period_s(),
+            torque_limit: cfg.plant.torque_limit.array(),
+        }
+    }
 }
 
 impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {

@@ -216,14 +216,12 @@ pub struct LearningPolicy<const N: usize = 3> {
     best_memory: Vec<[f64; N]>,
 }
 
-impl LearningPolicy {
+impl<const N: usize> LearningPolicy<N> {
     /// A policy for the configuration's trial.
     pub fn for_config(cfg: &loop_core::Config) -> Self {
         Self::new(&cfg.controller, 1.0 / cfg.period_s(), cfg.ticks_per_trial())
     }
-}
 
-impl<const N: usize> LearningPolicy<N> {
     /// A policy for `ticks`-tick trials at `fs_hz` (no best trial yet).
     pub fn new(cfg: &ControllerConfig, fs_hz: f64, ticks: usize) -> Self {
         LearningPolicy {

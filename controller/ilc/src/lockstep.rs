@@ -89,25 +89,25 @@ impl FaultPattern {
 /// Where learning starts: trial 1 from zero, or a checkpoint's trial with
 /// its memory and its supervisor.
 #[derive(Debug, Clone)]
-pub struct Resume {
+pub struct Resume<const N: usize = 3> {
     /// The first trial to run.
     pub first_trial: u32,
     /// The memory it runs with.
-    pub memory: LearningMemory,
+    pub memory: LearningMemory<N>,
     /// The supervisor's state (robust mode).
-    pub supervisor: SupervisorState,
+    pub supervisor: SupervisorState<N>,
     /// The memory of the supervisor's best trial, if any.
-    pub best_memory: Option<Vec<[f64; 3]>>,
+    pub best_memory: Option<Vec<[f64; N]>>,
 }
 
-impl Resume {
+impl<const N: usize> Resume<N> {
     /// Trial 1, zero memory.
     pub fn fresh(cfg: &Config) -> Self {
         Self::at(1, LearningMemory::new(cfg.ticks_per_trial()))
     }
 
     /// Trial `first_trial` with `memory` and no supervisor history.
-    pub fn at(first_trial: u32, memory: LearningMemory) -> Self {
+    pub fn at(first_trial: u32, memory: LearningMemory<N>) -> Self {
         Resume {
             first_trial,
             memory,
