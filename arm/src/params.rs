@@ -12,7 +12,7 @@ pub const JOINTS: usize = 3;
 /// TOML array). Its length is the robot's joint count, which validating
 /// the configuration checks; the loop reads it as an array of its
 /// compile-time joint count ([`JointVec::array`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(transparent)]
 pub struct JointVec(Vec<f64>);
 
@@ -57,6 +57,12 @@ impl<'a> IntoIterator for &'a JointVec {
     type IntoIter = std::slice::Iter<'a, f64>;
     fn into_iter(self) -> Self::IntoIter {
         self.0.iter()
+    }
+}
+
+impl From<Vec<f64>> for JointVec {
+    fn from(values: Vec<f64>) -> Self {
+        JointVec(values)
     }
 }
 

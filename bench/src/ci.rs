@@ -168,7 +168,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     if let Some(against) = &args.against {
         return run_against(args, against);
     }
-    let cfg = args.config.load(&[])?;
+    let cfg = crate::cli::load_puma3(&args.config, &[])?;
     let here = Fingerprint::of(Path::new("/"));
     let reference = if args.write_baseline {
         None
@@ -262,7 +262,7 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         "--write-baseline stores figures, --against needs none: give one of them"
     );
     // The configuration must load here, so that a bad key is exit 2 before any build.
-    args.config.load(&[])?;
+    crate::cli::load_puma3(&args.config, &[])?;
     let settings = ab::AbSettings {
         against: against.to_string(),
         candidate: args.candidate.clone(),

@@ -34,3 +34,21 @@ impl TaskArgs {
         Ok(())
     }
 }
+
+/// Loads the configuration of a loop bench starts, runs, replays or
+/// reports on. Those are of the paper's PUMA-3 (3 joints); a URDF robot
+/// (`robot.urdf`) is a config error that says so and what runs it.
+pub fn load_puma3(
+    args: &ConfigArgs,
+    extra: &[String],
+) -> Result<common::Config, common::ConfigError> {
+    let cfg = args.load(extra)?;
+    if !cfg.robot.urdf.is_empty() {
+        return Err(common::ConfigError::Invalid {
+            key: "robot.urdf".into(),
+            value: format!("{:?}", cfg.robot.urdf),
+            rule: "names a URDF robot: bench's runs, replays and outputs are of the closed-form PUMA-3; run the `plant` and `controller` binaries with this configuration for another robot (docs/model.md, \"Any serial arm\")".into(),
+        });
+    }
+    Ok(cfg)
+}

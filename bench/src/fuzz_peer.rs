@@ -96,7 +96,7 @@ pub struct FuzzSummary {
 
 /// Runs the fuzzing peer; returns its exit code (0).
 pub fn run(a: &FuzzPeerArgs) -> Result<u8> {
-    let cfg = a.config.load(&[])?;
+    let cfg = crate::cli::load_puma3(&a.config, &[])?;
     anyhow::ensure!(
         (0.0..=1.0).contains(&a.wrong),
         "--wrong {} is not within 0..=1",

@@ -94,7 +94,8 @@ fn main() -> ExitCode {
 fn load(config: &common::cli::ConfigArgs) -> Result<common::Config, ExitCode> {
     let cfg = config
         .load(&[])
-        .and_then(|c| c.bridge.check_reachable().map(|_| c));
+        .and_then(|c| c.bridge.check_reachable().map(|_| c))
+        .and_then(three_joints);
     cfg.map_err(|e| {
         eprintln!("loop-bridge: error: {e}");
         ExitCode::from(common::process::CONFIG)
@@ -103,6 +104,23 @@ fn load(config: &common::cli::ConfigArgs) -> Result<common::Config, ExitCode> {
         if let Some(w) = bridge::session::insecure_warning(&c.bridge) {
             eprintln!("loop-bridge: WARNING: {w}");
         }
+    })
+}
+
+/// The bridge carries samples of [`common::JOINTS`] joints: a robot of
+/// another count is a config error.
+fn three_joints(c: common::Config) -> Result<common::Config, common::ConfigError> {
+    let joints = c.robot.read().map(|r| r.joints()).unwrap_or(common::JOINTS);
+    if joints == common::JOINTS {
+        return Ok(c);
+    }
+    Err(common::ConfigError::Invalid {
+        key: "robot.urdf".into(),
+        value: format!("{:?}", c.robot.urdf),
+        rule: format!(
+            "names a robot of {joints} joints: the bridge carries samples of {}",
+            common::JOINTS
+        ),
     })
 }
 

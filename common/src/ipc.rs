@@ -303,10 +303,34 @@ pub fn contract(cfg: &Config, joints: usize) -> Vec<(&'static str, String)> {
     vec![
         ("wire-layout-version", WIRE_LAYOUT_VERSION.to_string()),
         ("joints", joints.to_string()),
+        ("robot", robot_identity(cfg)),
         ("period-ns", cfg.period_ns().to_string()),
         ("ticks-per-trial", cfg.ticks_per_trial().to_string()),
         ("trials", cfg.task.trials.to_string()),
     ]
+}
+
+/// The contract's name for the configuration's robot (validated, so readable).
+fn robot_identity(cfg: &Config) -> String {
+    match cfg.robot.read() {
+        Ok(robot) => robot.identity(),
+        Err(e) => format!("unreadable ({e})"),
+    }
+}
+
+/// The attributes of the service `name`, read from the service list (for
+/// a peer whose sample type differs from ours, which cannot open it).
+fn listed_attributes(name: &str) -> Option<AttributeSet> {
+    use iceoryx2::service::Service as _;
+    let mut found = None;
+    let _ = Svc::list(iceoryx2::config::Config::global_config(), |details| {
+        if details.static_details.name().to_string() == name {
+            found = Some(details.static_details.attributes().clone());
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    found
 }
 
 fn specifier(cfg: &Config, joints: usize) -> Result<AttributeSpecifier, IpcError> {
@@ -470,6 +494,15 @@ impl<const N: usize> LoopServices<N> {
                         });
                     }
                     std::thread::sleep(Duration::from_millis(10));
+                }
+                // Samples of another size: another robot. Name it.
+                Err(PublishSubscribeOpenError::IncompatibleTypes) if check_contract_too => {
+                    if let Some(attrs) = listed_attributes(&names.state) {
+                        check_contract(prefix, &attrs, cfg, N)?;
+                    }
+                    return Err(iox::<_>("open state service")(
+                        PublishSubscribeOpenError::IncompatibleTypes,
+                    ));
                 }
                 Err(e) => return Err(iox::<_>("open state service")(e)),
             }

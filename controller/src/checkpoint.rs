@@ -13,6 +13,7 @@
 use crate::learning::SupervisorState;
 use common::config::{ControllerConfig, LearningMode, ModelConfig, TaskConfig, TrajectoryConfig};
 use common::Config;
+use loop_core::digest::fnv1a64;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -239,17 +240,6 @@ pub struct CheckpointError {
     pub path: PathBuf,
     /// The reason.
     pub why: String,
-}
-
-/// FNV-1a, 64 bit: a checksum against truncation and corruption (not an
-/// authenticity check).
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
 }
 
 fn checksum<const N: usize>(p: &Payload<N>) -> String {

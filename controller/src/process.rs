@@ -20,7 +20,7 @@ use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
 use crate::wait::{self, Waited, Waiter};
-use arm::any_arm::{ClosedFormPuma3, LawModel};
+use arm::any_arm::{ChainModel, ClosedFormPuma3, LawModel};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::cycle::{ControllerCycle, ControllerExit, Step};
@@ -33,12 +33,27 @@ use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram};
 use common::thread_counters::ThreadCounterMeter;
 use common::Config;
+use loop_core::robot::{Robot, MAX_JOINTS};
 use std::time::Duration;
 
-/// Runs the controller process until the plant ends the run.
-pub fn run(args: &ControllerArgs) -> Result<(ControllerReport, u8), ProcessError> {
+/// Runs the controller process until the plant ends the run; returns its
+/// exit code (its report is written to `--stats-out`).
+pub fn run(args: &ControllerArgs) -> Result<u8, ProcessError> {
     let cfg = args.load_config()?;
-    run_model(args, &cfg, ClosedFormPuma3)
+    let robot = cfg
+        .robot
+        .read()
+        .map_err(|e| ProcessError::Other(format!("robot.urdf {:?}: {e}", cfg.robot.urdf)))?;
+    let urdf = match robot {
+        Robot::ClosedFormPuma3 => return run_model(args, &cfg, ClosedFormPuma3),
+        Robot::Urdf(urdf) => urdf,
+    };
+    let joints = urdf.chain.len();
+    loop_core::with_joint_count!(joints, N => {
+        let model = ChainModel::<N>::new(urdf.dynamics())
+            .map_err(|e| ProcessError::Other(e.to_string()))?;
+        run_model(args, &cfg, model)
+    }, _ => Err(ProcessError::Other(format!("{joints} joints: the loop is built for 1 to {MAX_JOINTS}"))))
 }
 
 /// [`run`] with the law's model of the arm of `N` joints the configuration names.
@@ -46,7 +61,7 @@ fn run_model<const N: usize, M: LawModel<N>>(
     args: &ControllerArgs,
     cfg: &Config,
     model: M,
-) -> Result<(ControllerReport<N>, u8), ProcessError> {
+) -> Result<u8, ProcessError> {
     common::process::prepare_process("controller", &cfg.rt, args.quiet)?;
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = args.checkpoint_path(cfg);
@@ -125,8 +140,7 @@ fn run_model<const N: usize, M: LawModel<N>>(
             ck_path.display()
         );
     }
-    let code = report.exit_code();
-    Ok((report, code))
+    Ok(report.exit_code())
 }
 
 /// What the real-time loop owns or shares: the law with its memory, the
@@ -281,7 +295,7 @@ fn run_loop<const N: usize, M: LawModel<N>>(
 /// Exits the process with the outcome of [`run`], printing errors.
 pub fn main_with(args: &ControllerArgs) -> std::process::ExitCode {
     match run(args) {
-        Ok((_, code)) => std::process::ExitCode::from(code),
+        Ok(code) => std::process::ExitCode::from(code),
         Err(e) => {
             eprintln!("controller: error: {e}");
             std::process::ExitCode::from(e.exit_code())

@@ -23,7 +23,8 @@ use crate::report::{CycleStats, LoopOutcome, PlantReport, ProcessFacts};
 use crate::status::StatusWindow;
 use crate::telemetry::PlantTick;
 use crate::wait::AnswerWait;
-use arm::{Arm, SimulatedArm};
+use arm::any_arm::ChainArm;
+use arm::{Arm, Friction, SimulatedArm};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::config::Overrun;
@@ -36,6 +37,7 @@ use common::protocol::{self, StateKind, StateTimes};
 use common::rt::{self, RtRequest};
 use common::thread_counters::ThreadCounterMeter;
 use common::{Config, DesiredSample, Trajectory};
+use loop_core::robot::{Robot, RobotError, MAX_JOINTS};
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
     if !quiet {
@@ -47,8 +49,29 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
 /// written to `--stats-out`) and the exit code.
 pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
     let cfg = args.load_config()?;
-    let arm = Arm::new(&cfg.model);
-    run_arm(args, &cfg, arm)
+    let robot = cfg.robot.read().map_err(|e| robot_gone(&cfg, e))?;
+    let urdf = match robot {
+        Robot::ClosedFormPuma3 => return run_arm(args, &cfg, Arm::new(&cfg.model)),
+        Robot::Urdf(urdf) => urdf,
+    };
+    let m = &cfg.model;
+    loop_core::with_joint_count!(urdf.chain.len(), N => {
+        let friction = Friction::<N>::per_joint(
+            m.coulomb.array(),
+            m.viscous.array(),
+            m.stiction_velocity,
+            m.stiction_limit.array(),
+        );
+        let arm = ChainArm::<N>::new(urdf.dynamics(), friction, m.substeps)
+            .map_err(|e| ProcessError::Other(e.to_string()))?;
+        run_arm(args, &cfg, arm)
+    }, _ => Err(ProcessError::Other(format!("{} joints: the loop is built for 1 to {}", urdf.chain.len(), MAX_JOINTS))))
+}
+
+/// The robot of a validated configuration could not be read again (its
+/// URDF changed or went away since).
+pub(crate) fn robot_gone(cfg: &Config, e: RobotError) -> ProcessError {
+    ProcessError::Other(format!("robot.urdf {:?}: {e}", cfg.robot.urdf))
 }
 
 /// [`run`] with the arm of `N` joints the configuration names.

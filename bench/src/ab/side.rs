@@ -115,7 +115,7 @@ pub struct GateSideArgs {
 
 /// Runs `bench gate-side`: one loop on the given cores, then side.json.
 pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
+    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
     cfg.rt.plant_cpu = i32::try_from(args.plant_cpu).context("--plant-cpu")?;
     cfg.rt.controller_cpu = i32::try_from(args.controller_cpu).context("--controller-cpu")?;
     cfg.task.trials = (args.seconds / cfg.task.trial_seconds).ceil().max(1.0) as u32;

@@ -83,7 +83,7 @@ fn bridge_exe() -> anyhow::Result<PathBuf> {
 
 /// Runs `bench cross-host`.
 pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
+    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
     args.task.apply(&mut cfg)?;
     cfg.validate()?;
     let dir = bench_report::files::out_dir(args.out.as_deref(), "cross-host")?.canonicalize()?;

@@ -97,7 +97,7 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
 
 /// Runs `bench floor`.
 pub fn run_floor(args: &FloorArgs) -> anyhow::Result<()> {
-    let cfg = args.config.load(&[])?;
+    let cfg = crate::cli::load_puma3(&args.config, &[])?;
     println!(
         "floor: absolute-sleep loop, period {} us, cpu {}, priority {}, {} s",
         cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.plant_priority, args.duration
@@ -244,7 +244,7 @@ pub fn measure_pingpong(
 
 /// The ping-pong peer: answers every ping at once, pinned and prioritised like the controller.
 pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
-    let cfg = args.config.load(&[])?;
+    let cfg = crate::cli::load_puma3(&args.config, &[])?;
     let (node, _) = ipc::create_node(&cfg.services, "pong")?;
     let services = LoopServices::<3>::open(&node, &cfg, Duration::from_secs(20), false)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
@@ -279,7 +279,7 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
 
 /// Runs `bench pingpong`.
 pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
-    let cfg = args.config.load(&[])?;
+    let cfg = crate::cli::load_puma3(&args.config, &[])?;
     let what = if args.minimal {
         format!(
             "minimal raw iceoryx2 program, wait {}",

@@ -351,7 +351,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
 
 /// Runs `bench jitter` (or the matrix); returns the exit code.
 pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
+    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
     if let Some(p) = args.period {
         cfg.task.period_us = p;
         cfg.plant.deadline_us = p;

@@ -487,7 +487,7 @@ pub fn cell_line(c: &ScaleCell) -> String {
 
 /// Runs `bench scale`; returns the exit code (1 when a loop failed or a file is missing).
 pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
-    let base = args.config.load(&[])?;
+    let base = crate::cli::load_puma3(&args.config, &[])?;
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1 (each cell runs whole trials)");
     }

@@ -120,7 +120,7 @@ fn case_config(args: &StudyArgs, cutoff: Option<f64>) -> anyhow::Result<Config> 
             o.push("controller.supervisor-factor=1e12".into());
         }
     }
-    Ok(args.config.load(&o)?)
+    Ok(crate::cli::load_puma3(&args.config, &o)?)
 }
 
 fn run_case(name: &str, cfg: &Config) -> anyhow::Result<CaseResult> {

@@ -26,7 +26,7 @@ pub struct OfflineArgs {
 
 /// Runs `bench offline`.
 pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
-    let mut cfg = args.config.load(&[])?;
+    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
     args.task.apply(&mut cfg)?;
     cfg.validate()?;
     if cfg.task.trials == 0 {

@@ -599,7 +599,7 @@ pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<Str
 
 /// Runs `bench run`; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
+    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
     args.task.apply(&mut cfg)?;
     if let Some(w) = args.wait {
         cfg.controller.wait = w;

@@ -208,3 +208,129 @@ fn a_rate_with_no_whole_period_is_refused_before_anything_runs() {
         );
     }
 }
+
+/// `--set`s naming a URDF robot of `joints` joints, with every per-joint
+/// key given `joints` values (the trajectory at rest at 0).
+fn urdf_sets(urdf: &str, joints: usize) -> Vec<String> {
+    let all = |key: &str, x: f64| format!("{key}=[{}]", vec![format!("{x:?}"); joints].join(", "));
+    vec![
+        format!("robot.urdf={urdf:?}"),
+        all("trajectory.amplitude", 0.0),
+        all("trajectory.offset", 0.0),
+        all("model.coulomb", 1.0),
+        all("model.viscous", 1.0),
+        all("model.stiction-limit", 1.0),
+        all("controller.eta", 4.0),
+        all("controller.kv", 27.0),
+        all("controller.kp", 675.0),
+        all("plant.brake-gain", 10.0),
+        all("plant.torque-limit", 100.0),
+    ]
+}
+
+/// `bench offline` with these `--set`s: its exit code and stderr.
+fn offline_with_all(sets: &[String]) -> (i32, String) {
+    let dir = std::env::temp_dir().join(format!("bench-cfg-{}", std::process::id()));
+    let mut args = vec!["offline", "--no-plots", "--out", dir.to_str().unwrap()];
+    for s in sets {
+        args.extend(["--set", s.as_str()]);
+    }
+    bench(&args)
+}
+
+/// The controller with these `--set`s: it validates its configuration
+/// before it looks for a plant, so a bad one exits 2 at once.
+fn controller_with_all(sets: &[String]) -> (i32, String) {
+    let mut args = vec!["controller", "--connect-timeout", "0.1"];
+    for s in sets {
+        args.extend(["--set", s.as_str()]);
+    }
+    bench(&args)
+}
+
+/// A robot whose URDF cannot be used is refused by the key that names
+/// it: a missing file, an unknown tip, more than seven joints, per-joint
+/// keys of the PUMA-3's length for a 4-joint rig, an armature of the
+/// wrong length, gravity off, and a trajectory outside the URDF's
+/// position and velocity limits (each naming the joint).
+#[test]
+fn a_urdf_robot_is_checked_against_its_chain_by_name() {
+    let _serial = crate::support::shared();
+    let rig = crate::support::repo().join("arm/tests/oracle/rig.urdf");
+    let rig = rig.to_str().unwrap();
+    let expect = |sets: Vec<String>, needles: &[&str]| {
+        let (code, err) = controller_with_all(&sets);
+        assert_eq!(code, 2, "{sets:?}: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{sets:?}: stderr lacks {n:?}: {err}");
+        }
+    };
+    expect(
+        vec!["robot.urdf=\"/no/such/robot.urdf\"".into()],
+        &["`robot.urdf` = \"/no/such/robot.urdf\"", "cannot read it"],
+    );
+    let rig_with = |extra: &str| {
+        let mut sets = urdf_sets(rig, 4);
+        sets.push(extra.into());
+        sets
+    };
+    expect(
+        rig_with("robot.tip=\"gripper\""),
+        &["`robot.tip` = \"gripper\"", "no link `gripper`"],
+    );
+    let long = std::env::temp_dir().join(format!("eight-joints-{}.urdf", std::process::id()));
+    std::fs::write(&long, chain_urdf(8)).unwrap();
+    expect(
+        urdf_sets(long.to_str().unwrap(), 8),
+        &["8 moving joints; the loop is built for 1 to 7"],
+    );
+    expect(
+        vec![format!("robot.urdf={rig:?}")],
+        &[
+            "`controller.kv` = [27, 27, 27]",
+            "needs one value per joint: 4 for the robot (`rig` of robot.urdf), not 3",
+        ],
+    );
+    expect(
+        rig_with("robot.armature=[1, 2]"),
+        &[
+            "`robot.armature` = [1, 2]",
+            "one value per joint (4) or none",
+        ],
+    );
+    expect(
+        rig_with("model.gravity=false"),
+        &["`model.gravity` = false", "always has gravity"],
+    );
+    expect(
+        rig_with("trajectory.amplitude=[2.0, 0.5, 0.0, 0.0]"),
+        &[
+            "`trajectory.offset[1]` = 0 with amplitude 0.5",
+            "joint `slide` in [-0.5, 0.5], outside its URDF limits [-0.2, 0.3]",
+            "`trajectory.amplitude[0]` = 2",
+            "moves joint `swivel` at up to 12.566",
+            "over its URDF velocity limit 2",
+        ],
+    );
+    std::fs::remove_file(&long).ok();
+    // bench's own runs are of the PUMA-3: it says so, by key.
+    let (code, err) = offline_with_all(&urdf_sets(rig, 4));
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("`robot.urdf`") && err.contains("closed-form PUMA-3"),
+        "{err}"
+    );
+}
+
+/// A chain of `n` revolute joints, each moving a 1 kg link.
+fn chain_urdf(n: usize) -> String {
+    let mut s = String::from("<robot name=\"long\"><link name=\"l0\"/>");
+    for i in 1..=n {
+        s += &format!(
+            "<link name=\"l{i}\"><inertial><mass value=\"1\"/><inertia ixx=\"0.01\" ixy=\"0\" ixz=\"0\" iyy=\"0.01\" iyz=\"0\" izz=\"0.01\"/></inertial></link>\
+             <joint name=\"j{i}\" type=\"continuous\"><parent link=\"l{}\"/><child link=\"l{i}\"/><origin xyz=\"0 0 0.1\"/><axis xyz=\"0 1 0\"/></joint>",
+            i - 1
+        );
+    }
+    s + "</robot>"
+}

@@ -17,4 +17,5 @@ mod faults;
 mod fuzzed_inputs;
 mod model;
 mod outputs;
+mod robots;
 mod service;

@@ -12,6 +12,9 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_TOML: &str = include_str!("../default.toml");
 
 pub use crate::bridge_config::{BridgeConfig, BridgeMode};
+pub use crate::robot::RobotConfig;
+use crate::robot::{Robot, RobotError};
+use arm::chain::{Chain, ChainError};
 pub use arm::params::{JointVec, JOINTS};
 
 /// A configuration problem. Every variant names what is wrong and where.
@@ -346,6 +349,8 @@ pub struct ServicesConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct Config {
+    /// `[robot]`
+    pub robot: RobotConfig,
     /// `[task]`
     pub task: TaskConfig,
     /// `[trajectory]`
@@ -370,6 +375,7 @@ pub struct Config {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 struct RawConfig {
+    robot: RawRobot,
     task: RawTask,
     trajectory: RawTrajectory,
     model: RawModel,
@@ -391,6 +397,7 @@ macro_rules! raw_mirror {
     };
 }
 
+raw_mirror!(RawRobot => RobotConfig { urdf: String, base: String, tip: String, armature: JointVec });
 raw_mirror!(RawTask => TaskConfig { period_us: u64, trial_seconds: f64, trials: u32 });
 raw_mirror!(RawTrajectory => TrajectoryConfig { amplitude: JointVec, offset: JointVec, frequency_hz: f64 });
 raw_mirror!(RawModel => ModelConfig {
@@ -422,6 +429,7 @@ raw_mirror!(RawBridge => BridgeConfig {
 impl From<RawConfig> for Config {
     fn from(r: RawConfig) -> Self {
         Config {
+            robot: r.robot.into(),
             task: r.task.into(),
             trajectory: r.trajectory.into(),
             model: r.model.into(),
@@ -505,6 +513,7 @@ impl Config {
         }
         if let Some(dir) = file.and_then(Path::parent) {
             cfg.bridge.resolve_paths(dir);
+            cfg.robot.resolve_paths(dir);
         }
         cfg.validate().map_err(in_file)?;
         Ok(cfg)
@@ -614,6 +623,85 @@ impl Config {
         }
     }
 
+    /// The per-joint keys, by name: each holds one value per joint of the robot.
+    pub fn per_joint_keys(&self) -> [(&'static str, &JointVec); 10] {
+        [
+            ("trajectory.amplitude", &self.trajectory.amplitude),
+            ("trajectory.offset", &self.trajectory.offset),
+            ("model.coulomb", &self.model.coulomb),
+            ("model.viscous", &self.model.viscous),
+            ("model.stiction-limit", &self.model.stiction_limit),
+            ("controller.eta", &self.controller.eta),
+            ("controller.kv", &self.controller.kv),
+            ("controller.kp", &self.controller.kp),
+            ("plant.brake-gain", &self.plant.brake_gain),
+            ("plant.torque-limit", &self.plant.torque_limit),
+        ]
+    }
+
+    /// The `robot` rules: a robot that can be read, and one value per
+    /// joint of it in every per-joint key; a URDF robot's trajectory within
+    /// its joints' limits.
+    fn validate_robot(&self, bad: &mut impl FnMut(&str, String, &str)) {
+        let robot = match self.robot.read() {
+            Ok(robot) => robot,
+            Err(e) => {
+                let r = &self.robot;
+                let key = match &e {
+                    RobotError::Chain(ChainError::UnknownLink(l)) if *l == r.base => "robot.base",
+                    RobotError::Chain(ChainError::UnknownLink(l)) if *l == r.tip => "robot.tip",
+                    _ => "robot.urdf",
+                };
+                let value = match key {
+                    "robot.base" => &r.base,
+                    "robot.tip" => &r.tip,
+                    _ => &r.urdf,
+                };
+                return bad(key, format!("{value:?}"), &e.to_string());
+            }
+        };
+        let n = robot.joints();
+        let label = match &robot {
+            Robot::ClosedFormPuma3 => "the PUMA-3".to_string(),
+            Robot::Urdf(u) => format!("`{}` of robot.urdf", u.name),
+        };
+        for (key, v) in self.per_joint_keys() {
+            if v.len() != n {
+                let rule = format!(
+                    "needs one value per joint: {n} for the robot ({label}), not {}",
+                    v.len()
+                );
+                bad(key, fmt_vec(v), &rule);
+            }
+        }
+        let Robot::Urdf(urdf) = robot else {
+            let rule = "is for a URDF robot (robot.urdf); the closed-form PUMA-3 takes none";
+            if !self.robot.armature.is_empty() {
+                bad("robot.armature", fmt_vec(&self.robot.armature), rule);
+            }
+            for (key, link) in [
+                ("robot.base", &self.robot.base),
+                ("robot.tip", &self.robot.tip),
+            ] {
+                if !link.is_empty() {
+                    bad(key, format!("{link:?}"), rule);
+                }
+            }
+            return;
+        };
+        let armature = &self.robot.armature;
+        if !armature.is_empty() && armature.len() != n {
+            let rule = format!("needs one value per joint ({n}) or none");
+            bad("robot.armature", fmt_vec(armature), &rule);
+        }
+        in_range_vec(bad, "robot.armature", armature, RANGE.armature);
+        if !self.model.gravity {
+            let rule = "must be true for a URDF robot: its simulator always has gravity";
+            bad("model.gravity", "false".into(), rule);
+        }
+        self.trajectory.within_limits(&urdf.chain, bad);
+    }
+
     /// Checks every rule; returns all violations at once. Each section
     /// checks its own keys; rules that tie a key to the period get the
     /// period only once the period itself is valid.
@@ -626,6 +714,7 @@ impl Config {
                 rule: rule.to_string(),
             })
         };
+        self.validate_robot(&mut bad);
         let period = self.task.validate(self.controller.learning, &mut bad);
         self.trajectory.validate(&mut bad);
         validate_model(&self.model, &mut bad);
@@ -706,6 +795,44 @@ impl TaskConfig {
 }
 
 impl TrajectoryConfig {
+    /// A URDF chain's rules for the trajectory: each joint's q_d within its
+    /// position limits and its peak q'_d within its velocity limit.
+    fn within_limits(&self, chain: &Chain, bad: &mut impl FnMut(&str, String, &str)) {
+        let omega = 2.0 * std::f64::consts::PI * self.frequency_hz;
+        let pairs = self.amplitude.iter().zip(self.offset.iter());
+        for (i, (j, (a, o))) in chain.joints.iter().zip(pairs).enumerate() {
+            let (lo, hi) = (o - a.abs(), o + a.abs());
+            if lo < j.lower || hi > j.upper {
+                bad(
+                    &format!("trajectory.offset[{i}]"),
+                    format!("{} with amplitude {}", fmt_f(*o), fmt_f(*a)),
+                    &format!(
+                        "puts joint `{}` in [{}, {}], outside its URDF limits [{}, {}]",
+                        j.name,
+                        fmt_f(lo),
+                        fmt_f(hi),
+                        fmt_f(j.lower),
+                        fmt_f(j.upper)
+                    ),
+                );
+            }
+            let peak = a.abs() * omega;
+            if peak > j.velocity {
+                bad(
+                    &format!("trajectory.amplitude[{i}]"),
+                    fmt_f(*a),
+                    &format!(
+                        "moves joint `{}` at up to {} /s at trajectory.frequency-hz = {}, over its URDF velocity limit {}",
+                        j.name,
+                        fmt_f(peak),
+                        fmt_f(self.frequency_hz),
+                        fmt_f(j.velocity)
+                    ),
+                );
+            }
+        }
+    }
+
     /// The `trajectory` rules.
     fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
         let tr = self;
@@ -986,6 +1113,8 @@ pub struct Ranges {
     pub stiction_velocity: KeyRange,
     /// The torque limit (N m).
     pub torque_limit: KeyRange,
+    /// A joint's armature, its reflected rotor inertia (kg m²).
+    pub armature: KeyRange,
     /// Learning gain η.
     pub eta: KeyRange,
     /// Velocity gain Kv (1/s).
@@ -1012,6 +1141,7 @@ pub const RANGE: Ranges = Ranges {
     damping: range(0.0, 1e5, "N m s/rad"),
     stiction_velocity: range(1e-6, 100.0, "rad/s"),
     torque_limit: range(1e-3, 1e6, "N m"),
+    armature: range(0.0, 1e4, "kg m^2"),
     eta: range(0.0, 1e6, ""),
     kv: range(0.0, 1e6, "1/s"),
     kp: range(0.0, 1e8, "1/s^2"),
@@ -1038,24 +1168,18 @@ fn in_range(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, r: KeyR
     ok
 }
 
-/// One value per joint of the robot, each [`in_range`] as `key[i]`. The
-/// robot is the paper's PUMA-3, of [`JOINTS`] joints.
+/// Each joint's value [`in_range`], as `key[i]` (the count is
+/// [`Config::validate_robot`]'s).
 fn in_range_vec(bad: &mut impl FnMut(&str, String, &str), key: &str, v: &JointVec, r: KeyRange) {
-    if v.len() != JOINTS {
-        let values: Vec<String> = v.iter().map(|x| fmt_f(*x)).collect();
-        bad(
-            key,
-            format!("[{}]", values.join(", ")),
-            &format!(
-                "needs one value per joint: {JOINTS} for the robot (the PUMA-3), not {}",
-                v.len()
-            ),
-        );
-        return;
-    }
     for (i, x) in v.iter().enumerate() {
         in_range(bad, &format!("{key}[{i}]"), *x, r);
     }
+}
+
+/// Values as an error names them: `[1, 2.5]`.
+fn fmt_vec(v: &[f64]) -> String {
+    let values: Vec<String> = v.iter().map(|x| fmt_f(*x)).collect();
+    format!("[{}]", values.join(", "))
 }
 
 /// A value as an error names it: plain, or in exponent form when plain
@@ -1335,6 +1459,22 @@ mod tests {
     /// this table covers every key of the default file.
     const BAD: &[(&str, &[&str])] = &[
         ("task.period-us=0", &["task.period-us", "at least 1"]),
+        (
+            "robot.urdf=\"/no/such.urdf\"",
+            &["robot.urdf", "/no/such.urdf", "cannot read it"],
+        ),
+        (
+            "robot.base=\"plinth\"",
+            &["robot.base", "for a URDF robot (robot.urdf)"],
+        ),
+        (
+            "robot.tip=\"gripper\"",
+            &["robot.tip", "for a URDF robot (robot.urdf)"],
+        ),
+        (
+            "robot.armature=[1, 1, 1]",
+            &["robot.armature", "for a URDF robot (robot.urdf)"],
+        ),
         (
             "task.period-us=2000000",
             &["task.period-us", "at most 1000000"],

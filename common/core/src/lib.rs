@@ -13,8 +13,10 @@
 pub mod bridge_config;
 pub mod config;
 pub mod cycle;
+pub mod digest;
 pub mod miss_fallback;
 pub mod protocol;
+pub mod robot;
 pub mod schedule;
 pub mod serde_array;
 pub mod trajectory;

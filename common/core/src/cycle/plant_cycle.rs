@@ -727,7 +727,9 @@ mod tests {
         advance: Advance,
     }
 
-    fn tick(c: &mut PlantCycle, seq: u64, replies: &[TorqueCommand], arrival: u64) -> Tick {
+    /// Begins tick `seq` and publishes its state in time: its kind and
+    /// its publication time.
+    fn begin<const N: usize>(c: &mut PlantCycle<N>, seq: u64) -> (StateKind, u64) {
         let kind = c.begin_tick(seq);
         let (t_publish, deadline) = publish(seq);
         c.published(PublishTimes {
@@ -735,6 +737,11 @@ mod tests {
             sent_ns: t_publish,
             deadline_ns: deadline,
         });
+        (kind, t_publish)
+    }
+
+    fn tick(c: &mut PlantCycle, seq: u64, replies: &[TorqueCommand], arrival: u64) -> Tick {
+        let (kind, t_publish) = begin(c, seq);
         let mut answer = None;
         for r in replies {
             if let Some(tau) = c.on_reply(r, t_publish + arrival) {
@@ -1094,13 +1101,7 @@ mod tests {
         };
         let mut out = Vec::new();
         for seq in 0..(1 + 2 * u64::from(TICKS)) {
-            let kind = c.begin_tick(seq);
-            let (t_publish, deadline) = publish(seq);
-            c.published(PublishTimes {
-                publish_ns: t_publish,
-                sent_ns: t_publish,
-                deadline_ns: deadline,
-            });
+            let (kind, t_publish) = begin(&mut c, seq);
             let trial = kind.tick().map_or(0, |t| t.trial);
             let reply = match seq {
                 0 => Some(reply(
