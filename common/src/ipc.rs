@@ -324,7 +324,7 @@ fn listed_attributes(name: &str) -> Option<AttributeSet> {
     use iceoryx2::service::Service as _;
     let mut found = None;
     let _ = Svc::list(iceoryx2::config::Config::global_config(), |details| {
-        if details.static_details.name().to_string() == name {
+        if *details.static_details.name() == name {
             found = Some(details.static_details.attributes().clone());
             return CallbackProgression::Stop;
         }
