@@ -178,3 +178,77 @@ fn a_controller_of_another_robot_is_refused_at_connect_naming_both() {
         assert_eq!(cerr.contains(&counts), joints != 3, "{cerr}");
     }
 }
+
+/// Every robot shipped in `robots/` with its `robot.toml` (the double
+/// pendulum, the UR5, the Panda), as a user starts it: the `plant` and
+/// `controller` binaries with `--config` the robot's file. Each runs 3
+/// trials in real time with no allocation on either real-time thread,
+/// reports every joint, and learns on every joint trial after trial.
+#[test]
+fn every_shipped_robot_runs_in_real_time_from_its_config_and_learns() {
+    let _serial = crate::support::exclusive();
+    let robots = crate::support::repo().join("robots");
+    let mut shipped: Vec<PathBuf> = std::fs::read_dir(&robots)
+        .unwrap()
+        .map(|e| e.unwrap().path().join("robot.toml"))
+        .filter(|p| p.exists())
+        .collect();
+    shipped.sort();
+    assert!(shipped.len() >= 3, "robots/ ships {shipped:?}");
+    for config in shipped {
+        let name = config
+            .parent()
+            .unwrap()
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap();
+        let run = Run::new(&format!("ship-{name}"), 3, Vec::new());
+        let spawn = |role: &str| {
+            let mut cmd = bench();
+            cmd.arg(role).arg("--config").arg(&config);
+            for s in &run.sets {
+                cmd.args(["--set", s]);
+            }
+            if role == "controller" {
+                cmd.arg("--checkpoint").arg(run.dir.join("checkpoint.json"));
+            }
+            cmd.arg("--stats-out")
+                .arg(run.dir.join(format!("{role}.json")))
+                .args(["--connect-timeout", "20"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let plant = spawn("plant");
+        let (cc, cerr) = finish(spawn("controller"));
+        let (pc, perr) = finish(plant);
+        assert_eq!(
+            (pc, cc),
+            (Some(0), Some(0)),
+            "{name}: plant: {perr}\ncontroller: {cerr}"
+        );
+        let (p, c) = (run.json("plant"), run.json("controller"));
+        for (side, r) in [("plant", &p), ("controller", &c)] {
+            let a = &r["allocations"];
+            assert_eq!(a["project_count"], 0, "{name}: {side} allocated: {a}");
+            assert_eq!(
+                a["system_count"], 0,
+                "{name}: {side} reached the allocator: {a}"
+            );
+        }
+        let trials = c["trials"].as_array().unwrap();
+        assert_eq!(trials.len(), 3, "{name}");
+        let max_e: Vec<Vec<f64>> = trials.iter().map(|t| numbers(&t["max_abs_e"])).collect();
+        let joints = max_e[0].len();
+        assert!(joints >= 2, "{name}: {joints} joints");
+        for j in 0..joints {
+            let by_trial: Vec<f64> = max_e.iter().map(|e| e[j]).collect();
+            assert!(
+                by_trial.windows(2).all(|w| w[1] < w[0]),
+                "{name}: joint {j}'s max|e| does not fall every trial: {by_trial:?}"
+            );
+        }
+    }
+}

@@ -816,8 +816,9 @@ impl TrajectoryConfig {
                     ),
                 );
             }
+            // A URDF that writes velocity="0" gives no velocity limit.
             let peak = a.abs() * omega;
-            if peak > j.velocity {
+            if j.velocity > 0.0 && peak > j.velocity {
                 bad(
                     &format!("trajectory.amplitude[{i}]"),
                     fmt_f(*a),
