@@ -45,6 +45,8 @@ fn robot_sets(joints: usize, tip: &str) -> Vec<String> {
 struct Run {
     dir: PathBuf,
     sets: Vec<String>,
+    /// `--config`, when the robot comes from a file.
+    config: Option<PathBuf>,
 }
 
 impl Run {
@@ -58,13 +60,20 @@ impl Run {
             "task.trial-seconds=1.0".into(),
         ];
         sets.extend(robot);
-        Run { dir, sets }
+        Run {
+            dir,
+            sets,
+            config: None,
+        }
     }
 
     fn spawn(&self, role: &str, sets: &[String]) -> Child {
         let report = self.dir.join(format!("{role}.json"));
         let mut cmd = bench();
         cmd.arg(role);
+        if let Some(c) = &self.config {
+            cmd.arg("--config").arg(c);
+        }
         for s in sets {
             cmd.args(["--set", s]);
         }
@@ -99,6 +108,20 @@ fn finish(child: Child) -> (Option<i32>, String) {
     )
 }
 
+/// Neither real-time thread of a run (the plant's report `p`, the
+/// controller's `c`) allocated, by project code or from the system.
+#[track_caller]
+fn no_allocations(run: &str, p: &Value, c: &Value) {
+    for (side, r) in [("plant", p), ("controller", c)] {
+        let a = &r["allocations"];
+        assert_eq!(a["project_count"], 0, "{run}: {side} allocated: {a}");
+        assert_eq!(
+            a["system_count"], 0,
+            "{run}: {side} reached the allocator: {a}"
+        );
+    }
+}
+
 fn numbers(v: &Value) -> Vec<f64> {
     v.as_array()
         .unwrap()
@@ -126,11 +149,7 @@ fn a_urdf_arm_of_two_or_three_joints_closes_the_loop_and_learns() {
             "plant: {perr}\ncontroller: {cerr}"
         );
         let (p, c) = (run.json("plant"), run.json("controller"));
-        for (side, r) in [("plant", &p), ("controller", &c)] {
-            let a = &r["allocations"];
-            assert_eq!(a["project_count"], 0, "{side} allocated: {a}");
-            assert_eq!(a["system_count"], 0, "{side} reached the allocator: {a}");
-        }
+        no_allocations(&format!("{joints} joints"), &p, &c);
         let u = |v: &Value| v.as_u64().unwrap();
         assert_eq!(u(&p["answered"]) + u(&p["missed"]), u(&p["trial_ticks"]));
         assert_eq!(u(&p["trial_ticks"]), 5 * 1000);
@@ -203,26 +222,10 @@ fn every_shipped_robot_runs_in_real_time_from_its_config_and_learns() {
             .unwrap()
             .to_str()
             .unwrap();
-        let run = Run::new(&format!("ship-{name}"), 3, Vec::new());
-        let spawn = |role: &str| {
-            let mut cmd = bench();
-            cmd.arg(role).arg("--config").arg(&config);
-            for s in &run.sets {
-                cmd.args(["--set", s]);
-            }
-            if role == "controller" {
-                cmd.arg("--checkpoint").arg(run.dir.join("checkpoint.json"));
-            }
-            cmd.arg("--stats-out")
-                .arg(run.dir.join(format!("{role}.json")))
-                .args(["--connect-timeout", "20"])
-                .stdout(Stdio::null())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap()
-        };
-        let plant = spawn("plant");
-        let (cc, cerr) = finish(spawn("controller"));
+        let mut run = Run::new(&format!("ship-{name}"), 3, Vec::new());
+        run.config = Some(config.clone());
+        let plant = run.spawn("plant", &run.sets);
+        let (cc, cerr) = finish(run.spawn("controller", &run.sets));
         let (pc, perr) = finish(plant);
         assert_eq!(
             (pc, cc),
@@ -230,14 +233,7 @@ fn every_shipped_robot_runs_in_real_time_from_its_config_and_learns() {
             "{name}: plant: {perr}\ncontroller: {cerr}"
         );
         let (p, c) = (run.json("plant"), run.json("controller"));
-        for (side, r) in [("plant", &p), ("controller", &c)] {
-            let a = &r["allocations"];
-            assert_eq!(a["project_count"], 0, "{name}: {side} allocated: {a}");
-            assert_eq!(
-                a["system_count"], 0,
-                "{name}: {side} reached the allocator: {a}"
-            );
-        }
+        no_allocations(name, &p, &c);
         let trials = c["trials"].as_array().unwrap();
         assert_eq!(trials.len(), 3, "{name}");
         let max_e: Vec<Vec<f64>> = trials.iter().map(|t| numbers(&t["max_abs_e"])).collect();
