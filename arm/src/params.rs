@@ -94,6 +94,10 @@ pub struct ModelConfig {
     pub stiction_limit: JointVec,
     /// RK4 sub-steps per control period.
     pub substeps: u32,
+    /// Each URDF body's mass and rotational inertia in the plant, as a
+    /// multiple of the URDF's: a model error the controller does not know
+    /// of (its model keeps the URDF's). 1 for the closed-form PUMA-3.
+    pub body_scale: f64,
 }
 
 impl Default for ModelConfig {
@@ -107,6 +111,7 @@ impl Default for ModelConfig {
             stiction_velocity: 0.1,
             stiction_limit: JointVec::splat(100.0, JOINTS),
             substeps: 10,
+            body_scale: 1.0,
         }
     }
 }

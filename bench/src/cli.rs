@@ -35,9 +35,9 @@ impl TaskArgs {
     }
 }
 
-/// Loads the configuration of a loop bench starts, runs, replays or
-/// reports on. Those are of the paper's PUMA-3 (3 joints); a URDF robot
-/// (`robot.urdf`) is a config error that says so and what runs it.
+/// Loads the configuration of a bench command that measures the paper's
+/// PUMA-3 loop (3 joints): a URDF robot (`robot.urdf`) is a config error
+/// that says so and which commands run it.
 pub fn load_puma3(
     args: &ConfigArgs,
     extra: &[String],
@@ -47,7 +47,7 @@ pub fn load_puma3(
         return Err(common::ConfigError::Invalid {
             key: "robot.urdf".into(),
             value: format!("{:?}", cfg.robot.urdf),
-            rule: "names a URDF robot: bench's runs, replays and outputs are of the closed-form PUMA-3; run the `plant` and `controller` binaries with this configuration for another robot (docs/model.md, \"Any serial arm\")".into(),
+            rule: "names a URDF robot: this command measures the closed-form PUMA-3 loop; `bench run` and `bench offline` run any robot (docs/new-robot.md)".into(),
         });
     }
     Ok(cfg)

@@ -24,7 +24,7 @@ fn log(quiet: bool, msg: impl AsRef<str>) {
 
 pub use ilc::{conditions, frequency, law, learning, lockstep, metrics};
 pub use ilc::{
-    run_lockstep, run_lockstep_from, run_lockstep_with_faults, DoIlc, FaultPattern, Gains,
-    LawOutput, LearningMemory, LearningPolicy, LockstepResult, MetricsAccumulator, QFilter, Resume,
-    SupervisorState, TrialMetrics, TrialTrace, TrialVerdict,
+    run_lockstep, run_lockstep_from, run_lockstep_of, run_lockstep_with_faults, DoIlc,
+    FaultPattern, Gains, LawOutput, LearningMemory, LearningPolicy, LockstepResult,
+    MetricsAccumulator, QFilter, Resume, SupervisorState, TrialMetrics, TrialTrace, TrialVerdict,
 };

@@ -20,7 +20,7 @@ use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
 use crate::wait::{self, Waited, Waiter};
-use arm::any_arm::{ChainModel, ClosedFormPuma3, LawModel};
+use arm::any_arm::{ClosedFormPuma3, LawModel};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::cycle::{ControllerCycle, ControllerExit, Step};
@@ -50,7 +50,7 @@ pub fn run(args: &ControllerArgs) -> Result<u8, ProcessError> {
     };
     let joints = urdf.chain.len();
     loop_core::with_joint_count!(joints, N => {
-        let model = ChainModel::<N>::new(urdf.dynamics())
+        let model = urdf.law_model::<N>()
             .map_err(|e| ProcessError::Other(e.to_string()))?;
         run_model(args, &cfg, model)
     }, _ => Err(ProcessError::Other(format!("{joints} joints: the loop is built for 1 to {MAX_JOINTS}"))))

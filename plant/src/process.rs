@@ -23,8 +23,7 @@ use crate::report::{CycleStats, LoopOutcome, PlantReport, ProcessFacts};
 use crate::status::StatusWindow;
 use crate::telemetry::PlantTick;
 use crate::wait::AnswerWait;
-use arm::any_arm::ChainArm;
-use arm::{Arm, Friction, SimulatedArm};
+use arm::{Arm, SimulatedArm};
 use common::alloc_count::RtAllocScope;
 use common::clock;
 use common::config::Overrun;
@@ -54,16 +53,8 @@ pub fn run(args: &PlantArgs) -> Result<(PlantReport, u8), ProcessError> {
         Robot::ClosedFormPuma3 => return run_arm(args, &cfg, Arm::new(&cfg.model)),
         Robot::Urdf(urdf) => urdf,
     };
-    let m = &cfg.model;
     loop_core::with_joint_count!(urdf.chain.len(), N => {
-        let friction = Friction::<N>::per_joint(
-            m.coulomb.array(),
-            m.viscous.array(),
-            m.stiction_velocity,
-            m.stiction_limit.array(),
-        );
-        let arm = ChainArm::<N>::new(urdf.dynamics(), friction, m.substeps)
-            .map_err(|e| ProcessError::Other(e.to_string()))?;
+        let arm = urdf.arm::<N>(&cfg.model).map_err(|e| ProcessError::Other(e.to_string()))?;
         run_arm(args, &cfg, arm)
     }, _ => Err(ProcessError::Other(format!("{} joints: the loop is built for 1 to {}", urdf.chain.len(), MAX_JOINTS))))
 }

@@ -11,12 +11,12 @@ pub const METRICS_CSV_HEADER: &str = "trial,joint,max_abs_e,rms_e,max_abs_ed";
 
 /// `metrics.csv`: one row per trial and joint, full f64 precision
 /// (shortest text that reads back to the same bits).
-pub fn metrics_csv(metrics: &[TrialMetrics]) -> String {
-    let mut s = String::with_capacity(64 * metrics.len() * 3 + 64);
+pub fn metrics_csv<const N: usize>(metrics: &[TrialMetrics<N>]) -> String {
+    let mut s = String::with_capacity(64 * metrics.len() * N + 64);
     s.push_str(METRICS_CSV_HEADER);
     s.push('\n');
     for m in metrics {
-        for j in 0..3 {
+        for j in 0..N {
             s.push_str(&format!(
                 "{},{},{:?},{:?},{:?}\n",
                 m.trial,
@@ -41,9 +41,9 @@ pub struct OfflineTimings {
     pub mean_tick_us: f64,
 }
 
-/// `report.json` of `bench offline`.
+/// `report.json` of `bench offline`, of a robot of `N` joints.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct OfflineReport {
+pub struct OfflineReport<const N: usize = 3> {
     /// What produced it.
     pub command: String,
     /// Version of this program.
@@ -53,12 +53,14 @@ pub struct OfflineReport {
     pub build: String,
     /// The configuration used (every key).
     pub config: common::Config,
-    /// The theorem's conditions.
-    pub conditions: ConditionsReport,
+    /// The theorem's conditions (computed for the closed-form PUMA-3
+    /// only; absent for a URDF robot).
+    pub conditions: Option<ConditionsReport>,
     /// Per-trial metrics.
-    pub trials: Vec<TrialMetrics>,
+    pub trials: Vec<TrialMetrics<N>>,
     /// Largest |tau| per joint (N m).
-    pub max_abs_tau: [f64; 3],
+    #[serde(with = "loop_core::serde_array")]
+    pub max_abs_tau: [f64; N],
     /// Timings.
     pub timings: OfflineTimings,
     /// Where, on what and by what it was measured.
@@ -130,7 +132,7 @@ fn civil_utc(secs: u64) -> (i64, i64, i64, u64, u64, u64) {
 
 /// One line on what the robust law's policy did over the trials (None in
 /// paper mode, where every trial is learned from).
-pub fn learning_summary(trials: &[TrialMetrics]) -> Option<String> {
+pub fn learning_summary<const N: usize>(trials: &[TrialMetrics<N>]) -> Option<String> {
     use controller::TrialVerdict;
     let verdicts: Vec<TrialVerdict> = trials.iter().filter_map(|m| m.learning).collect();
     if verdicts.is_empty() {
@@ -162,7 +164,7 @@ pub fn learning_summary(trials: &[TrialMetrics]) -> Option<String> {
 
 /// One line of the per-trial table (robust mode: a trial not learned from
 /// as usual says so at the end of its row).
-pub fn trial_row(m: &TrialMetrics) -> String {
+pub fn trial_row<const N: usize>(m: &TrialMetrics<N>) -> String {
     let note = match m.learning {
         Some(controller::TrialVerdict::Discarded { misses }) => {
             format!("  not learned from ({misses} misses)")
@@ -172,40 +174,32 @@ pub fn trial_row(m: &TrialMetrics) -> String {
         }
         _ => String::new(),
     };
+    let group = |v: &[f64; N]| {
+        v.iter()
+            .map(|x| format!("{x:>10.3e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     let row = format!(
-        "{:>5}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}  {:>10.3e} {:>10.3e} {:>10.3e}",
+        "{:>5}  {}  {}  {}",
         m.trial,
-        m.max_abs_e[0],
-        m.max_abs_e[1],
-        m.max_abs_e[2],
-        m.rms_e[0],
-        m.rms_e[1],
-        m.rms_e[2],
-        m.max_abs_ed[0],
-        m.max_abs_ed[1],
-        m.max_abs_ed[2]
+        group(&m.max_abs_e),
+        group(&m.rms_e),
+        group(&m.max_abs_ed)
     );
     row + &note
 }
 
-/// Header of the per-trial table.
-pub fn trial_header() -> String {
+/// Header of the per-trial table of `joints` joints.
+pub fn trial_header(joints: usize) -> String {
+    let width = 11 * joints - 1;
+    let names = (1..=joints)
+        .map(|j| format!("{:>10}", format!("j{j}")))
+        .collect::<Vec<_>>()
+        .join(" ");
     format!(
-        "{:>5}  {:>32}  {:>32}  {:>32}\n{:>5}  {:>10} {:>10} {:>10}  {:>10} {:>10} {:>10}  {:>10} {:>10} {:>10}",
-        "",
-        "max |e| (rad)",
-        "RMS e (rad)",
-        "max |e'| (rad/s)",
-        "trial",
-        "j1",
-        "j2",
-        "j3",
-        "j1",
-        "j2",
-        "j3",
-        "j1",
-        "j2",
-        "j3"
+        "{:>5}  {:>width$}  {:>width$}  {:>width$}\n{:>5}  {names}  {names}  {names}",
+        "", "max |e| (rad)", "RMS e (rad)", "max |e'| (rad/s)", "trial"
     )
 }
 

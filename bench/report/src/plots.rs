@@ -359,19 +359,19 @@ pub fn write_gain_plot(
 /// Writes the experiment's figures into `dir` and returns the files written:
 /// max |e| per trial (log scale), and the paper's figures for the first and
 /// the last trial (positions, velocities, position errors).
-pub fn write_experiment_figures(
+pub fn write_experiment_figures<const N: usize>(
     dir: &Path,
     cfg: &common::Config,
-    metrics: &[controller::TrialMetrics],
-    first: &controller::TrialTrace,
-    last: &controller::TrialTrace,
+    metrics: &[controller::TrialMetrics<N>],
+    first: &controller::TrialTrace<N>,
+    last: &controller::TrialTrace<N>,
 ) -> Result<Vec<std::path::PathBuf>, PlotError> {
     let mut written = Vec::new();
-    let traj = common::Trajectory::<3>::new(&cfg.trajectory);
+    let traj = common::Trajectory::<N>::new(&cfg.trajectory);
     let period = cfg.period_s();
 
     // 1. Learning curve.
-    let curves: Vec<Vec<(f64, f64)>> = (0..3)
+    let curves: Vec<Vec<(f64, f64)>> = (0..N)
         .map(|j| {
             metrics
                 .iter()
@@ -379,7 +379,7 @@ pub fn write_experiment_figures(
                 .collect()
         })
         .collect();
-    let labels = ["joint 1", "joint 2", "joint 3"];
+    let labels: Vec<String> = (1..=N).map(|j| format!("joint {j}")).collect();
     let path = dir.join("max_error_per_trial.png");
     draw_grid(
         &path,
@@ -392,10 +392,10 @@ pub fn write_experiment_figures(
             y_label: "max |e| (rad)",
             log_y: true,
             log_x: false,
-            series: (0..3)
+            series: (0..N)
                 .map(|j| Series {
-                    label: labels[j],
-                    color: PALETTE[j],
+                    label: &labels[j],
+                    color: PALETTE[j % PALETTE.len()],
                     points: &curves[j],
                     dashed: false,
                 })
@@ -406,7 +406,7 @@ pub fn write_experiment_figures(
 
     // 2. Paper's figures: desired vs actual, first and last trial.
     let time = |n: usize| n as f64 * period;
-    let desired = |trace: &controller::TrialTrace, vel: bool, j: usize| -> Vec<(f64, f64)> {
+    let desired = |trace: &controller::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
         (0..trace.q.len())
             .map(|n| {
                 let d = traj.at_tick(n, period);
@@ -414,7 +414,7 @@ pub fn write_experiment_figures(
             })
             .collect()
     };
-    let actual = |trace: &controller::TrialTrace, vel: bool, j: usize| -> Vec<(f64, f64)> {
+    let actual = |trace: &controller::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
         let src = if vel { &trace.qd } else { &trace.q };
         src.iter()
             .enumerate()
@@ -424,7 +424,7 @@ pub fn write_experiment_figures(
     for (vel, name, unit) in [(false, "position", "rad"), (true, "velocity", "rad/s")] {
         let mut data = Vec::new();
         let mut titles = Vec::new();
-        for j in 0..3 {
+        for j in 0..N {
             for trace in [first, last] {
                 data.push((desired(trace, vel, j), actual(trace, vel, j)));
                 titles.push(format!("joint {} {name}, trial {}", j + 1, trace.trial));
@@ -457,20 +457,20 @@ pub fn write_experiment_figures(
             })
             .collect();
         let path = dir.join(format!("{name}.png"));
-        draw_grid(&path, (1400, 1200), 3, 2, &panels)?;
+        draw_grid(&path, (1400, 400 * N as u32), N, 2, &panels)?;
         written.push(path);
     }
 
     // 3. Position error, first against last trial.
-    let err = |trace: &controller::TrialTrace, j: usize| -> Vec<(f64, f64)> {
+    let err = |trace: &controller::TrialTrace<N>, j: usize| -> Vec<(f64, f64)> {
         controller::lockstep::trace_errors(cfg, trace)
             .iter()
             .enumerate()
             .map(|(n, (e, _))| (time(n), e[j]))
             .collect()
     };
-    let errs: Vec<(Points, Points)> = (0..3).map(|j| (err(first, j), err(last, j))).collect();
-    let titles: Vec<String> = (0..3)
+    let errs: Vec<(Points, Points)> = (0..N).map(|j| (err(first, j), err(last, j))).collect();
+    let titles: Vec<String> = (0..N)
         .map(|j| format!("joint {} position error", j + 1))
         .collect();
     let l1 = format!("trial {}", first.trial);
@@ -501,7 +501,7 @@ pub fn write_experiment_figures(
         })
         .collect();
     let path = dir.join("position_error.png");
-    draw_grid(&path, (1000, 1200), 3, 1, &panels)?;
+    draw_grid(&path, (1000, 400 * N as u32), N, 1, &panels)?;
     written.push(path);
     Ok(written)
 }

@@ -12,9 +12,9 @@ use controller::TrialMetrics;
 use plant::report::PlantReport;
 use serde::{Deserialize, Serialize};
 
-/// `report.json` of `bench run`.
+/// `report.json` of `bench run`, of a robot of `N` joints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RunReport {
+pub struct RunReport<const N: usize = 3> {
     /// What produced it.
     pub command: String,
     /// Version of this program.
@@ -30,11 +30,11 @@ pub struct RunReport {
     /// Exit codes of plant and controller.
     pub exit_codes: ChildExits,
     /// Per-trial metrics (from the controller).
-    pub trials: Vec<TrialMetrics>,
+    pub trials: Vec<TrialMetrics<N>>,
     /// The plant's statistics.
     pub plant: Option<PlantReport>,
     /// The controller's statistics.
-    pub controller: Option<ControllerReport>,
+    pub controller: Option<ControllerReport<N>>,
     /// The observer's counts (None with --no-observer).
     pub observer: Option<ObserverStats>,
     /// Wall time of the run (s).
@@ -69,7 +69,7 @@ pub struct ReplayCheck {
 }
 
 /// Why a run cannot be replayed offline, or None when it can.
-pub fn replay_blocker(cfg: &Config, r: &RunReport) -> Option<String> {
+pub fn replay_blocker<const N: usize>(cfg: &Config, r: &RunReport<N>) -> Option<String> {
     let (Some(p), Some(c)) = (r.plant.as_ref(), r.controller.as_ref()) else {
         return Some("a process report is missing".into());
     };
@@ -102,7 +102,7 @@ pub struct ChildExits {
 }
 
 /// All histograms of a run: plant's then controller's.
-pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
+pub fn histograms<const N: usize>(r: &RunReport<N>) -> Vec<StoredHistogram> {
     let mut v = Vec::new();
     if let Some(p) = &r.plant {
         v.extend(p.histograms.iter().cloned());
@@ -115,7 +115,7 @@ pub fn histograms(r: &RunReport) -> Vec<StoredHistogram> {
 
 /// The latency histograms worth plotting on one latency axis (slack and
 /// compute time have other scales): what `latency.png` shows.
-pub fn latency_histograms(r: &RunReport) -> Vec<StoredHistogram> {
+pub fn latency_histograms<const N: usize>(r: &RunReport<N>) -> Vec<StoredHistogram> {
     histograms(r)
         .into_iter()
         .filter(|h| !h.is(Series::Slack) && !h.is(Series::ControllerCompute))
@@ -123,7 +123,7 @@ pub fn latency_histograms(r: &RunReport) -> Vec<StoredHistogram> {
 }
 
 /// The timing summary printed after a run.
-pub fn timing_summary(r: &RunReport) -> String {
+pub fn timing_summary<const N: usize>(r: &RunReport<N>) -> String {
     let mut s = report::histogram_table(&histograms(r), None);
     s.push_str(&counts_summary(r));
     s
@@ -131,7 +131,7 @@ pub fn timing_summary(r: &RunReport) -> String {
 
 /// The real-time pools' line: what reached the system allocator on the
 /// real-time threads, and each pool's high-water mark.
-pub fn pool_summary(r: &RunReport) -> String {
+pub fn pool_summary<const N: usize>(r: &RunReport<N>) -> String {
     let sides: Vec<(&str, &common::alloc_count::CycleAllocations)> = [
         r.plant.as_ref().map(|p| ("plant", &p.allocations)),
         r.controller
@@ -170,7 +170,7 @@ pub fn pool_summary(r: &RunReport) -> String {
 }
 
 /// The counts part of the summary: misses by cause, allocations, observer, replay.
-pub fn counts_summary(r: &RunReport) -> String {
+pub fn counts_summary<const N: usize>(r: &RunReport<N>) -> String {
     let mut s = String::new();
     if let Some(p) = &r.plant {
         let c = &p.misses_by_cause;
@@ -251,7 +251,10 @@ impl Process {
 }
 
 /// The hygiene and allocation figures of `p`'s real-time thread, if its report is there.
-pub fn hygiene_of(r: &RunReport, p: Process) -> Option<(&ThreadCounterReport, &CycleAllocations)> {
+pub fn hygiene_of<const N: usize>(
+    r: &RunReport<N>,
+    p: Process,
+) -> Option<(&ThreadCounterReport, &CycleAllocations)> {
     match p {
         Process::Plant => r.plant.as_ref().map(|x| (&x.hygiene, &x.allocations)),
         Process::Controller => r.controller.as_ref().map(|x| (&x.hygiene, &x.allocations)),

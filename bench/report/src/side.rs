@@ -102,7 +102,7 @@ impl SideReport {
     }
 
     /// Summarises a loop run.
-    pub fn of(r: &RunReport, plant_cpu: usize, controller_cpu: usize) -> Self {
+    pub fn of<const N: usize>(r: &RunReport<N>, plant_cpu: usize, controller_cpu: usize) -> Self {
         let figures = run::histograms(r)
             .iter()
             .map(|h| SideFigure {
@@ -140,7 +140,7 @@ impl SideReport {
     }
 }
 
-fn side_hygiene(r: &RunReport, p: Process) -> Option<SideHygiene> {
+fn side_hygiene<const N: usize>(r: &RunReport<N>, p: Process) -> Option<SideHygiene> {
     let (h, a) = crate::run::hygiene_of(r, p)?;
     let per_alloc_cycle = |n: u64| {
         if a.cycles == 0 {

@@ -8,11 +8,15 @@ use bench_report::input::BadInput;
 use std::path::PathBuf;
 
 /// Arguments of `bench model`.
-#[derive(Debug, clap::Args)]
+#[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
     /// The robot description.
-    #[arg(long, value_name = "FILE")]
-    pub urdf: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "robot")]
+    pub urdf: Option<PathBuf>,
+    /// A robot folder (as `bench run --robot`): its `robot.toml` gives the
+    /// URDF, base, tip and armature.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["urdf", "base", "tip", "armature"])]
+    pub robot: Option<String>,
     /// The chain's base link (default: the URDF's root).
     #[arg(long, value_name = "LINK")]
     pub base: Option<String>,
@@ -59,10 +63,12 @@ pub struct ModelReport {
 
 /// Runs `bench model`.
 pub fn run(a: &ModelArgs) -> anyhow::Result<u8> {
-    let text = std::fs::read_to_string(&a.urdf)
-        .with_context(|| format!("reading {}", a.urdf.display()))?;
+    let a = &with_robot(a)?;
+    let urdf = a.urdf.clone().unwrap_or_default();
+    let text =
+        std::fs::read_to_string(&urdf).with_context(|| format!("reading {}", urdf.display()))?;
     let chain = Chain::from_urdf(&text, a.base.as_deref(), a.tip.as_deref())
-        .map_err(|e| BadInput::new(&a.urdf, e.to_string()))?;
+        .map_err(|e| BadInput::new(&urdf, e.to_string()))?;
     let n = chain.len();
     let names: Vec<String> = chain.joints.iter().map(|j| j.name.clone()).collect();
     // A wrong vector is a usage error (exit 2), naming the flag and the joints.
@@ -98,6 +104,28 @@ pub fn run(a: &ModelArgs) -> anyhow::Result<u8> {
         print!("{}", table(&chain, &report));
     }
     Ok(0)
+}
+
+/// The arguments with `--robot` replaced by its URDF, base, tip and armature.
+fn with_robot(a: &ModelArgs) -> anyhow::Result<ModelArgs> {
+    let mut out = a.clone();
+    let Some(name) = &a.robot else {
+        return Ok(out);
+    };
+    let file = common::cli::robot_config(name)?;
+    let cfg = common::Config::load(Some(&file), &[])?;
+    let r = &cfg.robot;
+    if r.urdf.is_empty() {
+        anyhow::bail!(
+            "--robot {name}: {} names the closed-form PUMA-3, which has no URDF; give --urdf robots/puma560-3/puma560-3.urdf for its chain",
+            file.display()
+        );
+    }
+    let some = |s: &str| (!s.is_empty()).then(|| s.to_string());
+    out.urdf = Some(PathBuf::from(&r.urdf));
+    (out.base, out.tip) = (some(&r.base), some(&r.tip));
+    out.armature = r.armature.to_vec();
+    Ok(out)
 }
 
 /// The dynamics of `chain` at one state.

@@ -29,25 +29,25 @@ pub struct Progress {
     pub subscribed: AtomicBool,
 }
 
-/// What the observer hands back at the end.
-pub struct ObserverResult {
+/// What the observer of `N` joints hands back at the end.
+pub struct ObserverResult<const N: usize = 3> {
     /// Counters.
     pub stats: ObserverStats,
     /// First trial's states and torques (complete only if nothing was lost in it).
-    pub first: TrialTrace,
+    pub first: TrialTrace<N>,
     /// Last trial's.
-    pub last: TrialTrace,
+    pub last: TrialTrace<N>,
 }
 
 /// Runs the observer until `stop` is set, then drains once more; every
 /// sample goes to each of `sinks`.
-pub fn observe(
-    services: &LoopServices,
-    mut sinks: Vec<Box<dyn SampleSink + Send>>,
+pub fn observe<const N: usize>(
+    services: &LoopServices<N>,
+    mut sinks: Vec<Box<dyn SampleSink<N> + Send>>,
     last_trial: u32,
     stop: Arc<AtomicBool>,
     progress: Arc<Progress>,
-) -> std::io::Result<ObserverResult> {
+) -> std::io::Result<ObserverResult<N>> {
     let ports = ObserverPorts::new(services).map_err(std::io::Error::other)?;
     progress.subscribed.store(true, Ordering::SeqCst);
     let mut misses_seen = 0u32;
@@ -61,12 +61,12 @@ pub fn observe(
         ..Default::default()
     };
     // torque per seq of the traced trials, filled as torques arrive
-    let mut pending_tau: std::collections::BTreeMap<u64, [f64; 3]> = Default::default();
+    let mut pending_tau: std::collections::BTreeMap<u64, [f64; N]> = Default::default();
     let mut traced_seqs: Vec<(u32, u64)> = Vec::new();
     loop {
         let stopping = stop.load(Ordering::SeqCst);
         while let Ok(Some(s)) = ports.state_sub.receive() {
-            let s: JointState = *s;
+            let s: JointState<N> = *s;
             if StateKind::of(&s).tick().is_none() {
                 continue; // not a trial tick
             }
@@ -108,7 +108,7 @@ pub fn observe(
             }
         }
         while let Ok(Some(t)) = ports.torque_sub.receive() {
-            let t: TorqueCommand = *t;
+            let t: TorqueCommand<N> = *t;
             if !matches!(ReplyKind::of(&t), ReplyKind::Torque { .. }) {
                 continue; // not an answer to a trial tick
             }
@@ -129,7 +129,7 @@ pub fn observe(
         sink.finish()?;
     }
     for (trial, seq) in traced_seqs {
-        let tau = pending_tau.get(&seq).copied().unwrap_or([f64::NAN; 3]);
+        let tau = pending_tau.get(&seq).copied().unwrap_or([f64::NAN; N]);
         if trial == 1 {
             first.tau.push(tau);
         } else {

@@ -14,12 +14,10 @@ pub struct RunProgress {
 }
 
 /// The figures of the last completed trial, for the bar's message.
-fn last_text(done: &[TrialMetrics]) -> String {
+fn last_text<const N: usize>(done: &[TrialMetrics<N>]) -> String {
     done.last().map_or("-".into(), |m| {
-        format!(
-            "{:.2e}/{:.2e}/{:.2e}",
-            m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2]
-        )
+        let e: Vec<String> = m.max_abs_e.iter().map(|x| format!("{x:.2e}")).collect();
+        e.join("/")
     })
 }
 
@@ -52,7 +50,7 @@ impl RunProgress {
     }
 
     /// The trials completed so far and the plant's miss counter.
-    pub fn update(&mut self, done: &[TrialMetrics], misses: u32) {
+    pub fn update<const N: usize>(&mut self, done: &[TrialMetrics<N>], misses: u32) {
         match &self.bar {
             Some(b) => {
                 b.set_position(done.len() as u64);
@@ -65,9 +63,11 @@ impl RunProgress {
                     n => format!("/{n}"),
                 };
                 for m in done.iter().skip(self.shown) {
+                    let e: Vec<String> = m.max_abs_e.iter().map(|x| format!("{x:.3e}")).collect();
                     eprintln!(
-                        "trial {}{of} done: max|e| {:.3e} {:.3e} {:.3e}, plant misses so far {}",
-                        m.trial, m.max_abs_e[0], m.max_abs_e[1], m.max_abs_e[2], misses
+                        "trial {}{of} done: max|e| {}, plant misses so far {misses}",
+                        m.trial,
+                        e.join(" ")
                     );
                 }
             }

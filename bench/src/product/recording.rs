@@ -35,11 +35,30 @@ pub enum RecordFormat {
 
 /// File of the MCAP recording.
 pub const MCAP_FILE: &str = "samples.mcap";
-/// Header of `samples-state.csv`.
-pub const STATE_CSV_HEADER: &str =
-    "seq,trial,index,t_sched_ns,t_wake_ns,t_publish_ns,q1,q2,q3,qd1,qd2,qd3,flags,misses";
-/// Header of `samples-torque.csv`.
-pub const TORQUE_CSV_HEADER: &str = "seq,trial,tau1,tau2,tau3,t_receive_ns,t_send_ns,flags";
+/// Header of `samples-state.csv` of `joints` joints (`q1..qN`, `qd1..qdN`).
+pub fn state_csv_header(joints: usize) -> String {
+    format!(
+        "seq,trial,index,t_sched_ns,t_wake_ns,t_publish_ns,{},{},flags,misses",
+        columns("q", joints),
+        columns("qd", joints)
+    )
+}
+
+/// Header of `samples-torque.csv` of `joints` joints (`tau1..tauN`).
+pub fn torque_csv_header(joints: usize) -> String {
+    format!(
+        "seq,trial,{},t_receive_ns,t_send_ns,flags",
+        columns("tau", joints)
+    )
+}
+
+/// `q1,q2,...` for `joints` joints.
+fn columns(name: &str, joints: usize) -> String {
+    (1..=joints)
+        .map(|j| format!("{name}{j}"))
+        .collect::<Vec<_>>()
+        .join(",")
+}
 
 /// A rise of the plant's miss counter, seen in a state: the misses of the
 /// ticks before `seq` that the previous state had not counted yet.
@@ -59,12 +78,12 @@ pub struct MissEvent {
     pub t_publish_ns: u64,
 }
 
-/// Where the observer's samples go.
-pub trait SampleSink {
+/// Where the observer's samples of `N` joints go.
+pub trait SampleSink<const N: usize = 3> {
     /// One trial state.
-    fn state(&mut self, s: &JointState) -> std::io::Result<()>;
+    fn state(&mut self, s: &JointState<N>) -> std::io::Result<()>;
     /// One answer.
-    fn torque(&mut self, t: &TorqueCommand) -> std::io::Result<()>;
+    fn torque(&mut self, t: &TorqueCommand<N>) -> std::io::Result<()>;
     /// One rise of the miss counter.
     fn miss(&mut self, m: &MissEvent) -> std::io::Result<()>;
     /// Flushes and closes.
@@ -72,15 +91,15 @@ pub trait SampleSink {
 }
 
 /// Opens the sinks of `formats` in `dir`.
-pub fn open_sinks(
+pub fn open_sinks<const N: usize>(
     formats: &[RecordFormat],
     dir: &Path,
     cfg: &common::Config,
-) -> std::io::Result<Vec<Box<dyn SampleSink + Send>>> {
-    let mut out: Vec<Box<dyn SampleSink + Send>> = Vec::new();
+) -> std::io::Result<Vec<Box<dyn SampleSink<N> + Send>>> {
+    let mut out: Vec<Box<dyn SampleSink<N> + Send>> = Vec::new();
     for f in formats {
         match f {
-            RecordFormat::Csv => out.push(Box::new(CsvSink::create(dir)?)),
+            RecordFormat::Csv => out.push(Box::new(CsvSink::create(dir, N)?)),
             RecordFormat::Mcap => out.push(Box::new(McapSink::create(&dir.join(MCAP_FILE), cfg)?)),
             RecordFormat::None => {}
         }
@@ -95,8 +114,8 @@ pub struct CsvSink {
 }
 
 impl CsvSink {
-    /// Creates both files and writes their headers.
-    pub fn create(dir: &Path) -> std::io::Result<Self> {
+    /// Creates both files and writes their headers, for `joints` joints.
+    pub fn create(dir: &Path, joints: usize) -> std::io::Result<Self> {
         let open = |name: &str| -> std::io::Result<BufWriter<std::fs::File>> {
             Ok(BufWriter::with_capacity(
                 1 << 20,
@@ -105,39 +124,34 @@ impl CsvSink {
         };
         let mut state = open("samples-state.csv")?;
         let mut torque = open("samples-torque.csv")?;
-        writeln!(state, "{STATE_CSV_HEADER}")?;
-        writeln!(torque, "{TORQUE_CSV_HEADER}")?;
+        writeln!(state, "{}", state_csv_header(joints))?;
+        writeln!(torque, "{}", torque_csv_header(joints))?;
         Ok(CsvSink { state, torque })
     }
 }
 
-impl SampleSink for CsvSink {
-    fn state(&mut self, s: &JointState) -> std::io::Result<()> {
-        writeln!(
+impl<const N: usize> SampleSink<N> for CsvSink {
+    fn state(&mut self, s: &JointState<N>) -> std::io::Result<()> {
+        write!(
             self.state,
-            "{},{},{},{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{},{}",
-            s.seq,
-            s.trial,
-            s.index,
-            s.t_sched_ns,
-            s.t_wake_ns,
-            s.t_publish_ns,
-            s.q[0],
-            s.q[1],
-            s.q[2],
-            s.qd[0],
-            s.qd[1],
-            s.qd[2],
-            s.flags,
-            s.misses
-        )
+            "{},{},{},{},{},{},",
+            s.seq, s.trial, s.index, s.t_sched_ns, s.t_wake_ns, s.t_publish_ns
+        )?;
+        for x in s.q.iter().chain(&s.qd) {
+            write!(self.state, "{x:?},")?;
+        }
+        writeln!(self.state, "{},{}", s.flags, s.misses)
     }
 
-    fn torque(&mut self, t: &TorqueCommand) -> std::io::Result<()> {
+    fn torque(&mut self, t: &TorqueCommand<N>) -> std::io::Result<()> {
+        write!(self.torque, "{},{},", t.seq, t.trial)?;
+        for x in &t.tau {
+            write!(self.torque, "{x:?},")?;
+        }
         writeln!(
             self.torque,
-            "{},{},{:?},{:?},{:?},{},{},{}",
-            t.seq, t.trial, t.tau[0], t.tau[1], t.tau[2], t.t_receive_ns, t.t_send_ns, t.flags
+            "{},{},{}",
+            t.t_receive_ns, t.t_send_ns, t.flags
         )
     }
 
@@ -250,12 +264,14 @@ fn num(x: f64) -> String {
     }
 }
 
-fn triple(v: &[f64; 3]) -> String {
-    format!("[{},{},{}]", num(v[0]), num(v[1]), num(v[2]))
+/// A joint vector as a JSON array.
+fn joints<const N: usize>(v: &[f64; N]) -> String {
+    let items: Vec<String> = v.iter().map(|x| num(*x)).collect();
+    format!("[{}]", items.join(","))
 }
 
-impl SampleSink for McapSink {
-    fn state(&mut self, s: &JointState) -> std::io::Result<()> {
+impl<const N: usize> SampleSink<N> for McapSink {
+    fn state(&mut self, s: &JointState<N>) -> std::io::Result<()> {
         let json = format!(
             r#"{{"seq":{},"trial":{},"index":{},"t_sched_ns":{},"t_wake_ns":{},"t_publish_ns":{},"q":{},"qd":{},"flags":{},"misses":{}}}"#,
             s.seq,
@@ -264,20 +280,20 @@ impl SampleSink for McapSink {
             s.t_sched_ns,
             s.t_wake_ns,
             s.t_publish_ns,
-            triple(&s.q),
-            triple(&s.qd),
+            joints(&s.q),
+            joints(&s.qd),
             s.flags,
             s.misses
         );
         self.write(0, s.t_publish_ns, &json)
     }
 
-    fn torque(&mut self, t: &TorqueCommand) -> std::io::Result<()> {
+    fn torque(&mut self, t: &TorqueCommand<N>) -> std::io::Result<()> {
         let json = format!(
             r#"{{"seq":{},"trial":{},"tau":{},"t_receive_ns":{},"t_send_ns":{},"flags":{}}}"#,
             t.seq,
             t.trial,
-            triple(&t.tau),
+            joints(&t.tau),
             t.t_receive_ns,
             t.t_send_ns,
             t.flags

@@ -6,6 +6,8 @@ use crate::cli::{ConfigArgs, TaskArgs};
 use crate::product::observer::{self, ObserverResult, Progress};
 use crate::product::recording::{self, RecordFormat};
 use anyhow::Context;
+use arm::any_arm::{ClosedFormPuma3, LawModel};
+use arm::{Arm, SimulatedArm};
 use bench_report::files as report;
 use bench_report::run::{
     histograms, latency_histograms, replay_blocker, timing_summary, ChildExits, ReplayCheck,
@@ -14,7 +16,8 @@ use bench_report::run::{
 use common::stats::StoredHistogram;
 use common::Config;
 use controller::report::ControllerReport;
-use controller::TrialMetrics;
+use controller::{Resume, TrialMetrics};
+use loop_core::robot::{on_arm, OnArm};
 use plant::report::PlantReport;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -81,8 +84,14 @@ fn started_unix_ms(ago: std::time::Duration) -> u64 {
 
 /// Replays a completed run offline with its faults and compares the trial
 /// metrics bit for bit. None when the run cannot be replayed (it did not
-/// complete, or recorded more faults than it could list).
-pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
+/// complete, or recorded more faults than it could list). `arm` and
+/// `model` are the run's robot, as its processes built it.
+pub fn replay_check<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+    cfg: &Config,
+    r: &RunReport<N>,
+    arm: A,
+    model: M,
+) -> Option<ReplayCheck> {
     if replay_blocker(cfg, r).is_some() {
         return None;
     }
@@ -96,7 +105,9 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
     if until_stopped {
         replay_cfg.task.trials = r.trials.len() as u32;
     }
-    let offline = controller::run_lockstep_with_faults(&replay_cfg, &faults, |_| {}).ok()?;
+    let fresh = Resume::<N>::fresh(&replay_cfg);
+    let offline =
+        controller::run_lockstep_of(&replay_cfg, arm, model, fresh, &faults, |_| {}).ok()?;
     let mut first_difference = None;
     for (a, b) in r.trials.iter().zip(&offline.metrics) {
         let same = a.bits() == b.bits() && a.learning == b.learning;
@@ -128,14 +139,14 @@ pub fn replay_check(cfg: &Config, r: &RunReport) -> Option<ReplayCheck> {
     })
 }
 
-/// What `run_loop_processes` gives back.
-pub struct LoopRun {
+/// What `run_loop_processes` gives back, for a robot of `N` joints.
+pub struct LoopRun<const N: usize = 3> {
     /// The report (also written as report.json).
-    pub report: RunReport,
+    pub report: RunReport<N>,
     /// Folder of the run.
     pub dir: PathBuf,
     /// What the observer saw (None with --no-observer, or when it failed).
-    pub observed: Option<ObserverResult>,
+    pub observed: Option<ObserverResult<N>>,
     /// Files of the run that could not be written, and why.
     pub problems: Vec<String>,
 }
@@ -226,7 +237,7 @@ impl ReportingChild {
 }
 
 /// Lines of `trials.jsonl` written so far (progress).
-fn trials_so_far(path: &Path) -> Vec<TrialMetrics> {
+fn trials_so_far<const N: usize>(path: &Path) -> Vec<TrialMetrics<N>> {
     std::fs::read_to_string(path)
         .map(|t| {
             t.lines()
@@ -326,8 +337,9 @@ pub struct ChildExtras {
     pub controller_via: Vec<String>,
 }
 
-/// Starts plant and controller with one configuration, watches them to the
-/// end, and collects everything. Shared by `bench run` and `bench jitter`.
+/// Starts plant and controller of the closed-form PUMA-3 with one
+/// configuration, watches them to the end, and collects everything. Shared
+/// by `bench jitter`, `scale` and the A/B sides.
 pub fn run_loop_processes(
     cfg: &Config,
     dir: &Path,
@@ -335,18 +347,32 @@ pub fn run_loop_processes(
     show_progress: bool,
     extras: &ChildExtras,
 ) -> anyhow::Result<LoopRun> {
+    let robot = (Arm::new(&cfg.model), ClosedFormPuma3);
+    run_loop_processes_of(cfg, dir, observer, show_progress, extras, robot)
+}
+
+/// [`run_loop_processes`] for any robot of `N` joints: `robot` is its
+/// simulated arm and the law's model, for the replay.
+pub fn run_loop_processes_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+    cfg: &Config,
+    dir: &Path,
+    observer: Option<&[RecordFormat]>,
+    show_progress: bool,
+    extras: &ChildExtras,
+    robot: (A, M),
+) -> anyhow::Result<LoopRun<N>> {
     check_free_space(dir, cfg, observer.unwrap_or(&[]))?;
     let t_start = Instant::now();
-    let mut children = spawn_loop(cfg, dir, observer, extras)?;
+    let mut children = spawn_loop::<N>(cfg, dir, observer, extras)?;
     let exits = watch_loop(&mut children, cfg, dir, show_progress)?;
-    Ok(collect_loop(cfg, dir, children, exits, t_start))
+    Ok(collect_loop(cfg, dir, children, exits, t_start, robot))
 }
 
 /// The processes of one loop, and the observer beside them.
-struct LoopChildren {
+struct LoopChildren<const N: usize> {
     plant: ReportingChild,
     controller: ReportingChild,
-    observer: Option<std::thread::JoinHandle<anyhow::Result<ObserverResult>>>,
+    observer: Option<std::thread::JoinHandle<anyhow::Result<ObserverResult<N>>>>,
     /// Tells the observer to stop.
     stop: Arc<AtomicBool>,
     progress: Arc<Progress>,
@@ -355,12 +381,12 @@ struct LoopChildren {
 /// Starts the plant, the observer (when asked) and the controller, all
 /// with the run's `config.toml`. The controller starts the trials, so it
 /// comes last: the observer then sees the first trial from its first tick.
-fn spawn_loop(
+fn spawn_loop<const N: usize>(
     cfg: &Config,
     dir: &Path,
     observer: Option<&[RecordFormat]>,
     extras: &ChildExtras,
-) -> anyhow::Result<LoopChildren> {
+) -> anyhow::Result<LoopChildren<N>> {
     let cfg_args = &child_config(dir, cfg)?;
     // Files of an earlier run in the same folder must not be mistaken for this one's.
     for f in ["plant.json", "controller.json", "trials.jsonl"] {
@@ -413,21 +439,21 @@ fn spawn_loop(
 }
 
 /// The observer thread: it subscribes to both streams and records them.
-fn start_observer(
+fn start_observer<const N: usize>(
     cfg: &Config,
     dir: &Path,
     formats: &[RecordFormat],
     stop: &Arc<AtomicBool>,
     progress: &Arc<Progress>,
-) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<ObserverResult>>> {
+) -> anyhow::Result<std::thread::JoinHandle<anyhow::Result<ObserverResult<N>>>> {
     let sinks =
-        recording::open_sinks(formats, dir, cfg).context("creating the sample recordings")?;
+        recording::open_sinks::<N>(formats, dir, cfg).context("creating the sample recordings")?;
     let cfg = cfg.clone();
     let (stop, progress) = (stop.clone(), progress.clone());
     Ok(std::thread::spawn(move || {
         let (node, _) = common::ipc::create_node(&cfg.services, "bench-observer")?;
         let services =
-            common::ipc::LoopServices::open(&node, &cfg, Duration::from_secs(30), false)?;
+            common::ipc::LoopServices::<N>::open(&node, &cfg, Duration::from_secs(30), false)?;
         let trials = cfg.task.trials;
         Ok(observer::observe(&services, sinks, trials, stop, progress)?)
     }))
@@ -435,8 +461,8 @@ fn start_observer(
 
 /// Waits for both processes to exit, showing the progress (trials done,
 /// misses) and passing a SIGINT/SIGTERM on to them once.
-fn watch_loop(
-    children: &mut LoopChildren,
+fn watch_loop<const N: usize>(
+    children: &mut LoopChildren<N>,
     cfg: &Config,
     dir: &Path,
     show_progress: bool,
@@ -466,7 +492,7 @@ fn watch_loop(
             }
         }
         if let Some(b) = bar.as_mut() {
-            let done = trials_so_far(&dir.join("trials.jsonl"));
+            let done = trials_so_far::<N>(&dir.join("trials.jsonl"));
             b.update(&done, children.progress.misses.load(Ordering::Relaxed));
         }
         std::thread::sleep(Duration::from_millis(50));
@@ -479,13 +505,14 @@ fn watch_loop(
 
 /// Collects the reports of the exited processes and the observer, and
 /// assembles the run's report (with its offline replay).
-fn collect_loop(
+fn collect_loop<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
     cfg: &Config,
     dir: &Path,
-    children: LoopChildren,
+    children: LoopChildren<N>,
     exit_codes: ChildExits,
     t_start: Instant,
-) -> LoopRun {
+    (arm, model): (A, M),
+) -> LoopRun<N> {
     children.stop.store(true, Ordering::SeqCst);
     let mut problems = Vec::new();
     let mut observed = match children.observer.map(|t| t.join()) {
@@ -502,7 +529,7 @@ fn collect_loop(
         None => None,
     };
     let plant_report: Option<PlantReport> = children.plant.collect(dir, &mut problems);
-    let ctrl_report: Option<ControllerReport> = children.controller.collect(dir, &mut problems);
+    let ctrl_report: Option<ControllerReport<N>> = children.controller.collect(dir, &mut problems);
     let trials = ctrl_report
         .as_ref()
         .map(|c| c.trials.clone())
@@ -539,7 +566,7 @@ fn collect_loop(
             started / 1000,
         )),
     };
-    report.replay = replay_check(cfg, &report);
+    report.replay = replay_check(cfg, &report, arm, model);
     write_histogram_files(dir, &report, &mut problems);
     LoopRun {
         report,
@@ -558,7 +585,7 @@ pub const RUN_HLOG: &str = "latency.hlog";
 
 /// Writes the run's interval log (the part logs merged, times relative to
 /// the first interval) and one `.hgrm` percentile distribution per histogram.
-fn write_histogram_files(dir: &Path, r: &RunReport, problems: &mut Vec<String>) {
+fn write_histogram_files<const N: usize>(dir: &Path, r: &RunReport<N>, problems: &mut Vec<String>) {
     let parts: Vec<String> = [PLANT_HLOG, CONTROLLER_HLOG]
         .iter()
         .filter_map(|f| std::fs::read_to_string(dir.join(f)).ok())
@@ -599,7 +626,7 @@ pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<Str
 
 /// Runs `bench run`; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
-    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let mut cfg = args.config.load(&[])?;
     args.task.apply(&mut cfg)?;
     if let Some(w) = args.wait {
         cfg.controller.wait = w;
@@ -651,108 +678,147 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
             .extend(["--fault-stall".to_string(), st.clone()]);
     }
     extras.controller_via = args.controller_via.clone();
-    let lr = run_loop_processes(
-        &cfg,
-        &dir,
-        (!args.no_observer).then_some(args.record.as_slice()),
-        true,
-        &extras,
-    );
-    let load = load.map(|l| l.stop());
-    let mut lr = lr?;
-    lr.report.load = load;
-    lr.report.trace = brk.map(|b| b.finish(lr.report.plant.as_ref(), &dir));
-    let r = &lr.report;
-    println!("{}", report::trial_header());
-    for m in &r.trials {
-        println!("{}", report::trial_row(m));
-    }
-    if let Some(line) = report::learning_summary(&r.trials) {
-        println!("{line}");
-    }
-    if let Some(l) = &r.load {
-        println!(
-            "background load: {} on cores {:?}{}",
-            l.kind.name(),
-            l.cpus,
-            if l.ran {
-                String::new()
-            } else {
-                format!(" (did not run: {})", l.detail)
-            }
-        );
-    }
-    print!("{}", timing_summary(r));
-    if let Some(t) = &r.trace {
-        print!("{}", crate::product::breaktrace::summary_text(t));
-    }
-    let mut problems = lr.problems.clone();
-    let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
-        if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
-            problems.push(format!("could not write {name}: {e}"));
-        }
+    let work = RunWork {
+        args,
+        cfg: &cfg,
+        dir: &dir,
+        extras,
+        load,
+        brk,
     };
-    write(
-        "metrics.csv",
-        report::metrics_csv(&r.trials).as_bytes(),
-        &mut problems,
-    );
-    write(
-        "report.json",
-        serde_json::to_string_pretty(r)?.as_bytes(),
-        &mut problems,
-    );
-    if !args.no_plots {
-        if let Err(e) = bench_report::plots::write_latency_histograms(
-            &dir.join("latency.png"),
-            &latency_histograms(r),
-            None,
-        ) {
-            problems.push(e.to_string());
-        }
-        match &lr.observed {
-            Some(o) if complete(&o.first, &cfg) && complete(&o.last, &cfg) && !r.trials.is_empty() => {
-                if let Err(e) = bench_report::plots::write_experiment_figures(&dir, &cfg, &r.trials, &o.first, &o.last) {
-                    problems.push(e.to_string());
-                }
-            }
-            Some(_) if cfg.task.trials == 0 => {
-                println!("note: the paper's figures need a fixed task.trials (a run until stopped has no last trial)")
-            }
-            Some(_) => problems.push("paper figures skipped: the observer did not see every state of the first and last trial".into()),
-            None => {}
-        }
-    }
-    for p in &problems {
-        eprintln!("warning: {p}");
-    }
-    println!("report: {}", dir.display());
-    let code = match (r.exit_codes.plant, r.exit_codes.controller) {
-        (Some(0), Some(0)) if problems.is_empty() => common::process::OK,
-        (Some(0), Some(0)) => {
-            eprintln!(
-                "error: the run completed, but its report in {} is incomplete ({} file(s) above)",
-                dir.display(),
-                problems.len()
-            );
-            common::process::FAILURE
-        }
-        (Some(0), other) | (other, _) => {
-            let c = other.unwrap_or(common::process::FAILURE as i32);
-            eprintln!(
-                "error: plant exited {:?}, controller exited {:?} (see plant.log and controller.log in {})",
-                r.exit_codes.plant,
-                r.exit_codes.controller,
-                dir.display()
-            );
-            u8::try_from(c)
-                .unwrap_or(common::process::FAILURE)
-                .max(common::process::FAILURE)
-        }
-    };
-    Ok(code)
+    on_arm(&cfg, work).with_context(|| format!("robot.urdf {:?}", cfg.robot.urdf))?
 }
 
-fn complete(t: &controller::TrialTrace, cfg: &Config) -> bool {
+/// The real-time run of one robot and its outputs.
+struct RunWork<'a> {
+    args: &'a RunArgs,
+    cfg: &'a Config,
+    dir: &'a Path,
+    extras: ChildExtras,
+    load: Option<crate::lab::load::RunningLoad>,
+    brk: Option<crate::product::breaktrace::PreparedBreak>,
+}
+
+impl OnArm for RunWork<'_> {
+    type Output = anyhow::Result<u8>;
+
+    fn run<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+        self,
+        arm: A,
+        model: M,
+    ) -> anyhow::Result<u8> {
+        let RunWork {
+            args,
+            cfg,
+            dir,
+            extras,
+            load,
+            brk,
+        } = self;
+        let lr = run_loop_processes_of(
+            cfg,
+            dir,
+            (!args.no_observer).then_some(args.record.as_slice()),
+            true,
+            &extras,
+            (arm, model),
+        );
+        let load = load.map(|l| l.stop());
+        let mut lr = lr?;
+        lr.report.load = load;
+        lr.report.trace = brk.map(|b| b.finish(lr.report.plant.as_ref(), dir));
+        let r = &lr.report;
+        println!("{}", report::trial_header(N));
+        for m in &r.trials {
+            println!("{}", report::trial_row(m));
+        }
+        if let Some(line) = report::learning_summary(&r.trials) {
+            println!("{line}");
+        }
+        if let Some(l) = &r.load {
+            println!(
+                "background load: {} on cores {:?}{}",
+                l.kind.name(),
+                l.cpus,
+                if l.ran {
+                    String::new()
+                } else {
+                    format!(" (did not run: {})", l.detail)
+                }
+            );
+        }
+        print!("{}", timing_summary(r));
+        if let Some(t) = &r.trace {
+            print!("{}", crate::product::breaktrace::summary_text(t));
+        }
+        let mut problems = lr.problems.clone();
+        let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
+            if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
+                problems.push(format!("could not write {name}: {e}"));
+            }
+        };
+        write(
+            "metrics.csv",
+            report::metrics_csv(&r.trials).as_bytes(),
+            &mut problems,
+        );
+        write(
+            "report.json",
+            serde_json::to_string_pretty(r)?.as_bytes(),
+            &mut problems,
+        );
+        if !args.no_plots {
+            if let Err(e) = bench_report::plots::write_latency_histograms(
+                &dir.join("latency.png"),
+                &latency_histograms(r),
+                None,
+            ) {
+                problems.push(e.to_string());
+            }
+            match &lr.observed {
+                Some(o) if complete(&o.first, cfg) && complete(&o.last, cfg) && !r.trials.is_empty() => {
+                    if let Err(e) = bench_report::plots::write_experiment_figures(dir, cfg, &r.trials, &o.first, &o.last) {
+                        problems.push(e.to_string());
+                    }
+                }
+                Some(_) if cfg.task.trials == 0 => {
+                    println!("note: the paper's figures need a fixed task.trials (a run until stopped has no last trial)")
+                }
+                Some(_) => problems.push("paper figures skipped: the observer did not see every state of the first and last trial".into()),
+                None => {}
+            }
+        }
+        for p in &problems {
+            eprintln!("warning: {p}");
+        }
+        println!("report: {}", dir.display());
+        let code = match (r.exit_codes.plant, r.exit_codes.controller) {
+            (Some(0), Some(0)) if problems.is_empty() => common::process::OK,
+            (Some(0), Some(0)) => {
+                eprintln!(
+                    "error: the run completed, but its report in {} is incomplete ({} file(s) above)",
+                    dir.display(),
+                    problems.len()
+                );
+                common::process::FAILURE
+            }
+            (Some(0), other) | (other, _) => {
+                let c = other.unwrap_or(common::process::FAILURE as i32);
+                eprintln!(
+                    "error: plant exited {:?}, controller exited {:?} (see plant.log and controller.log in {})",
+                    r.exit_codes.plant,
+                    r.exit_codes.controller,
+                    dir.display()
+                );
+                u8::try_from(c)
+                    .unwrap_or(common::process::FAILURE)
+                    .max(common::process::FAILURE)
+            }
+        };
+        Ok(code)
+    }
+}
+
+fn complete<const N: usize>(t: &controller::TrialTrace<N>, cfg: &Config) -> bool {
     t.q.len() == cfg.ticks_per_trial()
 }

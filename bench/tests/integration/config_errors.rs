@@ -228,16 +228,6 @@ fn urdf_sets(urdf: &str, joints: usize) -> Vec<String> {
     ]
 }
 
-/// `bench offline` with these `--set`s: its exit code and stderr.
-fn offline_with_all(sets: &[String]) -> (i32, String) {
-    let dir = std::env::temp_dir().join(format!("bench-cfg-{}", std::process::id()));
-    let mut args = vec!["offline", "--no-plots", "--out", dir.to_str().unwrap()];
-    for s in sets {
-        args.extend(["--set", s.as_str()]);
-    }
-    bench(&args)
-}
-
 /// The controller with these `--set`s: it validates its configuration
 /// before it looks for a plant, so a bad one exits 2 at once.
 fn controller_with_all(sets: &[String]) -> (i32, String) {
@@ -303,6 +293,17 @@ fn a_urdf_robot_is_checked_against_its_chain_by_name() {
         &["`model.gravity` = false", "always has gravity"],
     );
     expect(
+        rig_with("model.body-scale=0"),
+        &["`model.body-scale` = 0", "from 0.1 to 10"],
+    );
+    expect(
+        vec!["model.body-scale=1.2".into()],
+        &[
+            "`model.body-scale` = 1.2",
+            "the closed-form PUMA-3 has none",
+        ],
+    );
+    expect(
         rig_with("trajectory.amplitude=[2.0, 0.5, 0.0, 0.0]"),
         &[
             "`trajectory.offset[1]` = 0 with amplitude 0.5",
@@ -313,11 +314,16 @@ fn a_urdf_robot_is_checked_against_its_chain_by_name() {
         ],
     );
     std::fs::remove_file(&long).ok();
-    // bench's own runs are of the PUMA-3: it says so, by key.
-    let (code, err) = offline_with_all(&urdf_sets(rig, 4));
+    // bench's latency lab measures the PUMA-3 loop: it says so, by key.
+    let mut args = vec!["jitter".to_string()];
+    for s in urdf_sets(rig, 4) {
+        args.extend(["--set".to_string(), s]);
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, err) = bench(&args);
     assert_eq!(code, 2, "{err}");
     assert!(
-        err.contains("`robot.urdf`") && err.contains("closed-form PUMA-3"),
+        err.contains("`robot.urdf`") && err.contains("measures the closed-form PUMA-3 loop"),
         "{err}"
     );
 }

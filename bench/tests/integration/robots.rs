@@ -214,38 +214,110 @@ fn a_controller_of_another_robot_is_refused_at_connect_naming_both() {
     }
 }
 
-/// Every robot shipped in `robots/` with its `robot.toml` (the double
-/// pendulum, the UR5, the Panda), as a user starts it: the `plant` and
-/// `controller` binaries with `--config` the robot's file. Each runs 3
-/// trials in real time with no allocation on either real-time thread,
-/// reports every joint, and learns on every joint ([`learned`]).
-#[test]
-fn every_shipped_robot_runs_in_real_time_from_its_config_and_learns() {
-    let _serial = crate::support::exclusive();
+/// The robots shipped in `robots/` with a `robot.toml`, by folder name.
+fn shipped_robots() -> Vec<String> {
     let robots = crate::support::repo().join("robots");
-    let mut shipped: Vec<PathBuf> = std::fs::read_dir(&robots)
+    let mut shipped: Vec<String> = std::fs::read_dir(&robots)
         .unwrap()
-        .map(|e| e.unwrap().path().join("robot.toml"))
-        .filter(|p| p.exists())
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("robot.toml").exists())
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
     shipped.sort();
-    assert!(shipped.len() >= 3, "robots/ ships {shipped:?}");
-    for config in shipped {
-        let name = config
-            .parent()
-            .unwrap()
-            .file_name()
-            .unwrap()
-            .to_str()
+    assert!(shipped.len() >= 4, "robots/ ships {shipped:?}");
+    shipped
+}
+
+/// max|e| by trial and joint in a `metrics.csv`.
+fn max_e_by_trial(csv: &Path) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(csv).unwrap_or_else(|e| panic!("{}: {e}", csv.display()));
+    let mut by_trial: Vec<Vec<f64>> = Vec::new();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let (trial, joint): (usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap());
+        if by_trial.len() < trial {
+            by_trial.push(Vec::new());
+        }
+        assert_eq!(
+            by_trial[trial - 1].len(),
+            joint - 1,
+            "{}: {line}",
+            csv.display()
+        );
+        by_trial[trial - 1].push(f[2].parse().unwrap());
+    }
+    by_trial
+}
+
+/// Every joint's max|e| at the last trial is at most `fraction` of trial 1's.
+#[track_caller]
+fn learned_to(what: &str, by_trial: &[Vec<f64>], fraction: f64) {
+    let (first, last) = (&by_trial[0], &by_trial[by_trial.len() - 1]);
+    for (j, (a, b)) in first.iter().zip(last).enumerate() {
+        assert!(
+            *b <= fraction * a,
+            "{what}: joint {} went from {a:.3e} to {b:.3e} in {} trials, more than {fraction} of trial 1's",
+            j + 1,
+            by_trial.len()
+        );
+    }
+}
+
+/// Every robot shipped in `robots/`, as a user runs it: `bench run
+/// --robot NAME`. Each runs 3 trials in real time: both processes exit 0,
+/// neither real-time thread allocates, the run equals its offline replay
+/// to the last bit, the samples are recorded with one column per joint,
+/// and every joint learns ([`learned`]).
+#[test]
+fn every_shipped_robot_runs_in_real_time_with_bench_run_and_replays_identically() {
+    let _serial = crate::support::exclusive();
+    for name in shipped_robots() {
+        let dir =
+            std::env::temp_dir().join(format!("puma-robots-{}-run-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let out = bench()
+            .args([
+                "run",
+                "--robot",
+                &name,
+                "--trials",
+                "3",
+                "--trial-seconds",
+                "1",
+            ])
+            .args(["--record", "csv", "--no-plots", "--out"])
+            .arg(&dir)
+            .args([
+                "--set",
+                &format!("services.prefix=rob-{}-{name}", std::process::id()),
+            ])
+            .args([
+                "--set",
+                "controller.watchdog-ms=1000",
+                "--set",
+                "plant.peer-lost-misses=2000",
+            ])
+            .output()
             .unwrap();
-        let mut run = Run::new(&format!("ship-{name}"), 3, Vec::new());
-        run.config = Some(config.clone());
-        let (_, c) = run.to_the_end(name);
-        let trials = c["trials"].as_array().unwrap();
-        assert_eq!(trials.len(), 3, "{name}");
-        let max_e: Vec<Vec<f64>> = trials.iter().map(|t| numbers(&t["max_abs_e"])).collect();
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{name}: {text}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let r = read_json(&dir.join("report.json"));
+        no_allocations(&name, &r["plant"], &r["controller"]);
+        assert_eq!(r["replay"]["identical"], true, "{name}: {}", r["replay"]);
+        assert_eq!(r["replay"]["trials_compared"], 3, "{name}");
+        let max_e = max_e_by_trial(&dir.join("metrics.csv"));
         let joints = max_e[0].len();
-        assert!(joints >= 2, "{name}: {joints} joints");
+        let header = std::fs::read_to_string(dir.join("samples-state.csv")).unwrap();
+        let header = header.lines().next().unwrap();
+        assert!(
+            header.contains(&format!(",q{joints},qd1,"))
+                && !header.contains(&format!(",q{},", joints + 1)),
+            "{name}: {joints} joints, header {header}"
+        );
         for j in 0..joints {
             let by_trial: Vec<f64> = max_e.iter().map(|e| e[j]).collect();
             assert!(
@@ -253,5 +325,130 @@ fn every_shipped_robot_runs_in_real_time_from_its_config_and_learns() {
                 "{name}: joint {j}'s max|e| never fell below trial 1's: {by_trial:?}"
             );
         }
+        let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// Every shipped robot, offline over 40 trials in both learning modes
+/// (`bench offline --robot NAME`): every joint's max|e| at trial 40 is at
+/// most a tenth of trial 1's. The PUMA-3 is the paper's experiment as
+/// published (3 s trials of its trajectory, kept to the bit): its joint 2
+/// ends at 0.124 of trial 1's, so its bound is 0.15.
+#[test]
+fn every_shipped_robot_learns_offline_to_a_tenth_in_40_trials_in_both_modes() {
+    let _shared = crate::support::shared();
+    for name in shipped_robots() {
+        for mode in ["paper", "robust"] {
+            let dir = std::env::temp_dir().join(format!(
+                "puma-robots-{}-off-{name}-{mode}",
+                std::process::id()
+            ));
+            let out = bench()
+                .args([
+                    "offline",
+                    "--robot",
+                    &name,
+                    "--trials",
+                    "40",
+                    "--no-plots",
+                    "--out",
+                ])
+                .arg(&dir)
+                .args(["--set", &format!("controller.learning={mode}")])
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{name} {mode}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let by_trial = max_e_by_trial(&dir.join("metrics.csv"));
+            assert_eq!(by_trial.len(), 40, "{name} {mode}");
+            let fraction = if name == "puma560-3" { 0.15 } else { 0.1 };
+            learned_to(&format!("{name} ({mode})"), &by_trial, fraction);
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+}
+
+/// `--robot` with a name that is no robot is a usage error (exit 2) that
+/// names the flag and lists the robots there are.
+#[test]
+fn an_unknown_robot_is_refused_with_the_robots_there_are() {
+    let (code, err) =
+        crate::support::bench_status(&["offline", "--robot", "no-such-arm", "--trials", "1"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--robot") && err.contains("no-such-arm"),
+        "{err}"
+    );
+    for name in shipped_robots() {
+        assert!(err.contains(&name), "{name} not listed: {err}");
+    }
+}
+
+/// docs/new-robot.md, followed literally: every `sh` block, in order, as
+/// one script in an empty folder, with the binaries of this build on the
+/// `PATH`. It adds the Unitree Z1 of example-robot-data (not in
+/// `robots/`). Its offline run brings every joint to a tenth of trial 1's
+/// max|e| in 40 trials, and its real-time run equals its replay.
+#[test]
+fn docs_new_robot_md_adds_a_fourth_robot_as_written() {
+    let _serial = crate::support::exclusive();
+    let has_data = std::process::Command::new("python3")
+        .args(["-c", "import site, pathlib, sys; sys.exit(not (pathlib.Path(site.getsitepackages()[0]) / 'cmeel.prefix/share/example-robot-data/robots/z1_description').is_dir())"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_data {
+        return crate::support::skip(
+            "docs/new-robot.md needs example-robot-data (pip install example-robot-data==6.0.0)",
+        );
+    }
+    let doc = std::fs::read_to_string(crate::support::repo().join("docs/new-robot.md")).unwrap();
+    let blocks: Vec<&str> = doc
+        .split("```sh\n")
+        .skip(1)
+        .map(|b| b.split("```").next().unwrap())
+        .collect();
+    assert!(
+        blocks.len() >= 5,
+        "docs/new-robot.md has {} sh blocks",
+        blocks.len()
+    );
+    let dir = std::env::temp_dir().join(format!("puma-new-robot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("steps.sh"), blocks.concat()).unwrap();
+    let bins = crate::support::bins();
+    for exe in ["bench", "plant", "controller"] {
+        assert!(
+            bins.join(exe).exists(),
+            "{exe} is not built in {} (cargo build --release --workspace)",
+            bins.display()
+        );
+    }
+    let path = format!(
+        "{}:{}",
+        bins.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let out = std::process::Command::new("bash")
+        .args(["-euo", "pipefail", "steps.sh"])
+        .current_dir(&dir)
+        .env("PATH", path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "docs/new-robot.md failed as written:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let by_trial = max_e_by_trial(&dir.join("out/z1-offline/metrics.csv"));
+    assert_eq!((by_trial.len(), by_trial[0].len()), (40, 6));
+    learned_to("the Z1 of docs/new-robot.md", &by_trial, 0.1);
+    let r = read_json(&dir.join("out/z1-run/report.json"));
+    assert_eq!(r["replay"]["identical"], true, "{}", r["replay"]);
+    no_allocations("the Z1 of docs/new-robot.md", &r["plant"], &r["controller"]);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -402,7 +402,7 @@ raw_mirror!(RawTask => TaskConfig { period_us: u64, trial_seconds: f64, trials: 
 raw_mirror!(RawTrajectory => TrajectoryConfig { amplitude: JointVec, offset: JointVec, frequency_hz: f64 });
 raw_mirror!(RawModel => ModelConfig {
     gravity: bool, coulomb: JointVec, viscous: JointVec, stiction_velocity: f64,
-    stiction_limit: JointVec, substeps: u32,
+    stiction_limit: JointVec, substeps: u32, body_scale: f64,
 });
 raw_mirror!(RawController => ControllerConfig {
     eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, learning: LearningMode,
@@ -515,8 +515,25 @@ impl Config {
             cfg.bridge.resolve_paths(dir);
             cfg.robot.resolve_paths(dir);
         }
+        cfg.take_limits_from_robot();
         cfg.validate().map_err(in_file)?;
         Ok(cfg)
+    }
+
+    /// `plant.torque-limit = []` on a URDF robot: each joint's URDF
+    /// `effort`, when every joint gives one (otherwise it stays empty, and
+    /// validation names the key).
+    fn take_limits_from_robot(&mut self) {
+        if !self.plant.torque_limit.is_empty() {
+            return;
+        }
+        let Ok(Robot::Urdf(urdf)) = self.robot.read() else {
+            return;
+        };
+        let effort: Vec<f64> = urdf.chain.joints.iter().map(|j| j.effort).collect();
+        if effort.iter().all(|e| e.is_finite() && *e > 0.0) {
+            self.plant.torque_limit = JointVec::from(effort);
+        }
     }
 
     /// Parses a TOML text (keys missing from it take their defaults) and validates it.
@@ -527,7 +544,8 @@ impl Config {
                     origin: "<text>".into(),
                     message: e.message().to_string(),
                 })?;
-        let cfg = Self::from_table(table)?;
+        let mut cfg = Self::from_table(table)?;
+        cfg.take_limits_from_robot();
         cfg.validate()?;
         Ok(cfg)
     }
@@ -667,8 +685,14 @@ impl Config {
         };
         for (key, v) in self.per_joint_keys() {
             if v.len() != n {
+                let effort = match (key, &robot) {
+                    ("plant.torque-limit", Robot::Urdf(_)) if v.is_empty() => {
+                        " ([] takes each joint's URDF effort, which this URDF does not give for every joint)"
+                    }
+                    _ => "",
+                };
                 let rule = format!(
-                    "needs one value per joint: {n} for the robot ({label}), not {}",
+                    "needs one value per joint: {n} for the robot ({label}), not {}{effort}",
                     v.len()
                 );
                 bad(key, fmt_vec(v), &rule);
@@ -678,6 +702,10 @@ impl Config {
             let rule = "is for a URDF robot (robot.urdf); the closed-form PUMA-3 takes none";
             if !self.robot.armature.is_empty() {
                 bad("robot.armature", fmt_vec(&self.robot.armature), rule);
+            }
+            if self.model.body_scale != 1.0 {
+                let rule = "scales a URDF robot's bodies (robot.urdf); the closed-form PUMA-3 has none: give 1";
+                bad("model.body-scale", fmt_f(self.model.body_scale), rule);
             }
             for (key, link) in [
                 ("robot.base", &self.robot.base),
@@ -859,6 +887,10 @@ fn validate_model(m: &ModelConfig, bad: &mut impl FnMut(&str, String, &str)) {
         m.stiction_velocity,
         RANGE.stiction_velocity,
     );
+    if !(m.body_scale.is_finite() && (0.1..=10.0).contains(&m.body_scale)) {
+        let rule = "must be a number from 0.1 to 10 (1: the plant's bodies are the URDF's)";
+        bad("model.body-scale", fmt_f(m.body_scale), rule);
+    }
     if m.substeps == 0 {
         bad("model.substeps", "0".into(), "must be at least 1");
     } else if m.substeps > 10_000 {
@@ -1571,6 +1603,10 @@ mod tests {
             &["model.stiction-limit[0]", "finite number in ["],
         ),
         ("model.substeps=0", &["model.substeps", "at least 1"]),
+        (
+            "model.body-scale=1.5",
+            &["model.body-scale", "closed-form PUMA-3 has none"],
+        ),
         ("model.substeps=20000", &["model.substeps", "at most 10000"]),
         (
             "controller.eta=[4, -4, 4]",

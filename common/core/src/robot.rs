@@ -7,9 +7,11 @@
 //! contract: a controller of another robot is refused at connect.
 
 use crate::digest::fnv1a64;
+use arm::any_arm::{ChainArm, ChainModel, ClosedFormPuma3, JointCountMismatch, LawModel};
 use arm::chain::{Chain, ChainError};
 use arm::dynamics::Dynamics;
-use arm::params::JointVec;
+use arm::params::{JointVec, ModelConfig};
+use arm::{Arm, Friction, SimulatedArm};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -45,6 +47,9 @@ pub enum RobotError {
     /// More joints than the loop is built for.
     #[error("the chain has {0} moving joints; the loop is built for 1 to {MAX_JOINTS}")]
     TooManyJoints(usize),
+    /// The chain does not have the joint count of the code built for it.
+    #[error("{0}")]
+    JointCount(#[from] JointCountMismatch),
 }
 
 /// A robot read from its URDF.
@@ -104,10 +109,14 @@ impl RobotConfig {
         }))
     }
 
-    /// A relative `urdf` made relative to `dir` (the configuration's folder).
+    /// A relative `urdf` made relative to `dir` (the configuration's
+    /// folder), and absolute: a resolved configuration written elsewhere
+    /// (a run's `config.toml`) still names the same file.
     pub fn resolve_paths(&mut self, dir: &Path) {
         if !self.urdf.is_empty() && Path::new(&self.urdf).is_relative() {
-            self.urdf = dir.join(&self.urdf).display().to_string();
+            let path = dir.join(&self.urdf);
+            let path = std::path::absolute(&path).unwrap_or(path);
+            self.urdf = path.display().to_string();
         }
     }
 }
@@ -136,6 +145,60 @@ impl UrdfRobot {
     pub fn dynamics(&self) -> Dynamics {
         Dynamics::new(self.chain.clone(), &self.armature)
     }
+
+    /// The simulated arm of `N` joints: this chain with the friction,
+    /// sub-steps and body scale of `model` (the plant's side).
+    pub fn arm<const N: usize>(
+        &self,
+        model: &ModelConfig,
+    ) -> Result<ChainArm<N>, JointCountMismatch> {
+        let mut chain = self.chain.clone();
+        for k in 0..chain.len() {
+            chain.scale_body(k, model.body_scale);
+        }
+        let dynamics = Dynamics::new(chain, &self.armature);
+        let friction = Friction::<N>::per_joint(
+            model.coulomb.array(),
+            model.viscous.array(),
+            model.stiction_velocity,
+            model.stiction_limit.array(),
+        );
+        ChainArm::new(dynamics, friction, model.substeps)
+    }
+
+    /// The law's model of `N` joints: this chain's M and C q̇ (the
+    /// controller's side).
+    pub fn law_model<const N: usize>(&self) -> Result<ChainModel<N>, JointCountMismatch> {
+        ChainModel::new(self.dynamics())
+    }
+}
+
+/// Work on the arm a configuration names, at its joint count `N`: the
+/// plant's simulated arm and the law's model of it, both known at compile
+/// time inside [`OnArm::run`] (one copy per joint count).
+pub trait OnArm {
+    /// What the work gives.
+    type Output;
+    /// Does the work on `arm` (the plant's side) with `model` (the law's).
+    fn run<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+        self,
+        arm: A,
+        model: M,
+    ) -> Self::Output;
+}
+
+/// Reads the robot of `cfg` and runs `work` on it: the closed-form PUMA-3
+/// ([`Arm`] and [`ClosedFormPuma3`]), or the URDF's chain at its joint count
+/// ([`ChainArm`] and [`ChainModel`]).
+pub fn on_arm<W: OnArm>(cfg: &crate::Config, work: W) -> Result<W::Output, RobotError> {
+    let urdf = match cfg.robot.read()? {
+        Robot::ClosedFormPuma3 => return Ok(work.run(Arm::new(&cfg.model), ClosedFormPuma3)),
+        Robot::Urdf(urdf) => urdf,
+    };
+    let joints = urdf.chain.len();
+    crate::with_joint_count!(joints, N => {
+        Ok(work.run(urdf.arm::<N>(&cfg.model)?, urdf.law_model::<N>()?))
+    }, _ => Err(RobotError::TooManyJoints(joints)))
 }
 
 /// The `name` of the URDF's `<robot>` element.

@@ -17,7 +17,7 @@ pub mod numeric;
 pub use law::{DoIlc, Gains, LawOutput, LawTask, LearningMemory};
 pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};
 pub use lockstep::{
-    run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern, LockstepResult,
-    Resume, TrialTrace,
+    run_lockstep, run_lockstep_from, run_lockstep_of, run_lockstep_with_faults, FaultPattern,
+    LockstepResult, Resume, TrialTrace,
 };
 pub use metrics::{MetricsAccumulator, TrialMetrics};

@@ -3,33 +3,34 @@
 //! compared with: a real-time run with no deadline miss must give the same
 //! numbers to the last bit.
 
-use crate::law::{DoIlc, LearningMemory};
+use crate::law::{DoIlc, LawTask, LearningMemory};
 use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use arm::{Arm, ArmError};
+use arm::any_arm::{ClosedFormPuma3, LawModel};
+use arm::{Arm, ArmError, SimulatedArm};
 use loop_core::config::LearningMode;
 use loop_core::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
 use loop_core::protocol::{self, ReplyKind, ReplyTimes, StateKind, StateTimes};
 use loop_core::wire::{JointState, TorqueCommand};
 use loop_core::{Config, DesiredSample, TickId, Trajectory};
-use nalgebra::Vector3;
+use nalgebra::SVector;
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-/// Every state and torque of one trial, for the paper's figures.
+/// Every state and torque of one trial of `N` joints, for the paper's figures.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct TrialTrace {
+pub struct TrialTrace<const N: usize = 3> {
     /// Trial number.
     pub trial: u32,
     /// Measured positions, one per tick.
-    pub q: Vec<[f64; 3]>,
+    pub q: Vec<[f64; N]>,
     /// Measured velocities, one per tick.
-    pub qd: Vec<[f64; 3]>,
+    pub qd: Vec<[f64; N]>,
     /// Applied torques, one per tick.
-    pub tau: Vec<[f64; 3]>,
+    pub tau: Vec<[f64; N]>,
 }
 
-impl TrialTrace {
+impl<const N: usize> TrialTrace<N> {
     fn with_capacity(trial: u32, n: usize) -> Self {
         TrialTrace {
             trial,
@@ -40,17 +41,17 @@ impl TrialTrace {
     }
 }
 
-/// Result of an offline run.
+/// Result of an offline run of `N` joints.
 #[derive(Debug, Clone)]
-pub struct LockstepResult {
+pub struct LockstepResult<const N: usize = 3> {
     /// Metrics of every trial, in order.
-    pub metrics: Vec<TrialMetrics>,
+    pub metrics: Vec<TrialMetrics<N>>,
     /// Trace of the first trial.
-    pub first: TrialTrace,
+    pub first: TrialTrace<N>,
     /// Trace of the last trial.
-    pub last: TrialTrace,
+    pub last: TrialTrace<N>,
     /// Largest |tau| per joint over the run.
-    pub max_abs_tau: [f64; 3],
+    pub max_abs_tau: [f64; N],
     /// Ticks at which the law asked for more than `plant.torque-limit` and
     /// its torque was saturated.
     pub saturated: u64,
@@ -60,7 +61,7 @@ pub struct LockstepResult {
     pub ticks: u64,
     /// The learning state the next trial would start from: what a
     /// checkpoint after the last trial holds.
-    pub next: Resume,
+    pub next: Resume<N>,
 }
 
 /// The faults of a real-time run, to replay them offline: ticks whose torque
@@ -148,10 +149,25 @@ pub fn run_lockstep_from(
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
 ) -> Result<LockstepResult, ArmError> {
+    let arm = Arm::new(&cfg.model);
+    run_lockstep_of(cfg, arm, ClosedFormPuma3, resume, faults, on_trial)
+}
+
+/// [`run_lockstep_from`] for any arm of `N` joints: `arm` is the plant's
+/// simulation and `model` the law's model of it (they may differ, as a
+/// real controller's model differs from its robot).
+pub fn run_lockstep_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+    cfg: &Config,
+    arm: A,
+    model: M,
+    resume: Resume<N>,
+    faults: &FaultPattern,
+    on_trial: impl FnMut(&TrialMetrics<N>),
+) -> Result<LockstepResult<N>, ArmError<N>> {
     let first_trial = resume.first_trial;
     let last_trial = cfg.task.trials;
     let trials = u64::from((last_trial + 1).saturating_sub(first_trial));
-    let mut run = Lockstep::new(cfg, resume, faults, on_trial);
+    let mut run = Lockstep::new(cfg, arm, model, resume, faults, on_trial);
     let t0 = Instant::now();
     let seq = run.all_trials(trials, cfg.ticks_per_trial() as u64)?;
     run.finish(seq);
@@ -178,35 +194,52 @@ pub fn run_lockstep_from(
 }
 
 /// One lockstep run: the arm, the two cycles, the law and what is recorded.
-struct Lockstep<'a, F> {
+struct Lockstep<'a, const N: usize, A, M, F> {
     faults: &'a FaultPattern,
-    start: DesiredSample,
+    start: DesiredSample<N>,
     period: f64,
-    plant: Arm,
-    plant_cycle: PlantCycle,
+    plant: A,
+    plant_cycle: PlantCycle<N>,
     controller_cycle: ControllerCycle,
-    law: DoIlc,
-    learner: Learner<F>,
-    first: TrialTrace,
-    last: TrialTrace,
-    max_abs_tau: [f64; 3],
+    law: DoIlc<N, M>,
+    learner: Learner<N, F>,
+    first: TrialTrace<N>,
+    last: TrialTrace<N>,
+    max_abs_tau: [f64; N],
     saturated: u64,
 }
 
-impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
-    fn new(cfg: &Config, resume: Resume, faults: &'a FaultPattern, on_trial: F) -> Self {
+impl<'a, const N: usize, A, M, F> Lockstep<'a, N, A, M, F>
+where
+    A: SimulatedArm<N>,
+    M: LawModel<N>,
+    F: FnMut(&TrialMetrics<N>),
+{
+    fn new(
+        cfg: &Config,
+        plant: A,
+        model: M,
+        resume: Resume<N>,
+        faults: &'a FaultPattern,
+        on_trial: F,
+    ) -> Self {
         let (first_trial, n) = (resume.first_trial, cfg.ticks_per_trial());
         // The plant never declares its controller lost: a replayed outage is
         // applied as recorded, and a real-time run's abandoned attempts are
         // not in its fault lists.
         let mut rules = CycleRules::of(cfg, u64::MAX);
         rules.peer_lost_misses = u32::MAX;
-        let law = DoIlc::with_memory(cfg, resume.memory.clone());
+        assert_eq!(
+            resume.memory.len(),
+            n,
+            "memory length must equal the trial length"
+        );
+        let law = DoIlc::with_model(model, LawTask::of(cfg), resume.memory.clone());
         Lockstep {
             faults,
-            start: Trajectory::new(&cfg.trajectory).at(0.0),
+            start: Trajectory::<N>::new(&cfg.trajectory).at(0.0),
             period: cfg.period_s(),
-            plant: Arm::new(&cfg.model),
+            plant,
             plant_cycle: PlantCycle::new(rules),
             controller_cycle: ControllerCycle::new(
                 cfg.run_shape(),
@@ -217,14 +250,14 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
             learner: Learner::new(cfg, resume, on_trial),
             first: TrialTrace::with_capacity(first_trial, n),
             last: TrialTrace::with_capacity(cfg.task.trials, n),
-            max_abs_tau: [0.0; 3],
+            max_abs_tau: [0.0; N],
             saturated: 0,
         }
     }
 
     /// Runs ticks until the last of `trials` trials is complete; returns
     /// the number of ticks (holds included).
-    fn all_trials(&mut self, trials: u64, ticks_per_trial: u64) -> Result<u64, ArmError> {
+    fn all_trials(&mut self, trials: u64, ticks_per_trial: u64) -> Result<u64, ArmError<N>> {
         if trials == 0 {
             return Ok(0);
         }
@@ -242,13 +275,13 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
 
     /// Tick `seq`: the plant publishes, the transport delivers (or drops),
     /// the controller answers, the plant integrates the cycle's torque.
-    fn tick(&mut self, seq: u64) -> Result<Advance, ArmError> {
+    fn tick(&mut self, seq: u64) -> Result<Advance, ArmError<N>> {
         let kind = self.plant_cycle.begin_tick(seq);
         if let StateKind::Tick { start: true, .. } = kind {
             self.plant.reset(self.start.q, self.start.qd);
         }
         let s = *self.plant.state();
-        let (q, qd): ([f64; 3], [f64; 3]) = (s.q.into(), s.qd.into());
+        let (q, qd): ([f64; N], [f64; N]) = (s.q.into(), s.qd.into());
         let state = protocol::state(kind, seq, StateTimes::all(seq), q, qd, self.misses());
         // Every answer arrives at `seq`, before the deadline `seq + 1`.
         self.plant_cycle.published(PublishTimes {
@@ -275,7 +308,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
     /// The controller's side of one delivered state: its answer, if any.
     /// The torque of a missed tick is computed and learned from, but
     /// reaches the plant too late.
-    fn controller(&mut self, state: &JointState) -> Option<TorqueCommand> {
+    fn controller(&mut self, state: &JointState<N>) -> Option<TorqueCommand<N>> {
         let cc = &mut self.controller_cycle;
         let mut latest = None;
         cc.offer(&mut latest, *state);
@@ -288,7 +321,7 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
                 return Some(protocol::reply(
                     ready,
                     state.seq,
-                    [0.0; 3],
+                    [0.0; N],
                     ReplyTimes::all(state.seq),
                 ));
             }
@@ -317,8 +350,8 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
     }
 
     /// Records a trial tick's applied torque and, for the traced trials, all.
-    fn record(&mut self, trial: u32, q: [f64; 3], qd: [f64; 3], tau: &Vector3<f64>) {
-        for i in 0..3 {
+    fn record(&mut self, trial: u32, q: [f64; N], qd: [f64; N], tau: &SVector<f64, N>) {
+        for i in 0..N {
             self.max_abs_tau[i] = self.max_abs_tau[i].max(tau[i].abs());
         }
         for trace in [&mut self.first, &mut self.last] {
@@ -337,8 +370,8 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
             complete,
             seq,
             StateTimes::all(seq),
-            [0.0; 3],
-            [0.0; 3],
+            [0.0; N],
+            [0.0; N],
             self.misses(),
         );
         if let Some(c) = self.controller_cycle.trial_over(&end) {
@@ -354,20 +387,20 @@ impl<'a, F: FnMut(&TrialMetrics)> Lockstep<'a, F> {
 
 /// What the reporter does in a real-time run, in line: each trial's
 /// metrics, and the learning policy's next memory between trials.
-struct Learner<F> {
-    policy: LearningPolicy,
+struct Learner<const N: usize, F> {
+    policy: LearningPolicy<N>,
     /// The memory the trial in progress started from.
-    at_start: LearningMemory,
+    at_start: LearningMemory<N>,
     /// The buffer the next memory is written into.
-    next: LearningMemory,
-    acc: MetricsAccumulator,
-    metrics: Vec<TrialMetrics>,
+    next: LearningMemory<N>,
+    acc: MetricsAccumulator<N>,
+    metrics: Vec<TrialMetrics<N>>,
     on_trial: F,
 }
 
-impl<F: FnMut(&TrialMetrics)> Learner<F> {
-    fn new(cfg: &Config, resume: Resume, on_trial: F) -> Self {
-        let mut policy = LearningPolicy::for_config(cfg);
+impl<const N: usize, F: FnMut(&TrialMetrics<N>)> Learner<N, F> {
+    fn new(cfg: &Config, resume: Resume<N>, on_trial: F) -> Self {
+        let mut policy = LearningPolicy::<N>::for_config(cfg);
         policy.restore(resume.supervisor, resume.best_memory.as_deref());
         Learner {
             policy,
@@ -385,7 +418,7 @@ impl<F: FnMut(&TrialMetrics)> Learner<F> {
 
     /// Closes `trial` (with the plant's `misses` in it): its metrics, the
     /// policy's verdict, the next memory swapped into the law.
-    fn close(&mut self, trial: u32, misses: u32, law: &mut DoIlc) {
+    fn close<M: LawModel<N>>(&mut self, trial: u32, misses: u32, law: &mut DoIlc<N, M>) {
         let mut m = self.acc.finish(trial);
         let verdict = self.policy.end_trial(
             &m,
@@ -405,8 +438,11 @@ impl<F: FnMut(&TrialMetrics)> Learner<F> {
 }
 
 /// Convenience: the error vectors of a trace against the desired trajectory.
-pub fn trace_errors(cfg: &Config, trace: &TrialTrace) -> Vec<([f64; 3], [f64; 3])> {
-    let traj = Trajectory::new(&cfg.trajectory);
+pub fn trace_errors<const N: usize>(
+    cfg: &Config,
+    trace: &TrialTrace<N>,
+) -> Vec<([f64; N], [f64; N])> {
+    let traj = Trajectory::<N>::new(&cfg.trajectory);
     let period = cfg.period_s();
     trace
         .q
@@ -415,8 +451,8 @@ pub fn trace_errors(cfg: &Config, trace: &TrialTrace) -> Vec<([f64; 3], [f64; 3]
         .enumerate()
         .map(|(n, (q, qd))| {
             let d = traj.at_tick(n, period);
-            let e = Vector3::from(d.q) - Vector3::from(*q);
-            let ed = Vector3::from(d.qd) - Vector3::from(*qd);
+            let e = SVector::from(d.q) - SVector::from(*q);
+            let ed = SVector::from(d.qd) - SVector::from(*qd);
             (e.into(), ed.into())
         })
         .collect()

@@ -25,18 +25,16 @@ pub struct TrialMetrics<const N: usize = 3> {
     pub learning: Option<crate::learning::TrialVerdict>,
 }
 
-impl TrialMetrics {
+impl<const N: usize> TrialMetrics<N> {
     /// Every field as raw bits (trial, samples, then max |e|, RMS e and
     /// max |e'| of each joint): equal only when the metrics are identical to
     /// the last bit, which `==` on floats does not promise (NaN, -0.0).
-    pub fn bits(&self) -> [u64; 11] {
-        let mut v = [0u64; 11];
-        v[0] = u64::from(self.trial);
-        v[1] = u64::from(self.samples);
-        for j in 0..3 {
-            v[2 + 3 * j] = self.max_abs_e[j].to_bits();
-            v[3 + 3 * j] = self.rms_e[j].to_bits();
-            v[4 + 3 * j] = self.max_abs_ed[j].to_bits();
+    pub fn bits(&self) -> Vec<u64> {
+        let mut v = vec![u64::from(self.trial), u64::from(self.samples)];
+        for j in 0..N {
+            v.push(self.max_abs_e[j].to_bits());
+            v.push(self.rms_e[j].to_bits());
+            v.push(self.max_abs_ed[j].to_bits());
         }
         v
     }
