@@ -95,12 +95,39 @@ def sample(model, rng):
     return q, qd, tau
 
 
+def time_aba(model, data, rng, calls):
+    """One pin.aba call's time (ns, the best of 5 rounds of `calls` calls
+    over random states), and a trivial call's (pin.isNormalized with the
+    same model and a configuration): what Python and the bindings take."""
+    import time
+    inputs = []
+    for _ in range(64):
+        q, qd, tau = sample(model, rng)
+        inputs.append((to_pin_q(model, q), np.array(qd), np.array(tau)))
+
+    def best(call):
+        rounds = []
+        for _ in range(5):
+            t0 = time.perf_counter_ns()
+            for k in range(calls):
+                call(*inputs[k % 64])
+            rounds.append((time.perf_counter_ns() - t0) / calls)
+        return min(rounds)
+
+    aba = best(lambda q, v, t: pin.aba(model, data, q, v, t))
+    trivial = best(lambda q, v, t: pin.isNormalized(model, q))
+    json.dump({"pinocchio": pin.__version__, "calls": calls, "aba_ns": aba,
+               "trivial_call_ns": trivial, "aba_minus_call_ns": aba - trivial}, sys.stdout)
+
+
 def main():
     a = argparse.ArgumentParser()
     a.add_argument("robot")
     a.add_argument("--tip")
     a.add_argument("--states", type=int, default=1000)
     a.add_argument("--seed", type=int, default=1)
+    a.add_argument("--time-aba", type=int, metavar="CALLS",
+                   help="print the time of one pin.aba call instead (bench scale --robots)")
     args = a.parse_args()
     path = robots_dir() / ROBOTS[args.robot] if args.robot in ROBOTS else pathlib.Path(args.robot)
     text = path.read_text()
@@ -109,6 +136,8 @@ def main():
     model = pin.buildModelFromXML(text)
     data = model.createData()
     rng = random.Random(args.seed)
+    if args.time_aba:
+        return time_aba(model, data, rng, args.time_aba)
     states = []
     for _ in range(args.states):
         q, qd, tau = sample(model, rng)

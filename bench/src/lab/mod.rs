@@ -14,5 +14,6 @@ pub mod minimal;
 pub mod netns;
 pub mod scale;
 pub mod scale_output;
+pub mod scale_robots;
 pub mod steps;
 pub mod study;

@@ -75,6 +75,11 @@ pub struct ScaleArgs {
     /// Output folder (default: out/scale-<UTC time>).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// The robot sweep instead (names under `robots/` or folders, as
+    /// `--robot`): forward dynamics beside Pinocchio's, plant step, law
+    /// tick and state-to-torque latency per robot, `--trials` trials each.
+    #[arg(long, value_delimiter = ',', value_name = "NAMES")]
+    pub robots: Vec<String>,
 }
 
 /// The figures of a floor measured with `cfg`.
@@ -487,10 +492,15 @@ pub fn cell_line(c: &ScaleCell) -> String {
 
 /// Runs `bench scale`; returns the exit code (1 when a loop failed or a file is missing).
 pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
-    let base = crate::cli::load_puma3(&args.config, &[])?;
     if args.trials == 0 {
         anyhow::bail!("--trials must be at least 1 (each cell runs whole trials)");
     }
+    if !args.robots.is_empty() {
+        let dir = report::out_dir(args.out.as_deref(), "scale-robots")?;
+        common::signals::install_stop_handlers()?;
+        return crate::lab::scale_robots::run(&args.robots, args.trials, !args.no_plots, &dir);
+    }
+    let base = crate::cli::load_puma3(&args.config, &[])?;
     let cells = plan(args);
     // Every cell's configuration is checked before the first one runs.
     for p in &cells {

@@ -452,3 +452,59 @@ fn docs_new_robot_md_adds_a_fourth_robot_as_written() {
     no_allocations("the Z1 of docs/new-robot.md", &r["plant"], &r["controller"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `bench scale --robots`: one row per robot with its joint count, each
+/// figure measured (finite and positive), Pinocchio's `aba` beside ours
+/// (CI has `pin`), and the plot.
+#[test]
+fn bench_scale_sweeps_robots_beside_pinocchio() {
+    let _serial = crate::support::exclusive();
+    let dir = std::env::temp_dir().join(format!("puma-scale-robots-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bench()
+        .args([
+            "scale",
+            "--robots",
+            "double-pendulum,ur5",
+            "--trials",
+            "1",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = read_json(&dir.join("robots.json"));
+    let rows = rows.as_array().unwrap();
+    let joints: Vec<u64> = rows.iter().map(|r| r["joints"].as_u64().unwrap()).collect();
+    assert_eq!(joints, [2, 6]);
+    let has_pin = std::process::Command::new("python3")
+        .args(["-c", "import pinocchio"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_pin {
+        crate::support::skip("Pinocchio's column of bench scale --robots (pip install pin==4.1.0)");
+    }
+    for r in rows {
+        let mut keys = vec![
+            "forward_ns",
+            "plant_step_ns",
+            "controller_tick_ns",
+            "state_to_torque_p50_ns",
+            "plant_exec_p99_ns",
+        ];
+        if has_pin {
+            keys.push("pinocchio_aba_ns");
+        }
+        for k in keys {
+            let v = r[k].as_f64().unwrap_or(f64::NAN);
+            assert!(v.is_finite() && v > 0.0, "{k} = {} in {r}", r[k]);
+        }
+    }
+    assert!(dir.join("robots.png").metadata().unwrap().len() > 10_000);
+    let _ = std::fs::remove_dir_all(&dir);
+}
