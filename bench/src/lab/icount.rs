@@ -18,10 +18,15 @@
 //! matching version, which a fresh clone does not have.
 
 use anyhow::Context;
+use arm::any_arm::LawModel;
 use arm::Arm;
+use arm::SimulatedArm;
 use bench_report::icount::{StepInstructions, StepKind};
+use controller::law::LawTask;
 use controller::DoIlc;
-use nalgebra::Vector3;
+use controller::LearningMemory;
+use loop_core::robot::OnArm;
+use nalgebra::{SVector, Vector3};
 use std::path::Path;
 use std::process::Command;
 
@@ -37,6 +42,10 @@ pub struct IcountArgs {
     /// Print the figures as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Count the steps of this robot (as `--robot`: a name under `robots/`
+    /// or a folder) along its own trajectory, instead of the gate's PUMA-3.
+    #[arg(long, value_name = "NAME")]
+    pub robot: Option<String>,
     /// Internal: run the probe itself (what valgrind runs).
     #[arg(long, hide = true, value_enum, value_name = "KIND")]
     pub probe: Option<StepKind>,
@@ -78,6 +87,17 @@ pub fn measure(
     fault_extra_percent: u32,
     scratch: &Path,
 ) -> Result<StepInstructions, IcountError> {
+    measure_robot(kind, steps, fault_extra_percent, None, scratch)
+}
+
+/// [`measure`] for `robot` (as `--robot`; None: the gate's PUMA-3).
+pub fn measure_robot(
+    kind: StepKind,
+    steps: u64,
+    fault_extra_percent: u32,
+    robot: Option<&str>,
+    scratch: &Path,
+) -> Result<StepInstructions, IcountError> {
     let out_file = scratch.join(format!("callgrind.{}.out", kind.name()));
     let exe = std::env::current_exe()?;
     let result = Command::new("valgrind")
@@ -89,6 +109,7 @@ pub fn measure(
         .args(["icount", "--steps", &steps.to_string(), "--probe"])
         .arg(format!("{kind:?}").to_lowercase())
         .args(["--fault-extra-percent", &fault_extra_percent.to_string()])
+        .args(robot.map(|r| ["--robot", r]).into_iter().flatten())
         .output();
     let out = match result {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -206,17 +227,109 @@ fn icount_plant_step(
     plant.step(tau, period)
 }
 
+/// The probe on a robot's own arm and law: one warm-up trial of its
+/// trajectory, then `steps` counted steps of `kind`.
+struct RobotProbe<'a> {
+    cfg: &'a common::Config,
+    kind: StepKind,
+    steps: u64,
+}
+
+impl OnArm for RobotProbe<'_> {
+    type Output = anyhow::Result<()>;
+
+    fn run<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+        self,
+        mut plant: A,
+        model: M,
+    ) -> anyhow::Result<()> {
+        let (cfg, ticks) = (self.cfg, self.cfg.ticks_per_trial() as u64);
+        let task = LawTask::<N>::of(cfg);
+        let mut law = DoIlc::with_model(model, task, LearningMemory::new(ticks as usize));
+        let period = cfg.period_s();
+        for i in 0..ticks + self.steps {
+            let n = (i % ticks) as usize;
+            if n == 0 {
+                let start = task.trajectory.at(0.0);
+                plant.reset(start.q, start.qd);
+            }
+            let counted = i >= ticks;
+            let s = *plant.state();
+            let (q, qd) = (s.q.into(), s.qd.into());
+            let tau = match counted && self.kind == StepKind::Controller {
+                true => icount_controller_step_of(&mut law, n, &q, &qd),
+                false => std::hint::black_box(law_step(&mut law, n, &q, &qd)),
+            };
+            match counted && self.kind == StepKind::Plant {
+                true => icount_plant_step_of(&mut plant, &tau, period),
+                false => plant.step(&tau, period),
+            }
+            .map_err(|e| anyhow::anyhow!("the plant refused a step: {e:?}"))?;
+        }
+        Ok(())
+    }
+}
+
+#[inline(always)]
+fn law_step<const N: usize, M: LawModel<N>>(
+    law: &mut DoIlc<N, M>,
+    n: usize,
+    q: &[f64; N],
+    qd: &[f64; N],
+) -> SVector<f64, N> {
+    let out = law.compute(n, q, qd);
+    law.learn(n, &out.z);
+    out.tau
+}
+
+/// Counted by callgrind: one controller step of a robot's law.
+#[inline(never)]
+fn icount_controller_step_of<const N: usize, M: LawModel<N>>(
+    law: &mut DoIlc<N, M>,
+    n: usize,
+    q: &[f64; N],
+    qd: &[f64; N],
+) -> SVector<f64, N> {
+    law_step(law, n, q, qd)
+}
+
+/// Counted by callgrind: one plant step of a robot's arm.
+#[inline(never)]
+fn icount_plant_step_of<const N: usize, A: SimulatedArm<N>>(
+    plant: &mut A,
+    tau: &SVector<f64, N>,
+    period: f64,
+) -> Result<(), arm::ArmError<N>> {
+    plant.step(tau, period)
+}
+
 /// Runs `bench icount`: the probe, or both counts and a table.
 pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
-    if let Some(kind) = args.probe {
-        probe(kind, args.steps, args.fault_extra_percent)?;
-        return Ok(0);
+    match (args.probe, &args.robot) {
+        (Some(kind), None) => {
+            probe(kind, args.steps, args.fault_extra_percent)?;
+            return Ok(0);
+        }
+        (Some(kind), Some(robot)) => {
+            let cfg = common::Config::load(Some(&common::cli::robot_config(robot)?), &[])?;
+            let work = RobotProbe {
+                cfg: &cfg,
+                kind,
+                steps: args.steps,
+            };
+            loop_core::robot::on_arm(&cfg, work)??;
+            return Ok(0);
+        }
+        (None, _) => {}
     }
     let scratch = std::env::temp_dir().join(format!("bench-icount-{}", std::process::id()));
     std::fs::create_dir_all(&scratch)?;
     let counts: Result<Vec<_>, _> = StepKind::ALL
         .iter()
-        .map(|&k| measure(k, args.steps, args.fault_extra_percent, &scratch))
+        .map(|&k| {
+            let robot = args.robot.as_deref();
+            measure_robot(k, args.steps, args.fault_extra_percent, robot, &scratch)
+        })
         .collect();
     let _ = std::fs::remove_dir_all(&scratch);
     let counts = counts?;

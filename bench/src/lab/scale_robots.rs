@@ -1,7 +1,8 @@
 //! `bench scale --robots`: what the loop costs as the joint count grows.
 //! For each robot: one forward-dynamics call (ours, and Pinocchio's `aba`
 //! on the same URDF when `pin` is installed), the plant's step and the
-//! law's tick offline along the robot's own trajectory, and a short
+//! law's tick offline along the robot's own trajectory (time, and
+//! instructions under callgrind), and a short
 //! real-time run's state-to-torque latency and plant step.
 
 use crate::product::run::run_loop_processes_of;
@@ -9,6 +10,7 @@ use anyhow::Context;
 use arm::any_arm::LawModel;
 use arm::SimulatedArm;
 use bench_report::files as report;
+use bench_report::icount::StepKind;
 use bench_report::plots::{draw_grid, Panel, Series, PALETTE};
 use common::stats::Summary;
 use common::Config;
@@ -34,6 +36,11 @@ pub struct RobotCost {
     pub plant_step_ns: f64,
     /// The law's tick offline (compute and learn), median (ns).
     pub controller_tick_ns: f64,
+    /// Instructions of one plant step, under callgrind (`bench icount
+    /// --robot`; None without valgrind).
+    pub plant_step_instructions: Option<f64>,
+    /// Instructions of one law tick, the same way.
+    pub controller_tick_instructions: Option<f64>,
     /// State-to-torque latency of the real-time run, p50 (ns).
     pub state_to_torque_p50_ns: u64,
     /// The real-time plant step, p50 and p99 (ns).
@@ -77,6 +84,9 @@ fn measure(name: &str, cfg: &Config, dir: &Path) -> anyhow::Result<RobotCost> {
         Robot::ClosedFormPuma3 => (None, None),
     };
     let (plant_step_ns, controller_tick_ns) = on_arm(cfg, Offline { cfg })??;
+    let count = |kind| instructions(kind, name, dir);
+    let (plant_step_instructions, controller_tick_instructions) =
+        (count(StepKind::Plant), count(StepKind::Controller));
     report::prepare_out_dir(dir)?;
     let (latency, exec, misses) = on_arm(cfg, RealTime { cfg, dir })??;
     Ok(RobotCost {
@@ -86,6 +96,8 @@ fn measure(name: &str, cfg: &Config, dir: &Path) -> anyhow::Result<RobotCost> {
         pinocchio_aba_ns,
         plant_step_ns,
         controller_tick_ns,
+        plant_step_instructions,
+        controller_tick_instructions,
         state_to_torque_p50_ns: latency.p50_ns,
         plant_exec_p50_ns: exec.p50_ns,
         plant_exec_p99_ns: exec.p99_ns,
@@ -133,6 +145,23 @@ fn forward_ns(u: &loop_core::robot::UrdfRobot) -> f64 {
             t0.elapsed().as_nanos() as f64 / calls as f64
         })
         .fold(f64::INFINITY, f64::min)
+}
+
+/// Instructions per step of `kind` on the robot `name`, 200 steps after a
+/// warm-up trial (`bench icount --robot`); None, said on standard error,
+/// when valgrind cannot count.
+fn instructions(kind: StepKind, name: &str, dir: &Path) -> Option<f64> {
+    let scratch = dir.with_extension("icount");
+    let _ = std::fs::create_dir_all(&scratch);
+    let counted = crate::lab::icount::measure_robot(kind, 200, 0, Some(name), &scratch);
+    let _ = std::fs::remove_dir_all(&scratch);
+    match counted {
+        Ok(c) => Some(c.per_step),
+        Err(e) => {
+            eprintln!("note: {} instructions not counted: {e}", kind.name());
+            None
+        }
+    }
 }
 
 /// Pinocchio's `aba` on the robot's URDF chain, less a trivial call (ns),
@@ -240,31 +269,41 @@ impl OnArm for RealTime<'_> {
 fn table(costs: &[RobotCost]) -> String {
     let us = |ns: f64| format!("{:.2}", ns / 1e3);
     let opt = |ns: Option<f64>| ns.map_or("-".into(), us);
-    let mut s = format!(
-        "{:<18} {:>6} {:>12} {:>12} {:>12} {:>12} {:>14} {:>14} {:>7}\n",
+    let instr = |i: Option<f64>| i.map_or("-".into(), |v| format!("{v:.0}"));
+    let row = |cells: [String; 11]| {
+        let [a, b, c, d, e, f, g, h, i, j, k] = cells;
+        format!(
+            "{a:<16} {b:>6} {c:>10} {d:>10} {e:>9} {f:>11} {g:>7} {h:>9} {i:>12} {j:>10} {k:>6}\n"
+        )
+    };
+    let header = [
         "robot",
         "joints",
         "forward us",
         "pin aba us",
         "plant us",
+        "plant instr",
         "law us",
+        "law instr",
         "rt plant p99",
         "s2t p50 us",
-        "misses"
-    );
+        "misses",
+    ];
+    let mut s = row(header.map(String::from));
     for c in costs {
-        s += &format!(
-            "{:<18} {:>6} {:>12} {:>12} {:>12} {:>12} {:>14} {:>14} {:>7}\n",
-            c.robot,
-            c.joints,
+        s += &row([
+            c.robot.clone(),
+            c.joints.to_string(),
             opt(c.forward_ns),
             opt(c.pinocchio_aba_ns),
             us(c.plant_step_ns),
+            instr(c.plant_step_instructions),
             us(c.controller_tick_ns),
+            instr(c.controller_tick_instructions),
             us(c.plant_exec_p99_ns as f64),
             us(c.state_to_torque_p50_ns as f64),
-            c.misses
-        );
+            c.misses.to_string(),
+        ]);
     }
     s
 }

@@ -40,7 +40,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<u8> {
         .iter()
         .map(|p| format!("services.prefix={p:?}"))
         .collect();
-    let cfg = crate::cli::load_puma3(&args.config, &extra)?;
+    let cfg = args.config.load(&extra)?;
     common::ipc::check_same_owner(&cfg.services)?;
     let watcher = TelemetryWatcher::attach(&cfg)?;
     if args.once {

@@ -454,8 +454,8 @@ fn docs_new_robot_md_adds_a_fourth_robot_as_written() {
 }
 
 /// `bench scale --robots`: one row per robot with its joint count, each
-/// figure measured (finite and positive), Pinocchio's `aba` beside ours
-/// (CI has `pin`), and the plot.
+/// figure measured (finite and positive): Pinocchio's `aba` beside ours
+/// (CI has `pin`), the instruction counts (CI has valgrind), and the plot.
 #[test]
 fn bench_scale_sweeps_robots_beside_pinocchio() {
     let _serial = crate::support::exclusive();
@@ -489,6 +489,15 @@ fn bench_scale_sweeps_robots_beside_pinocchio() {
     if !has_pin {
         crate::support::skip("Pinocchio's column of bench scale --robots (pip install pin==4.1.0)");
     }
+    let has_valgrind = std::process::Command::new("valgrind")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_valgrind {
+        crate::support::skip(
+            "the instruction counts of bench scale --robots (apt-get install valgrind)",
+        );
+    }
     for r in rows {
         let mut keys = vec![
             "forward_ns",
@@ -499,6 +508,9 @@ fn bench_scale_sweeps_robots_beside_pinocchio() {
         ];
         if has_pin {
             keys.push("pinocchio_aba_ns");
+        }
+        if has_valgrind {
+            keys.extend(["plant_step_instructions", "controller_tick_instructions"]);
         }
         for k in keys {
             let v = r[k].as_f64().unwrap_or(f64::NAN);
