@@ -16,7 +16,7 @@ use bench_report::run::{
 use common::stats::StoredHistogram;
 use common::Config;
 use controller::report::ControllerReport;
-use controller::{Resume, TrialMetrics};
+use controller::{Resume, TrialMetrics, TrialTrace};
 use loop_core::robot::{on_arm, OnArm};
 use plant::report::PlantReport;
 use std::path::{Path, PathBuf};
@@ -85,13 +85,14 @@ fn started_unix_ms(ago: std::time::Duration) -> u64 {
 /// Replays a completed run offline with its faults and compares the trial
 /// metrics bit for bit. None when the run cannot be replayed (it did not
 /// complete, or recorded more faults than it could list). `arm` and
-/// `model` are the run's robot, as its processes built it.
+/// `model` are the run's robot, as its processes built it. With the check,
+/// the replay's first and last trial.
 pub fn replay_check<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
     cfg: &Config,
     r: &RunReport<N>,
     arm: A,
     model: M,
-) -> Option<ReplayCheck> {
+) -> Option<(ReplayCheck, [TrialTrace<N>; 2])> {
     if replay_blocker(cfg, r).is_some() {
         return None;
     }
@@ -130,13 +131,14 @@ pub fn replay_check<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
             offline.metrics.len()
         ));
     }
-    Some(ReplayCheck {
+    let check = ReplayCheck {
         misses_replayed: faults.missed.len(),
         skips_replayed: faults.skipped.len(),
         trials_compared,
         identical,
         first_difference,
-    })
+    };
+    Some((check, [offline.first, offline.last]))
 }
 
 /// What `run_loop_processes` gives back, for a robot of `N` joints.
@@ -147,6 +149,11 @@ pub struct LoopRun<const N: usize = 3> {
     pub dir: PathBuf,
     /// What the observer saw (None with --no-observer, or when it failed).
     pub observed: Option<ObserverResult<N>>,
+    /// The first and last trial of the offline replay, when it equals the
+    /// run to the last bit: then they are the run's own trajectory, every
+    /// tick of it (a tick dropped in a stall is never published, so the
+    /// observer cannot see it).
+    pub replayed: Option<[TrialTrace<N>; 2]>,
     /// Files of the run that could not be written, and why.
     pub problems: Vec<String>,
 }
@@ -566,12 +573,18 @@ fn collect_loop<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
             started / 1000,
         )),
     };
-    report.replay = replay_check(cfg, &report, arm, model);
+    let replay = replay_check(cfg, &report, arm, model);
+    let replayed = replay
+        .as_ref()
+        .filter(|(check, _)| check.identical)
+        .map(|(_, traces)| traces.clone());
+    report.replay = replay.map(|(check, _)| check);
     write_histogram_files(dir, &report, &mut problems);
     LoopRun {
         report,
         dir: dir.to_path_buf(),
         observed,
+        replayed,
         problems,
     }
 }
@@ -775,17 +788,8 @@ impl OnArm for RunWork<'_> {
             ) {
                 problems.push(e.to_string());
             }
-            match &lr.observed {
-                Some(o) if complete(&o.first, cfg) && complete(&o.last, cfg) && !r.trials.is_empty() => {
-                    if let Err(e) = bench_report::plots::write_experiment_figures(dir, cfg, &r.trials, &o.first, &o.last) {
-                        problems.push(e.to_string());
-                    }
-                }
-                Some(_) if cfg.task.trials == 0 => {
-                    println!("note: the paper's figures need a fixed task.trials (a run until stopped has no last trial)")
-                }
-                Some(_) => problems.push("paper figures skipped: the observer did not see every state of the first and last trial".into()),
-                None => {}
+            if let Err(e) = paper_figures(&lr, cfg, dir) {
+                problems.push(e);
             }
         }
         for p in &problems {
@@ -817,6 +821,35 @@ impl OnArm for RunWork<'_> {
         };
         Ok(code)
     }
+}
+
+/// The paper's figures of a run's first and last trial: from what the
+/// observer saw, or, when a stall dropped ticks it could not see, from the
+/// replay that equals the run.
+fn paper_figures<const N: usize>(lr: &LoopRun<N>, cfg: &Config, dir: &Path) -> Result<(), String> {
+    let r = &lr.report;
+    let whole = |[f, l]: &[TrialTrace<N>; 2]| complete(f, cfg) && complete(l, cfg);
+    let observed = lr
+        .observed
+        .as_ref()
+        .map(|o| [o.first.clone(), o.last.clone()]);
+    let traces = match (&observed, &lr.replayed) {
+        _ if lr.observed.is_none() => return Ok(()),
+        _ if cfg.task.trials == 0 => {
+            println!("note: the paper's figures need a fixed task.trials (a run until stopped has no last trial)");
+            return Ok(());
+        }
+        (Some(o), _) if whole(o) && !r.trials.is_empty() => o,
+        (_, Some(replayed)) if whole(replayed) && !r.trials.is_empty() => {
+            println!("note: the paper's figures are drawn from the offline replay, identical to the run: the observer did not see every state of the first and last trial (a tick dropped in a stall is never published)");
+            replayed
+        }
+        _ => return Err("paper figures skipped: the observer did not see every state of the first and last trial, and no identical replay has them".into()),
+    };
+    let [first, last] = traces;
+    bench_report::plots::write_experiment_figures(dir, cfg, &r.trials, first, last)
+        .map(|_| ())
+        .map_err(|e| e.to_string())
 }
 
 fn complete<const N: usize>(t: &controller::TrialTrace<N>, cfg: &Config) -> bool {

@@ -312,3 +312,41 @@ fn break_us_traces_an_injected_late_wake_and_names_what_ran_before() {
         .collect();
     assert!(left.is_empty(), "instances left: {left:?}");
 }
+
+/// A stall in trial 1 drops ticks the plant never publishes, so the
+/// observer cannot see all of trial 1. The run still exits 0 with the
+/// paper's figures, drawn from its replay (identical to the run), and says so.
+#[test]
+fn a_stall_in_the_first_trial_still_gives_the_paper_figures_from_the_replay() {
+    let _serial = crate::support::exclusive();
+    let name = "stall-figures";
+    let dir = tmp(name);
+    let o = bench()
+        .args(["run", "--trials", "2", "--trial-seconds", "0.5"])
+        .args(["--record", "none", "--fault-stall", "1:200:25", "--out"])
+        .arg(&dir)
+        .args(["--set", &format!("services.prefix={}", prefix(name))])
+        .args(["--set", "controller.watchdog-ms=1000"])
+        .output()
+        .expect("bench run starts");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("drawn from the offline replay, identical to the run"),
+        "{out}"
+    );
+    let report: Value =
+        serde_json::from_slice(&std::fs::read(dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["replay"]["identical"], true, "{}", report["replay"]);
+    assert!(report["plant"]["overrun_skipped_ticks"].as_u64().unwrap() > 0);
+    for png in ["position.png", "velocity.png", "position_error.png"] {
+        assert!(
+            dir.join(png).metadata().is_ok_and(|m| m.len() > 10_000),
+            "{png}"
+        );
+    }
+}
