@@ -1,11 +1,10 @@
-//! The loop contract across the network (of the default robot's
-//! [`common::JOINTS`] joints): the plant-side bridge answers it
-//! on a queryable, the controller-side bridge compares it with its own
+//! The loop contract across the network (its joint count and robot among
+//! the rest): the plant-side bridge answers it on a queryable, the controller-side bridge compares it with its own
 //! before it offers the loop's services to the controller.
 
 /// The contract of `cfg` as text, one `key=value` per line.
 pub fn encode(cfg: &common::Config) -> String {
-    common::ipc::contract(cfg, common::JOINTS)
+    common::ipc::contract(cfg, joints(cfg))
         .into_iter()
         .map(|(k, v)| format!("{k}={v}\n"))
         .collect()
@@ -21,7 +20,7 @@ pub fn differences(theirs: &str, cfg: &common::Config) -> Vec<String> {
             .find(|(k, _)| *k == key)
             .map(|(_, v)| v.to_string())
     };
-    common::ipc::contract(cfg, common::JOINTS)
+    common::ipc::contract(cfg, joints(cfg))
         .into_iter()
         .filter_map(|(k, mine)| match lookup(k) {
             Some(t) if t == mine => None,
@@ -33,6 +32,12 @@ pub fn differences(theirs: &str, cfg: &common::Config) -> Vec<String> {
             )),
         })
         .collect()
+}
+
+/// The robot's joint count; an unreadable robot's is 0, which no peer
+/// shares (its `robot` line then says why).
+fn joints(cfg: &common::Config) -> usize {
+    crate::joints(cfg).unwrap_or(0)
 }
 
 #[cfg(test)]
@@ -58,6 +63,35 @@ mod tests {
             .iter()
             .any(|l| l == "trials: the plant's side has 40, this side has 5"));
         assert!(differences("", &a)[0].contains("does not say"));
+    }
+
+    #[test]
+    fn a_controller_host_of_another_robot_is_refused_with_both_robots_named() {
+        let robot = |name: &str| {
+            let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../robots")
+                .join(name)
+                .join("robot.toml");
+            common::Config::load(Some(&file), &[]).unwrap_or_else(|e| panic!("{name}: {e}"))
+        };
+        let (puma, ur5, pendulum) = (robot("puma560-3"), robot("ur5"), robot("double-pendulum"));
+        assert!(encode(&ur5).contains("joints=6\n"), "{}", encode(&ur5));
+        assert!(differences(&encode(&ur5), &ur5).is_empty());
+        let d = differences(&encode(&puma), &pendulum);
+        assert!(
+            d.iter()
+                .any(|l| l == "joints: the plant's side has 3, this side has 2"),
+            "{d:?}"
+        );
+        let named = d
+            .iter()
+            .find(|l| l.starts_with("robot: "))
+            .unwrap_or_else(|| panic!("the robots differ: {d:?}"));
+        let (theirs, mine) = (
+            puma.robot.read().unwrap().identity(),
+            pendulum.robot.read().unwrap().identity(),
+        );
+        assert!(named.contains(&theirs) && named.contains(&mine), "{named}");
     }
 }
 

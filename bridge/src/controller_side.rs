@@ -6,19 +6,28 @@
 
 use crate::forward::{self, join, spawn, Forwarded, SeqStamps, StreamCount, POLL};
 use crate::netfaults::Injector;
-use crate::stamps::RemoteStamps;
+use crate::stamps::{RemoteStamps, REMOTE_STAMPS_LEN};
 use crate::{BridgeError, BridgeOptions, LoopKeys};
 use common::bridge_report::{BridgeReport, BridgeSide, StreamReport};
 use common::ipc::{create_node, LoopServices, TelemetryPublisher};
-use common::wire::{JointState, TelemetrySnapshot, TorqueCommand};
+use common::wire::{torque_command_size, JointState, TelemetrySnapshot, TorqueCommand};
 use common::wire_bytes::WireBytes;
 use common::Config;
+use loop_core::robot::MAX_JOINTS;
 use std::sync::Arc;
 use std::time::Instant;
 use zenoh::Wait;
 
-/// Runs the controller-side bridge until SIGINT/SIGTERM.
+/// Runs the controller-side bridge until SIGINT/SIGTERM, with samples of
+/// the configured robot's joint count.
 pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeError> {
+    let joints = crate::joints(cfg)?;
+    loop_core::with_joint_count!(joints, N => run_of::<N>(cfg, opts),
+        _ => Err(BridgeError::TooManyJoints(joints)))
+}
+
+/// [`run`] with samples of `N` joints.
+fn run_of<const N: usize>(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeError> {
     let session = crate::session::open(&cfg.bridge, opts.connect_timeout)?;
     let keys = LoopKeys::new(cfg);
     let theirs = plant_sides_contract(&session, &keys, opts)?;
@@ -30,7 +39,7 @@ pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeErr
         });
     }
     let (node, _) = create_node(&cfg.services, "bridge-controller-side")?;
-    let _services = LoopServices::<{ common::JOINTS }>::create(&node, cfg)?;
+    let _services = LoopServices::<N>::create(&node, cfg)?;
     eprintln!(
         "loop-bridge: controller side up: {} (contract agreed)",
         keys.state
@@ -44,7 +53,7 @@ pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeErr
             keys.state.clone(),
         );
         let opts = opts.clone();
-        move |rt| states_in(&cfg, &s, &key, &rx, &opts, rt)
+        move |rt| states_in::<N>(&cfg, &s, &key, &rx, &opts, rt)
     })?;
     let torque = spawn(cfg, "torque-out", {
         let (cfg, s, rx, key) = (
@@ -54,7 +63,7 @@ pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeErr
             keys.torque.clone(),
         );
         let wait = opts.wait;
-        move |rt| torques_out(&cfg, &s, &key, &rx, wait, rt)
+        move |rt| torques_out::<N>(&cfg, &s, &key, &rx, wait, rt)
     })?;
     let telemetry = std::thread::Builder::new()
         .name("telemetry-in".into())
@@ -109,7 +118,7 @@ fn plant_sides_contract(
 /// The plant's states, in from the network, to the controller: stamped
 /// with this host's receive and publish times (`t_publish` becomes this
 /// host's, so the controller's wake is measured on its own clock).
-fn states_in(
+fn states_in<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
     key: &str,
@@ -118,7 +127,7 @@ fn states_in(
     rt: Vec<String>,
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-state-in")?;
-    let s = LoopServices::open(&node, cfg, opts.wait, false)?;
+    let s = LoopServices::<N>::open(&node, cfg, opts.wait, false)?;
     let publisher = s
         .state
         .publisher_builder()
@@ -139,7 +148,7 @@ fn states_in(
             continue;
         };
         let r_in = common::clock::now_ns();
-        let Ok(mut st) = <JointState as WireBytes>::decode(&sample.payload().to_bytes()) else {
+        let Ok(mut st) = <JointState<N> as WireBytes>::decode(&sample.payload().to_bytes()) else {
             count.undecodable();
             continue;
         };
@@ -161,7 +170,7 @@ fn states_in(
 }
 
 /// The controller's torques, out to the network, each with this host's stamps.
-fn torques_out(
+fn torques_out<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
     key: &str,
@@ -170,7 +179,7 @@ fn torques_out(
     rt: Vec<String>,
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-torque-out")?;
-    let s = LoopServices::open(&node, cfg, wait, false)?;
+    let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
     let sub = s
         .torque
         .subscriber_builder()
@@ -184,7 +193,10 @@ fn torques_out(
         .map_err(BridgeError::iox("torque listener"))?;
     let publisher =
         forward::loop_publisher(session, key).map_err(BridgeError::zenoh("torque publisher"))?;
-    let mut buf = [0u8; <TorqueCommand as WireBytes>::LEN + crate::stamps::REMOTE_STAMPS_LEN];
+    let len = <TorqueCommand<N> as WireBytes>::LEN;
+    // Sized for the most joints the loop is built for, used for N.
+    let mut buf = [0u8; torque_command_size(MAX_JOINTS) + REMOTE_STAMPS_LEN];
+    let buf = &mut buf[..len + REMOTE_STAMPS_LEN];
     let mut count = StreamCount::new("torque", "to-zenoh");
     while !common::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
@@ -192,7 +204,7 @@ fn torques_out(
             .receive()
             .map_err(BridgeError::iox("receive a torque"))?
         {
-            let cmd: TorqueCommand = *sample;
+            let cmd: TorqueCommand<N> = *sample;
             drop(sample);
             let (r_in, r_pub) = received
                 .get(cmd.seq)
@@ -202,9 +214,9 @@ fn torques_out(
                 r_pub,
                 r_out: common::clock::now_ns(),
             };
-            cmd.encode_into(&mut buf[..<TorqueCommand as WireBytes>::LEN]);
-            buf[<TorqueCommand as WireBytes>::LEN..].copy_from_slice(&stamps.encode());
-            forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put a torque"))?;
+            cmd.encode_into(&mut buf[..len]);
+            buf[len..].copy_from_slice(&stamps.encode());
+            forward::put(&publisher, buf).map_err(BridgeError::zenoh("put a torque"))?;
             count.forwarded();
         }
     }

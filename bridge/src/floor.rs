@@ -9,10 +9,15 @@ use common::stats::LatencyHistogram;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-/// Bytes of a ping.
-pub const PING_BYTES: usize = 96;
-/// Bytes of a pong.
-pub const PONG_BYTES: usize = 56 + crate::stamps::REMOTE_STAMPS_LEN;
+/// Bytes of a ping: a state of `joints` joints on the wire.
+pub fn ping_bytes(joints: usize) -> usize {
+    common::wire::joint_state_size(joints)
+}
+
+/// Bytes of a pong: a torque of `joints` joints with the bridge's stamps.
+pub fn pong_bytes(joints: usize) -> usize {
+    common::wire::torque_command_size(joints) + crate::stamps::REMOTE_STAMPS_LEN
+}
 
 fn keys(prefix: &str) -> (String, String) {
     (
@@ -21,18 +26,19 @@ fn keys(prefix: &str) -> (String, String) {
     )
 }
 
-/// Answers every ping with a pong until SIGINT/SIGTERM.
-pub fn pong(session: &zenoh::Session, prefix: &str) -> Result<u64, zenoh::Error> {
+/// Answers every ping with a pong (of a torque of `joints`) until
+/// SIGINT/SIGTERM.
+pub fn pong(session: &zenoh::Session, prefix: &str, joints: usize) -> Result<u64, zenoh::Error> {
     let (ping, pong) = keys(prefix);
     let publisher = crate::forward::loop_publisher(session, &pong)?;
     let sub = crate::forward::loop_subscriber(session, &ping)?;
     let mut answered = 0;
-    let mut reply = [0u8; PONG_BYTES];
+    let mut reply = vec![0u8; pong_bytes(joints)];
     while !common::signals::stop_requested() {
         if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(100)) {
             let b = s.payload().to_bytes();
             reply[..8].copy_from_slice(&b[..8.min(b.len())]);
-            publisher.put(reply.to_vec()).wait()?;
+            publisher.put(reply.clone()).wait()?;
             answered += 1;
         }
     }
@@ -40,10 +46,12 @@ pub fn pong(session: &zenoh::Session, prefix: &str) -> Result<u64, zenoh::Error>
 }
 
 /// Sends `count` pings, one per `period`, each waiting up to `timeout`
-/// for its pong; the round trips, with the lost ones counted.
+/// for its pong; the round trips, with the lost ones counted. A ping is a
+/// state of `joints` joints.
 pub fn ping(
     session: &zenoh::Session,
     prefix: &str,
+    joints: usize,
     count: u64,
     period: Duration,
     timeout: Duration,
@@ -53,9 +61,9 @@ pub fn ping(
     let sub = crate::forward::loop_subscriber(session, &pong)?;
     // The first pong says the other side listens: the link is up.
     let ready = Instant::now() + Duration::from_secs(20);
-    let mut payload = [0u8; PING_BYTES];
+    let mut payload = vec![0u8; ping_bytes(joints)];
     loop {
-        publisher.put(payload.to_vec()).wait()?;
+        publisher.put(payload.clone()).wait()?;
         if sub.recv_timeout(Duration::from_millis(200))?.is_some() || Instant::now() > ready {
             break;
         }
@@ -68,7 +76,7 @@ pub fn ping(
         std::thread::sleep(due.saturating_duration_since(Instant::now()));
         payload[..8].copy_from_slice(&n.to_le_bytes());
         let t0 = Instant::now();
-        publisher.put(payload.to_vec()).wait()?;
+        publisher.put(payload.clone()).wait()?;
         let got = loop {
             match sub.recv_deadline(t0 + timeout)? {
                 Some(s) if s.payload().to_bytes()[..8] == n.to_le_bytes() => break true,
@@ -83,8 +91,8 @@ pub fn ping(
         }
     }
     Ok(FloorReport {
-        ping_bytes: PING_BYTES,
-        pong_bytes: PONG_BYTES,
+        ping_bytes: ping_bytes(joints),
+        pong_bytes: pong_bytes(joints),
         sent: count,
         lost,
         round_trip: h.summary(),

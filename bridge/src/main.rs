@@ -94,8 +94,7 @@ fn main() -> ExitCode {
 fn load(config: &common::cli::ConfigArgs) -> Result<common::Config, ExitCode> {
     let cfg = config
         .load(&[])
-        .and_then(|c| c.bridge.check_reachable().map(|_| c))
-        .and_then(three_joints);
+        .and_then(|c| c.bridge.check_reachable().map(|_| c));
     cfg.map_err(|e| {
         eprintln!("loop-bridge: error: {e}");
         ExitCode::from(common::process::CONFIG)
@@ -104,23 +103,6 @@ fn load(config: &common::cli::ConfigArgs) -> Result<common::Config, ExitCode> {
         if let Some(w) = bridge::session::insecure_warning(&c.bridge) {
             eprintln!("loop-bridge: WARNING: {w}");
         }
-    })
-}
-
-/// The bridge carries samples of [`common::JOINTS`] joints: a robot of
-/// another count is a config error.
-fn three_joints(c: common::Config) -> Result<common::Config, common::ConfigError> {
-    let joints = c.robot.read().map(|r| r.joints()).unwrap_or(common::JOINTS);
-    if joints == common::JOINTS {
-        return Ok(c);
-    }
-    Err(common::ConfigError::Invalid {
-        key: "robot.urdf".into(),
-        value: format!("{:?}", c.robot.urdf),
-        rule: format!(
-            "names a robot of {joints} joints: the bridge carries samples of {}",
-            common::JOINTS
-        ),
     })
 }
 
@@ -190,8 +172,12 @@ fn floor(a: &FloorArgs, ping: bool) -> ExitCode {
         strict: false,
     });
     let prefix = &cfg.bridge.key_prefix;
+    let joints = match bridge::joints(&cfg) {
+        Ok(n) => n,
+        Err(e) => return fail(e.to_string()),
+    };
     if !ping {
-        return match bridge::floor::pong(&session, prefix) {
+        return match bridge::floor::pong(&session, prefix, joints) {
             Ok(_) => ExitCode::SUCCESS,
             Err(e) => fail(e.to_string()),
         };
@@ -200,6 +186,7 @@ fn floor(a: &FloorArgs, ping: bool) -> ExitCode {
     match bridge::floor::ping(
         &session,
         prefix,
+        joints,
         a.count,
         period,
         Duration::from_millis(100),

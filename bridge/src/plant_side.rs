@@ -13,21 +13,33 @@ use crate::{BridgeError, BridgeOptions, LoopKeys};
 use common::bridge_report::{BridgeSide, StreamReport};
 use common::ipc::{create_node, LoopServices, TelemetryWatcher};
 use common::stats::LatencyHistogram;
-use common::wire::{JointState, TorqueCommand};
+use common::wire::{joint_state_size, JointState, TorqueCommand};
 use common::wire_bytes::WireBytes;
 use common::Config;
+use loop_core::robot::MAX_JOINTS;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use zenoh::Wait;
 
-/// Runs the plant-side bridge until SIGINT/SIGTERM.
+/// Runs the plant-side bridge until SIGINT/SIGTERM, with samples of the
+/// configured robot's joint count.
 pub fn run(
+    cfg: &Config,
+    opts: &BridgeOptions,
+) -> Result<common::bridge_report::BridgeReport, BridgeError> {
+    let joints = crate::joints(cfg)?;
+    loop_core::with_joint_count!(joints, N => run_of::<N>(cfg, opts),
+        _ => Err(crate::BridgeError::TooManyJoints(joints)))
+}
+
+/// [`run`] with samples of `N` joints.
+fn run_of<const N: usize>(
     cfg: &Config,
     opts: &BridgeOptions,
 ) -> Result<common::bridge_report::BridgeReport, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-plant-side")?;
     // The plant's contract must be ours: refused here, with every difference.
-    let _services = LoopServices::<{ common::JOINTS }>::open(&node, cfg, opts.wait, true)?;
+    let _services = LoopServices::<N>::open(&node, cfg, opts.wait, true)?;
     let session = crate::session::open(&cfg.bridge, opts.connect_timeout)?;
     let keys = LoopKeys::new(cfg);
     let queries = Arc::new(AtomicU64::new(0));
@@ -56,7 +68,7 @@ pub fn run(
             keys.state.clone(),
         );
         let wait = opts.wait;
-        move |rt| states_out(&cfg, &s, &key, &sent, wait, rt)
+        move |rt| states_out::<N>(&cfg, &s, &key, &sent, wait, rt)
     })?;
     let torque = spawn(cfg, "torque-in", {
         let (cfg, s, sent, key) = (
@@ -66,7 +78,7 @@ pub fn run(
             keys.torque.clone(),
         );
         let opts = opts.clone();
-        move |rt| torques_in(&cfg, &s, &key, &sent, &opts, rt)
+        move |rt| torques_in::<N>(&cfg, &s, &key, &sent, &opts, rt)
     })?;
     let telemetry = std::thread::Builder::new()
         .name("telemetry-out".into())
@@ -93,7 +105,7 @@ pub fn run(
 }
 
 /// The plant's states, out to the network.
-fn states_out(
+fn states_out<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
     key: &str,
@@ -102,7 +114,7 @@ fn states_out(
     rt: Vec<String>,
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-state-out")?;
-    let s = LoopServices::open(&node, cfg, wait, false)?;
+    let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
     let sub = s
         .state
         .subscriber_builder()
@@ -116,20 +128,22 @@ fn states_out(
         .map_err(BridgeError::iox("state listener"))?;
     let publisher =
         forward::loop_publisher(session, key).map_err(BridgeError::zenoh("state publisher"))?;
-    let mut buf = [0u8; <JointState as WireBytes>::LEN];
+    // Sized for the most joints the loop is built for, used for N.
+    let mut buf = [0u8; joint_state_size(MAX_JOINTS)];
+    let buf = &mut buf[..<JointState<N> as WireBytes>::LEN];
     let mut count = StreamCount::new("state", "to-zenoh");
     while !common::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
         while let Some(sample) = sub.receive().map_err(BridgeError::iox("receive a state"))? {
-            let st: JointState = *sample;
+            let st: JointState<N> = *sample;
             drop(sample);
-            st.encode_into(&mut buf);
+            st.encode_into(buf);
             sent.put(
                 st.seq,
                 common::clock::now_ns(),
                 pack_tick(st.trial, st.index),
             );
-            forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put a state"))?;
+            forward::put(&publisher, buf).map_err(BridgeError::zenoh("put a state"))?;
             count.forwarded();
         }
     }
@@ -143,7 +157,7 @@ fn states_out(
 
 /// The controller's torques, in from the network: stamps into this host's
 /// clock, the injected faults, then to the plant.
-fn torques_in(
+fn torques_in<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
     key: &str,
@@ -152,7 +166,7 @@ fn torques_in(
     rt: Vec<String>,
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-torque-in")?;
-    let s = LoopServices::open(&node, cfg, opts.wait, false)?;
+    let s = LoopServices::<N>::open(&node, cfg, opts.wait, false)?;
     // The controller's ports: a controller already running on this host is
     // refused here (ControllerAlreadyRunning). Their state side stays idle;
     // the state-out thread reads the states.
@@ -168,7 +182,7 @@ fn torques_in(
         };
         let t_in = common::clock::now_ns();
         let bytes = sample.payload().to_bytes();
-        let (cmd, stamps) = match decode_torque(&bytes) {
+        let (cmd, stamps) = match decode_torque::<N>(&bytes) {
             Some(v) => v,
             None => {
                 count.undecodable();
@@ -204,15 +218,13 @@ fn torques_in(
 }
 
 /// A torque and the remote bridge's stamps, or None for another length.
-pub(crate) fn decode_torque(b: &[u8]) -> Option<(TorqueCommand, RemoteStamps)> {
-    if b.len() != <TorqueCommand as WireBytes>::LEN + REMOTE_STAMPS_LEN {
+pub(crate) fn decode_torque<const N: usize>(b: &[u8]) -> Option<(TorqueCommand<N>, RemoteStamps)> {
+    let len = <TorqueCommand<N> as WireBytes>::LEN;
+    if b.len() != len + REMOTE_STAMPS_LEN {
         return None;
     }
-    let cmd = <TorqueCommand as WireBytes>::decode(&b[..<TorqueCommand as WireBytes>::LEN]).ok()?;
-    Some((
-        cmd,
-        RemoteStamps::decode(&b[<TorqueCommand as WireBytes>::LEN..])?,
-    ))
+    let cmd = <TorqueCommand<N> as WireBytes>::decode(&b[..len]).ok()?;
+    Some((cmd, RemoteStamps::decode(&b[len..])?))
 }
 
 /// The plant's telemetry, out to the network (a normal-priority thread).

@@ -55,7 +55,11 @@ impl RemoteStamps {
 /// controller woke `t_receive − r_pub` after its state was published and
 /// computed `t_send − t_receive`; both are laid from `t_forwarded`, when
 /// the plant's bridge sent the state.
-pub fn into_plant_clock(cmd: &mut TorqueCommand, remote: &RemoteStamps, t_forwarded: u64) {
+pub fn into_plant_clock<const N: usize>(
+    cmd: &mut TorqueCommand<N>,
+    remote: &RemoteStamps,
+    t_forwarded: u64,
+) {
     let wake = cmd.t_receive_ns.saturating_sub(remote.r_pub);
     let compute = cmd.t_send_ns.saturating_sub(cmd.t_receive_ns);
     cmd.t_receive_ns = t_forwarded + wake;
@@ -87,7 +91,7 @@ mod tests {
             r_pub: off + 1_305,
             r_out: off + 1_335,
         };
-        let mut cmd = TorqueCommand {
+        let mut cmd: TorqueCommand = TorqueCommand {
             t_receive_ns: off + 1_325,
             t_send_ns: off + 1_332,
             ..Default::default()
@@ -123,7 +127,7 @@ mod tests {
             r_out: 1_000,
         };
         assert_eq!(network_round_trip(100, 200, &remote), 0);
-        let mut cmd = TorqueCommand {
+        let mut cmd: TorqueCommand = TorqueCommand {
             t_receive_ns: 40,
             t_send_ns: 30,
             ..Default::default()

@@ -83,7 +83,7 @@ fn bridge_exe() -> anyhow::Result<PathBuf> {
 
 /// Runs `bench cross-host`.
 pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
-    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let mut cfg = args.config.load(&[])?;
     args.task.apply(&mut cfg)?;
     cfg.validate()?;
     let dir = bench_report::files::out_dir(args.out.as_deref(), "cross-host")?.canonicalize()?;
@@ -216,9 +216,7 @@ fn host_configs(
         let mut c = if listen {
             cfg.clone()
         } else {
-            let mut sets = args.config.set.clone();
-            sets.extend(args.controller_set.iter().cloned());
-            let mut c = Config::load(args.config.config.as_deref(), &sets)?;
+            let mut c = args.config.load(&args.controller_set)?;
             args.task.apply(&mut c)?;
             c
         };
@@ -464,8 +462,7 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
             ),
         }
     }
-    let run_report: Option<bench_report::run::RunReport> =
-        read_json(&run_dir.join("report.json")).ok();
+    let run_report: Option<PlantPart> = read_json(&run_dir.join("report.json")).ok();
     let s2t = run_report
         .as_ref()
         .and_then(|r| r.plant.as_ref())
@@ -479,6 +476,12 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
         _ => None,
     };
     Ok(())
+}
+
+/// The plant's part of a run's report, which is the same for any joint count.
+#[derive(serde::Deserialize)]
+struct PlantPart {
+    plant: Option<plant::report::PlantReport>,
 }
 
 fn take_link_down(plant: &Host, at_s: f64, ms: u64) -> anyhow::Result<LinkOutage> {

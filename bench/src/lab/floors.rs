@@ -150,7 +150,19 @@ fn pingpong_cfg(cfg: &Config) -> Config {
 /// (as the controller would) with no computation. Returns the round trip
 /// publish → answer arrival, the same definition as the loop's
 /// state-to-torque latency.
+/// The samples are the robot's, of its joint count.
 pub fn measure_pingpong(
+    cfg: &Config,
+    cfg_args: &[String],
+    duration_s: f64,
+) -> anyhow::Result<StoredHistogram> {
+    let joints = cfg.robot.read()?.joints();
+    loop_core::with_joint_count!(joints, N => measure_pingpong_of::<N>(cfg, cfg_args, duration_s),
+        _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
+}
+
+/// [`measure_pingpong`] with samples of `N` joints.
+fn measure_pingpong_of<const N: usize>(
     cfg: &Config,
     cfg_args: &[String],
     duration_s: f64,
@@ -162,7 +174,7 @@ pub fn measure_pingpong(
     let h = std::thread::Builder::new().name("ping".into()).spawn(
         move || -> anyhow::Result<LatencyHistogram> {
             let (node, _) = ipc::create_node(&pp.services, "ping")?;
-            let services = LoopServices::create(&node, &pp)?;
+            let services = LoopServices::<N>::create(&node, &pp)?;
             let ports = PlantPorts::new(&services)?;
             let exe = std::env::current_exe()?;
             let mut child = crate::child::tie_to_this_process(&mut Command::new(exe))
@@ -197,7 +209,7 @@ pub fn measure_pingpong(
                 ipc::send(
                     &ports.state_pub,
                     &ports.state_notifier,
-                    JointState {
+                    JointState::<N> {
                         seq,
                         t_publish_ns: t_pub,
                         ..Default::default()
@@ -227,8 +239,8 @@ pub fn measure_pingpong(
                     StateKind::RunComplete,
                     ticks,
                     StateTimes::all(0),
-                    [0.0; 3],
-                    [0.0; 3],
+                    [0.0; N],
+                    [0.0; N],
                     0,
                 ),
             );
@@ -244,9 +256,16 @@ pub fn measure_pingpong(
 
 /// The ping-pong peer: answers every ping at once, pinned and prioritised like the controller.
 pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
+    let joints = cfg.robot.read()?.joints();
+    loop_core::with_joint_count!(joints, N => run_peer_of::<N>(&cfg),
+        _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
+}
+
+/// [`run_peer`] with samples of `N` joints.
+fn run_peer_of<const N: usize>(cfg: &Config) -> anyhow::Result<()> {
     let (node, _) = ipc::create_node(&cfg.services, "pong")?;
-    let services = LoopServices::<3>::open(&node, &cfg, Duration::from_secs(20), false)?;
+    let services = LoopServices::<N>::open(&node, cfg, Duration::from_secs(20), false)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
     let fd = common::sys::listener_fd(&ports.state_listener);
@@ -266,7 +285,7 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
             ipc::send(
                 &ports.torque_pub,
                 &ports.torque_notifier,
-                TorqueCommand {
+                TorqueCommand::<N> {
                     seq: s.seq,
                     t_receive_ns: now,
                     t_send_ns: now,

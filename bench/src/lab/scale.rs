@@ -131,8 +131,37 @@ impl ThreadTotals {
     }
 }
 
-/// Folds the run reports of a cell's loops into its figures.
-pub fn cell_figures(runs: &[RunReport]) -> CellFigures {
+/// What a cell takes from one loop's run report, of any joint count: the
+/// parts that have none.
+#[derive(Debug, Clone)]
+pub struct LoopOutcome {
+    /// Plant and controller both exited 0.
+    pub completed: bool,
+    /// The run equals its offline replay.
+    pub replay_identical: bool,
+    /// The plant's report.
+    pub plant: Option<plant::report::PlantReport>,
+    /// The controller's real-time thread's counters.
+    pub controller_hygiene: Option<ThreadCounterReport>,
+    /// Every histogram of the run.
+    pub histograms: Vec<common::stats::StoredHistogram>,
+}
+
+impl LoopOutcome {
+    /// The outcome of the run `r`.
+    pub fn of<const N: usize>(r: &RunReport<N>) -> Self {
+        LoopOutcome {
+            completed: r.exit_codes.plant == Some(0) && r.exit_codes.controller == Some(0),
+            replay_identical: r.replay.as_ref().is_some_and(|c| c.identical),
+            plant: r.plant.clone(),
+            controller_hygiene: r.controller.as_ref().map(|c| c.hygiene.clone()),
+            histograms: bench_report::run::histograms(r),
+        }
+    }
+}
+
+/// Folds the outcomes of a cell's loops into its figures.
+pub fn cell_figures(runs: &[LoopOutcome]) -> CellFigures {
     let (mut plant, mut ctrl) = (ThreadTotals::default(), ThreadTotals::default());
     let mut merged: [LatencyHistogram; 3] = Default::default();
     let series = [
@@ -145,20 +174,18 @@ pub fn cell_figures(runs: &[RunReport]) -> CellFigures {
         ..CellFigures::default()
     };
     for r in runs {
-        let completed = r.exit_codes.plant == Some(0) && r.exit_codes.controller == Some(0);
-        f.loops_completed += u32::from(completed);
-        f.replay_identical &= r.replay.as_ref().is_some_and(|c| c.identical);
+        f.loops_completed += u32::from(r.completed);
+        f.replay_identical &= r.replay_identical;
         if let Some(p) = &r.plant {
             f.ticks += p.trial_ticks;
             f.misses.add(&p.misses_by_cause);
             plant.add(&p.hygiene);
         }
-        if let Some(c) = &r.controller {
-            ctrl.add(&c.hygiene);
+        if let Some(h) = &r.controller_hygiene {
+            ctrl.add(h);
         }
-        let hists = bench_report::run::histograms(r);
         for (m, s) in merged.iter_mut().zip(series) {
-            if let Some(h) = common::stats::find(&hists, s).and_then(|h| h.decode().ok()) {
+            if let Some(h) = common::stats::find(&r.histograms, s).and_then(|h| h.decode().ok()) {
                 m.merge(&h);
             }
         }
@@ -432,20 +459,22 @@ pub fn run_cell(
         });
         let cfg = cfg.clone();
         handles.push(std::thread::spawn(move || {
-            run::run_loop_processes(&cfg, &loop_dir, None, false, &Default::default())
+            loop_core::robot::on_arm(
+                &cfg,
+                CellLoop {
+                    cfg: &cfg,
+                    dir: &loop_dir,
+                },
+            )?
         }));
     }
     let mut runs = Vec::new();
     let mut problems = Vec::new();
     for (k, h) in handles.into_iter().enumerate() {
         match h.join() {
-            Ok(Ok(lr)) => {
-                let json = serde_json::to_string_pretty(&lr.report)?;
-                if let Err(e) = report::write_atomic(&lr.dir.join("report.json"), json.as_bytes()) {
-                    problems.push(format!("loop {k}: could not write report.json: {e}"));
-                }
-                problems.extend(lr.problems.into_iter().map(|m| format!("loop {k}: {m}")));
-                runs.push(lr.report);
+            Ok(Ok((outcome, more))) => {
+                problems.extend(more.into_iter().map(|m| format!("loop {k}: {m}")));
+                runs.push(outcome);
             }
             Ok(Err(e)) => problems.push(format!("loop {k}: {e:#}")),
             Err(_) => problems.push(format!("loop {k}: its thread panicked")),
@@ -467,6 +496,38 @@ pub fn run_cell(
         figures: cell_figures(&runs),
         problems,
     })
+}
+
+/// One loop of a cell, on the configuration's robot at its joint count:
+/// run, its report written beside it, its outcome and problems kept.
+struct CellLoop<'a> {
+    cfg: &'a Config,
+    dir: &'a Path,
+}
+
+impl loop_core::robot::OnArm for CellLoop<'_> {
+    type Output = anyhow::Result<(LoopOutcome, Vec<String>)>;
+
+    fn run<const N: usize, A: arm::SimulatedArm<N>, M: arm::any_arm::LawModel<N>>(
+        self,
+        arm: A,
+        model: M,
+    ) -> Self::Output {
+        let lr = run::run_loop_processes_of(
+            self.cfg,
+            self.dir,
+            None,
+            false,
+            &Default::default(),
+            (arm, model),
+        )?;
+        let mut problems = lr.problems;
+        let json = serde_json::to_string_pretty(&lr.report)?;
+        if let Err(e) = report::write_atomic(&lr.dir.join("report.json"), json.as_bytes()) {
+            problems.push(format!("could not write report.json: {e}"));
+        }
+        Ok((LoopOutcome::of(&lr.report), problems))
+    }
 }
 
 /// The one-line result of a cell, for progress.
@@ -500,7 +561,8 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
         common::signals::install_stop_handlers()?;
         return crate::lab::scale_robots::run(&args.robots, args.trials, !args.no_plots, &dir);
     }
-    let base = crate::cli::load_puma3(&args.config, &[])?;
+    let base = args.config.load(&[])?;
+    let closed_form = base.robot.urdf.is_empty();
     let cells = plan(args);
     // Every cell's configuration is checked before the first one runs.
     for p in &cells {
@@ -509,7 +571,13 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
     let dir = report::out_dir(args.out.as_deref(), "scale")?;
     common::signals::install_stop_handlers()?;
     let t0 = std::time::Instant::now();
-    let offline = if args.offline_trials > 0 {
+    if !closed_form && args.offline_trials > 0 {
+        eprintln!(
+            "offline: skipped: the check at each rate compares the theorem's conditions, which \
+             are the closed-form PUMA-3's; `bench offline --robot NAME` runs this robot's learning"
+        );
+    }
+    let offline = if closed_form && args.offline_trials > 0 {
         eprintln!(
             "offline: paper law, {} trials at each rate",
             args.offline_trials

@@ -392,3 +392,67 @@ fn hosts_of_different_loops_are_refused_with_the_difference_named() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
+fn a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size() {
+    if !can_make_hosts("a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size") {
+        return;
+    }
+    let _serial = crate::support::exclusive();
+    let (dir, r, _, out) = cross_host(
+        "ur5",
+        &["--robot", "ur5", "--trials", "2", "--trial-seconds", "2"],
+    );
+    assert_eq!(
+        r.run_exit,
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(r.bridge_exits, vec![Some(0), Some(0)]);
+    let run: RunReport<6> = serde_json::from_slice(
+        &std::fs::read(dir.join("run/report.json")).expect("the run's report"),
+    )
+    .expect("a report of 6 joints");
+    let replay = run.replay.as_ref().expect("the run was replayed");
+    assert!(replay.identical, "replay: {replay:?}");
+    assert_eq!(replay.trials_compared, 2);
+    let p = run.plant.as_ref().unwrap();
+    assert_eq!(p.trial_ticks, 4000);
+    assert_eq!(p.answered + p.missed, p.trial_ticks);
+    assert_eq!(p.rejected_torques, 0);
+    // Learning crossed the hosts on every joint.
+    let (first, last) = (&run.trials[0], &run.trials[1]);
+    for j in 0..6 {
+        assert!(
+            last.max_abs_e[j] < first.max_abs_e[j],
+            "joint {}: {} then {}",
+            j + 1,
+            first.max_abs_e[j],
+            last.max_abs_e[j]
+        );
+    }
+    // Every sample crossed at the UR5's size, and the contract says 6 joints.
+    let floor = r.floor.as_ref().expect("the zenoh floor");
+    assert_eq!(
+        (floor.ping_bytes, floor.pong_bytes),
+        (
+            common::wire::joint_state_size(6),
+            common::wire::torque_command_size(6) + 24
+        )
+    );
+    for side in [BridgeSide::PlantSide, BridgeSide::ControllerSide] {
+        let b = bridge(&r, side);
+        assert!(
+            b.contract.iter().any(|l| l == "joints=6"),
+            "{:?}",
+            b.contract
+        );
+        for s in &b.streams {
+            assert_eq!(s.undecodable, 0, "{s:?}");
+            assert!(s.forwarded > 0, "{s:?}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

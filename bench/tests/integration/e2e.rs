@@ -423,7 +423,7 @@ fn sigint_to_the_controller_is_reported_by_the_plant() {
 #[test]
 fn scale_sweeps_rates_and_loops_with_true_counts() {
     let _serial = crate::support::exclusive();
-    use bench::lab::scale::{cell_figures, verdicts};
+    use bench::lab::scale::{cell_figures, verdicts, LoopOutcome};
     use bench_report::scale::{ScaleReport, Sweep};
     let dir = tmp("scale");
     let out = bench()
@@ -480,8 +480,9 @@ fn scale_sweeps_rates_and_loops_with_true_counts() {
                 serde_json::from_str(&t).unwrap()
             })
             .collect();
+        let outcomes: Vec<_> = runs.iter().map(LoopOutcome::of).collect();
         assert_eq!(
-            cell_figures(&runs),
+            cell_figures(&outcomes),
             c.figures,
             "the cell is the fold of its loops"
         );

@@ -520,3 +520,78 @@ fn bench_scale_sweeps_robots_beside_pinocchio() {
     assert!(dir.join("robots.png").metadata().unwrap().len() > 10_000);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `bench scale --robot NAME`: the rate and loop sweeps run the robot's
+/// loop at its joint count. Each cell keeps the trial's ticks at its rate,
+/// equals its replay, and is the fold of its loops' own reports; the
+/// offline check, which is the closed form's theorem, says it is skipped.
+#[test]
+fn bench_scale_runs_a_urdf_robots_rate_and_loop_sweeps() {
+    use bench::lab::scale::{cell_figures, LoopOutcome};
+    use bench_report::scale::{ScaleReport, Sweep};
+    let _serial = crate::support::exclusive();
+    let dir = std::env::temp_dir().join(format!("puma-scale-robot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bench()
+        .args([
+            "scale",
+            "--robot",
+            "double-pendulum",
+            "--rates",
+            "1000,2000",
+        ])
+        .args(["--waits", "event", "--placements", "split", "--loops", "2"])
+        .args(["--trials", "1", "--floor-seconds", "0.2", "--out"])
+        .arg(&dir)
+        .args([
+            "--set",
+            &format!("services.prefix=scr-{}", std::process::id()),
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("offline: skipped"), "{stderr}");
+    let r: ScaleReport =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    assert!(r.offline.is_empty());
+    let ticks_per_trial = r.config.ticks_per_trial() as u64;
+    let cells: Vec<(Sweep, u64, u32)> = r
+        .cells
+        .iter()
+        .map(|c| (c.sweep, c.rate_hz, c.loops))
+        .collect();
+    assert_eq!(
+        cells,
+        [
+            (Sweep::Rate, 1000, 1),
+            (Sweep::Rate, 2000, 1),
+            (Sweep::Loops, 1000, 2)
+        ]
+    );
+    for c in &r.cells {
+        assert_eq!(
+            c.figures.ticks,
+            ticks_per_trial * u64::from(c.loops),
+            "{c:?}"
+        );
+        assert!(c.figures.replay_identical, "{c:?}");
+        assert_eq!(c.figures.loops_completed, c.loops);
+        let outcomes: Vec<LoopOutcome> = c
+            .seats
+            .iter()
+            .map(|s| {
+                let t = std::fs::read_to_string(dir.join(&s.dir).join("report.json")).unwrap();
+                let run: bench_report::run::RunReport<2> = serde_json::from_str(&t).unwrap();
+                assert_eq!(run.trials[0].max_abs_e.len(), 2);
+                LoopOutcome::of(&run)
+            })
+            .collect();
+        assert_eq!(
+            cell_figures(&outcomes),
+            c.figures,
+            "the cell is the fold of its loops"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
