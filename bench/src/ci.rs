@@ -168,7 +168,15 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     if let Some(against) = &args.against {
         return run_against(args, against);
     }
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
+    if !cfg.robot.urdf.is_empty() {
+        return Err(common::ConfigError::Invalid {
+            key: "robot.urdf".into(),
+            value: format!("{:?}", cfg.robot.urdf),
+            rule: "names a URDF robot: the committed baselines are the closed-form PUMA-3 loop's; `bench ci --robot NAME --against REV` gates any robot, A/B on this machine".into(),
+        }
+        .into());
+    }
     let here = Fingerprint::of(Path::new("/"));
     let reference = if args.write_baseline {
         None
@@ -262,7 +270,19 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         "--write-baseline stores figures, --against needs none: give one of them"
     );
     // The configuration must load here, so that a bad key is exit 2 before any build.
-    crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
+    let icount_robot = match (&args.config.robot, cfg.robot.urdf.is_empty()) {
+        (_, true) => None,
+        (Some(name), false) => Some(name.clone()),
+        (None, false) => {
+            return Err(common::ConfigError::Invalid {
+                key: "robot.urdf".into(),
+                value: format!("{:?}", cfg.robot.urdf),
+                rule: "names a URDF robot from --config: give it as --robot NAME, which both builds' instruction counts take too".into(),
+            }
+            .into())
+        }
+    };
     let settings = ab::AbSettings {
         against: against.to_string(),
         candidate: args.candidate.clone(),
@@ -274,6 +294,7 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         faults: args.faults.clone(),
         fault_extra_percent: args.fault_extra_percent,
         config_args: args.config.to_args(&[]),
+        icount_robot,
     };
     if args.build_only {
         return ab::build_only(&settings);

@@ -47,7 +47,7 @@ pub fn load_puma3(
         return Err(common::ConfigError::Invalid {
             key: "robot.urdf".into(),
             value: format!("{:?}", cfg.robot.urdf),
-            rule: "names a URDF robot: this command measures the closed-form PUMA-3 loop; `bench run`, `offline`, `scale` and `cross-host` run any robot (docs/new-robot.md)".into(),
+            rule: "names a URDF robot: this command measures the closed-form PUMA-3 loop; `bench run`, `offline`, `jitter`, `scale`, `cross-host` and `ci --against` run any robot (docs/new-robot.md)".into(),
         });
     }
     Ok(cfg)

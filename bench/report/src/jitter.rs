@@ -27,32 +27,37 @@ impl Placement {
     }
 }
 
-/// Ratios of loop figures to the floors of the same session.
+/// Ratios of loop figures to the floors of the same session. A ratio that
+/// cannot be formed is NaN, written as `null` and read back as NaN.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Ratios {
     /// plant wake latency p50 / floor p50.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub plant_wake_p50_over_floor: f64,
     /// plant wake latency p99 / floor p99 (whole run; moved by any VM stall).
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub plant_wake_p99_over_floor: f64,
     /// Median window's wake-latency tail, plant / floor (1 % tail of each
     /// window of 1000 samples; a minority of bad seconds cannot move it).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::nan_when_null")]
     pub plant_wake_window_p99_over_floor: f64,
     /// state-to-torque p50 / ping-pong p50.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p50_over_pingpong: f64,
     /// state-to-torque p99 / ping-pong p99.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p99_over_pingpong: f64,
     /// state-to-torque p99.9 / ping-pong p99.9.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p999_over_pingpong: f64,
     /// state-to-torque p50 / minimal ping-pong p50 (`bench pingpong --minimal`).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p50_over_minimal: f64,
     /// state-to-torque p99 / minimal ping-pong p99.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p99_over_minimal: f64,
     /// state-to-torque p99.9 / minimal ping-pong p99.9.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::nan_when_null")]
     pub state_to_torque_p999_over_minimal: f64,
 }
 
@@ -69,9 +74,9 @@ pub struct OverThresholds {
     pub over_deadline: u64,
 }
 
-/// `report.json` of `bench jitter`.
+/// `report.json` of `bench jitter`, of a robot of `N` joints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct JitterReport {
+pub struct JitterReport<const N: usize = 3> {
     /// What produced it.
     pub command: String,
     /// Strategy.
@@ -101,7 +106,7 @@ pub struct JitterReport {
     /// Why cyclictest did not run, when asked for.
     pub cyclictest_note: Option<String>,
     /// The loop run (config, both processes' reports, replay check).
-    pub run: RunReport,
+    pub run: RunReport<N>,
     /// Ratios to the floors.
     pub ratios: Ratios,
     /// Counts over thresholds.
@@ -111,7 +116,7 @@ pub struct JitterReport {
     pub problems: Vec<String>,
 }
 
-impl JitterReport {
+impl<const N: usize> JitterReport<N> {
     /// Every histogram of the report (floors first).
     pub fn histograms(&self) -> Vec<StoredHistogram> {
         let mut v = vec![self.floor.clone(), self.pingpong.clone()];
@@ -138,7 +143,7 @@ impl JitterReport {
 
 /// Median window tail of the plant's wake latency over the floor's (NaN
 /// when either has no complete window).
-pub fn window_ratio(run: &RunReport, floor: &WindowTails) -> f64 {
+pub fn window_ratio<const N: usize>(run: &RunReport<N>, floor: &WindowTails) -> f64 {
     let plant = run
         .plant
         .as_ref()
@@ -146,5 +151,34 @@ pub fn window_ratio(run: &RunReport, floor: &WindowTails) -> f64 {
     match (plant, floor.median_ns()) {
         (Some(p), Some(f)) if f > 0.0 => p / f,
         _ => f64::NAN,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ratio_that_cannot_be_formed_reads_back_as_nan() {
+        let r = Ratios {
+            plant_wake_window_p99_over_floor: f64::NAN,
+            state_to_torque_p50_over_pingpong: 1.5,
+            ..Ratios::default()
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        assert!(
+            text.contains("\"plant_wake_window_p99_over_floor\":null"),
+            "{text}"
+        );
+        let back: Ratios = serde_json::from_str(&text).unwrap();
+        assert!(back.plant_wake_window_p99_over_floor.is_nan());
+        assert_eq!(back.state_to_torque_p50_over_pingpong, 1.5);
+        // A report from before a ratio existed still reads, as 0.
+        let old: Ratios = serde_json::from_str(
+            r#"{"plant_wake_p50_over_floor":1,"plant_wake_p99_over_floor":1,
+                "state_to_torque_p50_over_pingpong":1,"state_to_torque_p99_over_pingpong":1}"#,
+        )
+        .unwrap();
+        assert_eq!(old.state_to_torque_p999_over_minimal, 0.0);
     }
 }

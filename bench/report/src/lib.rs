@@ -22,3 +22,9 @@ pub mod steps;
 pub mod trace;
 pub mod verdict;
 pub mod watch;
+
+/// A figure from JSON: `null`, which is how serde_json writes NaN (a ratio
+/// or a rate over nothing), reads back as NaN.
+pub(crate) fn nan_when_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
+}

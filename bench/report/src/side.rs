@@ -39,14 +39,19 @@ pub struct SideHygiene {
     /// Allocations by the project's own code in those cycles.
     pub project_allocations: u64,
     /// Allocations inside iceoryx2 per cycle.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub ipc_allocations_per_cycle: f64,
-    /// Every system call per cycle (None: no tracepoint counter).
+    /// Every system call per cycle (None: no tracepoint counter, or no
+    /// cycle counted).
     pub syscalls_per_cycle: Option<f64>,
     /// Read- and write-family system calls per cycle.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub read_write_syscalls_per_cycle: f64,
     /// Voluntary context switches per cycle.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub voluntary_switches_per_cycle: f64,
     /// Involuntary context switches per cycle.
+    #[serde(deserialize_with = "crate::nan_when_null")]
     pub involuntary_switches_per_cycle: f64,
     /// Minor and major page faults in the counted cycles.
     pub page_faults: u64,

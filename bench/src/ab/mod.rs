@@ -94,6 +94,9 @@ pub struct AbSettings {
     pub fault_extra_percent: u32,
     /// The configuration both sides load (`--config`, `--set`).
     pub config_args: Vec<String>,
+    /// The robot (`--robot`) whose steps both builds count, when it is not
+    /// the gate's PUMA-3.
+    pub icount_robot: Option<String>,
 }
 
 /// Resolves and builds both sides (errors mean exit 2).
@@ -154,6 +157,7 @@ fn count_instructions(
                 "--fault-extra-percent",
                 &extra.to_string(),
             ])
+            .args(s.icount_robot.iter().flat_map(|r| ["--robot", r.as_str()]))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

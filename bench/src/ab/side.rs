@@ -115,18 +115,48 @@ pub struct GateSideArgs {
 
 /// Runs `bench gate-side`: one loop on the given cores, then side.json.
 pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
-    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let mut cfg = args.config.load(&[])?;
     cfg.rt.plant_cpu = i32::try_from(args.plant_cpu).context("--plant-cpu")?;
     cfg.rt.controller_cpu = i32::try_from(args.controller_cpu).context("--controller-cpu")?;
     cfg.task.trials = (args.seconds / cfg.task.trial_seconds).ceil().max(1.0) as u32;
     cfg.validate()?;
     let dir = bench_report::files::prepare_out_dir(&args.out)?;
     common::signals::install_stop_handlers()?;
-    let lr = run::run_loop_processes(&cfg, &dir, None, false, &args.faults.child_extras())?;
-    let side = SideReport::of(&lr.report, args.plant_cpu, args.controller_cpu);
+    let work = Side {
+        cfg: &cfg,
+        dir: &dir,
+        args,
+    };
+    let side = loop_core::robot::on_arm(&cfg, work)??;
     bench_report::files::write_atomic(
         &dir.join(SIDE_FILE),
         serde_json::to_string_pretty(&side)?.as_bytes(),
     )?;
     Ok(0)
+}
+
+/// One side's loop on the configuration's robot, at its joint count.
+struct Side<'a> {
+    cfg: &'a common::Config,
+    dir: &'a std::path::Path,
+    args: &'a GateSideArgs,
+}
+
+impl loop_core::robot::OnArm for Side<'_> {
+    type Output = anyhow::Result<SideReport>;
+
+    fn run<const N: usize, A: arm::SimulatedArm<N>, M: arm::any_arm::LawModel<N>>(
+        self,
+        arm: A,
+        model: M,
+    ) -> Self::Output {
+        let extras = self.args.faults.child_extras();
+        let lr =
+            run::run_loop_processes_of(self.cfg, self.dir, None, false, &extras, (arm, model))?;
+        Ok(SideReport::of(
+            &lr.report,
+            self.args.plant_cpu,
+            self.args.controller_cpu,
+        ))
+    }
 }

@@ -97,7 +97,7 @@ pub fn measure_floor(cfg: &Config, duration_s: f64) -> anyhow::Result<Floor> {
 
 /// Runs `bench floor`.
 pub fn run_floor(args: &FloorArgs) -> anyhow::Result<()> {
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
     println!(
         "floor: absolute-sleep loop, period {} us, cpu {}, priority {}, {} s",
         cfg.task.period_us, cfg.rt.plant_cpu, cfg.rt.plant_priority, args.duration
@@ -298,7 +298,7 @@ fn run_peer_of<const N: usize>(cfg: &Config) -> anyhow::Result<()> {
 
 /// Runs `bench pingpong`.
 pub fn run_pingpong(args: &PingPongArgs) -> anyhow::Result<()> {
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
     let what = if args.minimal {
         format!(
             "minimal raw iceoryx2 program, wait {}",

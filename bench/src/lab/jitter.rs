@@ -7,12 +7,15 @@ use crate::lab::cyclictest;
 use crate::lab::floors::{self, FLOOR_WAKE};
 use crate::lab::load::RunningLoad;
 use crate::product::run;
+use arm::any_arm::{ClosedFormPuma3, LawModel};
+use arm::{Arm, SimulatedArm};
 use bench_report::files as report;
 use bench_report::jitter::{window_ratio, JitterReport, OverThresholds, Placement, Ratios};
 use bench_report::load::LoadKind;
 use common::config::WaitStrategy;
 use common::stats::{us, Series, StoredHistogram, WindowTails};
 use common::Config;
+use loop_core::robot::OnArm;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `bench jitter`.
@@ -89,7 +92,7 @@ pub struct JitterSettings {
 
 /// One line on the per-window tails: how many windows, the median and the
 /// worst, for the plant and the floor.
-fn window_tails_line(r: &JitterReport) -> String {
+fn window_tails_line<const N: usize>(r: &JitterReport<N>) -> String {
     let describe = |t: &WindowTails| match t.median_ns() {
         Some(m) => format!(
             "median {:.1} us, worst {} us over {} windows",
@@ -134,9 +137,20 @@ pub fn cell_config(base: &Config, s: &JitterSettings) -> Config {
     cfg
 }
 
-/// Measures one cell: floor, ping-pong, (cyclictest), loop, floor again, all
-/// under the same load.
+/// Measures one cell of the closed-form PUMA-3 loop: floor, ping-pong,
+/// (cyclictest), loop, floor again, all under the same load.
 pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<JitterReport> {
+    measure_of(base, s, dir, (Arm::new(&base.model), ClosedFormPuma3))
+}
+
+/// [`measure`] for any robot of `N` joints: `robot` is its simulated arm
+/// and the law's model, for the replay.
+pub fn measure_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+    base: &Config,
+    s: &JitterSettings,
+    dir: &Path,
+    robot: (A, M),
+) -> anyhow::Result<JitterReport<N>> {
     let cfg = cell_config(base, s);
     cfg.validate()?;
     // The floors' peers and the loop's processes load the cell's file.
@@ -185,12 +199,13 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
     // The jitter figures were measured with the CSV observer: kept, so that
     // figures stay comparable across versions.
     let record = [crate::product::recording::RecordFormat::Csv];
-    let lr = run::run_loop_processes(
+    let lr = run::run_loop_processes_of(
         &cfg,
         dir,
         s.observer.then_some(record.as_slice()),
         s.progress,
         &s.extras,
+        robot,
     )?;
     say(&format!("floor (after): {:.0} s", s.floor_s));
     let after = floors::measure_floor(&cfg, s.floor_s)?;
@@ -257,7 +272,7 @@ pub fn measure(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<
 }
 
 /// The human summary of one cell.
-pub fn summary_text(r: &JitterReport) -> String {
+pub fn summary_text<const N: usize>(r: &JitterReport<N>) -> String {
     let mut s = String::new();
     s.push_str(&format!(
         "wait {}, placement {}, load {} ({})\n",
@@ -309,7 +324,7 @@ pub fn summary_text(r: &JitterReport) -> String {
 /// Writes a cell's files: report.json, histogram.txt (cyclictest format),
 /// the floors' `.hgrm` files, latency.png. Returns every file of the cell that could not be written
 /// (the loop run's too).
-pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
+pub fn write_cell<const N: usize>(dir: &Path, r: &JitterReport<N>) -> Vec<String> {
     let mut problems = r.problems.clone();
     let mut put = |name: &str, bytes: &[u8]| {
         if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
@@ -351,7 +366,7 @@ pub fn write_cell(dir: &Path, r: &JitterReport) -> Vec<String> {
 
 /// Runs `bench jitter` (or the matrix); returns the exit code.
 pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
-    let mut cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let mut cfg = args.config.load(&[])?;
     if let Some(p) = args.period {
         cfg.task.period_us = p;
         cfg.plant.deadline_us = p;
@@ -376,15 +391,13 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             extras: Default::default(),
             progress: true,
         };
-        let r = measure(&cfg, &s, &dir)?;
-        print!("{}", summary_text(&r));
-        let problems = write_cell(&dir, &r);
-        for p in &problems {
+        let c = measure_cell(&cfg, &s, &dir)?;
+        print!("{}", c.summary);
+        for p in &c.problems {
             eprintln!("warning: {p}");
         }
         println!("report: {}", dir.display());
-        let completed = r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0);
-        return Ok(if completed && problems.is_empty() {
+        return Ok(if c.completed && c.problems.is_empty() {
             0
         } else {
             1
@@ -447,12 +460,12 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             extras: Default::default(),
             progress: false,
         };
-        let r = measure(&cfg, &s, &cell_dir)?;
-        for p in write_cell(&cell_dir, &r) {
+        let c = measure_cell(&cfg, &s, &cell_dir)?;
+        for p in &c.problems {
             eprintln!("warning: {}: {p}", cell_dir.display());
             incomplete += 1;
         }
-        rows.push(r);
+        rows.push(c.matrix_row);
     }
     let table = matrix_table(&rows);
     print!("{table}");
@@ -465,8 +478,52 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     Ok(0)
 }
 
-/// One row per cell: the figures that choose a layout.
-pub fn matrix_table(rows: &[JitterReport]) -> String {
+/// What one cell of `bench jitter` leaves, of any joint count.
+pub struct CellOutcome {
+    /// Its human summary.
+    pub summary: String,
+    /// Its files that could not be written.
+    pub problems: Vec<String>,
+    /// Plant and controller both exited 0.
+    pub completed: bool,
+    /// Its row of the matrix table ([`matrix_row`]).
+    pub matrix_row: String,
+}
+
+/// Measures one cell on the configuration's robot at its joint count, and
+/// writes its files.
+pub fn measure_cell(base: &Config, s: &JitterSettings, dir: &Path) -> anyhow::Result<CellOutcome> {
+    loop_core::robot::on_arm(base, Cell { base, s, dir })?
+}
+
+/// One cell, as [`measure_cell`] runs it.
+struct Cell<'a> {
+    base: &'a Config,
+    s: &'a JitterSettings,
+    dir: &'a Path,
+}
+
+impl OnArm for Cell<'_> {
+    type Output = anyhow::Result<CellOutcome>;
+
+    fn run<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
+        self,
+        arm: A,
+        model: M,
+    ) -> Self::Output {
+        let r = measure_of(self.base, self.s, self.dir, (arm, model))?;
+        Ok(CellOutcome {
+            summary: summary_text(&r),
+            problems: write_cell(self.dir, &r),
+            completed: r.run.exit_codes.plant == Some(0) && r.run.exit_codes.controller == Some(0),
+            matrix_row: matrix_row(&r),
+        })
+    }
+}
+
+/// The matrix: one row per cell ([`matrix_row`]), the figures that choose
+/// a layout.
+pub fn matrix_table(rows: &[String]) -> String {
     let mut s = format!(
         "{:<7} {:<10} {:<10} {:>9} {:>9} {:>8} {:>9} {:>9} {:>9} {:>7} {:>8}\n",
         "wait",
@@ -482,6 +539,17 @@ pub fn matrix_table(rows: &[JitterReport]) -> String {
         "compute"
     );
     for r in rows {
+        s.push_str(r);
+    }
+    s.push_str(
+        "(us; s2t = state-to-torque latency; compute = misses caused by controller compute time)\n",
+    );
+    s
+}
+
+/// One cell's row of [`matrix_table`].
+pub fn matrix_row<const N: usize>(r: &JitterReport<N>) -> String {
+    {
         let h = bench_report::run::histograms(&r.run);
         let wake = find(&h, Series::PlantWakeLatency)
             .map(|h| h.summary)
@@ -489,7 +557,7 @@ pub fn matrix_table(rows: &[JitterReport]) -> String {
         let s2t = find(&h, Series::StateToTorque)
             .map(|h| h.summary)
             .unwrap_or_default();
-        s.push_str(&format!(
+        format!(
             "{:<7} {:<10} {:<10} {:>9} {:>9} {:>8.2} {:>9} {:>9} {:>9} {:>7} {:>8}\n",
             r.strategy.name(),
             r.placement.name(),
@@ -506,12 +574,8 @@ pub fn matrix_table(rows: &[JitterReport]) -> String {
             us(s2t.max_ns),
             r.misses(),
             r.compute_misses()
-        ));
+        )
     }
-    s.push_str(
-        "(us; s2t = state-to-torque latency; compute = misses caused by controller compute time)\n",
-    );
-    s
 }
 
 fn find(hists: &[StoredHistogram], series: Series) -> Option<&StoredHistogram> {

@@ -343,7 +343,7 @@ pub fn measure_minimal(
 /// The minimal ping-pong's peer: answers every ping at once.
 pub fn run_minimal_peer(args: &MinimalPeerArgs) -> anyhow::Result<()> {
     set_log_level_from_env_or(LogLevel::Error);
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
         .map_err(raw("iceoryx2 node"))?;

@@ -798,7 +798,7 @@ pub fn parse_size(s: &str) -> Option<u64> {
 
 /// Runs `bench doctor`; exit 1 when any check fails.
 pub fn run(args: &DoctorArgs) -> anyhow::Result<u8> {
-    let cfg = crate::cli::load_puma3(&args.config, &[])?;
+    let cfg = args.config.load(&[])?;
     let verdicts = diagnose(&args.root, &cfg);
     if args.json {
         println!("{}", serde_json::to_string_pretty(&verdicts)?);

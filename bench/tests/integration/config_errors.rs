@@ -314,8 +314,8 @@ fn a_urdf_robot_is_checked_against_its_chain_by_name() {
         ],
     );
     std::fs::remove_file(&long).ok();
-    // bench's latency lab measures the PUMA-3 loop: it says so, by key.
-    let mut args = vec!["jitter".to_string()];
+    // The robust-learning study is the closed-form PUMA-3's: it says so, by key.
+    let mut args = vec!["study".to_string()];
     for s in urdf_sets(rig, 4) {
         args.extend(["--set".to_string(), s]);
     }

@@ -595,3 +595,90 @@ fn bench_scale_runs_a_urdf_robots_rate_and_loop_sweeps() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `bench jitter --robot NAME`: the robot's loop beside the floors measured
+/// in the same run, its report of the robot's joint count, its replay
+/// identical; and the gate's side (`bench gate-side`, what `bench ci
+/// --against` runs on each build) on a 6-joint arm. `bench ci` without
+/// `--against` has only the PUMA-3's baselines, and says so.
+#[test]
+fn bench_jitter_and_the_gates_side_run_a_urdf_robot() {
+    use bench_report::jitter::JitterReport;
+    use bench_report::side::SideReport;
+    let _serial = crate::support::exclusive();
+    let base = std::env::temp_dir().join(format!("puma-jitter-robot-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let prefix = format!("services.prefix=jr-{}", std::process::id());
+    let jitter = base.join("jitter");
+    let out = bench()
+        .args(["jitter", "--robot", "double-pendulum", "--duration", "2"])
+        .args([
+            "--floor-seconds",
+            "0.5",
+            "--placement",
+            "split",
+            "--set",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&jitter)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let r: JitterReport<2> =
+        serde_json::from_str(&std::fs::read_to_string(jitter.join("report.json")).unwrap())
+            .expect("a jitter report of 2 joints");
+    assert!(
+        r.run.replay.as_ref().is_some_and(|x| x.identical),
+        "{:?}",
+        r.run.replay
+    );
+    assert_eq!(r.run.trials.len(), 2, "2 s of 1 s trials");
+    assert!(r.pingpong.summary.count > 0 && r.floor.summary.count > 0);
+    assert!(r.ratios.state_to_torque_p50_over_pingpong.is_finite());
+    assert!(r.ratios.plant_wake_p99_over_floor.is_finite());
+    let side = base.join("side");
+    let out = bench()
+        .args(["gate-side", "--robot", "ur5", "--seconds", "3"])
+        .args([
+            "--plant-cpu",
+            "1",
+            "--controller-cpu",
+            "0",
+            "--set",
+            &prefix,
+        ])
+        .arg("--out")
+        .arg(&side)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: SideReport =
+        serde_json::from_str(&std::fs::read_to_string(side.join("side.json")).unwrap()).unwrap();
+    assert_eq!(s.outcome.replay_identical, Some(true), "{:?}", s.outcome);
+    assert_eq!(s.outcome.exit_codes.plant, Some(0));
+    assert!(!s.figures.is_empty());
+    // The first of the UR5's three 1 s trials warms up; the rest are counted.
+    for h in &s.hygiene {
+        assert!(h.cycles >= 1000, "{h:?}");
+        assert_eq!(h.project_allocations, 0, "{h:?}");
+    }
+    let out = bench()
+        .args(["ci", "--robot", "ur5", "--no-icount"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("the committed baselines are the closed-form PUMA-3 loop's"),
+        "{err}"
+    );
+    assert!(err.contains("--against REV"), "{err}");
+    let _ = std::fs::remove_dir_all(&base);
+}
