@@ -198,6 +198,15 @@ impl Arm {
         &self.state
     }
 
+    /// [`Arm::step`], as the instruction-count gate counts it (`bench
+    /// icount`): never inlined, so it is compiled here, in the arm's crate,
+    /// and its count moves when the arm's code does, and not when a
+    /// caller's crate is laid out anew.
+    #[inline(never)]
+    pub fn counted_step(&mut self, tau: &Vector3<f64>, period_s: f64) -> Result<(), ArmError> {
+        self.step(tau, period_s)
+    }
+
     /// Advances one control period `period_s` with `tau` held constant.
     /// On error the state is left unchanged.
     #[inline]

@@ -190,11 +190,12 @@ pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Re
     Ok(())
 }
 
+/// One controller step, compiled in the law's crate
+/// ([`controller::DoIlc::counted_tick`]): code laid out anew in bench
+/// cannot move its count.
 #[inline(always)]
 fn controller_step(law: &mut DoIlc, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> Vector3<f64> {
-    let out = law.compute(n, q, qd);
-    law.learn(n, &out.z);
-    out.tau
+    law.counted_tick(n, q, qd)
 }
 
 /// Counted by callgrind: one controller step (and the shadow's, under the fault).
@@ -222,9 +223,9 @@ fn icount_plant_step(
 ) -> Result<(), arm::ArmError> {
     if let Some(s) = shadow {
         *s = plant.clone();
-        std::hint::black_box(s.step(tau, period))?;
+        std::hint::black_box(s.counted_step(tau, period))?;
     }
-    plant.step(tau, period)
+    plant.counted_step(tau, period)
 }
 
 /// The probe on a robot's own arm and law: one warm-up trial of its

@@ -148,6 +148,18 @@ impl DoIlc {
         );
         DoIlc::with_model(ClosedFormPuma3, LawTask::of(cfg), memory)
     }
+
+    /// One tick of the closed-form PUMA-3 law: [`DoIlc::compute`], then
+    /// [`DoIlc::learn`]; the torque. The instruction-count gate counts this
+    /// function (`bench icount`). Not generic and never inlined, it is
+    /// compiled here, in the law's crate, so its count moves when the law's
+    /// code does, and not when a caller's crate is laid out anew.
+    #[inline(never)]
+    pub fn counted_tick(&mut self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> SVector<f64, 3> {
+        let out = self.compute(n, q, qd);
+        self.learn(n, &out.z);
+        out.tau
+    }
 }
 
 /// What a law of `N` joints is given besides its model and memory.
