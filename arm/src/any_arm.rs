@@ -205,6 +205,39 @@ impl<const N: usize> ChainArm<N> {
     }
 }
 
+/// One plant step as the instruction-count gate counts it (`bench icount`).
+/// Each implementation is for one concrete arm and is never inlined, so it
+/// is compiled here, in the arm's crate: its count moves when the arm's
+/// code does, and not when a caller's crate is laid out anew.
+pub trait CountedStep<const N: usize> {
+    /// [`SimulatedArm::step`], counted.
+    fn counted_step(&mut self, tau: &SVector<f64, N>, period_s: f64) -> Result<(), ArmError<N>>;
+}
+
+impl CountedStep<3> for crate::Arm {
+    fn counted_step(&mut self, tau: &SVector<f64, 3>, period_s: f64) -> Result<(), ArmError> {
+        crate::Arm::counted_step(self, tau, period_s)
+    }
+}
+
+/// [`CountedStep`] for the chain of each joint count the loop is built for.
+macro_rules! counted_chain_steps {
+    ($($n:literal),*) => {$(
+        impl CountedStep<$n> for ChainArm<$n> {
+            #[inline(never)]
+            fn counted_step(
+                &mut self,
+                tau: &SVector<f64, $n>,
+                period_s: f64,
+            ) -> Result<(), ArmError<$n>> {
+                self.step(tau, period_s)
+            }
+        }
+    )*};
+}
+
+counted_chain_steps!(1, 2, 3, 4, 5, 6, 7);
+
 impl<const N: usize> SimulatedArm<N> for ChainArm<N> {
     #[inline]
     fn reset(&mut self, q: [f64; N], qd: [f64; N]) {

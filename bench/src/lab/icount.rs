@@ -18,14 +18,14 @@
 //! matching version, which a fresh clone does not have.
 
 use anyhow::Context;
-use arm::any_arm::LawModel;
+use arm::any_arm::{ClosedFormPuma3, CountedStep, LawModel};
 use arm::Arm;
 use arm::SimulatedArm;
 use bench_report::icount::{StepInstructions, StepKind};
-use controller::law::LawTask;
+use controller::law::{CountedTick, LawTask};
 use controller::DoIlc;
 use controller::LearningMemory;
-use loop_core::robot::OnArm;
+use loop_core::robot::Robot;
 use nalgebra::{SVector, Vector3};
 use std::path::Path;
 use std::process::Command;
@@ -229,46 +229,59 @@ fn icount_plant_step(
 }
 
 /// The probe on a robot's own arm and law: one warm-up trial of its
-/// trajectory, then `steps` counted steps of `kind`.
-struct RobotProbe<'a> {
-    cfg: &'a common::Config,
-    kind: StepKind,
-    steps: u64,
+/// trajectory, then `steps` counted steps of `kind`. The counted steps are
+/// the arm's and the law's own ([`CountedStep`], [`CountedTick`]), compiled
+/// in their crates, so bench's layout cannot move the count.
+fn probe_robot(cfg: &common::Config, kind: StepKind, steps: u64) -> anyhow::Result<()> {
+    let urdf = match cfg.robot.read()? {
+        Robot::ClosedFormPuma3 => {
+            return probe_on(cfg, kind, steps, Arm::new(&cfg.model), ClosedFormPuma3)
+        }
+        Robot::Urdf(urdf) => urdf,
+    };
+    let joints = urdf.chain.len();
+    loop_core::with_joint_count!(joints, N => {
+        probe_on::<N, _, _>(cfg, kind, steps, urdf.arm::<N>(&cfg.model)?, urdf.law_model::<N>()?)
+    }, _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
 }
 
-impl OnArm for RobotProbe<'_> {
-    type Output = anyhow::Result<()>;
-
-    fn run<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
-        self,
-        mut plant: A,
-        model: M,
-    ) -> anyhow::Result<()> {
-        let (cfg, ticks) = (self.cfg, self.cfg.ticks_per_trial() as u64);
-        let task = LawTask::<N>::of(cfg);
-        let mut law = DoIlc::with_model(model, task, LearningMemory::new(ticks as usize));
-        let period = cfg.period_s();
-        for i in 0..ticks + self.steps {
-            let n = (i % ticks) as usize;
-            if n == 0 {
-                let start = task.trajectory.at(0.0);
-                plant.reset(start.q, start.qd);
-            }
-            let counted = i >= ticks;
-            let s = *plant.state();
-            let (q, qd) = (s.q.into(), s.qd.into());
-            let tau = match counted && self.kind == StepKind::Controller {
-                true => icount_controller_step_of(&mut law, n, &q, &qd),
-                false => std::hint::black_box(law_step(&mut law, n, &q, &qd)),
-            };
-            match counted && self.kind == StepKind::Plant {
-                true => icount_plant_step_of(&mut plant, &tau, period),
-                false => plant.step(&tau, period),
-            }
-            .map_err(|e| anyhow::anyhow!("the plant refused a step: {e:?}"))?;
+/// [`probe_robot`] on `plant` and a law over `model`, of `N` joints.
+fn probe_on<const N: usize, A, M>(
+    cfg: &common::Config,
+    kind: StepKind,
+    steps: u64,
+    mut plant: A,
+    model: M,
+) -> anyhow::Result<()>
+where
+    A: SimulatedArm<N> + CountedStep<N>,
+    M: LawModel<N>,
+    DoIlc<N, M>: CountedTick<N>,
+{
+    let ticks = cfg.ticks_per_trial() as u64;
+    let task = LawTask::<N>::of(cfg);
+    let mut law = DoIlc::with_model(model, task, LearningMemory::new(ticks as usize));
+    let period = cfg.period_s();
+    for i in 0..ticks + steps {
+        let n = (i % ticks) as usize;
+        if n == 0 {
+            let start = task.trajectory.at(0.0);
+            plant.reset(start.q, start.qd);
         }
-        Ok(())
+        let counted = i >= ticks;
+        let s = *plant.state();
+        let (q, qd) = (s.q.into(), s.qd.into());
+        let tau = match counted && kind == StepKind::Controller {
+            true => icount_controller_step_of(&mut law, n, &q, &qd),
+            false => std::hint::black_box(law_step(&mut law, n, &q, &qd)),
+        };
+        match counted && kind == StepKind::Plant {
+            true => icount_plant_step_of(&mut plant, &tau, period),
+            false => plant.step(&tau, period),
+        }
+        .map_err(|e| anyhow::anyhow!("the plant refused a step: {e:?}"))?;
     }
+    Ok(())
 }
 
 #[inline(always)]
@@ -285,23 +298,23 @@ fn law_step<const N: usize, M: LawModel<N>>(
 
 /// Counted by callgrind: one controller step of a robot's law.
 #[inline(never)]
-fn icount_controller_step_of<const N: usize, M: LawModel<N>>(
-    law: &mut DoIlc<N, M>,
+fn icount_controller_step_of<const N: usize, L: CountedTick<N>>(
+    law: &mut L,
     n: usize,
     q: &[f64; N],
     qd: &[f64; N],
 ) -> SVector<f64, N> {
-    law_step(law, n, q, qd)
+    law.counted_tick(n, q, qd)
 }
 
 /// Counted by callgrind: one plant step of a robot's arm.
 #[inline(never)]
-fn icount_plant_step_of<const N: usize, A: SimulatedArm<N>>(
+fn icount_plant_step_of<const N: usize, A: CountedStep<N>>(
     plant: &mut A,
     tau: &SVector<f64, N>,
     period: f64,
 ) -> Result<(), arm::ArmError<N>> {
-    plant.step(tau, period)
+    plant.counted_step(tau, period)
 }
 
 /// Runs `bench icount`: the probe, or both counts and a table.
@@ -313,12 +326,7 @@ pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
         }
         (Some(kind), Some(robot)) => {
             let cfg = common::Config::load(Some(&common::cli::robot_config(robot)?), &[])?;
-            let work = RobotProbe {
-                cfg: &cfg,
-                kind,
-                steps: args.steps,
-            };
-            loop_core::robot::on_arm(&cfg, work)??;
+            probe_robot(&cfg, kind, args.steps)?;
             return Ok(0);
         }
         (None, _) => {}

@@ -1,7 +1,7 @@
 //! The DO-ILC law (docs/model.md, "The controller" and "The discrete scheme"): computed torque without gravity
 //! compensation plus the learned disturbance term, and the learning memory.
 
-use arm::any_arm::{ClosedFormPuma3, LawModel};
+use arm::any_arm::{ChainModel, ClosedFormPuma3, LawModel};
 use loop_core::config::ControllerConfig;
 use loop_core::{Config, Trajectory};
 use nalgebra::SVector;
@@ -161,6 +161,43 @@ impl DoIlc {
         out.tau
     }
 }
+
+/// One law tick as the instruction-count gate counts it (`bench icount`):
+/// [`DoIlc::compute`], then [`DoIlc::learn`]; the torque. Each
+/// implementation is for one concrete law and is never inlined, so it is
+/// compiled here, in the law's crate, as [`DoIlc::counted_tick`] is.
+pub trait CountedTick<const N: usize> {
+    /// One tick, counted.
+    fn counted_tick(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> SVector<f64, N>;
+}
+
+impl CountedTick<3> for DoIlc {
+    fn counted_tick(&mut self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> SVector<f64, 3> {
+        DoIlc::counted_tick(self, n, q, qd)
+    }
+}
+
+/// [`CountedTick`] for a URDF chain's law at each joint count the loop is
+/// built for.
+macro_rules! counted_chain_ticks {
+    ($($n:literal),*) => {$(
+        impl CountedTick<$n> for DoIlc<$n, ChainModel<$n>> {
+            #[inline(never)]
+            fn counted_tick(
+                &mut self,
+                n: usize,
+                q: &[f64; $n],
+                qd: &[f64; $n],
+            ) -> SVector<f64, $n> {
+                let out = self.compute(n, q, qd);
+                self.learn(n, &out.z);
+                out.tau
+            }
+        }
+    )*};
+}
+
+counted_chain_ticks!(1, 2, 3, 4, 5, 6, 7);
 
 /// What a law of `N` joints is given besides its model and memory.
 #[derive(Debug, Clone, Copy, PartialEq)]
