@@ -23,7 +23,7 @@ use zenoh::Wait;
 pub fn run(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeReport, BridgeError> {
     let joints = crate::joints(cfg)?;
     loop_core::with_joint_count!(joints, N => run_of::<N>(cfg, opts),
-        _ => Err(BridgeError::TooManyJoints(joints)))
+        _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
 /// [`run`] with samples of `N` joints.

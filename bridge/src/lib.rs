@@ -74,9 +74,6 @@ pub enum BridgeError {
         /// How long it asked.
         waited_s: f64,
     },
-    /// The robot's joint count is beyond what the loop is built for.
-    #[error("the robot has {0} joints: the loop is built for 1 to {max}", max = loop_core::robot::MAX_JOINTS)]
-    TooManyJoints(usize),
     /// The configured robot cannot be read (its URDF changed or went away
     /// since the configuration was loaded).
     #[error("robot.urdf: {0}")]
@@ -123,9 +120,7 @@ impl BridgeError {
     pub fn exit_code(&self) -> u8 {
         use common::process as code;
         match self {
-            BridgeError::Config(_) | BridgeError::TooManyJoints(_) | BridgeError::Robot(_) => {
-                code::CONFIG
-            }
+            BridgeError::Config(_) | BridgeError::Robot(_) => code::CONFIG,
             BridgeError::ContractMismatch { .. } => code::REFUSED_AT_CONNECT,
             BridgeError::Ipc(e) => e.exit_code(),
             BridgeError::NoPlantSide { .. } | BridgeError::Session(_) => code::PEER_LOST,

@@ -29,7 +29,7 @@ pub fn run(
 ) -> Result<common::bridge_report::BridgeReport, BridgeError> {
     let joints = crate::joints(cfg)?;
     loop_core::with_joint_count!(joints, N => run_of::<N>(cfg, opts),
-        _ => Err(crate::BridgeError::TooManyJoints(joints)))
+        _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
 /// [`run`] with samples of `N` joints.

@@ -158,7 +158,7 @@ pub fn measure_pingpong(
 ) -> anyhow::Result<StoredHistogram> {
     let joints = cfg.robot.read()?.joints();
     loop_core::with_joint_count!(joints, N => measure_pingpong_of::<N>(cfg, cfg_args, duration_s),
-        _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
+        _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
 /// [`measure_pingpong`] with samples of `N` joints.
@@ -259,7 +259,7 @@ pub fn run_peer(args: &PeerArgs) -> anyhow::Result<()> {
     let cfg = args.config.load(&[])?;
     let joints = cfg.robot.read()?.joints();
     loop_core::with_joint_count!(joints, N => run_peer_of::<N>(&cfg),
-        _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
+        _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
 /// [`run_peer`] with samples of `N` joints.

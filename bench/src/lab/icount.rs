@@ -242,7 +242,7 @@ fn probe_robot(cfg: &common::Config, kind: StepKind, steps: u64) -> anyhow::Resu
     let joints = urdf.chain.len();
     loop_core::with_joint_count!(joints, N => {
         probe_on::<N, _, _>(cfg, kind, steps, urdf.arm::<N>(&cfg.model)?, urdf.law_model::<N>()?)
-    }, _ => anyhow::bail!("{joints} joints: the loop is built for 1 to {}", loop_core::robot::MAX_JOINTS))
+    }, _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
 /// [`probe_robot`] on `plant` and a law over `model`, of `N` joints.
