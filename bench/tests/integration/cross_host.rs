@@ -415,6 +415,10 @@ fn a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size() {
         &std::fs::read(dir.join("run/report.json")).expect("the run's report"),
     )
     .expect("a report of 6 joints");
+    // Every joint's metrics, trial by trial, have the bits of the offline loop
+    // with the run's own misses: a joint's torque or state lost or altered on
+    // the way moves that joint off its replay. Whether trial 2 beats trial 1
+    // is the misses' to decide on a loaded machine, not the bridge's.
     let replay = run.replay.as_ref().expect("the run was replayed");
     assert!(replay.identical, "replay: {replay:?}");
     assert_eq!(replay.trials_compared, 2);
@@ -422,17 +426,6 @@ fn a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size() {
     assert_eq!(p.trial_ticks, 4000);
     assert_eq!(p.answered + p.missed, p.trial_ticks);
     assert_eq!(p.rejected_torques, 0);
-    // Learning crossed the hosts on every joint.
-    let (first, last) = (&run.trials[0], &run.trials[1]);
-    for j in 0..6 {
-        assert!(
-            last.max_abs_e[j] < first.max_abs_e[j],
-            "joint {}: {} then {}",
-            j + 1,
-            first.max_abs_e[j],
-            last.max_abs_e[j]
-        );
-    }
     // Every sample crossed at the UR5's size, and the contract says 6 joints.
     let floor = r.floor.as_ref().expect("the zenoh floor");
     assert_eq!(
