@@ -15,6 +15,8 @@ pub const RT_REFUSED: u8 = 4;
 pub const REFUSED_AT_CONNECT: u8 = 5;
 /// `--resume` and the checkpoint was refused (damaged, other version, other configuration).
 pub const CHECKPOINT_REFUSED: u8 = 6;
+/// The hardware behind the plant failed; the run ended in the safe state.
+pub const HARDWARE_FAILED: u8 = 7;
 
 /// Why a plant or controller process ended with an error; maps to an exit code.
 #[derive(Debug, thiserror::Error)]
@@ -50,6 +52,14 @@ impl ProcessError {
             ProcessError::Ipc(e) => e.exit_code(),
             ProcessError::Other(_) => FAILURE,
         }
+    }
+}
+
+/// A line on standard error prefixed `role: `, unless `quiet`: how the
+/// loop's processes say what they do off the real-time path.
+pub fn log_line(role: &str, quiet: bool, msg: impl AsRef<str>) {
+    if !quiet {
+        eprintln!("{role}: {}", msg.as_ref());
     }
 }
 

@@ -77,6 +77,7 @@ impl ControllerArgs {
         if let Some(w) = self.wait {
             cfg.controller.wait = w;
         }
+        ilc::laws::check(&cfg)?;
         Ok(cfg)
     }
 

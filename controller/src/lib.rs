@@ -17,9 +17,7 @@ mod wait;
 
 /// A line on standard error, prefixed `controller: `, unless `quiet`.
 fn log(quiet: bool, msg: impl AsRef<str>) {
-    if !quiet {
-        eprintln!("controller: {}", msg.as_ref());
-    }
+    common::process::log_line("controller", quiet, msg);
 }
 
 pub use ilc::{conditions, frequency, law, learning, lockstep, metrics};

@@ -14,7 +14,7 @@
 
 use crate::args::ControllerArgs;
 use crate::faults::Faults;
-use crate::law::{DoIlc, LawTask};
+use crate::lockstep::Resume;
 use crate::log;
 use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
@@ -33,7 +33,9 @@ use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram};
 use common::thread_counters::ThreadCounterMeter;
 use common::Config;
+use ilc::laws::{self, Law, LawSetup, OnLaw};
 use loop_core::robot::{Robot, MAX_JOINTS};
+use std::path::PathBuf;
 use std::time::Duration;
 
 /// Runs the controller process until the plant ends the run; returns its
@@ -66,6 +68,44 @@ fn run_model<const N: usize, M: LawModel<N>>(
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = args.checkpoint_path(cfg);
     let start = resume::starting_point::<N>(args, cfg, &ck_path)?;
+    let setup = LawSetup {
+        model,
+        config: cfg,
+        memory: start.memory.clone(),
+    };
+    let visit = RunWithLaw {
+        args,
+        cfg,
+        start,
+        ck_path,
+    };
+    laws::with_law(setup, visit)?
+}
+
+/// The rest of [`run_model`], once the configured law is built.
+struct RunWithLaw<'a, const N: usize> {
+    args: &'a ControllerArgs,
+    cfg: &'a Config,
+    start: Resume<N>,
+    ck_path: PathBuf,
+}
+
+impl<const N: usize> OnLaw<N> for RunWithLaw<'_, N> {
+    type Out = Result<u8, ProcessError>;
+    fn on<L: Law<N>>(self, law: L) -> Self::Out {
+        run_law(self.args, self.cfg, law, self.start, self.ck_path)
+    }
+}
+
+/// Connects to the plant and runs the loop with `law` until the plant ends
+/// the run: the process from its services to its report.
+fn run_law<const N: usize, L: Law<N>>(
+    args: &ControllerArgs,
+    cfg: &Config,
+    law: L,
+    start: Resume<N>,
+    ck_path: PathBuf,
+) -> Result<u8, ProcessError> {
     let first_trial = start.first_trial;
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&cfg.services, "controller")?;
@@ -89,7 +129,6 @@ fn run_model<const N: usize, M: LawModel<N>>(
             cfg.controller.wait.name()
         ),
     );
-    let law = DoIlc::with_model(model, LawTask::of(cfg), start.memory.clone());
     let (reporter, records, mail) = ReporterThread::start(cfg, args, start, ck_path.clone());
     let request = wait::rt_request(cfg, args.quiet);
     let guard = rt::apply(&request)?;
@@ -145,8 +184,8 @@ fn run_model<const N: usize, M: LawModel<N>>(
 
 /// What the real-time loop owns or shares: the law with its memory, the
 /// ring to the reporter and the memory mailboxes, and the heartbeat.
-struct RtSide<'h, const N: usize, M> {
-    law: DoIlc<N, M>,
+struct RtSide<'h, const N: usize, L> {
+    law: L,
     first_trial: u32,
     records: spsc::Producer<TickRecord<N>>,
     mail: RtMail<N>,
@@ -157,10 +196,10 @@ struct RtSide<'h, const N: usize, M> {
 /// every rule of the protocol. Each state: wait for it, let the cycle close
 /// a trial and decide, then answer READY, tell the reporter, or compute,
 /// send and learn. Everything it touches is allocated before the first state.
-fn run_loop<const N: usize, M: LawModel<N>>(
+fn run_loop<const N: usize, L: Law<N>>(
     cfg: &Config,
     ports: &ControllerPorts<N>,
-    rt_side: RtSide<'_, N, M>,
+    rt_side: RtSide<'_, N, L>,
     connect_timeout_s: f64,
     faults: Faults,
 ) -> Result<LoopOutcome, ProcessError> {
@@ -229,7 +268,7 @@ fn run_loop<const N: usize, M: LawModel<N>>(
             Step::Compute { index, end } => (index, end),
         };
         let n = index as usize;
-        let out = law.compute(n, &state.q, &state.qd);
+        let out = law.update(n, &state.q, &state.qd);
         let answered = cycle.counts().answered;
         let tau = faults.apply(out.tau.into(), t_receive, answered, injector.as_mut());
         let t_send = clock::now_ns();

@@ -8,11 +8,10 @@
 //! allocates, locks or does I/O.
 
 use crate::checkpoint;
-use crate::law::{DoIlc, LearningMemory};
+use crate::law::LearningMemory;
 use crate::learning::{LearningPolicy, TrialVerdict};
 use crate::lockstep::Resume;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use arm::any_arm::LawModel;
 use common::config::LearningMode;
 use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::spsc;
@@ -90,7 +89,7 @@ impl<const N: usize> RtMail<N> {
     /// if it has arrived, swaps it into the law (O(1)) and hands the old
     /// buffer back, so nothing is freed on the real-time thread.
     #[inline]
-    pub(crate) fn collect<M: LawModel<N>>(&mut self, law: &mut DoIlc<N, M>) -> bool {
+    pub(crate) fn collect<L: ilc::laws::Law<N>>(&mut self, law: &mut L) -> bool {
         if !self.awaiting {
             return true;
         }

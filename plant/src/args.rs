@@ -40,6 +40,11 @@ pub struct PlantArgs {
     /// as a hypervisor that deschedules the plant's vCPU would.
     #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS", value_parser = parse_stall)]
     pub fault_stall: Option<Stall>,
+    /// FAULT INJECTION, for testing the hardware seam's safety: the driver
+    /// misbehaves once (`activate`, `read-error:N`, `nan-state:N` or
+    /// `write-block:N:PERIODS`, N counting that call from 1).
+    #[arg(long, hide = true, value_name = "FAULT")]
+    pub fault_driver: Option<plant_hardware::InjectedDriverFault>,
     /// When a tick's wake latency or state-to-torque latency passes N us,
     /// write a mark to ftrace's trace_marker and stop tracing (as
     /// cyclictest -b), so the trace ends with what delayed that tick.
@@ -60,6 +65,7 @@ impl PlantArgs {
         if self.wait_for_controller {
             cfg.plant.on_controller_loss = common::config::OnControllerLoss::Wait;
         }
+        plant_hardware::check(&cfg)?;
         Ok(cfg)
     }
 }

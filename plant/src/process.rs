@@ -37,11 +37,10 @@ use common::rt::{self, RtRequest};
 use common::thread_counters::ThreadCounterMeter;
 use common::{Config, DesiredSample, Trajectory};
 use loop_core::robot::{Robot, RobotError, MAX_JOINTS};
+use plant_hardware::{DriverWatch, FaultyDriver, Hardware, HardwareSetup, OnHardware};
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
-    if !quiet {
-        eprintln!("plant: {}", msg.as_ref());
-    }
+    common::process::log_line("plant", quiet, msg);
 }
 
 /// Runs the plant process to the end of the run. Returns its report (also
@@ -65,11 +64,45 @@ pub(crate) fn robot_gone(cfg: &Config, e: RobotError) -> ProcessError {
     ProcessError::Other(format!("robot.urdf {:?}: {e}", cfg.robot.urdf))
 }
 
-/// [`run`] with the arm of `N` joints the configuration names.
+/// [`run`] with the arm of `N` joints the configuration names: the
+/// hardware `plant.hardware` names, built on that arm's simulator.
 fn run_arm<const N: usize, A: SimulatedArm<N>>(
     args: &PlantArgs,
     cfg: &Config,
     arm: A,
+) -> Result<(PlantReport, u8), ProcessError> {
+    let setup = HardwareSetup {
+        simulator: arm,
+        config: cfg,
+    };
+    plant_hardware::with_hardware(setup, RunWithHardware { args, cfg })?
+}
+
+/// The rest of [`run_arm`], once the driver is built.
+struct RunWithHardware<'a> {
+    args: &'a PlantArgs,
+    cfg: &'a Config,
+}
+
+impl<const N: usize> OnHardware<N> for RunWithHardware<'_> {
+    type Out = Result<(PlantReport, u8), ProcessError>;
+    fn on<H: Hardware<N>>(self, hw: H) -> Self::Out {
+        match self.args.fault_driver {
+            Some(fault) => {
+                let period = std::time::Duration::from_nanos(self.cfg.period_ns());
+                eprintln!("plant: FAULT INJECTION: the driver misbehaves: {fault:?}");
+                run_hardware(self.args, self.cfg, FaultyDriver::new(hw, fault, period))
+            }
+            None => run_hardware(self.args, self.cfg, hw),
+        }
+    }
+}
+
+/// Runs the plant with `hw` behind its cycle, from its services to its report.
+fn run_hardware<const N: usize, H: Hardware<N>>(
+    args: &PlantArgs,
+    cfg: &Config,
+    hw: H,
 ) -> Result<(PlantReport, u8), ProcessError> {
     common::process::prepare_process("plant", &cfg.rt, args.quiet)?;
     let prefix = cfg.services.prefix.clone();
@@ -101,7 +134,7 @@ fn run_arm<const N: usize, A: SimulatedArm<N>>(
         faults,
         telemetry,
     };
-    let result = run_loop(cfg, &mut ports, arm, ends);
+    let result = run_loop(cfg, &mut ports, hw, ends);
     let (health, telemetry) = housekeeping.stop();
     let facts = ProcessFacts {
         rt: guard.report.clone(),
@@ -118,6 +151,13 @@ fn run_arm<const N: usize, A: SimulatedArm<N>>(
         common::process::write_stats(path, &report)?;
     }
     log(args.quiet, report.summary());
+    if let Some(failure) = &report.driver.failure {
+        eprintln!(
+            "plant: error: the hardware `{}` failed: {failure}; it was deactivated and the controller told (exit {})",
+            report.driver.name,
+            common::process::HARDWARE_FAILED
+        );
+    }
     let code = report.exit_code();
     Ok((report, code))
 }
@@ -127,10 +167,10 @@ fn run_arm<const N: usize, A: SimulatedArm<N>>(
 /// publish, publish, wait for the answer (`wait::answer`), integrate the
 /// cycle's torque, record, and let the cycle say what follows. Everything
 /// it touches is allocated before the first tick.
-fn run_loop<const N: usize, A: SimulatedArm<N>>(
+fn run_loop<const N: usize, H: Hardware<N>>(
     cfg: &Config,
     ports: &mut PlantPorts<N>,
-    mut arm: A,
+    mut hw: H,
     ends: LoopEnds,
 ) -> Result<LoopOutcome<N>, ProcessError> {
     let LoopEnds {
@@ -147,7 +187,7 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
     let poll_ns = cfg.plant_poll_ns();
     let traj = Trajectory::<N>::new(&cfg.trajectory);
     let start = traj.at(0.0);
-    arm.reset(start.q, start.qd);
+    let mut driver = DriverWatch::new(period_ns);
     // q_d of every tick of a trial, for the status line's max |e|.
     let reference: Vec<[f64; N]> = (0..cfg.ticks_per_trial())
         .map(|n| traj.at_tick(n, period_s).q)
@@ -176,7 +216,10 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
     // The torque wait's deadline, armed for each tick at the end of the one before.
     waiter.arm_next(ticker.at(0) + deadline_ns);
     let mut seq = 0u64;
-    loop {
+    if !driver.activate(&mut hw, &start) {
+        exit = PlantExit::HardwareFailed;
+    }
+    while exit != PlantExit::HardwareFailed {
         let t_sched = ticker.at(seq);
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
         let mut late_ns = wake_late_ns;
@@ -204,17 +247,34 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
                 t_wake,
                 deadline: t_sched + deadline_ns,
             };
-            let in_trial = skip_tick(&mut cycle, &mut arm, &mut telemetry, at, period_s, &start)?;
+            let Some(in_trial) = skip_tick(
+                &mut cycle,
+                &mut hw,
+                &mut driver,
+                &mut telemetry,
+                at,
+                period_s,
+                &start,
+            ) else {
+                exit = PlantExit::HardwareFailed;
+                break;
+            };
             overruns.skipped_in_holds += u64::from(!in_trial);
         } else {
             overruns.ran(t_wake);
             // 2. What to publish; a new attempt starts from the trajectory's start.
             let kind = cycle.begin_tick(seq);
             if let StateKind::Tick { start: true, .. } = kind {
-                arm.reset(start.q, start.qd);
+                if !driver.begin_trial(&mut hw, seq, &start) {
+                    exit = PlantExit::HardwareFailed;
+                    break;
+                }
                 window.max_abs_e = 0.0;
             }
-            let s = *arm.state();
+            let Some(s) = driver.read(&mut hw, seq, clock::now_ns) else {
+                exit = PlantExit::HardwareFailed;
+                break;
+            };
             let tick = kind.tick();
             let tick_abs_e = tick.map_or(0.0, |t| {
                 window.track_error(&reference[t.index as usize], &s.q)
@@ -254,10 +314,11 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
                 }
                 window.lowest_slack_ns = window.lowest_slack_ns.min(slack_ns);
             }
-            if let Err(e) = arm.step(&applied.tau, period_s) {
-                return Err(ProcessError::Other(format!(
-                    "integration refused at seq {seq}: {e}"
-                )));
+            if !driver.write(&mut hw, seq, &applied.tau, period_s, clock::now_ns) {
+                // This tick's state went out under `seq`: the goodbye takes the next.
+                seq += 1;
+                exit = PlantExit::HardwareFailed;
+                break;
             }
             let t_end = clock::now_ns();
             let exec_ns = (t_published - t_wake) + (t_end - t_resume);
@@ -301,6 +362,7 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
     }
     let allocations = allocs.finish(seq);
     let hygiene = meter.finish(seq);
+    hw.deactivate();
     cycle.finish();
     peer::say_goodbye(ports, exit, seq, cycle.misses().missed);
     Ok(LoopOutcome {
@@ -315,6 +377,7 @@ fn run_loop<const N: usize, A: SimulatedArm<N>>(
         hygiene,
         receive_errors: waiter.receive_errors(),
         overruns,
+        driver: driver.report(cfg.plant.hardware.as_str()),
     })
 }
 
@@ -391,18 +454,22 @@ struct SkippedTick {
 /// One dropped tick: no state goes out and nothing is waited for; the
 /// cycle books it as the plant's own miss (woke late) and its fallback
 /// torque is integrated, exactly as the offline replay integrates a miss.
-/// Returns whether the tick was a trial's (false: a hold's).
-fn skip_tick<const N: usize>(
+/// Returns whether the tick was a trial's (false: a hold's); None when
+/// the driver failed.
+fn skip_tick<const N: usize, H: Hardware<N>>(
     cycle: &mut PlantCycle<N>,
-    arm: &mut impl SimulatedArm<N>,
+    hw: &mut H,
+    driver: &mut DriverWatch,
     telemetry: &mut Telemetry,
     at: SkippedTick,
     period_s: f64,
     start: &DesiredSample<N>,
-) -> Result<bool, ProcessError> {
+) -> Option<bool> {
     let kind = cycle.begin_tick(at.seq);
     if let StateKind::Tick { start: true, .. } = kind {
-        arm.reset(start.q, start.qd);
+        if !driver.begin_trial(hw, at.seq, start) {
+            return None;
+        }
     }
     let never_sent = PublishTimes {
         publish_ns: at.t_wake,
@@ -410,10 +477,11 @@ fn skip_tick<const N: usize>(
         deadline_ns: at.deadline,
     };
     cycle.published(never_sent);
-    let qd = arm.state().qd;
+    let qd = driver.read(hw, at.seq, clock::now_ns)?.qd;
     let applied = cycle.torque(None, &qd);
-    arm.step(&applied.tau, period_s)
-        .map_err(|e| ProcessError::Other(format!("integration refused at seq {}: {e}", at.seq)))?;
+    if !driver.write(hw, at.seq, &applied.tau, period_s, clock::now_ns) {
+        return None;
+    }
     let tick = kind.tick();
     telemetry.ticks.push(PlantTick {
         t_sched_ns: at.t_sched,
@@ -425,7 +493,7 @@ fn skip_tick<const N: usize>(
         abs_e: 0.0,
         causes: cycle.misses().causes,
     });
-    Ok(tick.is_some())
+    Some(tick.is_some())
 }
 
 /// Exits the process with the outcome of [`run`], printing errors.

@@ -21,6 +21,10 @@ use serde::{Deserialize, Serialize};
 pub struct PlantReport {
     /// How the run ended.
     pub exit: PlantExit,
+    /// What the driver behind the cycle did (`plant.hardware`): its calls,
+    /// their longest times, and the failure that ended the run, if any.
+    #[serde(default)]
+    pub driver: plant_hardware::DriverReport,
     /// What the OS granted.
     pub rt: RtReport,
     /// Dead iceoryx2 nodes cleaned at start.
@@ -161,6 +165,8 @@ pub(crate) struct LoopOutcome<const N: usize> {
     pub(crate) receive_errors: ReceiveErrors,
     /// What `plant.overrun` did.
     pub(crate) overruns: crate::process::Overruns,
+    /// What the driver behind the cycle did.
+    pub(crate) driver: plant_hardware::DriverReport,
 }
 
 /// What the process around the loop knows: its set-up and its threads.
@@ -195,6 +201,7 @@ impl PlantReport {
             hygiene,
             receive_errors,
             overruns,
+            driver,
         } = outcome;
         let counts = cycle.counts();
         let m = cycle.misses().clone();
@@ -224,6 +231,7 @@ impl PlantReport {
             missed_in_abandoned_attempts: m.missed_in_abandoned_attempts,
             allocations,
             hygiene,
+            driver,
             histograms: vec![
                 StoredHistogram::of(Series::PlantWakeLatency, &stats.wake),
                 StoredHistogram::of(Series::PlantCycleExec, &stats.exec),
@@ -246,13 +254,14 @@ impl PlantReport {
         match self.exit {
             PlantExit::Completed | PlantExit::StoppedBySignal => common::process::OK,
             PlantExit::ControllerLost | PlantExit::ControllerLeft => common::process::PEER_LOST,
+            PlantExit::HardwareFailed => common::process::HARDWARE_FAILED,
         }
     }
 
     /// The one-line summary printed at exit.
     pub fn summary(&self) -> String {
         format!(
-            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts, {} malformed answers refused, {} receive errors{}, {} ticks skipped after overruns",
+            "{:?}: {} ticks in trials, {} answered, {} missed ({} unanswered, {} rejected), {} held, {} restarts, {} malformed answers refused, {} receive errors{}, {} ticks skipped after overruns; hardware `{}`: longest read {:.1} us, longest write {:.1} us, {} calls over a period",
             self.exit,
             self.trial_ticks,
             self.answered,
@@ -265,6 +274,10 @@ impl PlantReport {
             self.receive_errors.total(),
             self.receive_errors.causes_text(),
             self.overrun_skipped_ticks,
+            self.driver.name,
+            self.driver.worst_read_ns as f64 / 1e3,
+            self.driver.worst_write_ns as f64 / 1e3,
+            self.driver.calls_over_a_period,
         )
     }
 }

@@ -35,13 +35,15 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     let mut cfg = args.config.load(&[])?;
     args.task.apply(&mut cfg)?;
     cfg.validate()?;
+    ilc::laws::check(&cfg)?;
     if cfg.task.trials == 0 {
         anyhow::bail!(
             "bench offline needs a finite task.trials (0 means run until stopped, which only a real-time run can do): give --trials N"
         );
     }
     let out = report::out_dir(args.out.as_deref(), "offline")?;
-    let conditions = match cfg.robot.urdf.is_empty() {
+    let law = cfg.controller.law.as_str();
+    let conditions = match cfg.robot.urdf.is_empty() && law == "do-ilc" {
         true => Some(
             conditions_report(&cfg).context("the theorem's conditions for this configuration")?,
         ),
@@ -49,6 +51,9 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
     };
     match &conditions {
         Some(c) => c.lines().iter().for_each(|l| println!("{l}")),
+        None if law != "do-ilc" => {
+            println!("the theorem's conditions are DO-ILC's: not computed for controller.law = {law:?}")
+        }
         None => println!(
             "the theorem's conditions are computed for the closed-form PUMA-3 only, not for robot.urdf {:?}",
             cfg.robot.urdf

@@ -67,6 +67,9 @@ pub struct RunArgs {
     /// FAULT INJECTION (tests): the plant stalls MS ms before tick INDEX of trial TRIAL.
     #[arg(long, hide = true, value_name = "TRIAL:INDEX:MS")]
     pub fault_stall: Option<String>,
+    /// FAULT INJECTION (tests): the plant's driver misbehaves once (`plant --fault-driver`).
+    #[arg(long, hide = true, value_name = "FAULT")]
+    pub fault_driver: Option<String>,
     /// Start the controller through this command prefix (space-separated,
     /// e.g. `nsenter -t PID -n -m --`): the cross-host tests put it on
     /// another network namespace, behind the bridges (docs/cross-host.md).
@@ -80,6 +83,22 @@ fn started_unix_ms(ago: std::time::Duration) -> u64 {
         .checked_sub(ago)
         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
         .map_or(0, |d| d.as_millis() as u64)
+}
+
+/// A run's replay offline, on the simulated arm the run's hardware has.
+struct Replay<'a, const N: usize, M> {
+    cfg: &'a Config,
+    model: M,
+    fresh: Resume<N>,
+    faults: &'a controller::FaultPattern,
+}
+
+impl<const N: usize, M: LawModel<N>> plant_hardware::OnSimulated<N> for Replay<'_, N, M> {
+    type Out = Result<controller::LockstepResult<N>, ilc::LockstepError<N>>;
+    fn on<S: SimulatedArm<N>>(self, arm: S) -> Self::Out {
+        let r = self;
+        controller::run_lockstep_of(r.cfg, arm, r.model, r.fresh, r.faults, |_| {})
+    }
 }
 
 /// Replays a completed run offline with its faults and compares the trial
@@ -107,8 +126,17 @@ pub fn replay_check<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
         replay_cfg.task.trials = r.trials.len() as u32;
     }
     let fresh = Resume::<N>::fresh(&replay_cfg);
-    let offline =
-        controller::run_lockstep_of(&replay_cfg, arm, model, fresh, &faults, |_| {}).ok()?;
+    let setup = plant_hardware::HardwareSetup {
+        simulator: arm,
+        config: &replay_cfg,
+    };
+    let visit = Replay {
+        cfg: &replay_cfg,
+        model,
+        fresh,
+        faults: &faults,
+    };
+    let offline = plant_hardware::with_replay_arm(setup, visit).ok()??.ok()?;
     let mut first_difference = None;
     for (a, b) in r.trials.iter().zip(&offline.metrics) {
         let same = a.bits() == b.bits() && a.learning == b.learning;
@@ -648,6 +676,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         cfg.rt.strict = true;
     }
     cfg.validate()?;
+    ilc::laws::check(&cfg)?;
+    plant_hardware::check(&cfg)?;
     let dir = report::out_dir(args.out.as_deref(), "run")?;
     common::signals::install_stop_handlers()?;
     let trials = match cfg.task.trials {
@@ -689,6 +719,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         extras
             .plant
             .extend(["--fault-stall".to_string(), st.clone()]);
+    }
+    if let Some(f) = &args.fault_driver {
+        extras
+            .plant
+            .extend(["--fault-driver".to_string(), f.clone()]);
     }
     extras.controller_via = args.controller_via.clone();
     let work = RunWork {

@@ -359,6 +359,7 @@ fn type_member(
             if defines(&m, member, all, 0)
                 || m.text.contains(&format!("{member}("))
                 || m.text.contains(&format!("{member},"))
+                || m.text.contains(&format!("{member} {{"))
             {
                 return Some(true);
             }

@@ -230,6 +230,39 @@ fn no_allocation_by_project_code_in_real_time_cycles() {
 }
 
 #[test]
+fn the_pd_law_closes_the_loop_learns_nothing_and_equals_its_replay() {
+    let _serial = crate::support::exclusive();
+    let (dir, r, out) = run_loop("pd", &["--set", "controller.law=pd"]);
+    crate::support::assert_succeeded(&out);
+    assert_eq!(r.config.controller.law.as_str(), "pd");
+    let replay = r.replay.as_ref().expect("the run was replayed");
+    assert!(replay.identical, "{replay:?}");
+    assert_eq!(replay.trials_compared, 2);
+    let c = r.controller.as_ref().unwrap();
+    assert_eq!(c.allocations.project_count, 0, "{:?}", c.allocations);
+    assert_eq!(c.allocations.system_count, 0, "{:?}", c.allocations);
+    assert_eq!(c.memory_copies_on_rt_thread, 0);
+    // With no miss, a law that learns nothing runs trial 2 as trial 1.
+    let p = r.plant.as_ref().unwrap();
+    if p.missed == 0 && c.skipped == 0 {
+        assert_eq!(r.trials[0].max_abs_e, r.trials[1].max_abs_e);
+    }
+    let _ = dir;
+}
+
+#[test]
+fn an_unknown_law_is_refused_before_the_loop_starts() {
+    let (code, err) =
+        crate::support::bench_status(&["run", "--no-plots", "--set", "controller.law=noilc"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("config key `controller.law` = \"noilc\"") && err.contains("do-ilc, pd"),
+        "{err}"
+    );
+    assert!(!err.contains("plant:"), "no process was started: {err}");
+}
+
+#[test]
 fn minimal_pingpong_measures_the_raw_iceoryx2_round_trip() {
     let _serial = crate::support::exclusive();
     // A short run of the honest floor: two processes, raw iceoryx2.

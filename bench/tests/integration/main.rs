@@ -15,6 +15,7 @@ mod docs_symbols;
 mod e2e;
 mod faults;
 mod fuzzed_inputs;
+mod hardware;
 mod model;
 mod outputs;
 mod robots;

@@ -682,3 +682,41 @@ fn bench_jitter_and_the_gates_side_run_a_urdf_robot() {
     assert!(err.contains("--against REV"), "{err}");
     let _ = std::fs::remove_dir_all(&base);
 }
+
+#[test]
+fn the_pd_law_runs_a_urdf_arm_every_trial_as_do_ilcs_first() {
+    let dir = std::env::temp_dir().join(format!("puma-robots-pd-{}", std::process::id()));
+    let trials = |law: &str, n: &str| -> Vec<Value> {
+        let out = dir.join(law);
+        let o = bench()
+            .args([
+                "offline",
+                "--robot",
+                "ur5",
+                "--trials",
+                n,
+                "--trial-seconds",
+                "1",
+            ])
+            .args(["--no-plots", "--set", &format!("controller.law={law}")])
+            .args(["--out", out.to_str().unwrap()])
+            .output()
+            .expect("bench offline starts");
+        crate::support::assert_succeeded(&o);
+        let r: Value =
+            serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+        r["trials"].as_array().unwrap().clone()
+    };
+    let (pd, doilc) = (trials("pd", "3"), trials("do-ilc", "2"));
+    for t in &pd {
+        for key in ["max_abs_e", "rms_e", "max_abs_ed"] {
+            assert_eq!(t[key], doilc[0][key], "trial {}: {key}", t["trial"]);
+        }
+    }
+    assert_eq!(pd[0]["max_abs_e"].as_array().unwrap().len(), 6);
+    assert_ne!(
+        doilc[1]["max_abs_e"], pd[1]["max_abs_e"],
+        "DO-ILC learns, pd does not"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -159,10 +159,26 @@ impl LearningMode {
     }
 }
 
+/// The name of the control law `controller.law` picks: one of the laws
+/// registered in the law's crate (`ilc::laws`), which refuses any other
+/// name when it configures the law, listing the names it knows.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct LawName(pub String);
+
+impl LawName {
+    /// The name as configured.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
 /// `[controller]`: gains, learning and waiting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields, rename_all = "kebab-case")]
 pub struct ControllerConfig {
+    /// The control law (`ilc::laws`): `do-ilc`, the paper's, by default.
+    pub law: LawName,
     /// Learning gain eta (diagonal).
     pub eta: JointVec,
     /// Velocity gain Kv (diagonal).
@@ -242,6 +258,36 @@ pub struct PlantConfig {
     pub on_controller_loss: OnControllerLoss,
     /// What the plant does with ticks a stall of its own made it miss.
     pub overrun: Overrun,
+    /// What sits behind the plant's cycle (`plant_hardware`): `sim`, the
+    /// robot's simulator, by default.
+    pub hardware: HardwareName,
+    /// `mock` hardware: how its state follows the command.
+    pub mock_follow: MockFollow,
+    /// `mock` hardware: added to every position it reads (rad).
+    pub mock_offset: f64,
+}
+
+/// The name of the driver `plant.hardware` picks: one of those registered
+/// in `plant_hardware`, which refuses any other, listing the names it knows.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct HardwareName(pub String);
+
+impl HardwareName {
+    /// The name as configured.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// How the `mock` hardware's state follows the command (docs/new-hardware.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MockFollow {
+    /// The command is the position: q = tau, q' = 0 (timing only).
+    Command,
+    /// q'' = tau per joint: unit inertia, no coupling, no gravity.
+    DoubleIntegrator,
 }
 
 /// What the plant does with the ticks it woke for half a period or more
@@ -405,7 +451,7 @@ raw_mirror!(RawModel => ModelConfig {
     stiction_limit: JointVec, substeps: u32, body_scale: f64,
 });
 raw_mirror!(RawController => ControllerConfig {
-    eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, learning: LearningMode,
+    law: LawName, eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, learning: LearningMode,
     q_filter_order: u32, q_filter_cutoff_hz: f64, forgetting: f64, supervisor_factor: f64,
     supervisor_trials: u32, learn_max_misses: u32, wait: WaitStrategy,
     hybrid_early_us: u64, watchdog_ms: u64,
@@ -413,7 +459,7 @@ raw_mirror!(RawController => ControllerConfig {
 raw_mirror!(RawPlant => PlantConfig {
     deadline_us: u64, poll_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
     torque_limit: JointVec, peer_lost_misses: u32, on_controller_loss: OnControllerLoss,
-    overrun: Overrun,
+    overrun: Overrun, hardware: HardwareName, mock_follow: MockFollow, mock_offset: f64,
 });
 raw_mirror!(RawRt => RtConfig {
     plant_cpu: i32, controller_cpu: i32, plant_priority: i32, controller_priority: i32,
@@ -906,6 +952,13 @@ impl ControllerConfig {
     /// The `controller` rules, against the period when it is valid.
     fn validate(&self, period_us: Option<u64>, bad: &mut impl FnMut(&str, String, &str)) {
         let c = self;
+        if !is_name(c.law.as_str()) {
+            bad(
+                "controller.law",
+                format!("{:?}", c.law.as_str()),
+                "must be a law's name: lower-case letters, digits and '-' (docs/new-law.md)",
+            );
+        }
         in_range_vec(bad, "controller.eta", &c.eta, RANGE.eta);
         in_range_vec(bad, "controller.kv", &c.kv, RANGE.kv);
         in_range_vec(bad, "controller.kp", &c.kp, RANGE.kp);
@@ -940,6 +993,14 @@ impl PlantConfig {
     /// The `plant` rules, against the period when it is valid.
     fn validate(&self, period_us: Option<u64>, bad: &mut impl FnMut(&str, String, &str)) {
         let p = self;
+        if !is_name(p.hardware.as_str()) {
+            bad(
+                "plant.hardware",
+                format!("{:?}", p.hardware.as_str()),
+                "must be a driver's name: lower-case letters, digits and '-' (docs/new-hardware.md)",
+            );
+        }
+        in_range(bad, "plant.mock-offset", p.mock_offset, RANGE.position);
         if p.deadline_us == 0 {
             bad("plant.deadline-us", "0".into(), "must be at least 1");
         } else if let Some(period) = period_us.filter(|&t| p.deadline_us > t) {
@@ -1182,6 +1243,14 @@ pub const RANGE: Ranges = Ranges {
     cutoff: range(1e-3, 1e6, "Hz"),
     trial_seconds: range(1e-6, 86_400.0, "s"),
 };
+
+/// True for a registered component's name: lower-case letters, digits, '-'.
+fn is_name(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+}
 
 /// Reports `key` unless `x` is finite and within `r`; true when it is.
 fn in_range(bad: &mut impl FnMut(&str, String, &str), key: &str, x: f64, r: KeyRange) -> bool {
@@ -1534,6 +1603,15 @@ mod tests {
             &["controller.learning", "unknown variant"],
         ),
         (
+            "controller.law=\"Do ILC\"",
+            &[
+                "controller.law",
+                "\"Do ILC\"",
+                "lower-case letters",
+                "new-law.md",
+            ],
+        ),
+        (
             "controller.q-filter-cutoff-hz=500",
             &[
                 "controller.q-filter-cutoff-hz",
@@ -1680,6 +1758,28 @@ mod tests {
         (
             "plant.overrun=drop",
             &["plant.overrun", "unknown variant", "skip", "catch-up"],
+        ),
+        (
+            "plant.hardware=\"\"",
+            &[
+                "plant.hardware",
+                "\"\"",
+                "a driver's name",
+                "new-hardware.md",
+            ],
+        ),
+        (
+            "plant.mock-follow=\"position\"",
+            &[
+                "plant.mock-follow",
+                "unknown variant",
+                "command",
+                "double-integrator",
+            ],
+        ),
+        (
+            "plant.mock-offset=1e9",
+            &["plant.mock-offset", "[-100, 100] rad"],
         ),
         ("rt.plant-cpu=-2", &["rt.plant-cpu", "-1 (do not pin)"]),
         ("rt.plant-cpu=4096", &["rt.plant-cpu", "does not exist"]),

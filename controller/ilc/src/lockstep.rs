@@ -3,12 +3,13 @@
 //! compared with: a real-time run with no deadline miss must give the same
 //! numbers to the last bit.
 
-use crate::law::{DoIlc, LawTask, LearningMemory};
+use crate::law::LearningMemory;
+use crate::laws::{self, Law, LawSetup, OnLaw};
 use crate::learning::{LearningPolicy, SupervisorState};
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use arm::any_arm::{ClosedFormPuma3, LawModel};
 use arm::{Arm, ArmError, SimulatedArm};
-use loop_core::config::LearningMode;
+use loop_core::config::{ConfigError, LearningMode};
 use loop_core::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
 use loop_core::protocol::{self, ReplyKind, ReplyTimes, StateKind, StateTimes};
 use loop_core::wire::{JointState, TorqueCommand};
@@ -123,7 +124,7 @@ impl<const N: usize> Resume<N> {
 pub fn run_lockstep(
     cfg: &Config,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, ArmError> {
+) -> Result<LockstepResult, LockstepError> {
     run_lockstep_with_faults(cfg, &FaultPattern::default(), on_trial)
 }
 
@@ -135,7 +136,7 @@ pub fn run_lockstep_with_faults(
     cfg: &Config,
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, ArmError> {
+) -> Result<LockstepResult, LockstepError> {
     run_lockstep_from(cfg, Resume::fresh(cfg), faults, on_trial)
 }
 
@@ -148,14 +149,26 @@ pub fn run_lockstep_from(
     resume: Resume,
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics),
-) -> Result<LockstepResult, ArmError> {
+) -> Result<LockstepResult, LockstepError> {
     let arm = Arm::new(&cfg.model);
     run_lockstep_of(cfg, arm, ClosedFormPuma3, resume, faults, on_trial)
 }
 
+/// Why an offline run could not complete.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError<const N: usize = 3> {
+    /// The configuration names a law this build does not know.
+    #[error(transparent)]
+    Law(#[from] ConfigError),
+    /// The simulated arm failed.
+    #[error(transparent)]
+    Arm(#[from] ArmError<N>),
+}
+
 /// [`run_lockstep_from`] for any arm of `N` joints: `arm` is the plant's
 /// simulation and `model` the law's model of it (they may differ, as a
-/// real controller's model differs from its robot).
+/// real controller's model differs from its robot). The law is the one
+/// `controller.law` names ([`laws::with_law`]).
 pub fn run_lockstep_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
     cfg: &Config,
     arm: A,
@@ -163,11 +176,57 @@ pub fn run_lockstep_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
     resume: Resume<N>,
     faults: &FaultPattern,
     on_trial: impl FnMut(&TrialMetrics<N>),
+) -> Result<LockstepResult<N>, LockstepError<N>> {
+    let setup = LawSetup {
+        model,
+        config: cfg,
+        memory: resume.memory.clone(),
+    };
+    let visit = WithLaw {
+        cfg,
+        arm,
+        resume,
+        faults,
+        on_trial,
+    };
+    Ok(laws::with_law(setup, visit)??)
+}
+
+/// [`run_lockstep_with_law`]'s arguments but the law, to be run with the
+/// law the registry builds.
+struct WithLaw<'a, A, F, const N: usize> {
+    cfg: &'a Config,
+    arm: A,
+    resume: Resume<N>,
+    faults: &'a FaultPattern,
+    on_trial: F,
+}
+
+impl<const N: usize, A: SimulatedArm<N>, F: FnMut(&TrialMetrics<N>)> OnLaw<N>
+    for WithLaw<'_, A, F, N>
+{
+    type Out = Result<LockstepResult<N>, ArmError<N>>;
+    fn on<L: Law<N>>(self, law: L) -> Self::Out {
+        let w = self;
+        run_lockstep_with_law(w.cfg, w.arm, law, w.resume, w.faults, w.on_trial)
+    }
+}
+
+/// [`run_lockstep_of`] with a law already built: `law` starts from
+/// `resume.memory`, and the learning policy the configuration names
+/// decides each next memory.
+pub fn run_lockstep_with_law<const N: usize, A: SimulatedArm<N>, L: Law<N>>(
+    cfg: &Config,
+    arm: A,
+    law: L,
+    resume: Resume<N>,
+    faults: &FaultPattern,
+    on_trial: impl FnMut(&TrialMetrics<N>),
 ) -> Result<LockstepResult<N>, ArmError<N>> {
     let first_trial = resume.first_trial;
     let last_trial = cfg.task.trials;
     let trials = u64::from((last_trial + 1).saturating_sub(first_trial));
-    let mut run = Lockstep::new(cfg, arm, model, resume, faults, on_trial);
+    let mut run = Lockstep::new(cfg, arm, law, resume, faults, on_trial);
     let t0 = Instant::now();
     let seq = run.all_trials(trials, cfg.ticks_per_trial() as u64)?;
     run.finish(seq);
@@ -194,14 +253,14 @@ pub fn run_lockstep_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
 }
 
 /// One lockstep run: the arm, the two cycles, the law and what is recorded.
-struct Lockstep<'a, const N: usize, A, M, F> {
+struct Lockstep<'a, const N: usize, A, L, F> {
     faults: &'a FaultPattern,
     start: DesiredSample<N>,
     period: f64,
     plant: A,
     plant_cycle: PlantCycle<N>,
     controller_cycle: ControllerCycle,
-    law: DoIlc<N, M>,
+    law: L,
     learner: Learner<N, F>,
     first: TrialTrace<N>,
     last: TrialTrace<N>,
@@ -209,16 +268,16 @@ struct Lockstep<'a, const N: usize, A, M, F> {
     saturated: u64,
 }
 
-impl<'a, const N: usize, A, M, F> Lockstep<'a, N, A, M, F>
+impl<'a, const N: usize, A, L, F> Lockstep<'a, N, A, L, F>
 where
     A: SimulatedArm<N>,
-    M: LawModel<N>,
+    L: Law<N>,
     F: FnMut(&TrialMetrics<N>),
 {
     fn new(
         cfg: &Config,
         plant: A,
-        model: M,
+        law: L,
         resume: Resume<N>,
         faults: &'a FaultPattern,
         on_trial: F,
@@ -234,7 +293,6 @@ where
             n,
             "memory length must equal the trial length"
         );
-        let law = DoIlc::with_model(model, LawTask::of(cfg), resume.memory.clone());
         Lockstep {
             faults,
             start: Trajectory::<N>::new(&cfg.trajectory).at(0.0),
@@ -328,7 +386,7 @@ where
             Step::Compute { index, end } => (index, end),
             _ => return None,
         };
-        let out = self.law.compute(index as usize, &state.q, &state.qd);
+        let out = self.law.update(index as usize, &state.q, &state.qd);
         self.law.learn(index as usize, &out.z);
         self.learner.acc.push(&out.e, &out.ed);
         self.saturated += u64::from(out.saturated);
@@ -418,7 +476,7 @@ impl<const N: usize, F: FnMut(&TrialMetrics<N>)> Learner<N, F> {
 
     /// Closes `trial` (with the plant's `misses` in it): its metrics, the
     /// policy's verdict, the next memory swapped into the law.
-    fn close<M: LawModel<N>>(&mut self, trial: u32, misses: u32, law: &mut DoIlc<N, M>) {
+    fn close<L: Law<N>>(&mut self, trial: u32, misses: u32, law: &mut L) {
         let mut m = self.acc.finish(trial);
         let verdict = self.policy.end_trial(
             &m,

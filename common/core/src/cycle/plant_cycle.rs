@@ -81,6 +81,9 @@ pub enum PlantExit {
     ControllerLost,
     /// The controller announced its shutdown before the run was complete.
     ControllerLeft,
+    /// The hardware behind the cycle failed (an error, a non-finite state,
+    /// a call past its time limit): the run ended in the safe state.
+    HardwareFailed,
 }
 
 /// True when the torque may be integrated: finite and within the limit.
