@@ -5,8 +5,6 @@
 //! this crate use `unsafe` for what they are: the counting allocator
 //! (`alloc_count`), the real-time pool (`rt_pool`) and the ring (`spsc`).
 
-use crate::ipc::Svc;
-use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::FileDescriptorBased;
 use std::os::fd::{BorrowedFd, FromRawFd, OwnedFd};
 use std::os::unix::process::CommandExt;
@@ -162,9 +160,9 @@ struct PerfEventAttr {
     config1: u64,
 }
 
-/// The descriptor of an iceoryx2 listener, borrowed for as long as the
-/// listener is: a wait on it cannot outlive the port.
-pub fn listener_fd(l: &Listener<Svc>) -> BorrowedFd<'_> {
+/// The descriptor of an iceoryx2 listener (or any port that owns one),
+/// borrowed for as long as the port is: a wait on it cannot outlive it.
+pub fn listener_fd<L: FileDescriptorBased>(l: &L) -> BorrowedFd<'_> {
     // SAFETY: the listener owns the descriptor and keeps it open while it
     // lives; the borrow is tied to the listener's.
     unsafe { BorrowedFd::borrow_raw(l.file_descriptor().native_handle()) }

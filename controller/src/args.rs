@@ -1,7 +1,6 @@
 //! The controller process's command line.
 
 use crate::hygiene_fault::HygieneFault;
-use crate::reporter::TrialRows;
 use common::cli::ConfigArgs;
 use common::config::WaitStrategy;
 use common::Config;
@@ -100,4 +99,15 @@ impl ControllerArgs {
             TrialRows::Stdout
         }
     }
+}
+
+/// Where the reporter prints a row per completed trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum TrialRows {
+    /// Nowhere (`--quiet`).
+    Off,
+    /// Standard output.
+    Stdout,
+    /// Standard error (standard output carries the report: `--stats-out -`).
+    Stderr,
 }

@@ -7,10 +7,12 @@
 //! way, learning memories both ways), so nothing on the real-time path
 //! allocates, locks or does I/O.
 
+use crate::args::TrialRows;
 use crate::checkpoint;
 use crate::law::LearningMemory;
-use crate::learning::{LearningPolicy, TrialVerdict};
+use crate::learning::LearningPolicy;
 use crate::lockstep::Resume;
+use crate::metrics::TrialVerdict;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use common::config::LearningMode;
 use common::intervals::{HlogCounts, HlogSink, NONE};
@@ -116,17 +118,6 @@ pub(crate) struct ReporterResult<const N: usize> {
     pub(crate) metrics_rotations: u32,
     pub(crate) trials_elided: u64,
     pub(crate) interval_log: HlogCounts,
-}
-
-/// Where the reporter prints a row per completed trial.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum TrialRows {
-    /// Nowhere (`--quiet`).
-    Off,
-    /// Standard output.
-    Stdout,
-    /// Standard error (standard output carries the report: `--stats-out -`).
-    Stderr,
 }
 
 /// The reporter's two memory rings (its halves).

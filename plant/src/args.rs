@@ -1,8 +1,8 @@
 //! The plant process's command line.
 
-use crate::faults::Stall;
 use common::cli::ConfigArgs;
 use common::{Config, TickId};
+use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 /// Arguments of the plant process.
@@ -90,4 +90,13 @@ fn parse_stall(s: &str) -> Result<Stall, String> {
         },
         ms,
     })
+}
+
+/// An injected stall of the plant (`--fault-stall`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Stall {
+    /// The tick before which the plant stalls.
+    pub at: TickId,
+    /// How long (ms).
+    pub ms: u64,
 }

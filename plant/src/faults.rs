@@ -2,19 +2,9 @@
 //! one stall), and the trace break of `--break-us`. None is active in a
 //! normal run; each one that is says so on standard error.
 
-use crate::args::PlantArgs;
+use crate::args::{PlantArgs, Stall};
 use common::ftrace::{BreakHit, TraceBreak};
-use common::TickId;
 use serde::{Deserialize, Serialize};
-
-/// An injected stall of the plant (`--fault-stall`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Stall {
-    /// The tick before which the plant stalls.
-    pub at: TickId,
-    /// How long (ms).
-    pub ms: u64,
-}
 
 /// What `--break-us` did.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -7,6 +7,7 @@
 pub mod args;
 pub mod faults;
 mod housekeeping;
+mod overrun;
 mod peer;
 pub mod process;
 pub mod report;

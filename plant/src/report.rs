@@ -2,7 +2,8 @@
 //! what the process around it knows ([`ProcessFacts`]), and the one
 //! function that assembles the two into the [`PlantReport`] written at exit.
 
-use crate::faults::{BreakReport, Faults, Stall};
+use crate::args::Stall;
+use crate::faults::{BreakReport, Faults};
 use crate::telemetry::TelemetryCounts;
 use common::alloc_count::CycleAllocations;
 use common::config::Overrun;
@@ -164,7 +165,7 @@ pub(crate) struct LoopOutcome<const N: usize> {
     /// Receive errors on the torque subscriber.
     pub(crate) receive_errors: ReceiveErrors,
     /// What `plant.overrun` did.
-    pub(crate) overruns: crate::process::Overruns,
+    pub(crate) overruns: crate::overrun::Overruns,
     /// What the driver behind the cycle did.
     pub(crate) driver: plant_hardware::DriverReport,
 }

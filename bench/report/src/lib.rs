@@ -20,6 +20,7 @@ pub mod scale;
 pub mod side;
 pub mod steps;
 pub mod trace;
+pub mod utc;
 pub mod verdict;
 pub mod watch;
 

@@ -229,7 +229,7 @@ impl Provenance {
                 nohz
             },
             build: GIT_DESCRIBE.into(),
-            started_utc: crate::files::utc_iso(started_unix_s),
+            started_utc: crate::utc::utc_iso(started_unix_s),
             command_line: std::env::args().collect(),
             doctor,
         }

@@ -4,7 +4,7 @@
 use arm::any_arm::{ChainModel, ClosedFormPuma3, LawModel};
 use loop_core::config::ControllerConfig;
 use loop_core::{Config, Trajectory};
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
 
 /// Gains of the law for `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -251,27 +251,20 @@ impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
     /// unaffected. A NaN stays NaN, for the plant to reject.
     #[inline]
     pub fn compute(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
-        let q = SVector::from(*q);
-        let qd = SVector::from(*qd);
-        let d = self.trajectory.at_tick(n, self.period_s);
-        let e = SVector::from(d.q) - q;
-        let ed = SVector::from(d.qd) - qd;
+        let task = TaskRef {
+            gains: &self.gains,
+            trajectory: &self.trajectory,
+            period_s: self.period_s,
+        };
+        let ct = computed_torque(&mut self.model, task, n, q, qd);
         let g = &self.gains;
-        let (m, cqd) = self.model.inertia_and_coriolis(&q, &qd);
-        let feedback = SVector::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
-        let dhat = m * g.eta.component_mul(&self.memory.get(n));
-        let demand = m * feedback + cqd + dhat;
-        let tau = demand.zip_map(&self.torque_limit, |t, l| t.clamp(-l, l));
-        let saturated = demand
-            .iter()
-            .zip(self.torque_limit.iter())
-            .any(|(t, l)| t.abs() > *l);
-        let z = ed + e * g.alpha;
+        let dhat = ct.m * g.eta.component_mul(&self.memory.get(n));
+        let (tau, saturated) = saturate(ct.demand + dhat, &self.torque_limit);
         LawOutput {
             tau,
-            z,
-            e,
-            ed,
+            z: ct.ed + ct.e * g.alpha,
+            e: ct.e,
+            ed: ct.ed,
             saturated,
         }
     }
@@ -298,6 +291,69 @@ impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
         );
         std::mem::swap(&mut self.memory, other);
     }
+}
+
+/// The gains and the desired trajectory a law computes against, borrowed.
+#[derive(Debug, Clone, Copy)]
+pub struct TaskRef<'a, const N: usize> {
+    /// The gains.
+    pub gains: &'a Gains<N>,
+    /// The desired trajectory.
+    pub trajectory: &'a Trajectory<N>,
+    /// The control period (s).
+    pub period_s: f64,
+}
+
+/// Computed torque at tick `n`: the errors, M(q), and the demand
+/// M(q)[q''_d + Kv e' + Kp e] + C(q, q') q' before saturation.
+#[derive(Debug, Clone, Copy)]
+pub struct ComputedTorque<const N: usize> {
+    /// e = q_d − q.
+    pub e: SVector<f64, N>,
+    /// e' = q'_d − q'.
+    pub ed: SVector<f64, N>,
+    /// M(q).
+    pub m: SMatrix<f64, N, N>,
+    /// The feedback demand (N m).
+    pub demand: SVector<f64, N>,
+}
+
+/// [`ComputedTorque`] of `model` for `task` at tick `n` and state (`q`, `qd`):
+/// DO-ILC's feedback part, and the whole of the `pd` law.
+#[inline]
+pub fn computed_torque<const N: usize, M: LawModel<N>>(
+    model: &mut M,
+    task: TaskRef<'_, N>,
+    n: usize,
+    q: &[f64; N],
+    qd: &[f64; N],
+) -> ComputedTorque<N> {
+    let q = SVector::from(*q);
+    let qd = SVector::from(*qd);
+    let d = task.trajectory.at_tick(n, task.period_s);
+    let e = SVector::from(d.q) - q;
+    let ed = SVector::from(d.qd) - qd;
+    let g = task.gains;
+    let (m, cqd) = model.inertia_and_coriolis(&q, &qd);
+    let feedback = SVector::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
+    ComputedTorque {
+        e,
+        ed,
+        m,
+        demand: m * feedback + cqd,
+    }
+}
+
+/// `demand` clamped per joint to ±`limit`, and whether any joint was.
+/// A NaN stays NaN, for the plant to reject.
+#[inline]
+pub fn saturate<const N: usize>(
+    demand: SVector<f64, N>,
+    limit: &SVector<f64, N>,
+) -> (SVector<f64, N>, bool) {
+    let tau = demand.zip_map(limit, |t, l| t.clamp(-l, l));
+    let saturated = demand.iter().zip(limit.iter()).any(|(t, l)| t.abs() > *l);
+    (tau, saturated)
 }
 
 #[cfg(test)]

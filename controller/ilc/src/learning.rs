@@ -8,7 +8,7 @@
 //! reporter thread call the same code, so a real-time run still equals its
 //! replay bit for bit. It is never called on the real-time thread.
 
-use crate::metrics::TrialMetrics;
+use crate::metrics::{TrialMetrics, TrialVerdict};
 use loop_core::config::{ControllerConfig, LearningMode};
 use serde::{Deserialize, Serialize};
 
@@ -180,26 +180,6 @@ pub struct SupervisorState<const N: usize = 3> {
     pub best: Option<BestTrial<N>>,
     /// Learned trials in a row whose score exceeded factor × the best's.
     pub worse_in_a_row: u32,
-}
-
-/// What the policy did with a trial's update.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "verdict")]
-pub enum TrialVerdict {
-    /// The update was kept (paper: added; robust: added, then filtered).
-    Learned,
-    /// The trial had more misses than `controller.learn-max-misses`: its
-    /// update was discarded and the next trial starts from this trial's memory.
-    Discarded {
-        /// The plant's misses in the trial.
-        misses: u64,
-    },
-    /// The error grew past `supervisor-factor` × the best trial's for
-    /// `supervisor-trials` trials: the best trial's memory was restored.
-    RestoredBest {
-        /// The trial whose memory now runs again.
-        best_trial: u32,
-    },
 }
 
 /// The between-trials step of the learning law for `N` joints (see the

@@ -20,9 +20,9 @@ pub mod metrics;
 pub mod numeric;
 
 pub use law::{DoIlc, Gains, LawOutput, LawTask, LearningMemory};
-pub use learning::{LearningPolicy, QFilter, SupervisorState, TrialVerdict};
+pub use learning::{LearningPolicy, QFilter, SupervisorState};
 pub use lockstep::{
     run_lockstep, run_lockstep_from, run_lockstep_of, run_lockstep_with_faults,
     run_lockstep_with_law, FaultPattern, LockstepError, LockstepResult, Resume, TrialTrace,
 };
-pub use metrics::{MetricsAccumulator, TrialMetrics};
+pub use metrics::{MetricsAccumulator, TrialMetrics, TrialVerdict};

@@ -3,6 +3,26 @@
 use nalgebra::SVector;
 use serde::{Deserialize, Serialize};
 
+/// What the policy did with a trial's update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "verdict")]
+pub enum TrialVerdict {
+    /// The update was kept (paper: added; robust: added, then filtered).
+    Learned,
+    /// The trial had more misses than `controller.learn-max-misses`: its
+    /// update was discarded and the next trial starts from this trial's memory.
+    Discarded {
+        /// The plant's misses in the trial.
+        misses: u64,
+    },
+    /// The error grew past `supervisor-factor` × the best trial's for
+    /// `supervisor-trials` trials: the best trial's memory was restored.
+    RestoredBest {
+        /// The trial whose memory now runs again.
+        best_trial: u32,
+    },
+}
+
 /// Metrics of one trial of `N` joints.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrialMetrics<const N: usize = 3> {
@@ -22,7 +42,7 @@ pub struct TrialMetrics<const N: usize = 3> {
     /// What the learning policy did with this trial's update (robust mode;
     /// absent in paper mode, where every trial is learned from).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub learning: Option<crate::learning::TrialVerdict>,
+    pub learning: Option<TrialVerdict>,
 }
 
 impl<const N: usize> TrialMetrics<N> {

@@ -2,7 +2,7 @@
 //! baseline beside which DO-ILC's learning is judged.
 
 use super::{ConfigureLaw, Law, LawSetup};
-use crate::law::{Gains, LawOutput, LawTask, LearningMemory};
+use crate::law::{computed_torque, saturate, Gains, LawOutput, LawTask, LearningMemory, TaskRef};
 use arm::any_arm::LawModel;
 use loop_core::config::ConfigError;
 use loop_core::Trajectory;
@@ -26,25 +26,18 @@ pub struct ComputedTorquePd<const N: usize, M> {
 impl<const N: usize, M: LawModel<N>> Law<N> for ComputedTorquePd<N, M> {
     #[inline]
     fn update(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
-        let q = SVector::from(*q);
-        let qd = SVector::from(*qd);
-        let d = self.trajectory.at_tick(n, self.period_s);
-        let e = SVector::from(d.q) - q;
-        let ed = SVector::from(d.qd) - qd;
-        let g = &self.gains;
-        let (m, cqd) = self.model.inertia_and_coriolis(&q, &qd);
-        let feedback = SVector::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
-        let demand = m * feedback + cqd;
-        let tau = demand.zip_map(&self.torque_limit, |t, l| t.clamp(-l, l));
-        let saturated = demand
-            .iter()
-            .zip(self.torque_limit.iter())
-            .any(|(t, l)| t.abs() > *l);
+        let task = TaskRef {
+            gains: &self.gains,
+            trajectory: &self.trajectory,
+            period_s: self.period_s,
+        };
+        let ct = computed_torque(&mut self.model, task, n, q, qd);
+        let (tau, saturated) = saturate(ct.demand, &self.torque_limit);
         LawOutput {
             tau,
             z: SVector::zeros(),
-            e,
-            ed,
+            e: ct.e,
+            ed: ct.ed,
             saturated,
         }
     }
