@@ -50,6 +50,14 @@ pub(crate) fn say_goodbye<const N: usize>(
     let now = clock::now_ns();
     let misses = missed.min(u32::MAX as u64) as u32;
     let goodbye = protocol::state(kind, seq, StateTimes::all(now), [0.0; N], [0.0; N], misses);
-    let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
-    std::thread::sleep(Duration::from_millis(20));
+    // Before the first tick (the hardware failed to come up) no sample has
+    // shown that the controller's ports are joined to the plant's: a single
+    // goodbye can be sent before they are, and be lost. It is repeated for
+    // 100 ms then; after a tick, once is enough.
+    let sends = if seq == 0 { 25 } else { 1 };
+    for _ in 0..sends {
+        let _ = ipc::send(&ports.state_pub, &ports.state_notifier, goodbye);
+        std::thread::sleep(Duration::from_millis(4));
+    }
+    std::thread::sleep(Duration::from_millis(16));
 }

@@ -162,15 +162,31 @@ fn run_hardware<const N: usize, H: Hardware<N>>(
     Ok((report, code))
 }
 
-/// The real-time loop: the shell around [`PlantCycle`], which holds every
-/// rule of the protocol. Each tick: sleep to it, ask the cycle what to
-/// publish, publish, wait for the answer (`wait::answer`), integrate the
-/// cycle's torque, record, and let the cycle say what follows. Everything
-/// it touches is allocated before the first tick.
+/// [`run_ticks`] with `hw`, which is deactivated whatever ends the loop:
+/// the loop itself does so when it ends, and an error of the transport
+/// that ends it early leaves the hardware safe all the same.
 fn run_loop<const N: usize, H: Hardware<N>>(
     cfg: &Config,
     ports: &mut PlantPorts<N>,
     mut hw: H,
+    ends: LoopEnds,
+) -> Result<LoopOutcome<N>, ProcessError> {
+    let outcome = run_ticks(cfg, ports, &mut hw, ends);
+    if outcome.is_err() {
+        hw.deactivate();
+    }
+    outcome
+}
+
+/// The real-time loop: the shell around [`PlantCycle`], which holds every
+/// rule of the protocol. Each tick: sleep to it, ask the cycle what to
+/// publish, publish, wait for the answer (`wait::answer`), hand the
+/// cycle's torque to the hardware, record, and let the cycle say what
+/// follows. Everything it touches is allocated before the first tick.
+fn run_ticks<const N: usize, H: Hardware<N>>(
+    cfg: &Config,
+    ports: &mut PlantPorts<N>,
+    hw: &mut H,
     ends: LoopEnds,
 ) -> Result<LoopOutcome<N>, ProcessError> {
     let LoopEnds {
@@ -196,7 +212,12 @@ fn run_loop<const N: usize, H: Hardware<N>>(
     let mut window = StatusWindow::new();
     let mut stats = CycleStats::new();
     let mut waiter = AnswerWait::new(ports, poll_ns)?;
-    let mut exit = PlantExit::Completed;
+    // Before the loop's allocation scope and its clock: bringing real
+    // hardware up may allocate and take seconds.
+    let mut exit = match driver.activate(hw, &start) {
+        true => PlantExit::Completed,
+        false => PlantExit::HardwareFailed,
+    };
     let mut overruns = Overruns::new(cfg.plant.overrun, period_ns, wake_late_ns);
 
     // Drop anything a previous controller instance left in the buffer.
@@ -216,9 +237,6 @@ fn run_loop<const N: usize, H: Hardware<N>>(
     // The torque wait's deadline, armed for each tick at the end of the one before.
     waiter.arm_next(ticker.at(0) + deadline_ns);
     let mut seq = 0u64;
-    if !driver.activate(&mut hw, &start) {
-        exit = PlantExit::HardwareFailed;
-    }
     while exit != PlantExit::HardwareFailed {
         let t_sched = ticker.at(seq);
         // 1. Absolute sleep to the tick (retry after a signal unless stopping).
@@ -249,7 +267,7 @@ fn run_loop<const N: usize, H: Hardware<N>>(
             };
             let Some(in_trial) = skip_tick(
                 &mut cycle,
-                &mut hw,
+                hw,
                 &mut driver,
                 &mut telemetry,
                 at,
@@ -265,13 +283,13 @@ fn run_loop<const N: usize, H: Hardware<N>>(
             // 2. What to publish; a new attempt starts from the trajectory's start.
             let kind = cycle.begin_tick(seq);
             if let StateKind::Tick { start: true, .. } = kind {
-                if !driver.begin_trial(&mut hw, seq, &start) {
+                if !driver.begin_trial(hw, seq, &start) {
                     exit = PlantExit::HardwareFailed;
                     break;
                 }
                 window.max_abs_e = 0.0;
             }
-            let Some(s) = driver.read(&mut hw, seq, clock::now_ns) else {
+            let Some(s) = driver.read(hw, seq, clock::now_ns) else {
                 exit = PlantExit::HardwareFailed;
                 break;
             };
@@ -314,7 +332,7 @@ fn run_loop<const N: usize, H: Hardware<N>>(
                 }
                 window.lowest_slack_ns = window.lowest_slack_ns.min(slack_ns);
             }
-            if !driver.write(&mut hw, seq, &applied.tau, period_s, clock::now_ns) {
+            if !driver.write(hw, seq, &applied.tau, period_s, clock::now_ns) {
                 // This tick's state went out under `seq`: the goodbye takes the next.
                 seq += 1;
                 exit = PlantExit::HardwareFailed;
