@@ -66,7 +66,9 @@ impl std::str::FromStr for InjectedDriverFault {
     }
 }
 
-/// `inner` with `fault` injected.
+/// `inner` with `fault` injected. It stands for a driver on a bus, so the
+/// shell's call limit is [`crate::CALL_LIMIT_PERIODS`] (the trait's
+/// default), whatever `inner`'s.
 #[derive(Debug, Clone)]
 pub struct FaultyDriver<H> {
     inner: H,

@@ -6,8 +6,8 @@
 //! it rejects a torque past `plant.torque-limit` before [`Hardware::write`]
 //! sees it, applies the miss fallback, stops safely when the controller is
 //! lost, refuses a non-finite state from [`Hardware::read`] and ends the
-//! run when a driver call overruns [`CALL_LIMIT_PERIODS`] periods. A
-//! driver only reads and writes.
+//! run when a driver call overruns the driver's
+//! [`Hardware::call_limit_periods`]. A driver only reads and writes.
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
@@ -30,7 +30,8 @@ use nalgebra::SVector;
 
 /// A driver call that takes longer than this many periods ends the run
 /// (the shell's watchdog on `read` and `write`): the arm has been without
-/// a fresh command for that long.
+/// a fresh command for that long. The default of
+/// [`Hardware::call_limit_periods`].
 pub const CALL_LIMIT_PERIODS: u64 = 2;
 
 /// Why a driver call failed. Built without allocating (a static text), so
@@ -85,6 +86,16 @@ pub trait Hardware<const N: usize> {
     /// what it returned) before `deactivate`.
     fn on_error(&mut self, error: &HardwareError) {
         let _ = error;
+    }
+
+    /// How many periods a `read` or `write` may take before the shell ends
+    /// the run: [`CALL_LIMIT_PERIODS`] for a driver that waits on a bus.
+    /// None for one whose calls are computation only (a simulator, the
+    /// mock): a late call of theirs is the machine stalling the thread,
+    /// which the shell counts and books as the plant's overrun, and ends
+    /// nothing.
+    fn call_limit_periods(&self) -> Option<u64> {
+        Some(CALL_LIMIT_PERIODS)
     }
 }
 

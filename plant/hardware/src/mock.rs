@@ -117,6 +117,10 @@ impl<const N: usize, A> Hardware<N> for MockDriver<N, A> {
     fn deactivate(&mut self) {
         self.inner.deactivate()
     }
+
+    fn call_limit_periods(&self) -> Option<u64> {
+        self.inner.call_limit_periods()
+    }
 }
 
 impl<const N: usize, A> ConfigureHardware<N, A> for MockDriver<N, A> {

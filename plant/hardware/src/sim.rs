@@ -52,6 +52,11 @@ impl<const N: usize, A: SimulatedArm<N>> Hardware<N> for Simulated<N, A> {
     }
 
     fn deactivate(&mut self) {}
+
+    /// None: a step is computation; a stalled one is the machine's.
+    fn call_limit_periods(&self) -> Option<u64> {
+        None
+    }
 }
 
 impl<const N: usize, A: SimulatedArm<N>> ConfigureHardware<N, A> for Simulated<N, A> {

@@ -212,9 +212,60 @@ fn the_watch_counts_a_call_over_a_period_and_fails_one_past_the_limit() {
     let f = w.failure().unwrap();
     assert_eq!(
         (f.seq, f.call, f.fault),
-        (3, DriverCall::Write, DriverFault::Overran(limit + 1))
+        (
+            3,
+            DriverCall::Write,
+            DriverFault::Overran(limit + 1, CALL_LIMIT_PERIODS)
+        )
     );
     assert_eq!(w.report("mock").worst_write_ns, limit + 1);
+}
+
+#[test]
+fn a_simulated_drivers_late_calls_are_counted_and_end_nothing() {
+    let sim = Simulated::<3, _>::new(mock(&[]));
+    let drivers: [(&str, Option<u64>); 3] = [
+        ("sim", sim.call_limit_periods()),
+        ("mock", Hardware::<3>::call_limit_periods(&mock_driver())),
+        (
+            "a bus driver",
+            counted(InjectedDriverFault::Activate).call_limit_periods(),
+        ),
+    ];
+    assert_eq!(
+        drivers,
+        [
+            ("sim", None),
+            ("mock", None),
+            ("a bus driver", Some(CALL_LIMIT_PERIODS))
+        ]
+    );
+    let period = 1_000_000;
+    let mut hw = Simulated::<3, _>::new(mock(&[]));
+    let mut w = DriverWatch::new(period);
+    assert!(w.activate(&mut hw, &start()));
+    let tau = SVector::from([0.0; 3]);
+    let stall = 10 * CALL_LIMIT_PERIODS * period;
+    assert!(
+        w.read(&mut hw, 0, ticking(stall)).is_some(),
+        "a stalled read"
+    );
+    assert!(
+        w.write(&mut hw, 0, &tau, 0.001, ticking(stall)),
+        "a stalled write"
+    );
+    assert!(w.failure().is_none());
+    let r = w.report("sim");
+    assert_eq!((r.calls_over_a_period, r.worst_write_ns), (2, stall));
+}
+
+fn mock_driver() -> MockDriver<3, ()> {
+    let c = config(&[]);
+    MockDriver::configure(HardwareSetup {
+        simulator: (),
+        config: &c,
+    })
+    .unwrap()
 }
 
 #[test]

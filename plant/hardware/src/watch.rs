@@ -3,7 +3,7 @@
 //! failure kept. No clock of its own (the shell passes the times), no
 //! allocation after construction.
 
-use crate::{state_is_finite, Hardware, HardwareError, CALL_LIMIT_PERIODS};
+use crate::{state_is_finite, Hardware, HardwareError};
 use arm::ArmState;
 use loop_core::DesiredSample;
 use nalgebra::SVector;
@@ -42,8 +42,9 @@ pub enum DriverFault {
     Failed(HardwareError),
     /// `read` returned a NaN or infinite position or velocity.
     NonFiniteState,
-    /// The call took this long (ns), past [`CALL_LIMIT_PERIODS`] periods.
-    Overran(u64),
+    /// The call took this long (ns), past the driver's limit of this many
+    /// periods ([`Hardware::call_limit_periods`]).
+    Overran(u64, u64),
 }
 
 /// The first driver failure of a run.
@@ -69,9 +70,9 @@ impl std::fmt::Display for DriverFailure {
                     self.seq
                 )
             }
-            DriverFault::Overran(ns) => write!(
+            DriverFault::Overran(ns, periods) => write!(
                 f,
-                "{call} at seq {} took {:.3} ms, past the limit of {CALL_LIMIT_PERIODS} periods",
+                "{call} at seq {} took {:.3} ms, past the limit of {periods} periods",
                 self.seq,
                 ns as f64 / 1e6
             ),
@@ -181,7 +182,7 @@ impl DriverWatch {
         let fault = match &r {
             Err(e) => Some(DriverFault::Failed(*e)),
             Ok(s) if !state_is_finite(s) => Some(DriverFault::NonFiniteState),
-            Ok(_) => self.overran(ns),
+            Ok(_) => self.overran(ns, hw.call_limit_periods()),
         };
         match self.settle(hw, seq, DriverCall::Read, fault) {
             true => r.ok(),
@@ -207,15 +208,17 @@ impl DriverWatch {
         self.worst_write_ns = self.worst_write_ns.max(ns);
         let fault = match r {
             Err(e) => Some(DriverFault::Failed(e)),
-            Ok(()) => self.overran(ns),
+            Ok(()) => self.overran(ns, hw.call_limit_periods()),
         };
         self.settle(hw, seq, DriverCall::Write, fault)
     }
 
-    /// Counts a call past one period; a fault past the limit.
-    fn overran(&mut self, ns: u64) -> Option<DriverFault> {
+    /// Counts a call past one period; a fault past the driver's limit of
+    /// `limit_periods`, when it has one.
+    fn overran(&mut self, ns: u64, limit_periods: Option<u64>) -> Option<DriverFault> {
         self.over_a_period += u64::from(ns > self.period_ns);
-        (ns > CALL_LIMIT_PERIODS * self.period_ns).then_some(DriverFault::Overran(ns))
+        let limit_ns = limit_periods?.saturating_mul(self.period_ns);
+        (ns > limit_ns).then_some(DriverFault::Overran(ns, limit_periods?))
     }
 
     /// Keeps the first fault and tells the driver; true when there was none.
@@ -232,7 +235,7 @@ impl DriverWatch {
         let error = match fault {
             DriverFault::Failed(e) => e,
             DriverFault::NonFiniteState => HardwareError::Read("a NaN or infinite state"),
-            DriverFault::Overran(_) => match call {
+            DriverFault::Overran(..) => match call {
                 DriverCall::Write => HardwareError::Write("overran the period limit"),
                 _ => HardwareError::Read("overran the period limit"),
             },
