@@ -23,7 +23,6 @@
 //! Exit codes: 0 pass, 1 regression, 2 the gate could not judge.
 
 use crate::ab::{self, side::SideFaults};
-use crate::cli::ConfigArgs;
 use crate::lab::icount;
 use crate::lab::jitter::{self, JitterSettings};
 use anyhow::Context;
@@ -37,6 +36,7 @@ use bench_report::jitter::{JitterReport, Placement};
 use bench_report::load::LoadKind;
 use bench_report::provenance::{Fingerprint, GIT_DESCRIBE};
 use bench_report::run::Process;
+use common::cli::ConfigArgs;
 use common::stats::{self, Series};
 use std::path::{Path, PathBuf};
 
@@ -117,7 +117,7 @@ pub struct CiArgs {
 }
 
 /// The loop settings of the gate: the controller's strategy, both on one core.
-fn settings(args: &CiArgs, strategy: common::config::WaitStrategy) -> JitterSettings {
+fn settings(args: &CiArgs, strategy: loop_core::config::WaitStrategy) -> JitterSettings {
     let extras = args.faults.child_extras();
     for f in args.faults.describe() {
         eprintln!("bench ci: FAULT INJECTION: {f}");
@@ -156,7 +156,7 @@ fn count_instructions(args: &CiArgs, dir: &Path) -> anyhow::Result<Option<Vec<St
         .iter()
         .map(|&k| icount::measure(k, icount::DEFAULT_STEPS, args.fault_extra_percent, dir))
         .collect::<Result<Vec<_>, _>>()?;
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join("icount.json"),
         serde_json::to_string_pretty(&counts)?.as_bytes(),
     )?;
@@ -170,7 +170,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
     }
     let cfg = args.config.load(&[])?;
     if !cfg.robot.urdf.is_empty() {
-        return Err(common::ConfigError::Invalid {
+        return Err(loop_core::ConfigError::Invalid {
             key: "robot.urdf".into(),
             value: format!("{:?}", cfg.robot.urdf),
             rule: "names a URDF robot: the committed baselines are the closed-form PUMA-3 loop's; `bench ci --robot NAME --against REV` gates any robot, A/B on this machine".into(),
@@ -275,7 +275,7 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         (_, true) => None,
         (Some(name), false) => Some(name.clone()),
         (None, false) => {
-            return Err(common::ConfigError::Invalid {
+            return Err(loop_core::ConfigError::Invalid {
                 key: "robot.urdf".into(),
                 value: format!("{:?}", cfg.robot.urdf),
                 rule: "names a URDF robot from --config: give it as --robot NAME, which both builds' instruction counts take too".into(),
@@ -322,7 +322,7 @@ fn finish(
     pass: bool,
     notes: &[String],
 ) -> anyhow::Result<u8> {
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join("gate.json"),
         serde_json::to_string_pretty(attempts)?.as_bytes(),
     )?;
@@ -407,7 +407,7 @@ fn write_baseline(
             .with_context(|| format!("creating {}", args.baseline.display()))?;
         args.baseline.join(here.file_name())
     };
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &path,
         format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
     )?;

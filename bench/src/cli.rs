@@ -1,7 +1,7 @@
 //! Command-line arguments shared by the subcommands.
 
 use clap::Args;
-pub use common::cli::ConfigArgs;
+use common::cli::ConfigArgs;
 
 /// Trial-shaping flags (shorthands for `task.*` overrides).
 #[derive(Debug, Clone, Args, Default)]
@@ -21,7 +21,7 @@ pub struct TaskArgs {
 impl TaskArgs {
     /// Sets the flags given into `cfg` (validate it afterwards). The rate
     /// applies last, to the trial the other flags shaped.
-    pub fn apply(&self, cfg: &mut common::Config) -> Result<(), common::ConfigError> {
+    pub fn apply(&self, cfg: &mut loop_core::Config) -> Result<(), loop_core::ConfigError> {
         if let Some(n) = self.trials {
             cfg.task.trials = n;
         }
@@ -41,10 +41,10 @@ impl TaskArgs {
 pub fn load_puma3(
     args: &ConfigArgs,
     extra: &[String],
-) -> Result<common::Config, common::ConfigError> {
+) -> Result<loop_core::Config, loop_core::ConfigError> {
     let cfg = args.load(extra)?;
     if !cfg.robot.urdf.is_empty() {
-        return Err(common::ConfigError::Invalid {
+        return Err(loop_core::ConfigError::Invalid {
             key: "robot.urdf".into(),
             value: format!("{:?}", cfg.robot.urdf),
             rule: "names a URDF robot: this command measures the closed-form PUMA-3 loop; `bench run`, `offline`, `jitter`, `scale`, `cross-host` and `ci --against` run any robot (docs/new-robot.md)".into(),

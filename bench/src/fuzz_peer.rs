@@ -16,12 +16,12 @@
 use anyhow::{Context, Result};
 use common::cli::ConfigArgs;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::protocol::{
+use loop_core::protocol::{
     self, RejectCounts, ReplyKind, ReplyTimes, RunShape, StateKind, StateTimes, KNOWN_FLAGS,
 };
-use common::wire::{JointState, TorqueCommand, FLAG_HOLD, FLAG_READY, FLAG_TRIAL_END};
-use common::wire::{FLAG_SHUTDOWN, FLAG_TRIAL_START};
-use common::Config;
+use loop_core::wire::{JointState, TorqueCommand, FLAG_HOLD, FLAG_READY, FLAG_TRIAL_END};
+use loop_core::wire::{FLAG_SHUTDOWN, FLAG_TRIAL_START};
+use loop_core::Config;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};

@@ -81,7 +81,7 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
         Err(e) => {
             eprintln!("error: {e:#}");
             let bad_input = e.downcast_ref::<bench_report::input::BadInput>().is_some();
-            if e.downcast_ref::<common::ConfigError>().is_some() || bad_input {
+            if e.downcast_ref::<loop_core::ConfigError>().is_some() || bad_input {
                 ExitCode::from(common::process::CONFIG)
             } else {
                 ExitCode::from(common::process::FAILURE)

@@ -3,7 +3,7 @@
 //! before it offers the loop's services to the controller.
 
 /// The contract of `cfg` as text, one `key=value` per line.
-pub fn encode(cfg: &common::Config) -> String {
+pub fn encode(cfg: &loop_core::Config) -> String {
     common::ipc::contract(cfg, joints(cfg))
         .into_iter()
         .map(|(k, v)| format!("{k}={v}\n"))
@@ -12,7 +12,7 @@ pub fn encode(cfg: &common::Config) -> String {
 
 /// Every difference between the plant side's contract text and `cfg`'s,
 /// as `key: the plant's side has X, this side has Y`; empty when they agree.
-pub fn differences(theirs: &str, cfg: &common::Config) -> Vec<String> {
+pub fn differences(theirs: &str, cfg: &loop_core::Config) -> Vec<String> {
     let lookup = |key: &str| {
         theirs
             .lines()
@@ -36,7 +36,7 @@ pub fn differences(theirs: &str, cfg: &common::Config) -> Vec<String> {
 
 /// The robot's joint count; an unreadable robot's is 0, which no peer
 /// shares (its `robot` line then says why).
-fn joints(cfg: &common::Config) -> usize {
+fn joints(cfg: &loop_core::Config) -> usize {
     crate::joints(cfg).unwrap_or(0)
 }
 
@@ -46,9 +46,9 @@ mod tests {
 
     #[test]
     fn equal_contracts_agree_and_each_difference_is_named() {
-        let a = common::Config::default();
+        let a = loop_core::Config::default();
         assert!(differences(&encode(&a), &a).is_empty());
-        let b = common::Config::load(
+        let b = loop_core::Config::load(
             None,
             &[
                 "task.trials=5".into(),
@@ -72,7 +72,7 @@ mod tests {
                 .join("../robots")
                 .join(name)
                 .join("robot.toml");
-            common::Config::load(Some(&file), &[]).unwrap_or_else(|e| panic!("{name}: {e}"))
+            loop_core::Config::load(Some(&file), &[]).unwrap_or_else(|e| panic!("{name}: {e}"))
         };
         let (puma, ur5, pendulum) = (robot("puma560-3"), robot("ur5"), robot("double-pendulum"));
         assert!(encode(&ur5).contains("joints=6\n"), "{}", encode(&ur5));
@@ -102,7 +102,7 @@ mod deployment_tests {
 
     /// A deployment file, with its certificate paths pointed at a file that
     /// exists here (the real ones live on the hosts).
-    fn load(name: &str) -> common::Config {
+    fn load(name: &str) -> loop_core::Config {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let any = root.join("Cargo.toml").display().to_string();
         let sets: Vec<String> = ["tls-ca", "tls-cert", "tls-key"]
@@ -110,7 +110,7 @@ mod deployment_tests {
             .map(|k| format!("bridge.{k}={any:?}"))
             .collect();
         let path = root.join("deploy/config/cross-host").join(name);
-        common::Config::load(Some(&path), &sets).unwrap_or_else(|e| panic!("{name}: {e}"))
+        loop_core::Config::load(Some(&path), &sets).unwrap_or_else(|e| panic!("{name}: {e}"))
     }
 
     #[test]

@@ -11,12 +11,12 @@ use zenoh::Wait;
 
 /// Bytes of a ping: a state of `joints` joints on the wire.
 pub fn ping_bytes(joints: usize) -> usize {
-    common::wire::joint_state_size(joints)
+    loop_core::wire::joint_state_size(joints)
 }
 
 /// Bytes of a pong: a torque of `joints` joints with the bridge's stamps.
 pub fn pong_bytes(joints: usize) -> usize {
-    common::wire::torque_command_size(joints) + crate::stamps::REMOTE_STAMPS_LEN
+    loop_core::wire::torque_command_size(joints) + crate::stamps::REMOTE_STAMPS_LEN
 }
 
 fn keys(prefix: &str) -> (String, String) {

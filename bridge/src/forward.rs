@@ -7,7 +7,7 @@ pub use crate::seq_stamps::SeqStamps;
 use common::alloc_count::ArmedScope;
 use common::bridge_report::{InjectedFate, StreamReport};
 use common::stats::LatencyHistogram;
-use common::Config;
+use loop_core::Config;
 use std::time::Duration;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -79,7 +79,7 @@ impl StreamCount {
 /// do (`rt.lock-memory`: a page fault on a forwarding thread is a late
 /// sample); one line per request, for the report.
 pub fn realtime_thread(
-    b: &common::config::BridgeConfig,
+    b: &loop_core::config::BridgeConfig,
     lock_memory: bool,
     name: &str,
 ) -> Vec<String> {
@@ -192,7 +192,7 @@ mod tests {
 
     #[test]
     fn a_forwarding_thread_locks_memory_as_the_loop_does() {
-        let cfg = common::Config::default();
+        let cfg = loop_core::Config::default();
         assert!(cfg.rt.lock_memory, "the default locks memory");
         // A thread of its own: the pin and the policy stay there.
         let lines = std::thread::spawn(move || {

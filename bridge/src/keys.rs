@@ -1,7 +1,7 @@
 //! The zenoh key expressions of one loop: `KEY-PREFIX/SERVICES-PREFIX/vN/...`,
 //! with the wire layout version in every key, as in the iceoryx2 names.
 
-use common::wire::WIRE_LAYOUT_VERSION;
+use loop_core::wire::WIRE_LAYOUT_VERSION;
 
 /// The keys of one loop on zenoh.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -18,7 +18,7 @@ pub struct LoopKeys {
 
 impl LoopKeys {
     /// The keys of `cfg`'s loop.
-    pub fn new(cfg: &common::Config) -> Self {
+    pub fn new(cfg: &loop_core::Config) -> Self {
         let base = format!(
             "{}/{}/v{WIRE_LAYOUT_VERSION}",
             cfg.bridge.key_prefix, cfg.services.prefix

@@ -51,7 +51,7 @@ pub struct BridgeOptions {
 pub enum BridgeError {
     /// The configuration cannot work.
     #[error(transparent)]
-    Config(#[from] common::ConfigError),
+    Config(#[from] loop_core::ConfigError),
     /// iceoryx2, or the local peer's contract.
     #[error(transparent)]
     Ipc(#[from] common::ipc::IpcError),
@@ -131,7 +131,7 @@ impl BridgeError {
 
 /// The joint count of the configured robot: the size of every sample the
 /// bridge forwards.
-pub fn joints(cfg: &common::Config) -> Result<usize, BridgeError> {
+pub fn joints(cfg: &loop_core::Config) -> Result<usize, BridgeError> {
     Ok(cfg.robot.read()?.joints())
 }
 
@@ -144,7 +144,7 @@ pub fn wait_for_stop() {
 
 /// The parts of a report every side fills the same way.
 pub fn report_base(
-    cfg: &common::Config,
+    cfg: &loop_core::Config,
     side: BridgeSide,
     keys: &LoopKeys,
     opts: &BridgeOptions,

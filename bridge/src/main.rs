@@ -91,7 +91,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn load(config: &common::cli::ConfigArgs) -> Result<common::Config, ExitCode> {
+fn load(config: &common::cli::ConfigArgs) -> Result<loop_core::Config, ExitCode> {
     let cfg = config
         .load(&[])
         .and_then(|c| c.bridge.check_reachable().map(|_| c));

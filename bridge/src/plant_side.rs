@@ -13,10 +13,10 @@ use crate::{BridgeError, BridgeOptions, LoopKeys};
 use common::bridge_report::{BridgeSide, StreamReport};
 use common::ipc::{create_node, LoopServices, TelemetryWatcher};
 use common::stats::LatencyHistogram;
-use common::wire::{joint_state_size, JointState, TorqueCommand};
-use common::wire_bytes::WireBytes;
-use common::Config;
 use loop_core::robot::MAX_JOINTS;
+use loop_core::wire::{joint_state_size, JointState, TorqueCommand};
+use loop_core::wire_bytes::WireBytes;
+use loop_core::Config;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use zenoh::Wait;
@@ -238,7 +238,7 @@ fn telemetry_out(
         .declare_publisher(key.to_string())
         .wait()
         .map_err(BridgeError::zenoh("telemetry publisher"))?;
-    let mut buf = vec![0u8; common::wire::TelemetrySnapshot::LEN];
+    let mut buf = vec![0u8; loop_core::wire::TelemetrySnapshot::LEN];
     let mut count = StreamCount::new("telemetry", "to-zenoh");
     while !common::signals::stop_requested() {
         std::thread::sleep(POLL);

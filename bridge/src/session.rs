@@ -2,7 +2,7 @@
 //! and mutual TLS, and nothing else of zenoh's defaults that could make a
 //! bridge talk to a stranger.
 
-use common::config::BridgeConfig;
+use loop_core::config::BridgeConfig;
 use std::time::Duration;
 
 /// A session that could not be set up or opened, with what to check.

@@ -14,7 +14,7 @@
 //! - measures the network's round trip: the time the state and its torque
 //!   spent between the two bridges, less the remote host's residence.
 
-use common::wire::TorqueCommand;
+use loop_core::wire::TorqueCommand;
 
 /// The controller-side bridge's stamps, carried after the torque's bytes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

@@ -1,7 +1,7 @@
 //! Command-line arguments shared by every executable.
 
-use crate::Config;
 use clap::Args;
+use loop_core::Config;
 use std::path::{Path, PathBuf};
 
 /// How to build the configuration: file (or a robot's), then overrides.
@@ -21,14 +21,14 @@ pub struct ConfigArgs {
 
 impl ConfigArgs {
     /// Loads and validates the configuration, with extra overrides appended.
-    pub fn load(&self, extra: &[String]) -> Result<Config, crate::ConfigError> {
+    pub fn load(&self, extra: &[String]) -> Result<Config, loop_core::ConfigError> {
         let mut all = self.set.clone();
         all.extend_from_slice(extra);
         Config::load(self.config_file()?.as_deref(), &all)
     }
 
     /// The configuration file: `--config`, or the `robot.toml` of `--robot`.
-    pub fn config_file(&self) -> Result<Option<PathBuf>, crate::ConfigError> {
+    pub fn config_file(&self) -> Result<Option<PathBuf>, loop_core::ConfigError> {
         match &self.robot {
             Some(name) => robot_config(name).map(Some),
             None => Ok(self.config.clone()),
@@ -63,7 +63,7 @@ fn robot_roots() -> Vec<PathBuf> {
 
 /// The `robot.toml` of the robot `name`: a folder path, or a folder under
 /// one of [`robot_roots`]. An unknown name is an error that lists the robots.
-pub fn robot_config(name: &str) -> Result<PathBuf, crate::ConfigError> {
+pub fn robot_config(name: &str) -> Result<PathBuf, loop_core::ConfigError> {
     let roots = robot_roots();
     let candidates = std::iter::once(PathBuf::from(name)).chain(roots.iter().map(|r| r.join(name)));
     for dir in candidates {
@@ -82,7 +82,7 @@ pub fn robot_config(name: &str) -> Result<PathBuf, crate::ConfigError> {
         .collect();
     known.sort();
     known.dedup();
-    Err(crate::ConfigError::Invalid {
+    Err(loop_core::ConfigError::Invalid {
         key: "--robot".into(),
         value: format!("{name:?}"),
         rule: format!(

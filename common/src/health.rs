@@ -129,7 +129,7 @@ impl HealthThread {
     pub fn for_process(
         who: &str,
         thread_name: &str,
-        rt: &crate::config::RtConfig,
+        rt: &loop_core::config::RtConfig,
         heartbeat: Heartbeat,
         out: StatusOut,
         status: impl FnMut() -> Option<String> + Send + 'static,

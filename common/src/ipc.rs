@@ -2,8 +2,6 @@
 //! cleanup), the four services and their ports, and the loop contract that
 //! both peers must agree on before the clock starts.
 
-use crate::wire::{JointState, TelemetrySnapshot, TorqueCommand, WIRE_LAYOUT_VERSION};
-use crate::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
@@ -16,6 +14,8 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeCreateError, PublishSubscribeOpenError,
 };
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
+use loop_core::wire::{JointState, TelemetrySnapshot, TorqueCommand, WIRE_LAYOUT_VERSION};
+use loop_core::Config;
 use std::time::{Duration, Instant};
 
 /// The iceoryx2 service type used everywhere (inter-process, shared memory).
@@ -155,7 +155,7 @@ pub fn init_logging() {
 /// when set (installed as iceoryx2's global configuration, so every later
 /// iceoryx2 call uses it too), else iceoryx2's own lookup.
 pub fn iceoryx2_config(
-    services: &crate::config::ServicesConfig,
+    services: &loop_core::config::ServicesConfig,
 ) -> Result<&'static iceoryx2::config::Config, IpcError> {
     use iceoryx2::config::ConfigCreationError as E;
     init_logging();
@@ -216,7 +216,7 @@ pub fn check_root_access(config: &iceoryx2::config::Config) -> Result<(), IpcErr
 /// Refuses to watch a loop whose iceoryx2 files belong to another user:
 /// its publisher could not reach this process's buffers, so a watcher would
 /// attach without error and never receive a sample.
-pub fn check_same_owner(services: &crate::config::ServicesConfig) -> Result<(), IpcError> {
+pub fn check_same_owner(services: &loop_core::config::ServicesConfig) -> Result<(), IpcError> {
     use std::os::unix::fs::MetadataExt;
     let config = iceoryx2_config(services)?;
     let root = config.global.root_path().to_string();
@@ -239,7 +239,7 @@ pub fn check_same_owner(services: &crate::config::ServicesConfig) -> Result<(), 
 /// after removing the resources of dead nodes (a killed peer's leftovers).
 /// Returns the node and how many dead nodes were cleaned.
 pub fn create_node(
-    services: &crate::config::ServicesConfig,
+    services: &loop_core::config::ServicesConfig,
     role: &str,
 ) -> Result<(Node<Svc>, usize), IpcError> {
     let config = iceoryx2_config(services)?;
@@ -624,12 +624,12 @@ impl<const N: usize> ControllerPorts<N> {
     #[inline]
     pub fn reply(
         &self,
-        kind: crate::protocol::ReplyKind,
+        kind: loop_core::protocol::ReplyKind,
         seq: u64,
         tau: [f64; N],
-        times: crate::protocol::ReplyTimes,
+        times: loop_core::protocol::ReplyTimes,
     ) -> Result<(), IpcError> {
-        let cmd = crate::protocol::reply(kind, seq, tau, times);
+        let cmd = loop_core::protocol::reply(kind, seq, tau, times);
         send(&self.torque_pub, &self.torque_notifier, cmd)
     }
 

@@ -2,7 +2,7 @@
 //! plumbing and service names, real-time setup, clocks and signals,
 //! statistics and the counting allocator. The transport-free core
 //! (configuration, wire layout, protocol, cycle machines, schedule,
-//! trajectory) is the `loop-core` crate, re-exported here.
+//! trajectory) is the `loop-core` crate.
 #![deny(missing_docs)]
 // The one crate with `unsafe`: raw calls live in `sys`; the allocator, the
 // real-time pool and the ring are unsafe by what they are.
@@ -31,9 +31,3 @@ pub mod stats;
 #[allow(unsafe_code)]
 pub mod sys;
 pub mod thread_counters;
-
-pub use loop_core::{
-    config, cycle, miss_fallback, protocol, schedule, trajectory, wire, wire_bytes,
-};
-pub use loop_core::{Config, ConfigError, DesiredSample, JointVec, TickId, TickPlace};
-pub use loop_core::{Trajectory, TrialSchedule, JOINTS};

@@ -23,7 +23,7 @@ pub const HARDWARE_FAILED: u8 = 7;
 pub enum ProcessError {
     /// Bad configuration.
     #[error(transparent)]
-    Config(#[from] crate::ConfigError),
+    Config(#[from] loop_core::ConfigError),
     /// iceoryx2 or connection problem.
     #[error(transparent)]
     Ipc(#[from] crate::ipc::IpcError),
@@ -68,7 +68,7 @@ pub fn log_line(role: &str, quiet: bool, msg: impl AsRef<str>) {
 /// each line prefixed with `name`.
 pub fn prepare_process(
     name: &str,
-    rt: &crate::config::RtConfig,
+    rt: &loop_core::config::RtConfig,
     quiet: bool,
 ) -> Result<(), ProcessError> {
     crate::signals::install_stop_handlers()

@@ -25,7 +25,7 @@ pub struct RtRequest {
 
 impl RtRequest {
     /// The request for the plant or the controller, from the `[rt]` config.
-    pub fn from_config(rt: &crate::config::RtConfig, plant: bool) -> Self {
+    pub fn from_config(rt: &loop_core::config::RtConfig, plant: bool) -> Self {
         let (cpu, prio) = if plant {
             (rt.plant_cpu, rt.plant_priority)
         } else {
@@ -232,8 +232,12 @@ pub fn become_housekeeping(cpus: &[usize]) -> Result<(), String> {
     {
         set.set(c);
     }
-    rustix::thread::sched_setaffinity(None, &set)
-        .map_err(|e| format!("sched_setaffinity({}): {e}", crate::config::cpu_list(cpus),))
+    rustix::thread::sched_setaffinity(None, &set).map_err(|e| {
+        format!(
+            "sched_setaffinity({}): {e}",
+            loop_core::config::cpu_list(cpus),
+        )
+    })
 }
 
 /// Spawns a named housekeeping thread: it runs `f` after
@@ -290,7 +294,7 @@ pub fn inherited_cpus() -> Option<Vec<usize>> {
 
 /// Warnings for configured cores outside the CPU mask this process
 /// inherited (none when the mask cannot be read).
-pub fn affinity_warnings(rt: &crate::config::RtConfig) -> Vec<String> {
+pub fn affinity_warnings(rt: &loop_core::config::RtConfig) -> Vec<String> {
     inherited_cpus()
         .map(|mask| rt.affinity_warnings(&mask))
         .unwrap_or_default()

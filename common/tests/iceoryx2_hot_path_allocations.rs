@@ -14,9 +14,9 @@
 use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
 use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::wire::{JointState, TorqueCommand};
-use common::Config;
 use iceoryx2::prelude::Node;
+use loop_core::wire::{JointState, TorqueCommand};
+use loop_core::Config;
 use std::time::Duration;
 
 #[global_allocator]

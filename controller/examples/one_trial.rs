@@ -7,8 +7,8 @@
 #![forbid(unsafe_code)]
 
 use arm::Arm;
-use common::{Config, Trajectory};
-use controller::{law::DoIlc, lockstep::run_lockstep};
+use ilc::{law::DoIlc, lockstep::run_lockstep};
+use loop_core::{Config, Trajectory};
 
 fn main() {
     let mut cfg = Config::default();

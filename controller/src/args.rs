@@ -2,8 +2,8 @@
 
 use crate::hygiene_fault::HygieneFault;
 use common::cli::ConfigArgs;
-use common::config::WaitStrategy;
-use common::Config;
+use loop_core::config::WaitStrategy;
+use loop_core::Config;
 use std::path::PathBuf;
 
 /// Arguments of the controller process.
@@ -68,7 +68,7 @@ pub struct ControllerArgs {
 
 impl ControllerArgs {
     /// The configuration file with this command line's overrides.
-    pub fn load_config(&self) -> Result<Config, common::ConfigError> {
+    pub fn load_config(&self) -> Result<Config, loop_core::ConfigError> {
         let mut cfg = self.config.load(&[])?;
         if self.strict {
             cfg.rt.strict = true;

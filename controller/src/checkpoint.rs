@@ -10,10 +10,11 @@
 //! the reason and how to start fresh, anything truncated, corrupted, of
 //! another format version or learned under another configuration.
 
-use crate::learning::SupervisorState;
-use common::config::{ControllerConfig, LearningMode, ModelConfig, TaskConfig, TrajectoryConfig};
-use common::Config;
+use arm::ModelConfig;
+use ilc::learning::SupervisorState;
+use loop_core::config::{ControllerConfig, LearningMode, TaskConfig, TrajectoryConfig};
 use loop_core::digest::fnv1a64;
+use loop_core::Config;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -396,7 +397,7 @@ mod tests {
         let n = c.ticks_per_trial();
         let seven: Vec<[f64; 7]> = (0..n).map(|i| [i as f64 / 7.0; 7]).collect();
         let best = SupervisorState::<7> {
-            best: Some(crate::learning::BestTrial {
+            best: Some(ilc::learning::BestTrial {
                 trial: 1,
                 max_abs_e: [0.5; 7],
             }),

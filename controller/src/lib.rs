@@ -1,7 +1,7 @@
 //! The DO-ILC controller process: the real-time shell around the law
 //! (`ilc`), its checkpoint of learned data, and the hygiene fault
 //! injector. The law, learning, metrics, conditions and the lockstep
-//! experiment live in the transport-free `ilc` crate, re-exported here.
+//! experiment live in the transport-free `ilc` crate.
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
 
@@ -19,10 +19,3 @@ mod wait;
 fn log(quiet: bool, msg: impl AsRef<str>) {
     common::process::log_line("controller", quiet, msg);
 }
-
-pub use ilc::{conditions, frequency, law, learning, lockstep, metrics};
-pub use ilc::{
-    run_lockstep, run_lockstep_from, run_lockstep_of, run_lockstep_with_faults, DoIlc,
-    FaultPattern, Gains, LawOutput, LearningMemory, LearningPolicy, LockstepResult,
-    MetricsAccumulator, QFilter, Resume, SupervisorState, TrialMetrics, TrialTrace, TrialVerdict,
-};

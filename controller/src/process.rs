@@ -2,7 +2,7 @@
 //! publishes it and notifies, then updates its learning memory (docs/design.md, "The cycle").
 //!
 //! This is the real-time shell: set-up, the wait (`wait`), and the cycle
-//! state machine (`common::cycle::ControllerCycle`), which decides what each
+//! state machine (`loop_core::cycle::ControllerCycle`), which decides what each
 //! state calls for: READY, abandon, or a torque (docs/protocol.md). Its
 //! arguments, faults, starting point and report live beside it.
 //!
@@ -14,7 +14,6 @@
 
 use crate::args::ControllerArgs;
 use crate::faults::Faults;
-use crate::lockstep::Resume;
 use crate::log;
 use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
@@ -23,18 +22,19 @@ use crate::wait::{self, Waited, Waiter};
 use arm::any_arm::{ClosedFormPuma3, LawModel};
 use common::alloc_count::RtAllocScope;
 use common::clock;
-use common::cycle::{ControllerCycle, ControllerExit, Step};
 use common::health::{HealthThread, Heartbeat, StatusOut};
 use common::ipc::{self, ControllerPorts, LoopServices};
 use common::process::ProcessError;
-use common::protocol::{ReplyKind, ReplyTimes};
 use common::rt;
 use common::spsc;
 use common::stats::{LatencyHistogram, Series, StoredHistogram};
 use common::thread_counters::ThreadCounterMeter;
-use common::Config;
 use ilc::laws::{self, Law, LawSetup, OnLaw};
+use ilc::lockstep::Resume;
+use loop_core::cycle::{ControllerCycle, ControllerExit, Step};
+use loop_core::protocol::{ReplyKind, ReplyTimes};
 use loop_core::robot::{Robot, MAX_JOINTS};
+use loop_core::Config;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -229,7 +229,7 @@ fn run_loop<const N: usize, L: Law<N>>(
     // per-loan handles) come from the real-time pool, none from the system.
     let allocs =
         RtAllocScope::enter().map_err(|e| ProcessError::Other(format!("real-time pool: {e}")))?;
-    let copies_start = crate::law::memory_copies_on_this_thread();
+    let copies_start = ilc::law::memory_copies_on_this_thread();
     let exit = loop {
         let state = match waiter.wait(ports, give_up_at, expected_at, &mut cycle) {
             Waited::State(s) => s,
@@ -303,7 +303,7 @@ fn run_loop<const N: usize, L: Law<N>>(
         saturated += u64::from(out.saturated);
     };
     let counts = cycle.counts();
-    let memory_copies_on_rt_thread = crate::law::memory_copies_on_this_thread() - copies_start;
+    let memory_copies_on_rt_thread = ilc::law::memory_copies_on_this_thread() - copies_start;
     let allocations = allocs.finish(counts.answered);
     let hygiene = meter.finish(counts.answered);
     drop(injector);

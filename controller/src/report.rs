@@ -5,20 +5,20 @@
 
 use crate::faults::Faults;
 use crate::hygiene_fault::HygieneFault;
-use crate::metrics::TrialMetrics;
 use crate::reporter::ReporterResult;
 use common::alloc_count::CycleAllocations;
-use common::config::WaitStrategy;
-use common::cycle::controller_cycle::CycleCounts;
-use common::cycle::{ControllerExit, SkipLedger};
 use common::health::HealthCounts;
 use common::intervals::HlogCounts;
 use common::ipc::ReceiveErrors;
-use common::protocol::RejectCounts;
 use common::rt::RtReport;
 use common::stats::StoredHistogram;
 use common::thread_counters::ThreadCounterReport;
-use common::TickId;
+use ilc::metrics::TrialMetrics;
+use loop_core::config::WaitStrategy;
+use loop_core::cycle::controller_cycle::CycleCounts;
+use loop_core::cycle::{ControllerExit, SkipLedger};
+use loop_core::protocol::RejectCounts;
+use loop_core::TickId;
 use serde::{Deserialize, Serialize};
 
 /// The controller's statistics for an arm of `N` joints, written at exit.

@@ -9,16 +9,16 @@
 
 use crate::args::TrialRows;
 use crate::checkpoint;
-use crate::law::LearningMemory;
-use crate::learning::LearningPolicy;
-use crate::lockstep::Resume;
-use crate::metrics::TrialVerdict;
-use crate::metrics::{MetricsAccumulator, TrialMetrics};
-use common::config::LearningMode;
 use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::spsc;
 use common::stats::Series;
-use common::Config;
+use ilc::law::LearningMemory;
+use ilc::learning::LearningPolicy;
+use ilc::lockstep::Resume;
+use ilc::metrics::TrialVerdict;
+use ilc::metrics::{MetricsAccumulator, TrialMetrics};
+use loop_core::config::LearningMode;
+use loop_core::Config;
 use nalgebra::SVector;
 use std::path::PathBuf;
 use std::time::Duration;

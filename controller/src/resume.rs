@@ -4,12 +4,12 @@
 
 use crate::args::ControllerArgs;
 use crate::checkpoint;
-use crate::law::LearningMemory;
-use crate::lockstep::Resume;
 use crate::log;
 use common::clock;
 use common::process::ProcessError;
-use common::Config;
+use ilc::law::LearningMemory;
+use ilc::lockstep::Resume;
+use loop_core::Config;
 use std::path::Path;
 
 /// The learning this run starts from, by `--resume` and

@@ -5,20 +5,20 @@
 
 use common::alloc_count;
 use common::clock::{self, Wake};
-use common::config::WaitStrategy;
-use common::cycle::ControllerCycle;
 use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, ReceiveErrors};
 use common::process::ProcessError;
 use common::rt::RtRequest;
-use common::wire::JointState;
+use loop_core::config::WaitStrategy;
+use loop_core::cycle::ControllerCycle;
+use loop_core::wire::JointState;
 use std::os::fd::BorrowedFd;
 
 /// The real-time request for the controller's thread. `spin` runs at
 /// SCHED_OTHER: a busy-polling SCHED_FIFO thread exhausts
 /// sched_rt_runtime_us and gets the whole CPU's real-time class (the plant
 /// too) throttled. Says so unless `quiet`.
-pub(crate) fn rt_request(cfg: &common::Config, quiet: bool) -> RtRequest {
+pub(crate) fn rt_request(cfg: &loop_core::Config, quiet: bool) -> RtRequest {
     let mut request = RtRequest::from_config(&cfg.rt, false);
     if cfg.controller.wait == WaitStrategy::Spin && request.fifo_priority.take().is_some() && !quiet
     {

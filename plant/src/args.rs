@@ -1,7 +1,7 @@
 //! The plant process's command line.
 
 use common::cli::ConfigArgs;
-use common::{Config, TickId};
+use loop_core::{Config, TickId};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -57,13 +57,13 @@ pub struct PlantArgs {
 
 impl PlantArgs {
     /// The configuration file with this command line's overrides.
-    pub fn load_config(&self) -> Result<Config, common::ConfigError> {
+    pub fn load_config(&self) -> Result<Config, loop_core::ConfigError> {
         let mut cfg = self.config.load(&[])?;
         if self.strict {
             cfg.rt.strict = true;
         }
         if self.wait_for_controller {
-            cfg.plant.on_controller_loss = common::config::OnControllerLoss::Wait;
+            cfg.plant.on_controller_loss = loop_core::config::OnControllerLoss::Wait;
         }
         plant_hardware::check(&cfg)?;
         Ok(cfg)

@@ -8,7 +8,7 @@ use common::health::{HealthCounts, HealthThread, Heartbeat};
 use common::intervals::DrainThread;
 use common::process::ProcessError;
 use common::spsc;
-use common::Config;
+use loop_core::Config;
 
 /// What the real-time loop shares with the housekeeping threads: a
 /// heartbeat per tick, a record per tick and a status record per completed

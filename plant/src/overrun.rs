@@ -1,7 +1,7 @@
 //! `plant.overrun`: which late ticks the plant drops, and the count of
 //! what it dropped and ran (docs/faults.md).
 
-use common::config::Overrun;
+use loop_core::config::Overrun;
 
 /// What `plant.overrun` does with late ticks, and what it did.
 #[derive(Debug, Clone, Copy)]

@@ -2,11 +2,11 @@
 //! is connected, and say goodbye when the run ends.
 
 use common::clock;
-use common::cycle::PlantExit;
 use common::health::Heartbeat;
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::process::ProcessError;
-use common::protocol::{self, StateKind, StateTimes};
+use loop_core::cycle::PlantExit;
+use loop_core::protocol::{self, StateKind, StateTimes};
 use std::time::Duration;
 
 /// Waits until a controller has a torque publisher and a state subscriber.

@@ -7,7 +7,7 @@
 //! 4. integrate x_{n+1} with that torque, or with the fallback on a miss.
 //!
 //! This is the real-time shell: set-up, the ticker, the answer wait
-//! (`wait`), and the cycle state machine (`common::cycle::PlantCycle`),
+//! (`wait`), and the cycle state machine (`loop_core::cycle::PlantCycle`),
 //! which decides what to publish, which answer counts, which torque to
 //! integrate and what comes next (docs/protocol.md). Its arguments,
 //! faults, status lines and report live beside it.
@@ -27,16 +27,16 @@ use crate::wait::AnswerWait;
 use arm::{Arm, SimulatedArm};
 use common::alloc_count::RtAllocScope;
 use common::clock;
-use common::cycle::{Advance, CycleRules, PlantCycle, PlantExit, PublishTimes};
 use common::ftrace::BreakKind;
 use common::intervals::NONE;
 use common::ipc::{self, LoopServices, PlantPorts};
 use common::process::ProcessError;
-use common::protocol::{self, StateKind, StateTimes};
 use common::rt::{self, RtRequest};
 use common::thread_counters::ThreadCounterMeter;
-use common::{Config, DesiredSample, Trajectory};
+use loop_core::cycle::{Advance, CycleRules, PlantCycle, PlantExit, PublishTimes};
+use loop_core::protocol::{self, StateKind, StateTimes};
 use loop_core::robot::{Robot, RobotError, MAX_JOINTS};
+use loop_core::{Config, DesiredSample, Trajectory};
 use plant_hardware::{DriverWatch, FaultyDriver, Hardware, HardwareSetup, OnHardware};
 
 fn log(quiet: bool, msg: impl AsRef<str>) {

@@ -6,15 +6,15 @@ use crate::args::Stall;
 use crate::faults::{BreakReport, Faults};
 use crate::telemetry::TelemetryCounts;
 use common::alloc_count::CycleAllocations;
-use common::config::Overrun;
-use common::cycle::{MissCauses, PlantCycle, PlantExit};
 use common::health::HealthCounts;
 use common::ipc::ReceiveErrors;
-use common::protocol::RejectCounts;
 use common::rt::RtReport;
 use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
 use common::thread_counters::ThreadCounterReport;
-use common::TickId;
+use loop_core::config::Overrun;
+use loop_core::cycle::{MissCauses, PlantCycle, PlantExit};
+use loop_core::protocol::RejectCounts;
+use loop_core::TickId;
 use serde::{Deserialize, Serialize};
 
 /// The plant's statistics, written at exit.
@@ -76,7 +76,7 @@ pub struct PlantReport {
     pub min_tick_gap_ns: Option<u64>,
     /// First missed tick, if any.
     pub first_miss: Option<TickId>,
-    /// Every tick at which the fallback was applied (up to [`common::miss_fallback::MAX_RECORDED_TICKS`]),
+    /// Every tick at which the fallback was applied (up to [`loop_core::miss_fallback::MAX_RECORDED_TICKS`]),
     /// so the run can be replayed offline bit for bit.
     pub missed_ticks: Vec<TickId>,
     /// True when more misses happened than `missed_ticks` holds.

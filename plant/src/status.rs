@@ -2,9 +2,9 @@
 //! health thread from a record the real-time thread hands it.
 
 use crate::args::PlantArgs;
-use common::cycle::MissCauses;
 use common::health::StatusOut;
 use common::spsc;
+use loop_core::cycle::MissCauses;
 use nalgebra::SVector;
 
 /// What the journal shows before each status line.

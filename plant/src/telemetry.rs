@@ -9,11 +9,11 @@
 //! Summed over the intervals, each histogram equals the report's of the
 //! same name: the loop pushes exactly the values it records.
 
-use common::cycle::MissCauses;
 use common::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
 use common::ipc::TelemetryPublisher;
 use common::stats::Series;
-use common::wire::{TelemetrySnapshot, TELEMETRY_TRIALS};
+use loop_core::cycle::MissCauses;
+use loop_core::wire::{TelemetrySnapshot, TELEMETRY_TRIALS};
 use std::collections::VecDeque;
 
 /// What one tick hands the telemetry thread.
@@ -71,7 +71,7 @@ pub struct PlantTelemetry {
 
 impl PlantTelemetry {
     /// Opens the part log (when `hlog` is given) and the telemetry publisher.
-    pub fn new(cfg: &common::Config, hlog: Option<&std::path::Path>) -> Self {
+    pub fn new(cfg: &loop_core::Config, hlog: Option<&std::path::Path>) -> Self {
         let hlog = HlogSink::new(SERIES, hlog, "plant").unwrap_or_else(|e| {
             eprintln!("plant: warning: cannot create the interval log: {e}");
             HlogSink::new(SERIES, None, "plant").expect("no file to create")
@@ -89,7 +89,7 @@ impl PlantTelemetry {
     }
 }
 
-fn open_publisher(cfg: &common::Config) -> Result<TelemetryPublisher, String> {
+fn open_publisher(cfg: &loop_core::Config) -> Result<TelemetryPublisher, String> {
     TelemetryPublisher::open(cfg).map_err(|e| e.to_string())
 }
 

@@ -8,10 +8,10 @@
 
 use common::alloc_count;
 use common::clock::{self, Wake};
-use common::cycle::PlantCycle;
 use common::deadline::DeadlineTimer;
 use common::ipc::{self, PlantPorts, ReceiveErrors};
 use common::process::ProcessError;
+use loop_core::cycle::PlantCycle;
 use std::os::fd::BorrowedFd;
 
 /// The plant's answer wait (see the module documentation).

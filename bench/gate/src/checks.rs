@@ -15,9 +15,9 @@ use bench_report::icount::StepInstructions;
 use bench_report::jitter::{JitterReport, Placement};
 use bench_report::provenance::Fingerprint;
 use bench_report::run::{hygiene_of, Process};
-use common::config::WaitStrategy;
 use common::stats::{self, Series};
 use common::thread_counters::{SyscallCounter, ThreadCounterReport};
+use loop_core::config::WaitStrategy;
 use serde::{Deserialize, Serialize};
 
 /// A compute-time figure in the baseline.

@@ -40,7 +40,7 @@ impl GateFiles {
         ];
         for (path, render) in outputs {
             if let Some(p) = path {
-                bench_report::files::write_atomic(p, render(s).as_bytes())
+                common::fsutil::write_atomic(p, render(s).as_bytes())
                     .with_context(|| format!("cannot write {}", p.display()))?;
             }
         }

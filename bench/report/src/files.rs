@@ -2,8 +2,8 @@
 
 use crate::utc::utc_stamp;
 use common::stats::Series;
-use controller::conditions::ConditionsReport;
-use controller::TrialMetrics;
+use ilc::conditions::ConditionsReport;
+use ilc::TrialMetrics;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -53,7 +53,7 @@ pub struct OfflineReport<const N: usize = 3> {
     #[serde(default)]
     pub build: String,
     /// The configuration used (every key).
-    pub config: common::Config,
+    pub config: loop_core::Config,
     /// The theorem's conditions (computed for the closed-form PUMA-3
     /// only; absent for a URDF robot).
     pub conditions: Option<ConditionsReport>,
@@ -81,8 +81,6 @@ pub fn prepare_out_dir(dir: &Path) -> anyhow::Result<PathBuf> {
     Ok(dir.to_path_buf())
 }
 
-pub use common::fsutil::write_atomic;
-
 /// The output folder of `command`: `given`, or `out/<command>-<UTC time>`;
 /// created and checked writable ([`prepare_out_dir`]).
 pub fn out_dir(given: Option<&Path>, command: &str) -> anyhow::Result<PathBuf> {
@@ -105,7 +103,7 @@ pub fn default_out_dir(command: &str) -> PathBuf {
 /// One line on what the robust law's policy did over the trials (None in
 /// paper mode, where every trial is learned from).
 pub fn learning_summary<const N: usize>(trials: &[TrialMetrics<N>]) -> Option<String> {
-    use controller::TrialVerdict;
+    use ilc::TrialVerdict;
     let verdicts: Vec<TrialVerdict> = trials.iter().filter_map(|m| m.learning).collect();
     if verdicts.is_empty() {
         return None;
@@ -138,10 +136,10 @@ pub fn learning_summary<const N: usize>(trials: &[TrialMetrics<N>]) -> Option<St
 /// as usual says so at the end of its row).
 pub fn trial_row<const N: usize>(m: &TrialMetrics<N>) -> String {
     let note = match m.learning {
-        Some(controller::TrialVerdict::Discarded { misses }) => {
+        Some(ilc::TrialVerdict::Discarded { misses }) => {
             format!("  not learned from ({misses} misses)")
         }
-        Some(controller::TrialVerdict::RestoredBest { best_trial }) => {
+        Some(ilc::TrialVerdict::RestoredBest { best_trial }) => {
             format!("  supervisor: restored trial {best_trial}'s memory")
         }
         _ => String::new(),

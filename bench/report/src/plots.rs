@@ -296,9 +296,9 @@ pub fn draw_grid(
 /// lower panel shows what that gain does to a component over 1000 trials.
 pub fn write_gain_plot(
     path: &Path,
-    f: &controller::frequency::FrequencyCondition,
+    f: &ilc::frequency::FrequencyCondition,
 ) -> Result<(), PlotError> {
-    let pts = |power: i32, g: fn(&controller::frequency::GainPoint) -> f64| -> Points {
+    let pts = |power: i32, g: fn(&ilc::frequency::GainPoint) -> f64| -> Points {
         f.points
             .iter()
             .map(|p| (p.hz, g(p).powi(power).clamp(1e-12, 1e12)))
@@ -361,13 +361,13 @@ pub fn write_gain_plot(
 /// the last trial (positions, velocities, position errors).
 pub fn write_experiment_figures<const N: usize>(
     dir: &Path,
-    cfg: &common::Config,
-    metrics: &[controller::TrialMetrics<N>],
-    first: &controller::TrialTrace<N>,
-    last: &controller::TrialTrace<N>,
+    cfg: &loop_core::Config,
+    metrics: &[ilc::TrialMetrics<N>],
+    first: &ilc::TrialTrace<N>,
+    last: &ilc::TrialTrace<N>,
 ) -> Result<Vec<std::path::PathBuf>, PlotError> {
     let mut written = Vec::new();
-    let traj = common::Trajectory::<N>::new(&cfg.trajectory);
+    let traj = loop_core::Trajectory::<N>::new(&cfg.trajectory);
     let period = cfg.period_s();
 
     // 1. Learning curve.
@@ -406,7 +406,7 @@ pub fn write_experiment_figures<const N: usize>(
 
     // 2. Paper's figures: desired vs actual, first and last trial.
     let time = |n: usize| n as f64 * period;
-    let desired = |trace: &controller::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
+    let desired = |trace: &ilc::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
         (0..trace.q.len())
             .map(|n| {
                 let d = traj.at_tick(n, period);
@@ -414,7 +414,7 @@ pub fn write_experiment_figures<const N: usize>(
             })
             .collect()
     };
-    let actual = |trace: &controller::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
+    let actual = |trace: &ilc::TrialTrace<N>, vel: bool, j: usize| -> Vec<(f64, f64)> {
         let src = if vel { &trace.qd } else { &trace.q };
         src.iter()
             .enumerate()
@@ -462,8 +462,8 @@ pub fn write_experiment_figures<const N: usize>(
     }
 
     // 3. Position error, first against last trial.
-    let err = |trace: &controller::TrialTrace<N>, j: usize| -> Vec<(f64, f64)> {
-        controller::lockstep::trace_errors(cfg, trace)
+    let err = |trace: &ilc::TrialTrace<N>, j: usize| -> Vec<(f64, f64)> {
+        ilc::lockstep::trace_errors(cfg, trace)
             .iter()
             .enumerate()
             .map(|(n, (e, _))| (time(n), e[j]))

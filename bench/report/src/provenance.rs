@@ -113,7 +113,7 @@ impl Fingerprint {
     pub fn of(root: &Path) -> Self {
         let cpu_model = cpu_model(root);
         let cpus = read(root, "sys/devices/system/cpu/online")
-            .and_then(|s| common::config::parse_cpu_list(&s))
+            .and_then(|s| loop_core::config::parse_cpu_list(&s))
             .map_or(0, |v| v.len());
         let version = read(root, "proc/version").unwrap_or_default();
         Fingerprint {

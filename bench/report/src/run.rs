@@ -6,9 +6,9 @@ use crate::observer::ObserverStats;
 use common::alloc_count::CycleAllocations;
 use common::stats::{Series, StoredHistogram};
 use common::thread_counters::ThreadCounterReport;
-use common::Config;
 use controller::report::ControllerReport;
-use controller::TrialMetrics;
+use ilc::TrialMetrics;
+use loop_core::Config;
 use plant::report::PlantReport;
 use serde::{Deserialize, Serialize};
 
@@ -74,9 +74,10 @@ pub fn replay_blocker<const N: usize>(cfg: &Config, r: &RunReport<N>) -> Option<
         return Some("a process report is missing".into());
     };
     // A run until stopped ends by a signal: its completed trials are replayed.
-    let until_stopped = cfg.task.trials == 0 && p.exit == common::cycle::PlantExit::StoppedBySignal;
+    let until_stopped =
+        cfg.task.trials == 0 && p.exit == loop_core::cycle::PlantExit::StoppedBySignal;
     Some(
-        if p.exit != common::cycle::PlantExit::Completed && !until_stopped {
+        if p.exit != loop_core::cycle::PlantExit::Completed && !until_stopped {
             "the run did not complete".into()
         } else if r.trials.is_empty() {
             "no trial was reported".into()

@@ -3,9 +3,9 @@
 
 use crate::jitter::Placement;
 use crate::provenance::Provenance;
-use common::config::WaitStrategy;
-use common::cycle::MissCauses;
-use common::Config;
+use loop_core::config::WaitStrategy;
+use loop_core::cycle::MissCauses;
+use loop_core::Config;
 use serde::{Deserialize, Serialize};
 
 /// Which sweep a cell belongs to.

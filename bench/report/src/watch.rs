@@ -1,7 +1,7 @@
 //! What `bench watch --once --json` prints: one view of a running loop,
 //! built from its telemetry snapshots.
 
-use common::wire::TelemetrySnapshot;
+use loop_core::wire::TelemetrySnapshot;
 use serde::Serialize;
 use std::collections::BTreeMap;
 

@@ -24,7 +24,6 @@ use bench_gate::ab_report::{AbMode, AbReport, BuildUnderTest, Role, RoundRecord,
 use bench_gate::checks::{Check, Verdict};
 use bench_gate::judge::RoundPair;
 use bench_gate::output::{GateFiles, GateSummary};
-use bench_report::files as report;
 use bench_report::icount::StepInstructions;
 use bench_report::side::SideReport;
 use side::SideFaults;
@@ -254,7 +253,7 @@ fn run_round(
     r: usize,
     dir: &Path,
 ) -> anyhow::Result<RoundRecord> {
-    let plan = round_plan(s.mode, r, common::config::available_cpus());
+    let plan = round_plan(s.mode, r, loop_core::config::available_cpus());
     let round_dir = dir.join(format!("round-{:02}", r + 1));
     let mut got: [Option<SideReport>; 2] = [None, None];
     let build_of = |role: Role| match role {
@@ -367,7 +366,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         judge::SHIFT_CHECKS,
         judge::FAMILY_ALPHA * 100.0
     );
-    if s.mode == AbMode::Duet && common::config::available_cpus() < 2 {
+    if s.mode == AbMode::Duet && loop_core::config::available_cpus() < 2 {
         anyhow::bail!("--ab-mode duet needs 2 cores, this machine has 1: use --ab-mode sequential");
     }
     let (base, cand) = prepare(s)?;
@@ -430,7 +429,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         wall_s: t0.elapsed().as_secs_f64(),
     };
     if !gaps.is_empty() {
-        report::write_atomic(
+        common::fsutil::write_atomic(
             &dir.join("gate.json"),
             serde_json::to_string_pretty(&report)?.as_bytes(),
         )?;
@@ -448,7 +447,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
 
 /// Writes gate.json, JUnit and Markdown; prints the verdict; the exit code.
 fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join("gate.json"),
         serde_json::to_string_pretty(r)?.as_bytes(),
     )?;

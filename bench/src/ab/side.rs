@@ -5,10 +5,10 @@
 //! own, and reads both files; nothing else of either build's reports has
 //! to agree across revisions.
 
-use crate::cli::ConfigArgs;
 use crate::product::run;
 use anyhow::Context;
 use bench_report::side::{SideReport, SIDE_FILE};
+use common::cli::ConfigArgs;
 use controller::hygiene_fault::HygieneFault;
 use std::path::PathBuf;
 
@@ -128,7 +128,7 @@ pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
         args,
     };
     let side = loop_core::robot::on_arm(&cfg, work)??;
-    bench_report::files::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join(SIDE_FILE),
         serde_json::to_string_pretty(&side)?.as_bytes(),
     )?;
@@ -137,7 +137,7 @@ pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
 
 /// One side's loop on the configuration's robot, at its joint count.
 struct Side<'a> {
-    cfg: &'a common::Config,
+    cfg: &'a loop_core::Config,
     dir: &'a std::path::Path,
     args: &'a GateSideArgs,
 }

@@ -6,13 +6,14 @@
 //! reports the state-to-torque latency against those floors
 //! (docs/cross-host.md). Needs root, and `loop-bridge` beside `bench`.
 
-use crate::cli::{ConfigArgs, TaskArgs};
+use crate::cli::TaskArgs;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
 use bench_report::cross_host::{CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO};
 use common::bridge_report::{BridgeReport, FloorReport};
+use common::cli::ConfigArgs;
 use common::stats::{Series, Summary};
-use common::Config;
+use loop_core::Config;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -137,7 +138,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     }
     let dir = &lab.dir;
     let path = dir.join("cross-host.json");
-    bench_report::files::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    common::fsutil::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
     print_summary(&report);
     println!("report: {}", path.display());
     Ok(verdict(&report))

@@ -3,7 +3,7 @@
 //! text format so existing cyclictest/OSADL tooling can read them.
 
 use common::stats::{LatencyHistogram, StoredHistogram};
-use common::Config;
+use loop_core::Config;
 use std::process::Command;
 
 /// Name of the histogram parsed from cyclictest.

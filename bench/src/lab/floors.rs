@@ -7,17 +7,17 @@
 //!   processes, with the loop's own services and ports but no computation:
 //!   the transport's floor for the state-to-torque latency.
 
-use crate::cli::ConfigArgs;
 use anyhow::Context;
+use common::cli::ConfigArgs;
 use common::clock::{self, Wake};
 use common::deadline::DeadlineTimer;
 use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::protocol::{self, StateKind, StateTimes};
 use common::rt::{self, RtReport, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
 use common::thread_counters::{ThreadCounterMeter, ThreadCounterReport};
-use common::wire::{JointState, TorqueCommand};
-use common::Config;
+use loop_core::protocol::{self, StateKind, StateTimes};
+use loop_core::wire::{JointState, TorqueCommand};
+use loop_core::Config;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 

@@ -22,9 +22,9 @@ use arm::any_arm::{ClosedFormPuma3, CountedStep, LawModel};
 use arm::Arm;
 use arm::SimulatedArm;
 use bench_report::icount::{StepInstructions, StepKind};
-use controller::law::{CountedTick, LawTask};
-use controller::DoIlc;
-use controller::LearningMemory;
+use ilc::law::{CountedTick, LawTask};
+use ilc::DoIlc;
+use ilc::LearningMemory;
 use loop_core::robot::Robot;
 use nalgebra::{SVector, Vector3};
 use std::path::Path;
@@ -191,7 +191,7 @@ pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Re
 }
 
 /// One controller step, compiled in the law's crate
-/// ([`controller::DoIlc::counted_tick`]): code laid out anew in bench
+/// ([`ilc::DoIlc::counted_tick`]): code laid out anew in bench
 /// cannot move its count.
 #[inline(always)]
 fn controller_step(law: &mut DoIlc, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> Vector3<f64> {
@@ -232,7 +232,7 @@ fn icount_plant_step(
 /// trajectory, then `steps` counted steps of `kind`. The counted steps are
 /// the arm's and the law's own ([`CountedStep`], [`CountedTick`]), compiled
 /// in their crates, so bench's layout cannot move the count.
-fn probe_robot(cfg: &common::Config, kind: StepKind, steps: u64) -> anyhow::Result<()> {
+fn probe_robot(cfg: &loop_core::Config, kind: StepKind, steps: u64) -> anyhow::Result<()> {
     let urdf = match cfg.robot.read()? {
         Robot::ClosedFormPuma3 => {
             return probe_on(cfg, kind, steps, Arm::new(&cfg.model), ClosedFormPuma3)
@@ -247,7 +247,7 @@ fn probe_robot(cfg: &common::Config, kind: StepKind, steps: u64) -> anyhow::Resu
 
 /// [`probe_robot`] on `plant` and a law over `model`, of `N` joints.
 fn probe_on<const N: usize, A, M>(
-    cfg: &common::Config,
+    cfg: &loop_core::Config,
     kind: StepKind,
     steps: u64,
     mut plant: A,
@@ -325,7 +325,7 @@ pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
             return Ok(0);
         }
         (Some(kind), Some(robot)) => {
-            let cfg = common::Config::load(Some(&common::cli::robot_config(robot)?), &[])?;
+            let cfg = loop_core::Config::load(Some(&common::cli::robot_config(robot)?), &[])?;
             probe_robot(&cfg, kind, args.steps)?;
             return Ok(0);
         }

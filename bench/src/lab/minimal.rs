@@ -18,9 +18,9 @@ use common::clock::{self, Wake};
 use common::deadline::DeadlineTimer;
 use common::rt::{self, RtRequest};
 use common::stats::{LatencyHistogram, StoredHistogram};
-use common::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
+use loop_core::Config;
 use rustix::event::{poll, PollFd, PollFlags};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -90,7 +90,7 @@ impl MinimalWait {
 pub struct MinimalPeerArgs {
     #[command(flatten)]
     /// Same configuration as the pinger (controller core and priority).
-    pub config: crate::cli::ConfigArgs,
+    pub config: common::cli::ConfigArgs,
     /// Service-name prefix of this ping-pong.
     #[arg(long)]
     pub name: String,

@@ -7,7 +7,6 @@
 //! ([`Config::resampled_to_rate`]): 3000 ticks a trial, the same trajectory
 //! in time, the deadline a fixed share of the period.
 
-use crate::cli::ConfigArgs;
 use crate::product::run;
 use anyhow::Context;
 use bench_report::files as report;
@@ -17,10 +16,11 @@ use bench_report::scale::{
     CellFigures, CpuPerTick, FloorFigures, LoopSeat, OfflineAtRate, ScaleCell, ScaleReport, Sweep,
     Verdict,
 };
-use common::config::{LearningMode, WaitStrategy};
+use common::cli::ConfigArgs;
 use common::stats::{LatencyHistogram, Series};
 use common::thread_counters::ThreadCounterReport;
-use common::Config;
+use loop_core::config::{LearningMode, WaitStrategy};
+use loop_core::Config;
 use std::path::{Path, PathBuf};
 
 pub use crate::lab::scale_output::{markdown, write_plots};
@@ -302,13 +302,13 @@ pub fn offline_at_rates(
         cfg.controller.learning = LearningMode::Paper;
         cfg.task.trials = trials;
         cfg.validate()?;
-        let result = controller::run_lockstep(&cfg, |_| {})
+        let result = ilc::run_lockstep(&cfg, |_| {})
             .with_context(|| format!("offline at {rate} Hz: the plant refused to integrate"))?;
         let (Some(first), Some(last)) = (result.metrics.first(), result.metrics.last()) else {
             anyhow::bail!("offline at {rate} Hz ran no trial");
         };
         let reference = out.first().map_or(last.max_abs_e, |r| r.last_max_abs_e);
-        let cond = controller::conditions::conditions_report(&cfg)
+        let cond = ilc::conditions::conditions_report(&cfg)
             .with_context(|| format!("the theorem's conditions at {rate} Hz"))?;
         out.push(OfflineAtRate {
             rate_hz: rate,
@@ -392,7 +392,7 @@ pub fn plan(args: &ScaleArgs) -> Vec<CellPlan> {
 /// The cores of loop `k`'s plant and controller: the plant on core
 /// (plant-cpu + k) mod n; split puts the controller on the next core.
 fn seat(base: &Config, placement: Placement, k: u32) -> (i32, i32) {
-    let ncpu = common::config::available_cpus().max(1) as i32;
+    let ncpu = loop_core::config::available_cpus().max(1) as i32;
     let plant = (base.rt.plant_cpu.max(0) + k as i32) % ncpu;
     match placement {
         Placement::Split if ncpu >= 2 => (plant, (plant + 1) % ncpu),
@@ -523,7 +523,7 @@ impl loop_core::robot::OnArm for CellLoop<'_> {
         )?;
         let mut problems = lr.problems;
         let json = serde_json::to_string_pretty(&lr.report)?;
-        if let Err(e) = report::write_atomic(&lr.dir.join("report.json"), json.as_bytes()) {
+        if let Err(e) = common::fsutil::write_atomic(&lr.dir.join("report.json"), json.as_bytes()) {
             problems.push(format!("could not write report.json: {e}"));
         }
         Ok((LoopOutcome::of(&lr.report), problems))
@@ -628,12 +628,13 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
 fn write_outputs(dir: &Path, rep: &ScaleReport, plots: bool) -> anyhow::Result<u8> {
     let md = markdown(rep);
     print!("{md}");
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join("report.json"),
         serde_json::to_string_pretty(rep)?.as_bytes(),
     )
     .context("writing report.json")?;
-    report::write_atomic(&dir.join("scale.md"), md.as_bytes()).context("writing scale.md")?;
+    common::fsutil::write_atomic(&dir.join("scale.md"), md.as_bytes())
+        .context("writing scale.md")?;
     if plots {
         for f in write_plots(dir, rep)? {
             println!("plot: {}", f.display());
@@ -650,7 +651,7 @@ fn write_outputs(dir: &Path, rep: &ScaleReport, plots: bool) -> anyhow::Result<u
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::cycle::MissCauses;
+    use loop_core::cycle::MissCauses;
 
     fn cell(sweep: Sweep, value: u64, loop_caused: u64, plant_late: u64) -> ScaleCell {
         ScaleCell {
@@ -749,7 +750,7 @@ mod tests {
             (250, 3, 3000)
         );
         assert_eq!(a.controller.wait, WaitStrategy::Hybrid);
-        if common::config::available_cpus() >= 2 {
+        if loop_core::config::available_cpus() >= 2 {
             assert_ne!(a.rt.plant_cpu, a.rt.controller_cpu);
             assert_ne!(a.rt.plant_cpu, b.rt.plant_cpu);
             // Each plant's core runs the other loop's controller: no poll.

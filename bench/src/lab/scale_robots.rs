@@ -13,10 +13,10 @@ use bench_report::files as report;
 use bench_report::icount::StepKind;
 use bench_report::plots::{draw_grid, Panel, Series, PALETTE};
 use common::stats::Summary;
-use common::Config;
-use controller::law::LawTask;
-use controller::{DoIlc, LearningMemory};
+use ilc::law::LawTask;
+use ilc::{DoIlc, LearningMemory};
 use loop_core::robot::{on_arm, OnArm, Robot};
+use loop_core::Config;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -65,7 +65,7 @@ pub fn run(robots: &[String], trials: u32, plots: bool, dir: &Path) -> anyhow::R
         costs.push(measure(name, &cfg, &dir.join(name)).with_context(|| name.clone())?);
     }
     print!("{}", table(&costs));
-    report::write_atomic(
+    common::fsutil::write_atomic(
         &dir.join("robots.json"),
         serde_json::to_string_pretty(&costs)?.as_bytes(),
     )?;

@@ -2,9 +2,9 @@
 
 use arm::Arm;
 use bench_report::steps::StepFigures;
-use common::{Config, Trajectory};
-use controller::DoIlc;
 use hdrhistogram::Histogram;
+use ilc::DoIlc;
+use loop_core::{Config, Trajectory};
 use std::time::Instant;
 
 /// Arguments of `bench steps`.

@@ -2,12 +2,12 @@
 //! defaults (docs/learning.md). Each case is a long offline lockstep run;
 //! cases run in parallel, one per core.
 
-use crate::cli::ConfigArgs;
 use anyhow::Context;
 use bench_report::files as report;
 use bench_report::plots::{draw_grid, Panel, Series, PALETTE};
-use common::Config;
-use controller::TrialMetrics;
+use common::cli::ConfigArgs;
+use ilc::TrialMetrics;
+use loop_core::Config;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -93,12 +93,7 @@ pub fn summarize(metrics: &[TrialMetrics]) -> CaseSummary {
         .fold(0.0f64, f64::max);
     let restores = metrics
         .iter()
-        .filter(|m| {
-            matches!(
-                m.learning,
-                Some(controller::TrialVerdict::RestoredBest { .. })
-            )
-        })
+        .filter(|m| matches!(m.learning, Some(ilc::TrialVerdict::RestoredBest { .. })))
         .count();
     CaseSummary {
         best_trial: best.trial,
@@ -126,7 +121,7 @@ fn case_config(args: &StudyArgs, cutoff: Option<f64>) -> anyhow::Result<Config> 
 fn run_case(name: &str, cfg: &Config) -> anyhow::Result<CaseResult> {
     let total = cfg.task.trials;
     let step = (total / 10).max(1);
-    let r = controller::run_lockstep(cfg, |m| {
+    let r = ilc::run_lockstep(cfg, |m| {
         if m.trial % step == 0 {
             eprintln!(
                 "study: {name}: trial {}/{total}, max|e| {:.2e} {:.2e} {:.2e}",
@@ -214,8 +209,8 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             );
         }
     }
-    report::write_atomic(&out.join("study.csv"), csv.as_bytes())?;
-    report::write_atomic(&out.join("study.md"), table.as_bytes())?;
+    common::fsutil::write_atomic(&out.join("study.csv"), csv.as_bytes())?;
+    common::fsutil::write_atomic(&out.join("study.md"), table.as_bytes())?;
     let png = out.join("study.png");
     write_study_plot(&png, &results)?;
     for r in &results {

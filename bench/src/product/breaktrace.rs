@@ -75,7 +75,7 @@ impl PreparedBreak {
         match session.finish() {
             Ok(text) => {
                 let file = dir.join("trace.txt");
-                if let Err(e) = bench_report::files::write_atomic(&file, text.as_bytes()) {
+                if let Err(e) = common::fsutil::write_atomic(&file, text.as_bytes()) {
                     out.note = Some(format!("could not write trace.txt: {e}"));
                     return out;
                 }
@@ -84,7 +84,7 @@ impl PreparedBreak {
                 if out.summary.is_none() {
                     out.note = Some("the trace holds no mark (its buffer overflowed?)".into());
                 }
-                let _ = bench_report::files::write_atomic(
+                let _ = common::fsutil::write_atomic(
                     &dir.join("trace-summary.txt"),
                     summary_text(&out).as_bytes(),
                 );

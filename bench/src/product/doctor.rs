@@ -6,7 +6,7 @@
 
 use bench_report::provenance::Preemption;
 use bench_report::verdict::{Status, Verdict};
-use common::Config;
+use loop_core::Config;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `bench doctor`.
@@ -56,7 +56,7 @@ fn v(check: &str, status: Status, found: impl Into<String>, fix: impl Into<Strin
 
 /// Parses a kernel CPU list (`1,3-5`); what does not parse counts as none.
 fn parse_cpu_list(s: &str) -> Vec<usize> {
-    common::config::parse_cpu_list(s).unwrap_or_default()
+    loop_core::config::parse_cpu_list(s).unwrap_or_default()
 }
 
 /// The value of `key=` on a kernel command line (isolcpus may carry flags: `isolcpus=domain,managed_irq,1`).

@@ -72,24 +72,25 @@ pub fn run(a: &ModelArgs) -> anyhow::Result<u8> {
     let n = chain.len();
     let names: Vec<String> = chain.joints.iter().map(|j| j.name.clone()).collect();
     // A wrong vector is a usage error (exit 2), naming the flag and the joints.
-    let vector = |flag: &str, v: &[f64], default: bool| -> Result<Vec<f64>, common::ConfigError> {
-        let bad = |rule: String| common::ConfigError::Override {
-            arg: format!(
-                "--{flag} {}",
-                v.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
-            ),
-            rule,
+    let vector =
+        |flag: &str, v: &[f64], default: bool| -> Result<Vec<f64>, loop_core::ConfigError> {
+            let bad = |rule: String| loop_core::ConfigError::Override {
+                arg: format!(
+                    "--{flag} {}",
+                    v.iter().map(f64::to_string).collect::<Vec<_>>().join(",")
+                ),
+                rule,
+            };
+            match v.len() {
+                0 if default => Ok(vec![0.0; n]),
+                k if k == n && v.iter().all(|x| x.is_finite()) => Ok(v.to_vec()),
+                k if k == n => Err(bad("every value must be a finite number".into())),
+                k => Err(bad(format!(
+                    "{k} values for {n} joints ({})",
+                    names.join(", ")
+                ))),
+            }
         };
-        match v.len() {
-            0 if default => Ok(vec![0.0; n]),
-            k if k == n && v.iter().all(|x| x.is_finite()) => Ok(v.to_vec()),
-            k if k == n => Err(bad("every value must be a finite number".into())),
-            k => Err(bad(format!(
-                "{k} values for {n} joints ({})",
-                names.join(", ")
-            ))),
-        }
-    };
     let (q, qd) = (vector("q", &a.q, false)?, vector("qd", &a.qd, true)?);
     let armature = vector("armature", &a.armature, true)?;
     let tau = if a.tau.is_empty() {
@@ -113,7 +114,7 @@ fn with_robot(a: &ModelArgs) -> anyhow::Result<ModelArgs> {
         return Ok(out);
     };
     let file = common::cli::robot_config(name)?;
-    let cfg = common::Config::load(Some(&file), &[])?;
+    let cfg = loop_core::Config::load(Some(&file), &[])?;
     let r = &cfg.robot;
     if r.urdf.is_empty() {
         anyhow::bail!(

@@ -9,9 +9,9 @@
 use crate::product::recording::{MissEvent, SampleSink};
 use bench_report::observer::ObserverStats;
 use common::ipc::{LoopServices, ObserverPorts};
-use common::protocol::{ReplyKind, StateKind};
-use common::wire::{JointState, TorqueCommand};
-use controller::TrialTrace;
+use ilc::TrialTrace;
+use loop_core::protocol::{ReplyKind, StateKind};
+use loop_core::wire::{JointState, TorqueCommand};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

@@ -1,16 +1,17 @@
 //! `bench offline`: the paper's experiment in lockstep, in one process, on
 //! the robot the configuration names.
 
-use crate::cli::{ConfigArgs, TaskArgs};
+use crate::cli::TaskArgs;
 use anyhow::Context;
 use arm::any_arm::LawModel;
 use arm::SimulatedArm;
 use bench_report::files::{self as report, OfflineReport, OfflineTimings};
 use bench_report::plots::write_experiment_figures;
-use common::Config;
-use controller::conditions::{conditions_report, ConditionsReport};
-use controller::{run_lockstep_of, FaultPattern, Resume};
+use common::cli::ConfigArgs;
+use ilc::conditions::{conditions_report, ConditionsReport};
+use ilc::{run_lockstep_of, FaultPattern, Resume};
 use loop_core::robot::{on_arm, OnArm};
+use loop_core::Config;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `bench offline`.
@@ -137,12 +138,12 @@ impl OnArm for Offline<'_> {
                 mean_tick_us: wall * 1e6 / result.ticks as f64,
             },
         };
-        report::write_atomic(
+        common::fsutil::write_atomic(
             &out.join("metrics.csv"),
             report::metrics_csv(&result.metrics).as_bytes(),
         )
         .context("writing metrics.csv")?;
-        report::write_atomic(
+        common::fsutil::write_atomic(
             &out.join("report.json"),
             serde_json::to_string_pretty(&rep)?.as_bytes(),
         )

@@ -2,7 +2,7 @@
 //! (a spinner for a run until stopped), one line per completed trial when
 //! standard error is not a terminal (a log, CI).
 
-use controller::TrialMetrics;
+use ilc::TrialMetrics;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 

@@ -14,7 +14,7 @@
 //! tools show wall-clock time; publish time is the raw CLOCK_MONOTONIC stamp,
 //! the one the loop itself uses.
 
-use common::wire::{JointState, TorqueCommand};
+use loop_core::wire::{JointState, TorqueCommand};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -94,7 +94,7 @@ pub trait SampleSink<const N: usize = 3> {
 pub fn open_sinks<const N: usize>(
     formats: &[RecordFormat],
     dir: &Path,
-    cfg: &common::Config,
+    cfg: &loop_core::Config,
 ) -> std::io::Result<Vec<Box<dyn SampleSink<N> + Send>>> {
     let mut out: Vec<Box<dyn SampleSink<N> + Send>> = Vec::new();
     for f in formats {
@@ -186,7 +186,7 @@ fn mcap_err(e: mcap::McapError) -> std::io::Error {
 
 impl McapSink {
     /// Creates the file, its schemas, channels and a `puma-ilc` metadata record.
-    pub fn create(path: &Path, cfg: &common::Config) -> std::io::Result<Self> {
+    pub fn create(path: &Path, cfg: &loop_core::Config) -> std::io::Result<Self> {
         let file = BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?);
         let mut writer = mcap::WriteOptions::new()
             .profile("")
@@ -322,7 +322,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(MCAP_FILE);
         let mut sink: Box<dyn SampleSink> =
-            Box::new(McapSink::create(&path, &common::Config::default()).unwrap());
+            Box::new(McapSink::create(&path, &loop_core::Config::default()).unwrap());
         let s = JointState {
             seq: 7,
             trial: 1,

@@ -2,7 +2,7 @@
 //! as two child processes (this same executable, subcommands `plant` and
 //! `controller`), watches them, logs both streams, and reports.
 
-use crate::cli::{ConfigArgs, TaskArgs};
+use crate::cli::TaskArgs;
 use crate::product::observer::{self, ObserverResult, Progress};
 use crate::product::recording::{self, RecordFormat};
 use anyhow::Context;
@@ -13,11 +13,12 @@ use bench_report::run::{
     histograms, latency_histograms, replay_blocker, timing_summary, ChildExits, ReplayCheck,
     RunReport,
 };
+use common::cli::ConfigArgs;
 use common::stats::StoredHistogram;
-use common::Config;
 use controller::report::ControllerReport;
-use controller::{Resume, TrialMetrics, TrialTrace};
+use ilc::{Resume, TrialMetrics, TrialTrace};
 use loop_core::robot::{on_arm, OnArm};
+use loop_core::Config;
 use plant::report::PlantReport;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -39,7 +40,7 @@ pub struct RunArgs {
     pub out: Option<PathBuf>,
     /// Controller wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
-    pub wait: Option<common::config::WaitStrategy>,
+    pub wait: Option<loop_core::config::WaitStrategy>,
     /// Do not subscribe to the streams nor log them (to measure the observer's cost).
     #[arg(long)]
     pub no_observer: bool,
@@ -90,14 +91,14 @@ struct Replay<'a, const N: usize, M> {
     cfg: &'a Config,
     model: M,
     fresh: Resume<N>,
-    faults: &'a controller::FaultPattern,
+    faults: &'a ilc::FaultPattern,
 }
 
 impl<const N: usize, M: LawModel<N>> plant_hardware::OnSimulated<N> for Replay<'_, N, M> {
-    type Out = Result<controller::LockstepResult<N>, ilc::LockstepError<N>>;
+    type Out = Result<ilc::LockstepResult<N>, ilc::LockstepError<N>>;
     fn on<S: SimulatedArm<N>>(self, arm: S) -> Self::Out {
         let r = self;
-        controller::run_lockstep_of(r.cfg, arm, r.model, r.fresh, r.faults, |_| {})
+        ilc::run_lockstep_of(r.cfg, arm, r.model, r.fresh, r.faults, |_| {})
     }
 }
 
@@ -116,8 +117,9 @@ pub fn replay_check<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
         return None;
     }
     let (p, c) = (r.plant.as_ref()?, r.controller.as_ref()?);
-    let until_stopped = cfg.task.trials == 0 && p.exit == common::cycle::PlantExit::StoppedBySignal;
-    let faults = controller::FaultPattern {
+    let until_stopped =
+        cfg.task.trials == 0 && p.exit == loop_core::cycle::PlantExit::StoppedBySignal;
+    let faults = ilc::FaultPattern {
         missed: p.missed_ticks.iter().copied().collect(),
         skipped: c.skipped_ticks.iter().copied().collect(),
     };
@@ -198,7 +200,7 @@ pub fn child_config(dir: &Path, cfg: &Config) -> anyhow::Result<Vec<String>> {
         "# The resolved configuration of this run (every key), as bench handed it to its processes.\n{}",
         cfg.to_toml_string()
     );
-    report::write_atomic(&path, text.as_bytes())
+    common::fsutil::write_atomic(&path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(vec!["--config".into(), path.display().to_string()])
 }
@@ -264,7 +266,7 @@ impl ReportingChild {
         let bytes = self.report.join().ok()?.ok()?;
         let report = serde_json::from_slice(&bytes).ok()?;
         let name = format!("{}.json", self.role);
-        if let Err(e) = report::write_atomic(&dir.join(&name), &bytes) {
+        if let Err(e) = common::fsutil::write_atomic(&dir.join(&name), &bytes) {
             problems.push(format!("could not write {name}: {e}"));
         }
         Some(report)
@@ -636,7 +638,7 @@ fn write_histogram_files<const N: usize>(dir: &Path, r: &RunReport<N>, problems:
         &parts,
         "bench run: one interval per second per histogram, values in ns",
     ) {
-        match report::write_atomic(&dir.join(RUN_HLOG), text.as_bytes()) {
+        match common::fsutil::write_atomic(&dir.join(RUN_HLOG), text.as_bytes()) {
             Ok(()) => {
                 for f in [PLANT_HLOG, CONTROLLER_HLOG] {
                     let _ = std::fs::remove_file(dir.join(f));
@@ -659,7 +661,7 @@ pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<Str
                 continue;
             }
         };
-        if let Err(e) = report::write_atomic(&dir.join(&name), text.as_bytes()) {
+        if let Err(e) = common::fsutil::write_atomic(&dir.join(&name), text.as_bytes()) {
             problems.push(format!("could not write {name}: {e}"));
         }
     }
@@ -702,7 +704,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         );
     }
     let load_cpus: Vec<usize> = if args.load_cpus.is_empty() {
-        (0..common::config::available_cpus()).collect()
+        (0..loop_core::config::available_cpus()).collect()
     } else {
         args.load_cpus.clone()
     };
@@ -801,7 +803,7 @@ impl OnArm for RunWork<'_> {
         }
         let mut problems = lr.problems.clone();
         let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
-            if let Err(e) = report::write_atomic(&dir.join(name), bytes) {
+            if let Err(e) = common::fsutil::write_atomic(&dir.join(name), bytes) {
                 problems.push(format!("could not write {name}: {e}"));
             }
         };
@@ -887,6 +889,6 @@ fn paper_figures<const N: usize>(lr: &LoopRun<N>, cfg: &Config, dir: &Path) -> R
         .map_err(|e| e.to_string())
 }
 
-fn complete<const N: usize>(t: &controller::TrialTrace<N>, cfg: &Config) -> bool {
+fn complete<const N: usize>(t: &ilc::TrialTrace<N>, cfg: &Config) -> bool {
     t.q.len() == cfg.ticks_per_trial()
 }

@@ -8,8 +8,8 @@
 //! The figures are a pure function of the snapshots ([`WatchView`]); the
 //! terminal view (ratatui) and `--once --json` only present them.
 
-use crate::cli::ConfigArgs;
 use bench_report::watch::WatchView;
+use common::cli::ConfigArgs;
 use common::ipc::TelemetryWatcher;
 use std::time::{Duration, Instant};
 
@@ -62,7 +62,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<u8> {
 fn first_view(
     watcher: &TelemetryWatcher,
     timeout: Duration,
-    cfg: &common::Config,
+    cfg: &loop_core::Config,
 ) -> anyhow::Result<WatchView> {
     let start = Instant::now();
     loop {
@@ -83,7 +83,7 @@ fn first_view(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::wire::TelemetrySnapshot;
+    use loop_core::wire::TelemetrySnapshot;
 
     fn snap(number: u64, first: u32, es: &[f64]) -> TelemetrySnapshot {
         let mut s = TelemetrySnapshot {

@@ -202,7 +202,7 @@ pub fn live(watcher: &TelemetryWatcher, prefix: &str) -> anyhow::Result<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::wire::TelemetrySnapshot;
+    use loop_core::wire::TelemetrySnapshot;
     use ratatui::backend::TestBackend;
 
     #[test]

@@ -11,7 +11,7 @@
 use bench_report::cross_host::CrossHostReport;
 use bench_report::run::RunReport;
 use common::bridge_report::{BridgeReport, BridgeSide};
-use common::TickId;
+use loop_core::TickId;
 use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::Output;
@@ -431,8 +431,8 @@ fn a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size() {
     assert_eq!(
         (floor.ping_bytes, floor.pong_bytes),
         (
-            common::wire::joint_state_size(6),
-            common::wire::torque_command_size(6) + 24
+            loop_core::wire::joint_state_size(6),
+            loop_core::wire::torque_command_size(6) + 24
         )
     );
     for side in [BridgeSide::PlantSide, BridgeSide::ControllerSide] {

@@ -107,13 +107,13 @@ fn install_into_destdir_then_uninstall() {
             && !ctrl.contains("Restart=always"),
         "{ctrl}"
     );
-    let installed = common::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
+    let installed = loop_core::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
         .expect("installed config is valid");
     // A deployment learns until stopped, which only the robust law survives.
     assert_eq!(installed.task.trials, 0);
     assert_eq!(
         installed.controller.learning,
-        common::config::LearningMode::Robust
+        loop_core::config::LearningMode::Robust
     );
     assert!(installed
         .services

@@ -448,7 +448,7 @@ fn the_symbol_check_refuses_a_path_that_moved() {
     assert_eq!(r("bench_report::side::SideReport"), Some(true));
     assert_eq!(r("bench::ab::side::SideReport"), Some(false));
     assert_eq!(
-        r("common::cycle::PlantCycle"),
+        r("loop_core::cycle::PlantCycle"),
         Some(true),
         "a re-exported module"
     );

@@ -89,7 +89,7 @@ fn check_run(name: &str, strategy: &str) {
     assert_eq!(r.exit_codes.plant, Some(0));
     assert_eq!(r.exit_codes.controller, Some(0));
     // The processes loaded the run's resolved configuration, written beside it.
-    let written = common::Config::load(Some(&dir.join("config.toml")), &[]).unwrap();
+    let written = loop_core::Config::load(Some(&dir.join("config.toml")), &[]).unwrap();
     assert_eq!(
         written, r.config,
         "config.toml is the configuration of the run"
@@ -123,11 +123,11 @@ fn check_run(name: &str, strategy: &str) {
     // with the run's own misses and skips; with none, the plain one.
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     assert!(!p.missed_ticks_truncated && !c.skipped_ticks_truncated);
-    let faults = controller::FaultPattern {
+    let faults = ilc::FaultPattern {
         missed: p.missed_ticks.iter().copied().collect(),
         skipped: c.skipped_ticks.iter().copied().collect(),
     };
-    let faulted = controller::run_lockstep_with_faults(&r.config, &faults, |_| {}).unwrap();
+    let faulted = ilc::run_lockstep_with_faults(&r.config, &faults, |_| {}).unwrap();
     assert_eq!(
         metrics,
         bench_report::files::metrics_csv(&faulted.metrics),

@@ -1,7 +1,7 @@
 //! Faults injected for real: signals to real processes, real files.
 //! Each case must end in a safe, reported state with nothing lost.
 
-use common::Config;
+use loop_core::Config;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -100,7 +100,7 @@ impl Case {
             .unwrap()
     }
 
-    fn trials(&self, tag: &str) -> Vec<controller::TrialMetrics> {
+    fn trials(&self, tag: &str) -> Vec<ilc::TrialMetrics> {
         std::fs::read_to_string(self.path(&format!("trials-{tag}.jsonl")))
             .unwrap_or_default()
             .lines()
@@ -147,7 +147,7 @@ fn u(v: &Value) -> u64 {
 }
 
 /// A run's trials equal its replay's: as many, and every metric to the last bit.
-fn assert_same_bits(run: &[controller::TrialMetrics], replay: &[controller::TrialMetrics]) {
+fn assert_same_bits(run: &[ilc::TrialMetrics], replay: &[ilc::TrialMetrics]) {
     assert_eq!(
         run.len(),
         replay.len(),
@@ -158,30 +158,30 @@ fn assert_same_bits(run: &[controller::TrialMetrics], replay: &[controller::Tria
     }
 }
 
-fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<controller::TrialMetrics> {
+fn replay(cfg: &Config, plant: &Value, ctrl: &Value) -> Vec<ilc::TrialMetrics> {
     replay_run(cfg, plant, ctrl).metrics
 }
 
-fn replay_run(cfg: &Config, plant: &Value, ctrl: &Value) -> controller::LockstepResult {
-    let ticks = |v: &Value| -> std::collections::BTreeSet<common::TickId> {
+fn replay_run(cfg: &Config, plant: &Value, ctrl: &Value) -> ilc::LockstepResult {
+    let ticks = |v: &Value| -> std::collections::BTreeSet<loop_core::TickId> {
         serde_json::from_value(v.clone()).unwrap()
     };
-    let faults = controller::FaultPattern {
+    let faults = ilc::FaultPattern {
         missed: ticks(&plant["missed_ticks"]),
         skipped: ticks(&ctrl["skipped_ticks"]),
     };
-    controller::run_lockstep_with_faults(cfg, &faults, |_| {}).unwrap()
+    ilc::run_lockstep_with_faults(cfg, &faults, |_| {}).unwrap()
 }
 
 /// The learning state the resumed controller started from: the checkpoint
 /// of trial 2 (memory, supervisor, best memory), kept aside by the test
 /// before the resumed run overwrote it.
-fn resumed_state(c: &Case) -> controller::Resume {
+fn resumed_state(c: &Case) -> ilc::Resume {
     let cfg = c.cfg();
     let p = controller::checkpoint::load::<3>(&c.path("checkpoint-after-2.json"), &cfg).unwrap();
-    controller::Resume {
+    ilc::Resume {
         first_trial: p.completed_trials + 1,
-        memory: controller::LearningMemory::from_sums(p.sums),
+        memory: ilc::LearningMemory::from_sums(p.sums),
         supervisor: p.supervisor,
         best_memory: p.best_sums,
     }
@@ -235,7 +235,7 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
     let ctrl2 = c.controller("b", &[]);
     // The new pair runs trials: the dead node did not stand in its way.
     watch.until("of a trial", Duration::from_secs(20), |s| {
-        common::protocol::StateKind::of(s).tick().is_some()
+        loop_core::protocol::StateKind::of(s).tick().is_some()
     });
     drop(watch);
     signal(&plant2, libc::SIGTERM);
@@ -315,11 +315,11 @@ fn resume_continues_bit_identically(c: Case) {
     // memory after trial 2 with the same faults (the abandoned attempt of
     // trial 3 leaves no trace): replayed offline from trial 3.
     let ctrl_b = c.json("controller-b.json");
-    let ticks = |v: &Value| -> std::collections::BTreeSet<common::TickId> {
+    let ticks = |v: &Value| -> std::collections::BTreeSet<loop_core::TickId> {
         serde_json::from_value(v.clone()).unwrap()
     };
     let missed = ticks(&p["missed_ticks"]);
-    let faults = controller::FaultPattern {
+    let faults = ilc::FaultPattern {
         missed: missed.iter().copied().filter(|t| t.trial >= 3).collect(),
         skipped: ticks(&ctrl_b["skipped_ticks"]),
     };
@@ -329,7 +329,7 @@ fn resume_continues_bit_identically(c: Case) {
     let clean_12 = missed.iter().all(|t| t.trial >= 3);
     let mut cfg2 = cfg.clone();
     cfg2.task.trials = 2;
-    let first_two = controller::run_lockstep(&cfg2, |_| {}).unwrap();
+    let first_two = ilc::run_lockstep(&cfg2, |_| {}).unwrap();
     if clean_12 {
         for (a, b) in c.trials("a").iter().zip(&first_two.metrics) {
             assert_eq!(a.bits(), b.bits(), "trial {}", a.trial);
@@ -337,7 +337,7 @@ fn resume_continues_bit_identically(c: Case) {
     }
     // Replay from the checkpoint's learning state itself: what the resumed controller had.
     let state = resumed_state(&c);
-    if cfg.controller.learning == common::config::LearningMode::Robust {
+    if cfg.controller.learning == loop_core::config::LearningMode::Robust {
         assert!(
             state.supervisor.best.is_some() && state.best_memory.is_some(),
             "the robust checkpoint keeps the best memory"
@@ -348,7 +348,7 @@ fn resume_continues_bit_identically(c: Case) {
         );
         assert!(u(&p["hold_ticks"]) >= 4, "the plant held between trials");
     }
-    let from_ck = controller::run_lockstep_from(&cfg, state, &faults, |_| {}).unwrap();
+    let from_ck = ilc::run_lockstep_from(&cfg, state, &faults, |_| {}).unwrap();
     assert_eq!(from_ck.metrics.len(), 3);
     for (a, b) in resumed.iter().zip(&from_ck.metrics) {
         assert_eq!(
@@ -364,7 +364,7 @@ fn resume_continues_bit_identically(c: Case) {
     // controller a's skips in trials 1-2, lost with it when it was killed;
     // with no miss there, there was no skip either.
     if clean_12 {
-        let whole = controller::run_lockstep_with_faults(&cfg, &faults, |_| {}).unwrap();
+        let whole = ilc::run_lockstep_with_faults(&cfg, &faults, |_| {}).unwrap();
         for m in &resumed {
             assert_eq!(
                 m.bits(),
@@ -456,7 +456,7 @@ fn plant_stalled_in_mid_motion_recovers_and_completes() {
 #[test]
 fn a_stall_is_skipped_with_its_phase_kept_and_catch_up_runs_it_back_to_back() {
     let _serial = crate::support::exclusive();
-    let half_period = common::Config::default().period_ns() / 2;
+    let half_period = loop_core::Config::default().period_ns() / 2;
     for policy in ["skip", "catch-up"] {
         let c = Case::new(&format!("overrun-{policy}"), 2, 0.5)
             .with_set(&format!("plant.overrun={policy}"))
@@ -649,7 +649,7 @@ fn plant_with_another_wire_layout_is_named_at_connect() {
     assert!(
         err.contains(&format!(
             "speaks wire layout version 999, this build speaks version {}",
-            common::wire::WIRE_LAYOUT_VERSION
+            loop_core::wire::WIRE_LAYOUT_VERSION
         )),
         "{err}"
     );
@@ -962,7 +962,7 @@ fn robust_stall_is_not_learned_from_and_the_run_replays() {
     assert!(u(&p["hold_ticks"]) >= 3, "the plant held between trials");
     let rt = c.trials("a");
     assert_eq!(rt.len(), 4);
-    let Some(controller::TrialVerdict::Discarded { misses }) = rt[1].learning else {
+    let Some(ilc::TrialVerdict::Discarded { misses }) = rt[1].learning else {
         panic!("trial 2 was learned from: {:?}", rt[1].learning)
     };
     assert!(misses >= 120, "{misses}");
@@ -1156,7 +1156,7 @@ fn a_controller_with_bugs_is_refused_and_a_sane_one_takes_over() {
         "future-seq",
     ];
     // A burst read after its tick's deadline books its later answers as
-    // duplicates (common::cycle's test of that): at most one per repeat.
+    // duplicates (loop_core::cycle's test of that): at most one per repeat.
     let repeats = [("duplicate", u(&fuzz["repeated_answers"]))];
     every_cause_booked(
         &fuzz["must_reject"],

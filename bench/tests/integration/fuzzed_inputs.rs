@@ -11,7 +11,7 @@
 //! Cases per file kind: `FUZZ_INPUT_CASES` (default 1000).
 
 use bench_report::input::BadInput;
-use common::Config;
+use loop_core::Config;
 use proptest::prelude::*;
 use proptest::test_runner::{Config as RunnerConfig, TestRunner};
 use serde_json::Value;
@@ -496,7 +496,7 @@ fn damaged_files_exit_with_their_documented_code_and_name_the_file() {
 fn numeric_keys() -> Vec<(String, Option<usize>)> {
     let mut keys = Vec::new();
     let mut section = "";
-    for line in common::config::DEFAULT_TOML.lines().map(str::trim) {
+    for line in loop_core::config::DEFAULT_TOML.lines().map(str::trim) {
         if let Some(s) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
             section = s;
             continue;
@@ -567,8 +567,8 @@ fn extreme_numbers_in_every_numeric_key_are_refused_or_run_to_an_end() {
             }
             let (tx, rx) = std::sync::mpsc::channel();
             std::thread::spawn(move || {
-                let conditions = controller::conditions::conditions_report(&cfg).map(|_| ());
-                let offline = controller::run_lockstep(&cfg, |_| {}).map(|_| ());
+                let conditions = ilc::conditions::conditions_report(&cfg).map(|_| ());
+                let offline = ilc::run_lockstep(&cfg, |_| {}).map(|_| ());
                 let _ = tx.send((conditions.is_ok(), offline.is_ok()));
             });
             match rx.recv_timeout(limit) {

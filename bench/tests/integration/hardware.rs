@@ -92,7 +92,11 @@ fn a_misbehaving_driver_is_caught_counted_and_the_run_ends_safe_with_exit_7() {
             r.exit_codes
         );
         let p = r.plant.as_ref().unwrap();
-        assert_eq!(p.exit, common::cycle::PlantExit::HardwareFailed, "{fault}");
+        assert_eq!(
+            p.exit,
+            loop_core::cycle::PlantExit::HardwareFailed,
+            "{fault}"
+        );
         let failure = p.driver.failure.as_deref().unwrap_or_default();
         assert!(failure.contains(words), "{fault}: {failure}");
         let named = p.driver.failed_call.map(|c| c.name());

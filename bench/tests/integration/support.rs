@@ -98,7 +98,7 @@ impl StateWatch {
     /// Subscribes to the states of the loop on `prefix` (waits up to 20 s
     /// for its plant).
     pub fn open(prefix: &str) -> StateWatch {
-        let cfg = common::Config::load(None, &[format!("services.prefix={prefix}")]).unwrap();
+        let cfg = loop_core::Config::load(None, &[format!("services.prefix={prefix}")]).unwrap();
         let (node, _) = common::ipc::create_node(&cfg.services, "test-watch").unwrap();
         let services =
             common::ipc::LoopServices::open(&node, &cfg, std::time::Duration::from_secs(20), false)
@@ -116,7 +116,7 @@ impl StateWatch {
         &self,
         what: &str,
         limit: std::time::Duration,
-        mut done: impl FnMut(&common::wire::JointState) -> bool,
+        mut done: impl FnMut(&loop_core::wire::JointState) -> bool,
     ) {
         let t = std::time::Instant::now();
         loop {
@@ -132,12 +132,12 @@ impl StateWatch {
 
     /// Waits for the state of trial tick (`trial`, `index`) or a later one.
     pub fn until_tick(&self, trial: u32, index: u32) {
-        let at = common::TickId { trial, index };
+        let at = loop_core::TickId { trial, index };
         self.until(
             &format!("at or past trial {trial} tick {index}"),
             std::time::Duration::from_secs(60),
             |s| {
-                common::protocol::StateKind::of(s)
+                loop_core::protocol::StateKind::of(s)
                     .tick()
                     .is_some_and(|t| t >= at)
             },

@@ -15,7 +15,7 @@ pub use crate::bridge_config::{BridgeConfig, BridgeMode};
 pub use crate::robot::RobotConfig;
 use crate::robot::{Robot, RobotError};
 use arm::chain::{Chain, ChainError};
-pub use arm::params::{JointVec, JOINTS};
+use arm::params::JointVec;
 
 /// A configuration problem. Every variant names what is wrong and where.
 #[derive(Debug, thiserror::Error)]
@@ -105,7 +105,7 @@ pub struct TrajectoryConfig {
     pub frequency_hz: f64,
 }
 
-pub use arm::ModelConfig;
+use arm::ModelConfig;
 
 /// How the controller waits for the next state: the one type of the
 /// config key `controller.wait`, the `--wait`/`--strategy` flags and the

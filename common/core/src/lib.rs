@@ -23,6 +23,6 @@ pub mod trajectory;
 pub mod wire;
 pub mod wire_bytes;
 
-pub use config::{Config, ConfigError, JointVec, JOINTS};
+pub use config::{Config, ConfigError};
 pub use schedule::{TickId, TickPlace, TrialSchedule};
 pub use trajectory::{DesiredSample, Trajectory};

@@ -125,7 +125,7 @@ impl Robot {
     /// Its moving joints.
     pub fn joints(&self) -> usize {
         match self {
-            Robot::ClosedFormPuma3 => crate::JOINTS,
+            Robot::ClosedFormPuma3 => arm::params::JOINTS,
             Robot::Urdf(r) => r.chain.len(),
         }
     }

@@ -2,8 +2,8 @@
 
 use arm::Arm;
 use common::alloc_count::count_allocations;
-use common::{Config, Trajectory};
-use controller::{DoIlc, MetricsAccumulator};
+use ilc::{DoIlc, MetricsAccumulator};
+use loop_core::{Config, Trajectory};
 
 #[test]
 fn counter_sees_allocations() {

@@ -3,10 +3,10 @@
 //! paper's law diverges on them after the same number of trials as on the
 //! full 3 s trial (its best trial is 577 in both).
 
-use common::{Config, TickId};
 use controller::checkpoint;
-use controller::{run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern};
-use controller::{TrialMetrics, TrialVerdict};
+use ilc::{run_lockstep, run_lockstep_from, run_lockstep_with_faults, FaultPattern};
+use ilc::{TrialMetrics, TrialVerdict};
+use loop_core::{Config, TickId};
 
 const TRIALS: u32 = 2000;
 
@@ -163,7 +163,7 @@ fn an_outage_is_not_learned_from() {
     }
     // The paper's law learns from it (its trial 6 is not the clean trial 5).
     let mut p = c.clone();
-    p.controller.learning = common::config::LearningMode::Paper;
+    p.controller.learning = loop_core::config::LearningMode::Paper;
     let paper = run_lockstep_with_faults(&p, &outage, |_| {})
         .unwrap()
         .metrics;
@@ -222,9 +222,9 @@ fn a_resumed_robust_run_equals_an_uninterrupted_one() {
     let _ = std::fs::remove_file(&path);
     assert_eq!(back.best_sums, state.best_memory);
     assert_eq!(back.supervisor, state.supervisor);
-    let resume = controller::Resume {
+    let resume = ilc::Resume {
         first_trial: back.completed_trials + 1,
-        memory: controller::LearningMemory::from_sums(back.sums),
+        memory: ilc::LearningMemory::from_sums(back.sums),
         supervisor: back.supervisor,
         best_memory: back.best_sums,
     };
@@ -238,7 +238,7 @@ fn a_resumed_robust_run_equals_an_uninterrupted_one() {
         assert_eq!(t.learning, u.learning, "trial {}", t.trial);
     }
     // Without the best memory the restore would put back something else.
-    let forgetful = controller::Resume {
+    let forgetful = ilc::Resume {
         best_memory: None,
         ..head.next
     };
