@@ -4,7 +4,9 @@
 //! the network it forwards states in, torques out (with this host's stamps
 //! after them) and telemetry in.
 
-use crate::forward::{self, join, spawn, Forwarded, SeqStamps, StreamCount, POLL};
+use crate::forward::{
+    self, spawn, Forwarded, OutStream, SeqStamps, SideThreads, StreamCount, POLL,
+};
 use crate::netfaults::Injector;
 use crate::stamps::{RemoteStamps, REMOTE_STAMPS_LEN};
 use crate::{BridgeError, BridgeOptions, LoopKeys};
@@ -65,21 +67,17 @@ fn run_of<const N: usize>(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeRe
         let wait = opts.wait;
         move |rt| torques_out::<N>(&cfg, &s, &key, &rx, wait, rt)
     })?;
-    let telemetry = std::thread::Builder::new()
-        .name("telemetry-in".into())
-        .spawn({
-            let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
-            move || telemetry_in(&cfg, &s, &key)
-        })
-        .map_err(|e| BridgeError::Other(format!("starting the telemetry thread: {e}")))?;
-    crate::wait_for_stop();
-    let (state, torque) = (join(state)?, join(torque)?);
-    let telemetry = telemetry
-        .join()
-        .map_err(|_| BridgeError::Other("the telemetry thread panicked".into()))??;
+    let telemetry = forward::spawn_telemetry("telemetry-in", {
+        let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
+        move || telemetry_in(&cfg, &s, &key)
+    })?;
     let mut report = crate::report_base(cfg, BridgeSide::ControllerSide, &keys, opts);
-    report.rt = [state.rt, torque.rt].concat();
-    report.streams = vec![state.stream, torque.stream, telemetry];
+    let threads = SideThreads {
+        state,
+        torque,
+        telemetry,
+    };
+    let (state, _) = forward::finish_side(threads, &mut report)?;
     (report.fates, report.fates_truncated) = state.fates;
     Ok(report)
 }
@@ -169,7 +167,8 @@ fn states_in<const N: usize>(
     })
 }
 
-/// The controller's torques, out to the network, each with this host's stamps.
+/// The controller's torques, out to the network, each with this host's
+/// stamps after it (`received` holds the state's arrival).
 fn torques_out<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
@@ -180,52 +179,39 @@ fn torques_out<const N: usize>(
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-torque-out")?;
     let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
-    let sub = s
-        .torque
-        .subscriber_builder()
-        .buffer_size(8)
-        .create()
-        .map_err(BridgeError::iox("torque subscriber"))?;
-    let listener = s
-        .torque_event
-        .listener_builder()
-        .create()
-        .map_err(BridgeError::iox("torque listener"))?;
-    let publisher =
-        forward::loop_publisher(session, key).map_err(BridgeError::zenoh("torque publisher"))?;
     let len = <TorqueCommand<N> as WireBytes>::LEN;
     // Sized for the most joints the loop is built for, used for N.
     let mut buf = [0u8; torque_command_size(MAX_JOINTS) + REMOTE_STAMPS_LEN];
     let buf = &mut buf[..len + REMOTE_STAMPS_LEN];
-    let mut count = StreamCount::new("torque", "to-zenoh");
-    while !common::signals::stop_requested() {
-        let _ = listener.timed_wait(|_| {}, POLL);
-        while let Some(sample) = sub
-            .receive()
-            .map_err(BridgeError::iox("receive a torque"))?
-        {
-            let cmd: TorqueCommand<N> = *sample;
-            drop(sample);
-            let (r_in, r_pub) = received
-                .get(cmd.seq)
-                .unwrap_or((cmd.t_receive_ns, cmd.t_receive_ns));
-            let stamps = RemoteStamps {
-                r_in,
-                r_pub,
-                r_out: common::clock::now_ns(),
-            };
-            cmd.encode_into(&mut buf[..len]);
-            buf[len..].copy_from_slice(&stamps.encode());
-            forward::put(&publisher, buf).map_err(BridgeError::zenoh("put a torque"))?;
-            count.forwarded();
-        }
-    }
-    Ok(Forwarded {
-        stream: count.finish(),
-        rt,
-        round_trip: None,
-        fates: (Vec::new(), false),
-    })
+    let names = OutStream {
+        name: "torque",
+        subscriber: "torque subscriber",
+        listener: "torque listener",
+        publisher: "torque publisher",
+        receive: "receive a torque",
+        put: "put a torque",
+    };
+    let encode = |cmd: &TorqueCommand<N>, buf: &mut [u8]| {
+        let (r_in, r_pub) = received
+            .get(cmd.seq)
+            .unwrap_or((cmd.t_receive_ns, cmd.t_receive_ns));
+        let stamps = RemoteStamps {
+            r_in,
+            r_pub,
+            r_out: common::clock::now_ns(),
+        };
+        cmd.encode_into(&mut buf[..len]);
+        buf[len..].copy_from_slice(&stamps.encode());
+    };
+    let out = forward::loop_stream_out(
+        (&s.torque, &s.torque_event),
+        session,
+        key,
+        names,
+        buf,
+        encode,
+    )?;
+    Ok(Forwarded { rt, ..out })
 }
 
 /// The plant's telemetry, in from the network, for this host's watchers.

@@ -4,9 +4,13 @@
 //! the publishers and subscribers with the loop's QoS.
 
 pub use crate::seq_stamps::SeqStamps;
+use crate::BridgeError;
 use common::alloc_count::ArmedScope;
-use common::bridge_report::{InjectedFate, StreamReport};
+use common::bridge_report::{BridgeReport, InjectedFate, StreamReport};
+use common::ipc::Svc;
 use common::stats::LatencyHistogram;
+use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use loop_core::Config;
 use std::time::Duration;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
@@ -133,6 +137,63 @@ pub fn put(p: &Publisher<'_>, bytes: &[u8]) -> Result<(), zenoh::Error> {
     p.put(bytes.to_vec()).wait()
 }
 
+/// What a stream out to the network names its failures with.
+#[derive(Debug, Clone, Copy)]
+pub struct OutStream {
+    /// The stream, as its counts name it (`state`, `torque`).
+    pub name: &'static str,
+    /// Creating its iceoryx2 subscriber.
+    pub subscriber: &'static str,
+    /// Creating its iceoryx2 listener.
+    pub listener: &'static str,
+    /// Declaring its zenoh publisher.
+    pub publisher: &'static str,
+    /// Receiving one sample.
+    pub receive: &'static str,
+    /// Putting one sample.
+    pub put: &'static str,
+}
+
+/// One loop stream out to the network, until a stop is asked: each sample
+/// of the iceoryx2 service `samples` (woken by its event `wake`) is copied
+/// out, written into `buf` by `encode` and put to `key`.
+pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
+    (samples, wake): (&ps::PortFactory<Svc, T, ()>, &ev::PortFactory<Svc>),
+    session: &zenoh::Session,
+    key: &str,
+    names: OutStream,
+    buf: &mut [u8],
+    mut encode: impl FnMut(&T, &mut [u8]),
+) -> Result<Forwarded, BridgeError> {
+    let sub = samples
+        .subscriber_builder()
+        .buffer_size(8)
+        .create()
+        .map_err(BridgeError::iox(names.subscriber))?;
+    let listener = wake
+        .listener_builder()
+        .create()
+        .map_err(BridgeError::iox(names.listener))?;
+    let publisher = loop_publisher(session, key).map_err(BridgeError::zenoh(names.publisher))?;
+    let mut count = StreamCount::new(names.name, "to-zenoh");
+    while !common::signals::stop_requested() {
+        let _ = listener.timed_wait(|_| {}, POLL);
+        while let Some(sample) = sub.receive().map_err(BridgeError::iox(names.receive))? {
+            let value: T = *sample;
+            drop(sample);
+            encode(&value, buf);
+            put(&publisher, buf).map_err(BridgeError::zenoh(names.put))?;
+            count.forwarded();
+        }
+    }
+    Ok(Forwarded {
+        stream: count.finish(),
+        rt: Vec::new(),
+        round_trip: None,
+        fates: (Vec::new(), false),
+    })
+}
+
 /// What a forwarding thread hands back.
 pub struct Forwarded {
     /// The stream's counts.
@@ -169,6 +230,50 @@ pub fn spawn(
 pub fn join(t: Thread) -> Result<Forwarded, crate::BridgeError> {
     t.join()
         .map_err(|_| crate::BridgeError::Other("a forwarding thread panicked".into()))?
+}
+
+/// A side's three forwarding threads: the state's and the torque's (real-time)
+/// and the telemetry's.
+pub struct SideThreads {
+    /// States, out (plant side) or in (controller side).
+    pub state: Thread,
+    /// Torques, in (plant side) or out (controller side).
+    pub torque: Thread,
+    /// Telemetry, at normal priority: it is not on the loop's path.
+    pub telemetry: std::thread::JoinHandle<Result<StreamReport, BridgeError>>,
+}
+
+/// Starts the telemetry thread `name` at normal priority.
+pub fn spawn_telemetry(
+    name: &str,
+    f: impl FnOnce() -> Result<StreamReport, BridgeError> + Send + 'static,
+) -> Result<std::thread::JoinHandle<Result<StreamReport, BridgeError>>, BridgeError> {
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|e| BridgeError::Other(format!("starting the telemetry thread: {e}")))
+}
+
+/// Waits for the stop, joins `threads` and puts their real-time set-ups
+/// and stream counts into `report`; hands back the state's and the
+/// torque's forwarding for what only one side reports.
+pub fn finish_side(
+    threads: SideThreads,
+    report: &mut BridgeReport,
+) -> Result<(Forwarded, Forwarded), BridgeError> {
+    crate::wait_for_stop();
+    let (mut state, mut torque) = (join(threads.state)?, join(threads.torque)?);
+    let telemetry = threads
+        .telemetry
+        .join()
+        .map_err(|_| BridgeError::Other("the telemetry thread panicked".into()))??;
+    report.rt = [
+        std::mem::take(&mut state.rt),
+        std::mem::take(&mut torque.rt),
+    ]
+    .concat();
+    report.streams = vec![state.stream.clone(), torque.stream.clone(), telemetry];
+    Ok((state, torque))
 }
 
 #[cfg(test)]

@@ -5,7 +5,8 @@
 //! host's clock) and telemetry out.
 
 use crate::forward::{
-    self, join, pack_tick, spawn, unpack_tick, Forwarded, SeqStamps, StreamCount, POLL,
+    self, pack_tick, spawn, unpack_tick, Forwarded, OutStream, SeqStamps, SideThreads, StreamCount,
+    POLL,
 };
 use crate::netfaults::Injector;
 use crate::stamps::{into_plant_clock, network_round_trip, RemoteStamps, REMOTE_STAMPS_LEN};
@@ -80,22 +81,18 @@ fn run_of<const N: usize>(
         let opts = opts.clone();
         move |rt| torques_in::<N>(&cfg, &s, &key, &sent, &opts, rt)
     })?;
-    let telemetry = std::thread::Builder::new()
-        .name("telemetry-out".into())
-        .spawn({
-            let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
-            move || telemetry_out(&cfg, &s, &key)
-        })
-        .map_err(|e| BridgeError::Other(format!("starting the telemetry thread: {e}")))?;
-    crate::wait_for_stop();
-    let (state, torque) = (join(state)?, join(torque)?);
-    let telemetry = telemetry
-        .join()
-        .map_err(|_| BridgeError::Other("the telemetry thread panicked".into()))??;
+    let telemetry = forward::spawn_telemetry("telemetry-out", {
+        let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
+        move || telemetry_out(&cfg, &s, &key)
+    })?;
     let mut report = crate::report_base(cfg, BridgeSide::PlantSide, &keys, opts);
+    let threads = SideThreads {
+        state,
+        torque,
+        telemetry,
+    };
+    let (_, torque) = forward::finish_side(threads, &mut report)?;
     report.contract_queries = queries.load(Ordering::Relaxed);
-    report.rt = [state.rt, torque.rt].concat();
-    report.streams = vec![state.stream, torque.stream, telemetry];
     report.network_round_trip = torque
         .round_trip
         .filter(|h| !h.is_empty())
@@ -104,7 +101,7 @@ fn run_of<const N: usize>(
     Ok(report)
 }
 
-/// The plant's states, out to the network.
+/// The plant's states, out to the network, each stamped in `sent` as it leaves.
 fn states_out<const N: usize>(
     cfg: &Config,
     session: &zenoh::Session,
@@ -115,44 +112,28 @@ fn states_out<const N: usize>(
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-state-out")?;
     let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
-    let sub = s
-        .state
-        .subscriber_builder()
-        .buffer_size(8)
-        .create()
-        .map_err(BridgeError::iox("state subscriber"))?;
-    let listener = s
-        .state_event
-        .listener_builder()
-        .create()
-        .map_err(BridgeError::iox("state listener"))?;
-    let publisher =
-        forward::loop_publisher(session, key).map_err(BridgeError::zenoh("state publisher"))?;
     // Sized for the most joints the loop is built for, used for N.
     let mut buf = [0u8; joint_state_size(MAX_JOINTS)];
     let buf = &mut buf[..<JointState<N> as WireBytes>::LEN];
-    let mut count = StreamCount::new("state", "to-zenoh");
-    while !common::signals::stop_requested() {
-        let _ = listener.timed_wait(|_| {}, POLL);
-        while let Some(sample) = sub.receive().map_err(BridgeError::iox("receive a state"))? {
-            let st: JointState<N> = *sample;
-            drop(sample);
-            st.encode_into(buf);
-            sent.put(
-                st.seq,
-                common::clock::now_ns(),
-                pack_tick(st.trial, st.index),
-            );
-            forward::put(&publisher, buf).map_err(BridgeError::zenoh("put a state"))?;
-            count.forwarded();
-        }
-    }
-    Ok(Forwarded {
-        stream: count.finish(),
-        rt,
-        round_trip: None,
-        fates: (Vec::new(), false),
-    })
+    let names = OutStream {
+        name: "state",
+        subscriber: "state subscriber",
+        listener: "state listener",
+        publisher: "state publisher",
+        receive: "receive a state",
+        put: "put a state",
+    };
+    let encode = |st: &JointState<N>, buf: &mut [u8]| {
+        st.encode_into(buf);
+        sent.put(
+            st.seq,
+            common::clock::now_ns(),
+            pack_tick(st.trial, st.index),
+        );
+    };
+    let out =
+        forward::loop_stream_out((&s.state, &s.state_event), session, key, names, buf, encode)?;
+    Ok(Forwarded { rt, ..out })
 }
 
 /// The controller's torques, in from the network: stamps into this host's
