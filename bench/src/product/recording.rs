@@ -35,29 +35,190 @@ pub enum RecordFormat {
 
 /// File of the MCAP recording.
 pub const MCAP_FILE: &str = "samples.mcap";
+/// One field of a recorded sample, as every format names and documents it:
+/// the CSV columns, the JSON message and its JSON Schema come from these.
+#[derive(Debug, Clone, Copy)]
+struct FieldDoc {
+    name: &'static str,
+    /// A joint vector (`name1..nameN` in CSV, an array of numbers in JSON);
+    /// otherwise an integer.
+    joints: bool,
+    /// Its description in the schema ("" for none).
+    about: &'static str,
+}
+
+const fn int(name: &'static str, about: &'static str) -> FieldDoc {
+    FieldDoc {
+        name,
+        joints: false,
+        about,
+    }
+}
+
+const fn vector(name: &'static str, about: &'static str) -> FieldDoc {
+    FieldDoc {
+        name,
+        joints: true,
+        about,
+    }
+}
+
+/// A field's value in one sample.
+#[derive(Debug, Clone, Copy)]
+enum Value<'a> {
+    Int(u64),
+    Joints(&'a [f64]),
+}
+
+/// The fields of `/plant/state` and `samples-state.csv`, in order.
+const STATE_FIELDS: [FieldDoc; 10] = [
+    int("seq", "tick since the plant started"),
+    int("trial", ""),
+    int("index", "tick in the trial"),
+    int("t_sched_ns", "scheduled wake-up, CLOCK_MONOTONIC"),
+    int("t_wake_ns", ""),
+    int("t_publish_ns", ""),
+    vector("q", "joint positions, rad"),
+    vector("qd", "joint velocities, rad/s"),
+    int("flags", "FLAG_* bits"),
+    int("misses", "plant's miss counter"),
+];
+
+/// A state's values, in [`STATE_FIELDS`] order. The destructuring names
+/// every field of the wire type, so a field added there does not compile
+/// here until it is recorded.
+fn state_values<const N: usize>(s: &JointState<N>) -> [Value<'_>; 10] {
+    use Value::{Int, Joints};
+    let JointState {
+        seq,
+        trial,
+        index,
+        t_sched_ns,
+        t_wake_ns,
+        t_publish_ns,
+        q,
+        qd,
+        flags,
+        misses,
+    } = s;
+    [
+        Int(*seq),
+        Int((*trial).into()),
+        Int((*index).into()),
+        Int(*t_sched_ns),
+        Int(*t_wake_ns),
+        Int(*t_publish_ns),
+        Joints(q),
+        Joints(qd),
+        Int((*flags).into()),
+        Int((*misses).into()),
+    ]
+}
+
+/// The fields of `/controller/torque` and `samples-torque.csv`, in order.
+const TORQUE_FIELDS: [FieldDoc; 6] = [
+    int("seq", "the state it answers"),
+    int("trial", ""),
+    vector("tau", "joint torques, N m"),
+    int(
+        "t_receive_ns",
+        "controller received the state, CLOCK_MONOTONIC",
+    ),
+    int("t_send_ns", ""),
+    int("flags", ""),
+];
+
+/// A torque's values, in [`TORQUE_FIELDS`] order (every field of the wire
+/// type, as for a state).
+fn torque_values<const N: usize>(t: &TorqueCommand<N>) -> [Value<'_>; 6] {
+    use Value::{Int, Joints};
+    let TorqueCommand {
+        seq,
+        trial,
+        flags,
+        tau,
+        t_receive_ns,
+        t_send_ns,
+    } = t;
+    [
+        Int(*seq),
+        Int((*trial).into()),
+        Joints(tau),
+        Int(*t_receive_ns),
+        Int(*t_send_ns),
+        Int((*flags).into()),
+    ]
+}
+
 /// Header of `samples-state.csv` of `joints` joints (`q1..qN`, `qd1..qdN`).
 pub fn state_csv_header(joints: usize) -> String {
-    format!(
-        "seq,trial,index,t_sched_ns,t_wake_ns,t_publish_ns,{},{},flags,misses",
-        columns("q", joints),
-        columns("qd", joints)
-    )
+    csv_header(&STATE_FIELDS, joints)
 }
 
 /// Header of `samples-torque.csv` of `joints` joints (`tau1..tauN`).
 pub fn torque_csv_header(joints: usize) -> String {
-    format!(
-        "seq,trial,{},t_receive_ns,t_send_ns,flags",
-        columns("tau", joints)
-    )
+    csv_header(&TORQUE_FIELDS, joints)
 }
 
-/// `q1,q2,...` for `joints` joints.
-fn columns(name: &str, joints: usize) -> String {
-    (1..=joints)
-        .map(|j| format!("{name}{j}"))
-        .collect::<Vec<_>>()
-        .join(",")
+/// The CSV header of `fields`, a joint vector as `name1..nameN`.
+fn csv_header(fields: &[FieldDoc], joints: usize) -> String {
+    let column = |f: &FieldDoc| match f.joints {
+        true => (1..=joints)
+            .map(|j| format!("{}{j}", f.name))
+            .collect::<Vec<_>>()
+            .join(","),
+        false => f.name.to_string(),
+    };
+    fields.iter().map(column).collect::<Vec<_>>().join(",")
+}
+
+/// One CSV row of `values` (floats as the shortest text with their bits).
+fn csv_row(out: &mut impl Write, values: &[Value<'_>]) -> std::io::Result<()> {
+    for (i, v) in values.iter().enumerate() {
+        let sep = if i + 1 == values.len() { "\n" } else { "," };
+        match v {
+            Value::Int(x) => write!(out, "{x}{sep}")?,
+            Value::Joints(xs) => {
+                for (j, x) in xs.iter().enumerate() {
+                    let sep = if j + 1 == xs.len() { sep } else { "," };
+                    write!(out, "{x:?}{sep}")?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One JSON message of `values`, named by `fields`.
+fn json_message(fields: &[FieldDoc], values: &[Value<'_>]) -> String {
+    let items: Vec<String> = fields
+        .iter()
+        .zip(values)
+        .map(|(f, v)| match v {
+            Value::Int(x) => format!("\"{}\":{x}", f.name),
+            Value::Joints(xs) => format!("\"{}\":{}", f.name, joints(xs)),
+        })
+        .collect();
+    format!("{{{}}}", items.join(","))
+}
+
+/// The JSON Schema of a message of `fields`.
+fn json_schema(title: &str, about: &str, fields: &[FieldDoc]) -> String {
+    let property = |f: &FieldDoc| {
+        let ty = match f.joints {
+            true => r#""type":"array","items":{"type":"number"}"#,
+            false => r#""type":"integer""#,
+        };
+        match f.about {
+            "" => format!("\"{}\":{{{ty}}}", f.name),
+            about => format!("\"{}\":{{{ty},\"description\":\"{about}\"}}", f.name),
+        }
+    };
+    let properties: Vec<String> = fields.iter().map(property).collect();
+    format!(
+        r#"{{"title":"{title}","description":"{about}","type":"object","properties":{{{}}}}}"#,
+        properties.join(",")
+    )
 }
 
 /// A rise of the plant's miss counter, seen in a state: the misses of the
@@ -132,27 +293,11 @@ impl CsvSink {
 
 impl<const N: usize> SampleSink<N> for CsvSink {
     fn state(&mut self, s: &JointState<N>) -> std::io::Result<()> {
-        write!(
-            self.state,
-            "{},{},{},{},{},{},",
-            s.seq, s.trial, s.index, s.t_sched_ns, s.t_wake_ns, s.t_publish_ns
-        )?;
-        for x in s.q.iter().chain(&s.qd) {
-            write!(self.state, "{x:?},")?;
-        }
-        writeln!(self.state, "{},{}", s.flags, s.misses)
+        csv_row(&mut self.state, &state_values(s))
     }
 
     fn torque(&mut self, t: &TorqueCommand<N>) -> std::io::Result<()> {
-        write!(self.torque, "{},{},", t.seq, t.trial)?;
-        for x in &t.tau {
-            write!(self.torque, "{x:?},")?;
-        }
-        writeln!(
-            self.torque,
-            "{},{},{}",
-            t.t_receive_ns, t.t_send_ns, t.flags
-        )
+        csv_row(&mut self.torque, &torque_values(t))
     }
 
     fn miss(&mut self, _: &MissEvent) -> std::io::Result<()> {
@@ -166,9 +311,23 @@ impl<const N: usize> SampleSink<N> for CsvSink {
 }
 
 /// JSON Schema of `/plant/state`.
-const STATE_SCHEMA: &str = r#"{"title":"puma_ilc.JointState","description":"The plant's state at one trial tick (wire layout JointState v2).","type":"object","properties":{"seq":{"type":"integer","description":"tick since the plant started"},"trial":{"type":"integer"},"index":{"type":"integer","description":"tick in the trial"},"t_sched_ns":{"type":"integer","description":"scheduled wake-up, CLOCK_MONOTONIC"},"t_wake_ns":{"type":"integer"},"t_publish_ns":{"type":"integer"},"q":{"type":"array","items":{"type":"number"},"description":"joint positions, rad"},"qd":{"type":"array","items":{"type":"number"},"description":"joint velocities, rad/s"},"flags":{"type":"integer","description":"FLAG_* bits"},"misses":{"type":"integer","description":"plant's miss counter"}}}"#;
+fn state_schema() -> String {
+    json_schema(
+        "puma_ilc.JointState",
+        "The plant's state at one trial tick (wire layout JointState v2).",
+        &STATE_FIELDS,
+    )
+}
+
 /// JSON Schema of `/controller/torque`.
-const TORQUE_SCHEMA: &str = r#"{"title":"puma_ilc.TorqueCommand","description":"The controller's answer to one state (wire layout TorqueCommand v2).","type":"object","properties":{"seq":{"type":"integer","description":"the state it answers"},"trial":{"type":"integer"},"tau":{"type":"array","items":{"type":"number"},"description":"joint torques, N m"},"t_receive_ns":{"type":"integer","description":"controller received the state, CLOCK_MONOTONIC"},"t_send_ns":{"type":"integer"},"flags":{"type":"integer"}}}"#;
+fn torque_schema() -> String {
+    json_schema(
+        "puma_ilc.TorqueCommand",
+        "The controller's answer to one state (wire layout TorqueCommand v2).",
+        &TORQUE_FIELDS,
+    )
+}
+
 /// JSON Schema of `/plant/misses`.
 const MISS_SCHEMA: &str = r#"{"title":"puma_ilc.Miss","description":"A rise of the plant's miss counter, seen in the state `seq`.","type":"object","properties":{"seq":{"type":"integer"},"trial":{"type":"integer"},"index":{"type":"integer"},"misses_total":{"type":"integer"},"new_misses":{"type":"integer"},"t_publish_ns":{"type":"integer"}}}"#;
 
@@ -207,10 +366,10 @@ impl McapSink {
                 .map_err(mcap_err)
         };
         let channels = [
-            channel("puma_ilc.JointState", STATE_SCHEMA, "/plant/state")?,
+            channel("puma_ilc.JointState", &state_schema(), "/plant/state")?,
             channel(
                 "puma_ilc.TorqueCommand",
-                TORQUE_SCHEMA,
+                &torque_schema(),
                 "/controller/torque",
             )?,
             channel("puma_ilc.Miss", MISS_SCHEMA, "/plant/misses")?,
@@ -265,39 +424,19 @@ fn num(x: f64) -> String {
 }
 
 /// A joint vector as a JSON array.
-fn joints<const N: usize>(v: &[f64; N]) -> String {
+fn joints(v: &[f64]) -> String {
     let items: Vec<String> = v.iter().map(|x| num(*x)).collect();
     format!("[{}]", items.join(","))
 }
 
 impl<const N: usize> SampleSink<N> for McapSink {
     fn state(&mut self, s: &JointState<N>) -> std::io::Result<()> {
-        let json = format!(
-            r#"{{"seq":{},"trial":{},"index":{},"t_sched_ns":{},"t_wake_ns":{},"t_publish_ns":{},"q":{},"qd":{},"flags":{},"misses":{}}}"#,
-            s.seq,
-            s.trial,
-            s.index,
-            s.t_sched_ns,
-            s.t_wake_ns,
-            s.t_publish_ns,
-            joints(&s.q),
-            joints(&s.qd),
-            s.flags,
-            s.misses
-        );
+        let json = json_message(&STATE_FIELDS, &state_values(s));
         self.write(0, s.t_publish_ns, &json)
     }
 
     fn torque(&mut self, t: &TorqueCommand<N>) -> std::io::Result<()> {
-        let json = format!(
-            r#"{{"seq":{},"trial":{},"tau":{},"t_receive_ns":{},"t_send_ns":{},"flags":{}}}"#,
-            t.seq,
-            t.trial,
-            joints(&t.tau),
-            t.t_receive_ns,
-            t.t_send_ns,
-            t.flags
-        );
+        let json = json_message(&TORQUE_FIELDS, &torque_values(t));
         self.write(1, t.t_send_ns, &json)
     }
 
@@ -357,5 +496,62 @@ mod tests {
         let schema = msgs[1].channel.schema.as_ref().unwrap();
         assert_eq!(schema.encoding, "jsonschema");
         let _: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+    }
+
+    fn formats_of<const N: usize>() -> [(String, String, String, String); 2] {
+        let s = JointState::<N> {
+            q: [0.5; N],
+            ..Default::default()
+        };
+        let t = TorqueCommand::<N>::default();
+        let row = |values: &[Value<'_>]| {
+            let mut b = Vec::new();
+            csv_row(&mut b, values).unwrap();
+            String::from_utf8(b).unwrap()
+        };
+        [
+            (
+                state_csv_header(N),
+                row(&state_values(&s)),
+                json_message(&STATE_FIELDS, &state_values(&s)),
+                state_schema(),
+            ),
+            (
+                torque_csv_header(N),
+                row(&torque_values(&t)),
+                json_message(&TORQUE_FIELDS, &torque_values(&t)),
+                torque_schema(),
+            ),
+        ]
+    }
+
+    fn keys(json: &str) -> Vec<String> {
+        let v: serde_json::Value = serde_json::from_str(json).unwrap();
+        let v = v.get("properties").unwrap_or(&v);
+        v.as_object().unwrap().keys().cloned().collect()
+    }
+
+    #[test]
+    fn every_format_has_the_same_fields_at_every_joint_count() {
+        fn check<const N: usize>() {
+            for (header, row, message, schema) in formats_of::<N>() {
+                let columns = header.split(',').count();
+                assert_eq!(
+                    row.trim_end().split(',').count(),
+                    columns,
+                    "{header}\n{row}"
+                );
+                assert!(row.ends_with('\n') && !row.ends_with(",\n"), "{row:?}");
+                assert_eq!(keys(&message), keys(&schema), "{message}\n{schema}");
+                let v: serde_json::Value = serde_json::from_str(&message).unwrap();
+                let scalars = v.as_object().unwrap().values();
+                let width: usize = scalars.map(|x| x.as_array().map_or(1, Vec::len)).sum();
+                assert_eq!(width, columns, "{message} against {header}");
+            }
+        }
+        check::<1>();
+        check::<3>();
+        check::<6>();
+        check::<7>();
     }
 }
