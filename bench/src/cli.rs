@@ -2,6 +2,37 @@
 
 use clap::Args;
 use common::cli::ConfigArgs;
+use std::path::PathBuf;
+
+/// What a command that runs trials is given: the configuration, the trial
+/// shape and the output folder (`bench run`, `offline`, `cross-host`).
+#[derive(Debug, Clone, Args)]
+pub struct TrialsArgs {
+    #[command(flatten)]
+    /// Configuration.
+    pub config: ConfigArgs,
+    #[command(flatten)]
+    /// Trial shape.
+    pub task: TaskArgs,
+    /// Output folder (default: out/<command>-<UTC time>).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+impl TrialsArgs {
+    /// The configuration with the `extra` overrides, then the trial shape,
+    /// applied (validate it afterwards).
+    pub fn load(&self, extra: &[String]) -> Result<loop_core::Config, loop_core::ConfigError> {
+        let mut cfg = self.config.load(extra)?;
+        self.task.apply(&mut cfg)?;
+        Ok(cfg)
+    }
+
+    /// The output folder, made: `--out`, or out/`command`-<UTC time>.
+    pub fn out_dir(&self, command: &str) -> anyhow::Result<PathBuf> {
+        bench_report::files::out_dir(self.out.as_deref(), command)
+    }
+}
 
 /// Trial-shaping flags (shorthands for `task.*` overrides).
 #[derive(Debug, Clone, Args, Default)]

@@ -6,12 +6,11 @@
 //! reports the state-to-torque latency against those floors
 //! (docs/cross-host.md). Needs root, and `loop-bridge` beside `bench`.
 
-use crate::cli::TaskArgs;
+use crate::cli::TrialsArgs;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
 use bench_report::cross_host::{CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO};
 use common::bridge_report::{BridgeReport, FloorReport};
-use common::cli::ConfigArgs;
 use common::stats::{Series, Summary};
 use loop_core::Config;
 use std::path::{Path, PathBuf};
@@ -27,14 +26,9 @@ const PORT: u16 = 7447;
 #[derive(Debug, Clone, clap::Args)]
 pub struct CrossHostArgs {
     #[command(flatten)]
-    /// Configuration of the loop (both hosts get it, with their [bridge]).
-    pub config: ConfigArgs,
-    #[command(flatten)]
-    /// Trial shape.
-    pub task: TaskArgs,
-    /// Output folder (default: out/cross-host-<UTC time>).
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
+    /// The configuration (both hosts get it, with their [bridge]), the
+    /// trial shape, the output folder.
+    pub trials: TrialsArgs,
     /// Round trips of the zenoh floor (one per period).
     #[arg(long, default_value_t = 3000, value_name = "N")]
     pub floor_count: u64,
@@ -84,10 +78,9 @@ fn bridge_exe() -> anyhow::Result<PathBuf> {
 
 /// Runs `bench cross-host`.
 pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
-    args.task.apply(&mut cfg)?;
+    let cfg = args.trials.load(&[])?;
     cfg.validate()?;
-    let dir = bench_report::files::out_dir(args.out.as_deref(), "cross-host")?.canonicalize()?;
+    let dir = args.trials.out_dir("cross-host")?.canonicalize()?;
     let bridge = bridge_exe()?;
     let (mut plant, mut ctrl) = (Host::start("plant")?, Host::start("controller")?);
     netns::join(&mut plant, &mut ctrl)?;
@@ -132,7 +125,8 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         report.refusal = Some(refusal_check(&lab)?);
     } else {
         report.floor = Some(zenoh_floor(&lab, args.floor_count, args.insecure)?);
-        let local = crate::lab::floors::measure_pingpong(&cfg, &args.config.to_args(&[]), 3.0)?;
+        let local =
+            crate::lab::floors::measure_pingpong(&cfg, &args.trials.config.to_args(&[]), 3.0)?;
         report.local_round_trip = Some(local.summary);
         run_loop(&lab, args, &mut report)?;
     }
@@ -217,9 +211,7 @@ fn host_configs(
         let mut c = if listen {
             cfg.clone()
         } else {
-            let mut c = args.config.load(&args.controller_set)?;
-            args.task.apply(&mut c)?;
-            c
+            args.trials.load(&args.controller_set)?
         };
         c.services.prefix = prefix.to_string();
         let b = &mut c.bridge;

@@ -1,31 +1,24 @@
 //! `bench offline`: the paper's experiment in lockstep, in one process, on
 //! the robot the configuration names.
 
-use crate::cli::TaskArgs;
+use crate::cli::TrialsArgs;
 use anyhow::Context;
 use arm::any_arm::LawModel;
 use arm::SimulatedArm;
 use bench_report::files::{self as report, OfflineReport, OfflineTimings};
 use bench_report::plots::write_experiment_figures;
-use common::cli::ConfigArgs;
 use ilc::conditions::{conditions_report, ConditionsReport};
 use ilc::{run_lockstep_of, FaultPattern, Resume};
 use loop_core::robot::{on_arm, OnArm};
 use loop_core::Config;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Arguments of `bench offline`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct OfflineArgs {
     #[command(flatten)]
-    /// Configuration.
-    pub config: ConfigArgs,
-    #[command(flatten)]
-    /// Trial shape.
-    pub task: TaskArgs,
-    /// Output folder (default: out/offline-<UTC time>).
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
+    /// The configuration, the trial shape, the output folder.
+    pub trials: TrialsArgs,
     /// Skip the PNG plots.
     #[arg(long)]
     pub no_plots: bool,
@@ -33,8 +26,7 @@ pub struct OfflineArgs {
 
 /// Runs `bench offline`.
 pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
-    let mut cfg = args.config.load(&[])?;
-    args.task.apply(&mut cfg)?;
+    let cfg = args.trials.load(&[])?;
     cfg.validate()?;
     ilc::laws::check(&cfg)?;
     if cfg.task.trials == 0 {
@@ -42,7 +34,7 @@ pub fn run(args: &OfflineArgs) -> anyhow::Result<()> {
             "bench offline needs a finite task.trials (0 means run until stopped, which only a real-time run can do): give --trials N"
         );
     }
-    let out = report::out_dir(args.out.as_deref(), "offline")?;
+    let out = args.trials.out_dir("offline")?;
     let law = cfg.controller.law.as_str();
     let conditions = match cfg.robot.urdf.is_empty() && law == "do-ilc" {
         true => Some(

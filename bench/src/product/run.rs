@@ -2,7 +2,7 @@
 //! as two child processes (this same executable, subcommands `plant` and
 //! `controller`), watches them, logs both streams, and reports.
 
-use crate::cli::TaskArgs;
+use crate::cli::TrialsArgs;
 use crate::product::observer::{self, ObserverResult, Progress};
 use crate::product::recording::{self, RecordFormat};
 use anyhow::Context;
@@ -13,7 +13,6 @@ use bench_report::run::{
     histograms, latency_histograms, replay_blocker, timing_summary, ChildExits, ReplayCheck,
     RunReport,
 };
-use common::cli::ConfigArgs;
 use common::stats::StoredHistogram;
 use controller::report::ControllerReport;
 use ilc::{Resume, TrialMetrics, TrialTrace};
@@ -30,14 +29,8 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Clone, clap::Args)]
 pub struct RunArgs {
     #[command(flatten)]
-    /// Configuration.
-    pub config: ConfigArgs,
-    #[command(flatten)]
-    /// Trial shape.
-    pub task: TaskArgs,
-    /// Output folder (default: out/run-<UTC time>).
-    #[arg(long, value_name = "DIR")]
-    pub out: Option<PathBuf>,
+    /// The configuration, the trial shape, the output folder.
+    pub trials: TrialsArgs,
     /// Controller wait strategy (overrides controller.wait).
     #[arg(long, value_enum)]
     pub wait: Option<loop_core::config::WaitStrategy>,
@@ -669,8 +662,7 @@ pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<Str
 
 /// Runs `bench run`; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
-    let mut cfg = args.config.load(&[])?;
-    args.task.apply(&mut cfg)?;
+    let mut cfg = args.trials.load(&[])?;
     if let Some(w) = args.wait {
         cfg.controller.wait = w;
     }
@@ -680,7 +672,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     cfg.validate()?;
     ilc::laws::check(&cfg)?;
     plant_hardware::check(&cfg)?;
-    let dir = report::out_dir(args.out.as_deref(), "run")?;
+    let dir = args.trials.out_dir("run")?;
     common::signals::install_stop_handlers()?;
     let trials = match cfg.task.trials {
         0 => "trials until stopped (SIGINT/SIGTERM),".to_string(),
