@@ -2,7 +2,7 @@
 //! and with a driver that misbehaves in each of the ways docs/new-hardware.md
 //! says the shell catches. Each run ends in the safe state, reported.
 
-use crate::support::bench;
+use crate::support::short_bench_run;
 use bench_report::run::RunReport;
 use std::path::PathBuf;
 use std::process::Output;
@@ -11,17 +11,7 @@ fn run(name: &str, extra: &[&str]) -> (PathBuf, RunReport, Output) {
     let dir = std::env::temp_dir().join(format!("puma-hw-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let prefix = format!("hw-{}-{name}", std::process::id());
-    let out = bench()
-        .args([
-            "run",
-            "--trials",
-            "2",
-            "--trial-seconds",
-            "0.5",
-            "--no-plots",
-        ])
-        .args(["--out", dir.to_str().unwrap()])
-        .args(["--set", &format!("services.prefix={prefix}")])
+    let out = short_bench_run(&dir, &prefix)
         .args(extra)
         .output()
         .expect("bench run starts");

@@ -63,17 +63,8 @@ fn check_with_python(module: &str, package: &str, script_name: &str, dir: &Path)
 /// A short real run (2 trials of 0.5 s) into `dir`, recorded both ways.
 fn short_run(name: &str, extra: &[&str]) -> (PathBuf, Value) {
     let dir = tmp(name);
-    let o = bench()
-        .args([
-            "run",
-            "--trials",
-            "2",
-            "--trial-seconds",
-            "0.5",
-            "--no-plots",
-        ])
-        .args(["--record", "mcap,csv", "--out", dir.to_str().unwrap()])
-        .args(["--set", &format!("services.prefix={}", prefix(name))])
+    let o = crate::support::short_bench_run(&dir, &prefix(name))
+        .args(["--record", "mcap,csv"])
         .args(extra)
         .output()
         .expect("bench run starts");

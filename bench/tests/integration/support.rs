@@ -34,6 +34,24 @@ pub fn bench() -> Command {
     Command::new(env!("CARGO_BIN_EXE_bench"))
 }
 
+/// `bench run` of 2 trials of 0.5 s, without plots, into `dir`, on the
+/// services of `prefix`: the short real run the tests add their flags to.
+pub fn short_bench_run(dir: &Path, prefix: &str) -> Command {
+    let mut c = bench();
+    c.args([
+        "run",
+        "--trials",
+        "2",
+        "--trial-seconds",
+        "0.5",
+        "--no-plots",
+    ])
+    .arg("--out")
+    .arg(dir)
+    .args(["--set", &format!("services.prefix={prefix}")]);
+    c
+}
+
 /// Runs `bench args`; its exit code (-1 for a signal) and standard error.
 pub fn bench_status(args: &[&str]) -> (i32, String) {
     let out = bench().args(args).output().expect("bench starts");
