@@ -120,16 +120,13 @@ pub fn memory_copies_on_this_thread() -> u64 {
     COPIES.with(|c| c.get())
 }
 
-/// The controller for `N` joints: its model of the arm, gains, desired
-/// trajectory, actuator limits and learning memory. The paper's PUMA-3
-/// (`N = 3`, the closed form) is the default.
+/// The controller for `N` joints: its computed-torque feedback (the model
+/// of the arm, gains, desired trajectory and actuator limits) and its
+/// learning memory. The paper's PUMA-3 (`N = 3`, the closed form) is the
+/// default.
 #[derive(Debug, Clone)]
 pub struct DoIlc<const N: usize = 3, M = ClosedFormPuma3> {
-    model: M,
-    gains: Gains<N>,
-    trajectory: Trajectory<N>,
-    period_s: f64,
-    torque_limit: SVector<f64, N>,
+    feedback: Feedback<N, M>,
     memory: LearningMemory<N>,
 }
 
@@ -229,11 +226,7 @@ impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
     /// A controller of `model` for `task`, resuming from `memory`.
     pub fn with_model(model: M, task: LawTask<N>, memory: LearningMemory<N>) -> Self {
         DoIlc {
-            model,
-            gains: task.gains,
-            trajectory: task.trajectory,
-            period_s: task.period_s,
-            torque_limit: task.torque_limit.into(),
+            feedback: Feedback::new(model, task),
             memory,
         }
     }
@@ -251,15 +244,10 @@ impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
     /// unaffected. A NaN stays NaN, for the plant to reject.
     #[inline]
     pub fn compute(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
-        let task = TaskRef {
-            gains: &self.gains,
-            trajectory: &self.trajectory,
-            period_s: self.period_s,
-        };
-        let ct = computed_torque(&mut self.model, task, n, q, qd);
-        let g = &self.gains;
+        let ct = self.feedback.at(n, q, qd);
+        let g = &self.feedback.gains;
         let dhat = ct.m * g.eta.component_mul(&self.memory.get(n));
-        let (tau, saturated) = saturate(ct.demand + dhat, &self.torque_limit);
+        let (tau, saturated) = self.feedback.saturate(ct.demand + dhat);
         LawOutput {
             tau,
             z: ct.ed + ct.e * g.alpha,
@@ -293,15 +281,49 @@ impl<const N: usize, M: LawModel<N>> DoIlc<N, M> {
     }
 }
 
-/// The gains and the desired trajectory a law computes against, borrowed.
-#[derive(Debug, Clone, Copy)]
-pub struct TaskRef<'a, const N: usize> {
-    /// The gains.
-    pub gains: &'a Gains<N>,
-    /// The desired trajectory.
-    pub trajectory: &'a Trajectory<N>,
-    /// The control period (s).
-    pub period_s: f64,
+/// Computed-torque feedback of `N` joints: the law's model of the arm, the
+/// gains, the desired trajectory, the period and the actuator limits. DO-ILC
+/// adds its learned term to it; the `pd` law is it alone.
+#[derive(Debug, Clone)]
+pub struct Feedback<const N: usize, M> {
+    model: M,
+    gains: Gains<N>,
+    trajectory: Trajectory<N>,
+    period_s: f64,
+    torque_limit: SVector<f64, N>,
+}
+
+impl<const N: usize, M: LawModel<N>> Feedback<N, M> {
+    /// The feedback of `model` for `task`.
+    pub fn new(model: M, task: LawTask<N>) -> Self {
+        Feedback {
+            model,
+            gains: task.gains,
+            trajectory: task.trajectory,
+            period_s: task.period_s,
+            torque_limit: task.torque_limit.into(),
+        }
+    }
+
+    /// [`ComputedTorque`] at tick `n` and state (`q`, `qd`).
+    #[inline]
+    pub fn at(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> ComputedTorque<N> {
+        computed_torque(
+            &mut self.model,
+            &self.gains,
+            &self.trajectory,
+            self.period_s,
+            n,
+            q,
+            qd,
+        )
+    }
+
+    /// `demand` clamped to the actuator limits ([`saturate`]).
+    #[inline]
+    pub fn saturate(&self, demand: SVector<f64, N>) -> (SVector<f64, N>, bool) {
+        saturate(demand, &self.torque_limit)
+    }
 }
 
 /// Computed torque at tick `n`: the errors, M(q), and the demand
@@ -318,22 +340,23 @@ pub struct ComputedTorque<const N: usize> {
     pub demand: SVector<f64, N>,
 }
 
-/// [`ComputedTorque`] of `model` for `task` at tick `n` and state (`q`, `qd`):
-/// DO-ILC's feedback part, and the whole of the `pd` law.
+/// [`ComputedTorque`] of `model` with gains `g` against `trajectory`
+/// (sampled every `period_s`) at tick `n` and state (`q`, `qd`).
 #[inline]
-pub fn computed_torque<const N: usize, M: LawModel<N>>(
+fn computed_torque<const N: usize, M: LawModel<N>>(
     model: &mut M,
-    task: TaskRef<'_, N>,
+    g: &Gains<N>,
+    trajectory: &Trajectory<N>,
+    period_s: f64,
     n: usize,
     q: &[f64; N],
     qd: &[f64; N],
 ) -> ComputedTorque<N> {
     let q = SVector::from(*q);
     let qd = SVector::from(*qd);
-    let d = task.trajectory.at_tick(n, task.period_s);
+    let d = trajectory.at_tick(n, period_s);
     let e = SVector::from(d.q) - q;
     let ed = SVector::from(d.qd) - qd;
-    let g = task.gains;
     let (m, cqd) = model.inertia_and_coriolis(&q, &qd);
     let feedback = SVector::from(d.qdd) + g.kv.component_mul(&ed) + g.kp.component_mul(&e);
     ComputedTorque {
