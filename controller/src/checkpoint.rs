@@ -147,8 +147,8 @@ pub struct Payload<const N: usize = 3> {
 
 impl<const N: usize> Payload<N> {
     /// Adds the supervisor's state and, when it has a best trial, its memory.
-    pub fn with_supervisor(mut self, state: SupervisorState<N>, best: &[[f64; N]]) -> Self {
-        self.best_sums = state.best.map(|_| best.to_vec());
+    pub fn with_supervisor(mut self, state: SupervisorState<N>, best: Option<&[[f64; N]]>) -> Self {
+        self.best_sums = state.best.and(best).map(<[_]>::to_vec);
         self.supervisor = state;
         self
     }
@@ -403,7 +403,7 @@ mod tests {
             }),
             worse_in_a_row: 2,
         };
-        let p = payload(&c, 2, &seven).with_supervisor(best, &seven);
+        let p = payload(&c, 2, &seven).with_supervisor(best, Some(&seven));
         let path = tmp("seven");
         save(&path, &p).unwrap();
         assert_eq!(load::<7>(&path, &c).unwrap(), p);

@@ -129,7 +129,8 @@ fn run_law<const N: usize, L: Law<N>>(
             cfg.controller.wait.name()
         ),
     );
-    let (reporter, records, mail) = ReporterThread::start(cfg, args, start, ck_path.clone());
+    let half = law.between_trials_half(cfg);
+    let (reporter, records, mail) = ReporterThread::start(cfg, half, args, start, ck_path.clone());
     let request = wait::rt_request(cfg, args.quiet);
     let guard = rt::apply(&request)?;
     for line in guard.report.lines() {
@@ -248,7 +249,7 @@ fn run_loop<const N: usize, L: Law<N>>(
                 mail.awaiting = true;
             }
         }
-        let (index, end) = match cycle.step(&state, || mail.collect(&mut law)) {
+        let (index, end, first) = match cycle.step(&state, || mail.collect(&mut law)) {
             Step::Exit(e) => break e,
             Step::AwaitMemory | Step::Ignore => continue, // the plant holds meanwhile
             Step::Abandon { trial } => {
@@ -265,9 +266,12 @@ fn run_loop<const N: usize, L: Law<N>>(
                 ports.reply(ready, state.seq, [0.0; N], times)?;
                 continue;
             }
-            Step::Compute { index, end } => (index, end),
+            Step::Compute { index, end, first } => (index, end, first),
         };
         let n = index as usize;
+        if first {
+            law.reset();
+        }
         let out = law.update(n, &state.q, &state.qd);
         let answered = cycle.counts().answered;
         let tau = faults.apply(out.tau.into(), t_receive, answered, injector.as_mut());

@@ -13,6 +13,7 @@ use common::ipc::ReceiveErrors;
 use common::rt::RtReport;
 use common::stats::StoredHistogram;
 use common::thread_counters::ThreadCounterReport;
+use ilc::laws::BetweenTrialsTime;
 use ilc::metrics::TrialMetrics;
 use loop_core::config::WaitStrategy;
 use loop_core::cycle::controller_cycle::CycleCounts;
@@ -102,6 +103,9 @@ pub struct ControllerReport<const N: usize = 3> {
     /// What the reporter wrote to the interval log (`--hlog`).
     #[serde(default)]
     pub interval_log: HlogCounts,
+    /// What the law's between-trials half took, against its budget.
+    #[serde(default)]
+    pub between_trials: BetweenTrialsTime,
 }
 
 /// What the real-time loop hands back when it ends.
@@ -183,6 +187,7 @@ impl<const N: usize> ControllerReport<N> {
             metrics_rotations: rep.metrics_rotations,
             trials_elided: rep.trials_elided,
             interval_log: rep.interval_log,
+            between_trials: rep.between_trials,
         }
     }
 
@@ -199,7 +204,7 @@ impl<const N: usize> ControllerReport<N> {
     /// The one-line summary printed at exit.
     pub fn summary(&self) -> String {
         format!(
-            "{:?}: {} states answered, {} skipped, {} malformed states refused, {} trials reported, {} checkpoints, {} receive errors{}",
+            "{:?}: {} states answered, {} skipped, {} malformed states refused, {} trials reported, {} checkpoints, {} receive errors{}; between trials: longest {:.3} ms of a {} ms budget, {} past it",
             self.exit,
             self.answered,
             self.skipped,
@@ -208,6 +213,9 @@ impl<const N: usize> ControllerReport<N> {
             self.checkpoints_written,
             self.receive_errors.total(),
             self.receive_errors.causes_text(),
+            self.between_trials.max_ns as f64 / 1e6,
+            self.between_trials.budget_ns as f64 / 1e6,
+            self.between_trials.over_budget,
         )
     }
 }

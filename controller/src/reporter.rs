@@ -13,7 +13,7 @@ use common::intervals::{HlogCounts, HlogSink, NONE};
 use common::spsc;
 use common::stats::Series;
 use ilc::law::LearningMemory;
-use ilc::learning::LearningPolicy;
+use ilc::laws::{BetweenTrials, BetweenTrialsTime, TrialEnd};
 use ilc::lockstep::Resume;
 use ilc::metrics::TrialVerdict;
 use ilc::metrics::{MetricsAccumulator, TrialMetrics};
@@ -118,6 +118,7 @@ pub(crate) struct ReporterResult<const N: usize> {
     pub(crate) metrics_rotations: u32,
     pub(crate) trials_elided: u64,
     pub(crate) interval_log: HlogCounts,
+    pub(crate) between_trials: BetweenTrialsTime,
 }
 
 /// The reporter's two memory rings (its halves).
@@ -138,9 +139,11 @@ struct ReporterOutputs {
 /// (the same additions in the same order, so the same bits), closes trials
 /// (metrics, learning policy, checkpoint, output) and hands the real-time
 /// thread the memories it waits for.
-struct Reporter<const N: usize> {
+struct Reporter<const N: usize, B> {
     io: ReporterOutputs,
-    policy: LearningPolicy<N>,
+    /// The law's between-trials half.
+    half: B,
+    robust: bool,
     mail: ReporterMail<N>,
     /// Buffers for the next memory (returned by the real-time thread).
     spares: Vec<LearningMemory<N>>,
@@ -155,9 +158,9 @@ struct Reporter<const N: usize> {
     keep: usize,
 }
 
-impl<const N: usize> Reporter<N> {
+impl<const N: usize, B: BetweenTrials<N>> Reporter<N, B> {
     fn robust(&self) -> bool {
-        self.policy.mode() == LearningMode::Robust
+        self.robust
     }
 
     /// One record from the real-time thread (`dropped`: records lost so far).
@@ -204,8 +207,9 @@ impl<const N: usize> Reporter<N> {
             .map_err(|_| "the memory ring to the real-time thread is full".to_string())
     }
 
-    /// Ends trial `trial`: metrics, the learning policy's verdict, the next
-    /// memory (sent to the real-time thread in robust mode), the outputs.
+    /// Ends trial `trial`: metrics, the between-trials half's verdict (timed
+    /// against its budget), the next memory (sent to the real-time thread in
+    /// robust mode), the outputs.
     fn close(&mut self, trial: u32, misses: u64, dropped: u64) -> Result<(), String> {
         let mut m = self.acc.finish(trial);
         self.current = None;
@@ -216,9 +220,18 @@ impl<const N: usize> Reporter<N> {
             next.copy_from(&self.committed);
             TrialVerdict::Discarded { misses }
         } else {
-            let (start, learned) = (self.committed.sums(), self.shadow.sums());
-            self.policy
-                .end_trial(&m, misses, start, learned, next.sums_mut())
+            let end = TrialEnd {
+                metrics: &m,
+                misses,
+                start: self.committed.sums(),
+                learned: self.shadow.sums(),
+            };
+            let time = &mut self.out.between_trials;
+            let (verdict, past) = time.run(&mut self.half, &end, next.sums_mut());
+            if let Some(ns) = past {
+                eprintln!("controller: warning: {}", time.past_budget_line(trial, ns));
+            }
+            verdict
         };
         self.committed.copy_from(&next);
         self.shadow.copy_from(&next);
@@ -229,7 +242,7 @@ impl<const N: usize> Reporter<N> {
             say_verdict(&self.io.cfg, trial, verdict);
         }
         self.io
-            .write(&m, &self.committed, &self.policy, dropped, &mut self.out)?;
+            .write(&m, &self.committed, &self.half, dropped, &mut self.out)?;
         self.out.trials.push(m);
         if self.keep > 0 && self.out.trials.len() > self.keep {
             // A run until stopped: the report keeps the last `keep` trials.
@@ -261,17 +274,18 @@ fn say_verdict(cfg: &Config, trial: u32, verdict: TrialVerdict) {
 
 impl ReporterOutputs {
     /// The checkpoint (unless records were lost), the trial line, the row.
-    fn write<const N: usize>(
+    fn write<const N: usize, B: BetweenTrials<N>>(
         &mut self,
         m: &TrialMetrics<N>,
         memory: &LearningMemory<N>,
-        policy: &LearningPolicy<N>,
+        half: &B,
         dropped: u64,
         out: &mut ReporterResult<N>,
     ) -> Result<(), String> {
         if dropped == 0 {
-            let payload = checkpoint::payload(&self.cfg, m.trial, memory.sums())
-                .with_supervisor(policy.state(), policy.best_memory());
+            let (state, best) = half.saved();
+            let payload =
+                checkpoint::payload(&self.cfg, m.trial, memory.sums()).with_supervisor(state, best);
             match checkpoint::save(&self.checkpoint, &payload) {
                 Ok(()) => out.checkpoints += 1,
                 Err(e) => eprintln!(
@@ -323,11 +337,12 @@ pub(crate) struct ReporterFiles {
     pub(crate) hlog: Option<PathBuf>,
 }
 
-/// The reporter thread: trial metrics, the learning policy and the
-/// checkpoint, outside the real-time path.
-pub(crate) fn reporter<const N: usize>(
+/// The reporter thread: trial metrics, the law's between-trials half and
+/// the checkpoint, outside the real-time path.
+pub(crate) fn reporter<const N: usize, B: BetweenTrials<N>>(
     mut rx: spsc::Consumer<TickRecord<N>>,
     cfg: Config,
+    mut half: B,
     start: Resume<N>,
     mail: ReporterMail<N>,
     files: ReporterFiles,
@@ -357,8 +372,9 @@ pub(crate) fn reporter<const N: usize>(
                 eprintln!("controller: warning: cannot create the interval log: {e}");
                 HlogSink::new(SERIES, None, "controller").expect("no file to create")
             });
-        let mut policy = LearningPolicy::for_config(&cfg);
-        policy.restore(start.supervisor, start.best_memory.as_deref());
+        half.restore(start.supervisor, start.best_memory.as_deref());
+        let between_trials = BetweenTrialsTime::of(&cfg);
+        let robust = cfg.controller.learning == LearningMode::Robust;
         let mut rep = Reporter {
             io: ReporterOutputs {
                 cfg,
@@ -366,7 +382,8 @@ pub(crate) fn reporter<const N: usize>(
                 metrics,
                 rows,
             },
-            policy,
+            half,
+            robust,
             mail,
             spares: vec![start.memory.clone(), start.memory.clone()],
             shadow: start.memory.clone(),
@@ -380,6 +397,7 @@ pub(crate) fn reporter<const N: usize>(
                 metrics_rotations: 0,
                 trials_elided: 0,
                 interval_log: HlogCounts::default(),
+                between_trials,
             },
             keep: metrics_keep as usize,
         };
@@ -420,8 +438,9 @@ impl<const N: usize> ReporterThread<N> {
     /// checkpoint at `checkpoint`; returns it with the real-time side of
     /// its ring and of the memory mailboxes. Start it before the real-time
     /// set-up, so that it keeps the normal policy.
-    pub(crate) fn start(
+    pub(crate) fn start<B: BetweenTrials<N>>(
         cfg: &Config,
+        half: B,
         args: &crate::args::ControllerArgs,
         start: Resume<N>,
         checkpoint: PathBuf,
@@ -439,7 +458,7 @@ impl<const N: usize> ReporterThread<N> {
             to_rt,
             back: returned,
         };
-        let handle = reporter(rx, cfg.clone(), start, mail, files, args.trial_rows());
+        let handle = reporter(rx, cfg.clone(), half, start, mail, files, args.trial_rows());
         let rt_mail = RtMail {
             from_reporter,
             back,

@@ -242,6 +242,10 @@ fn the_pd_law_closes_the_loop_learns_nothing_and_equals_its_replay() {
     assert_eq!(c.allocations.project_count, 0, "{:?}", c.allocations);
     assert_eq!(c.allocations.system_count, 0, "{:?}", c.allocations);
     assert_eq!(c.memory_copies_on_rt_thread, 0);
+    // The shell ran the law's between-trials half once per trial, timed.
+    let b = c.between_trials;
+    assert_eq!((b.calls, b.budget_ns), (2, 50_000_000), "{b:?}");
+    assert!(b.max_ns > 0 && b.max_ns <= b.total_ns, "{b:?}");
     // With no miss, a law that learns nothing runs trial 2 as trial 1.
     let p = r.plant.as_ref().unwrap();
     if p.missed == 0 && c.skipped == 0 {

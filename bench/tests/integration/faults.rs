@@ -973,6 +973,7 @@ fn robust_stall_is_not_learned_from_and_the_run_replays() {
     }
     assert_eq!(u(&k["memory_copies_on_rt_thread"]), 0);
     assert_eq!(u(&k["memories_received"]), 3, "one per trial boundary");
+    assert_eq!(u(&k["between_trials"]["calls"]), 4, "one per trial closed");
     no_nodes_left(&c.prefix);
 }
 

@@ -209,6 +209,9 @@ pub struct ControllerConfig {
     pub hybrid_early_us: u64,
     /// Give up when no state arrives for this long (ms).
     pub watchdog_ms: u64,
+    /// The time the law's between-trials half may take per trial (ms): the
+    /// shell measures every call against it and reports the ones past it.
+    pub between_trials_budget_ms: f64,
 }
 
 /// Torque applied by the plant when the command misses its deadline.
@@ -454,7 +457,7 @@ raw_mirror!(RawController => ControllerConfig {
     law: LawName, eta: JointVec, kv: JointVec, kp: JointVec, alpha: f64, learning: LearningMode,
     q_filter_order: u32, q_filter_cutoff_hz: f64, forgetting: f64, supervisor_factor: f64,
     supervisor_trials: u32, learn_max_misses: u32, wait: WaitStrategy,
-    hybrid_early_us: u64, watchdog_ms: u64,
+    hybrid_early_us: u64, watchdog_ms: u64, between_trials_budget_ms: f64,
 });
 raw_mirror!(RawPlant => PlantConfig {
     deadline_us: u64, poll_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
@@ -984,6 +987,14 @@ impl ControllerConfig {
                 "controller.watchdog-ms",
                 c.watchdog_ms.to_string(),
                 &format!("must be longer than task.period-us ({period} us)"),
+            );
+        }
+        let budget = c.between_trials_budget_ms;
+        if !(budget.is_finite() && budget > 0.0 && budget <= 3_600_000.0) {
+            bad(
+                "controller.between-trials-budget-ms",
+                fmt_f(budget),
+                "must be above 0 and at most 3600000 (1 h)",
             );
         }
     }
@@ -1717,6 +1728,14 @@ mod tests {
         (
             "controller.watchdog-ms=1",
             &["controller.watchdog-ms", "longer than task.period-us"],
+        ),
+        (
+            "controller.between-trials-budget-ms=0",
+            &["controller.between-trials-budget-ms", "= 0:", "above 0"],
+        ),
+        (
+            "controller.between-trials-budget-ms=nan",
+            &["controller.between-trials-budget-ms", "NaN", "above 0"],
         ),
         ("plant.deadline-us=0", &["plant.deadline-us", "at least 1"]),
         (

@@ -626,7 +626,7 @@ fn controller_step(
             prop_assert!(kind.is_final(), "exit on {kind:?}");
             return Ok(false);
         }
-        Step::Compute { index, end } => {
+        Step::Compute { index, end, first } => {
             let StateKind::Tick {
                 trial, index: i, ..
             } = kind
@@ -655,6 +655,17 @@ fn controller_step(
                 "seq {} after {:?}",
                 s.seq,
                 model.last_seq
+            );
+            // Invariant: the law's per-attempt state starts at the first
+            // tick computed in an attempt, and only there.
+            prop_assert_eq!(
+                first,
+                model.computing.is_none(),
+                "first = {} at trial {} index {} while computing {:?}",
+                first,
+                trial,
+                index,
+                model.computing
             );
             if let Some((t, last)) = model.computing {
                 prop_assert_eq!(t, trial, "computes trial {} inside trial {}", trial, t);
@@ -830,7 +841,8 @@ fn an_end_flag_off_the_last_tick_neither_ends_nor_reaches_the_trial() {
         cycle.step(&s, || true),
         Step::Compute {
             index: 2,
-            end: false
+            end: false,
+            first: false
         }
     );
 }

@@ -5,7 +5,8 @@
 
 use crate::law::LearningMemory;
 use crate::laws::{self, Law, LawSetup, OnLaw};
-use crate::learning::{LearningPolicy, SupervisorState};
+use crate::laws::{BetweenTrials, BetweenTrialsTime, TrialEnd};
+use crate::learning::SupervisorState;
 use crate::metrics::{MetricsAccumulator, TrialMetrics};
 use arm::any_arm::{ClosedFormPuma3, LawModel};
 use arm::{Arm, ArmError, SimulatedArm};
@@ -60,6 +61,8 @@ pub struct LockstepResult<const N: usize = 3> {
     pub wall: Duration,
     /// Ticks simulated.
     pub ticks: u64,
+    /// What the law's between-trials half took, call by call.
+    pub between_trials: BetweenTrialsTime,
     /// The learning state the next trial would start from: what a
     /// checkpoint after the last trial holds.
     pub next: Resume<N>,
@@ -231,17 +234,16 @@ pub fn run_lockstep_with_law<const N: usize, A: SimulatedArm<N>, L: Law<N>>(
     let seq = run.all_trials(trials, cfg.ticks_per_trial() as u64)?;
     run.finish(seq);
     let wall = t0.elapsed();
-    let state = run.learner.policy.state();
+    let (supervisor, best) = run.learner.half.saved();
     let next = Resume {
         first_trial: last_trial + 1,
         memory: run.law.memory().clone(),
-        supervisor: state,
-        best_memory: state
-            .best
-            .map(|_| run.learner.policy.best_memory().to_vec()),
+        supervisor,
+        best_memory: best.map(<[_]>::to_vec),
     };
     Ok(LockstepResult {
         next,
+        between_trials: run.learner.time,
         metrics: run.learner.metrics,
         first: run.first,
         last: run.last,
@@ -253,7 +255,7 @@ pub fn run_lockstep_with_law<const N: usize, A: SimulatedArm<N>, L: Law<N>>(
 }
 
 /// One lockstep run: the arm, the two cycles, the law and what is recorded.
-struct Lockstep<'a, const N: usize, A, L, F> {
+struct Lockstep<'a, const N: usize, A, L: Law<N>, F> {
     faults: &'a FaultPattern,
     start: DesiredSample<N>,
     period: f64,
@@ -261,7 +263,7 @@ struct Lockstep<'a, const N: usize, A, L, F> {
     plant_cycle: PlantCycle<N>,
     controller_cycle: ControllerCycle,
     law: L,
-    learner: Learner<N, F>,
+    learner: Learner<N, L::BetweenTrials, F>,
     first: TrialTrace<N>,
     last: TrialTrace<N>,
     max_abs_tau: [f64; N],
@@ -304,8 +306,8 @@ where
                 cfg.controller.learning,
                 first_trial,
             ),
+            learner: Learner::new(cfg, law.between_trials_half(cfg), resume, on_trial),
             law,
-            learner: Learner::new(cfg, resume, on_trial),
             first: TrialTrace::with_capacity(first_trial, n),
             last: TrialTrace::with_capacity(cfg.task.trials, n),
             max_abs_tau: [0.0; N],
@@ -373,7 +375,7 @@ where
         if let Some(c) = cc.trial_over(state) {
             self.learner.close(c.trial, c.misses, &mut self.law);
         }
-        let (index, end) = match self.controller_cycle.step(state, || true) {
+        let (index, end, first) = match self.controller_cycle.step(state, || true) {
             Step::SendReady { trial } => {
                 let ready = ReplyKind::Ready { trial };
                 return Some(protocol::reply(
@@ -383,9 +385,12 @@ where
                     ReplyTimes::all(state.seq),
                 ));
             }
-            Step::Compute { index, end } => (index, end),
+            Step::Compute { index, end, first } => (index, end, first),
             _ => return None,
         };
+        if first {
+            self.law.reset();
+        }
         let out = self.law.update(index as usize, &state.q, &state.qd);
         self.law.learn(index as usize, &out.z);
         self.learner.acc.push(&out.e, &out.ed);
@@ -444,9 +449,11 @@ where
 }
 
 /// What the reporter does in a real-time run, in line: each trial's
-/// metrics, and the learning policy's next memory between trials.
-struct Learner<const N: usize, F> {
-    policy: LearningPolicy<N>,
+/// metrics, and the law's between-trials half deciding the next memory.
+struct Learner<const N: usize, B, F> {
+    half: B,
+    time: BetweenTrialsTime,
+    robust: bool,
     /// The memory the trial in progress started from.
     at_start: LearningMemory<N>,
     /// The buffer the next memory is written into.
@@ -456,12 +463,13 @@ struct Learner<const N: usize, F> {
     on_trial: F,
 }
 
-impl<const N: usize, F: FnMut(&TrialMetrics<N>)> Learner<N, F> {
-    fn new(cfg: &Config, resume: Resume<N>, on_trial: F) -> Self {
-        let mut policy = LearningPolicy::<N>::for_config(cfg);
-        policy.restore(resume.supervisor, resume.best_memory.as_deref());
+impl<const N: usize, B: BetweenTrials<N>, F: FnMut(&TrialMetrics<N>)> Learner<N, B, F> {
+    fn new(cfg: &Config, mut half: B, resume: Resume<N>, on_trial: F) -> Self {
+        half.restore(resume.supervisor, resume.best_memory.as_deref());
         Learner {
-            policy,
+            half,
+            time: BetweenTrialsTime::of(cfg),
+            robust: cfg.controller.learning == LearningMode::Robust,
             next: resume.memory.clone(),
             at_start: resume.memory,
             acc: MetricsAccumulator::new(),
@@ -471,20 +479,20 @@ impl<const N: usize, F: FnMut(&TrialMetrics<N>)> Learner<N, F> {
     }
 
     fn robust(&self) -> bool {
-        self.policy.mode() == LearningMode::Robust
+        self.robust
     }
 
     /// Closes `trial` (with the plant's `misses` in it): its metrics, the
-    /// policy's verdict, the next memory swapped into the law.
+    /// between-trials half's verdict, the next memory swapped into the law.
     fn close<L: Law<N>>(&mut self, trial: u32, misses: u32, law: &mut L) {
         let mut m = self.acc.finish(trial);
-        let verdict = self.policy.end_trial(
-            &m,
-            u64::from(misses),
-            self.at_start.sums(),
-            law.memory().sums(),
-            self.next.sums_mut(),
-        );
+        let end = TrialEnd {
+            metrics: &m,
+            misses: u64::from(misses),
+            start: self.at_start.sums(),
+            learned: law.memory().sums(),
+        };
+        let (verdict, _) = self.time.run(&mut self.half, &end, self.next.sums_mut());
         law.swap_memory(&mut self.next);
         self.at_start.copy_from(law.memory());
         if self.robust() {

@@ -216,7 +216,7 @@ fn a_resumed_robust_run_equals_an_uninterrupted_one() {
     // Through a real checkpoint file: the last memory and the best memory.
     let path = std::env::temp_dir().join(format!("robust-resume-{}.json", std::process::id()));
     let payload = checkpoint::payload(&head_cfg, k, state.memory.sums())
-        .with_supervisor(state.supervisor, state.best_memory.as_deref().unwrap());
+        .with_supervisor(state.supervisor, state.best_memory.as_deref());
     checkpoint::save(&path, &payload).unwrap();
     let back = checkpoint::load(&path, &cfg(&open)).unwrap();
     let _ = std::fs::remove_file(&path);

@@ -193,6 +193,10 @@ pub enum Step {
         index: u32,
         /// The trial's last tick.
         end: bool,
+        /// The first tick this controller computes in the attempt (tick 0,
+        /// or the first it received): the law starts its per-attempt state
+        /// here (`ilc::laws::Law::reset`).
+        first: bool,
     },
     /// Nothing to do (a tick beyond the memory; cannot happen with a
     /// matching configuration).
@@ -405,7 +409,8 @@ impl ControllerCycle {
         if self.joined == Some(trial) && restarted {
             return self.not_ours(state);
         }
-        if self.joined != Some(trial) {
+        let first = self.joined != Some(trial);
+        if first {
             self.joined = Some(trial);
             self.last_computed = None;
             if index == 0 {
@@ -427,7 +432,7 @@ impl ControllerCycle {
         }
         // The index, not the flag, says which tick ends the trial.
         let end = index + 1 == self.ticks_per_trial;
-        Step::Compute { index, end }
+        Step::Compute { index, end, first }
     }
 
     /// A hold, or a trial this controller may not join: abandon the trial
@@ -499,10 +504,21 @@ mod tests {
         (close, step)
     }
 
+    /// Tick `index` computed; at index 0 the first of its attempt.
     fn compute(index: u32) -> Step {
         Step::Compute {
             index,
             end: index + 1 == TICKS,
+            first: index == 0,
+        }
+    }
+
+    /// Tick `index` computed as the first of the attempt (a join mid-trial).
+    fn joins(index: u32) -> Step {
+        Step::Compute {
+            index,
+            end: index + 1 == TICKS,
+            first: true,
         }
     }
 
@@ -624,7 +640,7 @@ mod tests {
             feed(&mut c, hold(4, None, 0)).1,
             Step::SendReady { trial: 1 }
         );
-        assert_eq!(feed(&mut c, tick(7, 1, 2)), (None, compute(2)));
+        assert_eq!(feed(&mut c, tick(7, 1, 2)), (None, joins(2)));
         let lost = [0, 1].map(|index| TickId { trial: 1, index });
         assert_eq!(
             c.skips().ticks,
@@ -650,7 +666,7 @@ mod tests {
             misses: 0,
             awaits_memory: false,
         };
-        assert_eq!((close, step), (Some(want), compute(1)));
+        assert_eq!((close, step), (Some(want), joins(1)));
         assert_eq!(c.skips().count, 3);
         let lost = [(1, 2), (1, 3), (2, 0)].map(|(trial, index)| TickId { trial, index });
         assert_eq!(c.skips().ticks, lost);
@@ -690,7 +706,7 @@ mod tests {
         // What ticks 0 and 1 taught is void: the attempt is abandoned ...
         assert_eq!(feed(&mut c, tick(3, 1, 0)).1, Step::Abandon { trial: 1 });
         // ... and, its starting memory back, it goes straight on in the new one.
-        assert_eq!(feed(&mut c, tick(4, 1, 1)).1, compute(1));
+        assert_eq!(feed(&mut c, tick(4, 1, 1)).1, joins(1));
         assert_eq!(c.counts().abandoned, 1);
     }
 
@@ -769,7 +785,7 @@ mod tests {
         assert_eq!(step, Step::SendReady { trial: 2 });
         assert_eq!(c.skips().count, 0);
         // Trial 2 starts at seq + 1; its ticks 0 and 1 never arrive.
-        assert_eq!(feed(&mut c, tick(seq + 3, 2, 2)), (None, compute(2)));
+        assert_eq!(feed(&mut c, tick(seq + 3, 2, 2)), (None, joins(2)));
         let lost = [TickId { trial: 2, index: 0 }, TickId { trial: 2, index: 1 }];
         assert_eq!(c.skips().ticks, lost);
         assert_eq!(c.skips().count, 2);

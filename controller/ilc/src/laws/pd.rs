@@ -1,10 +1,11 @@
 //! `controller.law = "pd"`: computed-torque PD with no learning, the
 //! baseline beside which DO-ILC's learning is judged.
 
-use super::{ConfigureLaw, Law, LawSetup};
+use super::{ConfigureLaw, KeepLearned, Law, LawSetup};
 use crate::law::{Feedback, LawOutput, LawTask, LearningMemory};
 use arm::any_arm::LawModel;
 use loop_core::config::ConfigError;
+use loop_core::Config;
 use nalgebra::SVector;
 
 /// tau = M(q)[q''_d + Kv e' + Kp e] + C(q, q') q', saturated per joint at
@@ -19,6 +20,15 @@ pub struct ComputedTorquePd<const N: usize, M> {
 }
 
 impl<const N: usize, M: LawModel<N>> Law<N> for ComputedTorquePd<N, M> {
+    type BetweenTrials = KeepLearned;
+
+    fn between_trials_half(&self, _config: &Config) -> KeepLearned {
+        KeepLearned
+    }
+
+    #[inline]
+    fn reset(&mut self) {}
+
     #[inline]
     fn update(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
         let ct = self.feedback.at(n, q, qd);

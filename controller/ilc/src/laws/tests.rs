@@ -1,6 +1,8 @@
 use super::*;
+use crate::learning::Sums;
 use crate::lockstep::{run_lockstep, run_lockstep_with_law, FaultPattern, Resume};
 use crate::metrics::TrialMetrics;
+use crate::metrics::TrialVerdict;
 use arm::any_arm::ClosedFormPuma3;
 use arm::{Arm, ArmError};
 
@@ -138,4 +140,114 @@ fn docs_new_law_md_adds_a_law_as_written() {
     }
     // The page's law is refused by the shipped registry until it is registered.
     assert!(check(&cfg).is_err());
+}
+
+/// The baseline law, watched: each tick it computes goes into `ticks`,
+/// with whether the shell reset it just before; its between-trials half
+/// sleeps `delay` and keeps what was learned.
+struct Watched {
+    inner: ComputedTorquePd<3, ClosedFormPuma3>,
+    reset_pending: bool,
+    ticks: std::rc::Rc<std::cell::RefCell<Vec<(usize, bool)>>>,
+    delay: std::time::Duration,
+}
+
+/// [`Watched`]'s between-trials half.
+struct Sleeper(std::time::Duration);
+
+impl BetweenTrials<3> for Sleeper {
+    fn between_trials(&mut self, end: &TrialEnd<'_, 3>, next: &mut Sums<3>) -> TrialVerdict {
+        std::thread::sleep(self.0);
+        KeepLearned.between_trials(end, next)
+    }
+}
+
+impl Law<3> for Watched {
+    type BetweenTrials = Sleeper;
+    fn between_trials_half(&self, _config: &Config) -> Sleeper {
+        Sleeper(self.delay)
+    }
+    fn reset(&mut self) {
+        self.reset_pending = true;
+    }
+    fn update(&mut self, n: usize, q: &[f64; 3], qd: &[f64; 3]) -> LawOutput<3> {
+        let reset = std::mem::take(&mut self.reset_pending);
+        self.ticks.borrow_mut().push((n, reset));
+        self.inner.update(n, q, qd)
+    }
+    fn learn(&mut self, n: usize, z: &SVector<f64, 3>) {
+        self.inner.learn(n, z)
+    }
+    fn memory(&self) -> &LearningMemory<3> {
+        self.inner.memory()
+    }
+    fn swap_memory(&mut self, other: &mut LearningMemory<3>) {
+        self.inner.swap_memory(other)
+    }
+}
+
+/// Runs [`Watched`] offline over `cfg` with `faults`: the ticks it
+/// computed, with their resets, and the run.
+fn watched(
+    cfg: &Config,
+    faults: &FaultPattern,
+    delay: std::time::Duration,
+) -> (Vec<(usize, bool)>, crate::lockstep::LockstepResult) {
+    let setup = LawSetup {
+        model: ClosedFormPuma3,
+        config: cfg,
+        memory: LearningMemory::new(cfg.ticks_per_trial()),
+    };
+    let ticks = std::rc::Rc::default();
+    let law = Watched {
+        inner: ComputedTorquePd::configure(setup).unwrap(),
+        reset_pending: false,
+        ticks: std::rc::Rc::clone(&ticks),
+        delay,
+    };
+    let arm = Arm::new(&cfg.model);
+    let run = run_lockstep_with_law(cfg, arm, law, Resume::fresh(cfg), faults, |_| {}).unwrap();
+    let ticks = ticks.borrow().clone();
+    (ticks, run)
+}
+
+#[test]
+fn the_shell_resets_the_law_before_the_first_tick_it_computes_in_each_attempt() {
+    let cfg = config(&[
+        "controller.law=pd",
+        "task.trials=3",
+        "task.trial-seconds=0.01",
+    ]);
+    // Trial 2's first two states never reach the controller.
+    let mut faults = FaultPattern::default();
+    for index in 0..2 {
+        faults.skipped.insert(loop_core::TickId { trial: 2, index });
+    }
+    let (ticks, run) = watched(&cfg, &faults, std::time::Duration::ZERO);
+    assert_eq!(run.metrics.len(), 3);
+    let resets: Vec<usize> = ticks.iter().filter(|t| t.1).map(|t| t.0).collect();
+    assert_eq!(resets, [0, 2, 0], "the first tick computed in each trial");
+    assert_eq!(ticks.len(), 3 * 10 - 2);
+}
+
+#[test]
+fn the_between_trials_half_is_timed_and_calls_past_the_budget_are_counted() {
+    let faults = FaultPattern::default();
+    let delay = std::time::Duration::from_millis(3);
+    let budget = |ms: &str| {
+        let key = format!("controller.between-trials-budget-ms={ms}");
+        config(&["task.trials=4", "task.trial-seconds=0.01", &key])
+    };
+    let (_, tight) = watched(&budget("1"), &faults, delay);
+    let t = tight.between_trials;
+    assert_eq!(tight.metrics.len(), 4);
+    assert_eq!(
+        (t.calls, t.over_budget, t.budget_ns),
+        (4, 4, 1_000_000),
+        "{t:?}"
+    );
+    assert!(t.max_ns >= 3_000_000 && t.total_ns >= 12_000_000, "{t:?}");
+    let (_, roomy) = watched(&budget("60000"), &faults, delay);
+    let t = roomy.between_trials;
+    assert_eq!((t.calls, t.over_budget), (4, 0), "{t:?}");
 }
