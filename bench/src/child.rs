@@ -15,5 +15,5 @@ use std::process::Command;
 /// The death signal is tied to the spawning *thread*: spawn from a thread
 /// that outlives the child (the main thread, or the one that waits on it).
 pub fn tie_to_this_process(cmd: &mut Command) -> &mut Command {
-    common::sys::die_with_parent(cmd)
+    loop_platform::sys::die_with_parent(cmd)
 }

@@ -36,8 +36,8 @@ use bench_report::jitter::{JitterReport, Placement};
 use bench_report::load::LoadKind;
 use bench_report::provenance::{Fingerprint, GIT_DESCRIBE};
 use bench_report::run::Process;
-use common::cli::ConfigArgs;
-use common::stats::{self, Series};
+use loop_platform::cli::ConfigArgs;
+use loop_stats::{self as stats, Series};
 use std::path::{Path, PathBuf};
 
 /// Default baseline folder (relative to the repository root): one file per machine.
@@ -156,7 +156,7 @@ fn count_instructions(args: &CiArgs, dir: &Path) -> anyhow::Result<Option<Vec<St
         .iter()
         .map(|&k| icount::measure(k, icount::DEFAULT_STEPS, args.fault_extra_percent, dir))
         .collect::<Result<Vec<_>, _>>()?;
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join("icount.json"),
         serde_json::to_string_pretty(&counts)?.as_bytes(),
     )?;
@@ -184,8 +184,8 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
         Some(choose_reference(&args.baseline, &here, args.any_machine)?)
     };
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
-    common::signals::install_stop_handlers()?;
-    if let Err(why) = common::thread_counters::ensure_tracefs() {
+    loop_platform::signals::install_stop_handlers()?;
+    if let Err(why) = loop_platform::thread_counters::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
     }
     let counts = count_instructions(args, &dir)?;
@@ -256,7 +256,7 @@ pub fn run(args: &CiArgs) -> anyhow::Result<u8> {
             "bench ci: attempt {n} failed only noise-sensitive checks ({}); measuring again (a check fails the gate when it fails in every attempt)",
             noisy.join("; ")
         );
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             break Verdict::Fail;
         }
     };
@@ -300,7 +300,7 @@ fn run_against(args: &CiArgs, against: &str) -> anyhow::Result<u8> {
         return ab::build_only(&settings);
     }
     let dir = report::out_dir(args.out.as_deref(), "ci")?;
-    if let Err(why) = common::thread_counters::ensure_tracefs() {
+    if let Err(why) = loop_platform::thread_counters::ensure_tracefs() {
         eprintln!("bench ci: note: {why}; system calls are counted for the read/write family only");
     }
     ab::run(&settings, &dir, &gate_files(args))
@@ -322,7 +322,7 @@ fn finish(
     pass: bool,
     notes: &[String],
 ) -> anyhow::Result<u8> {
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join("gate.json"),
         serde_json::to_string_pretty(attempts)?.as_bytes(),
     )?;
@@ -407,7 +407,7 @@ fn write_baseline(
             .with_context(|| format!("creating {}", args.baseline.display()))?;
         args.baseline.join(here.file_name())
     };
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &path,
         format!("{}\n", serde_json::to_string_pretty(&b)?).as_bytes(),
     )?;

@@ -1,7 +1,7 @@
 //! Command-line arguments shared by the subcommands.
 
 use clap::Args;
-use common::cli::ConfigArgs;
+use loop_platform::cli::ConfigArgs;
 use std::path::PathBuf;
 
 /// What a command that runs trials is given: the configuration, the trial

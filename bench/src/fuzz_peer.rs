@@ -14,14 +14,14 @@
 //! end it leaves as a sane peer would (a shutdown sample).
 
 use anyhow::{Context, Result};
-use common::cli::ConfigArgs;
-use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use loop_core::protocol::{
     self, RejectCounts, ReplyKind, ReplyTimes, RunShape, StateKind, StateTimes, KNOWN_FLAGS,
 };
 use loop_core::wire::{JointState, TorqueCommand, FLAG_HOLD, FLAG_READY, FLAG_TRIAL_END};
 use loop_core::wire::{FLAG_SHUTDOWN, FLAG_TRIAL_START};
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
+use loop_transport::{self as ipc, ControllerPorts, LoopServices, PlantPorts};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -103,7 +103,7 @@ pub fn run(a: &FuzzPeerArgs) -> Result<u8> {
         a.wrong
     );
     ipc::init_logging();
-    common::signals::install_stop_handlers().context("signal handlers")?;
+    loop_platform::signals::install_stop_handlers().context("signal handlers")?;
     let rng = SplitMix(a.seed);
     let until = Instant::now() + Duration::from_secs_f64(a.seconds.max(0.0));
     let s = FuzzSummary {
@@ -305,7 +305,7 @@ fn burst_size(rng: &mut SplitMix, max: u64, s: &mut FuzzSummary) -> u64 {
 }
 
 fn now() -> u64 {
-    common::clock::now_ns()
+    loop_platform::clock::now_ns()
 }
 
 /// Plays the plant against a real controller.
@@ -325,7 +325,7 @@ fn as_plant(cfg: &Config, f: &mut Session) -> Result<()> {
     let mut next = Instant::now();
     // Give the controller its connect window before the first state.
     std::thread::sleep(Duration::from_millis(200));
-    while Instant::now() < until && !common::signals::stop_requested() {
+    while Instant::now() < until && !loop_platform::signals::stop_requested() {
         let burst = burst_size(rng, 4, s);
         for _ in 0..burst {
             let st = match rng.chance(wrong) {
@@ -385,7 +385,7 @@ fn as_controller(cfg: &Config, f: &mut Session) -> Result<()> {
     let limit = cfg.plant.torque_limit.array();
     let mut next_trial = 1u32;
     let mut last_seen = Instant::now();
-    while Instant::now() < until && !common::signals::stop_requested() {
+    while Instant::now() < until && !loop_platform::signals::stop_requested() {
         let mut newest: Option<JointState> = None;
         while let Ok(Some(st)) = ports.state_sub.receive() {
             s.received += 1;

@@ -5,7 +5,8 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[global_allocator]
-static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+static ALLOC: loop_platform::alloc_count::CountingAllocator =
+    loop_platform::alloc_count::CountingAllocator;
 
 #[derive(Parser)]
 #[command(
@@ -82,9 +83,9 @@ fn exit_for(result: anyhow::Result<u8>) -> ExitCode {
             eprintln!("error: {e:#}");
             let bad_input = e.downcast_ref::<bench_report::input::BadInput>().is_some();
             if e.downcast_ref::<loop_core::ConfigError>().is_some() || bad_input {
-                ExitCode::from(common::process::CONFIG)
+                ExitCode::from(loop_transport::process::CONFIG)
             } else {
-                ExitCode::from(common::process::FAILURE)
+                ExitCode::from(loop_transport::process::FAILURE)
             }
         }
     }

@@ -4,7 +4,7 @@
 
 /// The contract of `cfg` as text, one `key=value` per line.
 pub fn encode(cfg: &loop_core::Config) -> String {
-    common::ipc::contract(cfg, joints(cfg))
+    loop_transport::contract(cfg, joints(cfg))
         .into_iter()
         .map(|(k, v)| format!("{k}={v}\n"))
         .collect()
@@ -20,7 +20,7 @@ pub fn differences(theirs: &str, cfg: &loop_core::Config) -> Vec<String> {
             .find(|(k, _)| *k == key)
             .map(|(_, v)| v.to_string())
     };
-    common::ipc::contract(cfg, joints(cfg))
+    loop_transport::contract(cfg, joints(cfg))
         .into_iter()
         .filter_map(|(k, mine)| match lookup(k) {
             Some(t) if t == mine => None,

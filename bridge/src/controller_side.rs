@@ -10,12 +10,12 @@ use crate::forward::{
 use crate::netfaults::Injector;
 use crate::stamps::{RemoteStamps, REMOTE_STAMPS_LEN};
 use crate::{BridgeError, BridgeOptions, LoopKeys};
-use common::bridge_report::{BridgeReport, BridgeSide, StreamReport};
-use common::ipc::{create_node, LoopServices, TelemetryPublisher};
 use loop_core::robot::MAX_JOINTS;
 use loop_core::wire::{torque_command_size, JointState, TelemetrySnapshot, TorqueCommand};
 use loop_core::wire_bytes::WireBytes;
 use loop_core::Config;
+use loop_stats::bridge_report::{BridgeReport, BridgeSide, StreamReport};
+use loop_transport::{create_node, LoopServices, TelemetryPublisher};
 use std::sync::Arc;
 use std::time::Instant;
 use zenoh::Wait;
@@ -90,7 +90,7 @@ fn plant_sides_contract(
 ) -> Result<String, BridgeError> {
     let start = Instant::now();
     while start.elapsed() < opts.wait {
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             return Err(BridgeError::Other(
                 "stopped while waiting for the plant's side".into(),
             ));
@@ -141,11 +141,11 @@ fn states_in<const N: usize>(
         forward::loop_subscriber(session, key).map_err(BridgeError::zenoh("state subscriber"))?;
     let mut inject = Injector::new(opts.faults);
     let mut count = StreamCount::new("state", "from-zenoh");
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
             continue;
         };
-        let r_in = common::clock::now_ns();
+        let r_in = loop_platform::clock::now_ns();
         let Ok(mut st) = <JointState<N> as WireBytes>::decode(&sample.payload().to_bytes()) else {
             count.undecodable();
             continue;
@@ -154,9 +154,9 @@ fn states_in<const N: usize>(
             count.dropped();
             continue;
         }
-        st.t_publish_ns = common::clock::now_ns();
+        st.t_publish_ns = loop_platform::clock::now_ns();
         received.put(st.seq, r_in, st.t_publish_ns);
-        common::ipc::send(&publisher, &notifier, st)?;
+        loop_transport::send(&publisher, &notifier, st)?;
         count.forwarded();
     }
     Ok(Forwarded {
@@ -198,7 +198,7 @@ fn torques_out<const N: usize>(
         let stamps = RemoteStamps {
             r_in,
             r_pub,
-            r_out: common::clock::now_ns(),
+            r_out: loop_platform::clock::now_ns(),
         };
         cmd.encode_into(&mut buf[..len]);
         buf[len..].copy_from_slice(&stamps.encode());
@@ -227,7 +227,7 @@ fn telemetry_in(
         .wait()
         .map_err(BridgeError::zenoh("telemetry subscriber"))?;
     let mut count = StreamCount::new("telemetry", "from-zenoh");
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
             continue;
         };

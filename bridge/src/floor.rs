@@ -4,8 +4,8 @@
 //! bridge's stamps. The session comes from the same `[bridge]` section as
 //! the bridge's, so the floor crosses the same link, TLS included.
 
-use common::bridge_report::FloorReport;
-use common::stats::LatencyHistogram;
+use loop_stats::bridge_report::FloorReport;
+use loop_stats::LatencyHistogram;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -34,7 +34,7 @@ pub fn pong(session: &zenoh::Session, prefix: &str, joints: usize) -> Result<u64
     let sub = crate::forward::loop_subscriber(session, &ping)?;
     let mut answered = 0;
     let mut reply = vec![0u8; pong_bytes(joints)];
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(100)) {
             let b = s.payload().to_bytes();
             reply[..8].copy_from_slice(&b[..8.min(b.len())]);

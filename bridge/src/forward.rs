@@ -5,13 +5,13 @@
 
 pub use crate::seq_stamps::SeqStamps;
 use crate::BridgeError;
-use common::alloc_count::ArmedScope;
-use common::bridge_report::{BridgeReport, InjectedFate, StreamReport};
-use common::ipc::Svc;
-use common::stats::LatencyHistogram;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use loop_core::Config;
+use loop_platform::alloc_count::ArmedScope;
+use loop_stats::bridge_report::{BridgeReport, InjectedFate, StreamReport};
+use loop_stats::LatencyHistogram;
+use loop_transport::Svc;
 use std::time::Duration;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -87,14 +87,14 @@ pub fn realtime_thread(
     lock_memory: bool,
     name: &str,
 ) -> Vec<String> {
-    let req = common::rt::RtRequest {
+    let req = loop_platform::rt::RtRequest {
         cpu: usize::try_from(b.cpu).ok(),
         fifo_priority: (b.priority > 0).then_some(b.priority),
         lock_memory,
         dma_latency: false,
         strict: false,
     };
-    match common::rt::apply(&req) {
+    match loop_platform::rt::apply(&req) {
         Ok(g) => g
             .report
             .lines()
@@ -176,7 +176,7 @@ pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
         .map_err(BridgeError::iox(names.listener))?;
     let publisher = loop_publisher(session, key).map_err(BridgeError::zenoh(names.publisher))?;
     let mut count = StreamCount::new(names.name, "to-zenoh");
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
         while let Some(sample) = sub.receive().map_err(BridgeError::iox(names.receive))? {
             let value: T = *sample;
@@ -220,7 +220,7 @@ pub fn spawn(
     std::thread::Builder::new()
         .name(name.into())
         .spawn(move || {
-            common::rt::prefault_stack();
+            loop_platform::rt::prefault_stack();
             f(realtime_thread(&b, lock_memory, name))
         })
         .map_err(|e| crate::BridgeError::Other(format!("starting the {name} thread: {e}")))

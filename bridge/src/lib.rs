@@ -31,7 +31,7 @@ mod atomic {
     pub use std::sync::atomic::{fence, AtomicU64, Ordering};
 }
 
-use common::bridge_report::{BridgeReport, BridgeSide};
+use loop_stats::bridge_report::{BridgeReport, BridgeSide};
 use std::time::Duration;
 
 /// How a bridge runs, beyond its configuration.
@@ -54,7 +54,7 @@ pub enum BridgeError {
     Config(#[from] loop_core::ConfigError),
     /// iceoryx2, or the local peer's contract.
     #[error(transparent)]
-    Ipc(#[from] common::ipc::IpcError),
+    Ipc(#[from] loop_transport::IpcError),
     /// The zenoh session.
     #[error(transparent)]
     Session(#[from] session::SessionError),
@@ -118,7 +118,7 @@ impl BridgeError {
 
     /// The process exit code (the loop processes' codes, README).
     pub fn exit_code(&self) -> u8 {
-        use common::process as code;
+        use loop_transport::process as code;
         match self {
             BridgeError::Config(_) | BridgeError::Robot(_) => code::CONFIG,
             BridgeError::ContractMismatch { .. } => code::REFUSED_AT_CONNECT,
@@ -137,7 +137,7 @@ pub fn joints(cfg: &loop_core::Config) -> Result<usize, BridgeError> {
 
 /// Blocks until SIGINT or SIGTERM.
 pub fn wait_for_stop() {
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         std::thread::sleep(Duration::from_millis(50));
     }
 }

@@ -10,7 +10,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 #[global_allocator]
-static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+static ALLOC: loop_platform::alloc_count::CountingAllocator =
+    loop_platform::alloc_count::CountingAllocator;
 
 #[derive(Parser)]
 #[command(
@@ -38,7 +39,7 @@ enum Command {
 #[derive(clap::Args)]
 struct SideArgs {
     #[command(flatten)]
-    config: common::cli::ConfigArgs,
+    config: loop_platform::cli::ConfigArgs,
     /// Write the report (JSON) here when stopped (`-`: standard output).
     #[arg(long, value_name = "FILE")]
     stats_out: Option<PathBuf>,
@@ -65,7 +66,7 @@ struct SideArgs {
 #[derive(clap::Args)]
 struct FloorArgs {
     #[command(flatten)]
-    config: common::cli::ConfigArgs,
+    config: loop_platform::cli::ConfigArgs,
     /// Pings to send (ping side).
     #[arg(long, default_value_t = 5000)]
     count: u64,
@@ -78,10 +79,10 @@ struct FloorArgs {
 }
 
 fn main() -> ExitCode {
-    common::ipc::init_logging();
-    if let Err(e) = common::signals::install_stop_handlers() {
+    loop_transport::init_logging();
+    if let Err(e) = loop_platform::signals::install_stop_handlers() {
         eprintln!("loop-bridge: error: cannot install signal handlers: {e}");
-        return ExitCode::from(common::process::FAILURE);
+        return ExitCode::from(loop_transport::process::FAILURE);
     }
     match Cli::parse().command {
         Command::PlantSide(a) => side(&a, true),
@@ -91,13 +92,13 @@ fn main() -> ExitCode {
     }
 }
 
-fn load(config: &common::cli::ConfigArgs) -> Result<loop_core::Config, ExitCode> {
+fn load(config: &loop_platform::cli::ConfigArgs) -> Result<loop_core::Config, ExitCode> {
     let cfg = config
         .load(&[])
         .and_then(|c| c.bridge.check_reachable().map(|_| c));
     cfg.map_err(|e| {
         eprintln!("loop-bridge: error: {e}");
-        ExitCode::from(common::process::CONFIG)
+        ExitCode::from(loop_transport::process::CONFIG)
     })
     .inspect(|c| {
         if let Some(w) = bridge::session::insecure_warning(&c.bridge) {
@@ -119,7 +120,7 @@ fn side(a: &SideArgs, plant: bool) -> ExitCode {
     };
     if let Err(rule) = faults.check() {
         eprintln!("loop-bridge: error: {rule}");
-        return ExitCode::from(common::process::CONFIG);
+        return ExitCode::from(loop_transport::process::CONFIG);
     }
     let opts = BridgeOptions {
         wait: Duration::from_secs_f64(a.wait_s),
@@ -134,9 +135,9 @@ fn side(a: &SideArgs, plant: bool) -> ExitCode {
     match result {
         Ok(report) => {
             if let Some(path) = &a.stats_out {
-                if let Err(e) = common::process::write_stats(path, &report) {
+                if let Err(e) = loop_transport::process::write_stats(path, &report) {
                     eprintln!("loop-bridge: error: {e}");
-                    return ExitCode::from(common::process::FAILURE);
+                    return ExitCode::from(loop_transport::process::FAILURE);
                 }
             }
             ExitCode::SUCCESS
@@ -155,7 +156,7 @@ fn floor(a: &FloorArgs, ping: bool) -> ExitCode {
     };
     let fail = |e: String| {
         eprintln!("loop-bridge: error: {e}");
-        ExitCode::from(common::process::FAILURE)
+        ExitCode::from(loop_transport::process::FAILURE)
     };
     let session =
         match bridge::session::open(&cfg.bridge, Duration::from_secs_f64(a.connect_timeout_s)) {
@@ -164,7 +165,7 @@ fn floor(a: &FloorArgs, ping: bool) -> ExitCode {
         };
     // The platform as the loop has it: the bridge's core and priority, and
     // /dev/cpu_dma_latency held (the plant holds it during a run).
-    let _rt = common::rt::apply(&common::rt::RtRequest {
+    let _rt = loop_platform::rt::apply(&loop_platform::rt::RtRequest {
         cpu: usize::try_from(cfg.bridge.cpu).ok(),
         fifo_priority: (cfg.bridge.priority > 0).then_some(cfg.bridge.priority),
         lock_memory: cfg.rt.lock_memory,
@@ -191,7 +192,7 @@ fn floor(a: &FloorArgs, ping: bool) -> ExitCode {
         period,
         Duration::from_millis(100),
     ) {
-        Ok(r) => match common::process::write_stats(&a.out, &r) {
+        Ok(r) => match loop_transport::process::write_stats(&a.out, &r) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => fail(e.to_string()),
         },

@@ -3,7 +3,7 @@
 //! rate on the stream a bridge receives, drawn from a seeded generator so a
 //! run's fates are known and reported tick by tick.
 
-use common::bridge_report::InjectedFate;
+use loop_stats::bridge_report::InjectedFate;
 use serde::{Deserialize, Serialize};
 
 /// What to inject on the received loop stream.
@@ -142,7 +142,7 @@ impl Injector {
         }
         match delay_ns {
             Some(d) => {
-                common::clock::sleep_until(t_in + d);
+                loop_platform::clock::sleep_until(t_in + d);
                 true
             }
             None => false,

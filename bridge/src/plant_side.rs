@@ -11,13 +11,13 @@ use crate::forward::{
 use crate::netfaults::Injector;
 use crate::stamps::{into_plant_clock, network_round_trip, RemoteStamps, REMOTE_STAMPS_LEN};
 use crate::{BridgeError, BridgeOptions, LoopKeys};
-use common::bridge_report::{BridgeSide, StreamReport};
-use common::ipc::{create_node, LoopServices, TelemetryWatcher};
-use common::stats::LatencyHistogram;
 use loop_core::robot::MAX_JOINTS;
 use loop_core::wire::{joint_state_size, JointState, TorqueCommand};
 use loop_core::wire_bytes::WireBytes;
 use loop_core::Config;
+use loop_stats::bridge_report::{BridgeSide, StreamReport};
+use loop_stats::LatencyHistogram;
+use loop_transport::{create_node, LoopServices, TelemetryWatcher};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use zenoh::Wait;
@@ -27,7 +27,7 @@ use zenoh::Wait;
 pub fn run(
     cfg: &Config,
     opts: &BridgeOptions,
-) -> Result<common::bridge_report::BridgeReport, BridgeError> {
+) -> Result<loop_stats::bridge_report::BridgeReport, BridgeError> {
     let joints = crate::joints(cfg)?;
     loop_core::with_joint_count!(joints, N => run_of::<N>(cfg, opts),
         _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
@@ -37,7 +37,7 @@ pub fn run(
 fn run_of<const N: usize>(
     cfg: &Config,
     opts: &BridgeOptions,
-) -> Result<common::bridge_report::BridgeReport, BridgeError> {
+) -> Result<loop_stats::bridge_report::BridgeReport, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-plant-side")?;
     // The plant's contract must be ours: refused here, with every difference.
     let _services = LoopServices::<N>::open(&node, cfg, opts.wait, true)?;
@@ -127,7 +127,7 @@ fn states_out<const N: usize>(
         st.encode_into(buf);
         sent.put(
             st.seq,
-            common::clock::now_ns(),
+            loop_platform::clock::now_ns(),
             pack_tick(st.trial, st.index),
         );
     };
@@ -151,17 +151,17 @@ fn torques_in<const N: usize>(
     // The controller's ports: a controller already running on this host is
     // refused here (ControllerAlreadyRunning). Their state side stays idle;
     // the state-out thread reads the states.
-    let ports = common::ipc::ControllerPorts::new(&s, &cfg.services.prefix)?;
+    let ports = loop_transport::ControllerPorts::new(&s, &cfg.services.prefix)?;
     let sub =
         forward::loop_subscriber(session, key).map_err(BridgeError::zenoh("torque subscriber"))?;
     let mut inject = Injector::new(opts.faults);
     let mut rtt = LatencyHistogram::new();
     let mut count = StreamCount::new("torque", "from-zenoh");
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
             continue;
         };
-        let t_in = common::clock::now_ns();
+        let t_in = loop_platform::clock::now_ns();
         let bytes = sample.payload().to_bytes();
         let (cmd, stamps) = match decode_torque::<N>(&bytes) {
             Some(v) => v,
@@ -187,7 +187,7 @@ fn torques_in<const N: usize>(
             count.dropped();
             continue;
         }
-        common::ipc::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
+        loop_transport::send(&ports.torque_pub, &ports.torque_notifier, cmd)?;
         count.forwarded();
     }
     Ok(Forwarded {
@@ -221,7 +221,7 @@ fn telemetry_out(
         .map_err(BridgeError::zenoh("telemetry publisher"))?;
     let mut buf = vec![0u8; loop_core::wire::TelemetrySnapshot::LEN];
     let mut count = StreamCount::new("telemetry", "to-zenoh");
-    while !common::signals::stop_requested() {
+    while !loop_platform::signals::stop_requested() {
         std::thread::sleep(POLL);
         if let Some(s) = watcher.newest()? {
             s.encode_into(&mut buf);

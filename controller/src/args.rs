@@ -1,9 +1,9 @@
 //! The controller process's command line.
 
 use crate::hygiene_fault::HygieneFault;
-use common::cli::ConfigArgs;
 use loop_core::config::WaitStrategy;
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
 use std::path::PathBuf;
 
 /// Arguments of the controller process.

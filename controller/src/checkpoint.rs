@@ -274,7 +274,7 @@ pub fn save<const N: usize>(path: &Path, p: &Payload<N>) -> std::io::Result<()> 
         payload: p.clone(),
     };
     let bytes = serde_json::to_vec(&file).map_err(std::io::Error::other)?;
-    common::fsutil::write_atomic(path, &bytes)
+    loop_platform::fsutil::write_atomic(path, &bytes)
 }
 
 /// Loads and checks a checkpoint against the configuration of this run.
@@ -286,7 +286,7 @@ pub fn load<const N: usize>(path: &Path, cfg: &Config) -> Result<Payload<N>, Che
     let bytes = std::fs::read(path).map_err(|e| {
         refuse(format!(
             "cannot read it: {}",
-            common::fsutil::io_reason(path, &e)
+            loop_platform::fsutil::io_reason(path, &e)
         ))
     })?;
     let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {

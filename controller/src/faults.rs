@@ -4,7 +4,7 @@
 
 use crate::args::ControllerArgs;
 use crate::hygiene_fault::{HygieneFault, Injector};
-use common::clock;
+use loop_platform::clock;
 
 /// Injected faults (all zero in normal runs).
 #[derive(Debug, Clone, Copy)]

@@ -1,6 +1,6 @@
 //! FAULT INJECTION for the CI gate's hygiene checks: one regression per
 //! cycle of the kind people actually make in a real-time loop. Each one
-//! moves exactly one deterministic counter of [`common::thread_counters`]:
+//! moves exactly one deterministic counter of [`loop_platform::thread_counters`]:
 //!
 //! | fault | what the cycle does | counter it moves |
 //! | --- | --- | --- |
@@ -9,7 +9,7 @@
 //! | `lock` | locks a mutex that another thread holds most of the time | voluntary context switches |
 //! | `page` | drops a page (`MADV_DONTNEED`) and touches it again | minor page faults |
 
-use common::sys::AnonPages;
+use loop_platform::sys::AnonPages;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -124,7 +124,7 @@ impl ContendedLock {
         let mutex = Arc::new(Mutex::new(()));
         let stop = Arc::new(AtomicBool::new(false));
         let (m, s) = (mutex.clone(), stop.clone());
-        let holder = common::rt::spawn_housekeeping("fault-lock", cpus, move || {
+        let holder = loop_platform::rt::spawn_housekeeping("fault-lock", cpus, move || {
             while !s.load(Ordering::Relaxed) {
                 let g = m.lock();
                 std::thread::sleep(Duration::from_micros(300));

@@ -17,5 +17,5 @@ mod wait;
 
 /// A line on standard error, prefixed `controller: `, unless `quiet`.
 fn log(quiet: bool, msg: impl AsRef<str>) {
-    common::process::log_line("controller", quiet, msg);
+    loop_transport::process::log_line("controller", quiet, msg);
 }

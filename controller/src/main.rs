@@ -4,7 +4,8 @@
 use clap::Parser;
 
 #[global_allocator]
-static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+static ALLOC: loop_platform::alloc_count::CountingAllocator =
+    loop_platform::alloc_count::CountingAllocator;
 
 #[derive(Parser)]
 #[command(

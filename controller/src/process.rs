@@ -20,21 +20,21 @@ use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
 use crate::wait::{self, Waited, Waiter};
 use arm::any_arm::{ClosedFormPuma3, LawModel};
-use common::alloc_count::RtAllocScope;
-use common::clock;
-use common::health::{HealthThread, Heartbeat, StatusOut};
-use common::ipc::{self, ControllerPorts, LoopServices};
-use common::process::ProcessError;
-use common::rt;
-use common::spsc;
-use common::stats::{LatencyHistogram, Series, StoredHistogram};
-use common::thread_counters::ThreadCounterMeter;
 use ilc::laws::{self, Law, LawSetup, OnLaw};
 use ilc::lockstep::Resume;
 use loop_core::cycle::{ControllerCycle, ControllerExit, Step};
 use loop_core::protocol::{ReplyKind, ReplyTimes};
 use loop_core::robot::{Robot, MAX_JOINTS};
 use loop_core::Config;
+use loop_platform::alloc_count::RtAllocScope;
+use loop_platform::clock;
+use loop_platform::health::{HealthThread, Heartbeat, StatusOut};
+use loop_platform::rt;
+use loop_platform::spsc;
+use loop_platform::thread_counters::ThreadCounterMeter;
+use loop_stats::{LatencyHistogram, Series, StoredHistogram};
+use loop_transport::process::ProcessError;
+use loop_transport::{self as ipc, ControllerPorts, LoopServices};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -64,7 +64,7 @@ fn run_model<const N: usize, M: LawModel<N>>(
     cfg: &Config,
     model: M,
 ) -> Result<u8, ProcessError> {
-    common::process::prepare_process("controller", &cfg.rt, args.quiet)?;
+    loop_transport::process::prepare_process("controller", &cfg.rt, args.quiet)?;
     // Learning memory: fresh, or from the checkpoint (never used silently).
     let ck_path = args.checkpoint_path(cfg);
     let start = resume::starting_point::<N>(args, cfg, &ck_path)?;
@@ -170,7 +170,7 @@ fn run_law<const N: usize, L: Law<N>>(
     drop(services);
     drop(node);
     if let Some(path) = &args.stats_out {
-        common::process::write_stats(path, &report)?;
+        loop_transport::process::write_stats(path, &report)?;
     }
     log(args.quiet, report.summary());
     if report.exit == ControllerExit::PlantLost {
@@ -223,9 +223,9 @@ fn run_loop<const N: usize, L: Law<N>>(
     let mut expected_at: Option<u64> = None;
     let mut last_seq = 0u64;
     let mut injector = faults
-        .injector(cfg.rt.housekeeping())
+        .injector(loop_platform::cpus::housekeeping(&cfg.rt))
         .map_err(|e| ProcessError::Other(format!("cannot set up --fault-hygiene: {e}")))?;
-    let mut meter = ThreadCounterMeter::new(common::thread_counters::DEFAULT_WARMUP_CYCLES);
+    let mut meter = ThreadCounterMeter::new(loop_platform::thread_counters::DEFAULT_WARMUP_CYCLES);
     // From here to the loop's end this thread's allocations (iceoryx2's
     // per-loan handles) come from the real-time pool, none from the system.
     let allocs =

@@ -6,13 +6,6 @@
 use crate::faults::Faults;
 use crate::hygiene_fault::HygieneFault;
 use crate::reporter::ReporterResult;
-use common::alloc_count::CycleAllocations;
-use common::health::HealthCounts;
-use common::intervals::HlogCounts;
-use common::ipc::ReceiveErrors;
-use common::rt::RtReport;
-use common::stats::StoredHistogram;
-use common::thread_counters::ThreadCounterReport;
 use ilc::laws::BetweenTrialsTime;
 use ilc::metrics::TrialMetrics;
 use loop_core::config::WaitStrategy;
@@ -20,6 +13,13 @@ use loop_core::cycle::controller_cycle::CycleCounts;
 use loop_core::cycle::{ControllerExit, SkipLedger};
 use loop_core::protocol::RejectCounts;
 use loop_core::TickId;
+use loop_platform::alloc_count::CycleAllocations;
+use loop_platform::health::HealthCounts;
+use loop_platform::rt::RtReport;
+use loop_platform::thread_counters::ThreadCounterReport;
+use loop_stats::intervals::HlogCounts;
+use loop_stats::StoredHistogram;
+use loop_transport::ReceiveErrors;
 use serde::{Deserialize, Serialize};
 
 /// The controller's statistics for an arm of `N` joints, written at exit.
@@ -196,8 +196,8 @@ impl<const N: usize> ControllerReport<N> {
         match self.exit {
             ControllerExit::RunComplete
             | ControllerExit::PlantStopped
-            | ControllerExit::StoppedBySignal => common::process::OK,
-            ControllerExit::PlantLost => common::process::PEER_LOST,
+            | ControllerExit::StoppedBySignal => loop_transport::process::OK,
+            ControllerExit::PlantLost => loop_transport::process::PEER_LOST,
         }
     }
 

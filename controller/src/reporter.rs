@@ -9,9 +9,6 @@
 
 use crate::args::TrialRows;
 use crate::checkpoint;
-use common::intervals::{HlogCounts, HlogSink, NONE};
-use common::spsc;
-use common::stats::Series;
 use ilc::law::LearningMemory;
 use ilc::laws::{BetweenTrials, BetweenTrialsTime, TrialEnd};
 use ilc::lockstep::Resume;
@@ -19,6 +16,9 @@ use ilc::metrics::TrialVerdict;
 use ilc::metrics::{MetricsAccumulator, TrialMetrics};
 use loop_core::config::LearningMode;
 use loop_core::Config;
+use loop_platform::spsc;
+use loop_stats::intervals::{HlogCounts, HlogSink, NONE};
+use loop_stats::Series;
 use nalgebra::SVector;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -131,7 +131,7 @@ pub(crate) struct ReporterMail<const N: usize> {
 struct ReporterOutputs {
     cfg: Config,
     checkpoint: PathBuf,
-    metrics: Option<common::fsutil::RotatingLines>,
+    metrics: Option<loop_platform::fsutil::RotatingLines>,
     rows: TrialRows,
 }
 
@@ -356,11 +356,11 @@ pub(crate) fn reporter<const N: usize, B: BetweenTrials<N>>(
     } = files;
     // A housekeeping thread: SCHED_OTHER off the real-time core, whatever
     // policy the process was started with.
-    let cpus = cfg.rt.housekeeping();
-    common::rt::spawn_housekeeping("ilc-reporter", cpus, move || {
+    let cpus = loop_platform::cpus::housekeeping(&cfg.rt);
+    loop_platform::rt::spawn_housekeeping("ilc-reporter", cpus, move || {
         let metrics = match &metrics_out {
             Some(p) => Some(
-                common::fsutil::RotatingLines::open(p, metrics_keep)
+                loop_platform::fsutil::RotatingLines::open(p, metrics_keep)
                     .map_err(|e| format!("cannot open {}: {e}", p.display()))?,
             ),
             None => None,
@@ -469,8 +469,8 @@ impl<const N: usize> ReporterThread<N> {
     }
 
     /// Waits for the reporter to drain its ring and end; what it did.
-    pub(crate) fn finish(self) -> Result<ReporterResult<N>, common::process::ProcessError> {
-        use common::process::ProcessError;
+    pub(crate) fn finish(self) -> Result<ReporterResult<N>, loop_transport::process::ProcessError> {
+        use loop_transport::process::ProcessError;
         self.0
             .join()
             .map_err(|_| ProcessError::Other("reporter thread panicked".into()))?

@@ -5,11 +5,11 @@
 use crate::args::ControllerArgs;
 use crate::checkpoint;
 use crate::log;
-use common::clock;
-use common::process::ProcessError;
 use ilc::law::LearningMemory;
 use ilc::lockstep::Resume;
 use loop_core::Config;
+use loop_platform::clock;
+use loop_transport::process::ProcessError;
 use std::path::Path;
 
 /// The learning this run starts from, by `--resume` and
@@ -55,7 +55,7 @@ pub(crate) fn starting_point<const N: usize>(
                 ProcessError::Other(format!(
                     "cannot move the old checkpoint {} aside: {}",
                     ck_path.display(),
-                    common::fsutil::io_reason(ck_path.parent().unwrap_or(ck_path), &e)
+                    loop_platform::fsutil::io_reason(ck_path.parent().unwrap_or(ck_path), &e)
                 ))
             })?;
             log(

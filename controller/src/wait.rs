@@ -3,15 +3,15 @@
 //! timer armed while the plant computes, off the latency path); `spin`
 //! polls; `hybrid` sleeps until shortly before the state is due, then polls.
 
-use common::alloc_count;
-use common::clock::{self, Wake};
-use common::deadline::DeadlineTimer;
-use common::ipc::{self, ControllerPorts, ReceiveErrors};
-use common::process::ProcessError;
-use common::rt::RtRequest;
 use loop_core::config::WaitStrategy;
 use loop_core::cycle::ControllerCycle;
 use loop_core::wire::JointState;
+use loop_platform::alloc_count;
+use loop_platform::clock::{self, Wake};
+use loop_platform::deadline::DeadlineTimer;
+use loop_platform::rt::RtRequest;
+use loop_transport::process::ProcessError;
+use loop_transport::{self as ipc, ControllerPorts, ReceiveErrors};
 use std::os::fd::BorrowedFd;
 
 /// The real-time request for the controller's thread. `spin` runs at
@@ -24,7 +24,7 @@ pub(crate) fn rt_request(cfg: &loop_core::Config, quiet: bool) -> RtRequest {
     {
         eprintln!(
             "controller: rt: sched-fifo not requested for `spin`: a busy-polling FIFO thread is throttled by sched_rt_runtime_us ({}); spinning at SCHED_OTHER",
-            common::rt::rt_throttling()
+            loop_platform::rt::rt_throttling()
         );
     }
     request
@@ -61,7 +61,7 @@ pub(crate) struct Waiter<'p> {
     fd: BorrowedFd<'p>,
     early_ns: u64,
     period_ns: u64,
-    /// The event wait's deadline (common::deadline): no timer on the wake path.
+    /// The event wait's deadline (loop_platform::deadline): no timer on the wake path.
     timer: DeadlineTimer,
     /// Receive errors on the state subscriber, by cause.
     receive_errors: ReceiveErrors,
@@ -79,7 +79,7 @@ impl<'p> Waiter<'p> {
         let timer = DeadlineTimer::for_loop()?;
         Ok(Waiter {
             strategy,
-            fd: common::sys::listener_fd(&ports.state_listener),
+            fd: loop_platform::sys::listener_fd(&ports.state_listener),
             early_ns,
             period_ns,
             timer,
@@ -125,7 +125,7 @@ impl<'p> Waiter<'p> {
             if let Some(s) = receive_latest(ports, cycle, &mut self.receive_errors) {
                 return Waited::State(s);
             }
-            if common::signals::stop_requested() {
+            if loop_platform::signals::stop_requested() {
                 return Waited::Stop;
             }
             match self.strategy {

@@ -1,7 +1,7 @@
 //! The plant process's command line.
 
-use common::cli::ConfigArgs;
 use loop_core::{Config, TickId};
+use loop_platform::cli::ConfigArgs;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 

@@ -3,7 +3,7 @@
 //! normal run; each one that is says so on standard error.
 
 use crate::args::{PlantArgs, Stall};
-use common::ftrace::{BreakHit, TraceBreak};
+use loop_platform::ftrace::{BreakHit, TraceBreak};
 use serde::{Deserialize, Serialize};
 
 /// What `--break-us` did.
@@ -74,7 +74,7 @@ fn open_break(args: &PlantArgs) -> (Option<TraceBreak>, Option<BreakReport>) {
     };
     let dir = match &args.trace_instance {
         Some(d) => Ok(d.clone()),
-        None => common::ftrace::tracefs_root(),
+        None => loop_platform::ftrace::tracefs_root(),
     };
     let opened = dir.and_then(|d| {
         TraceBreak::open(&d, limit_us)

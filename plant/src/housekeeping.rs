@@ -4,11 +4,11 @@
 use crate::args::PlantArgs;
 use crate::status::{self, TrialStatus};
 use crate::telemetry::{PlantTelemetry, PlantTick, TelemetryCounts};
-use common::health::{HealthCounts, HealthThread, Heartbeat};
-use common::intervals::DrainThread;
-use common::process::ProcessError;
-use common::spsc;
 use loop_core::Config;
+use loop_platform::health::{HealthCounts, HealthThread, Heartbeat};
+use loop_platform::spsc;
+use loop_stats::intervals::DrainThread;
+use loop_transport::process::ProcessError;
 
 /// What the real-time loop shares with the housekeeping threads: a
 /// heartbeat per tick, a record per tick and a status record per completed
@@ -33,11 +33,11 @@ impl Housekeeping {
         args: &PlantArgs,
     ) -> Result<(Housekeeping, Telemetry), ProcessError> {
         let heartbeat = Heartbeat::default();
-        let (ticks_tx, ticks_rx) = spsc::ring::<PlantTick>(common::intervals::RING_RECORDS);
+        let (ticks_tx, ticks_rx) = spsc::ring::<PlantTick>(loop_stats::intervals::RING_RECORDS);
         let (tcfg, hlog) = (cfg.clone(), args.hlog.clone());
         let telemetry = DrainThread::spawn(
             "plant-telemetry",
-            cfg.rt.housekeeping(),
+            loop_platform::cpus::housekeeping(&cfg.rt),
             ticks_rx,
             move || PlantTelemetry::new(&tcfg, hlog.as_deref()),
         )

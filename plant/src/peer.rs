@@ -1,12 +1,12 @@
 //! The plant's side of the handshake with a controller: wait until one
 //! is connected, and say goodbye when the run ends.
 
-use common::clock;
-use common::health::Heartbeat;
-use common::ipc::{self, LoopServices, PlantPorts};
-use common::process::ProcessError;
 use loop_core::cycle::PlantExit;
 use loop_core::protocol::{self, StateKind, StateTimes};
+use loop_platform::clock;
+use loop_platform::health::Heartbeat;
+use loop_transport::process::ProcessError;
+use loop_transport::{self as ipc, LoopServices, PlantPorts};
 use std::time::Duration;
 
 /// Waits until a controller has a torque publisher and a state subscriber.
@@ -23,7 +23,7 @@ pub(crate) fn wait_for_controller<const N: usize>(
         if torque_pubs >= 1 && state_subs >= 1 {
             return Ok(());
         }
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             return Err(ProcessError::Ipc(ipc::IpcError::Interrupted));
         }
         if start.elapsed().as_secs_f64() > timeout_s {

@@ -25,22 +25,22 @@ use crate::status::StatusWindow;
 use crate::telemetry::PlantTick;
 use crate::wait::AnswerWait;
 use arm::{Arm, SimulatedArm};
-use common::alloc_count::RtAllocScope;
-use common::clock;
-use common::ftrace::BreakKind;
-use common::intervals::NONE;
-use common::ipc::{self, LoopServices, PlantPorts};
-use common::process::ProcessError;
-use common::rt::{self, RtRequest};
-use common::thread_counters::ThreadCounterMeter;
 use loop_core::cycle::{Advance, CycleRules, PlantCycle, PlantExit, PublishTimes};
 use loop_core::protocol::{self, StateKind, StateTimes};
 use loop_core::robot::{Robot, RobotError, MAX_JOINTS};
 use loop_core::{Config, DesiredSample, Trajectory};
+use loop_platform::alloc_count::RtAllocScope;
+use loop_platform::clock;
+use loop_platform::ftrace::BreakKind;
+use loop_platform::rt::{self, RtRequest};
+use loop_platform::thread_counters::ThreadCounterMeter;
+use loop_stats::intervals::NONE;
+use loop_transport::process::ProcessError;
+use loop_transport::{self as ipc, LoopServices, PlantPorts};
 use plant_hardware::{DriverWatch, FaultyDriver, Hardware, HardwareSetup, OnHardware};
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
-    common::process::log_line("plant", quiet, msg);
+    loop_transport::process::log_line("plant", quiet, msg);
 }
 
 /// Runs the plant process to the end of the run. Returns its report (also
@@ -104,7 +104,7 @@ fn run_hardware<const N: usize, H: Hardware<N>>(
     cfg: &Config,
     hw: H,
 ) -> Result<(PlantReport, u8), ProcessError> {
-    common::process::prepare_process("plant", &cfg.rt, args.quiet)?;
+    loop_transport::process::prepare_process("plant", &cfg.rt, args.quiet)?;
     let prefix = cfg.services.prefix.clone();
     let (node, cleaned) = ipc::create_node(&cfg.services, "plant")?;
     if cleaned > 0 {
@@ -148,14 +148,14 @@ fn run_hardware<const N: usize, H: Hardware<N>>(
     drop(services);
     drop(node);
     if let Some(path) = &args.stats_out {
-        common::process::write_stats(path, &report)?;
+        loop_transport::process::write_stats(path, &report)?;
     }
     log(args.quiet, report.summary());
     if let Some(failure) = &report.driver.failure {
         eprintln!(
             "plant: error: the hardware `{}` failed: {failure}; it was deactivated and the controller told (exit {})",
             report.driver.name,
-            common::process::HARDWARE_FAILED
+            loop_transport::process::HARDWARE_FAILED
         );
     }
     let code = report.exit_code();
@@ -224,7 +224,7 @@ fn run_ticks<const N: usize, H: Hardware<N>>(
     while let Ok(Some(_)) = ports.torque_sub.receive() {}
     ipc::drain_listener(&ports.torque_listener);
 
-    let mut meter = ThreadCounterMeter::new(common::thread_counters::DEFAULT_WARMUP_CYCLES);
+    let mut meter = ThreadCounterMeter::new(loop_platform::thread_counters::DEFAULT_WARMUP_CYCLES);
     // From here to the loop's end this thread's allocations (iceoryx2's
     // per-loan handles) come from the real-time pool, none from the system.
     let allocs =
@@ -246,7 +246,7 @@ fn run_ticks<const N: usize, H: Hardware<N>>(
             pending_stall = None;
         }
         let _ = ticker.sleep_to(seq, late_ns); // a stop is handled just below
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             exit = PlantExit::StoppedBySignal;
             break;
         }

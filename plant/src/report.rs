@@ -5,16 +5,16 @@
 use crate::args::Stall;
 use crate::faults::{BreakReport, Faults};
 use crate::telemetry::TelemetryCounts;
-use common::alloc_count::CycleAllocations;
-use common::health::HealthCounts;
-use common::ipc::ReceiveErrors;
-use common::rt::RtReport;
-use common::stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
-use common::thread_counters::ThreadCounterReport;
 use loop_core::config::Overrun;
 use loop_core::cycle::{MissCauses, PlantCycle, PlantExit};
 use loop_core::protocol::RejectCounts;
 use loop_core::TickId;
+use loop_platform::alloc_count::CycleAllocations;
+use loop_platform::health::HealthCounts;
+use loop_platform::rt::RtReport;
+use loop_platform::thread_counters::ThreadCounterReport;
+use loop_stats::{LatencyHistogram, Series, StoredHistogram, WindowTails, WindowedTail};
+use loop_transport::ReceiveErrors;
 use serde::{Deserialize, Serialize};
 
 /// The plant's statistics, written at exit.
@@ -253,9 +253,11 @@ impl PlantReport {
     /// The exit code of the process that wrote this report.
     pub fn exit_code(&self) -> u8 {
         match self.exit {
-            PlantExit::Completed | PlantExit::StoppedBySignal => common::process::OK,
-            PlantExit::ControllerLost | PlantExit::ControllerLeft => common::process::PEER_LOST,
-            PlantExit::HardwareFailed => common::process::HARDWARE_FAILED,
+            PlantExit::Completed | PlantExit::StoppedBySignal => loop_transport::process::OK,
+            PlantExit::ControllerLost | PlantExit::ControllerLeft => {
+                loop_transport::process::PEER_LOST
+            }
+            PlantExit::HardwareFailed => loop_transport::process::HARDWARE_FAILED,
         }
     }
 

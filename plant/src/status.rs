@@ -2,9 +2,9 @@
 //! health thread from a record the real-time thread hands it.
 
 use crate::args::PlantArgs;
-use common::health::StatusOut;
-use common::spsc;
 use loop_core::cycle::MissCauses;
+use loop_platform::health::StatusOut;
+use loop_platform::spsc;
 use nalgebra::SVector;
 
 /// What the journal shows before each status line.

@@ -9,11 +9,11 @@
 //! Summed over the intervals, each histogram equals the report's of the
 //! same name: the loop pushes exactly the values it records.
 
-use common::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
-use common::ipc::TelemetryPublisher;
-use common::stats::Series;
 use loop_core::cycle::MissCauses;
 use loop_core::wire::{TelemetrySnapshot, TELEMETRY_TRIALS};
+use loop_stats::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
+use loop_stats::Series;
+use loop_transport::TelemetryPublisher;
 use std::collections::VecDeque;
 
 /// What one tick hands the telemetry thread.
@@ -22,7 +22,7 @@ pub struct PlantTick {
     /// Scheduled wake-up (CLOCK_MONOTONIC, ns): the interval clock.
     pub t_sched_ns: u64,
     /// Wake latency, cycle time, state-to-torque latency and slack (ns;
-    /// [`common::intervals::NONE`] when not measured), in [`SERIES`] order.
+    /// [`loop_stats::intervals::NONE`] when not measured), in [`SERIES`] order.
     pub values: [u64; 4],
     /// Trial (0 while holding before the first).
     pub trial: u32,
@@ -94,7 +94,7 @@ fn open_publisher(cfg: &loop_core::Config) -> Result<TelemetryPublisher, String>
 }
 
 /// p50, p99 and max of a window's histogram (zeros when empty).
-fn three(h: &common::stats::LatencyHistogram) -> [u64; 3] {
+fn three(h: &loop_stats::LatencyHistogram) -> [u64; 3] {
     let s = h.summary();
     [s.p50_ns, s.p99_ns, s.max_ns]
 }

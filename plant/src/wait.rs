@@ -2,16 +2,16 @@
 //! state went out (when plant and controller have cores of their own), then
 //! block on the torque listener and the deadline timer together.
 //!
-//! The deadline timer (`common::deadline`) is armed for each tick at the end
+//! The deadline timer (`loop_platform::deadline`) is armed for each tick at the end
 //! of the tick before, where moving it delays nothing (docs/latency.md), so
 //! the wait itself makes no timer system call.
 
-use common::alloc_count;
-use common::clock::{self, Wake};
-use common::deadline::DeadlineTimer;
-use common::ipc::{self, PlantPorts, ReceiveErrors};
-use common::process::ProcessError;
 use loop_core::cycle::PlantCycle;
+use loop_platform::alloc_count;
+use loop_platform::clock::{self, Wake};
+use loop_platform::deadline::DeadlineTimer;
+use loop_transport::process::ProcessError;
+use loop_transport::{self as ipc, PlantPorts, ReceiveErrors};
 use std::os::fd::BorrowedFd;
 
 /// The plant's answer wait (see the module documentation).
@@ -33,7 +33,7 @@ impl<'p> AnswerWait<'p> {
         let timer = DeadlineTimer::for_loop()?;
         Ok(AnswerWait {
             timer,
-            fd: common::sys::listener_fd(&ports.torque_listener),
+            fd: loop_platform::sys::listener_fd(&ports.torque_listener),
             poll_ns,
             receive_errors: ReceiveErrors::default(),
         })

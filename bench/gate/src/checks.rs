@@ -15,9 +15,9 @@ use bench_report::icount::StepInstructions;
 use bench_report::jitter::{JitterReport, Placement};
 use bench_report::provenance::Fingerprint;
 use bench_report::run::{hygiene_of, Process};
-use common::stats::{self, Series};
-use common::thread_counters::{SyscallCounter, ThreadCounterReport};
 use loop_core::config::WaitStrategy;
+use loop_platform::thread_counters::{SyscallCounter, ThreadCounterReport};
+use loop_stats::{self as stats, Series};
 use serde::{Deserialize, Serialize};
 
 /// A compute-time figure in the baseline.
@@ -621,7 +621,7 @@ pub fn exit_check(what: &str, code: Option<i32>) -> Check {
     let value = code.map_or(256.0, |c| f64::from(c).abs());
     let check = Check::new(what, CheckKind::Outcome, value, 0.0)
         .basis("0 (256: killed by a signal; 3, peer lost, can be a VM stall)");
-    if code == Some(i32::from(common::process::PEER_LOST)) {
+    if code == Some(i32::from(loop_transport::process::PEER_LOST)) {
         check.noisy()
     } else {
         check

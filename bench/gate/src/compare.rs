@@ -1,7 +1,7 @@
 //! `bench compare A/report.json B/report.json`: the deltas between two runs'
 //! histograms, and a non-zero exit past a tolerance.
 
-use common::stats::{us, Series, StoredHistogram};
+use loop_stats::{us, Series, StoredHistogram};
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -195,7 +195,7 @@ pub fn run(args: &CompareArgs) -> anyhow::Result<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::stats::LatencyHistogram;
+    use loop_stats::LatencyHistogram;
 
     fn hist(name: &str, values_us: &[u64]) -> StoredHistogram {
         let mut h = LatencyHistogram::new();

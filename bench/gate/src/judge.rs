@@ -13,7 +13,7 @@ use crate::shift::{self, Shift};
 use bench_report::icount::StepInstructions;
 use bench_report::run::Process;
 use bench_report::side::{SideHygiene, SideReport};
-use common::stats::Series;
+use loop_stats::Series;
 
 /// The family-wise level of the shift checks: the chance that a change
 /// which changed nothing fails any of them is at most 5 %, by Holm's

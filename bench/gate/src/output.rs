@@ -40,7 +40,7 @@ impl GateFiles {
         ];
         for (path, render) in outputs {
             if let Some(p) = path {
-                common::fsutil::write_atomic(p, render(s).as_bytes())
+                loop_platform::fsutil::write_atomic(p, render(s).as_bytes())
                     .with_context(|| format!("cannot write {}", p.display()))?;
             }
         }

@@ -13,10 +13,10 @@ use bench_report::run::RunReport;
 use std::path::{Path, PathBuf};
 
 /// The latency histograms a trend shows.
-pub const HISTOGRAMS: [common::stats::Series; 3] = [
-    common::stats::Series::PlantWakeLatency,
-    common::stats::Series::StateToTorque,
-    common::stats::Series::ControllerCompute,
+pub const HISTOGRAMS: [loop_stats::Series; 3] = [
+    loop_stats::Series::PlantWakeLatency,
+    loop_stats::Series::StateToTorque,
+    loop_stats::Series::ControllerCompute,
 ];
 
 /// Arguments of `bench trend`.
@@ -91,7 +91,7 @@ fn point_of(run: &RunReport, icount: &[StepInstructions]) -> TrendPoint {
     let latency_us = HISTOGRAMS
         .iter()
         .map(|&series| {
-            common::stats::find(&hists, series).map_or((f64::NAN, f64::NAN), |h| {
+            loop_stats::find(&hists, series).map_or((f64::NAN, f64::NAN), |h| {
                 (
                     h.summary.p50_ns as f64 / 1000.0,
                     h.summary.p99_ns as f64 / 1000.0,
@@ -103,8 +103,8 @@ fn point_of(run: &RunReport, icount: &[StepInstructions]) -> TrendPoint {
     let ph = run.plant.as_ref().map(|p| &p.hygiene);
     let ch = run.controller.as_ref().map(|c| &c.hygiene);
     let rate =
-        |h: Option<&common::thread_counters::ThreadCounterReport>,
-         f: fn(&common::thread_counters::ThreadCounterReport) -> Option<u64>| {
+        |h: Option<&loop_platform::thread_counters::ThreadCounterReport>,
+         f: fn(&loop_platform::thread_counters::ThreadCounterReport) -> Option<u64>| {
             h.filter(|h| h.cycles > 0)
                 .and_then(|h| Some(h.per_cycle(f(h)?)))
                 .unwrap_or(nan)

@@ -2,8 +2,8 @@
 //! network namespaces joined by a private link, beside the network's floor
 //! measured in the same run (docs/cross-host.md).
 
-use common::bridge_report::{BridgeReport, FloorReport};
-use common::stats::Summary;
+use loop_stats::bridge_report::{BridgeReport, FloorReport};
+use loop_stats::Summary;
 use serde::{Deserialize, Serialize};
 
 /// The goal: the cross-host state-to-torque p50 at most this many times the

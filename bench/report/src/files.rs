@@ -1,9 +1,9 @@
 //! Report files: `metrics.csv`, `report.json`, the output folder.
 
 use crate::utc::utc_stamp;
-use common::stats::Series;
 use ilc::conditions::ConditionsReport;
 use ilc::TrialMetrics;
+use loop_stats::Series;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -176,10 +176,10 @@ pub fn trial_header(joints: usize) -> String {
 /// A table of histogram percentiles in microseconds; with a floor, each
 /// p50/p99 is also given as a ratio to the floor's.
 pub fn histogram_table(
-    hists: &[common::stats::StoredHistogram],
-    floor: Option<&common::stats::StoredHistogram>,
+    hists: &[loop_stats::StoredHistogram],
+    floor: Option<&loop_stats::StoredHistogram>,
 ) -> String {
-    use common::stats::us;
+    use loop_stats::us;
     let mut s = format!(
         "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>7} {:>7}",
         "histogram (us)",
@@ -197,7 +197,7 @@ pub fn histogram_table(
         s.push_str(&format!(" {:>8} {:>8}", "p50/flr", "p99/flr"));
     }
     s.push('\n');
-    let mut row = |h: &common::stats::StoredHistogram| {
+    let mut row = |h: &loop_stats::StoredHistogram| {
         let m = &h.summary;
         s.push_str(&format!(
             "{:<26} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>7} {:>7}",

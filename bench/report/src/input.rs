@@ -7,7 +7,7 @@ use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
 /// Exit code of a command given a file it cannot use (as for a bad configuration).
-pub const EXIT_BAD_INPUT: u8 = common::process::CONFIG;
+pub const EXIT_BAD_INPUT: u8 = loop_transport::process::CONFIG;
 
 /// A file the harness cannot use: which one, and why.
 #[derive(Debug, thiserror::Error)]

@@ -3,8 +3,8 @@
 
 use crate::load::LoadReport;
 use crate::run::{self, RunReport};
-use common::stats::{StoredHistogram, WindowTails};
 use loop_core::config::WaitStrategy;
+use loop_stats::{StoredHistogram, WindowTails};
 use serde::{Deserialize, Serialize};
 
 /// Where plant and controller run.

@@ -266,7 +266,7 @@ pub fn draw_grid(
     // Drawn into a temporary beside the target and renamed over it, so a full
     // disk never leaves a truncated file.
     if f != PlotFormat::Svg {
-        common::fsutil::replace_atomic(path, "tmp.png", |tmp| {
+        loop_platform::fsutil::replace_atomic(path, "tmp.png", |tmp| {
             draw(
                 BitMapBackend::new(tmp, size).into_drawing_area(),
                 rows,
@@ -278,7 +278,7 @@ pub fn draw_grid(
     }
     if f != PlotFormat::Png {
         let svg = path.with_extension("svg");
-        common::fsutil::replace_atomic(&svg, "tmp.svg", |tmp| {
+        loop_platform::fsutil::replace_atomic(&svg, "tmp.svg", |tmp| {
             draw(
                 SVGBackend::new(tmp, size).into_drawing_area(),
                 rows,
@@ -510,10 +510,10 @@ pub fn write_experiment_figures<const N: usize>(
 /// line per histogram, the floor (if given) drawn dashed in grey.
 pub fn write_latency_histograms(
     path: &Path,
-    hists: &[common::stats::StoredHistogram],
-    floor: Option<&common::stats::StoredHistogram>,
+    hists: &[loop_stats::StoredHistogram],
+    floor: Option<&loop_stats::StoredHistogram>,
 ) -> Result<(), PlotError> {
-    let decode = |h: &common::stats::StoredHistogram| -> Result<Points, PlotError> {
+    let decode = |h: &loop_stats::StoredHistogram| -> Result<Points, PlotError> {
         let d = h.decode().map_err(|e| PlotError {
             path: path.display().to_string(),
             message: e,

@@ -3,12 +3,12 @@
 
 use crate::files as report;
 use crate::observer::ObserverStats;
-use common::alloc_count::CycleAllocations;
-use common::stats::{Series, StoredHistogram};
-use common::thread_counters::ThreadCounterReport;
 use controller::report::ControllerReport;
 use ilc::TrialMetrics;
 use loop_core::Config;
+use loop_platform::alloc_count::CycleAllocations;
+use loop_platform::thread_counters::ThreadCounterReport;
+use loop_stats::{Series, StoredHistogram};
 use plant::report::PlantReport;
 use serde::{Deserialize, Serialize};
 
@@ -133,7 +133,7 @@ pub fn timing_summary<const N: usize>(r: &RunReport<N>) -> String {
 /// The real-time pools' line: what reached the system allocator on the
 /// real-time threads, and each pool's high-water mark.
 pub fn pool_summary<const N: usize>(r: &RunReport<N>) -> String {
-    let sides: Vec<(&str, &common::alloc_count::CycleAllocations)> = [
+    let sides: Vec<(&str, &loop_platform::alloc_count::CycleAllocations)> = [
         r.plant.as_ref().map(|p| ("plant", &p.allocations)),
         r.controller
             .as_ref()

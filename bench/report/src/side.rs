@@ -2,7 +2,7 @@
 
 use crate::run::{self, ChildExits, Process, RunReport};
 use anyhow::Context;
-use common::stats::Series;
+use loop_stats::Series;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -16,7 +16,7 @@ pub const SIDE_FILE: &str = "side.json";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub struct SideFigure {
-    /// The histogram's name (`common::stats::Series`).
+    /// The histogram's name (`loop_stats::Series`).
     pub name: String,
     /// Samples.
     pub count: u64,
@@ -162,7 +162,8 @@ fn side_hygiene<const N: usize>(r: &RunReport<N>, p: Process) -> Option<SideHygi
         }
     };
     let c = &h.counts;
-    let tracepoint = h.syscall_counter == common::thread_counters::SyscallCounter::Tracepoint;
+    let tracepoint =
+        h.syscall_counter == loop_platform::thread_counters::SyscallCounter::Tracepoint;
     Some(SideHygiene {
         process: p,
         cycles: h.cycles,

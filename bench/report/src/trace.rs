@@ -1,6 +1,6 @@
 //! What `--break-us` left in a run's report.
 
-use common::ftrace::TraceSummary;
+use loop_platform::ftrace::TraceSummary;
 use serde::{Deserialize, Serialize};
 
 /// What `--break-us` left in the report.

@@ -253,7 +253,7 @@ fn run_round(
     r: usize,
     dir: &Path,
 ) -> anyhow::Result<RoundRecord> {
-    let plan = round_plan(s.mode, r, loop_core::config::available_cpus());
+    let plan = round_plan(s.mode, r, loop_platform::cpus::available());
     let round_dir = dir.join(format!("round-{:02}", r + 1));
     let mut got: [Option<SideReport>; 2] = [None, None];
     let build_of = |role: Role| match role {
@@ -296,7 +296,7 @@ fn run_round(
 
 /// One progress line per round.
 fn round_line(rec: &RoundRecord, rounds: u32) -> String {
-    let fig = |s: &Option<SideReport>, series: common::stats::Series| {
+    let fig = |s: &Option<SideReport>, series: loop_stats::Series| {
         s.as_ref()
             .and_then(|s| s.figure(series))
             .map_or("-".to_string(), |f| {
@@ -315,7 +315,7 @@ fn round_line(rec: &RoundRecord, rounds: u32) -> String {
             )
         })
         .collect();
-    use common::stats::Series::*;
+    use loop_stats::Series::*;
     format!(
         "round {}/{rounds} ({}): compute p50 {} / {} us, state-to-torque p50 {} / {} us (base / candidate)",
         rec.round,
@@ -366,7 +366,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         judge::SHIFT_CHECKS,
         judge::FAMILY_ALPHA * 100.0
     );
-    if s.mode == AbMode::Duet && loop_core::config::available_cpus() < 2 {
+    if s.mode == AbMode::Duet && loop_platform::cpus::available() < 2 {
         anyhow::bail!("--ab-mode duet needs 2 cores, this machine has 1: use --ab-mode sequential");
     }
     let (base, cand) = prepare(s)?;
@@ -388,13 +388,13 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         );
     }
     let instructions = count_instructions(s, &base, &cand)?;
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let mut rounds = Vec::new();
     for r in 0..s.rounds as usize {
         let rec = run_round(s, [&base, &cand], r, dir)?;
         eprintln!("{}", round_line(&rec, s.rounds));
         rounds.push(rec);
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             anyhow::bail!("stopped by a signal after {} rounds", r + 1);
         }
     }
@@ -429,7 +429,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
         wall_s: t0.elapsed().as_secs_f64(),
     };
     if !gaps.is_empty() {
-        common::fsutil::write_atomic(
+        loop_platform::fsutil::write_atomic(
             &dir.join("gate.json"),
             serde_json::to_string_pretty(&report)?.as_bytes(),
         )?;
@@ -447,7 +447,7 @@ pub fn run(s: &AbSettings, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> 
 
 /// Writes gate.json, JUnit and Markdown; prints the verdict; the exit code.
 fn finish(r: &AbReport, dir: &Path, files: &GateFiles) -> anyhow::Result<u8> {
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join("gate.json"),
         serde_json::to_string_pretty(r)?.as_bytes(),
     )?;

@@ -8,8 +8,8 @@
 use crate::product::run;
 use anyhow::Context;
 use bench_report::side::{SideReport, SIDE_FILE};
-use common::cli::ConfigArgs;
 use controller::hygiene_fault::HygieneFault;
+use loop_platform::cli::ConfigArgs;
 use std::path::PathBuf;
 
 /// Faults injected into one side (the candidate's, to show each check failing).
@@ -121,14 +121,14 @@ pub fn run(args: &GateSideArgs) -> anyhow::Result<u8> {
     cfg.task.trials = (args.seconds / cfg.task.trial_seconds).ceil().max(1.0) as u32;
     cfg.validate()?;
     let dir = bench_report::files::prepare_out_dir(&args.out)?;
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let work = Side {
         cfg: &cfg,
         dir: &dir,
         args,
     };
     let side = loop_core::robot::on_arm(&cfg, work)??;
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join(SIDE_FILE),
         serde_json::to_string_pretty(&side)?.as_bytes(),
     )?;

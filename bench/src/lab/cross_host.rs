@@ -10,9 +10,9 @@ use crate::cli::TrialsArgs;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
 use bench_report::cross_host::{CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO};
-use common::bridge_report::{BridgeReport, FloorReport};
-use common::stats::{Series, Summary};
 use loop_core::Config;
+use loop_stats::bridge_report::{BridgeReport, FloorReport};
+use loop_stats::{Series, Summary};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -132,7 +132,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     }
     let dir = &lab.dir;
     let path = dir.join("cross-host.json");
-    common::fsutil::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    loop_platform::fsutil::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
     print_summary(&report);
     println!("report: {}", path.display());
     Ok(verdict(&report))
@@ -271,7 +271,7 @@ const STOP_LIMIT: Duration = Duration::from_secs(30);
 
 /// Stops a child with SIGTERM and waits for it (killed after [`STOP_LIMIT`]).
 fn stop(mut child: Child) -> Option<i32> {
-    let _ = common::sys::send_signal(child.id(), libc::SIGTERM);
+    let _ = loop_platform::sys::send_signal(child.id(), libc::SIGTERM);
     let t = Instant::now();
     while t.elapsed() < STOP_LIMIT {
         if let Ok(Some(s)) = child.try_wait() {
@@ -459,7 +459,7 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
     let s2t = run_report
         .as_ref()
         .and_then(|r| r.plant.as_ref())
-        .and_then(|p| common::stats::find(&p.histograms, Series::StateToTorque))
+        .and_then(|p| loop_stats::find(&p.histograms, Series::StateToTorque))
         .map(|h| h.summary);
     report.state_to_torque = s2t;
     report.p50_over_floor = match (s2t, &report.floor, report.local_round_trip) {

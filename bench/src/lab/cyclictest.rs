@@ -2,8 +2,8 @@
 //! installed and parse its `-h` histogram; write our histograms in the same
 //! text format so existing cyclictest/OSADL tooling can read them.
 
-use common::stats::{LatencyHistogram, StoredHistogram};
 use loop_core::Config;
+use loop_stats::{LatencyHistogram, StoredHistogram};
 use std::process::Command;
 
 /// Name of the histogram parsed from cyclictest.

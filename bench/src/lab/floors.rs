@@ -8,16 +8,16 @@
 //!   the transport's floor for the state-to-torque latency.
 
 use anyhow::Context;
-use common::cli::ConfigArgs;
-use common::clock::{self, Wake};
-use common::deadline::DeadlineTimer;
-use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
-use common::rt::{self, RtReport, RtRequest};
-use common::stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
-use common::thread_counters::{ThreadCounterMeter, ThreadCounterReport};
 use loop_core::protocol::{self, StateKind, StateTimes};
 use loop_core::wire::{JointState, TorqueCommand};
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
+use loop_platform::clock::{self, Wake};
+use loop_platform::deadline::DeadlineTimer;
+use loop_platform::rt::{self, RtReport, RtRequest};
+use loop_platform::thread_counters::{ThreadCounterMeter, ThreadCounterReport};
+use loop_stats::{LatencyHistogram, StoredHistogram, WindowTails, WindowedTail};
+use loop_transport::{self as ipc, ControllerPorts, LoopServices, PlantPorts};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -196,7 +196,7 @@ fn measure_pingpong_of<const N: usize>(
             let _guard = rt::apply(&RtRequest::from_config(&pp.rt, true))?;
             let period = pp.period_ns();
             let ticks = ((duration_s * 1e9) as u64 / period).max(1);
-            let fd = common::sys::listener_fd(&ports.torque_listener);
+            let fd = loop_platform::sys::listener_fd(&ports.torque_listener);
             let mut timer = DeadlineTimer::new()?;
             let mut h = LatencyHistogram::new();
             let ticker = clock::Ticker::start(period);
@@ -268,7 +268,7 @@ fn run_peer_of<const N: usize>(cfg: &Config) -> anyhow::Result<()> {
     let services = LoopServices::<N>::open(&node, cfg, Duration::from_secs(20), false)?;
     let ports = ControllerPorts::new(&services, &cfg.services.prefix)?;
     let _guard = rt::apply(&RtRequest::from_config(&cfg.rt, false))?;
-    let fd = common::sys::listener_fd(&ports.state_listener);
+    let fd = loop_platform::sys::listener_fd(&ports.state_listener);
     let mut timer = DeadlineTimer::new()?;
     loop {
         // Armed after the answer, as the controller arms it.

@@ -325,7 +325,8 @@ pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
             return Ok(0);
         }
         (Some(kind), Some(robot)) => {
-            let cfg = loop_core::Config::load(Some(&common::cli::robot_config(robot)?), &[])?;
+            let cfg =
+                loop_core::Config::load(Some(&loop_platform::cli::robot_config(robot)?), &[])?;
             probe_robot(&cfg, kind, args.steps)?;
             return Ok(0);
         }

@@ -11,11 +11,11 @@ use arm::{Arm, SimulatedArm};
 use bench_report::files as report;
 use bench_report::jitter::{window_ratio, JitterReport, OverThresholds, Placement, Ratios};
 use bench_report::load::LoadKind;
-use common::cli::ConfigArgs;
-use common::stats::{us, Series, StoredHistogram, WindowTails};
 use loop_core::config::WaitStrategy;
 use loop_core::robot::OnArm;
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
+use loop_stats::{us, Series, StoredHistogram, WindowTails};
 use std::path::{Path, PathBuf};
 
 /// Arguments of `bench jitter`.
@@ -120,7 +120,7 @@ fn window_tails_line<const N: usize>(r: &JitterReport<N>) -> String {
 pub fn cell_config(base: &Config, s: &JitterSettings) -> Config {
     let mut cfg = base.clone();
     cfg.controller.wait = s.strategy;
-    let ncpu = loop_core::config::available_cpus();
+    let ncpu = loop_platform::cpus::available();
     let plant_cpu = cfg.rt.plant_cpu.max(0);
     cfg.rt.controller_cpu = match s.placement {
         Placement::SameCore => plant_cpu,
@@ -156,7 +156,7 @@ pub fn measure_of<const N: usize, A: SimulatedArm<N>, M: LawModel<N>>(
     // The floors' peers and the loop's processes load the cell's file.
     let cfg_args = run::child_config(dir, &cfg)?;
     let load_cpus = if s.load_cpus.is_empty() {
-        (0..loop_core::config::available_cpus()).collect()
+        (0..loop_platform::cpus::available()).collect()
     } else {
         s.load_cpus.clone()
     };
@@ -327,7 +327,7 @@ pub fn summary_text<const N: usize>(r: &JitterReport<N>) -> String {
 pub fn write_cell<const N: usize>(dir: &Path, r: &JitterReport<N>) -> Vec<String> {
     let mut problems = r.problems.clone();
     let mut put = |name: &str, bytes: &[u8]| {
-        if let Err(e) = common::fsutil::write_atomic(&dir.join(name), bytes) {
+        if let Err(e) = loop_platform::fsutil::write_atomic(&dir.join(name), bytes) {
             problems.push(format!("could not write {name}: {e}"));
         }
     };
@@ -376,7 +376,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     }
     cfg.validate()?;
     let dir = report::out_dir(args.out.as_deref(), "jitter")?;
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let strategy = args.strategy.unwrap_or(cfg.controller.wait);
     if !args.matrix {
         let s = JitterSettings {
@@ -412,7 +412,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
             _ => true,
         })
         .collect();
-    let placements = if loop_core::config::available_cpus() >= 2 {
+    let placements = if loop_platform::cpus::available() >= 2 {
         vec![Placement::SameCore, Placement::Split]
     } else {
         vec![Placement::SameCore]
@@ -435,7 +435,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     let mut rows = Vec::new();
     let mut incomplete = 0usize;
     for (i, (w, p, l)) in cells.iter().enumerate() {
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             break;
         }
         eprintln!(
@@ -469,7 +469,7 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     }
     let table = matrix_table(&rows);
     print!("{table}");
-    common::fsutil::write_atomic(&dir.join("matrix.txt"), table.as_bytes())?;
+    loop_platform::fsutil::write_atomic(&dir.join("matrix.txt"), table.as_bytes())?;
     println!("report: {}", dir.display());
     if incomplete > 0 {
         eprintln!("error: {incomplete} file(s) of the cells could not be written (above)");
@@ -579,7 +579,7 @@ pub fn matrix_row<const N: usize>(r: &JitterReport<N>) -> String {
 }
 
 fn find(hists: &[StoredHistogram], series: Series) -> Option<&StoredHistogram> {
-    common::stats::find(hists, series)
+    loop_stats::find(hists, series)
 }
 
 fn ratio(a: u64, b: u64) -> f64 {

@@ -51,7 +51,7 @@ impl RunningLoad {
                 for &cpu in cpus {
                     let (stop, work) = (stop.clone(), work.clone());
                     threads.push(std::thread::spawn(move || {
-                        let _ = common::rt::pin_to(cpu);
+                        let _ = loop_platform::rt::pin_to(cpu);
                         run_builtin(kind, &stop, &work);
                     }));
                 }
@@ -141,7 +141,7 @@ impl RunningLoad {
         }
         if let Some(mut c) = self.child.take() {
             // SIGTERM lets stress-ng reap its workers.
-            let _ = common::sys::send_signal(c.id(), libc::SIGTERM);
+            let _ = loop_platform::sys::send_signal(c.id(), libc::SIGTERM);
             let _ = c.wait();
         }
     }
@@ -197,7 +197,7 @@ const STALL: std::time::Duration = std::time::Duration::from_millis(2);
 const STALL_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
 
 fn run_stalls(stop: &AtomicBool, work: &AtomicU64) {
-    let rt = common::sys::set_scheduler(Some(99)).is_ok();
+    let rt = loop_platform::sys::set_scheduler(Some(99)).is_ok();
     if !rt {
         eprintln!("load stalls: warning: SCHED_FIFO 99 refused; the stalls run as SCHED_OTHER and cannot preempt the loop");
     }

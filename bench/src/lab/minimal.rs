@@ -11,16 +11,16 @@
 //! - `ppoll`: `ppoll` with a timeout on the listener's descriptor, then
 //!   `try_wait` (a timeout that arms a kernel timer on every wait);
 //! - `ppoll-no-timeout`: the same with no timeout (no deadline at all);
-//! - `deadline-timer`: the loop's own wait (`common::deadline`).
+//! - `deadline-timer`: the loop's own wait (`loop_platform::deadline`).
 
 use anyhow::Context;
-use common::clock::{self, Wake};
-use common::deadline::DeadlineTimer;
-use common::rt::{self, RtRequest};
-use common::stats::{LatencyHistogram, StoredHistogram};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use loop_core::Config;
+use loop_platform::clock::{self, Wake};
+use loop_platform::deadline::DeadlineTimer;
+use loop_platform::rt::{self, RtRequest};
+use loop_stats::{LatencyHistogram, StoredHistogram};
 use rustix::event::{poll, PollFd, PollFlags};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -69,7 +69,7 @@ pub enum MinimalWait {
     /// deadline at all).
     PpollNoTimeout,
     /// The loop's wait: `ppoll` on the listener and a `timerfd` armed at the
-    /// deadline beforehand (`common::deadline`).
+    /// deadline beforehand (`loop_platform::deadline`).
     DeadlineTimer,
 }
 
@@ -90,7 +90,7 @@ impl MinimalWait {
 pub struct MinimalPeerArgs {
     #[command(flatten)]
     /// Same configuration as the pinger (controller core and priority).
-    pub config: common::cli::ConfigArgs,
+    pub config: loop_platform::cli::ConfigArgs,
     /// Service-name prefix of this ping-pong.
     #[arg(long)]
     pub name: String,
@@ -130,7 +130,7 @@ fn wait(l: &Listener<ipc::Service>, how: MinimalWait, deadline: u64, timer: &mut
     if now >= deadline {
         return;
     }
-    let fd = common::sys::listener_fd(l);
+    let fd = loop_platform::sys::listener_fd(l);
     let mut pfd = [PollFd::from_borrowed_fd(fd, PollFlags::IN)];
     let left = rustix::time::Timespec {
         tv_sec: ((deadline - now) / 1_000_000_000) as i64,

@@ -16,11 +16,11 @@ use bench_report::scale::{
     CellFigures, CpuPerTick, FloorFigures, LoopSeat, OfflineAtRate, ScaleCell, ScaleReport, Sweep,
     Verdict,
 };
-use common::cli::ConfigArgs;
-use common::stats::{LatencyHistogram, Series};
-use common::thread_counters::ThreadCounterReport;
 use loop_core::config::{LearningMode, WaitStrategy};
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
+use loop_platform::thread_counters::ThreadCounterReport;
+use loop_stats::{LatencyHistogram, Series};
 use std::path::{Path, PathBuf};
 
 pub use crate::lab::scale_output::{markdown, write_plots};
@@ -144,7 +144,7 @@ pub struct LoopOutcome {
     /// The controller's real-time thread's counters.
     pub controller_hygiene: Option<ThreadCounterReport>,
     /// Every histogram of the run.
-    pub histograms: Vec<common::stats::StoredHistogram>,
+    pub histograms: Vec<loop_stats::StoredHistogram>,
 }
 
 impl LoopOutcome {
@@ -185,7 +185,7 @@ pub fn cell_figures(runs: &[LoopOutcome]) -> CellFigures {
             ctrl.add(h);
         }
         for (m, s) in merged.iter_mut().zip(series) {
-            if let Some(h) = common::stats::find(&r.histograms, s).and_then(|h| h.decode().ok()) {
+            if let Some(h) = loop_stats::find(&r.histograms, s).and_then(|h| h.decode().ok()) {
                 m.merge(&h);
             }
         }
@@ -392,7 +392,7 @@ pub fn plan(args: &ScaleArgs) -> Vec<CellPlan> {
 /// The cores of loop `k`'s plant and controller: the plant on core
 /// (plant-cpu + k) mod n; split puts the controller on the next core.
 fn seat(base: &Config, placement: Placement, k: u32) -> (i32, i32) {
-    let ncpu = loop_core::config::available_cpus().max(1) as i32;
+    let ncpu = loop_platform::cpus::available().max(1) as i32;
     let plant = (base.rt.plant_cpu.max(0) + k as i32) % ncpu;
     match placement {
         Placement::Split if ncpu >= 2 => (plant, (plant + 1) % ncpu),
@@ -523,7 +523,9 @@ impl loop_core::robot::OnArm for CellLoop<'_> {
         )?;
         let mut problems = lr.problems;
         let json = serde_json::to_string_pretty(&lr.report)?;
-        if let Err(e) = common::fsutil::write_atomic(&lr.dir.join("report.json"), json.as_bytes()) {
+        if let Err(e) =
+            loop_platform::fsutil::write_atomic(&lr.dir.join("report.json"), json.as_bytes())
+        {
             problems.push(format!("could not write report.json: {e}"));
         }
         Ok((LoopOutcome::of(&lr.report), problems))
@@ -544,8 +546,8 @@ pub fn cell_line(c: &ScaleCell) -> String {
         "cpu/tick plant {:.1} us, controller {:.1} us{floor}; s2t p50 {} p99 {} us; misses {} ({} beyond the plant)",
         f.plant_cpu.total_ns() / 1000.0,
         f.controller_cpu.total_ns() / 1000.0,
-        common::stats::us(f.s2t_p50_ns),
-        common::stats::us(f.s2t_p99_ns),
+        loop_stats::us(f.s2t_p50_ns),
+        loop_stats::us(f.s2t_p99_ns),
         f.misses.total(),
         f.loop_caused_misses
     )
@@ -558,7 +560,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
     }
     if !args.robots.is_empty() {
         let dir = report::out_dir(args.out.as_deref(), "scale-robots")?;
-        common::signals::install_stop_handlers()?;
+        loop_platform::signals::install_stop_handlers()?;
         return crate::lab::scale_robots::run(&args.robots, args.trials, !args.no_plots, &dir);
     }
     let base = args.config.load(&[])?;
@@ -569,7 +571,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
         loop_config(&base, p, 0, args.trials).with_context(|| format!("cell {}", p.dir_name()))?;
     }
     let dir = report::out_dir(args.out.as_deref(), "scale")?;
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let t0 = std::time::Instant::now();
     if !closed_form && args.offline_trials > 0 {
         eprintln!(
@@ -588,7 +590,7 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
     };
     let mut done = Vec::new();
     for (i, p) in cells.iter().enumerate() {
-        if common::signals::stop_requested() {
+        if loop_platform::signals::stop_requested() {
             eprintln!("stopped: {} of {} cells ran", done.len(), cells.len());
             break;
         }
@@ -628,12 +630,12 @@ pub fn run(args: &ScaleArgs) -> anyhow::Result<u8> {
 fn write_outputs(dir: &Path, rep: &ScaleReport, plots: bool) -> anyhow::Result<u8> {
     let md = markdown(rep);
     print!("{md}");
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join("report.json"),
         serde_json::to_string_pretty(rep)?.as_bytes(),
     )
     .context("writing report.json")?;
-    common::fsutil::write_atomic(&dir.join("scale.md"), md.as_bytes())
+    loop_platform::fsutil::write_atomic(&dir.join("scale.md"), md.as_bytes())
         .context("writing scale.md")?;
     if plots {
         for f in write_plots(dir, rep)? {
@@ -750,7 +752,7 @@ mod tests {
             (250, 3, 3000)
         );
         assert_eq!(a.controller.wait, WaitStrategy::Hybrid);
-        if loop_core::config::available_cpus() >= 2 {
+        if loop_platform::cpus::available() >= 2 {
             assert_ne!(a.rt.plant_cpu, a.rt.controller_cpu);
             assert_ne!(a.rt.plant_cpu, b.rt.plant_cpu);
             // Each plant's core runs the other loop's controller: no poll.

@@ -3,7 +3,7 @@
 
 use bench_report::plots::{draw_grid, Panel, Points, Series, PALETTE};
 use bench_report::scale::{ScaleCell, ScaleReport, Sweep};
-use common::stats::us;
+use loop_stats::us;
 use std::path::{Path, PathBuf};
 
 /// Both sweeps' tables, the verdicts and the offline check, as Markdown.

@@ -12,11 +12,11 @@ use arm::SimulatedArm;
 use bench_report::files as report;
 use bench_report::icount::StepKind;
 use bench_report::plots::{draw_grid, Panel, Series, PALETTE};
-use common::stats::Summary;
 use ilc::law::LawTask;
 use ilc::{DoIlc, LearningMemory};
 use loop_core::robot::{on_arm, OnArm, Robot};
 use loop_core::Config;
+use loop_stats::Summary;
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -56,7 +56,7 @@ pub fn run(robots: &[String], trials: u32, plots: bool, dir: &Path) -> anyhow::R
     let mut costs = Vec::new();
     for (k, name) in robots.iter().enumerate() {
         eprintln!("robot {}/{}: {name}", k + 1, robots.len());
-        let file = common::cli::robot_config(name)?;
+        let file = loop_platform::cli::robot_config(name)?;
         let sets = [
             format!("task.trials={trials}"),
             format!("services.prefix=scale-robots-{}-{k}", std::process::id()),
@@ -65,7 +65,7 @@ pub fn run(robots: &[String], trials: u32, plots: bool, dir: &Path) -> anyhow::R
         costs.push(measure(name, &cfg, &dir.join(name)).with_context(|| name.clone())?);
     }
     print!("{}", table(&costs));
-    common::fsutil::write_atomic(
+    loop_platform::fsutil::write_atomic(
         &dir.join("robots.json"),
         serde_json::to_string_pretty(&costs)?.as_bytes(),
     )?;
@@ -73,7 +73,7 @@ pub fn run(robots: &[String], trials: u32, plots: bool, dir: &Path) -> anyhow::R
         plot(&dir.join("robots.png"), &costs)?;
     }
     println!("report: {}", dir.display());
-    Ok(common::process::OK)
+    Ok(loop_transport::process::OK)
 }
 
 /// One robot's figures, offline and in real time.

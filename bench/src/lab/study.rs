@@ -5,9 +5,9 @@
 use anyhow::Context;
 use bench_report::files as report;
 use bench_report::plots::{draw_grid, Panel, Series, PALETTE};
-use common::cli::ConfigArgs;
 use ilc::TrialMetrics;
 use loop_core::Config;
+use loop_platform::cli::ConfigArgs;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -209,8 +209,8 @@ pub fn run(args: &StudyArgs) -> anyhow::Result<()> {
             );
         }
     }
-    common::fsutil::write_atomic(&out.join("study.csv"), csv.as_bytes())?;
-    common::fsutil::write_atomic(&out.join("study.md"), table.as_bytes())?;
+    loop_platform::fsutil::write_atomic(&out.join("study.csv"), csv.as_bytes())?;
+    loop_platform::fsutil::write_atomic(&out.join("study.md"), table.as_bytes())?;
     let png = out.join("study.png");
     write_study_plot(&png, &results)?;
     for r in &results {

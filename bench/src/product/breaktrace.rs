@@ -1,11 +1,11 @@
 //! `bench run --break-us N`: the harness's half of the trace of a late tick
-//! (the plant's half is `common::ftrace::TraceBreak`). Before the run, a
+//! (the plant's half is `loop_platform::ftrace::TraceBreak`). Before the run, a
 //! private ftrace instance is created with the scheduler events on; after
 //! it, when the plant marked a tick, the trace is saved in the run folder
 //! as `trace.txt` with `trace-summary.txt` beside it.
 
 use bench_report::trace::TraceOutcome;
-use common::ftrace::{self, TraceSession};
+use loop_platform::ftrace::{self, TraceSession};
 use std::path::Path;
 
 /// A break being prepared: the session and the plant's extra arguments.
@@ -75,7 +75,7 @@ impl PreparedBreak {
         match session.finish() {
             Ok(text) => {
                 let file = dir.join("trace.txt");
-                if let Err(e) = common::fsutil::write_atomic(&file, text.as_bytes()) {
+                if let Err(e) = loop_platform::fsutil::write_atomic(&file, text.as_bytes()) {
                     out.note = Some(format!("could not write trace.txt: {e}"));
                     return out;
                 }
@@ -84,7 +84,7 @@ impl PreparedBreak {
                 if out.summary.is_none() {
                     out.note = Some("the trace holds no mark (its buffer overflowed?)".into());
                 }
-                let _ = common::fsutil::write_atomic(
+                let _ = loop_platform::fsutil::write_atomic(
                     &dir.join("trace-summary.txt"),
                     summary_text(&out).as_bytes(),
                 );

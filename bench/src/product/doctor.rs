@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 pub struct DoctorArgs {
     #[command(flatten)]
     /// Configuration (the cores and priorities to check against).
-    pub config: common::cli::ConfigArgs,
+    pub config: loop_platform::cli::ConfigArgs,
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -757,7 +757,7 @@ fn shm_verdict(p: &Probe) -> Verdict {
                 })
             })
     });
-    let free = common::fsutil::free_bytes(&p.path("dev/shm")).unwrap_or(0);
+    let free = loop_platform::fsutil::free_bytes(&p.path("dev/shm")).unwrap_or(0);
     let mounted_size = size_from_mounts.as_deref().and_then(parse_size);
     let avail = mounted_size.map(|m| m.min(free)).unwrap_or(free);
     if avail >= SHM_NEEDED_BYTES {

@@ -113,7 +113,7 @@ fn with_robot(a: &ModelArgs) -> anyhow::Result<ModelArgs> {
     let Some(name) = &a.robot else {
         return Ok(out);
     };
-    let file = common::cli::robot_config(name)?;
+    let file = loop_platform::cli::robot_config(name)?;
     let cfg = loop_core::Config::load(Some(&file), &[])?;
     let r = &cfg.robot;
     if r.urdf.is_empty() {

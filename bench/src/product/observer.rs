@@ -8,10 +8,10 @@
 
 use crate::product::recording::{MissEvent, SampleSink};
 use bench_report::observer::ObserverStats;
-use common::ipc::{LoopServices, ObserverPorts};
 use ilc::TrialTrace;
 use loop_core::protocol::{ReplyKind, StateKind};
 use loop_core::wire::{JointState, TorqueCommand};
+use loop_transport::{LoopServices, ObserverPorts};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

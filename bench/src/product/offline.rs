@@ -130,12 +130,12 @@ impl OnArm for Offline<'_> {
                 mean_tick_us: wall * 1e6 / result.ticks as f64,
             },
         };
-        common::fsutil::write_atomic(
+        loop_platform::fsutil::write_atomic(
             &out.join("metrics.csv"),
             report::metrics_csv(&result.metrics).as_bytes(),
         )
         .context("writing metrics.csv")?;
-        common::fsutil::write_atomic(
+        loop_platform::fsutil::write_atomic(
             &out.join("report.json"),
             serde_json::to_string_pretty(&rep)?.as_bytes(),
         )

@@ -395,7 +395,7 @@ impl McapSink {
             writer,
             channels,
             sequences: [0; 3],
-            offset_ns: common::intervals::monotonic_to_unix_offset_ns(),
+            offset_ns: loop_stats::intervals::monotonic_to_unix_offset_ns(),
         })
     }
 

@@ -13,11 +13,11 @@ use bench_report::run::{
     histograms, latency_histograms, replay_blocker, timing_summary, ChildExits, ReplayCheck,
     RunReport,
 };
-use common::stats::StoredHistogram;
 use controller::report::ControllerReport;
 use ilc::{Resume, TrialMetrics, TrialTrace};
 use loop_core::robot::{on_arm, OnArm};
 use loop_core::Config;
+use loop_stats::StoredHistogram;
 use plant::report::PlantReport;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -193,7 +193,7 @@ pub fn child_config(dir: &Path, cfg: &Config) -> anyhow::Result<Vec<String>> {
         "# The resolved configuration of this run (every key), as bench handed it to its processes.\n{}",
         cfg.to_toml_string()
     );
-    common::fsutil::write_atomic(&path, text.as_bytes())
+    loop_platform::fsutil::write_atomic(&path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     Ok(vec!["--config".into(), path.display().to_string()])
 }
@@ -259,7 +259,7 @@ impl ReportingChild {
         let bytes = self.report.join().ok()?.ok()?;
         let report = serde_json::from_slice(&bytes).ok()?;
         let name = format!("{}.json", self.role);
-        if let Err(e) = common::fsutil::write_atomic(&dir.join(&name), &bytes) {
+        if let Err(e) = loop_platform::fsutil::write_atomic(&dir.join(&name), &bytes) {
             problems.push(format!("could not write {name}: {e}"));
         }
         Some(report)
@@ -330,7 +330,7 @@ pub fn check_free_space(
 ) -> anyhow::Result<()> {
     let need = bytes_needed(cfg, recording);
     let per_tick: u64 = recording.iter().map(|f| sample_bytes_per_tick(*f)).sum();
-    let free = common::fsutil::free_bytes(dir)
+    let free = loop_platform::fsutil::free_bytes(dir)
         .map_err(|e| anyhow::anyhow!("cannot read the free space of {}: {e}", dir.display()))?;
     if free < need {
         let logs = if per_tick > 0 {
@@ -481,9 +481,9 @@ fn start_observer<const N: usize>(
     let cfg = cfg.clone();
     let (stop, progress) = (stop.clone(), progress.clone());
     Ok(std::thread::spawn(move || {
-        let (node, _) = common::ipc::create_node(&cfg.services, "bench-observer")?;
+        let (node, _) = loop_transport::create_node(&cfg.services, "bench-observer")?;
         let services =
-            common::ipc::LoopServices::<N>::open(&node, &cfg, Duration::from_secs(30), false)?;
+            loop_transport::LoopServices::<N>::open(&node, &cfg, Duration::from_secs(30), false)?;
         let trials = cfg.task.trials;
         Ok(observer::observe(&services, sinks, trials, stop, progress)?)
     }))
@@ -505,9 +505,9 @@ fn watch_loop<const N: usize>(
     };
     let (mut plant_done, mut ctrl_done, mut forwarded) = (false, false, false);
     while !(plant_done && ctrl_done) {
-        if common::signals::stop_requested() && !forwarded {
+        if loop_platform::signals::stop_requested() && !forwarded {
             for c in [&children.plant, &children.controller] {
-                let _ = common::sys::send_signal(c.child.id(), libc::SIGTERM);
+                let _ = loop_platform::sys::send_signal(c.child.id(), libc::SIGTERM);
             }
             forwarded = true;
         }
@@ -627,11 +627,11 @@ fn write_histogram_files<const N: usize>(dir: &Path, r: &RunReport<N>, problems:
         .filter_map(|f| std::fs::read_to_string(dir.join(f)).ok())
         .collect();
     let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
-    if let Some(text) = common::intervals::merge_hlogs(
+    if let Some(text) = loop_stats::intervals::merge_hlogs(
         &parts,
         "bench run: one interval per second per histogram, values in ns",
     ) {
-        match common::fsutil::write_atomic(&dir.join(RUN_HLOG), text.as_bytes()) {
+        match loop_platform::fsutil::write_atomic(&dir.join(RUN_HLOG), text.as_bytes()) {
             Ok(()) => {
                 for f in [PLANT_HLOG, CONTROLLER_HLOG] {
                     let _ = std::fs::remove_file(dir.join(f));
@@ -654,7 +654,7 @@ pub fn write_hgrms(dir: &Path, hists: &[StoredHistogram], problems: &mut Vec<Str
                 continue;
             }
         };
-        if let Err(e) = common::fsutil::write_atomic(&dir.join(&name), text.as_bytes()) {
+        if let Err(e) = loop_platform::fsutil::write_atomic(&dir.join(&name), text.as_bytes()) {
             problems.push(format!("could not write {name}: {e}"));
         }
     }
@@ -673,7 +673,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
     ilc::laws::check(&cfg)?;
     plant_hardware::check(&cfg)?;
     let dir = args.trials.out_dir("run")?;
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let trials = match cfg.task.trials {
         0 => "trials until stopped (SIGINT/SIGTERM),".to_string(),
         n => format!("{n} trials x"),
@@ -696,7 +696,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         );
     }
     let load_cpus: Vec<usize> = if args.load_cpus.is_empty() {
-        (0..loop_core::config::available_cpus()).collect()
+        (0..loop_platform::cpus::available()).collect()
     } else {
         args.load_cpus.clone()
     };
@@ -795,7 +795,7 @@ impl OnArm for RunWork<'_> {
         }
         let mut problems = lr.problems.clone();
         let write = |name: &str, bytes: &[u8], problems: &mut Vec<String>| {
-            if let Err(e) = common::fsutil::write_atomic(&dir.join(name), bytes) {
+            if let Err(e) = loop_platform::fsutil::write_atomic(&dir.join(name), bytes) {
                 problems.push(format!("could not write {name}: {e}"));
             }
         };
@@ -826,17 +826,17 @@ impl OnArm for RunWork<'_> {
         }
         println!("report: {}", dir.display());
         let code = match (r.exit_codes.plant, r.exit_codes.controller) {
-            (Some(0), Some(0)) if problems.is_empty() => common::process::OK,
+            (Some(0), Some(0)) if problems.is_empty() => loop_transport::process::OK,
             (Some(0), Some(0)) => {
                 eprintln!(
                     "error: the run completed, but its report in {} is incomplete ({} file(s) above)",
                     dir.display(),
                     problems.len()
                 );
-                common::process::FAILURE
+                loop_transport::process::FAILURE
             }
             (Some(0), other) | (other, _) => {
-                let c = other.unwrap_or(common::process::FAILURE as i32);
+                let c = other.unwrap_or(loop_transport::process::FAILURE as i32);
                 eprintln!(
                     "error: plant exited {:?}, controller exited {:?} (see plant.log and controller.log in {})",
                     r.exit_codes.plant,
@@ -844,8 +844,8 @@ impl OnArm for RunWork<'_> {
                     dir.display()
                 );
                 u8::try_from(c)
-                    .unwrap_or(common::process::FAILURE)
-                    .max(common::process::FAILURE)
+                    .unwrap_or(loop_transport::process::FAILURE)
+                    .max(loop_transport::process::FAILURE)
             }
         };
         Ok(code)

@@ -9,8 +9,8 @@
 //! terminal view (ratatui) and `--once --json` only present them.
 
 use bench_report::watch::WatchView;
-use common::cli::ConfigArgs;
-use common::ipc::TelemetryWatcher;
+use loop_platform::cli::ConfigArgs;
+use loop_transport::TelemetryWatcher;
 use std::time::{Duration, Instant};
 
 /// Arguments of `bench watch`.
@@ -41,7 +41,7 @@ pub fn run(args: &WatchArgs) -> anyhow::Result<u8> {
         .map(|p| format!("services.prefix={p:?}"))
         .collect();
     let cfg = args.config.load(&extra)?;
-    common::ipc::check_same_owner(&cfg.services)?;
+    loop_transport::check_same_owner(&cfg.services)?;
     let watcher = TelemetryWatcher::attach(&cfg)?;
     if args.once {
         let view = first_view(&watcher, Duration::from_secs_f64(args.timeout), &cfg)?;

@@ -3,7 +3,7 @@
 //! quits on `q`, Esc or Ctrl-C.
 
 use bench_report::watch::{WatchView, CAUSES};
-use common::ipc::TelemetryWatcher;
+use loop_transport::TelemetryWatcher;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::layout::{Constraint, Layout};
 use ratatui::style::{Color, Style, Stylize};
@@ -190,7 +190,7 @@ pub fn live(watcher: &TelemetryWatcher, prefix: &str) -> anyhow::Result<u8> {
                     }
                 }
             }
-            if common::signals::stop_requested() {
+            if loop_platform::signals::stop_requested() {
                 return Ok(());
             }
         }

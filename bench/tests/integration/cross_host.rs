@@ -10,8 +10,8 @@
 
 use bench_report::cross_host::CrossHostReport;
 use bench_report::run::RunReport;
-use common::bridge_report::{BridgeReport, BridgeSide};
 use loop_core::TickId;
+use loop_stats::bridge_report::{BridgeReport, BridgeSide};
 use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::Output;
@@ -226,7 +226,7 @@ fn the_link_down_for_200_ms_is_ridden_out_with_its_misses_counted() {
 /// The faulted ticks of the plant-side bridge's fates: dropped, and
 /// delayed by `late_ns` or more (trial ticks only).
 fn faulted(ps: &BridgeReport, late_ns: u64) -> (Vec<TickId>, Vec<TickId>) {
-    let tick = |f: &common::bridge_report::InjectedFate| TickId {
+    let tick = |f: &loop_stats::bridge_report::InjectedFate| TickId {
         trial: f.trial,
         index: f.index,
     };

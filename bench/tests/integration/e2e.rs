@@ -8,7 +8,7 @@
 //! neighbour would only add misses, but one loop per core is the honest setup).
 
 use bench_report::run::RunReport;
-use common::stats::{Series, StoredHistogram};
+use loop_stats::{Series, StoredHistogram};
 use std::path::PathBuf;
 
 use crate::support::bench;
@@ -70,7 +70,7 @@ fn offline_metrics(name: &str) -> String {
 
 /// The sample count of the histogram of `series`.
 fn count(hists: &[StoredHistogram], series: Series) -> u64 {
-    let h = common::stats::find(hists, series);
+    let h = loop_stats::find(hists, series);
     h.unwrap_or_else(|| panic!("no histogram {series}"))
         .summary
         .count
@@ -159,7 +159,7 @@ fn check_run(name: &str, strategy: &str) {
         .count() as u64;
     assert_eq!(lines, 1 + o.states_logged);
     // No iceoryx2 node of the run is left.
-    let left = common::ipc::nodes_with_prefix(&prefix(name));
+    let left = loop_transport::nodes_with_prefix(&prefix(name));
     assert!(left.is_empty(), "nodes left behind: {left:?}");
 }
 
@@ -322,7 +322,7 @@ fn controller_with_another_config_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         out.status.code(),
-        Some(common::process::REFUSED_AT_CONNECT as i32),
+        Some(loop_transport::process::REFUSED_AT_CONNECT as i32),
         "{err}"
     );
     assert!(
@@ -349,20 +349,20 @@ fn controller_with_another_config_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         out.status.code(),
-        Some(common::process::REFUSED_AT_CONNECT as i32),
+        Some(loop_transport::process::REFUSED_AT_CONNECT as i32),
         "{err}"
     );
     assert!(
         err.contains("period-ns: plant has 1000000, controller has 500000"),
         "{err}"
     );
-    common::sys::send_signal(plant.id(), libc::SIGTERM).unwrap();
+    loop_platform::sys::send_signal(plant.id(), libc::SIGTERM).unwrap();
     let st = plant.wait().unwrap();
     assert!(
         st.code().is_some(),
         "plant ended by the signal handler, not killed"
     );
-    assert!(common::ipc::nodes_with_prefix(&pfx).is_empty());
+    assert!(loop_transport::nodes_with_prefix(&pfx).is_empty());
 }
 
 fn spawn_pair(name: &str) -> (std::process::Child, std::process::Child, String) {
@@ -397,7 +397,7 @@ fn spawn_pair(name: &str) -> (std::process::Child, std::process::Child, String) 
 }
 
 fn signal(child: &std::process::Child, sig: i32) {
-    let _ = common::sys::send_signal(child.id(), sig);
+    let _ = loop_platform::sys::send_signal(child.id(), sig);
 }
 
 #[test]
@@ -421,7 +421,7 @@ fn sigterm_to_the_plant_stops_both_cleanly() {
     assert_eq!(c.status.code(), Some(0), "controller: {ce}");
     assert!(ce.contains("PlantStopped"), "{ce}");
     assert!(
-        common::ipc::nodes_with_prefix(&pfx).is_empty(),
+        loop_transport::nodes_with_prefix(&pfx).is_empty(),
         "no iceoryx2 node left"
     );
 }
@@ -444,12 +444,12 @@ fn sigint_to_the_controller_is_reported_by_the_plant() {
     // The plant saw its peer leave mid-run: a documented non-zero code.
     assert_eq!(
         p.status.code(),
-        Some(common::process::PEER_LOST as i32),
+        Some(loop_transport::process::PEER_LOST as i32),
         "plant: {pe}"
     );
     assert!(pe.contains("ControllerLeft"), "{pe}");
     assert!(
-        common::ipc::nodes_with_prefix(&pfx).is_empty(),
+        loop_transport::nodes_with_prefix(&pfx).is_empty(),
         "no iceoryx2 node left"
     );
 }

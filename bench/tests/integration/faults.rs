@@ -131,7 +131,7 @@ impl Case {
 }
 
 fn signal(c: &Child, sig: i32) {
-    let _ = common::sys::send_signal(c.id(), sig);
+    let _ = loop_platform::sys::send_signal(c.id(), sig);
 }
 
 fn finish(c: Child) -> (Option<i32>, String) {
@@ -188,7 +188,7 @@ fn resumed_state(c: &Case) -> ilc::Resume {
 }
 
 fn no_nodes_left(prefix: &str) {
-    let left = common::ipc::nodes_with_prefix(prefix);
+    let left = loop_transport::nodes_with_prefix(prefix);
     assert!(left.is_empty(), "iceoryx2 nodes left: {left:?}");
 }
 
@@ -207,7 +207,7 @@ fn controller_killed_plant_applies_fallback_and_stops_with_peer_lost() {
     let _ = finish(ctrl);
     assert_eq!(
         code,
-        Some(common::process::PEER_LOST as i32),
+        Some(loop_transport::process::PEER_LOST as i32),
         "documented exit code 3: {err}"
     );
     assert!(err.contains("ControllerLost"), "{err}");
@@ -509,7 +509,11 @@ fn plant_killed_controller_exits_within_the_watchdog() {
     let (cc, cerr) = finish(ctrl);
     let took = t.elapsed();
     let _ = finish(plant);
-    assert_eq!(cc, Some(common::process::PEER_LOST as i32), "{cerr}");
+    assert_eq!(
+        cc,
+        Some(loop_transport::process::PEER_LOST as i32),
+        "{cerr}"
+    );
     assert!(
         cerr.contains("the plant went silent (no state for 50 ms)"),
         "{cerr}"
@@ -582,7 +586,7 @@ fn second_plant_and_second_controller_are_refused_and_the_loop_is_unaffected() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
         o.status.code(),
-        Some(common::process::REFUSED_AT_CONNECT as i32),
+        Some(loop_transport::process::REFUSED_AT_CONNECT as i32),
         "{err}"
     );
     assert!(
@@ -598,7 +602,7 @@ fn second_plant_and_second_controller_are_refused_and_the_loop_is_unaffected() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
         o.status.code(),
-        Some(common::process::REFUSED_AT_CONNECT as i32),
+        Some(loop_transport::process::REFUSED_AT_CONNECT as i32),
         "{err}"
     );
     assert!(err.contains("a controller is already connected"), "{err}");
@@ -643,7 +647,7 @@ fn plant_with_another_wire_layout_is_named_at_connect() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
         o.status.code(),
-        Some(common::process::REFUSED_AT_CONNECT as i32),
+        Some(loop_transport::process::REFUSED_AT_CONNECT as i32),
         "{err}"
     );
     assert!(
@@ -677,7 +681,7 @@ fn damaged_checkpoint_is_refused_with_how_to_start_fresh() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(
         o.status.code(),
-        Some(common::process::CHECKPOINT_REFUSED as i32),
+        Some(loop_transport::process::CHECKPOINT_REFUSED as i32),
         "{err}"
     );
     assert!(

@@ -379,9 +379,9 @@ fn a_fuzzed_interval_log_never_panics_and_merges_only_interval_lines() {
     runner
         .run(&inputs, |bytes| {
             let text = String::from_utf8_lossy(&bytes);
-            if let Some(out) = common::intervals::merge_hlogs(&[&text], "fuzz") {
+            if let Some(out) = loop_stats::intervals::merge_hlogs(&[&text], "fuzz") {
                 for line in out.lines().filter(|l| l.starts_with("Tag=")) {
-                    let l = common::intervals::HlogLine::parse(line);
+                    let l = loop_stats::intervals::HlogLine::parse(line);
                     prop_assert!(l.is_some(), "merged a line that does not parse: {line}");
                     let l = l.unwrap();
                     prop_assert!(

@@ -271,7 +271,7 @@ fn watch_once_json_reads_a_running_loop_without_changing_its_results() {
 #[test]
 fn break_us_traces_an_injected_late_wake_and_names_what_ran_before() {
     let _serial = crate::support::exclusive();
-    if let Err(why) = common::ftrace::tracefs_root() {
+    if let Err(why) = loop_platform::ftrace::tracefs_root() {
         assert!(
             std::env::var_os("CI").is_none(),
             "CI runs as root, where tracefs is available: {why}"
@@ -295,7 +295,9 @@ fn break_us_traces_an_injected_late_wake_and_names_what_ran_before() {
     let text = std::fs::read_to_string(dir.join("trace-summary.txt")).unwrap();
     assert!(text.contains("the task that had the core before"), "{text}");
     // The private ftrace instance is gone.
-    let instances = common::ftrace::tracefs_root().unwrap().join("instances");
+    let instances = loop_platform::ftrace::tracefs_root()
+        .unwrap()
+        .join("instances");
     let left: Vec<_> = std::fs::read_dir(instances)
         .unwrap()
         .filter_map(|e| e.ok())

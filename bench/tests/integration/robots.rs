@@ -201,7 +201,7 @@ fn a_controller_of_another_robot_is_refused_at_connect_naming_both() {
         let plant = run.spawn("plant", &run.sets);
         let closed_form = run.sets[..3].to_vec();
         let (cc, cerr) = finish(run.spawn("controller", &closed_form));
-        let _ = common::sys::send_signal(plant.id(), libc::SIGTERM);
+        let _ = loop_platform::sys::send_signal(plant.id(), libc::SIGTERM);
         let _ = finish(plant);
         assert_eq!(cc, Some(5), "{cerr}");
         assert!(

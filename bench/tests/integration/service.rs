@@ -465,7 +465,7 @@ fn under_an_inherited_fifo_policy_only_the_real_time_thread_is_fifo() {
     if !root_or_skip("ps -L under chrt -f") || !tool_or_skip("ps", "ps -L") {
         return;
     }
-    let two = loop_core::config::online_cpus().len() >= 2;
+    let two = loop_platform::cpus::online().len() >= 2;
     let (mut plant, mut controller) = run_pair("svc-psl", &["chrt", "-f", "50"], &[]);
     // Every thread is up once the loop runs trials.
     let watch = crate::support::StateWatch::open("svc-psl");
@@ -502,7 +502,7 @@ fn under_an_inherited_fifo_policy_only_the_real_time_thread_is_fifo() {
 fn validation_under_taskset_checks_online_cores_and_warns_about_the_mask() {
     let _serial = crate::support::exclusive();
     if !tool_or_skip("taskset", "validation under taskset")
-        || loop_core::config::online_cpus().len() < 2
+        || loop_platform::cpus::online().len() < 2
     {
         crate::support::skip("validation under taskset: needs taskset and 2 online cores");
         return;

@@ -107,9 +107,9 @@ pub fn install_into(dest: &Path) -> Output {
 /// however slow the machine. Drop it before checking that no iceoryx2
 /// node is left.
 pub struct StateWatch {
-    ports: common::ipc::ObserverPorts,
-    _services: common::ipc::LoopServices,
-    _node: iceoryx2::node::Node<common::ipc::Svc>,
+    ports: loop_transport::ObserverPorts,
+    _services: loop_transport::LoopServices,
+    _node: iceoryx2::node::Node<loop_transport::Svc>,
 }
 
 impl StateWatch {
@@ -117,11 +117,15 @@ impl StateWatch {
     /// for its plant).
     pub fn open(prefix: &str) -> StateWatch {
         let cfg = loop_core::Config::load(None, &[format!("services.prefix={prefix}")]).unwrap();
-        let (node, _) = common::ipc::create_node(&cfg.services, "test-watch").unwrap();
-        let services =
-            common::ipc::LoopServices::open(&node, &cfg, std::time::Duration::from_secs(20), false)
-                .unwrap();
-        let ports = common::ipc::ObserverPorts::new(&services).unwrap();
+        let (node, _) = loop_transport::create_node(&cfg.services, "test-watch").unwrap();
+        let services = loop_transport::LoopServices::open(
+            &node,
+            &cfg,
+            std::time::Duration::from_secs(20),
+            false,
+        )
+        .unwrap();
+        let ports = loop_transport::ObserverPorts::new(&services).unwrap();
         StateWatch {
             ports,
             _services: services,

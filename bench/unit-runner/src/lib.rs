@@ -376,7 +376,7 @@ impl Unit {
             cmd.env(k, v);
         }
         if let Some(mask) = self.umask {
-            common::sys::umask_in_child(&mut cmd, mask);
+            loop_platform::sys::umask_in_child(&mut cmd, mask);
         }
         (cmd, notes)
     }
@@ -645,7 +645,7 @@ impl UnitRunner {
         if let Some(w) = u.watchdog {
             cmd.env("WATCHDOG_USEC", w.as_micros().to_string());
         }
-        let child = common::sys::die_with_parent(&mut cmd)
+        let child = loop_platform::sys::die_with_parent(&mut cmd)
             .spawn()
             .map_err(io("starting ExecStart".into()))?;
         let pid = child.id();
@@ -724,7 +724,7 @@ impl UnitRunner {
         let r = &mut self.units[i];
         if let (Some(w), Some(child)) = (r.unit.watchdog, r.child.as_ref()) {
             if r.last_ping.elapsed() > w {
-                let _ = common::sys::send_signal(child.id(), libc::SIGABRT);
+                let _ = loop_platform::sys::send_signal(child.id(), libc::SIGABRT);
                 r.last_ping = Instant::now();
                 let name = r.unit.name.clone();
                 self.event(&name, EventKind::WatchdogExpired);
@@ -785,7 +785,7 @@ impl UnitRunner {
     /// Sends `signal` to `unit`'s process.
     pub fn kill(&self, unit: &str, signal: i32) {
         if let Some(pid) = self.pid(unit) {
-            let _ = common::sys::send_signal(pid, signal);
+            let _ = loop_platform::sys::send_signal(pid, signal);
         }
     }
 
@@ -958,7 +958,7 @@ fn print_event(e: &Event) {
 /// `unit-run`: starts the installed units as systemd would and prints
 /// what they do until the duration passes or a stop signal arrives.
 pub fn run(args: &UnitsArgs) -> anyhow::Result<u8> {
-    common::signals::install_stop_handlers()?;
+    loop_platform::signals::install_stop_handlers()?;
     let unit_dir = args
         .unit_dir
         .clone()
@@ -978,7 +978,7 @@ pub fn run(args: &UnitsArgs) -> anyhow::Result<u8> {
     show(&r);
     result?;
     let done = |r: &UnitRunner| {
-        common::signals::stop_requested()
+        loop_platform::signals::stop_requested()
             || (args.duration > 0.0 && started.elapsed().as_secs_f64() >= args.duration)
             || !names.iter().any(|u| {
                 r.is_running(u)

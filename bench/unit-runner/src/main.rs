@@ -21,7 +21,7 @@ fn main() -> ExitCode {
         Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("unit-run: error: {e:#}");
-            ExitCode::from(common::process::FAILURE)
+            ExitCode::from(loop_transport::process::FAILURE)
         }
     }
 }

@@ -338,20 +338,59 @@ impl RtConfig {
         v
     }
 
-    /// The cores of the non-real-time threads: `housekeeping-cpus`, or when it
-    /// is empty, every online core except the real-time ones (every online
-    /// core when that leaves none).
-    pub fn housekeeping(&self) -> Vec<usize> {
+    /// The cores of the non-real-time threads among the `online` ones:
+    /// `housekeeping-cpus`, or when it is empty, every online core except
+    /// the real-time ones (every online core when that leaves none).
+    pub fn housekeeping_among(&self, online: &[usize]) -> Vec<usize> {
         if !self.housekeeping_cpus.is_empty() {
             return self.housekeeping_cpus.clone();
         }
-        let online = online_cpus();
         let rt = self.realtime_cpus();
         let rest: Vec<usize> = online.iter().copied().filter(|c| !rt.contains(c)).collect();
         if rest.is_empty() {
-            online
+            online.to_vec()
         } else {
             rest
+        }
+    }
+
+    /// The rules that need the machine: every configured core is one of
+    /// the `online` ones (the machine's, not the ones this process may use:
+    /// a unit's CPUAffinity= or a taskset narrows those, a warning). All
+    /// violations at once.
+    pub fn check_cores(&self, online: &[usize]) -> Result<(), ConfigError> {
+        let rule = format!(
+            "names a core that does not exist or is offline (online cores: {})",
+            cpu_list(online)
+        );
+        let mut errs = Vec::new();
+        let mut bad = |key: &str, value: String, rule: String| {
+            errs.push(ConfigError::Invalid {
+                key: key.to_string(),
+                value,
+                rule,
+            })
+        };
+        for (key, cpu) in [
+            ("rt.plant-cpu", self.plant_cpu),
+            ("rt.controller-cpu", self.controller_cpu),
+        ] {
+            if usize::try_from(cpu).is_ok_and(|c| !online.contains(&c)) {
+                bad(key, cpu.to_string(), rule.clone());
+            }
+        }
+        for c in self
+            .housekeeping_cpus
+            .iter()
+            .filter(|c| !online.contains(c))
+        {
+            let value = format!("{:?}", self.housekeeping_cpus);
+            bad("rt.housekeeping-cpus", value, format!("core {c} {rule}"));
+        }
+        match errs.len() {
+            0 => Ok(()),
+            1 => Err(errs.pop().expect("one error")),
+            _ => Err(ConfigError::Many(errs)),
         }
     }
 
@@ -1042,18 +1081,11 @@ impl PlantConfig {
 }
 
 impl RtConfig {
-    /// The `rt` rules: cores that exist and are online, priorities.
+    /// The `rt` rules the machine does not decide: core numbers, cores kept
+    /// apart, priorities ([`RtConfig::check_cores`] checks the cores
+    /// against the machine).
     fn validate(&self, bad: &mut impl FnMut(&str, String, &str)) {
         let r = self;
-        // Cores that exist and are online, not the ones this process may use:
-        // a unit's CPUAffinity= or a taskset narrows the latter (a warning).
-        let online = online_cpus();
-        let offline_rule = || {
-            format!(
-                "names a core that does not exist or is offline (online cores: {})",
-                cpu_list(&online)
-            )
-        };
         for (key, cpu) in [
             ("rt.plant-cpu", r.plant_cpu),
             ("rt.controller-cpu", r.controller_cpu),
@@ -1064,18 +1096,10 @@ impl RtConfig {
                     cpu.to_string(),
                     "must be -1 (do not pin) or a core number",
                 );
-            } else if cpu >= 0 && !online.contains(&(cpu as usize)) {
-                bad(key, cpu.to_string(), &offline_rule());
             }
         }
         for c in &r.housekeeping_cpus {
-            if !online.contains(c) {
-                bad(
-                    "rt.housekeeping-cpus",
-                    format!("{:?}", r.housekeeping_cpus),
-                    &format!("core {c} {}", offline_rule()),
-                );
-            } else if r.realtime_cpus().contains(c) {
+            if r.realtime_cpus().contains(c) {
                 bad(
                 "rt.housekeeping-cpus",
                 format!("{:?}", r.housekeeping_cpus),
@@ -1306,15 +1330,6 @@ fn fmt_f(x: f64) -> String {
     }
 }
 
-/// The online CPUs (`/sys/devices/system/cpu/online`; when it cannot be
-/// read, `0..available_parallelism`).
-pub fn online_cpus() -> Vec<usize> {
-    std::fs::read_to_string("/sys/devices/system/cpu/online")
-        .ok()
-        .and_then(|t| parse_cpu_list(&t))
-        .unwrap_or_else(|| (0..available_cpus()).collect())
-}
-
 /// Parses a kernel CPU list (`0-3,5,7-8`; the stride suffix of an
 /// `isolcpus=` range, `1-7:2`, is ignored); None when malformed.
 pub fn parse_cpu_list(text: &str) -> Option<Vec<usize>> {
@@ -1359,13 +1374,6 @@ pub fn cpu_list(cpus: &[usize]) -> String {
         i = j + 1;
     }
     parts.join(",")
-}
-
-/// Number of CPUs this process could be pinned to.
-pub fn available_cpus() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
 }
 
 /// Applies one `section.key=value` override to a TOML table. The value is
@@ -1539,8 +1547,6 @@ mod tests {
         assert!(e.contains("controller.alpha") && e.contains("NaN"), "{e}");
         let e = err(&["plant.deadline-us=2000"]);
         assert!(e.contains("must not exceed task.period-us"), "{e}");
-        let e = err(&["rt.plant-cpu=4096"]);
-        assert!(e.contains("does not exist"), "{e}");
         let e = err(&["services.prefix=a/b"]);
         assert!(e.contains("services.prefix"), "{e}");
     }
@@ -1801,10 +1807,9 @@ mod tests {
             &["plant.mock-offset", "[-100, 100] rad"],
         ),
         ("rt.plant-cpu=-2", &["rt.plant-cpu", "-1 (do not pin)"]),
-        ("rt.plant-cpu=4096", &["rt.plant-cpu", "does not exist"]),
         (
-            "rt.controller-cpu=4096",
-            &["rt.controller-cpu", "does not exist"],
+            "rt.controller-cpu=-5",
+            &["rt.controller-cpu", "-1 (do not pin)"],
         ),
         ("rt.plant-priority=100", &["rt.plant-priority", "1..99"]),
         (
@@ -1816,10 +1821,6 @@ mod tests {
         ("rt.strict=2", &["rt.strict", "invalid type"]),
         ("services.prefix=a/b", &["services.prefix", "[A-Za-z0-9_-]"]),
         ("services.prefix=\"\"", &["services.prefix", "1..64"]),
-        (
-            "rt.housekeeping-cpus=[4096]",
-            &["rt.housekeeping-cpus", "core 4096", "does not exist"],
-        ),
         (
             "rt.housekeeping-cpus=[1]",
             &["rt.housekeeping-cpus", "[1]", "real-time core"],
@@ -1869,7 +1870,39 @@ mod tests {
         assert_eq!(parse_cpu_list("a"), None);
         assert_eq!(cpu_list(&[0, 1, 2, 3, 5, 7, 8]), "0-3,5,7-8");
         assert_eq!(cpu_list(&[1]), "1");
-        assert!(online_cpus().contains(&0));
+    }
+
+    #[test]
+    fn cores_the_machine_lacks_are_refused_naming_the_key_the_value_and_the_online_ones() {
+        let cfg = Config::load(
+            None,
+            &[
+                "rt.plant-cpu=1".into(),
+                "rt.controller-cpu=4096".into(),
+                "rt.housekeeping-cpus=[0, 9]".into(),
+            ],
+        )
+        .unwrap();
+        assert!(cfg.rt.check_cores(&[0, 1, 2, 3]).is_err());
+        let e = cfg.rt.check_cores(&[0, 1, 2, 3]).unwrap_err().to_string();
+        assert!(
+            e.contains("`rt.controller-cpu` = 4096")
+                && e.contains(
+                    "core 9 names a core that does not exist or is offline (online cores: 0-3)"
+                )
+                && !e.contains("rt.plant-cpu"),
+            "{e}"
+        );
+        assert!(cfg.rt.check_cores(&(0..4097).collect::<Vec<_>>()).is_ok());
+        // Unpinned, nothing to check; housekeeping keeps off the real-time cores.
+        let sets = ["rt.plant-cpu=-1".into(), "rt.controller-cpu=-1".into()];
+        let open = Config::load(None, &sets).unwrap();
+        assert!(open.rt.check_cores(&[0]).is_ok());
+        assert_eq!(open.rt.housekeeping_among(&[0, 1]), [0, 1]);
+        assert_eq!(cfg.rt.housekeeping_among(&[0, 1, 2]), [0, 9]);
+        let pinned = Config::load(None, &[]).unwrap();
+        assert_eq!(pinned.rt.housekeeping_among(&[0, 1, 2]), [0, 2]);
+        assert_eq!(pinned.rt.housekeeping_among(&[1]), [1]);
     }
 
     #[test]

@@ -4,7 +4,8 @@
 
 /// The counting allocator, so that `no_alloc` sees every allocation.
 #[global_allocator]
-static ALLOC: common::alloc_count::CountingAllocator = common::alloc_count::CountingAllocator;
+static ALLOC: loop_platform::alloc_count::CountingAllocator =
+    loop_platform::alloc_count::CountingAllocator;
 
 mod cli;
 mod no_alloc;

@@ -1,9 +1,9 @@
 //! One controller step and one plant step allocate nothing.
 
 use arm::Arm;
-use common::alloc_count::count_allocations;
 use ilc::{DoIlc, MetricsAccumulator};
 use loop_core::{Config, Trajectory};
+use loop_platform::alloc_count::count_allocations;
 
 #[test]
 fn counter_sees_allocations() {

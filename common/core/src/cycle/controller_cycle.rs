@@ -1,4 +1,4 @@
-//! The controller's side of the cycle protocol (`common::protocol`) as a
+//! The controller's side of the cycle protocol (`loop_core::protocol`) as a
 //! pure state machine: no clock, no IPC, no allocation after construction.
 //!
 //! The shell (`controller::process::run_loop`) hands every state it receives to

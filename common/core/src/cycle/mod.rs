@@ -7,7 +7,7 @@
 //! thin shells around them, and the offline lockstep experiment
 //! (`controller::lockstep`) drives the same two machines over an in-memory
 //! transport, so a real-time run and its replay follow the same rules by
-//! construction. The sequence itself is in `common::protocol` and
+//! construction. The sequence itself is in `loop_core::protocol` and
 //! `docs/protocol.md`.
 
 pub mod controller_cycle;

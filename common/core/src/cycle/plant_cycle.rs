@@ -1,4 +1,4 @@
-//! The plant's side of the cycle protocol (`common::protocol`) as a pure
+//! The plant's side of the cycle protocol (`loop_core::protocol`) as a pure
 //! state machine: no clock, no IPC, no allocation after construction.
 //!
 //! The shell (`plant::process::run_loop`) drives one tick as

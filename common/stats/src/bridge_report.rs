@@ -2,7 +2,7 @@
 //! its zenoh floor measures: written by the bridge, read by `bench
 //! cross-host` (docs/cross-host.md).
 
-use crate::stats::Summary;
+use crate::Summary;
 use serde::{Deserialize, Serialize};
 
 /// Which host's end of the loop a bridge serves.

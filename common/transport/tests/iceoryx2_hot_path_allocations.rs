@@ -11,12 +11,12 @@
 //! figures. The second test proves that the real-time pool serves all of it.
 #![forbid(unsafe_code)]
 
-use common::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
-use common::deadline::DeadlineTimer;
-use common::ipc::{self, ControllerPorts, LoopServices, PlantPorts};
 use iceoryx2::prelude::Node;
 use loop_core::wire::{JointState, TorqueCommand};
 use loop_core::Config;
+use loop_platform::alloc_count::{count_allocations, thread_system_count, CountingAllocator};
+use loop_platform::deadline::DeadlineTimer;
+use loop_transport::{self as ipc, ControllerPorts, LoopServices, PlantPorts};
 use std::time::Duration;
 
 #[global_allocator]
@@ -37,7 +37,7 @@ fn loopback(name: &str) -> (Node<ipc::Svc>, LoopServices, PlantPorts, Controller
 fn hot_path_calls_measured() {
     let (node, services, plant, ctrl) = loopback("alloc-probe");
     let n = 1000u64;
-    let mut timer = common::deadline::DeadlineTimer::new().unwrap();
+    let mut timer = loop_platform::deadline::DeadlineTimer::new().unwrap();
     let mut totals = [0u64; 6];
     for i in 0..n {
         let (_, a) = count_allocations(|| {
@@ -51,10 +51,10 @@ fn hot_path_calls_measured() {
             .unwrap()
         });
         let (_, b) = count_allocations(|| plant.state_notifier.notify().unwrap());
-        timer.arm_at(common::clock::now_ns() + 1_000_000);
+        timer.arm_at(loop_platform::clock::now_ns() + 1_000_000);
         let (_, c) = count_allocations(|| {
             std::hint::black_box(
-                timer.wait_readable(common::sys::listener_fd(&ctrl.state_listener)),
+                timer.wait_readable(loop_platform::sys::listener_fd(&ctrl.state_listener)),
             );
             ipc::drain_listener(&ctrl.state_listener)
         });
@@ -132,8 +132,8 @@ fn cycle(
             ..Default::default()
         };
         ipc::send(&plant.state_pub, &plant.state_notifier, state).unwrap();
-        timer.arm_at(common::clock::now_ns() + 1_000_000);
-        timer.wait_readable(common::sys::listener_fd(&ctrl.state_listener));
+        timer.arm_at(loop_platform::clock::now_ns() + 1_000_000);
+        timer.wait_readable(loop_platform::sys::listener_fd(&ctrl.state_listener));
         ipc::drain_listener(&ctrl.state_listener);
         let got = ctrl.state_sub.receive().unwrap().map(|s| s.seq);
         assert_eq!(got, Some(i));
@@ -155,8 +155,8 @@ fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
     let mut timer = DeadlineTimer::new().unwrap();
     let n = 2000u64;
 
-    let pool = common::rt_pool::install().unwrap();
-    let before = common::rt_pool::stats();
+    let pool = loop_platform::rt_pool::install().unwrap();
+    let before = loop_platform::rt_pool::stats();
     let (mut total, mut system_cycles) = (0u64, 0u64);
     for i in 0..n {
         let (all, system) = cycle(&plant, &ctrl, &mut timer, i);
@@ -165,18 +165,22 @@ fn every_cycle_through_iceoryx2_is_served_by_the_pool() {
             system_cycles += 1;
         }
     }
-    let after = common::rt_pool::stats();
+    let after = loop_platform::rt_pool::stats();
     // A block bigger than the pool falls back to the system allocator,
     // counted, and works.
     let system = thread_system_count();
-    let (big, big_count) = count_allocations(|| vec![7u8; 2 * common::rt_pool::RT_POOL_BYTES]);
+    let (big, big_count) =
+        count_allocations(|| vec![7u8; 2 * loop_platform::rt_pool::RT_POOL_BYTES]);
     assert_eq!(
         big.iter().map(|&b| b as u64).sum::<u64>(),
-        14 * common::rt_pool::RT_POOL_BYTES as u64
+        14 * loop_platform::rt_pool::RT_POOL_BYTES as u64
     );
     assert_eq!(big_count.count, 1);
     assert_eq!(thread_system_count() - system, 1, "the fallback is counted");
-    assert_eq!(common::rt_pool::stats().exhausted - after.exhausted, 1);
+    assert_eq!(
+        loop_platform::rt_pool::stats().exhausted - after.exhausted,
+        1
+    );
     drop(big);
     drop(pool);
     println!(

@@ -1,6 +1,13 @@
 //! Latency statistics: hdrhistogram with nanosecond resolution and bounds
 //! fixed up front (recording never allocates), percentile summaries, and
-//! the base64 V2 encoding used in reports so that runs can be merged later.
+//! the base64 V2 encoding used in reports so that runs can be merged later;
+//! the interval logs (`intervals`) and the bridge's report (`bridge_report`).
+
+#![deny(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod bridge_report;
+pub mod intervals;
 
 use base64::Engine;
 use hdrhistogram::serialization::{Deserializer, Serializer, V2DeflateSerializer};

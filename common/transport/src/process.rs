@@ -26,10 +26,13 @@ pub enum ProcessError {
     Config(#[from] loop_core::ConfigError),
     /// iceoryx2 or connection problem.
     #[error(transparent)]
-    Ipc(#[from] crate::ipc::IpcError),
+    Ipc(#[from] crate::IpcError),
     /// Strict real-time setup refused.
     #[error(transparent)]
-    Rt(#[from] crate::rt::RtRefused),
+    Rt(#[from] loop_platform::rt::RtRefused),
+    /// The loop's deadline timer could not be created.
+    #[error(transparent)]
+    Timer(#[from] loop_platform::deadline::TimerCreateError),
     /// The peer is gone.
     #[error("{0}")]
     PeerLost(String),
@@ -50,7 +53,7 @@ impl ProcessError {
             ProcessError::PeerLost(_) => PEER_LOST,
             ProcessError::Checkpoint(_) => CHECKPOINT_REFUSED,
             ProcessError::Ipc(e) => e.exit_code(),
-            ProcessError::Other(_) => FAILURE,
+            ProcessError::Timer(_) | ProcessError::Other(_) => FAILURE,
         }
     }
 }
@@ -71,10 +74,10 @@ pub fn prepare_process(
     rt: &loop_core::config::RtConfig,
     quiet: bool,
 ) -> Result<(), ProcessError> {
-    crate::signals::install_stop_handlers()
+    loop_platform::signals::install_stop_handlers()
         .map_err(|e| ProcessError::Other(format!("cannot install signal handlers: {e}")))?;
     if !quiet {
-        for w in crate::rt::affinity_warnings(rt) {
+        for w in loop_platform::rt::affinity_warnings(rt) {
             eprintln!("{name}: warning: {w}");
         }
     }
@@ -82,22 +85,22 @@ pub fn prepare_process(
 }
 
 /// Writes a process's report as JSON to `path` (`-`: standard output; see
-/// [`crate::fsutil::write_report`]); the error names the file.
+/// [`loop_platform::fsutil::write_report`]); the error names the file.
 pub fn write_stats(
     path: &std::path::Path,
     report: &impl serde::Serialize,
 ) -> Result<(), ProcessError> {
     let text =
         serde_json::to_string_pretty(report).map_err(|e| ProcessError::Other(e.to_string()))?;
-    crate::fsutil::write_report(path, &text)
+    loop_platform::fsutil::write_report(path, &text)
         .map_err(|e| ProcessError::Other(format!("cannot write {}: {e}", path.display())))
 }
 
-impl crate::ipc::IpcError {
+impl crate::IpcError {
     /// The exit code of a process this error ends: refused at connect, the
     /// peer never came, a clean stop, or a failure.
     pub fn exit_code(&self) -> u8 {
-        use crate::ipc::IpcError;
+        use crate::IpcError;
         match self {
             IpcError::PlantAlreadyRunning { .. }
             | IpcError::ControllerAlreadyRunning { .. }

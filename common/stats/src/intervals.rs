@@ -2,7 +2,7 @@
 //! HdrHistogram interval log (`.hlog`) they are written to.
 //!
 //! The real-time thread pushes one fixed-size record per cycle into a
-//! wait-free ring ([`crate::spsc`]); a housekeeping thread ([`DrainThread`])
+//! wait-free ring ([`loop_platform::spsc`]); a housekeeping thread ([`DrainThread`])
 //! pops them and feeds an [`IntervalSet`], which closes one window per
 //! second of the loop's own clock. Each closed window becomes one line per
 //! histogram in the log, tagged with the histogram's name, so that
@@ -10,7 +10,7 @@
 //! Java-written log. Summed over the windows, every tag equals the report's
 //! histogram of the same name.
 
-use crate::stats::LatencyHistogram;
+use crate::LatencyHistogram;
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -108,7 +108,7 @@ pub fn monotonic_to_unix_offset_ns() -> i128 {
     let unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as i128);
-    unix - crate::clock::now_ns() as i128
+    unix - loop_platform::clock::now_ns() as i128
 }
 
 /// One interval line of a `.hlog`.
@@ -235,7 +235,7 @@ impl HlogFile {
     pub fn create(path: &std::path::Path, who: &str) -> std::io::Result<Self> {
         let offset_ns = monotonic_to_unix_offset_ns();
         let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
-        let now = (crate::clock::now_ns() as i128 + offset_ns) as f64 / 1e9;
+        let now = (loop_platform::clock::now_ns() as i128 + offset_ns) as f64 / 1e9;
         out.write_all(
             hlog_header(&format!("{who}: one interval per second"), now, false).as_bytes(),
         )?;
@@ -365,12 +365,12 @@ impl<R: Send + 'static> DrainThread<R> {
     pub fn spawn<S: RecordSink<Report = R>>(
         name: &str,
         cpus: Vec<usize>,
-        mut rx: crate::spsc::Consumer<S::Record>,
+        mut rx: loop_platform::spsc::Consumer<S::Record>,
         make: impl FnOnce() -> S + Send + 'static,
     ) -> std::io::Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
-        let handle = crate::rt::spawn_housekeeping(name, cpus, move || {
+        let handle = loop_platform::rt::spawn_housekeeping(name, cpus, move || {
             let mut sink = make();
             loop {
                 // Acquire: the records pushed before `stop` are visible below.

@@ -2,6 +2,13 @@
 //! cleanup), the four services and their ports, and the loop contract that
 //! both peers must agree on before the clock starts.
 
+#![deny(missing_docs)]
+// One test names the wire types through an unsafe trait function;
+// nothing else here is unsafe.
+#![deny(unsafe_code)]
+
+pub mod process;
+
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::{Notifier, NotifierCreateError};
@@ -203,7 +210,8 @@ pub fn check_root_access(config: &iceoryx2::config::Config) -> Result<(), IpcErr
             continue;
         }
         return Err(IpcError::RootNotWritable {
-            owner: crate::sys::user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+            owner: loop_platform::sys::user_name(meta.uid())
+                .unwrap_or_else(|| meta.uid().to_string()),
             uid: meta.uid(),
             mode: meta.mode() & 0o7777,
             euid: rustix::process::geteuid().as_raw(),
@@ -228,7 +236,7 @@ pub fn check_same_owner(services: &loop_core::config::ServicesConfig) -> Result<
         return Ok(());
     }
     Err(IpcError::OtherUsersLoop {
-        owner: crate::sys::user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
+        owner: loop_platform::sys::user_name(meta.uid()).unwrap_or_else(|| meta.uid().to_string()),
         uid: meta.uid(),
         euid,
         path: root,
@@ -477,7 +485,7 @@ impl<const N: usize> LoopServices<N> {
                 Ok(s) => break s,
                 // Not there yet: wait for it. Anything else is an answer.
                 Err(PublishSubscribeOpenError::DoesNotExist) => {
-                    if crate::signals::stop_requested() {
+                    if loop_platform::signals::stop_requested() {
                         return Err(IpcError::Interrupted);
                     }
                     if let Some(theirs) = other_wire_versions(prefix).into_iter().next() {
@@ -802,7 +810,7 @@ pub fn send<T: Copy + std::fmt::Debug + ZeroCopySend>(
     n: &Notifier<Svc>,
     value: T,
 ) -> Result<(), IpcError> {
-    crate::alloc_count::in_ipc(|| {
+    loop_platform::alloc_count::in_ipc(|| {
         publish(p, value)?;
         n.notify().map_err(iox("notify"))?;
         Ok(())
@@ -841,7 +849,7 @@ impl ReceiveErrors {
         &mut self,
         sub: &Subscriber<Svc, T, ()>,
     ) -> Option<T> {
-        match crate::alloc_count::in_ipc(|| sub.receive()) {
+        match loop_platform::alloc_count::in_ipc(|| sub.receive()) {
             Ok(s) => s.map(|s| *s),
             Err(e) => {
                 self.count(&e);

@@ -136,7 +136,7 @@ impl HealthThread {
     ) -> std::io::Result<Self> {
         Self::spawn(
             thread_name,
-            rt.housekeeping(),
+            crate::cpus::housekeeping(rt),
             heartbeat,
             notify_ready(who),
             crate::sdnotify::watchdog_interval(),

@@ -20,11 +20,22 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
-    /// Loads and validates the configuration, with extra overrides appended.
+    /// Loads and validates the configuration, with extra overrides
+    /// appended, and checks its cores against this machine's
+    /// ([`crate::cpus::check`]).
     pub fn load(&self, extra: &[String]) -> Result<Config, loop_core::ConfigError> {
         let mut all = self.set.clone();
         all.extend_from_slice(extra);
-        Config::load(self.config_file()?.as_deref(), &all)
+        let file = self.config_file()?;
+        let cfg = Config::load(file.as_deref(), &all)?;
+        crate::cpus::check(&cfg).map_err(|e| match file {
+            Some(path) => loop_core::ConfigError::InFile {
+                path,
+                problem: Box::new(e),
+            },
+            None => e,
+        })?;
+        Ok(cfg)
     }
 
     /// The configuration file: `--config`, or the `robot.toml` of `--robot`.
@@ -57,7 +68,7 @@ impl ConfigArgs {
 fn robot_roots() -> Vec<PathBuf> {
     vec![
         PathBuf::from("robots"),
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../robots"),
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots"),
     ]
 }
 

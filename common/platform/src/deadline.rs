@@ -33,6 +33,11 @@
 use crate::clock::Wake;
 use std::os::fd::{BorrowedFd, OwnedFd};
 
+/// The deadline timer could not be created (no descriptor, no timerfd).
+#[derive(Debug, thiserror::Error)]
+#[error("creating the deadline timer (timerfd): {0}")]
+pub struct TimerCreateError(pub std::io::Error);
+
 /// An absolute CLOCK_MONOTONIC deadline as a pollable descriptor.
 #[derive(Debug)]
 pub struct DeadlineTimer {
@@ -43,12 +48,8 @@ pub struct DeadlineTimer {
 impl DeadlineTimer {
     /// [`DeadlineTimer::new`] for a process's real-time loop, with an error
     /// that says what could not be created.
-    pub fn for_loop() -> Result<Self, crate::process::ProcessError> {
-        Self::new().map_err(|e| {
-            crate::process::ProcessError::Other(format!(
-                "creating the deadline timer (timerfd): {e}"
-            ))
-        })
+    pub fn for_loop() -> Result<Self, TimerCreateError> {
+        Self::new().map_err(TimerCreateError)
     }
 
     /// Creates the timer, disarmed. Call before the loop: it allocates a descriptor.
