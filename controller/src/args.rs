@@ -1,6 +1,6 @@
 //! The controller process's command line.
 
-use crate::hygiene_fault::HygieneFault;
+use controller_report::HygieneFault;
 use loop_core::config::WaitStrategy;
 use loop_core::Config;
 use loop_platform::cli::ConfigArgs;

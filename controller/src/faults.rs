@@ -3,7 +3,8 @@
 //! is active in a normal run; each one that is says so on standard error.
 
 use crate::args::ControllerArgs;
-use crate::hygiene_fault::{HygieneFault, Injector};
+use crate::hygiene_fault::Injector;
+use controller_report::HygieneFault;
 use loop_platform::clock;
 
 /// Injected faults (all zero in normal runs).

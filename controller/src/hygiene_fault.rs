@@ -9,40 +9,13 @@
 //! | `lock` | locks a mutex that another thread holds most of the time | voluntary context switches |
 //! | `page` | drops a page (`MADV_DONTNEED`) and touches it again | minor page faults |
 
+use controller_report::HygieneFault;
 use loop_platform::sys::AnonPages;
 use std::fs::File;
 use std::os::unix::fs::FileExt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-
-/// One kind of injected hygiene regression (`--fault-hygiene`).
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum HygieneFault {
-    /// One heap allocation per cycle.
-    Alloc,
-    /// One `write(2)`-family call to a file per cycle.
-    Write,
-    /// One contended mutex per cycle.
-    Lock,
-    /// One fresh page touched per cycle.
-    Page,
-}
-
-impl HygieneFault {
-    /// The name used on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Alloc => "alloc",
-            Self::Write => "write",
-            Self::Lock => "lock",
-            Self::Page => "page",
-        }
-    }
-}
 
 /// Holds what a fault needs, set up before the loop; [`Injector::cycle`]
 /// runs once per cycle.

@@ -15,7 +15,7 @@
 use crate::args::ControllerArgs;
 use crate::faults::Faults;
 use crate::log;
-use crate::report::{ControllerReport, LoopOutcome, ProcessFacts};
+use crate::report::{LoopOutcome, ProcessFacts};
 use crate::reporter::{RecordKind, ReporterThread, RtMail, TickRecord};
 use crate::resume;
 use crate::wait::{self, Waited, Waiter};
@@ -165,7 +165,7 @@ fn run_law<const N: usize, L: Law<N>>(
         health,
         reporter,
     };
-    let report = ControllerReport::assemble(result?, facts);
+    let report = crate::report::assemble(result?, facts);
     drop(ports);
     drop(services);
     drop(node);

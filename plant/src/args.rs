@@ -2,7 +2,7 @@
 
 use loop_core::{Config, TickId};
 use loop_platform::cli::ConfigArgs;
-use serde::{Deserialize, Serialize};
+use plant_report::Stall;
 use std::path::PathBuf;
 
 /// Arguments of the plant process.
@@ -90,13 +90,4 @@ fn parse_stall(s: &str) -> Result<Stall, String> {
         },
         ms,
     })
-}
-
-/// An injected stall of the plant (`--fault-stall`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Stall {
-    /// The tick before which the plant stalls.
-    pub at: TickId,
-    /// How long (ms).
-    pub ms: u64,
 }

@@ -2,20 +2,9 @@
 //! one stall), and the trace break of `--break-us`. None is active in a
 //! normal run; each one that is says so on standard error.
 
-use crate::args::{PlantArgs, Stall};
-use loop_platform::ftrace::{BreakHit, TraceBreak};
-use serde::{Deserialize, Serialize};
-
-/// What `--break-us` did.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct BreakReport {
-    /// The limit (us).
-    pub limit_us: u64,
-    /// The tick that passed it, if one did.
-    pub hit: Option<BreakHit>,
-    /// Why no trace could be marked (tracefs missing, no permission).
-    pub problem: Option<String>,
-}
+use crate::args::PlantArgs;
+use loop_platform::ftrace::TraceBreak;
+use plant_report::{BreakReport, Stall};
 
 /// Injected faults (none in normal runs), as given on the command line,
 /// and the trace break of `--break-us`.

@@ -3,12 +3,13 @@
 
 use crate::args::PlantArgs;
 use crate::status::{self, TrialStatus};
-use crate::telemetry::{PlantTelemetry, PlantTick, TelemetryCounts};
+use crate::telemetry::{PlantTelemetry, PlantTick};
 use loop_core::Config;
 use loop_platform::health::{HealthCounts, HealthThread, Heartbeat};
 use loop_platform::spsc;
 use loop_stats::intervals::DrainThread;
 use loop_transport::process::ProcessError;
+use plant_report::TelemetryCounts;
 
 /// What the real-time loop shares with the housekeeping threads: a
 /// heartbeat per tick, a record per tick and a status record per completed

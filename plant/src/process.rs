@@ -20,7 +20,7 @@ use crate::faults::Faults;
 use crate::housekeeping::{Housekeeping, Telemetry};
 use crate::overrun::Overruns;
 use crate::peer;
-use crate::report::{CycleStats, LoopOutcome, PlantReport, ProcessFacts};
+use crate::report::{CycleStats, LoopOutcome, ProcessFacts};
 use crate::status::StatusWindow;
 use crate::telemetry::PlantTick;
 use crate::wait::AnswerWait;
@@ -38,6 +38,7 @@ use loop_stats::intervals::NONE;
 use loop_transport::process::ProcessError;
 use loop_transport::{self as ipc, LoopServices, PlantPorts};
 use plant_hardware::{DriverWatch, FaultyDriver, Hardware, HardwareSetup, OnHardware};
+use plant_report::PlantReport;
 
 fn log(quiet: bool, msg: impl AsRef<str>) {
     loop_transport::process::log_line("plant", quiet, msg);
@@ -143,7 +144,7 @@ fn run_hardware<const N: usize, H: Hardware<N>>(
         telemetry,
         break_opened,
     };
-    let report = PlantReport::assemble(result?, facts);
+    let report = crate::report::assemble(result?, facts);
     drop(ports);
     drop(services);
     drop(node);

@@ -11,9 +11,10 @@
 
 use loop_core::cycle::MissCauses;
 use loop_core::wire::{TelemetrySnapshot, TELEMETRY_TRIALS};
-use loop_stats::intervals::{ClosedInterval, HlogCounts, HlogSink, RecordSink};
+use loop_stats::intervals::{ClosedInterval, HlogSink, RecordSink};
 use loop_stats::Series;
 use loop_transport::TelemetryPublisher;
+use plant_report::TelemetryCounts;
 use std::collections::VecDeque;
 
 /// What one tick hands the telemetry thread.
@@ -45,17 +46,6 @@ pub const SERIES: [&str; 4] = [
     Series::PLANT[2].name(),
     Series::PLANT[3].name(),
 ];
-
-/// What the telemetry thread reports at the end.
-#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct TelemetryCounts {
-    /// The interval log.
-    pub hlog: HlogCounts,
-    /// Snapshots published for watchers.
-    pub snapshots: u64,
-    /// Why there were none, when the service could not be opened (empty: it was).
-    pub publish_problem: String,
-}
 
 /// The telemetry thread's state.
 pub struct PlantTelemetry {

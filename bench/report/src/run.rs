@@ -3,13 +3,13 @@
 
 use crate::files as report;
 use crate::observer::ObserverStats;
-use controller::report::ControllerReport;
+use controller_report::ControllerReport;
 use ilc::TrialMetrics;
 use loop_core::Config;
 use loop_platform::alloc_count::CycleAllocations;
 use loop_platform::thread_counters::ThreadCounterReport;
 use loop_stats::{Series, StoredHistogram};
-use plant::report::PlantReport;
+use plant_report::PlantReport;
 use serde::{Deserialize, Serialize};
 
 /// `report.json` of `bench run`, of a robot of `N` joints.

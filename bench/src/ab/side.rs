@@ -8,7 +8,7 @@
 use crate::product::run;
 use anyhow::Context;
 use bench_report::side::{SideReport, SIDE_FILE};
-use controller::hygiene_fault::HygieneFault;
+use controller_report::HygieneFault;
 use loop_platform::cli::ConfigArgs;
 use std::path::PathBuf;
 

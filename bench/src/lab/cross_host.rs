@@ -474,7 +474,7 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
 /// The plant's part of a run's report, which is the same for any joint count.
 #[derive(serde::Deserialize)]
 struct PlantPart {
-    plant: Option<plant::report::PlantReport>,
+    plant: Option<plant_report::PlantReport>,
 }
 
 fn take_link_down(plant: &Host, at_s: f64, ms: u64) -> anyhow::Result<LinkOutage> {

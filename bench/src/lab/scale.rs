@@ -140,7 +140,7 @@ pub struct LoopOutcome {
     /// The run equals its offline replay.
     pub replay_identical: bool,
     /// The plant's report.
-    pub plant: Option<plant::report::PlantReport>,
+    pub plant: Option<plant_report::PlantReport>,
     /// The controller's real-time thread's counters.
     pub controller_hygiene: Option<ThreadCounterReport>,
     /// Every histogram of the run.

@@ -50,7 +50,7 @@ impl PreparedBreak {
     }
 
     /// After the run: saves the trace when the plant marked a tick.
-    pub fn finish(self, plant: Option<&plant::report::PlantReport>, dir: &Path) -> TraceOutcome {
+    pub fn finish(self, plant: Option<&plant_report::PlantReport>, dir: &Path) -> TraceOutcome {
         let mut out = TraceOutcome {
             limit_us: self.limit_us,
             file: None,

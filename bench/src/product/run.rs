@@ -13,12 +13,12 @@ use bench_report::run::{
     histograms, latency_histograms, replay_blocker, timing_summary, ChildExits, ReplayCheck,
     RunReport,
 };
-use controller::report::ControllerReport;
+use controller_report::ControllerReport;
 use ilc::{Resume, TrialMetrics, TrialTrace};
 use loop_core::robot::{on_arm, OnArm};
 use loop_core::Config;
 use loop_stats::StoredHistogram;
-use plant::report::PlantReport;
+use plant_report::PlantReport;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
