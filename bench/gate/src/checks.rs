@@ -112,10 +112,10 @@ pub struct Check {
     /// Its family.
     pub kind: CheckKind,
     /// Measured (NaN: not measured; null in JSON).
-    #[serde(with = "non_finite_as_null")]
+    #[serde(with = "crate::shift::non_finite_as_null")]
     pub value: f64,
     /// The largest passing value.
-    #[serde(with = "non_finite_as_null")]
+    #[serde(with = "crate::shift::non_finite_as_null")]
     pub limit: f64,
     /// Unit of value and limit ("" for a ratio or count).
     pub unit: String,
@@ -140,10 +140,10 @@ pub struct Effect {
     /// Candidate − base.
     pub shift: crate::shift::Shift,
     /// The base's median.
-    #[serde(with = "non_finite_as_null")]
+    #[serde(with = "crate::shift::non_finite_as_null")]
     pub base: f64,
     /// The candidate's median.
-    #[serde(with = "non_finite_as_null")]
+    #[serde(with = "crate::shift::non_finite_as_null")]
     pub candidate: f64,
     /// The one-sided p-value of a shift above the smallest failing one,
     /// and the level Holm's procedure tested it at (None: not a test).
@@ -260,23 +260,6 @@ pub fn fmt_value(v: f64, unit: &str) -> String {
         format!("{v:.digits$}")
     } else {
         format!("{v:.digits$} {unit}")
-    }
-}
-
-/// JSON has no NaN or infinity: they are written as null and read back as NaN.
-pub(crate) mod non_finite_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if v.is_finite() {
-            s.serialize_f64(*v)
-        } else {
-            s.serialize_none()
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
     }
 }
 

@@ -15,13 +15,13 @@
 #[serde(rename_all = "kebab-case")]
 pub struct Shift {
     /// Hodges-Lehmann estimate of candidate − base.
-    #[serde(with = "crate::checks::non_finite_as_null")]
+    #[serde(with = "non_finite_as_null")]
     pub estimate: f64,
     /// Lower bound: with probability at least 1 − α the true shift is above it.
-    #[serde(with = "crate::checks::non_finite_as_null")]
+    #[serde(with = "non_finite_as_null")]
     pub low: f64,
     /// Upper bound: with probability at least 1 − α the true shift is below it.
-    #[serde(with = "crate::checks::non_finite_as_null")]
+    #[serde(with = "non_finite_as_null")]
     pub high: f64,
     /// Pairs it was computed from.
     pub pairs: usize,
@@ -184,6 +184,23 @@ pub fn median(v: &[f64]) -> f64 {
     let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     s.sort_by(f64::total_cmp);
     median_sorted(&s)
+}
+
+/// JSON has no NaN or infinity: they are written as null and read back as NaN.
+pub(crate) mod non_finite_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 #[cfg(test)]

@@ -157,7 +157,7 @@ pub fn to_cyclictest_text(hists: &[StoredHistogram], max_us: u64) -> String {
 /// Runs the real cyclictest with the plant's period, core and priority, if
 /// installed. Returns None (and why) when it is not.
 pub fn run_cyclictest(cfg: &Config, duration_s: f64) -> Result<StoredHistogram, String> {
-    let path = crate::lab::load::which("cyclictest")
+    let path = crate::load::which("cyclictest")
         .ok_or("cyclictest is not installed (Debian: apt-get install rt-tests)")?;
     let mut cmd = Command::new(path);
     crate::child::tie_to_this_process(&mut cmd);

@@ -4,7 +4,7 @@
 
 use crate::lab::cyclictest;
 use crate::lab::floors::{self, FLOOR_WAKE};
-use crate::lab::load::RunningLoad;
+use crate::load::RunningLoad;
 use crate::product::run;
 use arm::any_arm::{ClosedFormPuma3, LawModel};
 use arm::{Arm, SimulatedArm};
@@ -407,8 +407,8 @@ pub fn run(args: &JitterArgs) -> anyhow::Result<u8> {
     let loads: Vec<LoadKind> = LoadKind::ALL
         .into_iter()
         .filter(|l| match l {
-            LoadKind::StressNg => crate::lab::load::which("stress-ng").is_some(),
-            LoadKind::Hackbench => crate::lab::load::which("hackbench").is_some(),
+            LoadKind::StressNg => crate::load::which("stress-ng").is_some(),
+            LoadKind::Hackbench => crate::load::which("hackbench").is_some(),
             _ => true,
         })
         .collect();

@@ -1,6 +1,6 @@
 //! The latency lab: the loop beside its floors (`jitter`), the sweep of
 //! rates and loops (`scale`), the floors and ping-pongs, cyclictest, the
-//! background loads, the per-step micro-benchmarks and instruction counts,
+//! per-step micro-benchmarks and instruction counts,
 //! the Q-filter study, and the loop
 //! across two namespace hosts (`cross-host`).
 
@@ -9,7 +9,6 @@ pub mod cyclictest;
 pub mod floors;
 pub mod icount;
 pub mod jitter;
-pub mod load;
 pub mod minimal;
 pub mod netns;
 pub mod scale;

@@ -701,7 +701,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<u8> {
         args.load_cpus.clone()
     };
     let load = (args.load != bench_report::load::LoadKind::None)
-        .then(|| crate::lab::load::RunningLoad::start(args.load, &load_cpus));
+        .then(|| crate::load::RunningLoad::start(args.load, &load_cpus));
     let brk = args
         .break_us
         .map(crate::product::breaktrace::PreparedBreak::start);
@@ -737,7 +737,7 @@ struct RunWork<'a> {
     cfg: &'a Config,
     dir: &'a Path,
     extras: ChildExtras,
-    load: Option<crate::lab::load::RunningLoad>,
+    load: Option<crate::load::RunningLoad>,
     brk: Option<crate::product::breaktrace::PreparedBreak>,
 }
 
