@@ -1,7 +1,7 @@
 //! The controller's reporter: a normal-priority housekeeping thread that
 //! turns the real-time thread's tick records into trial metrics, keeps a
 //! shadow of the learning memory (the same additions in the same order, so
-//! the same bits), runs the learning policy between trials and writes the
+//! the same bits), runs the law's between-trials half and writes the
 //! checkpoint, the metrics lines and the interval log. The real-time thread
 //! and the reporter talk through wait-free rings only ([`TickRecord`]s one
 //! way, learning memories both ways), so nothing on the real-time path
@@ -137,7 +137,7 @@ struct ReporterOutputs {
 
 /// The reporter's state: it mirrors the real-time thread's learning memory
 /// (the same additions in the same order, so the same bits), closes trials
-/// (metrics, learning policy, checkpoint, output) and hands the real-time
+/// (metrics, the between-trials half, checkpoint, output) and hands the real-time
 /// thread the memories it waits for.
 struct Reporter<const N: usize, B> {
     io: ReporterOutputs,

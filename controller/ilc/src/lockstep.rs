@@ -80,7 +80,7 @@ pub struct FaultPattern {
 }
 
 impl FaultPattern {
-    /// Plant misses in trial `k` (what the controller's learning policy is told).
+    /// Plant misses in trial `k` (what the law's between-trials half is told).
     pub fn misses_in_trial(&self, k: u32) -> u64 {
         let from = TickId { trial: k, index: 0 };
         let to = TickId {
@@ -216,8 +216,8 @@ impl<const N: usize, A: SimulatedArm<N>, F: FnMut(&TrialMetrics<N>)> OnLaw<N>
 }
 
 /// [`run_lockstep_of`] with a law already built: `law` starts from
-/// `resume.memory`, and the learning policy the configuration names
-/// decides each next memory.
+/// `resume.memory`, and the law's between-trials half decides each next
+/// memory.
 pub fn run_lockstep_with_law<const N: usize, A: SimulatedArm<N>, L: Law<N>>(
     cfg: &Config,
     arm: A,
