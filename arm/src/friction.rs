@@ -45,6 +45,17 @@ impl<const N: usize> Friction<N> {
         }
     }
 
+    /// This friction with every coefficient (Coulomb, viscous, sticking
+    /// limit) divided by `s`; the stiction velocity is kept.
+    pub fn over(self, s: f64) -> Self {
+        Friction {
+            coulomb: self.coulomb.map(|c| c / s),
+            viscous: self.viscous.map(|c| c / s),
+            stiction_limit: self.stiction_limit.map(|c| c / s),
+            ..self
+        }
+    }
+
     /// No friction at all (for the energy-conservation checks).
     pub fn none() -> Self {
         Friction {

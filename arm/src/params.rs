@@ -94,9 +94,9 @@ pub struct ModelConfig {
     pub stiction_limit: JointVec,
     /// RK4 sub-steps per control period.
     pub substeps: u32,
-    /// Each URDF body's mass and rotational inertia in the plant, as a
-    /// multiple of the URDF's: a model error the controller does not know
-    /// of (its model keeps the URDF's). 1 for the closed-form PUMA-3.
+    /// Each body's mass and rotational inertia in the plant, as a multiple
+    /// of the URDF's or the closed form's: a model error the controller
+    /// does not know of (its model keeps the unscaled arm's).
     pub body_scale: f64,
 }
 

@@ -72,16 +72,24 @@ impl SimulatedArm<3> for Arm {
 /// Forward dynamics of the arm with friction and optional gravity.
 #[derive(Debug, Clone, Copy)]
 pub struct ArmDynamics {
+    /// The friction over `model.body-scale`.
     friction: Friction,
     gravity: bool,
+    /// 1 / `model.body-scale`, which multiplies the torque.
+    inv_body_scale: f64,
 }
 
 impl ArmDynamics {
     /// From the model configuration.
     pub fn new(cfg: &ModelConfig) -> Self {
+        // With every body s times as heavy, M, C and G scale by s:
+        // s M q'' = tau − s C q' − G s − F(q', tau). Divided by s, that is
+        // the unscaled arm under tau / s, with every friction coefficient
+        // (Coulomb, viscous, sticking limit) over s.
         ArmDynamics {
-            friction: Friction::new(cfg),
+            friction: Friction::new(cfg).over(cfg.body_scale),
             gravity: cfg.gravity,
+            inv_body_scale: 1.0 / cfg.body_scale,
         }
     }
 
@@ -90,16 +98,19 @@ impl ArmDynamics {
         ArmDynamics {
             friction: Friction::none(),
             gravity: false,
+            inv_body_scale: 1.0,
         }
     }
 
-    /// q'' = M⁻¹ (tau − C q' − G − d_r(q', tau)).
+    /// q'' = M⁻¹ (tau − C q' − G − d_r(q', tau)), M, C and G scaled by
+    /// `model.body-scale`.
     #[inline]
     pub fn acceleration(&self, s: &ArmState, tau: &Vector3<f64>) -> Result<Vector3<f64>, ArmError> {
-        self.acceleration_at(&Trig::new(&s.q), s, tau)
+        self.acceleration_at(&Trig::new(&s.q), s, &(tau * self.inv_body_scale))
     }
 
-    /// [`ArmDynamics::acceleration`] with the trigonometry of `s.q` given:
+    /// [`ArmDynamics::acceleration`] under `tau` already over the body
+    /// scale, with the trigonometry of `s.q` given:
     /// M, C q' and G all read the one `Trig`, and the 3×3 system is solved
     /// directly ([`solve_spd3`]).
     #[inline]
@@ -123,7 +134,8 @@ impl ArmDynamics {
             .ok_or(ArmError::MassMatrixNotPositiveDefinite { q: s.q.into() })
     }
 
-    /// One classical RK4 step of length `h` with the torque held. The
+    /// One classical RK4 step of length `h` with the torque held (`tau`
+    /// over `model.body-scale`, as [`Arm::step`] gives it). The
     /// trigonometry is evaluated once, at the step's start; each later
     /// stage rotates it by its small offset ([`Trig::rotated`]).
     #[inline]
@@ -216,8 +228,9 @@ impl Arm {
         }
         let h = period_s / self.substeps as f64;
         let mut s = self.state;
+        let tau = tau * self.dynamics.inv_body_scale;
         for _ in 0..self.substeps {
-            s = self.dynamics.rk4_step(&s, tau, h)?;
+            s = self.dynamics.rk4_step(&s, &tau, h)?;
         }
         if !(s.q.iter().all(|x| x.is_finite()) && s.qd.iter().all(|x| x.is_finite())) {
             return Err(ArmError::NonFiniteState {
