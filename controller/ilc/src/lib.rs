@@ -17,6 +17,7 @@ pub mod laws;
 pub mod learning;
 pub mod lockstep;
 pub mod metrics;
+pub mod noilc;
 pub mod numeric;
 
 pub use law::{DoIlc, Gains, LawOutput, LawTask, LearningMemory};
