@@ -218,7 +218,7 @@ fn run_loop<const N: usize, L: Law<N>>(
     let mut wake = LatencyHistogram::new();
     let mut compute = LatencyHistogram::new();
     let mut saturated = 0u64;
-    let mut cycle = ControllerCycle::new(cfg.run_shape(), cfg.controller.learning, first_trial);
+    let mut cycle = ControllerCycle::new(cfg.run_shape(), cfg.holds_between_trials(), first_trial);
     let mut give_up_at = clock::now_ns() + (connect_timeout_s * 1e9) as u64;
     let mut expected_at: Option<u64> = None;
     let mut last_seq = 0u64;

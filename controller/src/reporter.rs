@@ -13,8 +13,7 @@ use ilc::law::LearningMemory;
 use ilc::laws::{BetweenTrials, BetweenTrialsTime, TrialEnd};
 use ilc::lockstep::Resume;
 use ilc::metrics::TrialVerdict;
-use ilc::metrics::{MetricsAccumulator, TrialMetrics};
-use loop_core::config::LearningMode;
+use ilc::metrics::{ErrorTrace, MetricsAccumulator, TrialMetrics};
 use loop_core::Config;
 use loop_platform::spsc;
 use loop_stats::intervals::{HlogCounts, HlogSink, NONE};
@@ -152,6 +151,8 @@ struct Reporter<const N: usize, B> {
     /// The memory the trial in progress started from.
     committed: LearningMemory<N>,
     acc: MetricsAccumulator<N>,
+    /// The trial's errors, tick by tick, for the between-trials half.
+    errors: ErrorTrace<N>,
     current: Option<u32>,
     out: ReporterResult<N>,
     /// Trials the report keeps (0: all; `--metrics-keep`).
@@ -171,6 +172,7 @@ impl<const N: usize, B: BetweenTrials<N>> Reporter<N, B> {
             // starting memory back.
             self.shadow.copy_from(&self.committed);
             let _ = self.acc.finish(0);
+            self.errors.clear();
             self.current = None;
             return self.send_committed();
         }
@@ -187,6 +189,7 @@ impl<const N: usize, B: BetweenTrials<N>> Reporter<N, B> {
         }
         self.current = Some(r.trial);
         self.acc.push(&r.e, &r.ed);
+        self.errors.record(r.index as usize, &r.e, &r.ed);
         self.shadow.add(r.index as usize, &r.z);
         if !self.robust() && r.kind == (RecordKind::Sample { end: true }) {
             self.close(r.trial, 0, dropped)?;
@@ -225,6 +228,7 @@ impl<const N: usize, B: BetweenTrials<N>> Reporter<N, B> {
                 misses,
                 start: self.committed.sums(),
                 learned: self.shadow.sums(),
+                errors: &self.errors,
             };
             let time = &mut self.out.between_trials;
             let (verdict, past) = time.run(&mut self.half, &end, next.sums_mut());
@@ -233,6 +237,7 @@ impl<const N: usize, B: BetweenTrials<N>> Reporter<N, B> {
             }
             verdict
         };
+        self.errors.clear();
         self.committed.copy_from(&next);
         self.shadow.copy_from(&next);
         self.spares.push(next);
@@ -374,7 +379,8 @@ pub(crate) fn reporter<const N: usize, B: BetweenTrials<N>>(
             });
         half.restore(start.supervisor, start.best_memory.as_deref());
         let between_trials = BetweenTrialsTime::of(&cfg);
-        let robust = cfg.controller.learning == LearningMode::Robust;
+        let robust = cfg.holds_between_trials();
+        let ticks = cfg.ticks_per_trial();
         let mut rep = Reporter {
             io: ReporterOutputs {
                 cfg,
@@ -389,6 +395,7 @@ pub(crate) fn reporter<const N: usize, B: BetweenTrials<N>>(
             shadow: start.memory.clone(),
             committed: start.memory,
             acc: MetricsAccumulator::new(),
+            errors: ErrorTrace::new(ticks),
             current: None,
             out: ReporterResult {
                 trials: Vec::new(),

@@ -100,8 +100,8 @@ pub fn default_out_dir(command: &str) -> PathBuf {
     PathBuf::from("out").join(format!("{command}-{}", utc_stamp(secs)))
 }
 
-/// One line on what the robust law's policy did over the trials (None in
-/// paper mode, where every trial is learned from).
+/// One line on what the between-trials learning did over the trials (robust
+/// DO-ILC, noilc; None in paper mode, where every trial is learned from).
 pub fn learning_summary<const N: usize>(trials: &[TrialMetrics<N>]) -> Option<String> {
     use ilc::TrialVerdict;
     let verdicts: Vec<TrialVerdict> = trials.iter().filter_map(|m| m.learning).collect();
@@ -120,7 +120,7 @@ pub fn learning_summary<const N: usize>(trials: &[TrialMetrics<N>]) -> Option<St
         .take(10)
         .collect();
     Some(format!(
-        "learning (robust): {} trials learned from, {} discarded (too many misses), {} supervisor restores{}",
+        "learning between trials: {} trials learned from, {} discarded (too many misses), {} supervisor restores{}",
         count(|v| matches!(v, TrialVerdict::Learned)),
         count(|v| matches!(v, TrialVerdict::Discarded { .. })),
         count(|v| matches!(v, TrialVerdict::RestoredBest { .. })),

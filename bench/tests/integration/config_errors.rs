@@ -297,13 +297,6 @@ fn a_urdf_robot_is_checked_against_its_chain_by_name() {
         &["`model.body-scale` = 0", "from 0.1 to 10"],
     );
     expect(
-        vec!["model.body-scale=1.2".into()],
-        &[
-            "`model.body-scale` = 1.2",
-            "the closed-form PUMA-3 has none",
-        ],
-    );
-    expect(
         rig_with("trajectory.amplitude=[2.0, 0.5, 0.0, 0.0]"),
         &[
             "`trajectory.offset[1]` = 0 with amplitude 0.5",

@@ -255,12 +255,40 @@ fn the_pd_law_closes_the_loop_learns_nothing_and_equals_its_replay() {
 }
 
 #[test]
+fn the_noilc_law_learns_between_trials_in_real_time_and_equals_its_replay() {
+    let _serial = crate::support::exclusive();
+    let (dir, r, out) = run_loop("noilc", &["--set", "controller.law=noilc"]);
+    crate::support::assert_succeeded(&out);
+    let replay = r.replay.as_ref().expect("the run was replayed");
+    assert!(replay.identical, "{replay:?}");
+    assert_eq!(replay.trials_compared, 2);
+    let c = r.controller.as_ref().unwrap();
+    assert_eq!(c.allocations.project_count, 0, "{:?}", c.allocations);
+    assert_eq!(c.allocations.system_count, 0, "{:?}", c.allocations);
+    assert_eq!(c.memory_copies_on_rt_thread, 0);
+    // The plant held after trial 1 while the reporter computed trial 2's
+    // feedforward, which the real-time thread received.
+    let b = c.between_trials;
+    assert_eq!(b.calls, 2, "{b:?}");
+    let p = r.plant.as_ref().unwrap();
+    assert!(p.hold_ticks > 0, "the plant never held");
+    if p.missed <= u64::from(r.config.controller.learn_max_misses) {
+        let (one, two) = (r.trials[0].max_abs_e, r.trials[1].max_abs_e);
+        assert!(
+            (0..one.len()).all(|j| two[j] < 0.5 * one[j]),
+            "{one:?} -> {two:?}"
+        );
+    }
+    let _ = dir;
+}
+
+#[test]
 fn an_unknown_law_is_refused_before_the_loop_starts() {
     let (code, err) =
-        crate::support::bench_status(&["run", "--no-plots", "--set", "controller.law=noilc"]);
+        crate::support::bench_status(&["run", "--no-plots", "--set", "controller.law=nope"]);
     assert_eq!(code, 2, "{err}");
     assert!(
-        err.contains("config key `controller.law` = \"noilc\"") && err.contains("do-ilc, pd"),
+        err.contains("config key `controller.law` = \"nope\"") && err.contains("do-ilc, pd, noilc"),
         "{err}"
     );
     assert!(!err.contains("plant:"), "no process was started: {err}");

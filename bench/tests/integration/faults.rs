@@ -1027,7 +1027,7 @@ fn run_until_stopped_ends_on_sigterm_and_replays() {
     assert!(r["trials"].as_array().unwrap().len() >= 6);
     assert_eq!(r["replay"]["identical"], true, "{}", r["replay"]);
     assert_eq!(u(&r["controller"]["memory_copies_on_rt_thread"]), 0);
-    assert!(out.contains("learning (robust):"), "{out}");
+    assert!(out.contains("learning between trials:"), "{out}");
     no_nodes_left(&c.prefix);
 }
 

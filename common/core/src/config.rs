@@ -171,7 +171,19 @@ impl LawName {
     pub fn as_str(&self) -> &str {
         &self.0
     }
+
+    /// True for a law whose between-trials half computes the next trial's
+    /// memory, so the plant must hold the arm after each trial until the
+    /// controller has it: a name in [`LAWS_THAT_HOLD`].
+    pub fn holds_between_trials(&self) -> bool {
+        LAWS_THAT_HOLD.contains(&self.as_str())
+    }
 }
+
+/// The registered laws whose between-trials half computes the next memory
+/// (`ilc::laws::Law::HOLDS_BETWEEN_TRIALS`). The plant reads it here, as it
+/// does not link the laws; the law registry's test holds the two equal.
+pub const LAWS_THAT_HOLD: &[&str] = &["noilc"];
 
 /// `[controller]`: gains, learning and waiting.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -212,6 +224,62 @@ pub struct ControllerConfig {
     /// The time the law's between-trials half may take per trial (ms): the
     /// shell measures every call against it and reports the ones past it.
     pub between_trials_budget_ms: f64,
+    /// `noilc`: the weight on each joint's position error in the cost
+    /// (1/rad²); [] = [`NOILC_DEFAULT.q_position`] on every joint.
+    pub noilc_q_position: JointVec,
+    /// `noilc`: the weight on each joint's velocity error (s²/rad²); [] =
+    /// [`NOILC_DEFAULT.q_velocity`] on every joint.
+    pub noilc_q_velocity: JointVec,
+    /// `noilc`: the weight on each joint's change of feedforward from one
+    /// trial to the next (s⁴/rad²); [] = [`NOILC_DEFAULT.r`] on every joint.
+    pub noilc_r: JointVec,
+    /// `noilc`: the friction its model assumes, as a multiple of
+    /// `[model]`'s (Coulomb, viscous and sticking alike).
+    pub noilc_friction_scale: f64,
+}
+
+/// The `noilc` weights a key left empty (`[]`) takes on every joint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoilcWeights<const N: usize> {
+    /// Position error weight (1/rad²).
+    pub q_position: [f64; N],
+    /// Velocity error weight (s²/rad²).
+    pub q_velocity: [f64; N],
+    /// Feedforward change weight (s⁴/rad²).
+    pub r: [f64; N],
+}
+
+/// The `noilc` weights of an empty key, the same on every joint: the error
+/// model is per unit of acceleration, so one set serves any arm
+/// (docs/learning.md, "Choosing Q and R").
+pub const NOILC_DEFAULT: NoilcWeights<1> = NoilcWeights {
+    q_position: [625.0],
+    q_velocity: [1.0],
+    r: [1e-6],
+};
+
+impl ControllerConfig {
+    /// The per-joint keys that may also be empty (`[]`, a default).
+    pub fn optional_per_joint_keys(&self) -> [(&'static str, &JointVec); 3] {
+        [
+            ("controller.noilc-q-position", &self.noilc_q_position),
+            ("controller.noilc-q-velocity", &self.noilc_q_velocity),
+            ("controller.noilc-r", &self.noilc_r),
+        ]
+    }
+
+    /// The `noilc` weights per joint, an empty key taking [`NOILC_DEFAULT`].
+    pub fn noilc_weights<const N: usize>(&self) -> NoilcWeights<N> {
+        let pick = |v: &JointVec, d: [f64; 1]| match v.is_empty() {
+            true => [d[0]; N],
+            false => v.array(),
+        };
+        NoilcWeights {
+            q_position: pick(&self.noilc_q_position, NOILC_DEFAULT.q_position),
+            q_velocity: pick(&self.noilc_q_velocity, NOILC_DEFAULT.q_velocity),
+            r: pick(&self.noilc_r, NOILC_DEFAULT.r),
+        }
+    }
 }
 
 /// Torque applied by the plant when the command misses its deadline.
@@ -497,6 +565,8 @@ raw_mirror!(RawController => ControllerConfig {
     q_filter_order: u32, q_filter_cutoff_hz: f64, forgetting: f64, supervisor_factor: f64,
     supervisor_trials: u32, learn_max_misses: u32, wait: WaitStrategy,
     hybrid_early_us: u64, watchdog_ms: u64, between_trials_budget_ms: f64,
+    noilc_q_position: JointVec, noilc_q_velocity: JointVec, noilc_r: JointVec,
+    noilc_friction_scale: f64,
 });
 raw_mirror!(RawPlant => PlantConfig {
     deadline_us: u64, poll_us: u64, fallback: Fallback, fallback_max_misses: u32, brake_gain: JointVec,
@@ -661,6 +731,14 @@ impl Config {
         toml::to_string(self).expect("config serializes")
     }
 
+    /// True when the plant holds the arm after each trial until the
+    /// controller is ready for the next (docs/protocol.md): under robust
+    /// learning, and for a law that computes its next memory between trials.
+    pub fn holds_between_trials(&self) -> bool {
+        self.controller.learning == LearningMode::Robust
+            || self.controller.law.holds_between_trials()
+    }
+
     /// Number of ticks in one trial.
     pub fn ticks_per_trial(&self) -> usize {
         (self.task.trial_seconds * 1e6 / self.task.period_us as f64).round() as usize
@@ -786,14 +864,19 @@ impl Config {
                 bad(key, fmt_vec(v), &rule);
             }
         }
+        for (key, v) in self.controller.optional_per_joint_keys() {
+            if !v.is_empty() && v.len() != n {
+                let rule = format!(
+                    "needs one value per joint ({n} for the robot, {label}) or none ([], the default), not {}",
+                    v.len()
+                );
+                bad(key, fmt_vec(v), &rule);
+            }
+        }
         let Robot::Urdf(urdf) = robot else {
             let rule = "is for a URDF robot (robot.urdf); the closed-form PUMA-3 takes none";
             if !self.robot.armature.is_empty() {
                 bad("robot.armature", fmt_vec(&self.robot.armature), rule);
-            }
-            if self.model.body_scale != 1.0 {
-                let rule = "scales a URDF robot's bodies (robot.urdf); the closed-form PUMA-3 has none: give 1";
-                bad("model.body-scale", fmt_f(self.model.body_scale), rule);
             }
             for (key, link) in [
                 ("robot.base", &self.robot.base),
@@ -1028,6 +1111,25 @@ impl ControllerConfig {
                 &format!("must be longer than task.period-us ({period} us)"),
             );
         }
+        in_range_vec(
+            bad,
+            "controller.noilc-q-position",
+            &c.noilc_q_position,
+            RANGE.weight,
+        );
+        in_range_vec(
+            bad,
+            "controller.noilc-q-velocity",
+            &c.noilc_q_velocity,
+            RANGE.weight,
+        );
+        in_range_vec(bad, "controller.noilc-r", &c.noilc_r, RANGE.noilc_r);
+        in_range(
+            bad,
+            "controller.noilc-friction-scale",
+            c.noilc_friction_scale,
+            RANGE.friction_scale,
+        );
         let budget = c.between_trials_budget_ms;
         if !(budget.is_finite() && budget > 0.0 && budget <= 3_600_000.0) {
             bad(
@@ -1256,6 +1358,12 @@ pub struct Ranges {
     pub cutoff: KeyRange,
     /// One trial (s).
     pub trial_seconds: KeyRange,
+    /// A `noilc` error weight, Q (1/rad², s²/rad²).
+    pub weight: KeyRange,
+    /// The `noilc` weight on the feedforward's change, R (s⁴/rad²): above 0.
+    pub noilc_r: KeyRange,
+    /// The `noilc` model's friction over `[model]`'s.
+    pub friction_scale: KeyRange,
 }
 
 const fn range(lo: f64, hi: f64, unit: &'static str) -> KeyRange {
@@ -1277,6 +1385,9 @@ pub const RANGE: Ranges = Ranges {
     alpha: range(0.0, 1e4, "1/s"),
     cutoff: range(1e-3, 1e6, "Hz"),
     trial_seconds: range(1e-6, 86_400.0, "s"),
+    weight: range(0.0, 1e12, ""),
+    noilc_r: range(1e-15, 1e6, ""),
+    friction_scale: range(0.0, 100.0, ""),
 };
 
 /// True for a registered component's name: lower-case letters, digits, '-'.
@@ -1699,8 +1810,8 @@ mod tests {
         ),
         ("model.substeps=0", &["model.substeps", "at least 1"]),
         (
-            "model.body-scale=1.5",
-            &["model.body-scale", "closed-form PUMA-3 has none"],
+            "model.body-scale=20",
+            &["model.body-scale", "from 0.1 to 10"],
         ),
         ("model.substeps=20000", &["model.substeps", "at most 10000"]),
         (
@@ -1742,6 +1853,30 @@ mod tests {
         (
             "controller.between-trials-budget-ms=nan",
             &["controller.between-trials-budget-ms", "NaN", "above 0"],
+        ),
+        (
+            "controller.noilc-r=[1e-6, 0, 1e-6]",
+            &[
+                "controller.noilc-r[1]",
+                "= 0:",
+                "in [0.000000000000001, 1000000]",
+            ],
+        ),
+        (
+            "controller.noilc-q-position=[1, 2]",
+            &[
+                "controller.noilc-q-position",
+                "one value per joint (3",
+                "or none ([], the default), not 2",
+            ],
+        ),
+        (
+            "controller.noilc-q-velocity=[1, -1, 1]",
+            &["controller.noilc-q-velocity[1]", "= -1:"],
+        ),
+        (
+            "controller.noilc-friction-scale=-1",
+            &["controller.noilc-friction-scale", "= -1:", "in [0, 100]"],
         ),
         ("plant.deadline-us=0", &["plant.deadline-us", "at least 1"]),
         (

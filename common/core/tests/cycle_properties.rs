@@ -706,8 +706,7 @@ proptest! {
     ) {
         let trials = if until_stopped { 0 } else { TRIALS };
         let shape = RunShape { ticks_per_trial: TICKS, trials };
-        let mode = if robust { LearningMode::Robust } else { LearningMode::Paper };
-        let mut cycle = ControllerCycle::new(shape, mode, first_trial);
+        let mut cycle = ControllerCycle::new(shape, robust, first_trial);
         let mut plant = FakePlant::new();
         let mut model = ControllerModel::default();
         for (i, (says, memory_late)) in batches.iter().enumerate() {
@@ -753,7 +752,7 @@ fn a_restart_of_the_running_trial_abandons_it() {
         ticks_per_trial: TICKS,
         trials: TRIALS,
     };
-    let mut cycle = ControllerCycle::new(shape, LearningMode::Paper, 1);
+    let mut cycle = ControllerCycle::new(shape, false, 1);
     let (mut plant, mut model) = (FakePlant::new(), ControllerModel::default());
     for b in &batches {
         let batch: Vec<JointState> = b.iter().map(|e| plant.next(e)).collect();
@@ -824,7 +823,7 @@ fn an_end_flag_off_the_last_tick_neither_ends_nor_reaches_the_trial() {
         ticks_per_trial: TICKS,
         trials: TRIALS,
     };
-    let mut cycle = ControllerCycle::new(shape, LearningMode::Paper, 1);
+    let mut cycle = ControllerCycle::new(shape, false, 1);
     let mut plant = FakePlant::new();
     let mut model = ControllerModel::default();
     for _ in 0..2 {
@@ -856,7 +855,7 @@ fn a_wild_seq_jump_is_counted_at_once() {
         ticks_per_trial: TICKS,
         trials: 0,
     };
-    let mut cycle = ControllerCycle::new(shape, LearningMode::Robust, 1);
+    let mut cycle = ControllerCycle::new(shape, true, 1);
     let mut plant = FakePlant::new();
     let mut model = ControllerModel::default();
     for _ in 0..2 {

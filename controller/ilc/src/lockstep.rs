@@ -7,10 +7,10 @@ use crate::law::LearningMemory;
 use crate::laws::{self, Law, LawSetup, OnLaw};
 use crate::laws::{BetweenTrials, BetweenTrialsTime, TrialEnd};
 use crate::learning::SupervisorState;
-use crate::metrics::{MetricsAccumulator, TrialMetrics};
+use crate::metrics::{ErrorTrace, MetricsAccumulator, TrialMetrics};
 use arm::any_arm::{ClosedFormPuma3, LawModel};
 use arm::{Arm, ArmError, SimulatedArm};
-use loop_core::config::{ConfigError, LearningMode};
+use loop_core::config::ConfigError;
 use loop_core::cycle::{Advance, ControllerCycle, CycleRules, PlantCycle, PublishTimes, Step};
 use loop_core::protocol::{self, ReplyKind, ReplyTimes, StateKind, StateTimes};
 use loop_core::wire::{JointState, TorqueCommand};
@@ -61,8 +61,10 @@ pub struct LockstepResult<const N: usize = 3> {
     pub wall: Duration,
     /// Ticks simulated.
     pub ticks: u64,
-    /// What the law's between-trials half took, call by call.
+    /// What the law's between-trials half took over the run.
     pub between_trials: BetweenTrialsTime,
+    /// Each call's time (ns), in trial order.
+    pub between_trials_ns: Vec<u64>,
     /// The learning state the next trial would start from: what a
     /// checkpoint after the last trial holds.
     pub next: Resume<N>,
@@ -244,6 +246,7 @@ pub fn run_lockstep_with_law<const N: usize, A: SimulatedArm<N>, L: Law<N>>(
     Ok(LockstepResult {
         next,
         between_trials: run.learner.time,
+        between_trials_ns: run.learner.call_ns,
         metrics: run.learner.metrics,
         first: run.first,
         last: run.last,
@@ -303,7 +306,7 @@ where
             plant_cycle: PlantCycle::new(rules),
             controller_cycle: ControllerCycle::new(
                 cfg.run_shape(),
-                cfg.controller.learning,
+                cfg.holds_between_trials(),
                 first_trial,
             ),
             learner: Learner::new(cfg, law.between_trials_half(cfg), resume, on_trial),
@@ -394,6 +397,7 @@ where
         let out = self.law.update(index as usize, &state.q, &state.qd);
         self.law.learn(index as usize, &out.z);
         self.learner.acc.push(&out.e, &out.ed);
+        self.learner.errors.record(index as usize, &out.e, &out.ed);
         self.saturated += u64::from(out.saturated);
         self.controller_cycle.answered(state);
         if end && !self.learner.robust() {
@@ -459,6 +463,10 @@ struct Learner<const N: usize, B, F> {
     /// The buffer the next memory is written into.
     next: LearningMemory<N>,
     acc: MetricsAccumulator<N>,
+    /// The trial's errors, tick by tick, for the between-trials half.
+    errors: ErrorTrace<N>,
+    /// Each between-trials call's time (ns).
+    call_ns: Vec<u64>,
     metrics: Vec<TrialMetrics<N>>,
     on_trial: F,
 }
@@ -469,10 +477,12 @@ impl<const N: usize, B: BetweenTrials<N>, F: FnMut(&TrialMetrics<N>)> Learner<N,
         Learner {
             half,
             time: BetweenTrialsTime::of(cfg),
-            robust: cfg.controller.learning == LearningMode::Robust,
+            robust: cfg.holds_between_trials(),
             next: resume.memory.clone(),
             at_start: resume.memory,
             acc: MetricsAccumulator::new(),
+            errors: ErrorTrace::new(cfg.ticks_per_trial()),
+            call_ns: Vec::with_capacity(cfg.task.trials as usize),
             metrics: Vec::with_capacity(cfg.task.trials as usize),
             on_trial,
         }
@@ -491,8 +501,11 @@ impl<const N: usize, B: BetweenTrials<N>, F: FnMut(&TrialMetrics<N>)> Learner<N,
             misses: u64::from(misses),
             start: self.at_start.sums(),
             learned: law.memory().sums(),
+            errors: &self.errors,
         };
         let (verdict, _) = self.time.run(&mut self.half, &end, self.next.sums_mut());
+        self.call_ns.push(self.time.last_ns);
+        self.errors.clear();
         law.swap_memory(&mut self.next);
         self.at_start.copy_from(law.memory());
         if self.robust() {

@@ -113,6 +113,51 @@ impl<const N: usize> MetricsAccumulator<N> {
     }
 }
 
+/// A trial's errors tick by tick, for a law's between-trials half: e and ė
+/// of each tick the controller computed, zero at a tick it did not. Its
+/// buffers are allocated once, for a whole trial; recording allocates
+/// nothing.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorTrace<const N: usize = 3> {
+    e: Vec<[f64; N]>,
+    ed: Vec<[f64; N]>,
+}
+
+impl<const N: usize> ErrorTrace<N> {
+    /// A trace of `ticks` ticks, all zero.
+    pub fn new(ticks: usize) -> Self {
+        ErrorTrace {
+            e: vec![[0.0; N]; ticks],
+            ed: vec![[0.0; N]; ticks],
+        }
+    }
+
+    /// Records tick `index`'s errors (an index past the trial is ignored).
+    #[inline]
+    pub fn record(&mut self, index: usize, e: &SVector<f64, N>, ed: &SVector<f64, N>) {
+        if let (Some(a), Some(b)) = (self.e.get_mut(index), self.ed.get_mut(index)) {
+            *a = (*e).into();
+            *b = (*ed).into();
+        }
+    }
+
+    /// Zeroes every tick, for the next trial.
+    pub fn clear(&mut self) {
+        self.e.fill([0.0; N]);
+        self.ed.fill([0.0; N]);
+    }
+
+    /// The position errors, by tick.
+    pub fn e(&self) -> &[[f64; N]] {
+        &self.e
+    }
+
+    /// The velocity errors, by tick.
+    pub fn ed(&self) -> &[[f64; N]] {
+        &self.ed
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -64,3 +64,71 @@ fn generic_dynamics_calls_allocate_nothing() {
     }
     assert!(qdd.iter().all(|a| a.is_finite()) && qdd.iter().any(|a| *a != 0.0));
 }
+
+/// Runs two trials of the law `with_law` built, counting what each real-time
+/// tick and each between-trials call allocates.
+struct CountTrials<'a>(&'a Config);
+
+impl ilc::laws::OnLaw<3> for CountTrials<'_> {
+    type Out = (u64, u64, f64);
+    fn on<L: ilc::laws::Law<3>>(self, mut law: L) -> (u64, u64, f64) {
+        use ilc::laws::{BetweenTrials, TrialEnd};
+        let cfg = self.0;
+        let mut half = law.between_trials_half(cfg);
+        let mut plant = Arm::new(&cfg.model);
+        let traj = Trajectory::new(&cfg.trajectory);
+        let ticks = cfg.ticks_per_trial();
+        let mut errors = ilc::metrics::ErrorTrace::new(ticks);
+        let mut next = ilc::LearningMemory::new(ticks);
+        let (mut rt, mut between, mut last_max) = (0, 0, 0.0);
+        for _trial in 1..=2 {
+            let start = traj.at(0.0);
+            plant.reset(start.q, start.qd);
+            let mut acc = MetricsAccumulator::new();
+            law.reset();
+            for n in 0..ticks {
+                let s = *plant.state();
+                let (q, qd) = (s.q.into(), s.qd.into());
+                let (out, c) = count_allocations(|| {
+                    let out = law.update(n, &q, &qd);
+                    law.learn(n, &out.z);
+                    out
+                });
+                rt += c.count;
+                acc.push(&out.e, &out.ed);
+                errors.record(n, &out.e, &out.ed);
+                plant.step(&out.tau, cfg.period_s()).unwrap();
+            }
+            let m = acc.finish(1);
+            last_max = m.max_abs_e[0];
+            let start_memory = law.memory().clone();
+            let end = TrialEnd {
+                metrics: &m,
+                misses: 0,
+                start: start_memory.sums(),
+                learned: start_memory.sums(),
+                errors: &errors,
+            };
+            let (_, c) = count_allocations(|| half.between_trials(&end, next.sums_mut()));
+            between += c.count;
+            law.swap_memory(&mut next);
+        }
+        (rt, between, last_max)
+    }
+}
+
+#[test]
+fn noilc_allocates_nothing_on_the_real_time_path_or_between_trials() {
+    let cfg = Config::load(None, &["controller.law=noilc".into()]).unwrap();
+    let ticks = cfg.ticks_per_trial();
+    let setup = ilc::laws::LawSetup {
+        model: arm::any_arm::ClosedFormPuma3,
+        config: &cfg,
+        memory: ilc::LearningMemory::new(ticks),
+    };
+    let (rt, between, trial_2) = ilc::laws::with_law(setup, CountTrials(&cfg)).unwrap();
+    assert_eq!(rt, 0, "the real-time half allocated");
+    assert_eq!(between, 0, "the between-trials half allocated");
+    // It learned: trial 2's joint-1 error is far below trial 1's 0.243 rad.
+    assert!(trial_2 < 0.05, "{trial_2}");
+}

@@ -20,7 +20,6 @@
 //!   have closed it (paper learning); robust learning closes every trial
 //!   when the plant's hold after it says how many misses it had.
 
-use crate::config::LearningMode;
 use crate::miss_fallback::MAX_RECORDED_TICKS;
 use crate::protocol::{RejectCounts, RunShape, StateKind};
 use crate::wire::JointState;
@@ -242,13 +241,14 @@ pub struct ControllerCycle {
 
 impl ControllerCycle {
     /// A controller that will run `first_trial` next (1, or a checkpoint's
-    /// next trial), in a run of `shape`, learning by `learning`.
-    pub fn new(shape: RunShape, learning: LearningMode, first_trial: u32) -> ControllerCycle {
+    /// next trial), in a run of `shape`; `hold` when the plant holds after
+    /// each trial ([`crate::Config::holds_between_trials`]).
+    pub fn new(shape: RunShape, hold: bool, first_trial: u32) -> ControllerCycle {
         let ticks_per_trial = shape.ticks_per_trial;
         ControllerCycle {
             shape,
             ticks_per_trial,
-            robust: learning == LearningMode::Robust,
+            robust: hold,
             next_trial: first_trial,
             joined: None,
             pending_close: None,
@@ -571,8 +571,8 @@ mod tests {
         states.extend([tick(2, 1, 0), tick(3, 1, 1), tick(5, 1, 3), tick(4, 1, 2)]);
         states.extend((0..TICKS).map(|i| tick(6 + u64::from(i), 2, i)));
         states.push(last(StateKind::RunComplete, 10));
-        let mut three = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
-        let mut seven = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut three = ControllerCycle::new(SHAPE, false, 1);
+        let mut seven = ControllerCycle::new(SHAPE, false, 1);
         for s in states {
             assert_eq!(
                 feed_any(&mut three, s),
@@ -588,7 +588,7 @@ mod tests {
 
     #[test]
     fn answers_a_hold_with_ready_then_joins_at_the_start_and_goes_straight_on() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         assert_eq!(
             feed(&mut c, hold(0, None, 0)),
             (None, Step::SendReady { trial: 1 })
@@ -612,7 +612,7 @@ mod tests {
 
     #[test]
     fn a_controller_new_to_the_run_never_joins_mid_trial() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         assert_eq!(
             feed(&mut c, tick(10, 1, 2)),
             (None, Step::SendReady { trial: 1 })
@@ -622,7 +622,7 @@ mod tests {
             (None, Step::SendReady { trial: 1 })
         );
         // A checkpoint's next trial: trial 1 is not ours even at its start.
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 5);
+        let mut c = ControllerCycle::new(SHAPE, false, 5);
         assert_eq!(feed(&mut c, tick(0, 1, 0)).1, Step::SendReady { trial: 5 });
         run_trial(&mut c, 1, 5, 0);
         assert_eq!(
@@ -635,7 +635,7 @@ mod tests {
     #[test]
     fn a_controller_that_asked_for_the_trial_goes_straight_on_when_it_missed_its_start() {
         // Starved after its READY, it first sees the trial's third tick.
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         assert_eq!(
             feed(&mut c, hold(4, None, 0)).1,
             Step::SendReady { trial: 1 }
@@ -648,14 +648,14 @@ mod tests {
             "the attempt's first two ticks are skips"
         );
         // An attempt that began before its READY is not the one it asked for.
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         feed(&mut c, hold(4, None, 0));
         assert_eq!(feed(&mut c, tick(6, 1, 2)).1, Step::SendReady { trial: 1 });
     }
 
     #[test]
     fn a_trial_end_gone_unseen_is_closed_and_the_next_trial_goes_straight_on() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         feed(&mut c, hold(0, None, 0));
         assert_eq!(feed(&mut c, tick(1, 1, 0)).1, compute(0));
         assert_eq!(feed(&mut c, tick(2, 1, 1)).1, compute(1));
@@ -674,7 +674,7 @@ mod tests {
 
     #[test]
     fn a_trial_the_plant_gave_up_is_abandoned_then_asked_for_again() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         feed(&mut c, tick(3, 1, 2)); // tick 1 lost: skipped
@@ -699,7 +699,7 @@ mod tests {
     #[test]
     fn a_restart_of_the_running_trial_abandons_what_it_learned() {
         // Mid-trial, the plant starts trial 1 again from its start.
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         feed(&mut c, tick(2, 1, 1));
@@ -712,7 +712,7 @@ mod tests {
 
     #[test]
     fn robust_learning_closes_each_trial_with_its_misses_and_waits_for_the_memory() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        let mut c = ControllerCycle::new(SHAPE, true, 1);
         feed(&mut c, hold(0, None, 1));
         run_trial(&mut c, 1, 1, 0);
         let s = hold(5, Some(1), 4);
@@ -741,7 +741,7 @@ mod tests {
 
     #[test]
     fn a_plant_shutdown_ends_the_run() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        let mut c = ControllerCycle::new(SHAPE, true, 1);
         feed(&mut c, hold(0, None, 0));
         feed(&mut c, tick(1, 1, 0));
         let (close, step) = feed(&mut c, last(StateKind::Shutdown, 2));
@@ -751,7 +751,7 @@ mod tests {
 
     #[test]
     fn skips_count_states_queued_behind_newer_ones_and_gaps_in_seq() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Paper, 1);
+        let mut c = ControllerCycle::new(SHAPE, false, 1);
         let mut latest = None;
         for s in [tick(0, 1, 0), tick(1, 1, 1), tick(1, 1, 1), tick(2, 1, 2)] {
             c.offer(&mut latest, s);
@@ -774,7 +774,7 @@ mod tests {
     /// trial (a replay must not compute them), and it goes on from tick 2.
     #[test]
     fn the_first_states_of_a_trial_lost_after_a_hold_are_skips() {
-        let mut c = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        let mut c = ControllerCycle::new(SHAPE, true, 1);
         assert_eq!(
             feed(&mut c, hold(0, None, 0)).1,
             Step::SendReady { trial: 1 }
@@ -790,7 +790,7 @@ mod tests {
         assert_eq!(c.skips().ticks, lost);
         assert_eq!(c.skips().count, 2);
         // A hold seen again after a hold is no loss.
-        let mut d = ControllerCycle::new(SHAPE, LearningMode::Robust, 1);
+        let mut d = ControllerCycle::new(SHAPE, true, 1);
         for s in [hold(0, None, 0), hold(5, None, 0), tick(6, 1, 0)] {
             feed(&mut d, s);
         }

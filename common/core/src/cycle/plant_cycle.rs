@@ -16,7 +16,7 @@
 //! Times are plain CLOCK_MONOTONIC nanoseconds handed in by the shell, so
 //! every rule here is tested in microseconds without a process.
 
-use crate::config::{Fallback, LearningMode, OnControllerLoss};
+use crate::config::{Fallback, OnControllerLoss};
 use crate::miss_fallback::{fallback_torque, FallbackRules, MissFallback, MAX_RECORDED_TICKS};
 use crate::protocol::{Reject, RejectCounts, ReplyKind, RunShape, StateKind};
 use crate::wire::TorqueCommand;
@@ -216,7 +216,8 @@ pub struct CycleRules<const N: usize = 3> {
     pub ticks_per_trial: u32,
     /// Trials in the run (0 = until stopped).
     pub trials: u32,
-    /// Robust learning: hold after each trial until the controller is READY.
+    /// Hold after each trial until the controller is READY
+    /// ([`Config::holds_between_trials`]).
     pub hold_between_trials: bool,
     /// `plant.on-controller-loss = wait`: hold instead of ending the run.
     pub wait_on_loss: bool,
@@ -245,7 +246,7 @@ impl<const N: usize> CycleRules<N> {
         CycleRules {
             ticks_per_trial: cfg.ticks_per_trial() as u32,
             trials: cfg.task.trials,
-            hold_between_trials: cfg.controller.learning == LearningMode::Robust,
+            hold_between_trials: cfg.holds_between_trials(),
             wait_on_loss: cfg.plant.on_controller_loss == OnControllerLoss::Wait,
             hold_limit_ticks,
             peer_lost_misses: cfg.plant.peer_lost_misses,

@@ -11,7 +11,7 @@ pub use pd::ComputedTorquePd;
 
 use crate::law::{LawOutput, LearningMemory};
 use crate::learning::{Sums, SupervisorState};
-use crate::metrics::{TrialMetrics, TrialVerdict};
+use crate::metrics::{ErrorTrace, TrialMetrics, TrialVerdict};
 use arm::any_arm::LawModel;
 use loop_core::config::ConfigError;
 use loop_core::Config;
@@ -35,6 +35,13 @@ use std::time::Instant;
 pub trait Law<const N: usize> {
     /// The law's between-trials half.
     type BetweenTrials: BetweenTrials<N>;
+
+    /// True when the between-trials half computes the next trial's memory,
+    /// so the plant must hold the arm after each trial until it is ready
+    /// (`loop_core::config::LAWS_THAT_HOLD` names these laws for the plant).
+    /// False: the next trial starts at once from what the real-time half
+    /// learned.
+    const HOLDS_BETWEEN_TRIALS: bool = false;
 
     /// The between-trials half for a run of `config`, made once before the
     /// first trial (it may allocate); the shell moves it to its reporter
@@ -75,6 +82,8 @@ pub struct TrialEnd<'a, const N: usize> {
     pub start: &'a Sums<N>,
     /// That memory plus every z the trial learned, in tick order.
     pub learned: &'a Sums<N>,
+    /// The trial's errors, tick by tick.
+    pub errors: &'a ErrorTrace<N>,
 }
 
 /// A law's between-trials half: what it computes from a whole trial, off
@@ -130,6 +139,9 @@ pub struct BetweenTrialsTime {
     pub max_ns: u64,
     /// Calls that took longer than the budget.
     pub over_budget: u64,
+    /// The last call (ns); not part of a report.
+    #[serde(skip)]
+    pub last_ns: u64,
 }
 
 impl BetweenTrialsTime {
@@ -153,6 +165,7 @@ impl BetweenTrialsTime {
         let verdict = half.between_trials(end, next);
         let ns = u64::try_from(t0.elapsed().as_nanos()).unwrap_or(u64::MAX);
         self.calls += 1;
+        self.last_ns = ns;
         self.total_ns = self.total_ns.saturating_add(ns);
         self.max_ns = self.max_ns.max(ns);
         let past = ns > self.budget_ns;
@@ -229,6 +242,7 @@ macro_rules! registry {
 registry! {
     "do-ilc" => do_ilc::DoIlc,
     "pd" => pd::ComputedTorquePd,
+    "noilc" => noilc::NormOptimal,
 }
 
 /// Refuses a configuration whose `controller.law` is not registered:

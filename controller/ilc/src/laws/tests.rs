@@ -43,11 +43,11 @@ fn pd_learns_nothing_in_robust_mode_either() {
 
 #[test]
 fn an_unknown_law_is_a_config_error_naming_the_key_the_value_and_the_known_laws() {
-    let cfg = config(&["controller.law=noilc"]);
+    let cfg = config(&["controller.law=nope"]);
     let err = check(&cfg).unwrap_err().to_string();
     assert_eq!(
         err,
-        "config key `controller.law` = \"noilc\": is not a law this build knows; the known laws: do-ilc, pd (docs/new-law.md adds one)"
+        "config key `controller.law` = \"nope\": is not a law this build knows; the known laws: do-ilc, pd, noilc (docs/new-law.md adds one)"
     );
     let lockstep = run_lockstep(&cfg, |_| {}).unwrap_err().to_string();
     assert_eq!(lockstep, err);
@@ -250,4 +250,142 @@ fn the_between_trials_half_is_timed_and_calls_past_the_budget_are_counted() {
     let (_, roomy) = watched(&budget("60000"), &faults, delay);
     let t = roomy.between_trials;
     assert_eq!((t.calls, t.over_budget), (4, 0), "{t:?}");
+}
+
+/// The paper's trial-40 max|e| (rad, docs/model.md): the target noilc must
+/// reach by trial 4.
+const PAPER_TRIAL_40: [f64; 3] = [7.85e-3, 2.38e-3, 2.07e-2];
+
+/// An offline noilc run of `trials` on the PUMA-3, with `sets`.
+fn noilc(trials: u32, sets: &[&str]) -> crate::lockstep::LockstepResult {
+    let trials = format!("task.trials={trials}");
+    let mut all = vec!["controller.law=noilc", trials.as_str()];
+    all.extend_from_slice(sets);
+    run_lockstep(&config(&all), |_| {}).unwrap()
+}
+
+/// The error norm of a trial: the RMS of e over the joints.
+fn norm(m: &TrialMetrics) -> f64 {
+    m.rms_e.iter().map(|r| r * r).sum::<f64>().sqrt()
+}
+
+#[test]
+fn noilc_lowers_the_error_every_trial_and_reaches_the_paper_by_trial_4() {
+    let run = noilc(10, &[]);
+    for w in run.metrics.windows(2) {
+        assert!(
+            norm(&w[1]) < norm(&w[0]),
+            "trial {}: {:?} after {:?}",
+            w[1].trial,
+            w[1].rms_e,
+            w[0].rms_e
+        );
+    }
+    let at = |k: usize| run.metrics[k - 1].max_abs_e;
+    for j in 0..3 {
+        assert!(
+            at(4)[j] <= PAPER_TRIAL_40[j],
+            "trial 4, joint {j}: {:?}",
+            at(4)
+        );
+        assert!(at(10)[j] <= 1e-3, "trial 10, joint {j}: {:?}", at(10));
+    }
+    // Its memory changes between trials only, and the plant holds for it.
+    assert!(run
+        .metrics
+        .iter()
+        .all(|m| m.learning == Some(TrialVerdict::Learned)));
+    assert_eq!(
+        (run.between_trials.calls, run.between_trials_ns.len()),
+        (10, 10)
+    );
+    assert_eq!(run.saturated, 0);
+}
+
+#[test]
+fn noilc_learns_through_a_heavier_model_and_friction_off_by_half() {
+    // The controller's inertia 1.2 times the plant's; its friction model
+    // half and one and a half times the plant's.
+    for scale in ["0.5", "1.5"] {
+        let set = format!("controller.noilc-friction-scale={scale}");
+        let run = noilc(8, &["model.body-scale=0.8333333333333334", &set]);
+        for w in run.metrics.windows(2) {
+            let (a, b) = (norm(&w[0]), norm(&w[1]));
+            assert!(
+                b <= 1.05 * a,
+                "friction x{scale}: trial {} rose from {a} to {b}",
+                w[1].trial
+            );
+        }
+        let last = run.metrics[7].max_abs_e;
+        for j in 0..3 {
+            assert!(
+                last[j] <= PAPER_TRIAL_40[j],
+                "friction x{scale}: trial 8: {last:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn noilc_stays_within_a_fifth_of_its_best_trial_over_a_long_run() {
+    let run = noilc(400, &[]);
+    let last = run.metrics.last().unwrap().max_abs_e;
+    for j in 0..3 {
+        let best = run
+            .metrics
+            .iter()
+            .map(|m| m.max_abs_e[j])
+            .fold(f64::MAX, f64::min);
+        assert!(
+            last[j] <= 1.2 * best,
+            "joint {j}: trial 400 {} against the best {best}",
+            last[j]
+        );
+    }
+    assert_eq!(run.saturated, 0);
+}
+
+#[test]
+fn the_laws_that_make_the_plant_hold_are_the_ones_loop_core_names() {
+    struct Holds;
+    impl OnLaw<3> for Holds {
+        type Out = bool;
+        fn on<L: Law<3>>(self, _law: L) -> bool {
+            L::HOLDS_BETWEEN_TRIALS
+        }
+    }
+    for name in KNOWN {
+        let cfg = config(&[&format!("controller.law={name}")]);
+        let setup = LawSetup {
+            model: ClosedFormPuma3,
+            config: &cfg,
+            memory: crate::law::LearningMemory::new(cfg.ticks_per_trial()),
+        };
+        let holds = with_law(setup, Holds).unwrap();
+        assert_eq!(
+            holds,
+            loop_core::config::LAWS_THAT_HOLD.contains(name),
+            "{name}"
+        );
+        assert_eq!(cfg.holds_between_trials(), holds, "{name}");
+    }
+}
+
+#[test]
+fn a_noilc_run_resumed_from_its_checkpoint_state_equals_the_uninterrupted_run() {
+    let whole = noilc(6, &[]);
+    let first = noilc(3, &[]);
+    let cfg = config(&["controller.law=noilc", "task.trials=6"]);
+    let rest =
+        crate::lockstep::run_lockstep_from(&cfg, first.next, &FaultPattern::default(), |_| {})
+            .unwrap();
+    let resumed: Vec<_> = first
+        .metrics
+        .iter()
+        .chain(&rest.metrics)
+        .map(figures)
+        .collect();
+    let uninterrupted: Vec<_> = whole.metrics.iter().map(figures).collect();
+    assert_eq!(resumed, uninterrupted);
 }
