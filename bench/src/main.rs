@@ -44,6 +44,8 @@ enum Command {
     Model(bench::product::model::ModelArgs),
     /// Run the paper's experiment offline: plant and controller in lockstep in one process.
     Offline(bench::product::offline::OfflineArgs),
+    /// Learning laws side by side, offline: max|e| per trial, a plot, the trials to two targets.
+    LearnCompare(bench::lab::learn_compare::LearnCompareArgs),
     /// The Q-filter cutoff sweep behind the robust learning law's defaults (long offline runs).
     Study(bench::lab::study::StudyArgs),
     /// The plant process (what `bench run` starts; same as the `plant` binary).
@@ -112,6 +114,7 @@ fn main() -> ExitCode {
         Command::Watch(a) => exit_for(bench::product::watch::run(a)),
         Command::Model(a) => exit_for(bench::product::model::run(a)),
         Command::Offline(a) => exit_for(bench::product::offline::run(a).map(|_| 0)),
+        Command::LearnCompare(a) => exit_for(bench::lab::learn_compare::run(a).map(|_| 0)),
         Command::Study(a) => exit_for(bench::lab::study::run(a).map(|_| 0)),
         Command::Plant(a) => plant::process::main_with(a),
         Command::Controller(a) => controller::process::main_with(a),

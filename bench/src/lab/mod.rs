@@ -9,6 +9,7 @@ pub mod cyclictest;
 pub mod floors;
 pub mod icount;
 pub mod jitter;
+pub mod learn_compare;
 pub mod minimal;
 pub mod netns;
 pub mod scale;
