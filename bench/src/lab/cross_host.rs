@@ -626,16 +626,22 @@ mod tests {
             .name("parked-probe".into())
             .spawn(move || rx.recv())
             .unwrap();
-        // A thread blocked in recv sleeps in the kernel on a futex.
+        // A thread blocked in recv sleeps in the kernel on a futex; the
+        // wait's symbol is the kernel's (futex_wait_queue, __futex_wait).
+        let asleep_on_a_futex = |threads: &str| {
+            threads
+                .split("; ")
+                .any(|t| t.starts_with("parked-probe S ") && t.contains("futex"))
+        };
         let start = std::time::Instant::now();
         let threads = loop {
             let threads = super::threads_of(std::process::id());
-            if threads.contains("parked-probe S futex") || start.elapsed().as_secs() >= 10 {
+            if asleep_on_a_futex(&threads) || start.elapsed().as_secs() >= 10 {
                 break threads;
             }
             std::thread::yield_now();
         };
-        assert!(threads.contains("parked-probe S futex"), "{threads}");
+        assert!(asleep_on_a_futex(&threads), "{threads}");
         tx.send(()).unwrap();
         parked.join().unwrap().unwrap();
         assert_eq!(super::threads_of(u32::MAX), "(gone)");
