@@ -56,7 +56,7 @@ enum Command {
     Steps(bench::lab::steps::StepsArgs),
     /// The distribution of every gate check over a set of `bench ci` runs (the evidence behind the limits).
     GateStats(bench_gate::stats::GateStatsArgs),
-    /// Instructions per controller step and per plant step, under valgrind (deterministic).
+    /// Instructions per controller step (DO-ILC and noilc) and per plant step, under valgrind (deterministic).
     Icount(bench::lab::icount::IcountArgs),
     /// p50/p99 and the deterministic counters of a set of reports, per commit, as a table and a PNG.
     Trend(bench_gate::trend::TrendArgs),

@@ -327,6 +327,16 @@ pub fn instruction_checks(counts: &[StepInstructions], b: Option<&Baseline>) -> 
             .collect();
     };
     let tol = b.limits.instructions_tolerance_percent;
+    let new_steps = counts
+        .iter()
+        .filter(|c| b.instructions.iter().all(|base| base.kind != c.kind))
+        .map(|c| {
+            let what = format!("{} instructions per step", c.kind.name());
+            let mut check = Check::new(what, CheckKind::Deterministic, c.per_step, f64::NAN)
+                .basis("not judged: the baseline does not count this step");
+            check.gated = false;
+            check
+        });
     b.instructions
         .iter()
         .map(|base| {
@@ -342,6 +352,7 @@ pub fn instruction_checks(counts: &[StepInstructions], b: Option<&Baseline>) -> 
             )
             .basis(format!("baseline {:.1} + {tol} %", base.per_step))
         })
+        .chain(new_steps)
         .collect()
 }
 

@@ -397,8 +397,19 @@ fn side_gaps(s: &SideReport) -> Vec<String> {
     gaps
 }
 
-/// Instructions per step: the candidate's within the tolerance of the base's.
+/// Instructions per step: the candidate's within the tolerance of the base's;
+/// a step the base build does not count is reported, not judged.
 pub fn instruction_checks(base: &[StepInstructions], candidate: &[StepInstructions]) -> Vec<Check> {
+    let new_steps = candidate
+        .iter()
+        .filter(|c| base.iter().all(|b| b.kind != c.kind))
+        .map(|c| {
+            let what = format!("{} instructions per step", c.kind.name());
+            let mut check = Check::new(what, CheckKind::Deterministic, c.per_step, f64::NAN)
+                .basis("not judged: the base build does not count this step");
+            check.gated = false;
+            check
+        });
     base.iter()
         .map(|b| {
             let c = candidate
@@ -430,6 +441,7 @@ pub fn instruction_checks(base: &[StepInstructions], candidate: &[StepInstructio
             });
             check
         })
+        .chain(new_steps)
         .collect()
 }
 
@@ -764,6 +776,16 @@ mod tests {
             !instruction_checks(&[at(1000.0)], &[])[0].pass,
             "a missing count fails"
         );
+        // A step only the candidate counts is reported, and gates nothing.
+        let noilc = StepInstructions {
+            kind: StepKind::NoilcController,
+            ..at(5000.0)
+        };
+        let checks = instruction_checks(&[at(1000.0)], &[at(1000.0), noilc]);
+        assert_eq!(checks.len(), 2);
+        assert!(checks[0].gated && checks[0].pass);
+        assert!(!checks[1].gated && !checks[1].failed() && checks[1].value == 5000.0);
+        assert!(checks[1].what.starts_with("noilc_controller_step"));
     }
 
     #[test]

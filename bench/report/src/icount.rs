@@ -10,17 +10,21 @@ pub enum StepKind {
     Controller,
     /// One plant step: all RK4 sub-steps of one period, with friction.
     Plant,
+    /// One real-time tick of the norm-optimal law (`controller.law =
+    /// "noilc"`): its torque; it learns between trials.
+    NoilcController,
 }
 
 impl StepKind {
-    /// Both kinds, in report order.
-    pub const ALL: [StepKind; 2] = [Self::Controller, Self::Plant];
+    /// Every kind, in report order.
+    pub const ALL: [StepKind; 3] = [Self::Controller, Self::Plant, Self::NoilcController];
 
     /// The name in reports and the baseline.
     pub fn name(self) -> &'static str {
         match self {
             Self::Controller => "controller_step",
             Self::Plant => "plant_step",
+            Self::NoilcController => "noilc_controller_step",
         }
     }
 
@@ -29,6 +33,7 @@ impl StepKind {
         match self {
             Self::Controller => "*icount_controller_step*",
             Self::Plant => "*icount_plant_step*",
+            Self::NoilcController => "*icount_noilc_step*",
         }
     }
 }

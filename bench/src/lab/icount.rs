@@ -1,4 +1,5 @@
-//! `bench icount`: instructions per controller step and per plant step,
+//! `bench icount`: instructions per controller step (DO-ILC, and the
+//! norm-optimal law's real-time tick) and per plant step,
 //! counted by valgrind's callgrind. Deterministic where time is not: the
 //! same binary on the same machine gives the same count in every run, on
 //! a busy runner as on an idle one, so the CI gate can hold it to a few
@@ -23,6 +24,7 @@ use arm::Arm;
 use arm::SimulatedArm;
 use bench_report::icount::{StepInstructions, StepKind};
 use ilc::law::{CountedTick, LawTask};
+use ilc::laws::{ConfigureLaw, LawSetup, NormOptimal};
 use ilc::DoIlc;
 use ilc::LearningMemory;
 use loop_core::robot::Robot;
@@ -107,7 +109,10 @@ pub fn measure_robot(
         .arg(format!("--toggle-collect={}", kind.symbol()))
         .arg(&exe)
         .args(["icount", "--steps", &steps.to_string(), "--probe"])
-        .arg(format!("{kind:?}").to_lowercase())
+        .arg(
+            clap::ValueEnum::to_possible_value(&kind)
+                .map_or(String::new(), |v| v.get_name().to_string()),
+        )
         .args(["--fault-extra-percent", &fault_extra_percent.to_string()])
         .args(robot.map(|r| ["--robot", r]).into_iter().flatten())
         .output();
@@ -150,6 +155,11 @@ pub fn totals(callgrind_out: &str) -> Option<u64> {
 
 /// The probe: one warm-up trial, then `steps` counted steps of `kind`.
 pub fn probe(kind: StepKind, steps: u64, fault_extra_percent: u32) -> anyhow::Result<()> {
+    if kind == StepKind::NoilcController {
+        let cfg = loop_core::Config::default();
+        let arm = Arm::new(&cfg.model);
+        return probe_noilc(&cfg, steps, fault_extra_percent, arm, ClosedFormPuma3);
+    }
     let crate::lab::steps::StepRig {
         mut law,
         mut plant,
@@ -233,7 +243,11 @@ fn icount_plant_step(
 /// the arm's and the law's own ([`CountedStep`], [`CountedTick`]), compiled
 /// in their crates, so bench's layout cannot move the count.
 fn probe_robot(cfg: &loop_core::Config, kind: StepKind, steps: u64) -> anyhow::Result<()> {
+    let noilc = kind == StepKind::NoilcController;
     let urdf = match cfg.robot.read()? {
+        Robot::ClosedFormPuma3 if noilc => {
+            return probe_noilc(cfg, steps, 0, Arm::new(&cfg.model), ClosedFormPuma3)
+        }
         Robot::ClosedFormPuma3 => {
             return probe_on(cfg, kind, steps, Arm::new(&cfg.model), ClosedFormPuma3)
         }
@@ -241,7 +255,11 @@ fn probe_robot(cfg: &loop_core::Config, kind: StepKind, steps: u64) -> anyhow::R
     };
     let joints = urdf.chain.len();
     loop_core::with_joint_count!(joints, N => {
-        probe_on::<N, _, _>(cfg, kind, steps, urdf.arm::<N>(&cfg.model)?, urdf.law_model::<N>()?)
+        let (plant, model) = (urdf.arm::<N>(&cfg.model)?, urdf.law_model::<N>()?);
+        match noilc {
+            true => probe_noilc::<N, _, _>(cfg, steps, 0, plant, model),
+            false => probe_on::<N, _, _>(cfg, kind, steps, plant, model),
+        }
     }, _ => Err(loop_core::robot::RobotError::TooManyJoints(joints).into()))
 }
 
@@ -282,6 +300,73 @@ where
         .map_err(|e| anyhow::anyhow!("the plant refused a step: {e:?}"))?;
     }
     Ok(())
+}
+
+/// The probe of the norm-optimal law's real-time tick on `plant`: one
+/// warm-up trial, then `steps` counted ticks ([`CountedTick`], compiled in
+/// the law's crate), with a shadow law's tick every 100/P under the fault.
+/// The feedforward stays zero: the tick's arithmetic does not depend on
+/// its value.
+fn probe_noilc<const N: usize, A, M>(
+    cfg: &loop_core::Config,
+    steps: u64,
+    fault_extra_percent: u32,
+    mut plant: A,
+    model: M,
+) -> anyhow::Result<()>
+where
+    A: SimulatedArm<N>,
+    M: LawModel<N> + Clone,
+    NormOptimal<N, M>: CountedTick<N>,
+{
+    let ticks = cfg.ticks_per_trial() as u64;
+    let memory = LearningMemory::new(ticks as usize);
+    let setup = LawSetup {
+        model,
+        config: cfg,
+        memory,
+    };
+    let mut law = NormOptimal::<N, M>::configure(setup)?;
+    let mut shadow = law.clone();
+    let every = match fault_extra_percent {
+        0 => 0,
+        p => (100 / u64::from(p)).max(1),
+    };
+    let start = LawTask::<N>::of(cfg).trajectory.at(0.0);
+    let period = cfg.period_s();
+    for i in 0..ticks + steps {
+        let n = (i % ticks) as usize;
+        if n == 0 {
+            plant.reset(start.q, start.qd);
+        }
+        let s = *plant.state();
+        let (q, qd) = (s.q.into(), s.qd.into());
+        let extra = i >= ticks && every > 0 && (i - ticks).is_multiple_of(every);
+        let tau = match i >= ticks {
+            true => icount_noilc_step(&mut law, extra.then_some(&mut shadow), n, &q, &qd),
+            false => std::hint::black_box(law.counted_tick(n, &q, &qd)),
+        };
+        plant
+            .step(&tau, period)
+            .map_err(|e| anyhow::anyhow!("the plant refused a step: {e:?}"))?;
+    }
+    Ok(())
+}
+
+/// Counted by callgrind: one real-time tick of the norm-optimal law (and
+/// the shadow's, under the fault).
+#[inline(never)]
+fn icount_noilc_step<const N: usize, L: CountedTick<N>>(
+    law: &mut L,
+    shadow: Option<&mut L>,
+    n: usize,
+    q: &[f64; N],
+    qd: &[f64; N],
+) -> SVector<f64, N> {
+    if let Some(s) = shadow {
+        std::hint::black_box(s.counted_tick(n, q, qd));
+    }
+    law.counted_tick(n, q, qd)
 }
 
 #[inline(always)]
@@ -346,9 +431,9 @@ pub fn run(args: &IcountArgs) -> anyhow::Result<u8> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&counts)?);
     } else {
-        println!("{:<18} {:>8} {:>16}", "step", "steps", "instructions/step");
+        println!("{:<22} {:>8} {:>16}", "step", "steps", "instructions/step");
         for c in &counts {
-            println!("{:<18} {:>8} {:>16.1}", c.kind.name(), c.steps, c.per_step);
+            println!("{:<22} {:>8} {:>16.1}", c.kind.name(), c.steps, c.per_step);
         }
     }
     Ok(0)

@@ -380,6 +380,17 @@ fn five_percent_more_arithmetic_fails_the_instruction_gate() {
         .find(|c| c.what == "controller_step instructions per step")
         .unwrap();
     assert!(c.value > c.limit && !c.noise_sensitive, "{c:?}");
+    // The norm-optimal law's tick is counted with the fault too; the
+    // committed baseline does not hold it, so it is reported, not judged.
+    let counts: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("icount.json")).unwrap()).unwrap();
+    let noilc = counts
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["kind"] == "noilc-controller")
+        .unwrap_or_else(|| panic!("no noilc count: {counts}"));
+    assert!(noilc["per_step"].as_f64().unwrap() > 0.0, "{noilc}");
 }
 
 #[test]

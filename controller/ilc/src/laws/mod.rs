@@ -7,6 +7,7 @@
 //! [`with_law`]: each law is compiled into its own copy of the loop, so a
 //! tick calls the law directly, with no dynamic dispatch.
 
+pub use noilc::NormOptimal;
 pub use pd::ComputedTorquePd;
 
 use crate::law::{LawOutput, LearningMemory};

@@ -29,11 +29,11 @@
 //! ([`super::Law::HOLDS_BETWEEN_TRIALS`]).
 
 use super::{BetweenTrials, ConfigureLaw, Law, LawSetup, TrialEnd};
-use crate::law::{Feedback, LawOutput, LawTask, LearningMemory};
+use crate::law::{CountedTick, Feedback, LawOutput, LawTask, LearningMemory};
 use crate::learning::Sums;
 use crate::metrics::TrialVerdict;
 use crate::noilc::{gemm_loops, ModelStep, NoilcError, NoilcGains};
-use arm::any_arm::LawModel;
+use arm::any_arm::{ChainModel, ClosedFormPuma3, LawModel};
 use loop_core::config::ConfigError;
 use loop_core::Config;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
@@ -97,6 +97,39 @@ impl<const N: usize, M: LawModel<N>> Law<N> for NormOptimal<N, M> {
         std::mem::swap(&mut self.memory, other);
     }
 }
+
+/// The real-time tick as the instruction-count gate counts it
+/// (`bench icount`, step `noilc_controller_step`): [`Law::update`], then
+/// [`Law::learn`]; the torque. One implementation per concrete law, never
+/// inlined, so it is compiled here as [`crate::DoIlc::counted_tick`] is.
+macro_rules! counted_ticks {
+    ($($n:literal => $model:ty),*) => {$(
+        impl CountedTick<$n> for NormOptimal<$n, $model> {
+            #[inline(never)]
+            fn counted_tick(
+                &mut self,
+                n: usize,
+                q: &[f64; $n],
+                qd: &[f64; $n],
+            ) -> SVector<f64, $n> {
+                let out = self.update(n, q, qd);
+                self.learn(n, &out.z);
+                out.tau
+            }
+        }
+    )*};
+}
+
+counted_ticks!(
+    3 => ClosedFormPuma3,
+    1 => ChainModel<1>,
+    2 => ChainModel<2>,
+    3 => ChainModel<3>,
+    4 => ChainModel<4>,
+    5 => ChainModel<5>,
+    6 => ChainModel<6>,
+    7 => ChainModel<7>
+);
 
 impl<const N: usize, M: LawModel<N>> ConfigureLaw<N, M> for NormOptimal<N, M> {
     fn configure(setup: LawSetup<'_, N, M>) -> Result<Self, ConfigError> {
