@@ -16,10 +16,13 @@
 //! - **Preallocated and bounded**: [`install`] maps the pool once, before
 //!   the loop, touches every page (with `mlockall` in force they stay
 //!   resident) and never grows it.
-//! - **One owner thread**: only the installing thread allocates from the
-//!   pool, so the TLSF state needs no lock. A block freed by another thread
-//!   (a value that left the real-time thread) is pushed on a lock-free list
-//!   and returned to the pool by the owner on its next allocation.
+//! - **One owner thread per pool**: only the installing thread allocates
+//!   from its pool, so the TLSF state needs no lock. A block freed by
+//!   another thread (a value that left the real-time thread) is pushed on
+//!   that pool's lock-free list and returned by the owner on its next
+//!   allocation. A process holds up to [`MAX_POOLS`] pools at once, one per
+//!   real-time thread: the loop's processes one, a bridge one per
+//!   forwarding thread.
 //! - **Exhaustion falls back**: an allocation the pool cannot serve goes to
 //!   the system allocator and is counted ([`PoolStats::exhausted`]); the
 //!   reports say so. Nothing panics.
@@ -40,29 +43,54 @@ const MIN_ALIGN: usize = 8;
 
 type PoolTlsf = Tlsf<'static, u32, u32, 24, 16>;
 
-struct PoolCell {
+/// Pools a process can hold at once, one per real-time thread.
+pub const MAX_POOLS: usize = 4;
+
+/// No pool: what a thread that holds none has in [`OWNER`].
+const NO_POOL: usize = usize::MAX;
+
+/// One pool: its TLSF state, its memory and its owner's flag.
+struct Pool {
     tlsf: UnsafeCell<PoolTlsf>,
+    start: AtomicUsize,
+    end: AtomicUsize,
+    owned: AtomicBool,
+    deferred: AtomicPtr<Deferred>,
 }
 
-// SAFETY: the TLSF state is touched only by the thread holding the pool
-// (OWNED is taken with a compare-exchange in `install`, and OWNER marks
-// that one thread); other threads only push onto the atomic DEFERRED list.
-unsafe impl Sync for PoolCell {}
+impl Pool {
+    const fn new() -> Self {
+        Pool {
+            tlsf: UnsafeCell::new(Tlsf::new()),
+            start: AtomicUsize::new(0),
+            end: AtomicUsize::new(0),
+            owned: AtomicBool::new(false),
+            deferred: AtomicPtr::new(std::ptr::null_mut()),
+        }
+    }
 
-static POOL: PoolCell = PoolCell {
-    tlsf: UnsafeCell::new(Tlsf::new()),
-};
-static START: AtomicUsize = AtomicUsize::new(0);
-static END: AtomicUsize = AtomicUsize::new(0);
-static OWNED: AtomicBool = AtomicBool::new(false);
-static DEFERRED: AtomicPtr<Deferred> = AtomicPtr::new(std::ptr::null_mut());
+    /// Whether `p` lies in this pool's memory.
+    #[inline]
+    fn holds(&self, p: usize) -> bool {
+        p >= self.start.load(Ordering::Relaxed) && p < self.end.load(Ordering::Relaxed)
+    }
+}
+
+// SAFETY: a pool's TLSF state is touched only by the thread holding it
+// (`owned` is taken with a compare-exchange in `install`, and OWNER names
+// that pool on that one thread); other threads only push onto its atomic
+// `deferred` list.
+unsafe impl Sync for Pool {}
+
+static POOLS: [Pool; MAX_POOLS] = [const { Pool::new() }; MAX_POOLS];
 static SERVED: AtomicU64 = AtomicU64::new(0);
 static IN_USE: AtomicU64 = AtomicU64::new(0);
 static HIGH_WATER: AtomicU64 = AtomicU64::new(0);
 static EXHAUSTED: AtomicU64 = AtomicU64::new(0);
 
 thread_local! {
-    static OWNER: Cell<bool> = const { Cell::new(false) };
+    /// The pool this thread holds, or [`NO_POOL`].
+    static OWNER: Cell<usize> = const { Cell::new(NO_POOL) };
 }
 
 /// A block freed by a thread that does not own the pool, waiting for the owner.
@@ -71,12 +99,12 @@ struct Deferred {
     align: usize,
 }
 
-/// What the pool did (process-wide).
+/// What the pools did (process-wide, summed over them).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct PoolStats {
     /// Whether a pool was installed in this process.
     pub installed: bool,
-    /// Pool size (bytes).
+    /// Size of the pools mapped so far (bytes).
     pub bytes: u64,
     /// Allocations the pool served.
     pub served: u64,
@@ -90,8 +118,8 @@ pub struct PoolStats {
 /// Why [`install`] refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RtPoolError {
-    /// Another thread holds the pool.
-    #[error("the real-time pool is held by another thread")]
+    /// Other threads hold every pool.
+    #[error("all {MAX_POOLS} real-time pools are held by other threads")]
     HeldElsewhere,
     /// The pool's memory could not be mapped.
     #[error("cannot reserve the real-time pool ({bytes} bytes)")]
@@ -101,77 +129,97 @@ pub enum RtPoolError {
     },
 }
 
-/// The calling thread's hold on the pool; dropping it returns the thread
+/// The calling thread's hold on a pool; dropping it returns the thread
 /// to the system allocator.
 #[derive(Debug)]
 pub struct PoolGuard {
+    pool: usize,
     _not_send: std::marker::PhantomData<*const ()>,
 }
 
 impl Drop for PoolGuard {
     fn drop(&mut self) {
-        OWNER.with(|o| o.set(false));
-        OWNED.store(false, Ordering::Release);
+        OWNER.with(|o| o.set(NO_POOL));
+        POOLS[self.pool].owned.store(false, Ordering::Release);
     }
 }
 
-/// Makes the calling thread the pool's owner: from now until the guard
-/// drops, its allocations come from the pool. The first call maps
-/// `RT_POOL_BYTES` and touches every page; later ones reuse that memory.
+/// Makes the calling thread the owner of a free pool: from now until the
+/// guard drops, its allocations come from that pool. A pool's first owner
+/// maps `RT_POOL_BYTES` and touches every page; later ones reuse that
+/// memory.
 pub fn install() -> Result<PoolGuard, RtPoolError> {
-    if OWNED
-        .compare_exchange(false, true, Ordering::Acquire, Ordering::Relaxed)
-        .is_err()
-    {
-        return Err(RtPoolError::HeldElsewhere);
-    }
-    if START.load(Ordering::Relaxed) == 0 {
-        let layout = Layout::from_size_align(RT_POOL_BYTES, 4096).expect("valid pool layout");
-        // SAFETY: non-zero size; the memory is never returned (static pool).
-        let base = unsafe { System.alloc(layout) };
-        if base.is_null() {
-            OWNED.store(false, Ordering::Release);
-            return Err(RtPoolError::NoMemory {
-                bytes: RT_POOL_BYTES,
-            });
+    let taken = |p: &Pool| {
+        p.owned
+            .compare_exchange(false, true, Ordering::Acquire, Ordering::Relaxed)
+            .is_ok()
+    };
+    let index = POOLS
+        .iter()
+        .position(taken)
+        .ok_or(RtPoolError::HeldElsewhere)?;
+    let pool = &POOLS[index];
+    if pool.start.load(Ordering::Relaxed) == 0 {
+        if let Err(e) = map(pool) {
+            pool.owned.store(false, Ordering::Release);
+            return Err(e);
         }
-        // SAFETY: `base` points to RT_POOL_BYTES writable bytes; touching
-        // them now keeps page faults out of the loop.
-        unsafe { std::ptr::write_bytes(base, 0, RT_POOL_BYTES) };
-        let block = NonNull::slice_from_raw_parts(
-            NonNull::new(base).expect("non-null checked above"),
-            RT_POOL_BYTES,
-        );
-        // SAFETY: this thread owns the pool (OWNED taken above); the block
-        // is valid, unused and lives for the rest of the process.
-        unsafe { (*POOL.tlsf.get()).insert_free_block_ptr(block) };
-        START.store(base as usize, Ordering::Relaxed);
-        END.store(base as usize + RT_POOL_BYTES, Ordering::Relaxed);
     }
-    OWNER.with(|o| o.set(true));
+    OWNER.with(|o| o.set(index));
     Ok(PoolGuard {
+        pool: index,
         _not_send: std::marker::PhantomData,
     })
 }
 
-/// The pool's figures so far.
+/// Maps `pool`'s memory, touches it and hands it to its TLSF (its owner,
+/// once).
+fn map(pool: &Pool) -> Result<(), RtPoolError> {
+    let layout = Layout::from_size_align(RT_POOL_BYTES, 4096).expect("valid pool layout");
+    // SAFETY: non-zero size; the memory is never returned (static pool).
+    let base = unsafe { System.alloc(layout) };
+    if base.is_null() {
+        return Err(RtPoolError::NoMemory {
+            bytes: RT_POOL_BYTES,
+        });
+    }
+    // SAFETY: `base` points to RT_POOL_BYTES writable bytes; touching
+    // them now keeps page faults out of the loop.
+    unsafe { std::ptr::write_bytes(base, 0, RT_POOL_BYTES) };
+    let block = NonNull::slice_from_raw_parts(
+        NonNull::new(base).expect("non-null checked above"),
+        RT_POOL_BYTES,
+    );
+    // SAFETY: the calling thread owns the pool (`owned` taken by
+    // `install`); the block is valid, unused and lives for the rest of
+    // the process.
+    unsafe { (*pool.tlsf.get()).insert_free_block_ptr(block) };
+    pool.start.store(base as usize, Ordering::Relaxed);
+    pool.end
+        .store(base as usize + RT_POOL_BYTES, Ordering::Relaxed);
+    Ok(())
+}
+
+/// The pools' figures so far.
 pub fn stats() -> PoolStats {
+    let mapped = POOLS
+        .iter()
+        .filter(|p| p.start.load(Ordering::Relaxed) != 0)
+        .count() as u64;
     PoolStats {
-        installed: START.load(Ordering::Relaxed) != 0,
-        bytes: if START.load(Ordering::Relaxed) != 0 {
-            RT_POOL_BYTES as u64
-        } else {
-            0
-        },
+        installed: mapped > 0,
+        bytes: mapped * RT_POOL_BYTES as u64,
         served: SERVED.load(Ordering::Relaxed),
         high_water_bytes: HIGH_WATER.load(Ordering::Relaxed),
         exhausted: EXHAUSTED.load(Ordering::Relaxed),
     }
 }
 
+/// The pool the calling thread holds.
 #[inline]
-fn is_owner() -> bool {
-    OWNER.try_with(|o| o.get()).unwrap_or(false)
+fn owned_pool() -> Option<&'static Pool> {
+    let index = OWNER.try_with(|o| o.get()).unwrap_or(NO_POOL);
+    POOLS.get(index)
 }
 
 #[inline]
@@ -179,23 +227,30 @@ fn pool_layout(layout: Layout) -> Option<Layout> {
     Layout::from_size_align(layout.size().max(MIN_BLOCK), layout.align().max(MIN_ALIGN)).ok()
 }
 
-/// Whether `ptr` lies in the pool.
+/// Whether `ptr` lies in a pool.
 #[inline]
 pub(crate) fn owns(ptr: *mut u8) -> bool {
-    let p = ptr as usize;
-    p >= START.load(Ordering::Relaxed) && p < END.load(Ordering::Relaxed)
+    pool_of(ptr).is_some()
 }
 
-/// Returns the blocks other threads freed (owner only).
+/// The pool whose memory holds `ptr`.
 #[inline]
-fn drain_deferred(tlsf: &mut PoolTlsf) {
-    if DEFERRED.load(Ordering::Relaxed).is_null() {
+fn pool_of(ptr: *mut u8) -> Option<&'static Pool> {
+    let p = ptr as usize;
+    POOLS.iter().find(|pool| pool.holds(p))
+}
+
+/// Returns the blocks other threads freed into `pool` (its owner only).
+#[inline]
+fn drain_deferred(pool: &Pool, tlsf: &mut PoolTlsf) {
+    if pool.deferred.load(Ordering::Relaxed).is_null() {
         return;
     }
-    let mut node = DEFERRED.swap(std::ptr::null_mut(), Ordering::Acquire);
+    let mut node = pool.deferred.swap(std::ptr::null_mut(), Ordering::Acquire);
     while let Some(n) = NonNull::new(node) {
-        // SAFETY: every node was written by `free` into a pool block that
-        // nothing uses any more; the Acquire swap made its fields visible.
+        // SAFETY: every node was written by `free` into a block of this
+        // pool that nothing uses any more; the Acquire swap made its
+        // fields visible.
         let Deferred { next, align } = unsafe { n.as_ptr().read() };
         // SAFETY: the block came from this TLSF with this alignment.
         unsafe { tlsf.deallocate(n.cast(), align) };
@@ -203,18 +258,16 @@ fn drain_deferred(tlsf: &mut PoolTlsf) {
     }
 }
 
-/// Serves `layout` from the pool when the calling thread owns it; `None`
-/// (the caller uses the system allocator) otherwise or when it is full.
+/// Serves `layout` from the calling thread's pool; `None` (the caller uses
+/// the system allocator) when it holds none or it is full.
 #[inline]
 pub(crate) fn alloc(layout: Layout) -> Option<*mut u8> {
-    if !is_owner() {
-        return None;
-    }
+    let pool = owned_pool()?;
     let pl = pool_layout(layout)?;
-    // SAFETY: the calling thread owns the pool (is_owner), so nothing else
-    // touches the TLSF state.
-    let tlsf = unsafe { &mut *POOL.tlsf.get() };
-    drain_deferred(tlsf);
+    // SAFETY: the calling thread owns this pool (OWNER), so nothing else
+    // touches its TLSF state.
+    let tlsf = unsafe { &mut *pool.tlsf.get() };
+    drain_deferred(pool, tlsf);
     match tlsf.allocate(pl) {
         Some(p) => {
             SERVED.fetch_add(1, Ordering::Relaxed);
@@ -229,23 +282,24 @@ pub(crate) fn alloc(layout: Layout) -> Option<*mut u8> {
     }
 }
 
-/// Frees a pool block (`owns(ptr)` must hold): at once on the owner
-/// thread, else through the deferred list.
+/// Frees a pool block (`owns(ptr)` must hold): at once on its pool's
+/// owner, else through that pool's deferred list.
 #[inline]
 pub(crate) fn free(ptr: *mut u8, layout: Layout) {
     let Some(pl) = pool_layout(layout) else {
         return;
     };
+    let Some(pool) = pool_of(ptr) else { return };
     IN_USE.fetch_sub(pl.size() as u64, Ordering::Relaxed);
     let Some(nn) = NonNull::new(ptr) else { return };
-    if is_owner() {
-        // SAFETY: owner thread (see `alloc`); the block came from this
-        // TLSF with this alignment.
-        unsafe { (*POOL.tlsf.get()).deallocate(nn, pl.align()) };
+    if owned_pool().is_some_and(|mine| std::ptr::eq(mine, pool)) {
+        // SAFETY: the owner of the block's pool (see `alloc`); the block
+        // came from its TLSF with this alignment.
+        unsafe { (*pool.tlsf.get()).deallocate(nn, pl.align()) };
         return;
     }
     let node = ptr.cast::<Deferred>();
-    let mut head = DEFERRED.load(Ordering::Relaxed);
+    let mut head = pool.deferred.load(Ordering::Relaxed);
     loop {
         // SAFETY: the block is at least MIN_BLOCK bytes, aligned to
         // MIN_ALIGN, and no longer used by anyone: it can hold the node.
@@ -255,7 +309,10 @@ pub(crate) fn free(ptr: *mut u8, layout: Layout) {
                 align: pl.align(),
             })
         };
-        match DEFERRED.compare_exchange_weak(head, node, Ordering::Release, Ordering::Relaxed) {
+        match pool
+            .deferred
+            .compare_exchange_weak(head, node, Ordering::Release, Ordering::Relaxed)
+        {
             Ok(_) => return,
             Err(h) => head = h,
         }
@@ -267,14 +324,12 @@ mod tests {
     use super::*;
 
     // The global allocator of unit tests is the system's, so these drive
-    // the pool's functions directly.
+    // the pools' functions directly. One test, so that no other test of
+    // this binary holds a pool meanwhile.
     #[test]
-    fn the_owner_allocates_from_the_pool_and_others_free_through_the_list() {
+    fn each_owner_allocates_from_its_own_pool_and_others_free_through_its_list() {
         let guard = install().unwrap();
-        assert_eq!(
-            std::thread::spawn(|| install().map(|_| ())).join().unwrap(),
-            Err(RtPoolError::HeldElsewhere)
-        );
+        let mine = owned_pool().unwrap() as *const Pool as usize;
         let before = stats();
         let l = Layout::from_size_align(48, 8).unwrap();
         let p = alloc(l).expect("served by the pool");
@@ -285,9 +340,14 @@ mod tests {
         std::thread::spawn(move || free(q as *mut u8, l))
             .join()
             .unwrap();
-        assert!(!DEFERRED.load(Ordering::Relaxed).is_null());
+        let deferred = |p: usize| {
+            // SAFETY: `p` is the address of one of POOLS.
+            let pool = unsafe { &*(p as *const Pool) };
+            pool.deferred.load(Ordering::Relaxed).is_null()
+        };
+        assert!(!deferred(mine));
         let r = alloc(l).unwrap();
-        assert!(DEFERRED.load(Ordering::Relaxed).is_null());
+        assert!(deferred(mine));
         free(r, l);
         let after = stats();
         assert_eq!(after.served - before.served, 3);
@@ -296,14 +356,56 @@ mod tests {
         let huge = Layout::from_size_align(2 * RT_POOL_BYTES, 8).unwrap();
         assert_eq!(alloc(huge), None);
         assert_eq!(stats().exhausted - after.exhausted, 1);
-        // Another thread gets nothing from the pool.
+        // A thread without a pool gets nothing from one.
         assert_eq!(
             std::thread::spawn(move || alloc(l).map(|p| p as usize))
                 .join()
                 .unwrap(),
             None
         );
+        // Every other thread that asks gets a pool of its own, until all
+        // MAX_POOLS are held; a block of one pool freed on another pool's
+        // owner goes back to its own pool's list.
+        let (held_tx, held_rx) = std::sync::mpsc::channel();
+        let (go_tx, go_rx) = std::sync::mpsc::channel::<()>();
+        let go_rx = std::sync::Arc::new(std::sync::Mutex::new(go_rx));
+        let others: Vec<_> = (1..MAX_POOLS)
+            .map(|_| {
+                let (held_tx, go_rx) = (held_tx.clone(), go_rx.clone());
+                std::thread::spawn(move || {
+                    let g = install().unwrap();
+                    let pool = owned_pool().unwrap() as *const Pool as usize;
+                    let block = alloc(l).unwrap() as usize;
+                    held_tx.send((pool, block)).unwrap();
+                    let _ = go_rx.lock().unwrap().recv();
+                    drop(g);
+                })
+            })
+            .collect();
+        let held: Vec<(usize, usize)> = (1..MAX_POOLS).map(|_| held_rx.recv().unwrap()).collect();
+        let mut pools: Vec<usize> = held.iter().map(|h| h.0).chain([mine]).collect();
+        pools.sort();
+        pools.dedup();
+        assert_eq!(pools.len(), MAX_POOLS, "each owner has its own pool");
+        assert_eq!(
+            std::thread::spawn(|| install().map(|_| ())).join().unwrap(),
+            Err(RtPoolError::HeldElsewhere)
+        );
+        let (theirs, block) = held[0];
+        free(block as *mut u8, l);
+        assert!(!deferred(theirs), "freed into its own pool's list");
+        assert!(deferred(mine));
+        for _ in &others {
+            go_tx.send(()).unwrap();
+        }
+        others.into_iter().for_each(|t| t.join().unwrap());
+        assert_eq!(stats().bytes, (MAX_POOLS * RT_POOL_BYTES) as u64);
         drop(guard);
         assert_eq!(alloc(l), None, "no pool after the guard dropped");
+        // A pool given up is there for the next thread.
+        assert!(std::thread::spawn(|| install().map(|_| ()))
+            .join()
+            .unwrap()
+            .is_ok());
     }
 }
