@@ -8,16 +8,19 @@ use crate::BridgeError;
 use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use loop_core::Config;
-use loop_platform::alloc_count::ArmedScope;
+use loop_platform::alloc_count::{self, AllocStats, ArmedScope, RtAllocScope};
 use loop_stats::bridge_report::{BridgeReport, InjectedFate, StreamReport};
 use loop_stats::LatencyHistogram;
 use loop_transport::Svc;
+use std::sync::Arc;
 use std::time::Duration;
+use zenoh::bytes::ZBytes;
 use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::Sample;
 use zenoh::Wait;
+use zenoh_buffers::{ZBuf, ZSliceBuffer};
 
 /// How long a forwarding thread blocks before it looks at the stop flag.
 pub const POLL: Duration = Duration::from_millis(100);
@@ -32,29 +35,57 @@ pub fn unpack_tick(w: u64) -> (u32, u32) {
     ((w >> 32) as u32, w as u32)
 }
 
-/// The counters of one stream; allocations are counted on the forwarding
-/// thread from [`StreamCount::new`] on (with the counting allocator).
+/// Samples a stream forwards before its steady state, which
+/// [`StreamReport::steady_system_allocations`] counts from: the first puts
+/// and receives fill zenoh's and iceoryx2's caches.
+pub const WARM_UP_SAMPLES: u64 = 100;
+
+/// The counters of one stream. From [`StreamCount::new`] on, the
+/// forwarding thread allocates from a real-time pool of its own (as the
+/// loop's real-time threads do: iceoryx2's small blocks per sample come
+/// from there, never from the system) and every allocation is counted.
 pub struct StreamCount {
     report: StreamReport,
-    armed: ArmedScope,
+    /// The pool and the counting, or the counting alone when every pool is
+    /// held (the report's `pool` says which).
+    _scope: Result<RtAllocScope, ArmedScope>,
+    start: AllocStats,
+    system_start: u64,
+    /// Allocations, and system allocations, when the steady state began.
+    warm: (u64, u64),
 }
 
 impl StreamCount {
     /// Starts counting `stream` in `direction` on the calling thread.
     pub fn new(stream: &str, direction: &str) -> Self {
+        let scope = RtAllocScope::enter().map_err(|_| ArmedScope::new());
         StreamCount {
             report: StreamReport {
                 stream: stream.into(),
                 direction: direction.into(),
+                pool: scope.is_ok(),
                 ..Default::default()
             },
-            armed: ArmedScope::new(),
+            _scope: scope,
+            start: alloc_count::thread_stats(),
+            system_start: alloc_count::thread_system_count(),
+            warm: (0, 0),
         }
+    }
+
+    /// Allocations on this thread since counting began that reached the
+    /// system allocator.
+    fn system_count(&self) -> u64 {
+        alloc_count::thread_system_count() - self.system_start
     }
 
     /// One sample forwarded.
     pub fn forwarded(&mut self) {
         self.report.forwarded += 1;
+        if self.report.forwarded == WARM_UP_SAMPLES {
+            let all = alloc_count::thread_stats().count - self.start.count;
+            self.warm = (all, self.system_count());
+        }
     }
 
     /// One sample of the wrong length.
@@ -69,11 +100,18 @@ impl StreamCount {
 
     /// The stream's report, with its allocations so far.
     pub fn finish(self) -> StreamReport {
-        let s = self.armed.stats();
+        let now = alloc_count::thread_stats();
+        let system = self.system_count();
         let mut r = self.report;
-        r.allocations = s.count;
-        r.allocation_bytes = s.bytes;
-        r.allocations_per_sample = s.count as f64 / r.forwarded.max(1) as f64;
+        r.allocations = now.count - self.start.count;
+        r.allocation_bytes = now.bytes - self.start.bytes;
+        r.allocations_per_sample = r.allocations as f64 / r.forwarded.max(1) as f64;
+        r.system_allocations = system;
+        if r.forwarded > WARM_UP_SAMPLES {
+            r.steady_samples = r.forwarded - WARM_UP_SAMPLES;
+            r.steady_allocations = r.allocations - self.warm.0;
+            r.steady_system_allocations = system - self.warm.1;
+        }
         r
     }
 }
@@ -132,9 +170,80 @@ pub fn loop_subscriber(
         .wait()
 }
 
-/// Puts one sample's bytes (zenoh takes the buffer: one allocation).
-pub fn put(p: &Publisher<'_>, bytes: &[u8]) -> Result<(), zenoh::Error> {
-    p.put(bytes.to_vec()).wait()
+/// One sample's bytes in a buffer zenoh shares by reference count.
+#[derive(Debug)]
+struct PayloadBuffer(Vec<u8>);
+
+impl ZSliceBuffer for PayloadBuffer {
+    fn as_slice(&self) -> &[u8] {
+        &self.0
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
+        self
+    }
+}
+
+/// Buffers a stream hands zenoh its payloads in, each used again once
+/// zenoh has let go of it. zenoh takes a payload as a reference-counted
+/// buffer; a unicast put writes it into the link's batch before it
+/// returns and drops its reference, so in steady state one buffer serves
+/// every sample and a put allocates nothing. A buffer zenoh still holds
+/// (a sample queued for a local subscriber) is skipped; only when it holds
+/// every one is another made, and [`PayloadPool::grown`] counts those.
+#[derive(Debug)]
+pub struct PayloadPool {
+    buffers: Vec<Arc<PayloadBuffer>>,
+    next: usize,
+    grown: u64,
+}
+
+/// Buffers a pool starts with.
+pub const POOL_BUFFERS: usize = 4;
+
+impl PayloadPool {
+    /// [`POOL_BUFFERS`] buffers of `len` bytes, allocated here.
+    pub fn new(len: usize) -> Self {
+        let buffers = (0..POOL_BUFFERS)
+            .map(|_| Arc::new(PayloadBuffer(Vec::with_capacity(len))))
+            .collect();
+        PayloadPool {
+            buffers,
+            next: 0,
+            grown: 0,
+        }
+    }
+
+    /// `bytes` in a buffer zenoh holds no reference to: no allocation
+    /// unless zenoh holds every buffer, or `bytes` outgrew them.
+    pub fn payload(&mut self, bytes: &[u8]) -> ZBytes {
+        let count = self.buffers.len();
+        for k in 0..count {
+            let i = (self.next + k) % count;
+            if let Some(b) = Arc::get_mut(&mut self.buffers[i]) {
+                b.0.clear();
+                b.0.extend_from_slice(bytes);
+                self.next = (i + 1) % count;
+                return ZBytes::from(ZBuf::from(Arc::clone(&self.buffers[i])));
+            }
+        }
+        self.grown += 1;
+        let b = Arc::new(PayloadBuffer(bytes.to_vec()));
+        self.buffers.push(Arc::clone(&b));
+        ZBytes::from(ZBuf::from(b))
+    }
+
+    /// Buffers made after [`PayloadPool::new`] because zenoh held all.
+    pub fn grown(&self) -> u64 {
+        self.grown
+    }
+}
+
+/// Puts one sample's bytes through `pool`'s buffers.
+pub fn put(p: &Publisher<'_>, pool: &mut PayloadPool, bytes: &[u8]) -> Result<(), zenoh::Error> {
+    p.put(pool.payload(bytes)).wait()
 }
 
 /// What a stream out to the network names its failures with.
@@ -175,6 +284,7 @@ pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
         .create()
         .map_err(BridgeError::iox(names.listener))?;
     let publisher = loop_publisher(session, key).map_err(BridgeError::zenoh(names.publisher))?;
+    let mut pool = PayloadPool::new(buf.len());
     let mut count = StreamCount::new(names.name, "to-zenoh");
     while !loop_platform::signals::stop_requested() {
         let _ = listener.timed_wait(|_| {}, POLL);
@@ -182,7 +292,7 @@ pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
             let value: T = *sample;
             drop(sample);
             encode(&value, buf);
-            put(&publisher, buf).map_err(BridgeError::zenoh(names.put))?;
+            put(&publisher, &mut pool, buf).map_err(BridgeError::zenoh(names.put))?;
             count.forwarded();
         }
     }
@@ -293,6 +403,124 @@ mod tests {
         t.put(5 + SLOTS as u64, 11, 0);
         assert_eq!(t.get(5), None, "overwritten");
         assert_eq!(t.get(0), None, "never written");
+    }
+
+    /// Two zenoh peers on loopback TCP.
+    fn peers() -> (zenoh::Session, zenoh::Session) {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let peer = |endpoints: &str, value: String| {
+            let mut c = zenoh::Config::default();
+            for (k, v) in [
+                ("mode", "\"peer\"".to_string()),
+                ("scouting/multicast/enabled", "false".into()),
+                ("scouting/gossip/enabled", "false".into()),
+                (endpoints, value),
+            ] {
+                c.insert_json5(k, &v).unwrap();
+            }
+            zenoh::open(c).wait().unwrap()
+        };
+        let a = peer("listen/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]"));
+        let b = peer("connect/endpoints", format!("[\"tcp/127.0.0.1:{port}\"]"));
+        (a, b)
+    }
+
+    /// Puts `samples` samples of 200 bytes through the loop's publisher
+    /// with `put_one` and receives them on the other peer's loop
+    /// subscriber, each side counting as a forwarding thread does; both
+    /// streams' reports, the sender's first.
+    fn through_zenoh(
+        samples: u64,
+        put_one: fn(&Publisher<'_>, &mut PayloadPool, &[u8]) -> Result<(), zenoh::Error>,
+    ) -> (StreamReport, StreamReport, u64) {
+        let (a, b) = peers();
+        let key = format!("bridge-test/{}/alloc", std::process::id());
+        let sub = loop_subscriber(&b, &key).unwrap();
+        let receiver = std::thread::spawn(move || {
+            let mut count = StreamCount::new("test", "from-zenoh");
+            let mut last = 0u64;
+            while let Ok(Some(sample)) = sub.recv_timeout(Duration::from_secs(3)) {
+                let bytes = sample.payload().to_bytes();
+                let seq = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+                assert!(seq > last, "in order: {seq} after {last}");
+                last = seq;
+                count.forwarded();
+                if seq == samples {
+                    break;
+                }
+            }
+            count.finish()
+        });
+        let publisher = loop_publisher(&a, &key).unwrap();
+        let mut buf = [7u8; 200];
+        let mut pool = PayloadPool::new(buf.len());
+        // zenoh drops samples until the route to the subscriber exists.
+        std::thread::sleep(Duration::from_millis(500));
+        let mut count = StreamCount::new("test", "to-zenoh");
+        for seq in 1..=samples {
+            buf[..8].copy_from_slice(&seq.to_le_bytes());
+            put_one(&publisher, &mut pool, &buf).unwrap();
+            count.forwarded();
+            // Paced, so that the subscriber's ring of 16 never overflows.
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        let sent = count.finish();
+        (sent, receiver.join().unwrap(), pool.grown())
+    }
+
+    #[test]
+    fn forwarding_through_zenoh_reaches_the_system_allocator_zero_times_per_sample() {
+        let (sent, received, grown) = through_zenoh(3000, put);
+        for s in [&sent, &received] {
+            assert!(s.pool && s.steady_samples >= 2000, "{s:?}");
+            assert_eq!(s.steady_system_allocations, 0, "{s:?}");
+        }
+        // The payload buffers are reused: what the sender still allocates
+        // is zenoh's, now and then (from 14 to 258 in 2900 samples here),
+        // not per sample; the pool serves it.
+        assert!(
+            sent.steady_allocations * 5 < sent.steady_samples,
+            "{sent:?}"
+        );
+        assert_eq!(grown, 0, "one buffer was free for every put");
+        // A payload copied into a new buffer each time (`Publisher::put`
+        // of a byte slice) allocates twice per sample.
+        fn put_copied(
+            p: &Publisher<'_>,
+            _: &mut PayloadPool,
+            b: &[u8],
+        ) -> Result<(), zenoh::Error> {
+            p.put(b.to_vec()).wait()
+        }
+        let (copied, _, _) = through_zenoh(500, put_copied);
+        assert!(copied.steady_allocations >= 2 * 400, "{copied:?}");
+        // With every pool held elsewhere, what zenoh's receive allocates
+        // reaches the system allocator, and the report says so.
+        let hold = std::sync::mpsc::channel();
+        let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+        let release_rx = std::sync::Arc::new(std::sync::Mutex::new(release_rx));
+        let holders: Vec<_> = (0..loop_platform::rt_pool::MAX_POOLS)
+            .map(|_| {
+                let (held, release) = (hold.0.clone(), release_rx.clone());
+                std::thread::spawn(move || {
+                    let pool = loop_platform::rt_pool::install();
+                    held.send(pool.is_ok()).unwrap();
+                    let _ = release.lock().unwrap().recv();
+                })
+            })
+            .collect();
+        assert!((0..holders.len()).all(|_| hold.1.recv().unwrap()));
+        let (_, unpooled, _) = through_zenoh(500, put);
+        for _ in &holders {
+            release_tx.send(()).unwrap();
+        }
+        holders.into_iter().for_each(|h| h.join().unwrap());
+        assert!(!unpooled.pool, "{unpooled:?}");
+        assert!(unpooled.steady_system_allocations > 0, "{unpooled:?}");
     }
 
     #[test]

@@ -26,6 +26,13 @@ pub mod stamps;
 
 pub use keys::LoopKeys;
 
+/// The unit tests count allocations and serve real-time pools as the
+/// bridge's binary does.
+#[cfg(test)]
+#[global_allocator]
+static ALLOCATOR: loop_platform::alloc_count::CountingAllocator =
+    loop_platform::alloc_count::CountingAllocator;
+
 /// The atomics [`seq_stamps`] is written against (loom's, in its model test).
 mod atomic {
     pub use std::sync::atomic::{fence, AtomicU64, Ordering};

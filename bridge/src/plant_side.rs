@@ -220,12 +220,14 @@ fn telemetry_out(
         .wait()
         .map_err(BridgeError::zenoh("telemetry publisher"))?;
     let mut buf = vec![0u8; loop_core::wire::TelemetrySnapshot::LEN];
+    let mut pool = forward::PayloadPool::new(buf.len());
     let mut count = StreamCount::new("telemetry", "to-zenoh");
     while !loop_platform::signals::stop_requested() {
         std::thread::sleep(POLL);
         if let Some(s) = watcher.newest()? {
             s.encode_into(&mut buf);
-            forward::put(&publisher, &buf).map_err(BridgeError::zenoh("put telemetry"))?;
+            forward::put(&publisher, &mut pool, &buf)
+                .map_err(BridgeError::zenoh("put telemetry"))?;
             count.forwarded();
         }
     }

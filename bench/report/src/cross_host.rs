@@ -2,7 +2,7 @@
 //! network namespaces joined by a private link, beside the network's floor
 //! measured in the same run (docs/cross-host.md).
 
-use loop_stats::bridge_report::{BridgeReport, FloorReport};
+use loop_stats::bridge_report::{BridgeReport, BridgeSide, FloorReport};
 use loop_stats::Summary;
 use serde::{Deserialize, Serialize};
 
@@ -75,4 +75,42 @@ pub struct CrossHostReport {
     pub bridge_exits: Vec<Option<i32>>,
     /// The refused bridge, in the bad-certificate check.
     pub refusal: Option<Refusal>,
+    /// Each bridge's forwarding threads' allocations that reached the
+    /// system allocator, per sample of its loop streams (state and torque)
+    /// in the steady state.
+    #[serde(default)]
+    pub bridge_allocations_per_sample: BridgeAllocations,
+}
+
+/// [`CrossHostReport::bridge_allocations_per_sample`], per side (None: that
+/// bridge left no report).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct BridgeAllocations {
+    /// The plant's host's bridge.
+    pub plant_side: Option<f64>,
+    /// The controller's host's bridge.
+    pub controller_side: Option<f64>,
+}
+
+impl BridgeAllocations {
+    /// From the bridges' reports: the state's and the torque's streams'
+    /// steady-state system allocations over their steady samples.
+    pub fn of(bridges: &[BridgeReport]) -> Self {
+        let side = |which: BridgeSide| {
+            let b = bridges.iter().find(|b| b.side == which)?;
+            let loop_streams = || {
+                b.streams
+                    .iter()
+                    .filter(|s| s.stream == "state" || s.stream == "torque")
+            };
+            let allocations: u64 = loop_streams().map(|s| s.steady_system_allocations).sum();
+            let samples: u64 = loop_streams().map(|s| s.steady_samples).sum();
+            Some(allocations as f64 / samples.max(1) as f64)
+        };
+        BridgeAllocations {
+            plant_side: side(BridgeSide::PlantSide),
+            controller_side: side(BridgeSide::ControllerSide),
+        }
+    }
 }

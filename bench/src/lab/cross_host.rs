@@ -9,7 +9,9 @@
 use crate::cli::TrialsArgs;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
-use bench_report::cross_host::{CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO};
+use bench_report::cross_host::{
+    BridgeAllocations, CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO,
+};
 use loop_core::Config;
 use loop_stats::bridge_report::{BridgeReport, FloorReport};
 use loop_stats::{Series, Summary};
@@ -112,6 +114,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         bridges: Vec::new(),
         bridge_exits: Vec::new(),
         refusal: None,
+        bridge_allocations_per_sample: Default::default(),
     };
     let lab = Lab {
         bridge,
@@ -455,6 +458,7 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
             ),
         }
     }
+    report.bridge_allocations_per_sample = BridgeAllocations::of(&report.bridges);
     let run_report: Option<PlantPart> = read_json(&run_dir.join("report.json")).ok();
     let s2t = run_report
         .as_ref()
@@ -609,11 +613,22 @@ fn print_summary(r: &CrossHostReport) {
     for b in &r.bridges {
         for s in &b.streams {
             println!(
-                "bridge {:?} {} {}: {} forwarded, {:.2} allocations per sample",
-                b.side, s.stream, s.direction, s.forwarded, s.allocations_per_sample
+                "bridge {:?} {} {}: {} forwarded, {:.2} allocations per sample ({} pool), {:.4} per steady sample reached the system allocator",
+                b.side,
+                s.stream,
+                s.direction,
+                s.forwarded,
+                s.allocations_per_sample,
+                if s.pool { "from its" } else { "NO" },
+                s.steady_system_allocations_per_sample()
             );
         }
     }
+    let a = r.bridge_allocations_per_sample;
+    println!(
+        "bridge allocations per sample reaching the system allocator: plant side {:?}, controller side {:?}",
+        a.plant_side, a.controller_side
+    );
     println!("bench run exit: {:?}", r.run_exit);
 }
 

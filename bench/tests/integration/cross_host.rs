@@ -146,10 +146,16 @@ fn a_loop_across_two_hosts_completes_and_equals_its_replay() {
     for s in ps.streams.iter().chain(&cs.streams) {
         assert_eq!(s.undecodable, 0, "{s:?}");
         assert!(
-            s.allocations_per_sample > 0.0 && s.allocations_per_sample < 64.0,
-            "allocations per sample are counted and reported: {s:?}"
+            s.pool && s.allocations_per_sample < 64.0,
+            "allocations per sample are counted, from a pool: {s:?}"
         );
+        if s.stream != "telemetry" {
+            assert!(s.steady_samples > 0, "{s:?}");
+            assert_eq!(s.steady_system_allocations, 0, "{s:?}");
+        }
     }
+    let a = r.bridge_allocations_per_sample;
+    assert_eq!((a.plant_side, a.controller_side), (Some(0.0), Some(0.0)));
     // The network lies inside state-to-torque: its p50 is at least the bridges' round trip p50.
     let s2t = r.state_to_torque.expect("state-to-torque");
     assert!(s2t.p50_ns >= rtt.p50_ns, "{s2t:?} vs {rtt:?}");

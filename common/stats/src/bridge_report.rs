@@ -34,6 +34,33 @@ pub struct StreamReport {
     pub allocation_bytes: u64,
     /// `allocations / forwarded`.
     pub allocations_per_sample: f64,
+    /// Whether the thread allocated from a real-time pool of its own
+    /// (false: every pool was held, and every allocation reached the
+    /// system allocator).
+    #[serde(default)]
+    pub pool: bool,
+    /// Allocations that reached the system allocator (the pool could not
+    /// serve them, or there was none).
+    #[serde(default)]
+    pub system_allocations: u64,
+    /// Samples forwarded in the steady state: after the first
+    /// `bridge::forward::WARM_UP_SAMPLES`.
+    #[serde(default)]
+    pub steady_samples: u64,
+    /// Allocations in the steady state, served by the pool or not.
+    #[serde(default)]
+    pub steady_allocations: u64,
+    /// System allocations in the steady state.
+    #[serde(default)]
+    pub steady_system_allocations: u64,
+}
+
+impl StreamReport {
+    /// System allocations per sample in the steady state (0 with no
+    /// steady samples).
+    pub fn steady_system_allocations_per_sample(&self) -> f64 {
+        self.steady_system_allocations as f64 / self.steady_samples.max(1) as f64
+    }
 }
 
 /// One injected fate, with the tick it hit (see `bridge::netfaults`).
