@@ -103,3 +103,33 @@ pub fn insecure_warning(b: &BridgeConfig) -> Option<String> {
         )
     })
 }
+
+#[cfg(test)]
+mod tests {
+    /// The zenoh version whose `tls/` link was read and found unsound
+    /// (zenoh-link-tls's `LinkUnicastTls` hands one rustls stream to a
+    /// reader and a writer task through an `UnsafeCell`), and the newest
+    /// one published on 2026-12-25.
+    const CHECKED_ZENOH: &str = "1.10.2";
+
+    #[test]
+    fn tls_links_stay_refused_while_zenoh_is_the_version_checked_for_2557() {
+        let lock = include_str!("../../Cargo.lock");
+        let zenoh = lock
+            .split("[[package]]")
+            .find(|p| p.contains("\nname = \"zenoh\"\n"))
+            .and_then(|p| p.lines().find_map(|l| l.strip_prefix("version = ")))
+            .map(|v| v.trim_matches('"'))
+            .expect("zenoh in Cargo.lock");
+        assert_eq!(
+            zenoh, CHECKED_ZENOH,
+            "zenoh moved from {CHECKED_ZENOH}: read the new zenoh-link-tls's src/unicast.rs \
+             (eclipse-zenoh/zenoh#2557). If its stream is no longer shared by reader and writer \
+             through an UnsafeCell, let loop_core's bridge validation accept tls/ and say so in \
+             docs/cross-host.md; then set CHECKED_ZENOH to the new version"
+        );
+        let tls = ["bridge.listen=[\"tls/0.0.0.0:7447\"]".to_string()];
+        let refused = loop_core::Config::load(None, &tls).unwrap_err().to_string();
+        assert!(refused.contains("eclipse-zenoh/zenoh#2557"), "{refused}");
+    }
+}
