@@ -380,17 +380,12 @@ fn five_percent_more_arithmetic_fails_the_instruction_gate() {
         .find(|c| c.what == "controller_step instructions per step")
         .unwrap();
     assert!(c.value > c.limit && !c.noise_sensitive, "{c:?}");
-    // The norm-optimal law's tick is counted with the fault too; the
-    // committed baseline does not hold it, so it is reported, not judged.
-    let counts: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.join("icount.json")).unwrap()).unwrap();
-    let noilc = counts
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|c| c["kind"] == "noilc-controller")
-        .unwrap_or_else(|| panic!("no noilc count: {counts}"));
-    assert!(noilc["per_step"].as_f64().unwrap() > 0.0, "{noilc}");
+    // The norm-optimal law's real-time tick is counted and gated too.
+    assert_gate_failed_on(
+        &bad,
+        "noilc_controller_step instructions per step",
+        "5 % more arithmetic",
+    );
 }
 
 #[test]
