@@ -174,27 +174,38 @@ impl CountedTick<3> for DoIlc {
     }
 }
 
-/// [`CountedTick`] for a URDF chain's law at each joint count the loop is
-/// built for.
-macro_rules! counted_chain_ticks {
-    ($($n:literal),*) => {$(
-        impl CountedTick<$n> for DoIlc<$n, ChainModel<$n>> {
+/// [`CountedTick`] for `$law` over each `$n => $model`: `$tick` (the law's
+/// torque at a tick), then `learn`; never inlined, so compiled in this
+/// crate whichever crate calls it.
+macro_rules! counted_ticks {
+    ($law:ident, $tick:ident: $($n:literal => $model:ty),*) => {$(
+        impl $crate::law::CountedTick<$n> for $law<$n, $model> {
             #[inline(never)]
             fn counted_tick(
                 &mut self,
                 n: usize,
                 q: &[f64; $n],
                 qd: &[f64; $n],
-            ) -> SVector<f64, $n> {
-                let out = self.compute(n, q, qd);
+            ) -> nalgebra::SVector<f64, $n> {
+                let out = self.$tick(n, q, qd);
                 self.learn(n, &out.z);
                 out.tau
             }
         }
     )*};
 }
+pub(crate) use counted_ticks;
 
-counted_chain_ticks!(1, 2, 3, 4, 5, 6, 7);
+// A URDF chain's law at each joint count the loop is built for.
+counted_ticks!(DoIlc, compute:
+    1 => ChainModel<1>,
+    2 => ChainModel<2>,
+    3 => ChainModel<3>,
+    4 => ChainModel<4>,
+    5 => ChainModel<5>,
+    6 => ChainModel<6>,
+    7 => ChainModel<7>
+);
 
 /// What a law of `N` joints is given besides its model and memory.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -323,6 +334,20 @@ impl<const N: usize, M: LawModel<N>> Feedback<N, M> {
     #[inline]
     pub fn saturate(&self, demand: SVector<f64, N>) -> (SVector<f64, N>, bool) {
         saturate(demand, &self.torque_limit)
+    }
+
+    /// The output of a law that learns nothing within a trial (z = 0):
+    /// `demand` saturated, with `ct`'s errors.
+    #[inline]
+    pub fn unlearned(&self, ct: &ComputedTorque<N>, demand: SVector<f64, N>) -> LawOutput<N> {
+        let (tau, saturated) = self.saturate(demand);
+        LawOutput {
+            tau,
+            z: SVector::zeros(),
+            e: ct.e,
+            ed: ct.ed,
+            saturated,
+        }
     }
 }
 

@@ -29,7 +29,7 @@
 //! ([`super::Law::HOLDS_BETWEEN_TRIALS`]).
 
 use super::{BetweenTrials, ConfigureLaw, Law, LawSetup, TrialEnd};
-use crate::law::{CountedTick, Feedback, LawOutput, LawTask, LearningMemory};
+use crate::law::{Feedback, LawOutput, LawTask, LearningMemory};
 use crate::learning::Sums;
 use crate::metrics::TrialVerdict;
 use crate::noilc::{gemm_loops, ModelStep, NoilcError, NoilcGains};
@@ -76,14 +76,7 @@ impl<const N: usize, M: LawModel<N>> Law<N> for NormOptimal<N, M> {
     fn update(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
         let ct = self.feedback.at(n, q, qd);
         let ff = ct.m * self.memory.get(n);
-        let (tau, saturated) = self.feedback.saturate(ct.demand + ff);
-        LawOutput {
-            tau,
-            z: SVector::zeros(),
-            e: ct.e,
-            ed: ct.ed,
-            saturated,
-        }
+        self.feedback.unlearned(&ct, ct.demand + ff)
     }
 
     #[inline]
@@ -98,29 +91,10 @@ impl<const N: usize, M: LawModel<N>> Law<N> for NormOptimal<N, M> {
     }
 }
 
-/// The real-time tick as the instruction-count gate counts it
-/// (`bench icount`, step `noilc_controller_step`): [`Law::update`], then
-/// [`Law::learn`]; the torque. One implementation per concrete law, never
-/// inlined, so it is compiled here as [`crate::DoIlc::counted_tick`] is.
-macro_rules! counted_ticks {
-    ($($n:literal => $model:ty),*) => {$(
-        impl CountedTick<$n> for NormOptimal<$n, $model> {
-            #[inline(never)]
-            fn counted_tick(
-                &mut self,
-                n: usize,
-                q: &[f64; $n],
-                qd: &[f64; $n],
-            ) -> SVector<f64, $n> {
-                let out = self.update(n, q, qd);
-                self.learn(n, &out.z);
-                out.tau
-            }
-        }
-    )*};
-}
-
-counted_ticks!(
+// The real-time tick as the instruction-count gate counts it (`bench
+// icount`, step `noilc_controller_step`), for the closed form and a URDF
+// chain of each joint count.
+crate::law::counted_ticks!(NormOptimal, update:
     3 => ClosedFormPuma3,
     1 => ChainModel<1>,
     2 => ChainModel<2>,

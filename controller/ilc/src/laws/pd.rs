@@ -32,14 +32,7 @@ impl<const N: usize, M: LawModel<N>> Law<N> for ComputedTorquePd<N, M> {
     #[inline]
     fn update(&mut self, n: usize, q: &[f64; N], qd: &[f64; N]) -> LawOutput<N> {
         let ct = self.feedback.at(n, q, qd);
-        let (tau, saturated) = self.feedback.saturate(ct.demand);
-        LawOutput {
-            tau,
-            z: SVector::zeros(),
-            e: ct.e,
-            ed: ct.ed,
-            saturated,
-        }
+        self.feedback.unlearned(&ct, ct.demand)
     }
 
     #[inline]
