@@ -6,7 +6,8 @@
 //! command: `Limit*=` through `prlimit`, `CPUAffinity=` through `taskset`,
 //! `CPUScheduling*=` through `chrt`, and `User=`/`Group=`,
 //! `AmbientCapabilities=`, `CapabilityBoundingSet=` and `NoNewPrivileges=`
-//! through `setpriv`. It also sets `WorkingDirectory=`, `Environment=` and
+//! through `setpriv`. It also sets `WorkingDirectory=`, `Environment=`,
+//! `EnvironmentFile=` (its values replace `${NAME}` in `ExecStart=`) and
 //! `UMask=`, creates `StateDirectory=` and `RuntimeDirectory=` owned by the
 //! user, speaks the notify protocol (`Type=notify`: READY, STATUS and the
 //! watchdog of `WatchdogSec=`, whose expiry kills with SIGABRT) and applies
@@ -111,6 +112,8 @@ pub struct Unit {
     pub working_directory: Option<String>,
     /// `Environment=`.
     pub environment: Vec<(String, String)>,
+    /// `EnvironmentFile=`: each path, and whether it may be missing (`-`).
+    pub environment_files: Vec<(String, bool)>,
     /// `UMask=`.
     pub umask: Option<u32>,
     /// `StateDirectory=`.
@@ -177,6 +180,7 @@ impl Unit {
             limits: Vec::new(),
             working_directory: None,
             environment: Vec::new(),
+            environment_files: Vec::new(),
             umask: None,
             state_directories: Vec::new(),
             runtime_directories: Vec::new(),
@@ -268,6 +272,11 @@ impl Unit {
                             .push((k.into(), v.trim_matches('"').into()));
                     }
                 }
+            }
+            "EnvironmentFile" => {
+                let optional = value.starts_with('-');
+                self.environment_files
+                    .push((value.trim_start_matches('-').to_string(), optional));
             }
             "UMask" => {
                 self.umask = Some(
@@ -366,13 +375,16 @@ impl Unit {
             }
             argv.push("--".into());
         }
-        argv.extend(self.exec_start.iter().map(|a| map_path(root, a)));
+        let (environment, missing) = self.environment_at(root);
+        notes.extend(missing);
+        let expand = |a: &String| map_path(root, &expand_braced(a, &environment));
+        argv.extend(self.exec_start.iter().map(expand));
         let mut cmd = Command::new(&argv[0]);
         cmd.args(&argv[1..]);
         if let Some(w) = &self.working_directory {
             cmd.current_dir(map_path(root, w));
         }
-        for (k, v) in &self.environment {
+        for (k, v) in &environment {
             cmd.env(k, v);
         }
         if let Some(mask) = self.umask {
@@ -380,6 +392,71 @@ impl Unit {
         }
         (cmd, notes)
     }
+}
+
+impl Unit {
+    /// `Environment=`, then each `EnvironmentFile=` (read under `root`)
+    /// over it, as systemd reads them at each start; and a note for each
+    /// file that is missing though not marked `-` (systemd would not start
+    /// the unit).
+    pub fn environment_at(&self, root: &Path) -> (Vec<(String, String)>, Vec<String>) {
+        let mut env = self.environment.clone();
+        let mut notes = Vec::new();
+        for (file, optional) in &self.environment_files {
+            match std::fs::read_to_string(map_path(root, file)) {
+                Ok(text) => {
+                    for (k, v) in parse_environment_file(&text) {
+                        env.retain(|(old, _)| *old != k);
+                        env.push((k, v));
+                    }
+                }
+                Err(_) if *optional => {}
+                Err(e) => notes.push(format!(
+                    "{}: EnvironmentFile={file}: {e} (systemd would not start this unit)",
+                    self.name
+                )),
+            }
+        }
+        (env, notes)
+    }
+}
+
+/// The `KEY=VALUE` lines of an environment file (`#` comments, blank
+/// lines, and one pair of quotes around a value are dropped).
+pub fn parse_environment_file(text: &str) -> Vec<(String, String)> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with('#') && !l.starts_with(';'))
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| {
+            let v = v.trim();
+            let unquoted = v
+                .strip_prefix('"')
+                .and_then(|v| v.strip_suffix('"'))
+                .or_else(|| v.strip_prefix('\'').and_then(|v| v.strip_suffix('\'')));
+            (k.trim().to_string(), unquoted.unwrap_or(v).to_string())
+        })
+        .collect()
+}
+
+/// `word` with each `${NAME}` replaced by its value in `env` (empty when
+/// unset, as systemd does).
+pub fn expand_braced(word: &str, env: &[(String, String)]) -> String {
+    let mut out = String::new();
+    let mut rest = word;
+    while let Some(at) = rest.find("${") {
+        let Some(end) = rest[at..].find('}') else {
+            break;
+        };
+        out.push_str(&rest[..at]);
+        let name = &rest[at + 2..at + end];
+        if let Some((_, v)) = env.iter().rev().find(|(k, _)| k == name) {
+            out.push_str(v);
+        }
+        rest = &rest[at + end + 1..];
+    }
+    out.push_str(rest);
+    out
 }
 
 /// The value of `Limit<opt>=value` this process can hand on: `value` when
@@ -895,6 +972,47 @@ mod tests {
                 "/etc/p/loop.toml",
             ]
         );
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn an_environment_file_overrides_environment_and_fills_exec_start() {
+        let root = std::env::temp_dir().join(format!("unitrun-env-{}", std::process::id()));
+        std::fs::create_dir_all(root.join("etc/default")).unwrap();
+        let text = "[Service]\nEnvironment=CONFIG=/etc/p/loop.toml OTHER=1\n\
+                    EnvironmentFile=-/etc/default/p\nEnvironmentFile=-/etc/default/none\n\
+                    ExecStart=/bin/echo --config ${CONFIG} x${UNSET}y\n";
+        let u = Unit::parse("p.service", text).unwrap();
+        let argv = |u: &Unit| {
+            let (cmd, notes) = u.command(&root);
+            let args: Vec<String> = cmd
+                .get_args()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect();
+            (args, notes)
+        };
+        assert_eq!(argv(&u).0, ["--config", "/etc/p/loop.toml", "xy"]);
+        std::fs::write(
+            root.join("etc/default/p"),
+            "# the host's side\nCONFIG=\"/etc/p/cross-host/plant-host.toml\"\n",
+        )
+        .unwrap();
+        let (args, notes) = argv(&u);
+        assert_eq!(
+            args,
+            ["--config", "/etc/p/cross-host/plant-host.toml", "xy"]
+        );
+        assert!(notes.is_empty(), "{notes:?}");
+        // Without `-`, a missing file is said.
+        let strict = Unit::parse(
+            "p.service",
+            &text.replace("-/etc/default/none", "/etc/default/none"),
+        )
+        .unwrap();
+        assert!(argv(&strict)
+            .1
+            .iter()
+            .any(|n| n.contains("/etc/default/none")));
         std::fs::remove_dir_all(&root).unwrap();
     }
 
