@@ -14,6 +14,7 @@ use loop_core::robot::MAX_JOINTS;
 use loop_core::wire::{torque_command_size, JointState, TelemetrySnapshot, TorqueCommand};
 use loop_core::wire_bytes::WireBytes;
 use loop_core::Config;
+use loop_platform::health::Heartbeat;
 use loop_stats::bridge_report::{BridgeReport, BridgeSide, StreamReport};
 use loop_transport::{create_node, LoopServices, TelemetryPublisher};
 use std::sync::Arc;
@@ -55,7 +56,7 @@ fn run_of<const N: usize>(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeRe
             keys.state.clone(),
         );
         let opts = opts.clone();
-        move |rt| states_in::<N>(&cfg, &s, &key, &rx, &opts, rt)
+        move |rt, hb| states_in::<N>(&cfg, &s, &key, &rx, &opts, (rt, hb))
     })?;
     let torque = spawn(cfg, "torque-out", {
         let (cfg, s, rx, key) = (
@@ -65,7 +66,7 @@ fn run_of<const N: usize>(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeRe
             keys.torque.clone(),
         );
         let wait = opts.wait;
-        move |rt| torques_out::<N>(&cfg, &s, &key, &rx, wait, rt)
+        move |rt, hb| torques_out::<N>(&cfg, &s, &key, &rx, wait, (rt, hb))
     })?;
     let telemetry = forward::spawn_telemetry("telemetry-in", {
         let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
@@ -77,8 +78,9 @@ fn run_of<const N: usize>(cfg: &Config, opts: &BridgeOptions) -> Result<BridgeRe
         torque,
         telemetry,
     };
-    let (state, _) = forward::finish_side(threads, &mut report)?;
+    let (state, _) = forward::finish_side(cfg, threads, &mut report)?;
     (report.fates, report.fates_truncated) = state.fates;
+    crate::close(session);
     Ok(report)
 }
 
@@ -122,7 +124,7 @@ fn states_in<const N: usize>(
     key: &str,
     received: &SeqStamps,
     opts: &BridgeOptions,
-    rt: Vec<String>,
+    (rt, alive): (Vec<String>, Heartbeat),
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-state-in")?;
     let s = LoopServices::<N>::open(&node, cfg, opts.wait, false)?;
@@ -142,6 +144,7 @@ fn states_in<const N: usize>(
     let mut inject = Injector::new(opts.faults);
     let mut count = StreamCount::new("state", "from-zenoh");
     while !loop_platform::signals::stop_requested() {
+        alive.beat();
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
             continue;
         };
@@ -175,7 +178,7 @@ fn torques_out<const N: usize>(
     key: &str,
     received: &SeqStamps,
     wait: std::time::Duration,
-    rt: Vec<String>,
+    (rt, alive): (Vec<String>, Heartbeat),
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-torque-out")?;
     let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
@@ -208,7 +211,7 @@ fn torques_out<const N: usize>(
         session,
         key,
         names,
-        buf,
+        (buf, &alive),
         encode,
     )?;
     Ok(Forwarded { rt, ..out })

@@ -9,6 +9,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use iceoryx2::service::port_factory::{event as ev, publish_subscribe as ps};
 use loop_core::Config;
 use loop_platform::alloc_count::{self, AllocStats, ArmedScope, RtAllocScope};
+use loop_platform::health::{HealthThread, Heartbeat, StatusOut};
 use loop_stats::bridge_report::{BridgeReport, InjectedFate, StreamReport};
 use loop_stats::LatencyHistogram;
 use loop_transport::Svc;
@@ -271,7 +272,7 @@ pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
     session: &zenoh::Session,
     key: &str,
     names: OutStream,
-    buf: &mut [u8],
+    (buf, alive): (&mut [u8], &Heartbeat),
     mut encode: impl FnMut(&T, &mut [u8]),
 ) -> Result<Forwarded, BridgeError> {
     let sub = samples
@@ -287,6 +288,7 @@ pub fn loop_stream_out<T: Copy + std::fmt::Debug + ZeroCopySend + 'static>(
     let mut pool = PayloadPool::new(buf.len());
     let mut count = StreamCount::new(names.name, "to-zenoh");
     while !loop_platform::signals::stop_requested() {
+        alive.beat();
         let _ = listener.timed_wait(|_| {}, POLL);
         while let Some(sample) = sub.receive().map_err(BridgeError::iox(names.receive))? {
             let value: T = *sample;
@@ -316,29 +318,37 @@ pub struct Forwarded {
     pub fates: (Vec<InjectedFate>, bool),
 }
 
-/// A running forwarding thread.
-pub type Thread = std::thread::JoinHandle<Result<Forwarded, crate::BridgeError>>;
+/// A running forwarding thread, and the heartbeat it bumps once per pass
+/// of its loop (at least every [`POLL`], samples or not).
+pub struct Thread {
+    handle: std::thread::JoinHandle<Result<Forwarded, crate::BridgeError>>,
+    heartbeat: Heartbeat,
+}
 
 /// Starts a real-time forwarding thread: it sets itself up as `[bridge]`
-/// asks, then runs `f` with its set-up lines.
+/// asks, then runs `f` with its set-up lines and its heartbeat.
 pub fn spawn(
     cfg: &Config,
     name: &'static str,
-    f: impl FnOnce(Vec<String>) -> Result<Forwarded, crate::BridgeError> + Send + 'static,
+    f: impl FnOnce(Vec<String>, Heartbeat) -> Result<Forwarded, crate::BridgeError> + Send + 'static,
 ) -> Result<Thread, crate::BridgeError> {
     let (b, lock_memory) = (cfg.bridge.clone(), cfg.rt.lock_memory);
-    std::thread::Builder::new()
+    let heartbeat = Heartbeat::default();
+    let beats = heartbeat.clone();
+    let handle = std::thread::Builder::new()
         .name(name.into())
         .spawn(move || {
             loop_platform::rt::prefault_stack();
-            f(realtime_thread(&b, lock_memory, name))
+            f(realtime_thread(&b, lock_memory, name), beats)
         })
-        .map_err(|e| crate::BridgeError::Other(format!("starting the {name} thread: {e}")))
+        .map_err(|e| crate::BridgeError::Other(format!("starting the {name} thread: {e}")))?;
+    Ok(Thread { handle, heartbeat })
 }
 
 /// Waits for a forwarding thread; its panic is an error.
 pub fn join(t: Thread) -> Result<Forwarded, crate::BridgeError> {
-    t.join()
+    t.handle
+        .join()
         .map_err(|_| crate::BridgeError::Other("a forwarding thread panicked".into()))?
 }
 
@@ -364,15 +374,39 @@ pub fn spawn_telemetry(
         .map_err(|e| BridgeError::Other(format!("starting the telemetry thread: {e}")))
 }
 
-/// Waits for the stop, joins `threads` and puts their real-time set-ups
-/// and stream counts into `report`; hands back the state's and the
-/// torque's forwarding for what only one side reports.
+/// Tells systemd the side is up (`READY=1`), keeps its watchdog fed while
+/// both real-time threads go round their loops, waits for the stop, joins
+/// `threads` and puts their real-time set-ups and stream counts into
+/// `report`; hands back the state's and the torque's forwarding for what
+/// only one side reports.
 pub fn finish_side(
+    cfg: &Config,
     threads: SideThreads,
     report: &mut BridgeReport,
 ) -> Result<(Forwarded, Forwarded), BridgeError> {
+    let side = match report.side {
+        loop_stats::bridge_report::BridgeSide::PlantSide => "plant side",
+        loop_stats::bridge_report::BridgeSide::ControllerSide => "controller side",
+    };
+    let up = format!("{side} forwarding {}", report.state_key);
+    let mut status = Some(up);
+    let health = HealthThread::spawn(
+        "bridge-health",
+        loop_platform::cpus::housekeeping(&cfg.rt),
+        vec![
+            threads.state.heartbeat.clone(),
+            threads.torque.heartbeat.clone(),
+        ],
+        loop_platform::health::notify_ready("loop-bridge"),
+        loop_platform::sdnotify::watchdog_interval(),
+        StatusOut::Stderr("loop-bridge: "),
+        move || status.take(),
+    )
+    .map_err(|e| BridgeError::Other(format!("starting the health thread: {e}")))?;
     crate::wait_for_stop();
-    let (mut state, mut torque) = (join(threads.state)?, join(threads.torque)?);
+    let joined = (join(threads.state), join(threads.torque));
+    health.stop();
+    let (mut state, mut torque) = (joined.0?, joined.1?);
     let telemetry = threads
         .telemetry
         .join()

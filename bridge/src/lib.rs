@@ -142,6 +142,17 @@ pub fn joints(cfg: &loop_core::Config) -> Result<usize, BridgeError> {
     Ok(cfg.robot.read()?.joints())
 }
 
+/// Closes a stopping side's session within [`session::CLOSE_LIMIT`], or
+/// says that it left it to the peer's lease.
+pub fn close(session: zenoh::Session) {
+    if !session::close_within(session, session::CLOSE_LIMIT) {
+        eprintln!(
+            "loop-bridge: zenoh did not close the session within {} s; the peer's lease ends the link",
+            session::CLOSE_LIMIT.as_secs_f64()
+        );
+    }
+}
+
 /// Blocks until SIGINT or SIGTERM.
 pub fn wait_for_stop() {
     while !loop_platform::signals::stop_requested() {

@@ -95,7 +95,8 @@ fn main() -> ExitCode {
 fn load(config: &loop_platform::cli::ConfigArgs) -> Result<loop_core::Config, ExitCode> {
     let cfg = config
         .load(&[])
-        .and_then(|c| c.bridge.check_reachable().map(|_| c));
+        .and_then(|c| c.bridge.check_reachable().map(|_| c))
+        .and_then(|c| bridge::session::check_credentials(&c.bridge).map(|_| c));
     cfg.map_err(|e| {
         eprintln!("loop-bridge: error: {e}");
         ExitCode::from(loop_transport::process::CONFIG)

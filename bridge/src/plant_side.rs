@@ -15,6 +15,7 @@ use loop_core::robot::MAX_JOINTS;
 use loop_core::wire::{joint_state_size, JointState, TorqueCommand};
 use loop_core::wire_bytes::WireBytes;
 use loop_core::Config;
+use loop_platform::health::Heartbeat;
 use loop_stats::bridge_report::{BridgeSide, StreamReport};
 use loop_stats::LatencyHistogram;
 use loop_transport::{create_node, LoopServices, TelemetryWatcher};
@@ -69,7 +70,7 @@ fn run_of<const N: usize>(
             keys.state.clone(),
         );
         let wait = opts.wait;
-        move |rt| states_out::<N>(&cfg, &s, &key, &sent, wait, rt)
+        move |rt, hb| states_out::<N>(&cfg, &s, &key, &sent, wait, (rt, hb))
     })?;
     let torque = spawn(cfg, "torque-in", {
         let (cfg, s, sent, key) = (
@@ -79,7 +80,7 @@ fn run_of<const N: usize>(
             keys.torque.clone(),
         );
         let opts = opts.clone();
-        move |rt| torques_in::<N>(&cfg, &s, &key, &sent, &opts, rt)
+        move |rt, hb| torques_in::<N>(&cfg, &s, &key, &sent, &opts, (rt, hb))
     })?;
     let telemetry = forward::spawn_telemetry("telemetry-out", {
         let (cfg, s, key) = (cfg.clone(), session.clone(), keys.telemetry.clone());
@@ -91,13 +92,14 @@ fn run_of<const N: usize>(
         torque,
         telemetry,
     };
-    let (_, torque) = forward::finish_side(threads, &mut report)?;
+    let (_, torque) = forward::finish_side(cfg, threads, &mut report)?;
     report.contract_queries = queries.load(Ordering::Relaxed);
     report.network_round_trip = torque
         .round_trip
         .filter(|h| !h.is_empty())
         .map(|h| h.summary());
     (report.fates, report.fates_truncated) = torque.fates;
+    crate::close(session);
     Ok(report)
 }
 
@@ -108,7 +110,7 @@ fn states_out<const N: usize>(
     key: &str,
     sent: &SeqStamps,
     wait: std::time::Duration,
-    rt: Vec<String>,
+    (rt, alive): (Vec<String>, Heartbeat),
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-state-out")?;
     let s = LoopServices::<N>::open(&node, cfg, wait, false)?;
@@ -131,8 +133,14 @@ fn states_out<const N: usize>(
             pack_tick(st.trial, st.index),
         );
     };
-    let out =
-        forward::loop_stream_out((&s.state, &s.state_event), session, key, names, buf, encode)?;
+    let out = forward::loop_stream_out(
+        (&s.state, &s.state_event),
+        session,
+        key,
+        names,
+        (buf, &alive),
+        encode,
+    )?;
     Ok(Forwarded { rt, ..out })
 }
 
@@ -144,7 +152,7 @@ fn torques_in<const N: usize>(
     key: &str,
     sent: &SeqStamps,
     opts: &BridgeOptions,
-    rt: Vec<String>,
+    (rt, alive): (Vec<String>, Heartbeat),
 ) -> Result<Forwarded, BridgeError> {
     let (node, _) = create_node(&cfg.services, "bridge-torque-in")?;
     let s = LoopServices::<N>::open(&node, cfg, opts.wait, false)?;
@@ -158,6 +166,7 @@ fn torques_in<const N: usize>(
     let mut rtt = LatencyHistogram::new();
     let mut count = StreamCount::new("torque", "from-zenoh");
     while !loop_platform::signals::stop_requested() {
+        alive.beat();
         let Ok(Some(sample)) = sub.recv_timeout(POLL) else {
             continue;
         };

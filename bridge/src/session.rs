@@ -57,12 +57,26 @@ pub fn zenoh_config(
     set("connect/endpoints", list(&b.connect))?;
     set("scouting/multicast/enabled", b.scouting.to_string())?;
     set("scouting/gossip/enabled", b.scouting.to_string())?;
+    // A link silent for a lease is closed (4 keep-alives per lease keep an
+    // idle one open); a closed connect endpoint is dialled again from a
+    // fifth of a lease on, so a peer that died and came back is found
+    // within about a lease and a half.
+    set("transport/link/tx/lease", b.lease_ms.to_string())?;
+    set("transport/link/tx/keep_alive", "4".into())?;
     if !b.connect.is_empty() {
         set(
             "connect/timeout_ms",
             connect_timeout.as_millis().to_string(),
         )?;
         set("connect/exit_on_failure", "true".into())?;
+        let period = (b.lease_ms / 5).max(20);
+        set(
+            "connect/retry",
+            format!(
+                "{{period_init_ms: {period}, period_max_ms: {}, period_increase_factor: 2}}",
+                b.lease_ms
+            ),
+        )?;
     }
     if b.uses_tls() {
         let tls = "transport/link/tls";
@@ -89,6 +103,97 @@ pub fn open(b: &BridgeConfig, connect_timeout: Duration) -> Result<zenoh::Sessio
     })
 }
 
+/// What a credential file or its folder may be: who owns it and who else
+/// may touch it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileAccess {
+    /// Permission bits (`st_mode & 0o7777`).
+    pub mode: u32,
+    /// Owner's uid.
+    pub uid: u32,
+    /// A folder (else a regular file).
+    pub dir: bool,
+}
+
+/// The rule `a` breaks, for a file of kind `private` (the key) or not,
+/// read by a process of uid `euid`; None when it keeps them all. Owned by
+/// this user or root; never writable by group or others (whoever could
+/// write the authority or a certificate could let a stranger in); a
+/// private key readable by its owner and group only.
+pub fn credential_rule(a: FileAccess, private: bool, euid: u32) -> Option<&'static str> {
+    if a.uid != euid && a.uid != 0 {
+        return Some("must be owned by root or by the bridge's own user (chown root:puma-ilc)");
+    }
+    if a.mode & 0o022 != 0 {
+        return Some(if a.dir {
+            "the certificates' folder must not be writable by group or others (chmod 0750)"
+        } else {
+            "must not be writable by group or others (chmod 0640)"
+        });
+    }
+    if private && !a.dir && a.mode & 0o007 != 0 {
+        return Some("a private key must not be readable by others (chmod 0640, group puma-ilc)");
+    }
+    None
+}
+
+/// Checks the mode and owner of the TLS files of `b`, and of the folders
+/// that hold them, before the bridge reads them: a config error names the
+/// key, the path with its mode and owner, and the rule.
+pub fn check_credentials(b: &BridgeConfig) -> Result<(), loop_core::ConfigError> {
+    use std::os::unix::fs::MetadataExt;
+    if !b.uses_tls() {
+        return Ok(());
+    }
+    let euid = loop_platform::sys::effective_uid();
+    for (key, file, private) in [
+        ("bridge.tls-ca", &b.tls_ca, false),
+        ("bridge.tls-cert", &b.tls_cert, false),
+        ("bridge.tls-key", &b.tls_key, true),
+    ] {
+        let path = std::path::Path::new(file.as_str());
+        let folder = path.parent().filter(|p| !p.as_os_str().is_empty());
+        for (p, private) in std::iter::once((path, private)).chain(folder.map(|d| (d, false))) {
+            let invalid = |value: String, rule: &str| loop_core::ConfigError::Invalid {
+                key: key.into(),
+                value,
+                rule: rule.into(),
+            };
+            let m = std::fs::metadata(p)
+                .map_err(|e| invalid(format!("{p:?}"), &format!("cannot be read: {e}")))?;
+            let access = FileAccess {
+                mode: m.mode() & 0o7777,
+                uid: m.uid(),
+                dir: m.is_dir(),
+            };
+            if let Some(rule) = credential_rule(access, private, euid) {
+                let value = format!("{p:?} (mode {:04o}, owner uid {})", access.mode, access.uid);
+                return Err(invalid(value, rule));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// How long a stopping bridge waits for zenoh to close its session.
+pub const CLOSE_LIMIT: Duration = Duration::from_secs(1);
+
+/// Closes `session`, waiting at most `limit`; false when it took longer.
+/// zenoh's close waits up to 10 s for a link whose peer is gone or going
+/// (both hosts stopping at once), longer than a unit's stop should take;
+/// a link left open is closed by the peer's lease.
+pub fn close_within(session: zenoh::Session, limit: Duration) -> bool {
+    use zenoh::Wait;
+    let (done, closed) = std::sync::mpsc::channel();
+    let spawned = std::thread::Builder::new()
+        .name("zenoh-close".into())
+        .spawn(move || {
+            let _ = session.close().wait();
+            let _ = done.send(());
+        });
+    spawned.is_ok() && closed.recv_timeout(limit).is_ok()
+}
+
 /// The start-up warning of a bridge with `insecure = true` and a plain
 /// endpoint, or None.
 pub fn insecure_warning(b: &BridgeConfig) -> Option<String> {
@@ -106,6 +211,68 @@ pub fn insecure_warning(b: &BridgeConfig) -> Option<String> {
 
 #[cfg(test)]
 mod tests {
+    use super::{credential_rule, FileAccess};
+
+    #[test]
+    fn credentials_are_refused_for_a_stranger_owner_a_writable_file_or_a_readable_key() {
+        let f = |mode, uid| FileAccess {
+            mode,
+            uid,
+            dir: false,
+        };
+        let d = |mode, uid| FileAccess {
+            mode,
+            uid,
+            dir: true,
+        };
+        // As deploy/cross-host/make-certs.sh --install leaves them.
+        assert_eq!(credential_rule(f(0o640, 0), true, 998), None);
+        assert_eq!(credential_rule(f(0o644, 0), false, 998), None);
+        assert_eq!(credential_rule(d(0o750, 0), false, 998), None);
+        assert_eq!(credential_rule(f(0o600, 998), true, 998), None);
+        let refused = [
+            (f(0o644, 0), true, "private key"),
+            (f(0o604, 0), true, "private key"),
+            (f(0o660, 0), true, "writable"),
+            (f(0o646, 0), false, "writable"),
+            (d(0o770, 0), false, "folder"),
+            (d(0o757, 0), false, "folder"),
+            (f(0o640, 1000), true, "owned"),
+            (d(0o750, 1000), false, "owned"),
+        ];
+        for (a, private, says) in refused {
+            let rule = credential_rule(a, private, 998);
+            assert!(rule.is_some_and(|r| r.contains(says)), "{a:?}: {rule:?}");
+        }
+    }
+
+    #[test]
+    fn a_key_readable_by_others_is_a_config_error_naming_key_path_mode_and_rule() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("bridge-creds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o750)).unwrap();
+        let (ca, cert, key) = (dir.join("ca.pem"), dir.join("c.pem"), dir.join("k.pem"));
+        for (p, mode) in [(&ca, 0o644), (&cert, 0o644), (&key, 0o644)] {
+            std::fs::write(p, "x").unwrap();
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
+        }
+        let mut b = loop_core::Config::load(None, &[]).unwrap().bridge;
+        b.listen = vec!["quic/127.0.0.1:7447".into()];
+        b.tls_ca = ca.display().to_string();
+        b.tls_cert = cert.display().to_string();
+        b.tls_key = key.display().to_string();
+        let e = super::check_credentials(&b).unwrap_err().to_string();
+        for part in ["bridge.tls-key", "k.pem", "mode 0644", "readable by others"] {
+            assert!(e.contains(part), "{part:?} missing from: {e}");
+        }
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o640)).unwrap();
+        super::check_credentials(&b).unwrap();
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = super::check_credentials(&b).unwrap_err().to_string();
+        assert!(e.contains("bridge.tls-ca") && e.contains("folder"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
     /// The zenoh version whose `tls/` link was read and found unsound
     /// (zenoh-link-tls's `LinkUnicastTls` hands one rustls stream to a
     /// reader and a writer task through an `UnsafeCell`), and the newest

@@ -47,6 +47,9 @@ pub struct BridgeConfig {
     pub tls_cert: String,
     /// PEM file of this bridge's private key.
     pub tls_key: String,
+    /// Lease of a zenoh link (ms): a silent link is closed, and its
+    /// endpoint dialled again, after this.
+    pub lease_ms: u32,
     /// Core of the bridge's forwarding threads (-1 = do not pin).
     pub cpu: i32,
     /// SCHED_FIFO priority of the forwarding threads (0 = default policy).
@@ -131,6 +134,13 @@ impl BridgeConfig {
                     );
                 }
             }
+        }
+        if !(100..=60_000).contains(&b.lease_ms) {
+            bad(
+                "bridge.lease-ms",
+                b.lease_ms.to_string(),
+                "must be 100..60000: shorter than 100 ms a stall of the machine closes a live link; longer than a minute a dead peer holds the loop",
+            );
         }
         if !(-1..=1023).contains(&b.cpu) {
             bad(

@@ -581,7 +581,7 @@ raw_mirror!(RawServices => ServicesConfig { prefix: String, iceoryx2_config: Str
 raw_mirror!(RawBridge => BridgeConfig {
     mode: BridgeMode, listen: Vec<String>, connect: Vec<String>, key_prefix: String,
     scouting: bool, insecure: bool, tls_ca: String, tls_cert: String, tls_key: String,
-    cpu: i32, priority: i32,
+    lease_ms: u32, cpu: i32, priority: i32,
 });
 
 impl From<RawConfig> for Config {
@@ -1991,6 +1991,7 @@ mod tests {
         ("bridge.tls-key=1", &["bridge.tls-key", "invalid type"]),
         ("bridge.cpu=-3", &["bridge.cpu", "-1 (do not pin)"]),
         ("bridge.priority=100", &["bridge.priority", "1..99"]),
+        ("bridge.lease-ms=50", &["bridge.lease-ms", "100..60000"]),
     ];
 
     #[test]

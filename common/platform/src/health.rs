@@ -2,8 +2,8 @@
 //! thread (SCHED_OTHER, off the real-time core) that
 //!
 //! - keeps systemd's watchdog fed (`WATCHDOG=1`), but only while the
-//!   real-time thread makes progress: it watches the [`Heartbeat`] that
-//!   thread bumps once per cycle, and stops pinging when it stands still;
+//!   real-time threads make progress: it watches the [`Heartbeat`] each
+//!   one bumps once per cycle, and stops pinging when any stands still;
 //! - prints the status lines the process hands it (one per trial) and
 //!   sends each as `STATUS=` too, so `systemctl status` shows the last one.
 //!
@@ -66,11 +66,12 @@ const POLL: Duration = Duration::from_millis(50);
 impl HealthThread {
     /// Starts the thread on `cpus`. `status` is polled every 50 ms and
     /// returns the next status line, if any. `watchdog` is systemd's
-    /// interval (`WATCHDOG_USEC`); pings go out at half of it.
+    /// interval (`WATCHDOG_USEC`); pings go out at half of it, and only
+    /// when every one of `heartbeats` moved since the last.
     pub fn spawn(
         name: &str,
         cpus: Vec<usize>,
-        heartbeat: Heartbeat,
+        heartbeats: Vec<Heartbeat>,
         notify: Option<SdNotify>,
         watchdog: Option<Duration>,
         out: StatusOut,
@@ -80,7 +81,7 @@ impl HealthThread {
         let flag = stop.clone();
         let handle = crate::rt::spawn_housekeeping(name, cpus, move || {
             let mut counts = HealthCounts::default();
-            let mut seen = heartbeat.count();
+            let mut seen: Vec<u64> = heartbeats.iter().map(Heartbeat::count).collect();
             let mut last_ping = Instant::now();
             let send = |m: &str| {
                 if let Some(n) = &notify {
@@ -103,11 +104,13 @@ impl HealthThread {
                 }
                 if let Some(w) = watchdog {
                     if last_ping.elapsed() >= w / 2 {
-                        let now = heartbeat.count();
-                        if now != seen {
+                        let moved = heartbeats.iter().zip(&seen).all(|(h, s)| h.count() != *s);
+                        if moved {
                             send("WATCHDOG=1");
                             counts.watchdog_pings += 1;
-                            seen = now;
+                            for (s, h) in seen.iter_mut().zip(&heartbeats) {
+                                *s = h.count();
+                            }
                             last_ping = Instant::now();
                         } else {
                             counts.watchdog_withheld += 1;
@@ -137,7 +140,7 @@ impl HealthThread {
         Self::spawn(
             thread_name,
             crate::cpus::housekeeping(rt),
-            heartbeat,
+            vec![heartbeat],
             notify_ready(who),
             crate::sdnotify::watchdog_interval(),
             out,
@@ -212,7 +215,7 @@ mod tests {
         let t = HealthThread::spawn(
             "test-health",
             Vec::new(),
-            hb.clone(),
+            vec![hb.clone()],
             Some(SdNotify::to(path.to_str().unwrap()).unwrap()),
             Some(Duration::from_millis(100)),
             StatusOut::Off,
@@ -241,6 +244,44 @@ mod tests {
         );
         assert!(counts.watchdog_withheld >= 2, "{counts:?}");
         assert_eq!(counts.status_lines, 2);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn withholds_the_ping_while_any_one_of_two_heartbeats_stands_still() {
+        let (server, path) = socket("wd2");
+        let (a, b) = (Heartbeat::default(), Heartbeat::default());
+        let t = HealthThread::spawn(
+            "test-health2",
+            Vec::new(),
+            vec![a.clone(), b.clone()],
+            Some(SdNotify::to(path.to_str().unwrap()).unwrap()),
+            Some(Duration::from_millis(100)),
+            StatusOut::Off,
+            || None,
+        )
+        .unwrap();
+        for _ in 0..30 {
+            a.beat();
+            b.beat();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let both = drain(&server);
+        // Only `a` moves for 400 ms: at most one late ping for beats of
+        // both seen before `b` stopped, then none.
+        for _ in 0..40 {
+            a.beat();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let one = drain(&server);
+        let counts = t.stop();
+        let pings = |v: &[String]| v.iter().filter(|m| *m == "WATCHDOG=1").count();
+        assert!(pings(&both) >= 2, "{both:?}");
+        assert!(
+            pings(&one) <= 1,
+            "pinged while one heartbeat stood still: {one:?}"
+        );
+        assert!(counts.watchdog_withheld >= 2, "{counts:?}");
         std::fs::remove_file(&path).unwrap();
     }
 }

@@ -42,6 +42,12 @@ pub fn malloc_keep_memory() -> (i32, i32) {
     (trim, mmap)
 }
 
+/// The effective user id of this process.
+pub fn effective_uid() -> u32 {
+    // SAFETY: geteuid takes nothing and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
 /// The name of user `uid`, from the password database.
 pub fn user_name(uid: u32) -> Option<String> {
     let mut buf = vec![0 as libc::c_char; 4096];

@@ -405,7 +405,26 @@ fn service_name(s: &str) -> Result<ServiceName, IpcError> {
 impl<const N: usize> LoopServices<N> {
     /// Creates the services (plant side), with the loop contract as attributes.
     /// Fails with [`IpcError::PlantAlreadyRunning`] when a live plant owns them.
+    /// Services that outlived their plant (a controller still holds them,
+    /// and `node`'s dead-node cleanup took the dead plant's ports) are
+    /// taken over when their contract is this one: a plant, or the bridge
+    /// that stands for it, restarted under a running controller.
     pub fn create(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
+        match Self::create_new(node, cfg) {
+            Err(IpcError::PlantAlreadyRunning { prefix }) => {
+                let s = Self::open(node, cfg, Duration::ZERO, true)?;
+                let publishers = s.state.dynamic_config().number_of_publishers();
+                if publishers > 0 {
+                    return Err(IpcError::PlantAlreadyRunning { prefix });
+                }
+                Ok(s)
+            }
+            r => r,
+        }
+    }
+
+    /// [`LoopServices::create`] of services that do not exist yet.
+    fn create_new(node: &Node<Svc>, cfg: &Config) -> Result<Self, IpcError> {
         let names = ServiceNames::new(&cfg.services.prefix);
         let spec = specifier(cfg, N)?;
         let prefix = cfg.services.prefix.as_str();
