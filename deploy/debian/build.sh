@@ -50,10 +50,11 @@ crate=$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)
 # C dependencies' build scripts (zstd-sys) run again, and what hangs on them.
 epoch=$(dpkg-parsechangelog -l deploy/debian/changelog -S Timestamp)
 
-# The units name where the package puts things: plant and controller in
-# /usr/lib/puma-ilc (not on PATH), configuration in /etc/puma-ilc.
+# The units name where the package puts things: plant, controller and
+# loop-bridge in /usr/lib/puma-ilc (not on PATH), configuration in
+# /etc/puma-ilc, the host's choice of it in /etc/default/puma-ilc.
 bash deploy/systemd/render.sh /usr/lib/puma-ilc /usr /etc target/debian-stage
-cargo build --release --locked "${target_args[@]}" -p plant -p controller -p bench
+cargo build --release --locked "${target_args[@]}" -p plant -p controller -p bench -p bridge
 
 root=target/debian-root/$arch
 rm -rf "$root" && mkdir -p "$root/DEBIAN"
@@ -61,21 +62,29 @@ rm -rf "$root" && mkdir -p "$root/DEBIAN"
 put() { install -D -m "$1" "$2" "$root/$3"; }
 put 755 "$bin/plant" usr/lib/puma-ilc/plant
 put 755 "$bin/controller" usr/lib/puma-ilc/controller
+put 755 "$bin/loop-bridge" usr/lib/puma-ilc/loop-bridge
 put 755 "$bin/bench" usr/bin/puma-ilc-bench
-for u in puma-ilc-plant.service puma-ilc-controller.service puma-ilc.target; do
+for u in $(cd target/debian-stage && ls -- *.service *.target); do
   put 644 "target/debian-stage/$u" "lib/systemd/system/$u"
 done
+conffiles=(etc/puma-ilc/loop.toml etc/puma-ilc/iceoryx2.toml etc/puma-ilc/cross-host/plant-host.toml
+  etc/puma-ilc/cross-host/controller-host.toml etc/default/puma-ilc)
 put 644 deploy/config/two-core-box.toml etc/puma-ilc/loop.toml
 put 644 deploy/config/iceoryx2.toml etc/puma-ilc/iceoryx2.toml
+put 644 deploy/config/cross-host/plant-host.toml etc/puma-ilc/cross-host/plant-host.toml
+put 644 deploy/config/cross-host/controller-host.toml etc/puma-ilc/cross-host/controller-host.toml
+put 644 target/debian-stage/puma-ilc.default etc/default/puma-ilc
 put 644 deploy/sysusers.d/puma-ilc.conf usr/lib/sysusers.d/puma-ilc.conf
 put 644 deploy/udev/60-puma-ilc.rules lib/udev/rules.d/60-puma-ilc.rules
 put 644 README.md usr/share/doc/puma-ilc/README.md
 put 644 deploy/README.md usr/share/doc/puma-ilc/DEPLOY.md
+put 644 docs/cross-host.md usr/share/doc/puma-ilc/CROSS-HOST.md
 put 644 deploy/debian/copyright usr/share/doc/puma-ilc/copyright
 put 644 deploy/debian/lintian-overrides usr/share/lintian/overrides/puma-ilc
 gzip -9nc deploy/debian/changelog >"$root/usr/share/doc/puma-ilc/changelog.Debian.gz"
 chmod 644 "$root/usr/share/doc/puma-ilc/changelog.Debian.gz"
-bins=("$root/usr/bin/puma-ilc-bench" "$root/usr/lib/puma-ilc/plant" "$root/usr/lib/puma-ilc/controller")
+bins=("$root/usr/bin/puma-ilc-bench" "$root/usr/lib/puma-ilc/plant" "$root/usr/lib/puma-ilc/controller"
+  "$root/usr/lib/puma-ilc/loop-bridge")
 "$strip" --strip-unneeded --remove-section=.comment --remove-section=.note "${bins[@]}"
 
 # depends BINARY...: libc6 at the newest GLIBC_ version they need, libgcc-s1
@@ -99,7 +108,7 @@ deps=$(depends "${bins[@]}")
 
 cp deploy/debian/scripts/postinst deploy/debian/scripts/prerm deploy/debian/scripts/postrm "$root/DEBIAN/"
 chmod 755 "$root/DEBIAN/postinst" "$root/DEBIAN/prerm" "$root/DEBIAN/postrm"
-printf '/etc/puma-ilc/loop.toml\n/etc/puma-ilc/iceoryx2.toml\n' >"$root/DEBIAN/conffiles"
+printf '/%s\n' "${conffiles[@]}" >"$root/DEBIAN/conffiles"
 (cd "$root" && find . -path ./DEBIAN -prune -o -type f -printf '%P\0' | sort -z | xargs -0 md5sum) >"$root/DEBIAN/md5sums"
 size=$(du -sk --exclude=DEBIAN "$root" | cut -f1)
 sed -e "s/@VERSION@/$version/" -e "s/@ARCH@/$arch/" -e "s/@INSTALLED_SIZE@/$size/" \

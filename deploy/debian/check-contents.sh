@@ -17,16 +17,25 @@ esac
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 dpkg-deb -x "$deb" "$tmp"
-expected="etc/puma-ilc/iceoryx2.toml
+expected="etc/default/puma-ilc
+etc/puma-ilc/cross-host/controller-host.toml
+etc/puma-ilc/cross-host/plant-host.toml
+etc/puma-ilc/iceoryx2.toml
 etc/puma-ilc/loop.toml
+lib/systemd/system/puma-ilc-bridge-controller-side.service
+lib/systemd/system/puma-ilc-bridge-plant-side.service
+lib/systemd/system/puma-ilc-controller-host.target
 lib/systemd/system/puma-ilc-controller.service
+lib/systemd/system/puma-ilc-plant-host.target
 lib/systemd/system/puma-ilc-plant.service
 lib/systemd/system/puma-ilc.target
 lib/udev/rules.d/60-puma-ilc.rules
 usr/bin/puma-ilc-bench
 usr/lib/puma-ilc/controller
+usr/lib/puma-ilc/loop-bridge
 usr/lib/puma-ilc/plant
 usr/lib/sysusers.d/puma-ilc.conf
+usr/share/doc/puma-ilc/CROSS-HOST.md
 usr/share/doc/puma-ilc/DEPLOY.md
 usr/share/doc/puma-ilc/README.md
 usr/share/doc/puma-ilc/changelog.Debian.gz
@@ -35,16 +44,24 @@ usr/share/lintian/overrides/puma-ilc"
 files=$(cd "$tmp" && find . -type f | sed 's|^\./||' | sort)
 [ "$files" = "$expected" ] || fail "file list differs:
 $(diff <(echo "$expected") <(echo "$files"))"
-for b in usr/bin/puma-ilc-bench usr/lib/puma-ilc/plant usr/lib/puma-ilc/controller; do
+for b in usr/bin/puma-ilc-bench usr/lib/puma-ilc/plant usr/lib/puma-ilc/controller usr/lib/puma-ilc/loop-bridge; do
   got=$(readelf -h "$tmp/$b" | sed -n 's/^ *Machine: *//p')
   [ "$got" = "$machine" ] || fail "$b is built for $got, the package says $arch"
   if readelf -S "$tmp/$b" | grep -q '\.symtab\|\.debug_info'; then fail "$b is not stripped"; fi
 done
 conffiles=$(dpkg-deb -I "$deb" conffiles)
 [ "$conffiles" = "/etc/puma-ilc/loop.toml
-/etc/puma-ilc/iceoryx2.toml" ] || fail "conffiles: $conffiles"
-grep -q "^ExecStart=/usr/lib/puma-ilc/plant --config /etc/puma-ilc/loop.toml" \
-  "$tmp/lib/systemd/system/puma-ilc-plant.service" || fail "the plant unit does not start the packaged plant"
+/etc/puma-ilc/iceoryx2.toml
+/etc/puma-ilc/cross-host/plant-host.toml
+/etc/puma-ilc/cross-host/controller-host.toml
+/etc/default/puma-ilc" ] || fail "conffiles: $conffiles"
+for u in plant:plant controller:controller bridge-plant-side:"loop-bridge plant-side" \
+  bridge-controller-side:"loop-bridge controller-side"; do
+  grep -q "^ExecStart=/usr/lib/puma-ilc/${u#*:} --config \${PUMA_ILC_CONFIG}" \
+    "$tmp/lib/systemd/system/puma-ilc-${u%%:*}.service" || fail "puma-ilc-${u%%:*}.service does not start the packaged ${u#*:}"
+done
+grep -qx "PUMA_ILC_CONFIG=/etc/puma-ilc/loop.toml" "$tmp/etc/default/puma-ilc" ||
+  fail "/etc/default/puma-ilc does not name loop.toml"
 grep -q "@[A-Z]*@" -r "$tmp/lib/systemd" && fail "a unit keeps a placeholder"
 size=$(stat -c %s "$deb")
-echo "$deb: $arch, $(echo "$files" | wc -l) files, $((size / 1024)) KiB; binaries $machine, stripped; conffiles loop.toml, iceoryx2.toml"
+echo "$deb: $arch, $(echo "$files" | wc -l) files, $((size / 1024)) KiB; binaries $machine, stripped; $(wc -l <<<"$conffiles") conffiles"

@@ -5,6 +5,13 @@
 # watchdog), then purges it and checks what is left: only the state
 # directory /var/lib/puma-ilc, which purge keeps by design (docs/deploying.md).
 #
+# The units run twice: on this machine as one box (puma-ilc.target), then as
+# the two hosts of docs/cross-host.md, each a network and mount namespace
+# with the installed pair of configurations, the bridges' units and mutual
+# TLS. There a bridge is killed with SIGKILL mid-run: Restart= brings it
+# back, and the plant must never count the controller lost (no more misses
+# in a row than plant.peer-lost-misses).
+#
 #   sudo deploy/debian/check-installed.sh target/debian/puma-ilc_<v>_<arch>.deb [SECONDS]
 #
 # It refuses to run where puma-ilc is installed or configured already: it
@@ -24,7 +31,13 @@ work=$(mktemp -d)
 chmod 755 "$work"
 installed=
 cleanup() {
-  # A failed check leaves nothing installed behind it either.
+  local rc=$?
+  # A failed check leaves nothing installed behind it either, and its
+  # units' journals in target/check-installed-failed.
+  if [ "$rc" != 0 ]; then
+    rm -rf target/check-installed-failed && cp -a "$work" target/check-installed-failed 2>/dev/null &&
+      echo "check-installed.sh: the units' journals are in target/check-installed-failed" >&2
+  fi
   if [ -n "$installed" ]; then
     dpkg-query -W puma-ilc >/dev/null 2>&1 && { dpkg --purge puma-ilc >/dev/null 2>&1 || true; }
     [ -n "$state_existed" ] || rm -rf /var/lib/puma-ilc
@@ -39,12 +52,13 @@ dpkg -i "$deb" >"$work/dpkg-install.log" 2>&1 || { cat "$work/dpkg-install.log";
 dpkg-query -L puma-ilc | sort >"$work/files"
 getent passwd puma-ilc >/dev/null || fail "postinst created no user puma-ilc"
 getent group puma-ilc >/dev/null || fail "postinst created no group puma-ilc"
-for f in /usr/lib/puma-ilc/plant /usr/lib/puma-ilc/controller /usr/bin/puma-ilc-bench; do
+for f in /usr/lib/puma-ilc/plant /usr/lib/puma-ilc/controller /usr/lib/puma-ilc/loop-bridge /usr/bin/puma-ilc-bench; do
   [ -x "$f" ] || fail "$f is not installed"
   if readelf -S "$f" | grep -q '\.symtab\|\.debug_info'; then fail "$f is not stripped"; fi
 done
 conffiles=$(dpkg-query -W -f='${Conffiles}' puma-ilc)
-for c in /etc/puma-ilc/loop.toml /etc/puma-ilc/iceoryx2.toml; do
+for c in /etc/puma-ilc/loop.toml /etc/puma-ilc/iceoryx2.toml /etc/puma-ilc/cross-host/plant-host.toml \
+  /etc/puma-ilc/cross-host/controller-host.toml /etc/default/puma-ilc; do
   grep -q "^ $c " <<<"$conffiles" || fail "$c is not a conffile"
 done
 if ls /etc/systemd/system/*.wants/puma-ilc* >/dev/null 2>&1; then
@@ -68,6 +82,8 @@ if [ -e /dev/cpu_dma_latency ] && ! grep -q "cpu-dma-latency .* granted" "$work/
   fail "the service user could not hold /dev/cpu_dma_latency: $(grep cpu-dma-latency "$work/journal/puma-ilc-plant.service.log")"
 fi
 [ -s /var/lib/puma-ilc/checkpoint.json ] || fail "the controller wrote no checkpoint to its state directory"
+
+bash deploy/debian/check-two-hosts.sh "$work" "$seconds"
 
 echo "== dpkg --purge puma-ilc"
 dpkg --purge puma-ilc >"$work/dpkg-purge.log" 2>&1 || { cat "$work/dpkg-purge.log"; fail "dpkg --purge"; }

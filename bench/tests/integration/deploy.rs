@@ -11,7 +11,7 @@ fn bin_dir() -> Option<PathBuf> {
     let dir = Path::new(env!("CARGO_BIN_EXE_bench"))
         .parent()?
         .to_path_buf();
-    ["plant", "controller", "bench"]
+    ["plant", "controller", "bench", "loop-bridge"]
         .iter()
         .all(|b| dir.join(b).exists())
         .then_some(dir)
@@ -33,6 +33,17 @@ fn files_under(root: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// Every unit the deployment installs.
+const UNITS: [&str; 7] = [
+    "puma-ilc-plant.service",
+    "puma-ilc-controller.service",
+    "puma-ilc-bridge-plant-side.service",
+    "puma-ilc-bridge-controller-side.service",
+    "puma-ilc.target",
+    "puma-ilc-plant-host.target",
+    "puma-ilc-controller-host.target",
+];
+
 #[test]
 fn install_into_destdir_then_uninstall() {
     let _serial = crate::support::shared();
@@ -49,16 +60,25 @@ fn install_into_destdir_then_uninstall() {
     let out = install_into(&dest);
     crate::support::assert_succeeded(&out);
     let expect: Vec<PathBuf> = [
+        "etc/default/puma-ilc",
+        "etc/puma-ilc/cross-host/controller-host.toml",
+        "etc/puma-ilc/cross-host/plant-host.toml",
         "etc/puma-ilc/iceoryx2.toml",
         "etc/puma-ilc/loop.toml",
         "etc/sysusers.d/puma-ilc.conf",
         "etc/udev/rules.d/60-puma-ilc.rules",
         "opt/puma/bin/bench",
         "opt/puma/bin/controller",
+        "opt/puma/bin/loop-bridge",
         "opt/puma/bin/plant",
+        "opt/puma/lib/systemd/system/puma-ilc-bridge-controller-side.service",
+        "opt/puma/lib/systemd/system/puma-ilc-bridge-plant-side.service",
+        "opt/puma/lib/systemd/system/puma-ilc-controller-host.target",
         "opt/puma/lib/systemd/system/puma-ilc-controller.service",
+        "opt/puma/lib/systemd/system/puma-ilc-plant-host.target",
         "opt/puma/lib/systemd/system/puma-ilc-plant.service",
         "opt/puma/lib/systemd/system/puma-ilc.target",
+        "opt/puma/share/doc/puma-ilc/CROSS-HOST.md",
         "opt/puma/share/doc/puma-ilc/DEPLOY.md",
         "opt/puma/share/doc/puma-ilc/README.md",
         "opt/puma/share/puma-ilc/install-manifest.txt",
@@ -72,7 +92,9 @@ fn install_into_destdir_then_uninstall() {
         std::fs::read_to_string(dest.join("opt/puma/lib/systemd/system/puma-ilc-plant.service"))
             .unwrap();
     assert!(
-        unit.contains("ExecStart=/opt/puma/bin/plant --config /etc/puma-ilc/loop.toml")
+        unit.contains("ExecStart=/opt/puma/bin/plant --config ${PUMA_ILC_CONFIG}")
+            && unit.contains("Environment=PUMA_ILC_CONFIG=/etc/puma-ilc/loop.toml")
+            && unit.contains("EnvironmentFile=-/etc/default/puma-ilc")
             && !unit.contains("@PREFIX@")
             && !unit.contains("@BINDIR@")
             && !unit.contains("@SYSCONFDIR@"),
@@ -107,6 +129,14 @@ fn install_into_destdir_then_uninstall() {
             && !ctrl.contains("Restart=always"),
         "{ctrl}"
     );
+    // Every unit loads the configuration the host's default file names:
+    // loop.toml, as installed.
+    let default = std::fs::read_to_string(dest.join("etc/default/puma-ilc")).unwrap();
+    let named: Vec<&str> = default
+        .lines()
+        .filter_map(|l| l.strip_prefix("PUMA_ILC_CONFIG="))
+        .collect();
+    assert_eq!(named, ["/etc/puma-ilc/loop.toml"], "{default}");
     let installed = loop_core::Config::load(Some(&dest.join("etc/puma-ilc/loop.toml")), &[])
         .expect("installed config is valid");
     // A deployment learns until stopped, which only the robust law survives.
@@ -156,11 +186,8 @@ fn install_into_destdir_then_uninstall() {
         // verify resolves ExecStart paths: point them at the staged binaries.
         let staged = std::env::temp_dir().join(format!("puma-units-{}", std::process::id()));
         std::fs::create_dir_all(&staged).unwrap();
-        for u in [
-            "puma-ilc-plant.service",
-            "puma-ilc-controller.service",
-            "puma-ilc.target",
-        ] {
+        let all = UNITS;
+        for u in all {
             let text = std::fs::read_to_string(units.join(u))
                 .unwrap()
                 .replace("/opt/puma/bin", dest.join("opt/puma/bin").to_str().unwrap());
@@ -168,14 +195,7 @@ fn install_into_destdir_then_uninstall() {
         }
         let out = Command::new("systemd-analyze")
             .arg("verify")
-            .args(
-                [
-                    "puma-ilc-plant.service",
-                    "puma-ilc-controller.service",
-                    "puma-ilc.target",
-                ]
-                .map(|u| staged.join(u)),
-            )
+            .args(all.map(|u| staged.join(u)))
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

@@ -368,13 +368,17 @@ fn a_stalled_real_time_thread_starves_the_watchdog_and_is_restarted() {
 }
 
 #[test]
-fn both_units_score_at_most_2_in_systemd_analyze_security() {
+fn every_service_scores_at_most_2_in_systemd_analyze_security() {
     let _serial = crate::support::exclusive();
     if !tool_or_skip("systemd-analyze", "the units' security score") {
         return;
     }
     let dest = stage("security");
-    for u in [PLANT, CONTROLLER] {
+    let bridges = [
+        "puma-ilc-bridge-plant-side.service",
+        "puma-ilc-bridge-controller-side.service",
+    ];
+    for u in [PLANT, CONTROLLER].into_iter().chain(bridges) {
         let out = Command::new("systemd-analyze")
             .args(["security", "--offline=true"])
             .arg(dest.join("opt/puma/lib/systemd/system").join(u))
