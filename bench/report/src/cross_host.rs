@@ -44,6 +44,20 @@ pub struct Refusal {
     pub contract_queries: u64,
 }
 
+/// The outside zenoh client `bench cross-host --reader` ran on the
+/// controller's host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReaderRun {
+    /// The program and the arguments the lab gave it.
+    pub command: Vec<String>,
+    /// Its exit code (None: killed, or it did not stop in time).
+    pub exit_code: Option<i32>,
+    /// The JSON lines it wrote (one decoded snapshot each).
+    pub output: String,
+    /// The end of its standard error.
+    pub stderr: String,
+}
+
 /// The whole report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CrossHostReport {
@@ -80,6 +94,9 @@ pub struct CrossHostReport {
     /// in the steady state.
     #[serde(default)]
     pub bridge_allocations_per_sample: BridgeAllocations,
+    /// The outside reader, when `--reader` named one.
+    #[serde(default)]
+    pub reader: Option<ReaderRun>,
 }
 
 /// [`CrossHostReport::bridge_allocations_per_sample`], per side (None: that

@@ -10,7 +10,7 @@ use crate::cli::TrialsArgs;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
 use bench_report::cross_host::{
-    BridgeAllocations, CrossHostReport, HostInfo, LinkOutage, Refusal, GOAL_P50_RATIO,
+    BridgeAllocations, CrossHostReport, HostInfo, LinkOutage, ReaderRun, Refusal, GOAL_P50_RATIO,
 };
 use loop_core::Config;
 use loop_stats::bridge_report::{BridgeReport, FloorReport};
@@ -59,6 +59,13 @@ pub struct CrossHostArgs {
     /// its own `services.iceoryx2-config`.
     #[arg(long = "controller-set", value_name = "KEY=VALUE")]
     pub controller_set: Vec<String>,
+    /// An outside zenoh client to run on the controller's host mid-run
+    /// (a command line, e.g. `python3 bench/scripts/zenoh-telemetry-reader.py`).
+    /// The lab appends `--doc`, `--connect`, `--ca`, `--cert`, `--key`
+    /// (a certificate of its own), `--key-prefix`, `--services-prefix` and
+    /// `--out`; `cross-host.json` reports its exit and output.
+    #[arg(long, value_name = "COMMAND")]
+    pub reader: Option<String>,
     /// FAULT INJECTION (tests): the controller's host shows a certificate
     /// of another authority; the run is replaced by the refusal check.
     #[arg(long, hide = true)]
@@ -115,6 +122,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         bridge_exits: Vec::new(),
         refusal: None,
         bridge_allocations_per_sample: Default::default(),
+        reader: None,
     };
     let lab = Lab {
         bridge,
@@ -186,7 +194,9 @@ fn make_certs(dir: &Path, plant: &Host, ctrl: &Host, rogue: bool) -> anyhow::Res
         Ok(())
     };
     let pair = |h: &Host| format!("{}={}", h.name, h.address);
-    script(&certs, &[pair(plant), pair(ctrl)])?;
+    // `reader`: an outside client on the controller's host (--reader).
+    let reader = format!("reader={}", ctrl.address);
+    script(&certs, &[pair(plant), pair(ctrl), reader])?;
     let controller_dir = if rogue {
         let r = dir.join("certs-rogue");
         script(&r, &[pair(ctrl)])?;
@@ -429,6 +439,7 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
     let started = Instant::now();
     let mut outage = args.link_down_at_s.map(|at| (at, false));
     let mut watched = false;
+    let mut reader = None;
     let code = loop {
         if let Some(s) = run.try_wait()? {
             break s.code();
@@ -439,6 +450,13 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
                 outage = Some((at, true));
             }
         }
+        // The reader starts before the watch, so that it sees the
+        // snapshot the watch shows.
+        if let (Some(command), None) = (&args.reader, &reader) {
+            if started.elapsed() > Duration::from_secs(1) {
+                reader = Some(start_reader(lab, command, args.insecure)?);
+            }
+        }
         if !watched && started.elapsed() > Duration::from_secs(3) {
             report.watch = watch_from(ctrl, &bench, ccfg);
             watched = true;
@@ -446,6 +464,9 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
         std::thread::sleep(Duration::from_millis(5));
     };
     report.run_exit = code;
+    if let Some(r) = reader {
+        report.reader = Some(finish_reader(r));
+    }
     // The bridges outlive the run by a moment: the last samples cross.
     std::thread::sleep(Duration::from_millis(300));
     let (pe, ce) = (stop(pb), stop(cb));
@@ -473,6 +494,94 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
         _ => None,
     };
     Ok(())
+}
+
+/// A running `--reader`: its child and what the report says of it.
+struct Reader {
+    child: Child,
+    command: Vec<String>,
+    output: PathBuf,
+    stderr: PathBuf,
+}
+
+/// Starts the `--reader` command on the controller's host, pointed at the
+/// plant-side bridge's endpoint with a certificate of its own.
+fn start_reader(lab: &Lab, command: &str, insecure: bool) -> anyhow::Result<Reader> {
+    let cfg = Config::load(Some(&lab.pcfg), &[])?;
+    let certs = lab.dir.join("certs");
+    let output = lab.dir.join("reader.jsonl");
+    let stderr = lab.dir.join("reader.err");
+    let path = |p: PathBuf| p.display().to_string();
+    // The page the reader is written against: the source tree's, else the package's.
+    let doc = [
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cross-host.md"),
+        PathBuf::from("/usr/share/doc/puma-ilc/CROSS-HOST.md"),
+    ]
+    .into_iter()
+    .find(|p| p.is_file())
+    .context("docs/cross-host.md is in neither the source tree nor /usr/share/doc/puma-ilc")?;
+    let mut argv: Vec<String> = command.split_whitespace().map(String::from).collect();
+    let endpoint = cfg.bridge.listen.first().cloned().unwrap_or_default();
+    argv.extend(["--doc".into(), path(doc), "--connect".into(), endpoint]);
+    if !insecure {
+        for (flag, file) in [
+            ("--ca", "ca.pem"),
+            ("--cert", "reader.pem"),
+            ("--key", "reader-key.pem"),
+        ] {
+            argv.extend([flag.into(), path(certs.join(file))]);
+        }
+    }
+    argv.extend([
+        "--key-prefix".into(),
+        cfg.bridge.key_prefix.clone(),
+        "--services-prefix".into(),
+        cfg.services.prefix.clone(),
+        "--out".into(),
+        path(output.clone()),
+    ]);
+    let (program, rest) = argv.split_first().context("--reader is empty")?;
+    let mut cmd = lab.ctrl.command(program);
+    let child = crate::child::tie_to_this_process(&mut cmd)
+        .args(rest)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(std::fs::File::create(&stderr)?))
+        .spawn()
+        .with_context(|| format!("starting the reader {program} on the controller's host"))?;
+    eprintln!(
+        "cross-host: the reader runs on the controller's host: {}",
+        argv.join(" ")
+    );
+    Ok(Reader {
+        child,
+        command: argv,
+        output,
+        stderr,
+    })
+}
+
+/// Waits for the reader (killed after [`STOP_LIMIT`]) and reports it.
+fn finish_reader(mut r: Reader) -> ReaderRun {
+    let t = Instant::now();
+    let exit_code = loop {
+        match r.child.try_wait() {
+            Ok(Some(s)) => break s.code(),
+            Ok(None) if t.elapsed() < STOP_LIMIT => std::thread::sleep(Duration::from_millis(50)),
+            _ => {
+                let _ = r.child.kill();
+                break r.child.wait().ok().and_then(|s| s.code());
+            }
+        }
+    };
+    let stderr = std::fs::read_to_string(&r.stderr).unwrap_or_default();
+    let tail: Vec<&str> = stderr.lines().rev().take(20).collect();
+    ReaderRun {
+        command: r.command,
+        exit_code,
+        output: r.output.display().to_string(),
+        stderr: tail.into_iter().rev().collect::<Vec<_>>().join("\n"),
+    }
 }
 
 /// The plant's part of a run's report, which is the same for any joint count.
@@ -629,6 +738,14 @@ fn print_summary(r: &CrossHostReport) {
         "bridge allocations per sample reaching the system allocator: plant side {:?}, controller side {:?}",
         a.plant_side, a.controller_side
     );
+    if let Some(x) = &r.reader {
+        println!(
+            "outside reader: exit {:?}, {} snapshots in {}",
+            x.exit_code,
+            std::fs::read_to_string(&x.output).map_or(0, |t| t.lines().count()),
+            x.output
+        );
+    }
     println!("bench run exit: {:?}", r.run_exit);
 }
 

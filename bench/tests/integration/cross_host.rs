@@ -455,3 +455,126 @@ fn a_six_joint_urdf_arm_crosses_the_hosts_in_samples_of_its_size() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// True when Python's zenoh package is there (CI installs it, .ci/run).
+fn python_zenoh_or_skip(test: &str) -> bool {
+    let ok = std::process::Command::new("python3")
+        .args(["-c", "import zenoh"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return true;
+    }
+    assert!(
+        std::env::var_os("CI").is_none(),
+        "CI must run {test}: python3 -m pip install eclipse-zenoh==1.10.2 (.ci/run)"
+    );
+    eprintln!("SKIPPED {test}: needs the Python package eclipse-zenoh (pip install eclipse-zenoh)");
+    false
+}
+
+#[test]
+#[ignore = "tier 2 (docs/tests.md): two namespace hosts, 30 s"]
+fn an_outside_zenoh_client_reads_the_telemetry_by_the_documented_layout() {
+    let _serial = crate::support::exclusive();
+    let test = "an_outside_zenoh_client_reads_the_telemetry_by_the_documented_layout";
+    if !can_make_hosts(test) || !python_zenoh_or_skip(test) {
+        return;
+    }
+    let script = crate::support::repo().join("bench/scripts/zenoh-telemetry-reader.py");
+    let reader = format!("python3 {} --count 8", script.display());
+    let (dir, r, _, out) = cross_host("reader", &["--trials", "4", "--reader", &reader]);
+    assert_eq!(
+        r.run_exit,
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let x = r
+        .reader
+        .as_ref()
+        .expect("cross-host.json reports the reader");
+    assert_eq!(x.exit_code, Some(0), "the reader failed: {}", x.stderr);
+    let snaps: Vec<serde_json::Value> = std::fs::read_to_string(&x.output)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(snaps.len() >= 8, "{} snapshots", snaps.len());
+    let prefix = bridge(&r, BridgeSide::PlantSide)
+        .state_key
+        .trim_end_matches("/state")
+        .to_string();
+    let u = |v: &serde_json::Value| v.as_u64().unwrap();
+    for (a, b) in snaps.iter().zip(&snaps[1..]) {
+        assert_eq!(
+            u(&b["number"]),
+            u(&a["number"]) + 1,
+            "one snapshot a second, none lost"
+        );
+        assert_eq!(b["key"], format!("{prefix}/telemetry"));
+    }
+    // The snapshot `bench watch` decoded with the project's own code, field
+    // by field, as the outside reader decoded it from the page.
+    let w = r.watch.as_ref().expect("the watch ran mid-run");
+    let same = snaps
+        .iter()
+        .find(|s| s["number"] == w["snapshot"])
+        .unwrap_or_else(|| panic!("the reader never saw snapshot {}", w["snapshot"]));
+    for (ours, theirs) in [
+        ("ticks", "ticks"),
+        ("answered", "answered"),
+        ("trial", "trial"),
+        ("index", "index"),
+        ("records_dropped", "records_dropped"),
+        ("trial_max_abs_e", "trial_max_abs_e"),
+    ] {
+        assert_eq!(w[ours], same[theirs], "{ours}");
+    }
+    let causes = bench_report::watch::CAUSES;
+    for (i, cause) in causes.iter().enumerate() {
+        assert_eq!(
+            w["misses_by_cause"][cause], same["misses_by_cause"][i],
+            "{cause}"
+        );
+    }
+    for (view, field) in [
+        ("wake", "wake_ns"),
+        ("state_to_torque", "state_to_torque_ns"),
+    ] {
+        for (i, q) in ["p50_us", "p99_us", "max_us"].iter().enumerate() {
+            let ns = u(&same[field][i]) as f64;
+            assert_eq!(w[view][q].as_f64(), Some(ns / 1e3), "{view}.{q}");
+        }
+    }
+    // Each completed trial's largest |e|, as the plant saw every tick, is
+    // at least the largest the controller's trial log has (the states it
+    // received), and within 1 % of it.
+    let logged: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("run/trials.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let last = snaps.last().unwrap();
+    let (first, count) = (u(&last["recent_first_trial"]), u(&last["recent_count"]));
+    assert!(count >= 2, "the reader saw {count} completed trials");
+    for k in 0..count {
+        let theirs = last["recent_max_abs_e"][k as usize].as_f64().unwrap();
+        let trial = logged
+            .iter()
+            .find(|t| u(&t["trial"]) == first + k)
+            .unwrap_or_else(|| panic!("trial {} is not in trials.jsonl", first + k));
+        let ours = trial["max_abs_e"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .fold(0.0, f64::max);
+        assert!(
+            theirs >= ours && theirs <= ours * 1.01,
+            "trial {}: the reader's {theirs} against the log's {ours}",
+            first + k
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
