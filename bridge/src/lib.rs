@@ -9,6 +9,7 @@
 //! - [`stamps`] keeps the loop's accounting true across two clocks;
 //! - [`seq_stamps`] hands per-seq stamps from one forwarding thread to the other;
 //! - [`netfaults`] injects delay and loss in the bridge itself;
+//! - [`router`] is a zenoh router for bridges in client mode;
 //! - [`floor`] is the network's floor: a ping-pong on the zenoh API alone.
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
@@ -20,6 +21,7 @@ pub mod forward;
 pub mod keys;
 pub mod netfaults;
 pub mod plant_side;
+pub mod router;
 pub mod seq_stamps;
 pub mod session;
 pub mod stamps;

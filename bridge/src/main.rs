@@ -30,6 +30,10 @@ enum Command {
     PlantSide(SideArgs),
     /// Beside the controller: stands for the plant, checks the contract.
     ControllerSide(SideArgs),
+    /// A zenoh router on `[bridge]`'s listen endpoints, for bridges in
+    /// client mode (several hosts, several loops): zenoh's routing, the
+    /// same TLS and lease.
+    Router(RouterArgs),
     /// The network's floor, answering side (zenoh API alone).
     FloorPong(FloorArgs),
     /// The network's floor, measuring side: writes a FloorReport.
@@ -64,6 +68,12 @@ struct SideArgs {
 }
 
 #[derive(clap::Args)]
+struct RouterArgs {
+    #[command(flatten)]
+    config: loop_platform::cli::ConfigArgs,
+}
+
+#[derive(clap::Args)]
 struct FloorArgs {
     #[command(flatten)]
     config: loop_platform::cli::ConfigArgs,
@@ -87,6 +97,7 @@ fn main() -> ExitCode {
     match Cli::parse().command {
         Command::PlantSide(a) => side(&a, true),
         Command::ControllerSide(a) => side(&a, false),
+        Command::Router(a) => router(&a),
         Command::FloorPong(a) => floor(&a, false),
         Command::FloorPing(a) => floor(&a, true),
     }
@@ -106,6 +117,27 @@ fn load(config: &loop_platform::cli::ConfigArgs) -> Result<loop_core::Config, Ex
             eprintln!("loop-bridge: WARNING: {w}");
         }
     })
+}
+
+fn router(a: &RouterArgs) -> ExitCode {
+    let cfg = match a
+        .config
+        .load(&[])
+        .and_then(|c| bridge::session::check_credentials(&c.bridge).map(|_| c))
+    {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("loop-bridge: error: {e}");
+            return ExitCode::from(loop_transport::process::CONFIG);
+        }
+    };
+    match bridge::router::run(&cfg) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("loop-bridge: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
 }
 
 fn side(a: &SideArgs, plant: bool) -> ExitCode {

@@ -42,6 +42,15 @@ pub fn zenoh_config(
     b: &BridgeConfig,
     connect_timeout: Duration,
 ) -> Result<zenoh::Config, SessionError> {
+    zenoh_config_as(b, b.mode.name(), connect_timeout)
+}
+
+/// [`zenoh_config`] in the zenoh mode `mode` (`peer`, `client`, `router`).
+fn zenoh_config_as(
+    b: &BridgeConfig,
+    mode: &str,
+    connect_timeout: Duration,
+) -> Result<zenoh::Config, SessionError> {
     let mut c = zenoh::Config::default();
     let mut set = |key: &str, value: String| {
         c.insert_json5(key, &value)
@@ -52,7 +61,7 @@ pub fn zenoh_config(
             })
     };
     let list = |v: &[String]| serde_json::to_string(v).expect("strings serialize");
-    set("mode", json_str(b.mode.name()))?;
+    set("mode", json_str(mode))?;
     set("listen/endpoints", list(&b.listen))?;
     set("connect/endpoints", list(&b.connect))?;
     set("scouting/multicast/enabled", b.scouting.to_string())?;
@@ -96,6 +105,19 @@ pub fn zenoh_config(
 pub fn open(b: &BridgeConfig, connect_timeout: Duration) -> Result<zenoh::Session, SessionError> {
     use zenoh::Wait;
     let config = zenoh_config(b, connect_timeout)?;
+    zenoh::open(config).wait().map_err(|e| SessionError::Open {
+        listen: b.listen.clone(),
+        connect: b.connect.clone(),
+        detail: e.to_string(),
+    })
+}
+
+/// Opens a zenoh router on the endpoints of `b` (`loop-bridge router`):
+/// zenoh's own routing between the clients that connect to it, with the
+/// same TLS, lease and scouting as a bridge's session.
+pub fn open_router(b: &BridgeConfig) -> Result<zenoh::Session, SessionError> {
+    use zenoh::Wait;
+    let config = zenoh_config_as(b, "router", Duration::ZERO)?;
     zenoh::open(config).wait().map_err(|e| SessionError::Open {
         listen: b.listen.clone(),
         connect: b.connect.clone(),

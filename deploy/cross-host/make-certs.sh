@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
 # Makes the certificates of a two-host loop (docs/cross-host.md): one
 # certificate authority, and for each host a key and a certificate signed
-# by it, valid for the host's address. Both bridges trust the authority and
-# show their own certificate (mutual TLS).
+# by it, valid for the host's addresses (a router on two links has two).
+# Both bridges trust the authority and show their own certificate (mutual
+# TLS).
 #
-#   deploy/cross-host/make-certs.sh DIR NAME=IP [NAME=IP ...]
+#   deploy/cross-host/make-certs.sh DIR NAME=IP[,IP...] [NAME=IP[,IP...] ...]
 #
 # DIR/ca.pem (give it to every host), DIR/ca-key.pem (keep it off the
 # hosts), DIR/NAME.pem and DIR/NAME-key.pem (to host NAME only). An
 # authority already in DIR is reused, so a host added later joins the same
 # loop.
 set -euo pipefail
-[ $# -ge 2 ] || { echo "usage: $0 DIR NAME=IP [NAME=IP ...]" >&2; exit 2; }
+[ $# -ge 2 ] || { echo "usage: $0 DIR NAME=IP[,IP...] [NAME=IP[,IP...] ...]" >&2; exit 2; }
 command -v openssl >/dev/null || { echo "$0: needs openssl (apt-get install openssl)" >&2; exit 1; }
 out=$1
 shift
@@ -26,9 +27,9 @@ fi
 for pair in "$@"; do
   name=${pair%%=*}
   ip=${pair#*=}
-  [ -n "$name" ] && [ "$name" != "$pair" ] || { echo "$0: $pair: expected NAME=IP" >&2; exit 2; }
+  [ -n "$name" ] && [ "$name" != "$pair" ] || { echo "$0: $pair: expected NAME=IP[,IP...]" >&2; exit 2; }
   ext=$(mktemp)
-  printf 'subjectAltName=IP:%s,DNS:%s\nextendedKeyUsage=serverAuth,clientAuth\nbasicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\n' "$ip" "$name" >"$ext"
+  printf 'subjectAltName=IP:%s,DNS:%s\nextendedKeyUsage=serverAuth,clientAuth\nbasicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\n' "${ip//,/,IP:}" "$name" >"$ext"
   openssl req "${ec[@]}" -keyout "$out/$name-key.pem" -out "$out/$name.csr" -subj "/CN=$name" 2>/dev/null
   openssl x509 -req -in "$out/$name.csr" -CA "$out/ca.pem" -CAkey "$out/ca-key.pem" -CAcreateserial \
     -out "$out/$name.pem" -days 825 -extfile "$ext" 2>/dev/null

@@ -30,25 +30,11 @@ T=aarch64-unknown-linux-gnu
 # wait for each other's lock, so CI builds both at once and tests beside
 # them. The host's proc macros and build scripts are compiled again for it.
 D=${CROSS_TARGET_DIR:-target/cross}
-# The crates that only the bridge depends on (zenoh, tokio, quinn, rustls,
-# ring and the rest: about 190) serve only its unit tests here, since
-# neither package carries the bridge: they build at opt-level 0, which
-# spares about 300 s of CPU (docs/notes/2026-12-24-ci-under-35-minutes.md).
-# The bridge itself and every crate a package carries build as the release
-# profile says. The list comes from Cargo.lock, so it follows the lock.
-bridge_only_profile() {
-  local others
-  others=$(cargo tree --locked --target "$T" --workspace --exclude bridge -e normal,build,dev \
-    --prefix none --format '{p}' | sed 's/ (.*//' | sort -u)
-  cargo tree --locked --target "$T" -p bridge -e normal,build --prefix none --format '{p}' |
-    sed 's/ (.*//' | sort -u | comm -23 - <(echo "$others") |
-    awk '$1 != "bridge" { sub(/^v/, "", $2); printf "profile.release.package.\"%s@%s\".opt-level = 0\n", $1, $2 }'
-}
 mkdir -p "$D"
-bridge_only=$D/bridge-only-at-opt-level-0.toml
-bridge_only_profile >"$bridge_only"
 # Every cargo command below builds the same way.
-cross=(--release --locked --target "$T" --target-dir "$D" --config "$bridge_only")
+# The arm64 package carries the bridge, so its crates (zenoh and its
+# stack) build as the release profile says, like every other.
+cross=(--release --locked --target "$T" --target-dir "$D")
 # qemu's loader prefix, for the programs cargo runs and the children they
 # start through binfmt_misc.
 export QEMU_LD_PREFIX=${QEMU_LD_PREFIX:-/usr/$(cut -d- -f1 <<<"$T")-linux-gnu}

@@ -44,6 +44,17 @@ pub struct Refusal {
     pub contract_queries: u64,
 }
 
+/// The zenoh router of `--router`, on a third host.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RouterReport {
+    /// The endpoints it listened on (one on each host's link).
+    pub endpoints: Vec<String>,
+    /// Times it was started (2 after a kill and restart).
+    pub starts: u32,
+    /// Its exit codes, in order (None: killed).
+    pub exits: Vec<Option<i32>>,
+}
+
 /// The outside zenoh client `bench cross-host --reader` ran on the
 /// controller's host.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,8 +72,18 @@ pub struct ReaderRun {
 /// The whole report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CrossHostReport {
-    /// The two hosts.
+    /// The hosts (plant's, controller's, and the router's with `--router`).
     pub hosts: Vec<HostInfo>,
+    /// The bridges' zenoh mode: `peer` (they meet directly) or `client`
+    /// (through the router).
+    #[serde(default)]
+    pub mode: String,
+    /// The router, with `--router`.
+    #[serde(default)]
+    pub router: Option<RouterReport>,
+    /// The router killed and started again, when asked.
+    #[serde(default)]
+    pub router_outage: Option<LinkOutage>,
     /// Mutual TLS on the link (false: `bridge.insecure`).
     pub tls: bool,
     /// The zenoh ping-pong between the same hosts.

@@ -7,6 +7,7 @@
 //! (docs/cross-host.md). Needs root, and `loop-bridge` beside `bench`.
 
 use crate::cli::TrialsArgs;
+use crate::lab::cross_router::Router;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
 use bench_report::cross_host::{
@@ -59,6 +60,16 @@ pub struct CrossHostArgs {
     /// its own `services.iceoryx2-config`.
     #[arg(long = "controller-set", value_name = "KEY=VALUE")]
     pub controller_set: Vec<String>,
+    /// Through a zenoh router on a third host (`loop-bridge router`, mutual
+    /// TLS on both legs): both bridges in client mode.
+    #[arg(long)]
+    pub router: bool,
+    /// Kill the router (SIGKILL) this many seconds into the run...
+    #[arg(long, value_name = "S", requires = "router")]
+    pub router_down_at_s: Option<f64>,
+    /// ...and start it again after this long (ms).
+    #[arg(long, default_value_t = 300, value_name = "MS")]
+    pub router_down_ms: u64,
     /// An outside zenoh client to run on the controller's host mid-run
     /// (a command line, e.g. `python3 bench/scripts/zenoh-telemetry-reader.py`).
     /// The lab appends `--doc`, `--connect`, `--ca`, `--cert`, `--key`
@@ -91,23 +102,66 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     cfg.validate()?;
     let dir = args.trials.out_dir("cross-host")?.canonicalize()?;
     let bridge = bridge_exe()?;
+    if args.router && args.fault_rogue_certificate {
+        bail!("--fault-rogue-certificate checks peer mode; leave out --router");
+    }
     let (mut plant, mut ctrl) = (Host::start("plant")?, Host::start("controller")?);
-    netns::join(&mut plant, &mut ctrl)?;
+    let router_host = if args.router {
+        Some(Router::join(&mut plant, &mut ctrl)?)
+    } else {
+        netns::join(&mut plant, &mut ctrl)?;
+        None
+    };
     eprintln!(
-        "cross-host: hosts up: plant {} ({}), controller {} ({})",
-        plant.address, plant.device, ctrl.address, ctrl.device
+        "cross-host: hosts up: plant {} ({}), controller {} ({}){}",
+        plant.address,
+        plant.device,
+        ctrl.address,
+        ctrl.device,
+        router_host.as_ref().map_or(String::new(), |(_, a)| format!(
+            ", router {} and {}",
+            a[0], a[1]
+        ))
     );
-    let certs = make_certs(&dir, &plant, &ctrl, args.fault_rogue_certificate)?;
+    let router_addresses = router_host.as_ref().map(|(_, a)| a.clone());
+    let certs = make_certs(
+        &dir,
+        (&plant, &ctrl, router_addresses.as_ref()),
+        args.fault_rogue_certificate,
+    )?;
     let prefix = format!("xhost-{}", std::process::id());
-    let (pcfg, ccfg) = host_configs(&cfg, &dir, &prefix, &plant, &certs, args)?;
+    let (pcfg, ccfg) = host_configs(
+        &cfg,
+        &dir,
+        &prefix,
+        (&plant, router_addresses.as_ref()),
+        &certs,
+        args,
+    )?;
+    let mut router = match router_host {
+        Some(h) => {
+            let tls = (!args.insecure).then_some(certs.dir.as_path());
+            let endpoint = |a: &str| format!("{}/{a}:{PORT}", scheme(args.insecure));
+            let mut r = Router::new(h, &cfg, &dir, endpoint, tls, &bridge)?;
+            r.start()?;
+            Some(r)
+        }
+        None => None,
+    };
+    let mut hosts: Vec<&Host> = vec![&plant, &ctrl];
+    hosts.extend(router.as_ref().map(|r| &r.host));
     let mut report = CrossHostReport {
-        hosts: [&plant, &ctrl]
+        hosts: hosts
+            .into_iter()
             .map(|h| HostInfo {
                 name: h.name.clone(),
                 address: h.address.clone(),
                 device: h.device.clone(),
             })
-            .to_vec(),
+            .collect(),
+        mode: if args.router { "client" } else { "peer" }.into(),
+        router: None,
+        router_outage: None,
         tls: !args.insecure,
         floor: None,
         local_round_trip: None,
@@ -135,12 +189,13 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     if args.fault_rogue_certificate {
         report.refusal = Some(refusal_check(&lab)?);
     } else {
-        report.floor = Some(zenoh_floor(&lab, args.floor_count, args.insecure)?);
+        report.floor = Some(zenoh_floor(&lab, args.floor_count, args)?);
         let local =
             crate::lab::floors::measure_pingpong(&cfg, &args.trials.config.to_args(&[]), 3.0)?;
         report.local_round_trip = Some(local.summary);
-        run_loop(&lab, args, &mut report)?;
+        run_loop(&lab, args, &mut router, &mut report)?;
     }
+    report.router = router.map(Router::finish);
     let dir = &lab.dir;
     let path = dir.join("cross-host.json");
     loop_platform::fsutil::write_atomic(&path, serde_json::to_string_pretty(&report)?.as_bytes())?;
@@ -176,7 +231,11 @@ struct Certs {
     controller_dir: PathBuf,
 }
 
-fn make_certs(dir: &Path, plant: &Host, ctrl: &Host, rogue: bool) -> anyhow::Result<Certs> {
+fn make_certs(
+    dir: &Path,
+    (plant, ctrl, router): (&Host, &Host, Option<&[String; 2]>),
+    rogue: bool,
+) -> anyhow::Result<Certs> {
     let certs = dir.join("certs");
     let script = |out: &Path, pairs: &[String]| -> anyhow::Result<()> {
         let o = Command::new("bash")
@@ -195,8 +254,10 @@ fn make_certs(dir: &Path, plant: &Host, ctrl: &Host, rogue: bool) -> anyhow::Res
     };
     let pair = |h: &Host| format!("{}={}", h.name, h.address);
     // `reader`: an outside client on the controller's host (--reader).
-    let reader = format!("reader={}", ctrl.address);
-    script(&certs, &[pair(plant), pair(ctrl), reader])?;
+    let mut pairs = vec![pair(plant), pair(ctrl), format!("reader={}", ctrl.address)];
+    // The router's: valid for its address on each link.
+    pairs.extend(router.map(|a| format!("router={},{}", a[0], a[1])));
+    script(&certs, &pairs)?;
     let controller_dir = if rogue {
         let r = dir.join("certs-rogue");
         script(&r, &[pair(ctrl)])?;
@@ -215,11 +276,18 @@ fn host_configs(
     cfg: &Config,
     dir: &Path,
     prefix: &str,
-    plant: &Host,
+    (plant, router): (&Host, Option<&[String; 2]>),
     certs: &Certs,
     args: &CrossHostArgs,
 ) -> anyhow::Result<(PathBuf, PathBuf)> {
-    let endpoint = format!("{}/{}:{PORT}", scheme(args.insecure), plant.address);
+    let endpoint = |address: &str| format!("{}/{address}:{PORT}", scheme(args.insecure));
+    // Peer mode: the plant's side listens, the controller's dials it.
+    // Through a router: both dial its address on their own link, as clients.
+    let endpoints = |listen: bool| match router {
+        None if listen => (vec![endpoint(&plant.address)], vec![]),
+        None => (vec![], vec![endpoint(&plant.address)]),
+        Some(a) => (vec![], vec![endpoint(&a[if listen { 0 } else { 1 }])]),
+    };
     let write = |name: &str, listen: bool, cert_dir: &Path| -> anyhow::Result<PathBuf> {
         let mut c = if listen {
             cfg.clone()
@@ -228,11 +296,10 @@ fn host_configs(
         };
         c.services.prefix = prefix.to_string();
         let b = &mut c.bridge;
-        (b.listen, b.connect) = if listen {
-            (vec![endpoint.clone()], vec![])
-        } else {
-            (vec![], vec![endpoint.clone()])
-        };
+        (b.listen, b.connect) = endpoints(listen);
+        if router.is_some() {
+            b.mode = loop_core::config::BridgeMode::Client;
+        }
         b.insecure = args.insecure;
         if !args.insecure {
             b.tls_ca = certs.dir.join("ca.pem").display().to_string();
@@ -283,7 +350,7 @@ fn start_bridge(
 const STOP_LIMIT: Duration = Duration::from_secs(30);
 
 /// Stops a child with SIGTERM and waits for it (killed after [`STOP_LIMIT`]).
-fn stop(mut child: Child) -> Option<i32> {
+pub(crate) fn stop(mut child: Child) -> Option<i32> {
     let _ = loop_platform::sys::send_signal(child.id(), libc::SIGTERM);
     let t = Instant::now();
     while t.elapsed() < STOP_LIMIT {
@@ -330,7 +397,8 @@ fn threads_of(pid: u32) -> String {
 }
 
 /// The zenoh ping-pong between the two hosts, before the loop starts.
-fn zenoh_floor(lab: &Lab, count: u64, insecure: bool) -> anyhow::Result<FloorReport> {
+fn zenoh_floor(lab: &Lab, count: u64, args: &CrossHostArgs) -> anyhow::Result<FloorReport> {
+    let insecure = args.insecure;
     let Lab {
         bridge,
         plant,
@@ -340,12 +408,27 @@ fn zenoh_floor(lab: &Lab, count: u64, insecure: bool) -> anyhow::Result<FloorRep
         ..
     } = lab;
     eprintln!("cross-host: the network's floor: {count} zenoh round trips between the hosts");
-    // The floor's endpoint: the bridges' with the next port.
+    // The floor's endpoint: the bridges' with the next port. Through a
+    // router, the hosts' own configurations: both dial the router.
     let port = |h: &Host| format!("[\"{}/{}:{}\"]", scheme(insecure), h.address, PORT + 1);
+    let (pong_set, ping_set) = if args.router {
+        (vec![], vec![])
+    } else {
+        (
+            vec![
+                "--set".to_string(),
+                format!("bridge.connect={}", port(plant)),
+            ],
+            vec![
+                "--set".to_string(),
+                format!("bridge.listen={}", port(plant)),
+            ],
+        )
+    };
     let pong = crate::child::tie_to_this_process(&mut ctrl.command(bridge))
         .args(["floor-pong", "--config"])
         .arg(ccfg)
-        .args(["--set", &format!("bridge.connect={}", port(plant))])
+        .args(pong_set)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .spawn()?;
@@ -353,7 +436,7 @@ fn zenoh_floor(lab: &Lab, count: u64, insecure: bool) -> anyhow::Result<FloorRep
         .command(bridge)
         .args(["floor-ping", "--count", &count.to_string(), "--config"])
         .arg(pcfg)
-        .args(["--set", &format!("bridge.listen={}", port(plant))])
+        .args(ping_set)
         .output()?;
     stop(pong);
     if !out.status.success() {
@@ -376,7 +459,12 @@ fn scheme(insecure: bool) -> &'static str {
 
 /// Both bridges, then `bench run` on the plant's host with the controller
 /// on the other; the outage and the watch while it runs.
-fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> anyhow::Result<()> {
+fn run_loop(
+    lab: &Lab,
+    args: &CrossHostArgs,
+    router: &mut Option<Router>,
+    report: &mut CrossHostReport,
+) -> anyhow::Result<()> {
     let Lab {
         bridge,
         plant,
@@ -438,11 +526,18 @@ fn run_loop(lab: &Lab, args: &CrossHostArgs, report: &mut CrossHostReport) -> an
     );
     let started = Instant::now();
     let mut outage = args.link_down_at_s.map(|at| (at, false));
+    let mut router_outage = args.router_down_at_s.map(|at| (at, false));
     let mut watched = false;
     let mut reader = None;
     let code = loop {
         if let Some(s) = run.try_wait()? {
             break s.code();
+        }
+        if let (Some((at, false)), Some(r)) = (router_outage, router.as_mut()) {
+            if started.elapsed().as_secs_f64() >= at {
+                report.router_outage = Some(restart_router(r, at, args.router_down_ms)?);
+                router_outage = Some((at, true));
+            }
         }
         if let Some((at, false)) = outage {
             if started.elapsed().as_secs_f64() >= at {
@@ -521,7 +616,13 @@ fn start_reader(lab: &Lab, command: &str, insecure: bool) -> anyhow::Result<Read
     .find(|p| p.is_file())
     .context("docs/cross-host.md is in neither the source tree nor /usr/share/doc/puma-ilc")?;
     let mut argv: Vec<String> = command.split_whitespace().map(String::from).collect();
-    let endpoint = cfg.bridge.listen.first().cloned().unwrap_or_default();
+    // The plant's side's listen endpoint, or (through a router) the
+    // router's address on the controller's link.
+    let ccfg = Config::load(Some(&lab.ccfg), &[])?;
+    let endpoint = match cfg.bridge.listen.first() {
+        Some(e) => e.clone(),
+        None => ccfg.bridge.connect.first().cloned().unwrap_or_default(),
+    };
     argv.extend(["--doc".into(), path(doc), "--connect".into(), endpoint]);
     if !insecure {
         for (flag, file) in [
@@ -596,6 +697,20 @@ fn take_link_down(plant: &Host, at_s: f64, ms: u64) -> anyhow::Result<LinkOutage
     plant.link(false)?;
     std::thread::sleep(Duration::from_millis(ms));
     plant.link(true)?;
+    Ok(LinkOutage {
+        at_s,
+        ms,
+        measured_ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// Kills the router with SIGKILL, waits `ms`, and starts it again.
+fn restart_router(r: &mut Router, at_s: f64, ms: u64) -> anyhow::Result<LinkOutage> {
+    eprintln!("cross-host: the router killed, started again after {ms} ms");
+    let t = Instant::now();
+    r.kill();
+    std::thread::sleep(Duration::from_millis(ms));
+    r.start()?;
     Ok(LinkOutage {
         at_s,
         ms,
@@ -696,6 +811,19 @@ fn print_summary(r: &CrossHostReport) {
             f.exit_code, f.contract_queries, f.message
         );
         return;
+    }
+    println!("mode: {}", r.mode);
+    if let Some(x) = &r.router {
+        println!(
+            "router: {:?}, started {} times, exits {:?}",
+            x.endpoints, x.starts, x.exits
+        );
+    }
+    if let Some(o) = &r.router_outage {
+        println!(
+            "router killed at {:.1} s, back after {:.0} ms",
+            o.at_s, o.measured_ms
+        );
     }
     if let Some(f) = &r.floor {
         println!(

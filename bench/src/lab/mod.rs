@@ -2,9 +2,10 @@
 //! rates and loops (`scale`), the floors and ping-pongs, cyclictest, the
 //! per-step micro-benchmarks and instruction counts,
 //! the Q-filter study, and the loop
-//! across two namespace hosts (`cross-host`).
+//! across two namespace hosts, directly or through a router (`cross-host`).
 
 pub mod cross_host;
+pub mod cross_router;
 pub mod cyclictest;
 pub mod floors;
 pub mod icount;

@@ -120,13 +120,22 @@ fn run(cmd: &mut Command, what: &str) -> anyhow::Result<()> {
 /// Joins two hosts with a veth pair, `a` at 10.77.0.1 and `b` at 10.77.0.2
 /// (the link is theirs alone, so every pair may use the same addresses).
 pub fn join(a: &mut Host, b: &mut Host) -> anyhow::Result<()> {
+    join_on(a, b, 0)
+}
+
+/// Joins two hosts with a veth pair on 10.77.`net`.0/24, `a` at .1 and `b`
+/// at .2; each host's `address` and `device` become this link's. A host
+/// on two links (a router) routes nothing between them: IP forwarding is
+/// off in a new namespace.
+pub fn join_on(a: &mut Host, b: &mut Host, net: u8) -> anyhow::Result<()> {
     let tag = std::process::id() % 1_000_000;
-    let (da, db) = (format!("xh{tag}a"), format!("xh{tag}b"));
+    let (da, db) = (format!("xh{tag}n{net}a"), format!("xh{tag}n{net}b"));
     run(
         Command::new("ip").args(["link", "add", &da, "type", "veth", "peer", "name", &db]),
         "ip link add (veth)",
     )?;
-    for (h, dev, addr) in [(&mut *a, &da, "10.77.0.1"), (&mut *b, &db, "10.77.0.2")] {
+    let (aa, ab) = (format!("10.77.{net}.1"), format!("10.77.{net}.2"));
+    for (h, dev, addr) in [(&mut *a, &da, &aa), (&mut *b, &db, &ab)] {
         let pid = h.pid.to_string();
         run(
             Command::new("ip").args(["link", "set", dev, "netns", &pid]),

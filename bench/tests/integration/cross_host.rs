@@ -578,3 +578,86 @@ fn an_outside_zenoh_client_reads_the_telemetry_by_the_documented_layout() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+#[ignore = "tier 2 (docs/tests.md): three namespace hosts, 30 s"]
+fn through_a_router_killed_and_restarted_the_loop_rides_it_out_and_equals_its_replay() {
+    let test = "through_a_router_killed_and_restarted_the_loop_rides_it_out_and_equals_its_replay";
+    if !can_make_hosts(test) {
+        return;
+    }
+    let _serial = crate::support::exclusive();
+    let (dir, r, run, out) = cross_host(
+        "router",
+        &[
+            "--router",
+            "--trials",
+            "3",
+            "--trial-seconds",
+            "2",
+            "--router-down-at-s",
+            "4",
+            "--router-down-ms",
+            "300",
+        ],
+    );
+    assert_eq!(
+        r.run_exit,
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(r.mode, "client");
+    assert!(r.tls, "mutual TLS on both legs");
+    let router = r.router.as_ref().expect("the router's report");
+    assert_eq!(router.starts, 2, "started, killed, started again");
+    assert_eq!(router.exits, vec![None, Some(0)], "killed, then stopped");
+    assert_eq!(
+        router.endpoints.len(),
+        2,
+        "one endpoint on each host's link"
+    );
+    for b in &r.bridges {
+        assert!(
+            b.listen.is_empty(),
+            "a client listens on nothing: {:?}",
+            b.listen
+        );
+        assert_eq!(b.connect.len(), 1);
+        assert!(router.endpoints.contains(&b.connect[0]), "{:?}", b.connect);
+        assert!(b.tls);
+    }
+    assert_eq!(
+        r.bridge_exits,
+        vec![Some(0), Some(0)],
+        "both bridges rode it out"
+    );
+    let outage = r.router_outage.as_ref().expect("the router was killed");
+    assert!(outage.measured_ms >= 300.0, "{outage:?}");
+    let run = run.expect("the run's report");
+    let p = run.plant.as_ref().unwrap();
+    assert_eq!(p.trial_ticks, 6000);
+    assert_eq!(
+        p.answered + p.missed,
+        p.trial_ticks,
+        "every tick accounted for"
+    );
+    assert_eq!(p.misses_by_cause.total(), p.missed);
+    assert_eq!(p.rejected_torques, 0);
+    assert!(
+        p.missed >= 250,
+        "no router for 300 ms at 1 kHz: {} misses",
+        p.missed
+    );
+    let fallback = run.config.plant.fallback_max_misses as usize;
+    assert!(
+        longest_run(&p.missed_ticks) > fallback,
+        "one run of misses past the fallback: the brake took over"
+    );
+    let replay = run.replay.as_ref().expect("replayed");
+    assert!(replay.identical, "{replay:?}");
+    assert_eq!(replay.trials_compared, 3);
+    let floor = r.floor.as_ref().expect("the floor, through the router too");
+    assert_eq!(floor.round_trip.count + floor.lost, 500);
+    let _ = std::fs::remove_dir_all(dir);
+}
