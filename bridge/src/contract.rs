@@ -34,10 +34,65 @@ pub fn differences(theirs: &str, cfg: &loop_core::Config) -> Vec<String> {
         .collect()
 }
 
+/// How long a starting plant-side bridge asks whether its contract key is
+/// served already.
+pub const SERVED_QUERY: std::time::Duration = std::time::Duration::from_millis(300);
+
+/// Refuses `key` when another plant-side bridge answers it already: two
+/// loops under one key prefix and services prefix (through one router, or
+/// one peer reaching both) would take each other's samples.
+pub fn refuse_if_served(session: &zenoh::Session, key: &str) -> Result<(), crate::BridgeError> {
+    use zenoh::Wait;
+    let replies = session
+        .get(key)
+        .timeout(SERVED_QUERY)
+        .wait()
+        .map_err(crate::BridgeError::zenoh("query the loop contract"))?;
+    while let Ok(reply) = replies.recv() {
+        if reply.result().is_ok() {
+            return Err(crate::BridgeError::ContractServedElsewhere { key: key.into() });
+        }
+    }
+    Ok(())
+}
+
 /// The robot's joint count; an unreadable robot's is 0, which no peer
 /// shares (its `robot` line then says why).
 fn joints(cfg: &loop_core::Config) -> usize {
     crate::joints(cfg).unwrap_or(0)
+}
+
+#[cfg(test)]
+mod served_tests {
+    use zenoh::Wait;
+
+    #[test]
+    fn a_second_plant_side_of_the_same_prefixes_is_refused_by_its_key() {
+        let (first, second) = crate::forward::tests::peers();
+        let key = "loop0/xhost/v2/contract";
+        let _queryable = first
+            .declare_queryable(key)
+            .callback(move |q| {
+                let _ = q.reply(key, "trials=3\n").wait();
+            })
+            .wait()
+            .unwrap();
+        // The peers meet within a moment; until then nobody answers.
+        let start = std::time::Instant::now();
+        let refused = loop {
+            match super::refuse_if_served(&second, key) {
+                Err(e) => break e.to_string(),
+                Ok(()) if start.elapsed().as_secs() < 10 => continue,
+                Ok(()) => panic!("the served key was never refused"),
+            }
+        };
+        assert!(
+            refused.contains(key) && refused.contains("bridge.key-prefix"),
+            "{refused}"
+        );
+        // Another loop's key is free.
+        super::refuse_if_served(&second, "loop1/xhost/v2/contract").unwrap();
+    }
 }
 
 #[cfg(test)]

@@ -421,7 +421,7 @@ pub fn finish_side(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::seq_stamps::SLOTS;
 
@@ -440,7 +440,7 @@ mod tests {
     }
 
     /// Two zenoh peers on loopback TCP.
-    fn peers() -> (zenoh::Session, zenoh::Session) {
+    pub(crate) fn peers() -> (zenoh::Session, zenoh::Session) {
         let port = std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
             .local_addr()

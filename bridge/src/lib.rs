@@ -75,6 +75,12 @@ pub enum BridgeError {
         /// Every difference.
         differences: String,
     },
+    /// Another plant-side bridge serves this loop's contract key.
+    #[error("another plant-side bridge already serves the loop contract on {key}: give each loop its own bridge.key-prefix (or services.prefix)")]
+    ContractServedElsewhere {
+        /// The contract's key.
+        key: String,
+    },
     /// No plant-side bridge answered.
     #[error("no plant-side bridge answered the loop contract on {key} after {waited_s:.1} s: start it first, and check bridge.connect, bridge.key-prefix and services.prefix on both hosts")]
     NoPlantSide {
@@ -130,7 +136,9 @@ impl BridgeError {
         use loop_transport::process as code;
         match self {
             BridgeError::Config(_) | BridgeError::Robot(_) => code::CONFIG,
-            BridgeError::ContractMismatch { .. } => code::REFUSED_AT_CONNECT,
+            BridgeError::ContractMismatch { .. } | BridgeError::ContractServedElsewhere { .. } => {
+                code::REFUSED_AT_CONNECT
+            }
             BridgeError::Ipc(e) => e.exit_code(),
             BridgeError::NoPlantSide { .. } | BridgeError::Session(_) => code::PEER_LOST,
             _ => code::FAILURE,

@@ -44,6 +44,7 @@ fn run_of<const N: usize>(
     let _services = LoopServices::<N>::open(&node, cfg, opts.wait, true)?;
     let session = crate::session::open(&cfg.bridge, opts.connect_timeout)?;
     let keys = LoopKeys::new(cfg);
+    crate::contract::refuse_if_served(&session, &keys.contract)?;
     let queries = Arc::new(AtomicU64::new(0));
     let contract = crate::contract::encode(cfg);
     let _queryable = {
