@@ -44,6 +44,58 @@ pub struct Refusal {
     pub contract_queries: u64,
 }
 
+/// What one loop of `--loops` cost, per tick of its run (ns of CPU):
+/// its plant's and controller's real-time threads (their hygiene counters,
+/// as `bench scale` gives them) and each bridge process, whole, over its
+/// life (zenoh's threads and its start-up included).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct LoopCpu {
+    /// The plant's real-time thread.
+    pub plant_ns: f64,
+    /// The controller's real-time thread.
+    pub controller_ns: f64,
+    /// The plant-side bridge process.
+    pub plant_side_bridge_ns: f64,
+    /// The controller-side bridge process.
+    pub controller_side_bridge_ns: f64,
+}
+
+/// One loop of a run: its prefixes, how it ended, and what it cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoopFigures {
+    /// Its zenoh key prefix (`bridge.key-prefix`).
+    pub key_prefix: String,
+    /// Its iceoryx2 services prefix on both hosts.
+    pub services_prefix: String,
+    /// Its run's folder.
+    pub run_dir: String,
+    /// `bench run`'s exit code.
+    pub run_exit: Option<i32>,
+    /// The run equals its offline replay (None: not replayed).
+    pub replay_identical: Option<bool>,
+    /// The plant's trial ticks, answered and missed.
+    pub trial_ticks: u64,
+    /// Ticks answered in time.
+    pub answered: u64,
+    /// Ticks missed.
+    pub missed: u64,
+    /// Torques the plant refused (another seq, trial or loop).
+    pub rejected_torques: u64,
+    /// State-to-torque, the plant's clock (ns).
+    pub state_to_torque: Option<Summary>,
+    /// Both bridges' exit codes (plant side first).
+    pub bridge_exits: Vec<Option<i32>>,
+    /// Both bridges' state keys (plant side first).
+    pub state_keys: Vec<String>,
+    /// States each bridge forwarded (plant side out, controller side in).
+    pub states_forwarded: Vec<u64>,
+    /// Contract queries the plant side answered.
+    pub contract_queries: u64,
+    /// CPU per tick.
+    pub cpu_per_tick: LoopCpu,
+}
+
 /// The zenoh router of `--router`, on a third host.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RouterReport {
@@ -118,6 +170,10 @@ pub struct CrossHostReport {
     /// The outside reader, when `--reader` named one.
     #[serde(default)]
     pub reader: Option<ReaderRun>,
+    /// Every loop of the run (`--loops`), the first being the one the
+    /// fields above describe.
+    #[serde(default)]
+    pub loops: Vec<LoopFigures>,
 }
 
 /// [`CrossHostReport::bridge_allocations_per_sample`], per side (None: that

@@ -7,6 +7,7 @@
 //! (docs/cross-host.md). Needs root, and `loop-bridge` beside `bench`.
 
 use crate::cli::TrialsArgs;
+use crate::lab::cross_loops;
 use crate::lab::cross_router::Router;
 use crate::lab::netns::{self, Host};
 use anyhow::{bail, Context};
@@ -14,7 +15,7 @@ use bench_report::cross_host::{
     BridgeAllocations, CrossHostReport, HostInfo, LinkOutage, ReaderRun, Refusal, GOAL_P50_RATIO,
 };
 use loop_core::Config;
-use loop_stats::bridge_report::{BridgeReport, FloorReport};
+use loop_stats::bridge_report::{BridgeReport, BridgeSide, FloorReport};
 use loop_stats::{Series, Summary};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -70,6 +71,11 @@ pub struct CrossHostArgs {
     /// ...and start it again after this long (ms).
     #[arg(long, default_value_t = 300, value_name = "MS")]
     pub router_down_ms: u64,
+    /// Loops to run at once through the router, each a plant and
+    /// controller of its own services prefix with a bridge pair of its own
+    /// key prefix (needs --router).
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub loops: usize,
     /// An outside zenoh client to run on the controller's host mid-run
     /// (a command line, e.g. `python3 bench/scripts/zenoh-telemetry-reader.py`).
     /// The lab appends `--doc`, `--connect`, `--ca`, `--cert`, `--key`
@@ -105,6 +111,12 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     if args.router && args.fault_rogue_certificate {
         bail!("--fault-rogue-certificate checks peer mode; leave out --router");
     }
+    if args.loops == 0 || (args.loops > 1 && !args.router) {
+        bail!(
+            "--loops {}: one loop, or several through --router",
+            args.loops
+        );
+    }
     let (mut plant, mut ctrl) = (Host::start("plant")?, Host::start("controller")?);
     let router_host = if args.router {
         Some(Router::join(&mut plant, &mut ctrl)?)
@@ -130,14 +142,24 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         args.fault_rogue_certificate,
     )?;
     let prefix = format!("xhost-{}", std::process::id());
-    let (pcfg, ccfg) = host_configs(
-        &cfg,
-        &dir,
-        &prefix,
-        (&plant, router_addresses.as_ref()),
-        &certs,
-        args,
-    )?;
+    let seat = Seat {
+        services_prefix: &prefix,
+        key_prefix: None,
+        tag: "",
+    };
+    let hosts = (&plant, router_addresses.as_ref());
+    let (pcfg, ccfg) = host_configs(&cfg, &dir, &seat, hosts, &certs, args)?;
+    let mut more_loops = Vec::new();
+    for k in 1..args.loops {
+        let (sp, kp) = cross_loops::prefixes(k, &prefix, &cfg.bridge.key_prefix);
+        let tag = format!("-{k}");
+        let seat = Seat {
+            services_prefix: &sp,
+            key_prefix: Some(&kp),
+            tag: &tag,
+        };
+        more_loops.push(host_configs(&cfg, &dir, &seat, hosts, &certs, args)?);
+    }
     let mut router = match router_host {
         Some(h) => {
             let tls = (!args.insecure).then_some(certs.dir.as_path());
@@ -177,6 +199,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         refusal: None,
         bridge_allocations_per_sample: Default::default(),
         reader: None,
+        loops: Vec::new(),
     };
     let lab = Lab {
         bridge,
@@ -185,6 +208,7 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
         pcfg,
         ccfg,
         dir,
+        more_loops,
     };
     if args.fault_rogue_certificate {
         report.refusal = Some(refusal_check(&lab)?);
@@ -204,11 +228,12 @@ pub fn run(args: &CrossHostArgs) -> anyhow::Result<u8> {
     Ok(verdict(&report))
 }
 
-/// 0 when the run completed (or the rogue bridge was refused), else 1.
+/// 0 when every loop's run completed (or the rogue bridge was refused), else 1.
 fn verdict(r: &CrossHostReport) -> u8 {
+    let every_loop = r.loops.iter().all(|l| l.run_exit == Some(0));
     match (&r.refusal, r.run_exit) {
         (Some(f), _) if f.exit_code != Some(0) && f.contract_queries == 0 => 0,
-        (None, Some(0)) => 0,
+        (None, Some(0)) if every_loop => 0,
         _ => 1,
     }
 }
@@ -222,11 +247,13 @@ struct Lab {
     pcfg: PathBuf,
     ccfg: PathBuf,
     dir: PathBuf,
+    /// The configuration pairs of loops 1.. (`--loops`).
+    more_loops: Vec<(PathBuf, PathBuf)>,
 }
 
 /// The authority, each host's certificate, and (for the refusal check) a
 /// rogue one for the controller's host.
-struct Certs {
+pub(crate) struct Certs {
     dir: PathBuf,
     controller_dir: PathBuf,
 }
@@ -271,11 +298,20 @@ fn make_certs(
     })
 }
 
+/// Which loop a pair of host configurations is for: its iceoryx2 services
+/// prefix, its zenoh key prefix (None: the configuration's) and the tag
+/// of its files (`plant{tag}.toml`).
+pub(crate) struct Seat<'a> {
+    pub services_prefix: &'a str,
+    pub key_prefix: Option<&'a str>,
+    pub tag: &'a str,
+}
+
 /// Each host's configuration file: the loop's, with its [bridge].
-fn host_configs(
+pub(crate) fn host_configs(
     cfg: &Config,
     dir: &Path,
-    prefix: &str,
+    seat: &Seat,
     (plant, router): (&Host, Option<&[String; 2]>),
     certs: &Certs,
     args: &CrossHostArgs,
@@ -294,7 +330,10 @@ fn host_configs(
         } else {
             args.trials.load(&args.controller_set)?
         };
-        c.services.prefix = prefix.to_string();
+        c.services.prefix = seat.services_prefix.to_string();
+        if let Some(k) = seat.key_prefix {
+            c.bridge.key_prefix = k.to_string();
+        }
         let b = &mut c.bridge;
         (b.listen, b.connect) = endpoints(listen);
         if router.is_some() {
@@ -310,7 +349,7 @@ fn host_configs(
                 .to_string();
         }
         c.validate()?;
-        let path = dir.join(format!("{name}.toml"));
+        let path = dir.join(format!("{name}{}.toml", seat.tag));
         std::fs::write(&path, c.to_toml_string())?;
         Ok(path)
     };
@@ -321,7 +360,7 @@ fn host_configs(
 }
 
 /// A `loop-bridge` process on `host`, its standard error in `DIR/NAME.log`.
-fn start_bridge(
+pub(crate) fn start_bridge(
     bridge: &Path,
     host: &Host,
     sub: &str,
@@ -472,6 +511,7 @@ fn run_loop(
         pcfg,
         ccfg,
         dir,
+        more_loops,
     } = lab;
     let inject: Vec<String> = [
         ("--inject-delay-us", args.inject_delay_us.to_string()),
@@ -506,20 +546,14 @@ fn run_loop(
         dir,
         &stats("controller-side"),
     )?;
+    let mut seats = Vec::new();
+    for (k, (p, c)) in more_loops.iter().enumerate() {
+        let at = dir.join(format!("loop-{}", k + 1));
+        seats.push(cross_loops::start((bridge, plant, ctrl), (p, c), at)?);
+    }
     let bench = std::env::current_exe()?;
     let run_dir = dir.join("run");
-    let mut run = plant
-        .command(&bench)
-        .args(["run", "--no-plots", "--record", "none", "--config"])
-        .arg(pcfg)
-        .arg("--out")
-        .arg(&run_dir)
-        .arg("--controller-via")
-        .arg(ctrl.enter().join(" "))
-        .stdin(Stdio::null())
-        .stdout(Stdio::from(std::fs::File::create(dir.join("run.log"))?))
-        .stderr(Stdio::from(std::fs::File::create(dir.join("run.err"))?))
-        .spawn()?;
+    let mut run = cross_loops::start_run(plant, ctrl, pcfg, dir)?;
     eprintln!(
         "cross-host: the loop runs (bench run on the plant's host; logs in {})",
         dir.display()
@@ -564,6 +598,7 @@ fn run_loop(
     }
     // The bridges outlive the run by a moment: the last samples cross.
     std::thread::sleep(Duration::from_millis(300));
+    let bridge_cpu = [pb.id(), cb.id()].map(cross_loops::process_cpu_ns);
     let (pe, ce) = (stop(pb), stop(cb));
     report.bridge_exits = vec![pe, ce];
     for (side, exit) in [("plant-side", pe), ("controller-side", ce)] {
@@ -575,6 +610,18 @@ fn run_loop(
         }
     }
     report.bridge_allocations_per_sample = BridgeAllocations::of(&report.bridges);
+    let mine = [BridgeSide::PlantSide, BridgeSide::ControllerSide]
+        .map(|side| report.bridges.iter().find(|b| b.side == side).cloned());
+    let pcfg_now = Config::load(Some(pcfg), &[])?;
+    report.loops.push(cross_loops::figures(
+        (&pcfg_now.bridge.key_prefix, &pcfg_now.services.prefix),
+        &run_dir,
+        code,
+        (&mine, vec![pe, ce], &bridge_cpu),
+    ));
+    report
+        .loops
+        .extend(seats.into_iter().map(|s| s.finish(STOP_LIMIT)));
     let run_report: Option<PlantPart> = read_json(&run_dir.join("report.json")).ok();
     let s2t = run_report
         .as_ref()
@@ -747,6 +794,7 @@ fn refusal_check(lab: &Lab) -> anyhow::Result<Refusal> {
         pcfg,
         ccfg,
         dir,
+        ..
     } = lab;
     let bench = std::env::current_exe()?;
     let plant_proc = crate::child::tie_to_this_process(&mut plant.command(&bench))
@@ -790,7 +838,7 @@ fn refusal_check(lab: &Lab) -> anyhow::Result<Refusal> {
     })
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+pub(crate) fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_slice(&bytes).with_context(|| format!("parsing {}", path.display()))
 }
@@ -873,6 +921,25 @@ fn print_summary(r: &CrossHostReport) {
             std::fs::read_to_string(&x.output).map_or(0, |t| t.lines().count()),
             x.output
         );
+    }
+    if r.loops.len() > 1 {
+        for l in &r.loops {
+            let c = l.cpu_per_tick;
+            println!(
+                "loop {} ({}): exit {:?}, replay identical {:?}, {} of {} ticks answered, state-to-torque {}; CPU per tick: plant {:.0} ns, controller {:.0} ns, bridges {:.0} + {:.0} ns",
+                l.key_prefix,
+                l.services_prefix,
+                l.run_exit,
+                l.replay_identical,
+                l.answered,
+                l.trial_ticks,
+                l.state_to_torque.as_ref().map_or("-".into(), us),
+                c.plant_ns,
+                c.controller_ns,
+                c.plant_side_bridge_ns,
+                c.controller_side_bridge_ns
+            );
+        }
     }
     println!("bench run exit: {:?}", r.run_exit);
 }

@@ -5,6 +5,7 @@
 //! across two namespace hosts, directly or through a router (`cross-host`).
 
 pub mod cross_host;
+pub mod cross_loops;
 pub mod cross_router;
 pub mod cyclictest;
 pub mod floors;

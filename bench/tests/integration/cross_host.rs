@@ -661,3 +661,78 @@ fn through_a_router_killed_and_restarted_the_loop_rides_it_out_and_equals_its_re
     assert_eq!(floor.round_trip.count + floor.lost, 500);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+#[ignore = "tier 2 (docs/tests.md): three namespace hosts, four loops, 30 s"]
+fn four_loops_through_one_router_each_keep_their_own_samples_and_replay() {
+    let test = "four_loops_through_one_router_each_keep_their_own_samples_and_replay";
+    if !can_make_hosts(test) {
+        return;
+    }
+    let _serial = crate::support::exclusive();
+    let (dir, r, _, out) = cross_host(
+        "loops",
+        &[
+            "--router",
+            "--loops",
+            "4",
+            "--trials",
+            "2",
+            "--trial-seconds",
+            "2",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(r.mode, "client");
+    assert_eq!(r.loops.len(), 4);
+    let keys: HashSet<&str> = r.loops.iter().map(|l| l.state_keys[0].as_str()).collect();
+    let services: HashSet<&str> = r.loops.iter().map(|l| l.services_prefix.as_str()).collect();
+    assert_eq!(
+        (keys.len(), services.len()),
+        (4, 4),
+        "each loop its own keys and services"
+    );
+    for l in &r.loops {
+        let name = &l.key_prefix;
+        assert_eq!(l.run_exit, Some(0), "{name}");
+        assert_eq!(l.bridge_exits, vec![Some(0), Some(0)], "{name}");
+        assert_eq!(
+            l.state_keys[0], l.state_keys[1],
+            "{name}: both bridges on one key"
+        );
+        assert!(
+            l.state_keys[0].starts_with(&format!("{name}/")),
+            "{name}: {:?}",
+            l.state_keys
+        );
+        assert!(
+            l.contract_queries >= 1,
+            "{name}: its controller side asked its plant side"
+        );
+        assert_eq!(l.trial_ticks, 4000, "{name}");
+        assert_eq!(l.answered + l.missed, l.trial_ticks, "{name}");
+        assert_eq!(
+            l.rejected_torques, 0,
+            "{name}: no torque of another loop applied"
+        );
+        // The controller's side delivers no more states than its own plant's
+        // side sent: another loop's would come on top.
+        assert!(
+            l.states_forwarded[1] <= l.states_forwarded[0] && l.states_forwarded[1] > 0,
+            "{name}: {:?}",
+            l.states_forwarded
+        );
+        // A torque of another loop would have moved the arm off its replay.
+        assert_eq!(l.replay_identical, Some(true), "{name}");
+        let c = l.cpu_per_tick;
+        assert!(
+            c.plant_ns > 0.0 && c.controller_ns > 0.0 && c.plant_side_bridge_ns > 0.0,
+            "{name}: {c:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
