@@ -221,16 +221,23 @@ pub fn process_cpu_ns(pid: u32) -> f64 {
 mod tests {
     #[test]
     fn a_busy_process_has_cpu_time_and_a_gone_one_none() {
-        let me = std::process::id();
+        // A child, not this process: under qemu's user-mode emulation
+        // /proc/self/stat is qemu's own, with no CPU time in it.
+        let mut busy = std::process::Command::new("sh")
+            .args(["-c", "while :; do :; done"])
+            .spawn()
+            .unwrap();
         let t = std::time::Instant::now();
-        let mut x = 0u64;
-        while t.elapsed().as_millis() < 50 {
-            x = x.wrapping_add(std::hint::black_box(1));
+        let mut cpu = 0.0;
+        while cpu == 0.0 && t.elapsed().as_secs() < 30 {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            cpu = super::process_cpu_ns(busy.id());
         }
-        assert!(x > 0);
+        busy.kill().unwrap();
+        busy.wait().unwrap();
         assert!(
-            super::process_cpu_ns(me) >= 1e7,
-            "at least one tick of 10 ms"
+            cpu >= 1e7,
+            "a busy child shows at least one clock tick: {cpu} ns"
         );
         assert_eq!(super::process_cpu_ns(u32::MAX), 0.0);
     }
