@@ -522,30 +522,7 @@ fn run_loop(
     .into_iter()
     .flat_map(|(k, v)| [k.to_string(), v])
     .collect();
-    let stats = |side: &str| {
-        vec![
-            "--stats-out".to_string(),
-            dir.join(format!("bridge-{side}.json"))
-                .display()
-                .to_string(),
-        ]
-    };
-    let pb = start_bridge(
-        bridge,
-        plant,
-        "plant-side",
-        pcfg,
-        dir,
-        &[stats("plant-side"), inject].concat(),
-    )?;
-    let cb = start_bridge(
-        bridge,
-        ctrl,
-        "controller-side",
-        ccfg,
-        dir,
-        &stats("controller-side"),
-    )?;
+    let [pb, cb] = cross_loops::start_bridges((bridge, plant, ctrl), (pcfg, ccfg), dir, &inject)?;
     let mut seats = Vec::new();
     for (k, (p, c)) in more_loops.iter().enumerate() {
         let at = dir.join(format!("loop-{}", k + 1));

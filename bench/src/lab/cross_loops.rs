@@ -44,26 +44,7 @@ pub fn start(
 ) -> anyhow::Result<LoopSeat> {
     std::fs::create_dir_all(&dir)?;
     let cfg = Config::load(Some(pcfg), &[])?;
-    let stats = |side: &str| {
-        let out = dir.join(format!("bridge-{side}.json"));
-        vec!["--stats-out".to_string(), out.display().to_string()]
-    };
-    let pb = start_bridge(
-        bridge,
-        plant,
-        "plant-side",
-        pcfg,
-        &dir,
-        &stats("plant-side"),
-    )?;
-    let cb = start_bridge(
-        bridge,
-        ctrl,
-        "controller-side",
-        ccfg,
-        &dir,
-        &stats("controller-side"),
-    )?;
+    let [pb, cb] = start_bridges((bridge, plant, ctrl), (pcfg, ccfg), &dir, &[])?;
     let run = start_run(plant, ctrl, pcfg, &dir)?;
     Ok(LoopSeat {
         dir,
@@ -72,6 +53,32 @@ pub fn start(
         bridges: vec![pb, cb],
         run: Some(run),
     })
+}
+
+/// A loop's two bridges, the plant side on its host first, each writing
+/// its report to `dir/bridge-SIDE.json`; `plant_extra` goes to the plant
+/// side alone (the injected faults).
+pub fn start_bridges(
+    (bridge, plant, ctrl): (&Path, &Host, &Host),
+    (pcfg, ccfg): (&Path, &Path),
+    dir: &Path,
+    plant_extra: &[String],
+) -> anyhow::Result<[Child; 2]> {
+    let stats = |side: &str| {
+        let out = dir.join(format!("bridge-{side}.json"));
+        vec!["--stats-out".to_string(), out.display().to_string()]
+    };
+    let plant_args = [stats("plant-side"), plant_extra.to_vec()].concat();
+    let pb = start_bridge(bridge, plant, "plant-side", pcfg, dir, &plant_args)?;
+    let cb = start_bridge(
+        bridge,
+        ctrl,
+        "controller-side",
+        ccfg,
+        dir,
+        &stats("controller-side"),
+    )?;
+    Ok([pb, cb])
 }
 
 /// `bench run` on the plant's host with the controller started on the
